@@ -1,0 +1,8 @@
+"""gkin — change of scale of kinematic variables in granular materials.
+
+Data flows one way: config → engines → store → analysis → figures.
+"""
+
+__version__ = "0.1.0"
+
+from gkin.store import open_store as open  # noqa: E402,F401  (gkin.open(store) → Store)

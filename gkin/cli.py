@@ -1,0 +1,175 @@
+"""The ``gkin`` command line (typer).
+
+Bad input — a config or store that cannot be used — prints one line ``gkin: error: …`` naming
+the key, the value and what is allowed, and exits with status 2 before anything is written.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from gkin.config import ConfigError
+from gkin.store import StoreError
+
+app = typer.Typer(add_completion=False, no_args_is_help=True,
+                  help="gkin: change of scale of kinematic variables in granular materials.")
+
+
+def _fail(msg: str, code: int = 2):
+    typer.echo(f"gkin: error: {msg}", err=True)
+    raise typer.Exit(code)
+
+
+class _RunProgress:
+    """A rich progress display for one run: consolidation, then axial strain."""
+
+    def __init__(self):
+        from rich.progress import (BarColumn, Progress, SpinnerColumn, TextColumn,
+                                   TimeElapsedColumn, TimeRemainingColumn)
+
+        self.p = Progress(SpinnerColumn(), TextColumn("{task.description}"), BarColumn(),
+                          TextColumn("{task.fields[info]}"), TimeElapsedColumn(),
+                          TextColumn("ETA"), TimeRemainingColumn(), transient=False)
+        self.cons = None
+        self.comp = None
+
+    def __enter__(self):
+        self.p.__enter__()
+        return self
+
+    def __exit__(self, *exc):
+        return self.p.__exit__(*exc)
+
+    def __call__(self, phase: str, info: dict) -> None:
+        if phase == "consolidate":
+            if self.cons is None:
+                self.cons = self.p.add_task("consolidate", total=None, info="")
+            self.p.update(self.cons, info=(f"σ error {info['stress_error']:.2%}  unbalanced "
+                                           f"{info['unbalanced_ratio']:.1e}  {info['steps_per_s']:.3g} steps/s"))
+        else:
+            if self.cons is not None:
+                self.p.update(self.cons, total=1, completed=1)
+            if self.comp is None:
+                self.comp = self.p.add_task("compress", total=info["total_steps"], info="")
+            ea = info["axial_strain"]
+            tgt = f" / {info['target']:.1%}" if info.get("target") else ""
+            self.p.update(self.comp, completed=info["steps"],
+                          info=f"ε_a {ea:.2%}{tgt}  {info['steps_per_s']:.3g} steps/s")
+
+
+@app.command()
+def run(
+    config: Optional[Path] = typer.Argument(None, help="run configuration (TOML); not needed with --branch"),
+    store: str = typer.Option(..., "--store", help="zarr store: a directory or an fsspec URL"),
+    branch: Optional[str] = typer.Option(None, "--branch", help="RUN_ID:FRAME of a stored run to continue from"),
+    condition: str = typer.Option("free", "--condition", help="rotation condition of the branch: free|blocked|bonded"),
+    increment: float = typer.Option(0.01, "--increment", help="axial strain increment of the branch"),
+    threads: Optional[int] = typer.Option(None, "--threads", help="CPU threads (overrides [backend])"),
+    arch: Optional[str] = typer.Option(None, "--arch", help="cpu|gpu (overrides [backend])"),
+    force: bool = typer.Option(False, "--force", help="recompute even if the run is complete"),
+    quiet: bool = typer.Option(False, "--quiet", help="no progress bar"),
+):
+    """Run one biaxial test (or, with --branch, a child run) into STORE."""
+    import dataclasses
+
+    from gkin import config as config_mod
+    from gkin import runs
+
+    try:
+        if branch is not None:
+            if ":" not in branch:
+                _fail(f"branch = {branch!r}: must be RUN_ID:FRAME")
+            rid, _, fr = branch.partition(":")
+            try:
+                frame = int(fr)
+            except ValueError:
+                _fail(f"branch = {branch!r}: FRAME must be an integer")
+            if not 0 < increment < 1:
+                _fail(f"increment = {increment!r}: must be in (0, 1)")
+            cfg = runs.branch_config(store, rid, frame, condition, increment)
+        else:
+            if config is None:
+                _fail("config = None: give a CONFIG.toml, or --branch RUN_ID:FRAME")
+            cfg = config_mod.load(config)
+        be = cfg.backend
+        if threads is not None or arch is not None:
+            d = config_mod.to_dict(be)
+            d.update({k: v for k, v in (("threads", threads), ("arch", arch)) if v is not None})
+            be = config_mod._build(config_mod.Backend, d, "backend")
+            cfg = dataclasses.replace(cfg, backend=be)
+        from gkin.store import check_store_path
+
+        check_store_path(store)
+    except (ConfigError, StoreError) as e:
+        _fail(str(e))
+    try:
+        if quiet:
+            res = runs.execute(cfg, store, force=force)
+        else:
+            with _RunProgress() as prog:
+                res = runs.execute(cfg, store, progress=prog, force=force)
+    except KeyboardInterrupt:
+        typer.echo("gkin: interrupted; the run is marked failed (not complete)", err=True)
+        raise typer.Exit(130)
+    except (ConfigError, StoreError) as e:
+        _fail(str(e))
+    except Exception as e:  # backend errors and the like
+        from gkin.engines.backend import BackendError
+
+        if isinstance(e, BackendError):
+            _fail(str(e))
+        raise
+    if res.status == "skipped":
+        typer.echo(f"{res.run_id}: already complete in {store} (use --force to recompute)")
+    else:
+        t = res.timings
+        typer.echo(f"{res.run_id}: complete in {t.get('wall_s', 0):.1f} s ({t.get('steps', 0)} steps) → {store}")
+
+
+@app.command()
+def show(store: str = typer.Argument(..., help="zarr store")):
+    """A table of the runs in STORE: status, parent, frames, wall time, parameters that vary."""
+    from rich.console import Console
+    from rich.table import Table
+
+    from gkin.store import open_store
+
+    try:
+        st = open_store(store, mode="r")
+    except StoreError as e:
+        _fail(str(e))
+    runs = list(st.runs())
+    flat = {r.id: _flatten(r.params) for r in runs}
+    keys = sorted({k for d in flat.values() for k in d})
+    varying = [k for k in keys if len({repr(d.get(k)) for d in flat.values()}) > 1]
+    t = Table(title=f"{store}: {len(runs)} runs")
+    for col in ("run", "status", "parent", "frames", "wall s", *varying):
+        t.add_column(col)
+    for r in runs:
+        par = r.parent
+        t.add_row(r.id, r.status, f"{par['run_id']}:{par['frame']}" if par else "", str(r.n_frames),
+                  f"{r.attrs.get('timings', {}).get('wall_s', float('nan')):.1f}",
+                  *[str(flat[r.id].get(k, "")) for k in varying])
+    Console().print(t)
+
+
+def _flatten(d: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in (d or {}).items():
+        if isinstance(v, dict):
+            out.update(_flatten(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def main() -> None:
+    app()
+
+
+if __name__ == "__main__":
+    main()

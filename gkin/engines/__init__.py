@@ -1,0 +1,1 @@
+"""Simulation engines (Taichi kernels). Nothing here imports analysis, the sweep or dask."""

@@ -1,0 +1,308 @@
+"""The biaxial test protocol: generate → consolidate → compress → frames; and branches.
+
+1. *Generate*: N disks, diameters uniform on [d_min, d_max], on a jittered lattice (no overlap) in a
+   box of height/width ``aspect_ratio`` (default 2: the paper gives no ratio; 2:1 is the usual
+   PFC2D biaxial specimen), closed by four walls.
+2. *Consolidate*: the four walls are servo-controlled to σ₀ (friction may be lowered for this
+   phase). The sample is consolidated when, at a check (every ``check_every`` steps),
+   every wall stress is within ``tolerance`` of σ₀ **and** the mean unbalanced force over the
+   mean contact force is below ``equilibrium_ratio`` (PFC's "ratio" criterion).
+3. *Compress*: bottom wall fixed, top wall moving down at ``velocity``, lateral walls servo-held at
+   σ₃; a frame every ``frame_every`` of axial strain ε_a = (H₀ − H)/H₀ (H₀ at the start of
+   compression) until ``axial_strain``. The rotation condition applies from frame 0.
+4. *Branch*: from any stored frame, the same compression continues for ``increment`` under
+   another rotation condition. Each frame holds the whole state the next step needs (positions,
+   cumulative rotations, velocities at t−Δt/2, spins, walls, shear springs keyed by grain pair,
+   bonds, wall shear springs), and the neighbour list is rebuilt at every frame boundary, so a
+   branch under the *same* condition reproduces the parent bitwise on one thread.
+
+Stress and strain tensors are reported in the continuum convention (tension and extension
+positive): σ_xx = −(F_left + F_right)/(2 H t), σ_yy = −(F_bottom + F_top)/(2 W t),
+ε_xx = (W − W₀)/W₀, ε_yy = (H − H₀)/H₀. Love–Weber stress from the contacts:
+σ_ab = (1/(W H t)) Σ_grains Σ_contacts (x_c − x_p)_a f_b.
+"""
+
+from __future__ import annotations
+
+import time as _time
+from dataclasses import dataclass
+from typing import Callable, Protocol
+
+import numpy as np
+
+from gkin.engines import grains as grains_mod
+from gkin.engines.dem import DEM
+from gkin.engines.timestep import contact_stiffness, time_step
+from gkin.engines.walls import BOTTOM, FIXED, LEFT, RIGHT, SERVO, TOP, VELOCITY
+
+
+class FrameSink(Protocol):
+    def begin(self, grains: dict, reference: dict) -> None: ...
+    def write_frame(self, frame: dict) -> None: ...
+
+
+class ConsolidationError(RuntimeError):
+    pass
+
+
+Progress = Callable[[str, dict], None]
+
+
+def _noop(phase: str, info: dict) -> None:
+    pass
+
+
+@dataclass
+class Reference:
+    """Dimensions at the start of compression: the strain reference, and the step there."""
+
+    width: float
+    height: float
+    step: int
+    region: tuple  # (x0, y0, x1, y1) covered by the cell grid: a branch uses the same grid
+
+    def as_dict(self) -> dict:
+        return {"width": self.width, "height": self.height, "step": self.step,
+                "region": list(self.region)}
+
+
+def love_weber_stress(contacts: dict, wall_contacts: dict, position: np.ndarray, area: float) -> np.ndarray:
+    """σ_ab = (1/A) Σ_p Σ_c (x_c − x_p)_a f_b (tension positive), A = area × thickness."""
+    pair = contacts["pair"]
+    n, fn, ft = contacts["normal"], contacts["fn"], contacts["ft"]
+    t = np.column_stack([-n[:, 1], n[:, 0]])
+    f = fn[:, None] * n + ft[:, None] * t  # force on pair[:,0] by pair[:,1]
+    l = position[pair[:, 0]] - position[pair[:, 1]]  # branch from j to i
+    s = -np.einsum("ka,kb->ab", l, f)
+    g = wall_contacts["grain"]
+    if len(g):
+        nw = wall_contacts["normal"]
+        tw = np.column_stack([-nw[:, 1], nw[:, 0]])
+        fw = wall_contacts["fn"][:, None] * nw + wall_contacts["ft"][:, None] * tw
+        r = wall_contacts["point"] - position[g]
+        s += np.einsum("ka,kb->ab", r, fw)
+    return s / area
+
+
+class BiaxialTest:
+    """One biaxial test (or branch) of the DEM engine, writing frames to a sink."""
+
+    def __init__(self, cfg, *, progress: Progress = _noop):
+        self.cfg = cfg
+        self.progress = progress
+        self.dt = time_step(cfg)
+        self.k = contact_stiffness(cfg.contact)
+        self.sys: DEM | None = None
+        self.reference: Reference | None = None
+        self.grains: grains_mod.Grains | None = None
+
+    # ------------------------------------------------------------------ set-up
+    def _build(self, grains: grains_mod.Grains, region) -> DEM:
+        cfg = self.cfg
+        d_mean = 0.5 * (cfg.sample.d_min + cfg.sample.d_max)
+        sys = DEM(grains.radius, grains.mass, grains.inertia, region=region,
+                  skin=cfg.time.skin * d_mean, threads=cfg.backend.threads)
+        sys.dt = self.dt
+        c = cfg.contact
+        sys.set_contact(kn=self.k.kn, ks=self.k.ks, mu=c.friction, local_damping=c.local_damping,
+                        normal_damping=c.normal_damping, shear_damping=c.shear_damping)
+        sys.set_walls(kn=self.k.wall_kn, ks=self.k.wall_ks, mu=c.wall_friction,
+                      thickness=cfg.sample.thickness, servo_alpha=cfg.consolidation.servo_gain,
+                      max_speed=cfg.consolidation.max_wall_speed)
+        sys.set_gravity((0.0, 0.0))
+        return sys
+
+    def generate(self) -> None:
+        s = self.cfg.sample
+        rng = np.random.default_rng(self.cfg.seed)
+        pos, box = grains_mod.jittered_lattice(s.n_grains, s.d_max, s.gap, s.aspect_ratio, rng, s.width)
+        d = grains_mod.uniform_diameters(s.n_grains, s.d_min, s.d_max, rng)
+        self.grains = grains_mod.disks(0.5 * d, s.density, s.thickness)
+        W, H = box
+        self.region = (-0.5 * W, -0.1 * H, 1.5 * W, 1.1 * H)
+        self.sys = self._build(self.grains, self.region)
+        self.sys.set_state(pos)
+        for k, p in zip((LEFT, RIGHT, BOTTOM, TOP), (0.0, box[0], 0.0, box[1])):
+            self.sys.set_wall(k, mode=FIXED, pos=p)
+
+    def consolidate(self) -> dict:
+        cfg = self.cfg.consolidation
+        sys = self.sys
+        mu = self.cfg.contact.friction if cfg.friction is None else cfg.friction
+        sys.prm[3] = mu  # MU
+        for k in range(4):
+            sys.set_wall(k, mode=SERVO, target=cfg.stress)
+        steps = 0
+        t0 = _time.perf_counter()
+        while True:
+            diag = sys.advance(cfg.check_every)
+            steps += cfg.check_every
+            sig = self.wall_stresses()
+            err = float(np.max(np.abs(sig / cfg.stress - 1.0)))
+            info = {"steps": steps, "stress_error": err, "unbalanced_ratio": diag["unbalanced_ratio"],
+                    "steps_per_s": steps / max(_time.perf_counter() - t0, 1e-9)}
+            self.progress("consolidate", info)
+            if err <= cfg.tolerance and diag["unbalanced_ratio"] <= cfg.equilibrium_ratio:
+                info["wall_stress"] = sig.tolist()
+                return info
+            if steps >= cfg.max_steps:
+                raise ConsolidationError(
+                    f"max_steps = {cfg.max_steps} in [consolidation]: not consolidated (stress error "
+                    f"{err:.3g}, unbalanced ratio {diag['unbalanced_ratio']:.3g}); raise max_steps or "
+                    "loosen tolerance / equilibrium_ratio"
+                )
+
+    def wall_stresses(self) -> np.ndarray:
+        """Normal stress on each wall (left, right, bottom, top), Pa, compressive positive."""
+        w = self.sys.wall_state()
+        p = w["pos"]
+        Wd, Hd = p[RIGHT] - p[LEFT], p[TOP] - p[BOTTOM]
+        L = np.array([Hd, Hd, Wd, Wd]) * self.cfg.sample.thickness
+        return w["force"] / L
+
+    # ------------------------------------------------------------------ compression
+    def _compression_walls(self) -> None:
+        sys = self.sys
+        c = self.cfg.compression
+        sys.prm[3] = self.cfg.contact.friction
+        sys.set_wall(BOTTOM, mode=FIXED)
+        sys.set_wall(TOP, mode=VELOCITY, speed=c.velocity)
+        for k in (LEFT, RIGHT):
+            sys.set_wall(k, mode=SERVO, target=self.cfg.lateral_stress)
+
+    def frame(self) -> dict:
+        sys = self.sys
+        st = sys.state()
+        w = sys.wall_state()
+        p = w["pos"]
+        Wd, Hd = p[RIGHT] - p[LEFT], p[TOP] - p[BOTTOM]
+        ref = self.reference
+        t = self.cfg.sample.thickness
+        strain = np.diag([(Wd - ref.width) / ref.width, (Hd - ref.height) / ref.height])
+        F = w["force"]
+        stress = np.diag([-(F[LEFT] + F[RIGHT]) / (2 * Hd * t), -(F[BOTTOM] + F[TOP]) / (2 * Wd * t)])
+        contacts = sys.contacts()
+        wall_contacts = sys.wall_contacts()
+        sign = np.array([1.0, -1.0, 1.0, -1.0])
+        return {
+            "time": (sys.step_count - 0) * self.dt,
+            "step": sys.step_count,
+            "axial_strain": -strain[1, 1],
+            "strain": strain,
+            "stress": stress,
+            "stress_love": love_weber_stress(contacts, wall_contacts, st["position"], Wd * Hd * t),
+            "walls": p,
+            "wall_velocity": sign * w["speed"],
+            "wall_force": F,
+            **st,
+            "contacts": contacts,
+            "wall_contacts": wall_contacts,
+        }
+
+    def _run_frames(self, sink: FrameSink, n_frames: int, steps_per_frame: int, first_diag: dict,
+                    chunk: int = 20000) -> None:
+        """Write frame 0 (current state), then n_frames more, steps_per_frame apart."""
+        sys = self.sys
+        fr = self.frame()
+        fr["solver"] = first_diag
+        sink.write_frame(fr)
+        sys.force_rebuild()
+        target = self.cfg.compression.axial_strain if self.cfg.branch is None else None
+        t0 = _time.perf_counter()
+        done = 0
+        total = n_frames * steps_per_frame
+        for k in range(1, n_frames + 1):
+            left = steps_per_frame
+            while left > 0:
+                m = min(chunk, left)
+                diag = sys.advance(m, diagnostics=(m == left))
+                left -= m
+                done += m
+                el = max(_time.perf_counter() - t0, 1e-9)
+                self.progress("compress", {
+                    "frame": k, "frames": n_frames, "steps": done, "total_steps": total,
+                    "axial_strain": self._axial_strain(), "target": target,
+                    "steps_per_s": done / el, "eta_s": (total - done) / (done / el),
+                })
+            fr = self.frame()
+            fr["solver"] = diag
+            sink.write_frame(fr)
+            sys.force_rebuild()
+
+    def _axial_strain(self) -> float:
+        p = self.sys.walls.pos
+        return (self.reference.height - (p[TOP] - p[BOTTOM])) / self.reference.height
+
+    def _steps_per_frame(self, frame_every: float) -> int:
+        return max(1, int(round(frame_every * self.reference.height / (self.cfg.compression.velocity * self.dt))))
+
+    def run(self, sink: FrameSink) -> dict:
+        """Generate, consolidate and compress, writing frames to ``sink``."""
+        timings = {}
+        t = _time.perf_counter()
+        self.generate()
+        timings["generate_s"] = _time.perf_counter() - t
+        t = _time.perf_counter()
+        cons = self.consolidate()
+        timings["consolidate_s"] = _time.perf_counter() - t
+        w = self.sys.wall_state()["pos"]
+        self.reference = Reference(width=float(w[RIGHT] - w[LEFT]), height=float(w[TOP] - w[BOTTOM]),
+                                   step=self.sys.step_count, region=self.region)
+        sink.begin(self.grain_arrays(), self.reference.as_dict())
+        self._compression_walls()
+        self.sys.set_condition(self.cfg.compression.condition)
+        c = self.cfg.compression
+        n_frames = int(round(c.axial_strain / c.frame_every))
+        spf = self._steps_per_frame(c.frame_every)
+        t = _time.perf_counter()
+        self._run_frames(sink, n_frames, spf, {"unbalanced_ratio": cons["unbalanced_ratio"]})
+        timings["compress_s"] = _time.perf_counter() - t
+        timings["steps"] = int(self.sys.step_count)
+        timings["consolidation_steps"] = int(cons["steps"])
+        return timings
+
+    def grain_arrays(self) -> dict:
+        g = self.grains
+        return {"radius": g.radius, "mass": g.mass, "inertia": g.inertia,
+                "shape": np.zeros(g.n, np.int8)}
+
+    # ------------------------------------------------------------------ branches
+    def branch(self, sink: FrameSink, grains: dict, reference: dict, state: dict) -> dict:
+        """Continue from a stored frame ``state`` under ``cfg.branch.condition``."""
+        b = self.cfg.branch
+        t = _time.perf_counter()
+        self.grains = grains_mod.Grains(radius=np.asarray(grains["radius"]), mass=np.asarray(grains["mass"]),
+                                        inertia=np.asarray(grains["inertia"]))
+        self.reference = Reference(width=reference["width"], height=reference["height"],
+                                   step=reference["step"], region=tuple(reference["region"]))
+        self.sys = self._build(self.grains, self.reference.region)
+        sys = self.sys
+        sys.set_state(state["position"], state["velocity"], state["spin"], state["rotation"])
+        for k in range(4):
+            sys.set_wall(k, mode=FIXED, pos=float(state["walls"][k]))
+        sys.step_count = int(state["step"])
+        c, wc = state["contacts"], state["wall_contacts"]
+        # Same condition as the parent: a continuation (bonds kept as stored). Another condition
+        # starts afresh: bonds are made at the contacts present now (bonded) or none.
+        same = b.condition == self.cfg.compression.condition
+        bonded = np.asarray(c["bonded"]) if same else np.zeros(len(c["pair"]), bool)
+        sys.set_history(c["pair"], c["ft"], bonded, wc["grain"], wc["wall"], wc["ft"])
+        self._compression_walls()
+        # the walls' last forces and speeds: recomputed by the first step, restored for the record
+        sign = np.array([1.0, -1.0, 1.0, -1.0])
+        sys.walls.force.from_numpy(np.asarray(state["wall_force"], dtype=np.float64))
+        sys.walls.speed.from_numpy(sign * np.asarray(state["wall_velocity"], dtype=np.float64))
+        if same:
+            sys.set_condition("blocked" if b.condition == "blocked" else "free")
+        else:
+            sys.set_condition(b.condition)
+        sink.begin(self.grain_arrays(), self.reference.as_dict())
+        fe = b.frame_every if b.frame_every is not None else self.cfg.compression.frame_every
+        n_frames = max(1, int(round(b.increment / fe)))
+        self._run_frames(sink, n_frames, self._steps_per_frame(fe), {"unbalanced_ratio": float("nan")})
+        return {"compress_s": _time.perf_counter() - t, "steps": int(sys.step_count)}
+
+    def release(self) -> None:
+        if self.sys is not None:
+            self.sys.release()
+            self.sys = None

@@ -1,0 +1,504 @@
+"""Soft-contact DEM for disks (PFC2D's linear model), as Taichi kernels.
+
+Assumptions
+- 2D rigid disks of thickness t; m = ρπR²t, I = mR²/2 (:mod:`gkin.engines.grains`).
+- Contact (i, j), normal n from j to i, t = ẑ × n = (−n_y, n_x), overlap δ = R_i + R_j − |x_i − x_j|:
+  F_n = k_n δ (+ viscous −c_n u̇_n), repulsive along n on i.
+  Slip rate of i on j at the contact: u̇_s = (v_i − v_j)·t − (R_i ω_i + R_j ω_j);
+  incremental shear spring F_s ← F_s − k_s u̇_s Δt, then |F_s| ≤ μ F_n (at the limit the contact
+  is *sliding*). F_s is stored as the scalar component along t, so it turns with the normal.
+  Force on i: F_n n + F_s t (on j the opposite); moments: M_i = M_j = −R F_s (each its own R).
+- Viscous damping (optional): c = 2β sqrt(m* k), m* = m_i m_j/(m_i + m_j). The restitution of a
+  head-on collision is then e = exp(−πβ/√(1−β²)).
+- Local non-viscous damping (PFC): F_c ← F_c − α |F_c| sign(v_c) per component and for the moment.
+- Central differences: v(t+Δt/2) = v(t−Δt/2) + F(t)/m Δt, x(t+Δt) = x(t) + v(t+Δt/2) Δt.
+- Rotation conditions: FREE; BLOCKED (ω ≡ 0, rotations frozen); bonded contacts (flag BONDED on a
+  pair): the normal spring carries tension, the shear spring never slides, the pair is never lost.
+- Grains with inverse mass 0 are *fixed*: they move with their prescribed velocity.
+
+Speed: with one thread, :meth:`DEM.advance` runs many steps inside one serialized kernel (one
+launch per chunk; the Verlet list is rebuilt in-kernel when a grain has moved skin/2). With more
+threads, each step is one parallel kernel launch (a launch costs ~100 µs here, so this only pays
+for large N or on a GPU).
+"""
+
+
+import numpy as np
+import taichi as ti
+
+from gkin.engines.broadphase import ACTIVE, BONDED, N_PAIRS, OVERFLOW, SLIDING, NeighbourList
+from gkin.engines.walls import Walls
+
+FREE, BLOCKED = 0, 1
+
+# float parameters
+DT, KN, KS, MU, ALPHA, BETA_N, BETA_S, GX, GY = range(9)
+# int state
+CONDITION, REBUILD, ERROR, STEP = range(4)
+# diagnostics (accumulated on the last step of a chunk)
+D_UNBAL, D_SUMFN, D_NCONTACT, D_KE, D_SLIDING = range(5)
+
+ERR_OVERFLOW = 1
+
+
+@ti.data_oriented
+class DEM:
+    """One DEM system: grains, neighbour list, walls. Fields are released by :meth:`release`."""
+
+    def __init__(self, radius, mass, inertia, *, region, skin: float, threads: int = 1):
+        n = len(radius)
+        self.n = n
+        self.threads = threads
+        self._fb = fb = ti.FieldsBuilder()
+        self.x = ti.Vector.field(2, float)
+        self.v = ti.Vector.field(2, float)
+        self.f = ti.Vector.field(2, float)
+        self.f_ext = ti.Vector.field(2, float)
+        fb.dense(ti.i, n).place(self.x, self.v, self.f, self.f_ext)
+        self.w = ti.field(float)
+        self.theta = ti.field(float)
+        self.tq = ti.field(float)
+        self.radius = ti.field(float)
+        self.inv_mass = ti.field(float)
+        self.inv_inertia = ti.field(float)
+        fb.dense(ti.i, n).place(self.w, self.theta, self.tq, self.radius, self.inv_mass, self.inv_inertia)
+        self.prm = ti.field(float)
+        fb.dense(ti.i, 16).place(self.prm)
+        self.ist = ti.field(ti.i64)
+        fb.dense(ti.i, 8).place(self.ist)
+        self.diag = ti.field(float)
+        fb.dense(ti.i, 8).place(self.diag)
+        r = np.asarray(radius, dtype=np.float64)
+        self.nl = NeighbourList(n, float(r.min()), float(r.max()), skin, region, fb)
+        self.walls = Walls(n, fb)
+        self._tree = fb.finalize()
+
+        self.radius.from_numpy(r)
+        m = np.asarray(mass, dtype=np.float64)
+        self.mass = m
+        self.inv_mass.from_numpy(np.where(m > 0, 1.0 / np.where(m > 0, m, 1.0), 0.0))
+        inert = np.asarray(inertia, dtype=np.float64)
+        self.inv_inertia.from_numpy(np.where(inert > 0, 1.0 / np.where(inert > 0, inert, 1.0), 0.0))
+        self.ist[REBUILD] = 1
+
+    def release(self) -> None:
+        """Free the fields of this system (a worker runs many systems of different sizes)."""
+        if self._tree is not None:
+            self._tree.destroy()
+            self._tree = None
+
+    # ------------------------------------------------------------------ parameters
+    def set_contact(self, *, kn, ks, mu, local_damping=0.0, normal_damping=0.0, shear_damping=0.0):
+        self.prm[KN], self.prm[KS], self.prm[MU] = kn, ks, mu
+        self.prm[ALPHA], self.prm[BETA_N], self.prm[BETA_S] = local_damping, normal_damping, shear_damping
+
+    def set_walls(self, *, kn, ks, mu, thickness=1.0, servo_alpha=0.5, max_speed=0.2):
+        w = self.walls
+        w.prm[w.KN], w.prm[w.KS], w.prm[w.MU] = kn, ks, mu
+        w.prm[w.ALPHA], w.prm[w.UMAX], w.prm[w.THICK] = servo_alpha, max_speed, thickness
+
+    def set_wall(self, k: int, *, mode: int, pos=None, target=0.0, speed=0.0):
+        w = self.walls
+        w.mode[k] = mode
+        w.target[k] = target
+        w.set_speed[k] = speed
+        w.speed[k] = speed
+        if pos is not None:
+            w.pos[k] = pos
+
+    @property
+    def dt(self) -> float:
+        return float(self.prm[DT])
+
+    @dt.setter
+    def dt(self, value: float) -> None:
+        self.prm[DT] = value
+
+    def set_gravity(self, g) -> None:
+        self.prm[GX], self.prm[GY] = g
+
+    def set_condition(self, condition: str) -> int:
+        """Switch the rotation condition; 'bonded' bonds every pair in contact now (returns count)."""
+        if condition == "blocked":
+            self.ist[CONDITION] = BLOCKED
+            self._zero_spin()
+            return 0
+        self.ist[CONDITION] = FREE
+        if condition == "bonded":
+            self._refresh_list()
+            return int(self._bond_contacts())
+        return 0
+
+    @property
+    def step_count(self) -> int:
+        return int(self.ist[STEP])
+
+    @step_count.setter
+    def step_count(self, value: int) -> None:
+        self.ist[STEP] = value
+
+    # ------------------------------------------------------------------ the step
+    @ti.func
+    def forces(self, diag: ti.i32):
+        dt = self.prm[DT]
+        kn, ks, mu = self.prm[KN], self.prm[KS], self.prm[MU]
+        bn, bs = self.prm[BETA_N], self.prm[BETA_S]
+        nl = self.nl
+        for i in range(self.n):
+            xi, vi, wi, ri = self.x[i], self.v[i], self.w[i], self.radius[i]
+            mi_inv = self.inv_mass[i]
+            mass_i = 0.0
+            if mi_inv > 0.0:
+                mass_i = 1.0 / mi_inv
+            fw, mw, ncw, sfnw = self.walls.contact(i, xi, vi, wi, ri, mass_i, bn, bs, dt)
+            fi = fw
+            mom_i = mw
+            nc = ncw
+            sfn = sfnw
+            nsl = 0
+            for k in range(nl.start[i], nl.start[i + 1]):
+                j = nl.j[k]
+                d = xi - self.x[j]
+                rsum = ri + self.radius[j]
+                dist2 = d.dot(d)
+                bonded = nl.flags[k] & BONDED
+                if dist2 < rsum * rsum or bonded:
+                    dist = ti.sqrt(dist2)
+                    nrm = d / dist
+                    tng = ti.Vector([-nrm[1], nrm[0]])
+                    rj = self.radius[j]
+                    dv = vi - self.v[j]
+                    us = dv.dot(tng) - (ri * wi + rj * self.w[j])
+                    fn = kn * (rsum - dist)
+                    meff = 0.0
+                    if bn > 0.0 or bs > 0.0:
+                        isum = mi_inv + self.inv_mass[j]
+                        if isum > 0.0:
+                            meff = 1.0 / isum
+                    if bn > 0.0:
+                        fn -= 2.0 * bn * ti.sqrt(meff * kn) * dv.dot(nrm)
+                    fs = nl.fs[k] - ks * us * dt
+                    flag = ACTIVE | bonded
+                    if not bonded:
+                        limit = mu * ti.max(fn, 0.0)
+                        if ti.abs(fs) >= limit:
+                            fs = ti.math.sign(fs) * limit
+                            flag |= SLIDING
+                            nsl += 1
+                    nl.fs[k] = fs
+                    nl.flags[k] = flag
+                    if bs > 0.0 and not (flag & SLIDING):
+                        fs -= 2.0 * bs * ti.sqrt(meff * ks) * us
+                    fc = fn * nrm + fs * tng
+                    fi += fc
+                    self.f[j] -= fc
+                    mom_i += -ri * fs
+                    self.tq[j] += -rj * fs
+                    nc += 1
+                    sfn += ti.abs(fn)
+                else:
+                    nl.fs[k] = 0.0
+                    nl.flags[k] = 0
+            self.f[i] += fi
+            self.tq[i] += mom_i
+            if diag:
+                self.diag[D_SUMFN] += sfn
+                self.diag[D_NCONTACT] += nc
+                self.diag[D_SLIDING] += nsl
+
+    @ti.func
+    def integrate(self, diag: ti.i32):
+        dt = self.prm[DT]
+        alpha = self.prm[ALPHA]
+        g = ti.Vector([self.prm[GX], self.prm[GY]])
+        blocked = self.ist[CONDITION] == BLOCKED
+        half_skin2 = (0.5 * self.nl.skin) ** 2
+        for i in range(self.n):
+            im = self.inv_mass[i]
+            v = self.v[i]
+            if im > 0.0:
+                fnet = self.f[i] + self.f_ext[i] + g / im
+                if diag:
+                    self.diag[D_UNBAL] += fnet.norm()
+                    self.diag[D_KE] += 0.5 * v.dot(v) / im
+                for c in ti.static(range(2)):
+                    if v[c] > 0.0:
+                        fnet[c] -= alpha * ti.abs(fnet[c])
+                    elif v[c] < 0.0:
+                        fnet[c] += alpha * ti.abs(fnet[c])
+                v += fnet * im * dt
+                self.v[i] = v
+            x = self.x[i] + v * dt
+            self.x[i] = x
+            if blocked:
+                self.w[i] = 0.0
+            else:
+                ii = self.inv_inertia[i]
+                w = self.w[i]
+                if ii > 0.0:
+                    m = self.tq[i]
+                    if diag:
+                        self.diag[D_KE] += 0.5 * w * w / ii
+                    if w > 0.0:
+                        m -= alpha * ti.abs(m)
+                    elif w < 0.0:
+                        m += alpha * ti.abs(m)
+                    w += m * ii * dt
+                    self.w[i] = w
+                self.theta[i] += w * dt
+            self.f[i] = ti.Vector([0.0, 0.0])
+            self.tq[i] = 0.0
+            dx = x - self.nl.x_ref[i]
+            if dx.dot(dx) > half_skin2:
+                self.ist[REBUILD] = 1
+
+    @ti.func
+    def step(self, diag: ti.i32):
+        self.walls.begin_step()
+        self.forces(diag)
+        self.walls.update(self.prm[DT])
+        self.integrate(diag)
+        self.ist[STEP] += 1
+
+    @ti.func
+    def rebuild_if_needed(self):
+        if self.ist[REBUILD] != 0:
+            self.nl.rebuild(self.x, self.radius)
+            self.ist[REBUILD] = 0
+            if self.nl.state[OVERFLOW] != 0:
+                self.ist[ERROR] = ERR_OVERFLOW
+
+    @ti.kernel
+    def _advance_serial(self, nsteps: ti.i32, diag_last: ti.i32):
+        ti.loop_config(serialize=True)
+        for s in range(nsteps):
+            if self.ist[ERROR] == 0:
+                self.rebuild_if_needed()
+                if self.ist[ERROR] == 0:
+                    d = 0
+                    if diag_last != 0 and s == nsteps - 1:
+                        d = 1
+                    self.step(d)
+
+    @ti.kernel
+    def _step_parallel(self, diag: ti.i32):
+        self.step(diag)
+
+    @ti.kernel
+    def _rebuild_kernel(self):
+        self.nl.rebuild(self.x, self.radius)
+
+    @ti.kernel
+    def _zero_diag(self):
+        for k in range(8):
+            self.diag[k] = 0.0
+
+    def _refresh_list(self) -> None:
+        """Rebuild the neighbour list now (from the current positions)."""
+        self._rebuild_kernel()
+        self.ist[REBUILD] = 0
+        if self.nl.state[OVERFLOW]:
+            self.ist[ERROR] = ERR_OVERFLOW
+        self._check()
+
+    def _check(self) -> None:
+        if self.ist[ERROR] == ERR_OVERFLOW:
+            raise RuntimeError(
+                f"neighbour list overflow: more than {self.nl.cap} pairs; grains overlap far more "
+                "than a DEM contact should (time step or stiffness too small for the loading?)"
+            )
+
+    def advance(self, nsteps: int, diagnostics: bool = True) -> dict:
+        """Run ``nsteps`` steps; diagnostics are gathered on the last one."""
+        self._zero_diag()
+        if nsteps <= 0:
+            return self.diagnostics(False)
+        if self.threads == 1:
+            self._advance_serial(nsteps, int(diagnostics))
+        else:
+            for s in range(nsteps):
+                if self.ist[REBUILD]:
+                    self._refresh_list()
+                self._step_parallel(int(diagnostics and s == nsteps - 1))
+        self._check()
+        return self.diagnostics(diagnostics)
+
+    def diagnostics(self, valid: bool = True) -> dict:
+        d = self.diag.to_numpy()
+        nc = d[D_NCONTACT]
+        mean_f = d[D_SUMFN] / nc if nc > 0 else 0.0
+        ratio = (d[D_UNBAL] / self.n) / mean_f if mean_f > 0 else float("inf")
+        return {
+            "unbalanced_ratio": float(ratio) if valid else float("nan"),
+            "kinetic_energy": float(d[D_KE]) if valid else float("nan"),
+            "n_contacts": int(nc),
+            "n_sliding": int(d[D_SLIDING]),
+            "rebuilds": int(self.nl.state[2]),
+        }
+
+    # ------------------------------------------------------------------ state in and out
+    def set_state(self, position, velocity=None, spin=None, rotation=None) -> None:
+        self.x.from_numpy(np.ascontiguousarray(position, dtype=np.float64))
+        z2 = np.zeros((self.n, 2))
+        z1 = np.zeros(self.n)
+        self.v.from_numpy(np.ascontiguousarray(z2 if velocity is None else velocity, dtype=np.float64))
+        self.w.from_numpy(np.ascontiguousarray(z1 if spin is None else spin, dtype=np.float64))
+        self.theta.from_numpy(np.ascontiguousarray(z1 if rotation is None else rotation, dtype=np.float64))
+        self.ist[REBUILD] = 1
+
+    def set_fixed(self, mask) -> None:
+        """Make grains in ``mask`` fixed (infinite mass and inertia, prescribed velocity)."""
+        mask = np.asarray(mask, bool)
+        im = self.inv_mass.to_numpy()
+        ii = self.inv_inertia.to_numpy()
+        im[mask] = 0.0
+        ii[mask] = 0.0
+        self.inv_mass.from_numpy(im)
+        self.inv_inertia.from_numpy(ii)
+
+    def set_external_force(self, force) -> None:
+        self.f_ext.from_numpy(np.ascontiguousarray(force, dtype=np.float64))
+
+    def state(self) -> dict:
+        return {
+            "position": self.x.to_numpy(),
+            "velocity": self.v.to_numpy(),
+            "spin": self.w.to_numpy(),
+            "rotation": self.theta.to_numpy(),
+        }
+
+    def wall_state(self) -> dict:
+        w = self.walls
+        return {"pos": w.pos.to_numpy(), "speed": w.speed.to_numpy(), "force": w.force.to_numpy(),
+                "n_contacts": w.n_contacts.to_numpy()}
+
+    # contacts of the current configuration
+    @ti.kernel
+    def _count_contacts(self) -> ti.i32:
+        cnt = 0
+        for i in range(self.n):
+            for k in range(self.nl.start[i], self.nl.start[i + 1]):
+                j = self.nl.j[k]
+                d = self.x[i] - self.x[j]
+                rs = self.radius[i] + self.radius[j]
+                if d.dot(d) < rs * rs or (self.nl.flags[k] & BONDED):
+                    cnt += 1
+        return cnt
+
+    @ti.kernel
+    def _extract_contacts(self, pair: ti.types.ndarray(), point: ti.types.ndarray(),
+                          normal: ti.types.ndarray(), fn: ti.types.ndarray(),
+                          ft: ti.types.ndarray(), flags: ti.types.ndarray()):
+        kn = self.prm[KN]
+        for _ in range(1):
+            m = 0
+            for i in range(self.n):
+                for k in range(self.nl.start[i], self.nl.start[i + 1]):
+                    j = self.nl.j[k]
+                    d = self.x[i] - self.x[j]
+                    rs = self.radius[i] + self.radius[j]
+                    if d.dot(d) < rs * rs or (self.nl.flags[k] & BONDED):
+                        dist = d.norm()
+                        nrm = d / dist
+                        delta = rs - dist
+                        c = self.x[i] - (self.radius[i] - 0.5 * delta) * nrm
+                        pair[m, 0] = i
+                        pair[m, 1] = j
+                        point[m, 0] = c[0]
+                        point[m, 1] = c[1]
+                        normal[m, 0] = nrm[0]
+                        normal[m, 1] = nrm[1]
+                        fn[m] = kn * delta
+                        ft[m] = self.nl.fs[k]
+                        flags[m] = self.nl.flags[k]
+                        m += 1
+
+    def contacts(self) -> dict:
+        """Grain–grain contacts now: pair (i<j), contact point, normal (j→i), elastic f_n
+        (tension negative for bonds), f_t (shear spring, along ẑ×n), sliding, bonded."""
+        m = int(self._count_contacts())
+        pair = np.zeros((m, 2), np.int32)
+        point = np.zeros((m, 2))
+        normal = np.zeros((m, 2))
+        fn = np.zeros(m)
+        ft = np.zeros(m)
+        flags = np.zeros(m, np.int32)
+        if m:
+            self._extract_contacts(pair, point, normal, fn, ft, flags)
+        return {"pair": pair, "point": point, "normal": normal, "fn": fn, "ft": ft,
+                "sliding": (flags & SLIDING) != 0, "bonded": (flags & BONDED) != 0}
+
+    def wall_contacts(self) -> dict:
+        """Grain–wall contacts now: grain, wall, contact point, normal (into the sample), f_n, f_t."""
+        st = self.state()
+        x, r = st["position"], self.radius.to_numpy()
+        wp = self.walls.pos.to_numpy()
+        fsw = self.walls.fs.to_numpy()
+        kn = float(self.walls.prm[self.walls.KN])
+        gaps = np.column_stack([x[:, 0] - wp[0], wp[1] - x[:, 0], x[:, 1] - wp[2], wp[3] - x[:, 1]])
+        pen = r[:, None] - gaps
+        gi, wk = np.nonzero(pen > 0)
+        normals = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
+        nrm = normals[wk]
+        point = x[gi] - (r[gi] - pen[gi, wk])[:, None] * nrm
+        return {"grain": gi.astype(np.int32), "wall": wk.astype(np.int8), "point": point,
+                "normal": nrm, "fn": kn * pen[gi, wk], "ft": fsw[gi, wk]}
+
+    # restoring history (restart from a stored frame)
+    @ti.kernel
+    def _set_history(self, pair: ti.types.ndarray(), ft: ti.types.ndarray(), bonded: ti.types.ndarray(),
+                     m: ti.i32) -> ti.i32:
+        missing = 0
+        for q in range(m):
+            i, j = pair[q, 0], pair[q, 1]
+            if i > j:
+                i, j = j, i
+            k = self.nl.find(i, j)
+            if k < 0:
+                missing += 1
+            else:
+                self.nl.fs[k] = ft[q]
+                if bonded[q] != 0:
+                    self.nl.flags[k] |= BONDED
+        return missing
+
+    def set_history(self, pair, ft, bonded, wall_grain=None, wall=None, wall_ft=None) -> None:
+        """Restore the shear springs and bonds (keyed by grain pair) and the wall shear springs."""
+        self._refresh_list()
+        pair = np.ascontiguousarray(pair, dtype=np.int32).reshape(-1, 2)
+        m = len(pair)
+        if m:
+            missing = self._set_history(pair, np.ascontiguousarray(ft, dtype=np.float64),
+                                        np.ascontiguousarray(bonded, dtype=np.int32), m)
+            if missing:
+                raise RuntimeError(f"{missing} stored contacts are not neighbours in this configuration")
+        fsw = np.zeros((self.n, 4))
+        if wall_grain is not None and len(wall_grain):
+            fsw[np.asarray(wall_grain), np.asarray(wall)] = wall_ft
+        self.walls.fs.from_numpy(fsw)
+
+    @ti.kernel
+    def _bond_contacts(self) -> ti.i32:
+        cnt = 0
+        for i in range(self.n):
+            for k in range(self.nl.start[i], self.nl.start[i + 1]):
+                j = self.nl.j[k]
+                d = self.x[i] - self.x[j]
+                rs = self.radius[i] + self.radius[j]
+                if d.dot(d) < rs * rs:
+                    self.nl.flags[k] |= BONDED | ACTIVE
+                    cnt += 1
+        return cnt
+
+    @ti.kernel
+    def _zero_spin(self):
+        for i in range(self.n):
+            self.w[i] = 0.0
+
+    def force_rebuild(self) -> None:
+        """Rebuild the list at the start of the next step (frame boundaries: a restart from
+        this state then sees exactly the same list, hence bitwise the same trajectory)."""
+        self.ist[REBUILD] = 1
+
+    def n_pairs(self) -> int:
+        return int(self.nl.state[N_PAIRS])

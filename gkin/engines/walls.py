@@ -1,0 +1,155 @@
+"""Four rigid, axis-aligned walls around the sample: fixed, driven at a velocity, or servo-controlled.
+
+Walls are numbered LEFT, RIGHT, BOTTOM, TOP; ``pos`` holds x of the lateral walls and y of the
+horizontal ones; each wall's normal points into the sample. ``speed`` is the wall's inward
+speed (positive towards the sample).
+
+Grain–wall contact: linear springs (kn_w, ks_w: contact stiffnesses, see
+:mod:`gkin.engines.timestep`), Coulomb friction μ_w (0 in the paper), the shear spring kept per
+grain and wall.
+
+Servo (PFC2D): the inward speed is u = G (σ_target − σ_wall), G = α A / (k_w N_c Δt), with A
+the wall's current length × thickness and N_c its number of contacts; |u| ≤ u_max. α < 1 keeps
+the wall's stiffness response below one step's worth of overlap change. With no contact the
+wall approaches at u_max.
+"""
+
+
+import taichi as ti
+
+LEFT, RIGHT, BOTTOM, TOP = 0, 1, 2, 3
+FIXED, VELOCITY, SERVO = 0, 1, 2
+WALL_NAMES = ("left", "right", "bottom", "top")
+
+
+@ti.func
+def wall_normal(k: ti.template()):
+    nx, ny = 0.0, 0.0
+    if ti.static(k == LEFT):
+        nx = 1.0
+    elif ti.static(k == RIGHT):
+        nx = -1.0
+    elif ti.static(k == BOTTOM):
+        ny = 1.0
+    else:
+        ny = -1.0
+    return ti.Vector([nx, ny])
+
+
+@ti.data_oriented
+class Walls:
+    def __init__(self, n: int, fb: ti.FieldsBuilder):
+        self.n = n
+        self.pos = ti.field(float)
+        self.speed = ti.field(float)  # inward speed, m/s
+        self.force = ti.field(float)  # normal force the grains exert on the wall, N (≥ 0)
+        self.target = ti.field(float)  # servo target stress, Pa (compressive positive)
+        self.set_speed = ti.field(float)  # prescribed inward speed (VELOCITY mode)
+        self.mode = ti.field(ti.i32)
+        self.n_contacts = ti.field(ti.i32)
+        fb.dense(ti.i, 4).place(self.pos, self.speed, self.force, self.target, self.set_speed,
+                                self.mode, self.n_contacts)
+        self.fs = ti.field(float)  # shear spring per grain and wall
+        fb.dense(ti.ij, (n, 4)).place(self.fs)
+        # kn_w, ks_w, mu_w, servo alpha, u_max, thickness
+        self.prm = ti.field(float)
+        fb.dense(ti.i, 8).place(self.prm)
+
+    KN, KS, MU, ALPHA, UMAX, THICK = 0, 1, 2, 3, 4, 5
+
+    @ti.func
+    def begin_step(self):
+        for k in ti.static(range(4)):
+            self.force[k] = 0.0
+            self.n_contacts[k] = 0
+
+    @ti.func
+    def gap(self, k: ti.template(), p):
+        """Distance from the wall to point p, along the inward normal."""
+        g = 0.0
+        if ti.static(k == LEFT):
+            g = p[0] - self.pos[LEFT]
+        elif ti.static(k == RIGHT):
+            g = self.pos[RIGHT] - p[0]
+        elif ti.static(k == BOTTOM):
+            g = p[1] - self.pos[BOTTOM]
+        else:
+            g = self.pos[TOP] - p[1]
+        return g
+
+    @ti.func
+    def contact(self, i, p, v, w, radius, mass, beta_n, beta_s, dt):
+        """Force and moment of the four walls on grain i; accumulates the walls' reactions.
+        Returns (force, moment, number of contacts, sum of normal forces)."""
+        f = ti.Vector([0.0, 0.0])
+        mom = 0.0
+        nc = 0
+        sfn = 0.0
+        kn, ks, mu = self.prm[self.KN], self.prm[self.KS], self.prm[self.MU]
+        for k in ti.static(range(4)):
+            pen = radius - self.gap(k, p)
+            if pen > 0.0:
+                nrm = wall_normal(k)
+                t = ti.Vector([-nrm[1], nrm[0]])
+                vw = self.speed[k] * nrm
+                dv = v - vw
+                fn = kn * pen
+                if beta_n > 0.0:
+                    fn -= 2.0 * beta_n * ti.sqrt(mass * kn) * dv.dot(nrm)
+                fn_el = ti.max(fn, 0.0)
+                fs = 0.0
+                if mu > 0.0:
+                    us = dv.dot(t) - radius * w
+                    fs = self.fs[i, k] - ks * us * dt
+                    if ti.abs(fs) > mu * fn_el:
+                        fs = ti.math.sign(fs) * mu * fn_el
+                    self.fs[i, k] = fs
+                    if beta_s > 0.0:
+                        fs -= 2.0 * beta_s * ti.sqrt(mass * ks) * us
+                fw = fn * nrm + fs * t
+                f += fw
+                mom += -radius * fs
+                self.force[k] += fn
+                self.n_contacts[k] += 1
+                nc += 1
+                sfn += ti.abs(fn)
+            else:
+                self.fs[i, k] = 0.0
+        return f, mom, nc, sfn
+
+    @ti.func
+    def length(self, k: ti.template()):
+        out = 0.0
+        if ti.static(k == LEFT or k == RIGHT):
+            out = self.pos[TOP] - self.pos[BOTTOM]
+        else:
+            out = self.pos[RIGHT] - self.pos[LEFT]
+        return out
+
+    @ti.func
+    def stress(self, k: ti.template()):
+        """Normal stress on wall k, Pa, compressive positive."""
+        return self.force[k] / (self.length(k) * self.prm[self.THICK])
+
+    @ti.func
+    def update(self, dt):
+        """Servo / drive the walls for one step, then move them."""
+        for k in ti.static(range(4)):
+            u = 0.0
+            if self.mode[k] == VELOCITY:
+                u = self.set_speed[k]
+            elif self.mode[k] == SERVO:
+                umax = self.prm[self.UMAX]
+                nc = self.n_contacts[k]
+                if nc > 0:
+                    area = self.length(k) * self.prm[self.THICK]
+                    g = self.prm[self.ALPHA] * area / (self.prm[self.KN] * nc * dt)
+                    u = g * (self.target[k] - self.stress(k))
+                else:
+                    u = umax
+                u = ti.min(ti.max(u, -umax), umax)
+            self.speed[k] = u
+            sgn = 1.0
+            if ti.static(k == RIGHT or k == TOP):
+                sgn = -1.0
+            self.pos[k] += sgn * u * dt

@@ -1,0 +1,99 @@
+"""Run one biaxial test (or branch) into a store: config → engine → store.
+
+This is the unit of work of ``gkin run`` and of each task of ``gkin sweep``. Everything that can
+be wrong with the input is checked before the store is touched; once the run's group exists, it
+is ``running`` until its last frame is flushed (then ``complete``), or ``failed`` with the
+traceback if anything raised, including an interrupt.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+import traceback
+from dataclasses import dataclass
+from typing import Callable
+
+from gkin import config as config_mod
+from gkin.config import ConfigError, RunConfig
+from gkin.store import StoreError, check_store_path, open_store
+
+Progress = Callable[[str, dict], None]
+
+
+@dataclass(frozen=True)
+class RunResult:
+    run_id: str
+    status: str  # complete | skipped
+    timings: dict
+
+
+def branch_config(store_path: str, parent_id: str, frame: int, condition: str,
+                  increment: float = 0.01, frame_every: float | None = None,
+                  backend: config_mod.Backend | None = None) -> RunConfig:
+    """The configuration of a child run: the parent's, plus a [branch] section."""
+    check_store_path(store_path)
+    try:
+        store = open_store(store_path, mode="r")
+    except StoreError:
+        raise
+    except Exception as e:  # not a zarr store at all
+        raise StoreError(f"store = {store_path!r}: cannot be opened ({e})") from None
+    parent = store.run(parent_id)
+    if not parent.complete:
+        raise StoreError(f"branch = {parent_id!r}: parent run is {parent.status}, not complete")
+    n = parent.n_frames
+    if not 0 <= frame < n:
+        raise ConfigError(f"frame = {frame} in --branch {parent_id}:{frame}: must be in [0, {n - 1}]")
+    if condition not in config_mod.ROTATION_CONDITIONS:
+        allowed = ", ".join(repr(c) for c in config_mod.ROTATION_CONDITIONS)
+        raise ConfigError(f"condition = {condition!r}: must be one of {allowed}")
+    params = dict(parent.params)
+    pcfg = config_mod.from_dict(params)
+    effective = pcfg.branch.condition if pcfg.branch is not None else pcfg.compression.condition
+    comp = dataclasses.replace(pcfg.compression, condition=effective)
+    br = config_mod.Branch(parent=parent_id, frame=frame, condition=condition, increment=increment,
+                           frame_every=frame_every)
+    cfg = dataclasses.replace(pcfg, compression=comp, branch=br,
+                              backend=backend or config_mod.Backend())
+    # validate the assembled section the same way as a file
+    return config_mod.from_dict(config_mod.to_dict(cfg))
+
+
+def execute(cfg: RunConfig, store_path: str, *, progress: Progress | None = None,
+            force: bool = False) -> RunResult:
+    """Run ``cfg`` into the store unless a complete run with the same id is there already."""
+    from gkin.engines import backend
+    from gkin.engines.biaxial import BiaxialTest
+
+    check_store_path(store_path)
+    backend.from_config(cfg.backend)
+    run_id = cfg.run_id()
+    parent_state = None
+    if cfg.branch is not None:
+        src = open_store(store_path, mode="r").run(cfg.branch.parent)
+        parent_state = (src.grains(), src.attrs["reference"], src.state(cfg.branch.frame))
+    store = open_store(store_path, mode="a")
+    if run_id in store and store.run(run_id).complete and not force:
+        return RunResult(run_id, "skipped", {})
+    attrs = {"params": cfg.physics_dict(), "backend": config_mod.to_dict(cfg.backend),
+             "engine": cfg.engine, "parent": None, "error": None}
+    if cfg.branch is not None:
+        attrs["parent"] = {"run_id": cfg.branch.parent, "frame": cfg.branch.frame}
+    writer = store.create_run(run_id, attrs)
+    test = BiaxialTest(cfg, progress=progress or (lambda phase, info: None))
+    t0 = time.perf_counter()
+    try:
+        if parent_state is None:
+            timings = test.run(writer)
+        else:
+            timings = test.branch(writer, *parent_state)
+        timings["wall_s"] = time.perf_counter() - t0
+        writer.complete(timings=timings)
+    except BaseException as e:
+        msg = "interrupted" if isinstance(e, KeyboardInterrupt) else traceback.format_exc()
+        writer.fail(msg)
+        raise
+    finally:
+        test.release()
+    return RunResult(run_id, "complete", timings)

@@ -1,0 +1,329 @@
+"""The zarr v3 store: every frame of every run, and the analyses next to them.
+
+Layout (every array has ``dimension_names``, so xarray can open any group)::
+
+    STORE.zarr/                      attrs: schema, gkin_version
+      runs/<run_id>/                 attrs: run_id, params, status, error, parent, reference,
+                                            timings, versions, backend
+        grains/    radius (N), mass (N), inertia (N), shape (N)          [grain]
+        frames/    time, step, axial_strain                               [frame]
+                   strain, stress, stress_love                            [frame, row, col]
+                   walls, wall_velocity, wall_force                       [frame, wall]
+                   position, velocity (F,N,2); rotation, spin (F,N)       [frame, grain(, component)]
+        contacts/  offsets (F+1)  [frame_edge]; pair (M,2), point, normal (M,2); fn, ft, sliding,
+                   bonded (M)     [contact(, end|component)]
+        wall_contacts/ offsets (F+1); grain, wall, fn, ft (M); point, normal (M,2)
+        solver/    unbalanced_ratio, kinetic_energy, n_contacts, n_sliding, rebuilds   [frame]
+        analysis/<name>/…            written by gkin.analysis
+
+Ragged contacts are flat arrays plus an ``offsets`` array whose entry F+1 is written *last* for
+frame F: a frame exists once its offsets entry does (the commit marker). ``status`` becomes
+``complete`` only after the last frame is flushed; a run killed midway stays ``running`` and a run
+that raised is ``failed`` with its traceback in ``error`` — neither is ever taken for complete.
+
+Conventions (stated once, see docs/conventions.md): SI units; tensors tension/extension
+positive; normals of grain contacts point from ``pair[:,1]`` to ``pair[:,0]``; ``ft`` is the shear
+force on ``pair[:,0]`` along ẑ × n; rotations counter-clockwise positive, cumulative (rad).
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+from pathlib import Path
+from typing import Any, Iterator
+
+import numpy as np
+import zarr
+
+import gkin
+
+SCHEMA = 1
+COMPLETE, RUNNING, FAILED = "complete", "running", "failed"
+
+_FRAME_SCALARS = {
+    "time": ("f8", ()), "step": ("i8", ()), "axial_strain": ("f8", ()),
+}
+_FRAME_TENSORS = ("strain", "stress", "stress_love")
+_FRAME_WALLS = ("walls", "wall_velocity", "wall_force")
+_SOLVER = {"unbalanced_ratio": "f8", "kinetic_energy": "f8", "n_contacts": "i8", "n_sliding": "i8",
+           "rebuilds": "i8"}
+_CONTACT_FIELDS = {
+    "pair": ("i4", (2,), ("contact", "end")),
+    "point": ("f8", (2,), ("contact", "component")),
+    "normal": ("f8", (2,), ("contact", "component")),
+    "fn": ("f8", (), ("contact",)),
+    "ft": ("f8", (), ("contact",)),
+    "sliding": ("bool", (), ("contact",)),
+    "bonded": ("bool", (), ("contact",)),
+}
+_WALL_CONTACT_FIELDS = {
+    "grain": ("i4", (), ("contact",)),
+    "wall": ("i1", (), ("contact",)),
+    "point": ("f8", (2,), ("contact", "component")),
+    "normal": ("f8", (2,), ("contact", "component")),
+    "fn": ("f8", (), ("contact",)),
+    "ft": ("f8", (), ("contact",)),
+}
+_CONTACT_CHUNK = 1 << 16
+
+
+class StoreError(ValueError):
+    pass
+
+
+def _jsonable(obj):
+    return json.loads(json.dumps(obj, default=lambda o: o.item() if hasattr(o, "item") else str(o)))
+
+
+def versions() -> dict:
+    import taichi
+
+    return {"gkin": gkin.__version__, "taichi": taichi.__version__, "numpy": np.__version__,
+            "zarr": zarr.__version__, "python": platform.python_version()}
+
+
+# --------------------------------------------------------------------------- writing
+class RunWriter:
+    """Writes one run; the only writer of its group (one run, one task, one writer)."""
+
+    def __init__(self, group: zarr.Group):
+        self.g = group
+        self.n_frames = 0
+        self._n_contacts = 0
+        self._n_wall_contacts = 0
+
+    def begin(self, grains: dict, reference: dict) -> None:
+        g = self.g
+        gg = g.require_group("grains")
+        for name, arr in grains.items():
+            arr = np.asarray(arr)
+            a = gg.create_array(name, shape=arr.shape, dtype=arr.dtype, dimension_names=("grain",),
+                                overwrite=True)
+            a[...] = arr
+        self.n = len(grains["radius"])
+        n = self.n
+        fr = g.require_group("frames")
+        for name, (dt, _) in _FRAME_SCALARS.items():
+            fr.create_array(name, shape=(0,), chunks=(1024,), dtype=dt, dimension_names=("frame",), overwrite=True)
+        for name in _FRAME_TENSORS:
+            fr.create_array(name, shape=(0, 2, 2), chunks=(1024, 2, 2), dtype="f8",
+                            dimension_names=("frame", "row", "col"), overwrite=True)
+        for name in _FRAME_WALLS:
+            fr.create_array(name, shape=(0, 4), chunks=(1024, 4), dtype="f8",
+                            dimension_names=("frame", "wall"), overwrite=True)
+        for name in ("position", "velocity"):
+            fr.create_array(name, shape=(0, n, 2), chunks=(1, n, 2), dtype="f8",
+                            dimension_names=("frame", "grain", "component"), overwrite=True)
+        for name in ("rotation", "spin"):
+            fr.create_array(name, shape=(0, n), chunks=(1, n), dtype="f8",
+                            dimension_names=("frame", "grain"), overwrite=True)
+        sv = g.require_group("solver")
+        for name, dt in _SOLVER.items():
+            sv.create_array(name, shape=(0,), chunks=(1024,), dtype=dt, dimension_names=("frame",),
+                            overwrite=True)
+        for gname, fields in (("contacts", _CONTACT_FIELDS), ("wall_contacts", _WALL_CONTACT_FIELDS)):
+            cg = g.require_group(gname)
+            for name, (dt, tail, dims) in fields.items():
+                cg.create_array(name, shape=(0, *tail), chunks=(_CONTACT_CHUNK, *tail), dtype=dt,
+                                dimension_names=dims, overwrite=True)
+            off = cg.create_array("offsets", shape=(1,), chunks=(1024,), dtype="i8",
+                                  dimension_names=("frame_edge",), overwrite=True)
+            off[0] = 0
+        g.attrs["reference"] = _jsonable(reference)
+
+    def write_frame(self, frame: dict) -> None:
+        g = self.g
+        fr = g["frames"]
+        k = self.n_frames
+        for name in (*_FRAME_SCALARS, *_FRAME_TENSORS, *_FRAME_WALLS, "position", "velocity", "rotation", "spin"):
+            a = fr[name]
+            a.resize((k + 1, *a.shape[1:]))
+            a[k] = np.asarray(frame[name])
+        sv = g["solver"]
+        solver = frame.get("solver", {})
+        for name in _SOLVER:
+            a = sv[name]
+            a.resize((k + 1,))
+            a[k] = solver.get(name, np.nan if _SOLVER[name] == "f8" else -1)
+        for gname, fields, counter in (("contacts", _CONTACT_FIELDS, "_n_contacts"),
+                                       ("wall_contacts", _WALL_CONTACT_FIELDS, "_n_wall_contacts")):
+            cg = g[gname]
+            data = frame[gname]
+            m0 = getattr(self, counter)
+            m = len(next(iter(data.values())))
+            for name in fields:
+                a = cg[name]
+                a.resize((m0 + m, *a.shape[1:]))
+                if m:
+                    a[m0:m0 + m] = np.asarray(data[name])
+            setattr(self, counter, m0 + m)
+        # commit markers last
+        for gname, counter in (("wall_contacts", "_n_wall_contacts"), ("contacts", "_n_contacts")):
+            off = g[gname]["offsets"]
+            off.resize((k + 2,))
+            off[k + 1] = getattr(self, counter)
+        self.n_frames = k + 1
+
+    def set(self, **attrs) -> None:
+        self.g.attrs.update(_jsonable(attrs))
+
+    def complete(self, **attrs) -> None:
+        """Mark the run complete: only after the last frame is written."""
+        self.g.attrs.update(_jsonable({**attrs, "n_frames": self.n_frames, "status": COMPLETE}))
+
+    def fail(self, error: str) -> None:
+        self.g.attrs.update({"status": FAILED, "error": error, "n_frames": self.n_frames})
+
+
+# --------------------------------------------------------------------------- reading
+class Run:
+    """A stored run, read as numpy arrays."""
+
+    def __init__(self, group: zarr.Group, run_id: str):
+        self.g = group
+        self.id = run_id
+
+    def __repr__(self) -> str:
+        return f"Run({self.id!r}, status={self.status!r}, frames={self.n_frames})"
+
+    @property
+    def attrs(self) -> dict:
+        return dict(self.g.attrs)
+
+    @property
+    def status(self) -> str:
+        return self.g.attrs.get("status", RUNNING)
+
+    @property
+    def complete(self) -> bool:
+        return self.status == COMPLETE
+
+    @property
+    def params(self) -> dict:
+        return self.g.attrs.get("params", {})
+
+    @property
+    def parent(self) -> dict | None:
+        return self.g.attrs.get("parent")
+
+    @property
+    def n_frames(self) -> int:
+        """Frames committed (their contacts' offsets entry exists)."""
+        try:
+            return int(self.g["contacts/offsets"].shape[0]) - 1
+        except KeyError:
+            return 0
+
+    @property
+    def n_grains(self) -> int:
+        return int(self.g["grains/radius"].shape[0])
+
+    def grains(self) -> dict[str, np.ndarray]:
+        gg = self.g["grains"]
+        return {name: gg[name][...] for name, _ in gg.arrays()}
+
+    def _check_frame(self, k: int) -> int:
+        n = self.n_frames
+        if not -n <= k < n:
+            raise StoreError(f"frame = {k} of run {self.id}: must be in [0, {n - 1}] ({n} frames)")
+        return k % n
+
+    def series(self, name: str) -> np.ndarray:
+        """A per-frame quantity over all committed frames: 'time', 'strain', 'solver/…', …"""
+        path = name if "/" in name else f"frames/{name}"
+        return self.g[path][: self.n_frames]
+
+    def frame(self, k: int) -> dict[str, Any]:
+        """Every per-frame array of frame k (positions, velocities, walls, tensors, …)."""
+        k = self._check_frame(k)
+        fr = self.g["frames"]
+        out = {name: fr[name][k] for name, _ in fr.arrays()}
+        out["step"] = int(out["step"])
+        return out
+
+    def _ragged(self, gname: str, k: int) -> dict[str, np.ndarray]:
+        k = self._check_frame(k)
+        cg = self.g[gname]
+        lo, hi = (int(v) for v in cg["offsets"][k:k + 2])
+        return {name: a[lo:hi] for name, a in cg.arrays() if name != "offsets"}
+
+    def contacts(self, k: int) -> dict[str, np.ndarray]:
+        """Grain–grain contacts of frame k: pair, point, normal, fn, ft, sliding, bonded."""
+        return self._ragged("contacts", k)
+
+    def wall_contacts(self, k: int) -> dict[str, np.ndarray]:
+        return self._ragged("wall_contacts", k)
+
+    def state(self, k: int) -> dict[str, Any]:
+        """Everything the engine needs to continue from frame k."""
+        st = self.frame(k)
+        st["contacts"] = self.contacts(k)
+        st["wall_contacts"] = self.wall_contacts(k)
+        return st
+
+
+class Store:
+    """A zarr store of runs: a local directory (default) or any fsspec URL."""
+
+    def __init__(self, root: zarr.Group, path: str):
+        self.root = root
+        self.path = path
+
+    def __repr__(self) -> str:
+        return f"Store({self.path!r}, runs={len(self.run_ids())})"
+
+    def _runs(self) -> zarr.Group:
+        return self.root.require_group("runs")
+
+    def run_ids(self) -> list[str]:
+        if "runs" not in self.root:
+            return []
+        return sorted(name for name, _ in self.root["runs"].groups())
+
+    def runs(self) -> Iterator[Run]:
+        for rid in self.run_ids():
+            yield self.run(rid)
+
+    def __contains__(self, run_id: str) -> bool:
+        return run_id in self.run_ids()
+
+    def run(self, run_id: str) -> Run:
+        if run_id not in self.run_ids():
+            raise StoreError(f"run = {run_id!r}: not in store {self.path} (runs: {', '.join(self.run_ids()) or 'none'})")
+        return Run(self.root[f"runs/{run_id}"], run_id)
+
+    def create_run(self, run_id: str, attrs: dict) -> RunWriter:
+        """A fresh group for ``run_id`` (an incomplete previous attempt is discarded)."""
+        runs = self._runs()
+        if run_id in self.run_ids():
+            del runs[run_id]
+        g = runs.create_group(run_id)
+        g.attrs.update(_jsonable({**attrs, "run_id": run_id, "status": RUNNING, "versions": versions()}))
+        return RunWriter(g)
+
+    def delete_run(self, run_id: str) -> None:
+        del self._runs()[run_id]
+
+
+def check_store_path(path: str) -> None:
+    """Fail early (exit 2 in the CLI) when the store location cannot be a store."""
+    if "://" in str(path):
+        return
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise StoreError(f"store = {str(p)!r}: is a file, not a directory (give a directory path)")
+    if p.is_dir() and any(p.iterdir()) and not (p / "zarr.json").exists():
+        raise StoreError(f"store = {str(p)!r}: an existing directory that is not a zarr store")
+
+
+def open_store(path: str | Path, mode: str = "a") -> Store:
+    """Open (or, with mode 'a' or 'w', create) a store. ``gkin.open(path)`` is this function."""
+    path = str(path)
+    check_store_path(path)
+    if mode == "r" and "://" not in path and not Path(path).exists():
+        raise StoreError(f"store = {path!r}: does not exist")
+    root = zarr.open_group(path, mode=mode, zarr_format=3)
+    if mode != "r" and "schema" not in root.attrs:
+        root.attrs.update({"schema": SCHEMA, "gkin_version": gkin.__version__})
+    return Store(root, path)
