@@ -286,7 +286,7 @@ class BiaxialTest:
         # starts afresh: bonds are made at the contacts present now (bonded) or none.
         same = b.condition == self.cfg.compression.condition
         bonded = np.asarray(c["bonded"]) if same else np.zeros(len(c["pair"]), bool)
-        sys.set_history(c["pair"], c["ft"], bonded, wc["grain"], wc["wall"], wc["ft"])
+        sys.set_history(c["pair"], c["ft"], bonded, wc["grain"], wc["wall"], wc["ft"], sliding=c["sliding"])
         self._compression_walls()
         # the walls' last forces and speeds: recomputed by the first step, restored for the record
         sign = np.array([1.0, -1.0, 1.0, -1.0])

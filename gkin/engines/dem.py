@@ -80,6 +80,7 @@ class DEM:
         inert = np.asarray(inertia, dtype=np.float64)
         self.inv_inertia.from_numpy(np.where(inert > 0, 1.0 / np.where(inert > 0, inert, 1.0), 0.0))
         self.ist[REBUILD] = 1
+        self._dt = 0.0
 
     def release(self) -> None:
         """Free the fields of this system (a worker runs many systems of different sizes)."""
@@ -108,10 +109,11 @@ class DEM:
 
     @property
     def dt(self) -> float:
-        return float(self.prm[DT])
+        return self._dt
 
     @dt.setter
     def dt(self, value: float) -> None:
+        self._dt = float(value)
         self.prm[DT] = value
 
     def set_gravity(self, g) -> None:
@@ -289,13 +291,22 @@ class DEM:
         self.nl.rebuild(self.x, self.radius)
 
     @ti.kernel
+    def _rebuild_serial(self):
+        ti.loop_config(serialize=True)
+        for _ in range(1):
+            self.nl.rebuild(self.x, self.radius)
+
+    @ti.kernel
     def _zero_diag(self):
         for k in range(8):
             self.diag[k] = 0.0
 
     def _refresh_list(self) -> None:
         """Rebuild the neighbour list now (from the current positions)."""
-        self._rebuild_kernel()
+        if self.threads == 1:
+            self._rebuild_serial()
+        else:
+            self._rebuild_kernel()
         self.ist[REBUILD] = 0
         if self.nl.state[OVERFLOW]:
             self.ist[ERROR] = ERR_OVERFLOW
@@ -310,6 +321,8 @@ class DEM:
 
     def advance(self, nsteps: int, diagnostics: bool = True) -> dict:
         """Run ``nsteps`` steps; diagnostics are gathered on the last one."""
+        if self._tree is None:
+            raise RuntimeError("this DEM system was released")
         self._zero_diag()
         if nsteps <= 0:
             return self.diagnostics(False)
@@ -425,6 +438,9 @@ class DEM:
         flags = np.zeros(m, np.int32)
         if m:
             self._extract_contacts(pair, point, normal, fn, ft, flags)
+            # canonical order (by i, then j): independent of the neighbour list's history
+            order = np.lexsort((pair[:, 1], pair[:, 0]))
+            pair, point, normal, fn, ft, flags = (a[order] for a in (pair, point, normal, fn, ft, flags))
         return {"pair": pair, "point": point, "normal": normal, "fn": fn, "ft": ft,
                 "sliding": (flags & SLIDING) != 0, "bonded": (flags & BONDED) != 0}
 
@@ -447,7 +463,7 @@ class DEM:
     # restoring history (restart from a stored frame)
     @ti.kernel
     def _set_history(self, pair: ti.types.ndarray(), ft: ti.types.ndarray(), bonded: ti.types.ndarray(),
-                     m: ti.i32) -> ti.i32:
+                     sliding: ti.types.ndarray(), m: ti.i32) -> ti.i32:
         missing = 0
         for q in range(m):
             i, j = pair[q, 0], pair[q, 1]
@@ -458,18 +474,23 @@ class DEM:
                 missing += 1
             else:
                 self.nl.fs[k] = ft[q]
+                self.nl.flags[k] = ACTIVE
                 if bonded[q] != 0:
                     self.nl.flags[k] |= BONDED
+                if sliding[q] != 0:
+                    self.nl.flags[k] |= SLIDING
         return missing
 
-    def set_history(self, pair, ft, bonded, wall_grain=None, wall=None, wall_ft=None) -> None:
-        """Restore the shear springs and bonds (keyed by grain pair) and the wall shear springs."""
+    def set_history(self, pair, ft, bonded, wall_grain=None, wall=None, wall_ft=None, sliding=None) -> None:
+        """Restore the shear springs and bonds (keyed by grain pair) and the wall shear springs
+        (the sliding flags only for the record: the next step recomputes them)."""
         self._refresh_list()
         pair = np.ascontiguousarray(pair, dtype=np.int32).reshape(-1, 2)
         m = len(pair)
         if m:
+            sl = np.zeros(m, np.int32) if sliding is None else np.ascontiguousarray(sliding, dtype=np.int32)
             missing = self._set_history(pair, np.ascontiguousarray(ft, dtype=np.float64),
-                                        np.ascontiguousarray(bonded, dtype=np.int32), m)
+                                        np.ascontiguousarray(bonded, dtype=np.int32), sl, m)
             if missing:
                 raise RuntimeError(f"{missing} stored contacts are not neighbours in this configuration")
         fsw = np.zeros((self.n, 4))

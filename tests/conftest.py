@@ -1,0 +1,61 @@
+"""Shared fixtures: one Taichi initialisation per test process, small real systems (no mocks)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from gkin import config
+from gkin.engines import backend
+
+backend.init("cpu", 1, "f64")
+
+SMALL = {
+    "seed": 3,
+    "sample": {"n_grains": 300},
+    "compression": {"velocity": 0.05, "axial_strain": 0.08, "frame_every": 0.005},
+}
+
+
+def small_config(**over) -> config.RunConfig:
+    d = {k: (dict(v) if isinstance(v, dict) else v) for k, v in SMALL.items()}
+    for sec, vals in over.items():
+        if isinstance(vals, dict):
+            d.setdefault(sec, {}).update(vals)
+        else:
+            d[sec] = vals
+    return config.from_dict(d)
+
+
+@pytest.fixture(scope="session")
+def small_store(tmp_path_factory):
+    """A store with one complete few-hundred-grain biaxial test (free rotation)."""
+    from gkin import runs
+
+    path = str(tmp_path_factory.mktemp("store") / "small.zarr")
+    cfg = small_config()
+    res = runs.execute(cfg, path)
+    return path, res.run_id
+
+
+def far_walls(sys, size: float = 1.0) -> None:
+    """Put the four walls far away (unit tests of grain–grain contacts)."""
+    from gkin.engines.walls import FIXED
+
+    for k, p in enumerate((-size, size, -size, size)):
+        sys.set_wall(k, mode=FIXED, pos=p)
+
+
+def two_disks(r=1e-3, density=2650.0, *, kn=1e8, ks=1e8, mu=0.3, dt=1e-8, **contact):
+    """Two equal disks, contact stiffnesses kn, ks (N/m), no gravity, walls far away."""
+    from gkin.engines.dem import DEM
+    from gkin.engines.grains import disks
+
+    g = disks([r, r], density)
+    sys = DEM(g.radius, g.mass, g.inertia, region=(-0.01, -0.01, 0.01, 0.01), skin=0.2 * r)
+    sys.dt = dt
+    sys.set_contact(kn=kn, ks=ks, mu=mu, **contact)
+    sys.set_walls(kn=kn, ks=ks, mu=0.0)
+    sys.set_gravity((0.0, 0.0))
+    far_walls(sys)
+    return sys, g

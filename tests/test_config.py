@@ -1,0 +1,97 @@
+"""Bad input: one-line errors naming key, value and what is allowed; exit 2; nothing written."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from gkin import config
+from gkin.config import ConfigError
+from gkin.engines.timestep import contact_stiffness, critical_time_step
+
+ROOT = Path(__file__).resolve().parents[1]
+
+BAD = [
+    ("[sample]\nn_grainz = 10\n", r"n_grainz = 10 in \[sample\]: unknown key"),
+    ("[contact]\nkn = 'stiff'\n", r"kn = 'stiff' in \[contact\]: must be a number"),
+    ("[sample]\nn_grains = 2.5\n", r"n_grains = 2.5 in \[sample\]: must be an integer"),
+    ("[contact]\nkn = -1e8\n", r"kn = -100000000.0 in \[contact\]: must be > 0"),
+    ("[contact]\nfriction = -0.3\n", r"friction = -0.3 in \[contact\]: must be >= 0"),
+    ("[sample]\nd_min = 3e-3\nd_max = 2e-3\n", r"d_min = 0.003 in \[sample\]: must be <= d_max"),
+    ("[time]\ndt = 1e-4\n", r"dt = 0.0001 in \[time\]: must be <= the critical time step"),
+    ("[sample]\nn_grains = 5000\nwidth = 0.05\n", r"n_grains = 5000 in \[sample\]: at most \d+ fit"),
+    ("[compression]\ncondition = 'glued'\n", r"condition = 'glued' in \[compression\]: must be one of"),
+    ("[backend]\narch = 'tpu'\n", r"arch = 'tpu' in \[backend\]: must be one of"),
+]
+
+
+@pytest.mark.parametrize("text,message", BAD)
+def test_bad_config_in_python(text, message, tmp_path):
+    p = tmp_path / "c.toml"
+    p.write_text(text)
+    with pytest.raises(ConfigError, match=message):
+        config.load(p)
+
+
+@pytest.mark.parametrize("text,message", BAD[:4] + BAD[5:8])
+def test_bad_config_on_the_command_line(text, message, tmp_path):
+    import re
+
+    p = tmp_path / "c.toml"
+    p.write_text(text)
+    store = tmp_path / "s.zarr"
+    r = subprocess.run([sys.executable, "-m", "gkin.cli", "run", str(p), "--store", str(store)],
+                       capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 2
+    lines = [l for l in r.stderr.splitlines() if l.strip()]
+    assert len(lines) == 1 and re.search(message, lines[0]), r.stderr
+    assert not store.exists()
+
+
+def test_store_that_is_a_file_exits_2(tmp_path):
+    f = tmp_path / "notastore"
+    f.write_text("x")
+    r = subprocess.run([sys.executable, "-m", "gkin.cli", "run", str(ROOT / "configs/small.toml"), "--store", str(f)],
+                       capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 2 and "is a file" in r.stderr
+    assert f.read_text() == "x"
+
+
+def test_branch_of_unknown_run_exits_2(small_store):
+    path, rid = small_store
+    r = subprocess.run([sys.executable, "-m", "gkin.cli", "run", "--store", path, "--branch", "nope:1"],
+                       capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 2 and "run = 'nope'" in r.stderr
+    r = subprocess.run([sys.executable, "-m", "gkin.cli", "run", "--store", path, "--branch", f"{rid}:999"],
+                       capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 2 and "frame = 999" in r.stderr
+
+
+def test_shipped_tab1_config_is_the_paper():
+    cfg = config.load(ROOT / "configs/pfc2d_tab1.toml")
+    s, c = cfg.sample, cfg.contact
+    assert s.n_grains == 2500 and (s.d_min, s.d_max) == (1.8e-3, 2.2e-3)
+    assert c.kn == c.ks == 1e8 and c.stiffness_convention == "ball"
+    assert c.friction == 0.3 and c.wall_friction == 0.0
+    assert cfg.lateral_stress == 1e5 and cfg.compression.velocity == 0.01
+    assert cfg.compression.axial_strain == 0.2
+
+
+def test_stiffness_convention_and_critical_step():
+    cfg = config.from_dict({})
+    k = contact_stiffness(cfg.contact)
+    assert k.kn == 5e7 and k.wall_kn == 5e7  # PFC2D: balls in series
+    k2 = contact_stiffness(config.from_dict({"contact": {"stiffness_convention": "contact"}}).contact)
+    assert k2.kn == 1e8
+    m = 2650 * 3.141592653589793 * (0.9e-3) ** 2
+    assert critical_time_step(cfg) == pytest.approx(2 * (m / (6 * 5e7)) ** 0.5)
+
+
+def test_run_id_ignores_backend_and_tracks_physics():
+    a = config.from_dict({"backend": {"threads": 2}})
+    b = config.from_dict({})
+    c = config.from_dict({"contact": {"friction": 0.5}})
+    assert a.run_id() == b.run_id() != c.run_id()
