@@ -6,8 +6,8 @@ Assumptions
   |x_i − x_j| < R_i + R_j + skin.
 - The list is rebuilt when some grain has moved more than skin/2 since the last build (the
   owner sets the rebuild flag), so no contact is missed in between.
-- The contact history of a pair (the shear spring ``fs`` and the ``BONDED`` flag) survives a
-  rebuild: each new pair looks itself up in the old segment of i (a few entries). A bonded pair
+- The contact history of a pair (the shear spring ``fs``, the ``BONDED`` and ``ACTIVE`` flags;
+  ``fs`` is non-zero only on a pair flagged ``ACTIVE``) survives a rebuild: each new pair looks itself up in the old segment of i (a few entries). A bonded pair
   stays in the list whatever its distance (a bond is unbreakable).
 - Cells have a side of at least 2 R_max + skin and cover a fixed region; grains outside it are
   clamped to the border cells, which stays correct (clamping never separates neighbours), only
@@ -68,7 +68,8 @@ class NeighbourList:
         self.old_j = ti.field(ti.i32)
         self.old_flags = ti.field(ti.i32)
         self.old_fs = ti.field(float)
-        fb.dense(ti.i, self.cap).place(self.j, self.flags, self.fs, self.old_j, self.old_flags, self.old_fs)
+        fb.dense(ti.i, self.cap).place(self.j, self.flags, self.fs)  # read every step
+        fb.dense(ti.i, self.cap).place(self.old_j, self.old_flags, self.old_fs)  # only at rebuilds
         self.state = ti.field(ti.i32)
         fb.dense(ti.i, 4).place(self.state)
 
@@ -184,7 +185,8 @@ class NeighbourList:
                                         for q in range(self.old_start[i], self.old_start[i + 1]):
                                             if self.old_j[q] == jj:
                                                 self.fs[k] = self.old_fs[q]
-                                                self.flags[k] = self.old_flags[q] & BONDED
+                                                # invariant used by the step: fs != 0 ⇒ flags != 0
+                                                self.flags[k] = self.old_flags[q] & (BONDED | ACTIVE)
                                         k += 1
                 for q in range(self.old_start[i], self.old_start[i + 1]):
                     if self._old_bonded_beyond(x, radius, i, q):

@@ -193,16 +193,25 @@ class DEM:
                         fs -= 2.0 * bs * ti.sqrt(meff * ks) * us
                     fc = fn * nrm + fs * tng
                     fi += fc
-                    self.f[j] -= fc
                     mom_i += -ri * fs
-                    self.tq[j] += -rj * fs
+                    if ti.static(self.threads == 1):
+                        # serialized kernel: no race, so no atomic (a float CAS loop on the CPU)
+                        self.f[j] = self.f[j] - fc
+                        self.tq[j] = self.tq[j] - rj * fs
+                    else:
+                        self.f[j] -= fc
+                        self.tq[j] += -rj * fs
                     nc += 1
                     sfn += ti.abs(fn)
-                else:
+                elif nl.flags[k] != 0:
                     nl.fs[k] = 0.0
                     nl.flags[k] = 0
-            self.f[i] += fi
-            self.tq[i] += mom_i
+            if ti.static(self.threads == 1):
+                self.f[i] = self.f[i] + fi
+                self.tq[i] = self.tq[i] + mom_i
+            else:
+                self.f[i] += fi
+                self.tq[i] += mom_i
             if diag:
                 self.diag[D_SUMFN] += sfn
                 self.diag[D_NCONTACT] += nc

@@ -113,7 +113,7 @@ class Walls:
                 self.n_contacts[k] += 1
                 nc += 1
                 sfn += ti.abs(fn)
-            else:
+            elif mu > 0.0:
                 self.fs[i, k] = 0.0
         return f, mom, nc, sfn
 
