@@ -52,7 +52,7 @@ def two_disks(r=1e-3, density=2650.0, *, kn=1e8, ks=1e8, mu=0.3, dt=1e-8, **cont
     from gkin.engines.grains import disks
 
     g = disks([r, r], density)
-    sys = DEM(g.radius, g.mass, g.inertia, region=(-0.01, -0.01, 0.01, 0.01), skin=0.2 * r)
+    sys = DEM.create(g.radius, g.mass, g.inertia, region=(-0.01, -0.01, 0.01, 0.01), skin=0.2 * r)
     sys.dt = dt
     sys.set_contact(kn=kn, ks=ks, mu=mu, **contact)
     sys.set_walls(kn=kn, ks=ks, mu=0.0)

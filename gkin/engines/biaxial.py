@@ -100,8 +100,9 @@ class BiaxialTest:
     def _build(self, grains: grains_mod.Grains, region) -> DEM:
         cfg = self.cfg
         d_mean = 0.5 * (cfg.sample.d_min + cfg.sample.d_max)
-        sys = DEM(grains.radius, grains.mass, grains.inertia, region=region,
-                  skin=cfg.time.skin * d_mean, threads=cfg.backend.threads)
+        sys = DEM.create(grains.radius, grains.mass, grains.inertia, region=region,
+                         skin=cfg.time.skin * d_mean, threads=cfg.backend.threads,
+                         r_bounds=(0.5 * cfg.sample.d_min, 0.5 * cfg.sample.d_max))
         sys.dt = self.dt
         c = cfg.contact
         sys.set_contact(kn=self.k.kn, ks=self.k.ks, mu=c.friction, local_damping=c.local_damping,

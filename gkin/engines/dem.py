@@ -45,8 +45,13 @@ ERR_OVERFLOW = 1
 class DEM:
     """One DEM system: grains, neighbour list, walls. Fields are released by :meth:`release`."""
 
-    def __init__(self, radius, mass, inertia, *, region, skin: float, threads: int = 1):
+    def __init__(self, radius, mass, inertia, *, region, skin: float, threads: int = 1, r_bounds=None):
+        """Prefer :meth:`create`, which reuses a released system of the same shape.
+        ``r_bounds`` = (r_min, r_max) of the size distribution (default: of ``radius``) sizes the
+        cells and the pair list."""
         n = len(radius)
+        r = np.asarray(radius, dtype=np.float64)
+        r_lo, r_hi = self._bounds(r, r_bounds)
         self.n = n
         self.threads = threads
         self._fb = fb = ti.FieldsBuilder()
@@ -68,11 +73,43 @@ class DEM:
         fb.dense(ti.i, 8).place(self.ist)
         self.diag = ti.field(float)
         fb.dense(ti.i, 8).place(self.diag)
-        r = np.asarray(radius, dtype=np.float64)
-        self.nl = NeighbourList(n, float(r.min()), float(r.max()), skin, region, fb)
+        self.nl = NeighbourList(n, r_lo, r_hi, skin, region, fb)
         self.walls = Walls(n, fb)
         self._tree = fb.finalize()
+        self._key = self.shape_key(r, region, skin, threads, r_bounds)
+        self._load(radius, mass, inertia)
 
+    # Taichi compiles kernels per instance (a few seconds each): a released system is kept and
+    # handed out again for the same compile-time shape, so a worker running many runs of one
+    # size, or a test suite, compiles once.
+    _POOL: dict = {}
+    _POOL_MAX = 4
+
+    @staticmethod
+    def _bounds(r, r_bounds) -> tuple[float, float]:
+        lo, hi = (float(r.min()), float(r.max())) if r_bounds is None else map(float, r_bounds)
+        if r.min() < lo * (1 - 1e-12) or r.max() > hi * (1 + 1e-12):
+            raise ValueError(f"radii outside r_bounds = {r_bounds}")
+        return lo, hi
+
+    @classmethod
+    def shape_key(cls, radius, region, skin, threads, r_bounds=None) -> tuple:
+        r = np.asarray(radius, dtype=np.float64)
+        return (len(r), *cls._bounds(r, r_bounds), float(skin), tuple(map(float, region)), int(threads))
+
+    @classmethod
+    def create(cls, radius, mass, inertia, *, region, skin: float, threads: int = 1, r_bounds=None) -> "DEM":
+        key = cls.shape_key(radius, region, skin, threads, r_bounds)
+        idle = cls._POOL.get(key)
+        if idle:
+            sys = idle.pop()
+            sys._reset()
+            sys._load(radius, mass, inertia)
+            return sys
+        return cls(radius, mass, inertia, region=region, skin=skin, threads=threads, r_bounds=r_bounds)
+
+    def _load(self, radius, mass, inertia) -> None:
+        r = np.asarray(radius, dtype=np.float64)
         self.radius.from_numpy(r)
         m = np.asarray(mass, dtype=np.float64)
         self.mass = m
@@ -81,9 +118,61 @@ class DEM:
         self.inv_inertia.from_numpy(np.where(inert > 0, 1.0 / np.where(inert > 0, inert, 1.0), 0.0))
         self.ist[REBUILD] = 1
         self._dt = 0.0
+        self._released = False
+
+    @ti.kernel
+    def _reset(self):
+        """Every field back to zero (a pooled system handed out again)."""
+        for i in range(self.n):
+            self.x[i] = ti.Vector([0.0, 0.0])
+            self.v[i] = ti.Vector([0.0, 0.0])
+            self.f[i] = ti.Vector([0.0, 0.0])
+            self.f_ext[i] = ti.Vector([0.0, 0.0])
+            self.w[i] = 0.0
+            self.theta[i] = 0.0
+            self.tq[i] = 0.0
+            self.nl.x_ref[i] = ti.Vector([0.0, 0.0])
+            for k in ti.static(range(4)):
+                self.walls.fs[i, k] = 0.0
+        for i in range(self.n + 1):
+            self.nl.start[i] = 0
+            self.nl.old_start[i] = 0
+        for k in range(self.nl.cap):
+            self.nl.j[k] = 0
+            self.nl.flags[k] = 0
+            self.nl.fs[k] = 0.0
+            self.nl.old_j[k] = 0
+            self.nl.old_flags[k] = 0
+            self.nl.old_fs[k] = 0.0
+        for k in range(16):
+            self.prm[k] = 0.0
+        for k in range(8):
+            self.ist[k] = 0
+            self.diag[k] = 0.0
+            self.walls.prm[k] = 0.0
+        for k in range(4):
+            self.nl.state[k] = 0
+            self.walls.pos[k] = 0.0
+            self.walls.speed[k] = 0.0
+            self.walls.force[k] = 0.0
+            self.walls.target[k] = 0.0
+            self.walls.set_speed[k] = 0.0
+            self.walls.mode[k] = 0
+            self.walls.n_contacts[k] = 0
 
     def release(self) -> None:
-        """Free the fields of this system (a worker runs many systems of different sizes)."""
+        """Done with this system: kept for reuse by :meth:`create` (a few per process), else freed."""
+        if self._tree is None or self._released:
+            return
+        self._released = True
+        idle = self._POOL.setdefault(self._key, [])
+        if sum(len(v) for v in self._POOL.values()) < self._POOL_MAX:
+            idle.append(self)
+        else:
+            self.destroy()
+
+    def destroy(self) -> None:
+        """Free the fields now."""
         if self._tree is not None:
             self._tree.destroy()
             self._tree = None
@@ -330,7 +419,7 @@ class DEM:
 
     def advance(self, nsteps: int, diagnostics: bool = True) -> dict:
         """Run ``nsteps`` steps; diagnostics are gathered on the last one."""
-        if self._tree is None:
+        if self._tree is None or self._released:
             raise RuntimeError("this DEM system was released")
         self._zero_diag()
         if nsteps <= 0:
