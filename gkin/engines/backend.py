@@ -31,16 +31,43 @@ def init(arch: str = "cpu", threads: int = 1, precision: str = "f64") -> dict:
 
     fp = {"f64": ti.f64, "f32": ti.f32}[precision]
     if arch == "gpu":
-        ti.init(arch=ti.gpu, default_fp=fp, log_level=ti.WARN)
-        if ti.lang.impl.current_cfg().arch not in (ti.cuda, ti.vulkan, ti.metal, ti.amdgpu, ti.opengl):
-            ti.reset()
+        found = gpu_arch()
+        if found is None:
             raise BackendError("arch = 'gpu' in [backend]: no GPU backend is available on this machine (use 'cpu')")
+        ti.init(arch=getattr(ti, found), default_fp=fp, log_level=ti.WARN)
     elif arch == "cpu":
         ti.init(arch=ti.cpu, cpu_max_num_threads=int(threads), default_fp=fp, log_level=ti.WARN)
     else:
         raise BackendError(f"arch = {arch!r} in [backend]: must be one of 'cpu', 'gpu'")
     _STATE = want
     return _STATE
+
+
+_PROBE = """
+import taichi as ti
+ti.init(arch=ti.gpu, log_level=ti.ERROR)
+print("GKIN_ARCH=" + ti.lang.impl.current_cfg().arch.name)
+"""
+
+
+def gpu_arch() -> str | None:
+    """The GPU backend Taichi would use here ('cuda', 'vulkan', …), or None.
+
+    Probed in a subprocess: on a machine without a GPU driver ``ti.init(arch=ti.gpu)`` can crash
+    the process instead of falling back, and a failed init cannot be undone in this one.
+    """
+    import subprocess
+    import sys
+
+    try:
+        out = subprocess.run([sys.executable, "-c", _PROBE], capture_output=True, text=True, timeout=120)
+    except (subprocess.TimeoutExpired, OSError):
+        return None
+    for line in out.stdout.splitlines():
+        if line.startswith("GKIN_ARCH="):
+            name = line.split("=", 1)[1].strip()
+            return name if name in ("cuda", "vulkan", "metal", "amdgpu", "opengl", "gles") else None
+    return None
 
 
 def current() -> dict | None:

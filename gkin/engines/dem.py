@@ -381,8 +381,9 @@ class DEM:
                     self.step(d)
 
     @ti.kernel
-    def _step_parallel(self, diag: ti.i32):
+    def _step_parallel(self, diag: ti.i32) -> ti.i64:
         self.step(diag)
+        return self.ist[REBUILD]
 
     @ti.kernel
     def _rebuild_kernel(self):
@@ -427,10 +428,11 @@ class DEM:
         if self.threads == 1:
             self._advance_serial(nsteps, int(diagnostics))
         else:
+            rebuild = self.ist[REBUILD]
             for s in range(nsteps):
-                if self.ist[REBUILD]:
+                if rebuild:
                     self._refresh_list()
-                self._step_parallel(int(diagnostics and s == nsteps - 1))
+                rebuild = self._step_parallel(int(diagnostics and s == nsteps - 1))
         self._check()
         return self.diagnostics(diagnostics)
 
