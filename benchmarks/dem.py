@@ -13,7 +13,8 @@ starts. Usage::
     python benchmarks/dem.py --n 2500 --threads 1 --steps 20000
     python benchmarks/dem.py --tab1          # also the wall time of the Tab. I test to 20 %
 
-Each (N, threads) pair runs in its own process (one ``ti.init`` per process).
+Each (N, threads) pair runs in its own process (one ``ti.init`` per process), from a packing
+generated and consolidated once on one thread and cached under ~/.cache/gkin-bench.
 """
 
 from __future__ import annotations
@@ -41,22 +42,51 @@ def _config(n: int, threads: int):
     })
 
 
+def _cache(n: int) -> str:
+    d = os.path.join(os.environ.get("XDG_CACHE_HOME", os.path.expanduser("~/.cache")), "gkin-bench")
+    os.makedirs(d, exist_ok=True)
+    return os.path.join(d, f"packing_N{n}_s12345.pkl")
+
+
+def prepare(n: int) -> dict:
+    """Generate and consolidate (one thread), cache the consolidated state (untimed)."""
+    import pickle
+
+    from gkin.engines import backend
+
+    backend.init("cpu", 1, "f64")
+    from gkin.engines.biaxial import BiaxialTest, Reference
+
+    bt = BiaxialTest(_config(n, 1))
+    t = time.perf_counter()
+    bt.generate()
+    bt.consolidate()
+    w = bt.sys.wall_state()["pos"]
+    bt.reference = Reference(width=float(w[1] - w[0]), height=float(w[3] - w[2]), step=bt.sys.step_count,
+                             region=bt.region)
+    state = bt.frame()
+    with open(_cache(n), "wb") as f:
+        pickle.dump({"grains": bt.grain_arrays(), "reference": bt.reference.as_dict(), "state": state,
+                     "prep_s": time.perf_counter() - t}, f)
+    bt.release()
+    return {"prepared": n}
+
+
 def measure(n: int, threads: int, steps: int) -> dict:
+    import pickle
+
     from gkin.engines import backend
 
     backend.init("cpu", threads, "f64")
     from gkin.engines.biaxial import BiaxialTest
 
-    cfg = _config(n, threads)
-    bt = BiaxialTest(cfg)
-    t = time.perf_counter()
-    bt.generate()
-    bt.consolidate()
-    prep = time.perf_counter() - t
+    with open(_cache(n), "rb") as f:
+        pk = pickle.load(f)
+    bt = BiaxialTest(_config(n, threads))
+    bt.restore(pk["grains"], pk["reference"], pk["state"])
     w = bt.sys.wall_state()["pos"]
     area = (w[1] - w[0]) * (w[3] - w[2])
     phi = float((3.141592653589793 * bt.grains.radius**2).sum() / area)
-    bt._compression_walls()
     sys_ = bt.sys
     sys_.advance(10, diagnostics=False)  # compile the stepping kernel before the clock starts
     r0 = sys_.diagnostics()["rebuilds"]
@@ -66,14 +96,14 @@ def measure(n: int, threads: int, steps: int) -> dict:
     d = sys_.diagnostics()
     pairs = sys_.n_pairs()
     bt.release()
-    limit = ("one serialized kernel for all steps: no launch cost; bound by the pair loop's memory "
-             "traffic and branches" if threads == 1 else
-             f"one parallel kernel launch per step (~{4} offloaded loops, each ~100 µs to dispatch here) "
-             "plus atomics on forces: launch-bound below ~1e5 grains on the CPU")
+    limit = ("one serialized kernel for all steps: no launch cost; bound by the pair loop (a square "
+             "root and a division per contact, ~60 ns per grain-step)" if threads == 1 else
+             "one parallel kernel launch per step (5 offloaded tasks, each a thread-pool dispatch of "
+             "~100 µs here) plus float atomics on forces: launch-bound below ~1e5 grains on the CPU")
     return {"engine": "dem", "n": n, "threads": threads, "steps": steps, "dt": 1e-6,
             "particle_steps_per_s": n * steps / el, "loop_s": round(el, 3),
             "contacts": d["n_contacts"], "verlet_pairs": pairs, "rebuilds": d["rebuilds"] - r0,
-            "packing_fraction": round(phi, 4), "prep_s": round(prep, 1), "limited_by": limit}
+            "packing_fraction": round(phi, 4), "prep_s": round(pk["prep_s"], 1), "limited_by": limit}
 
 
 def tab1_wall_time() -> dict:
@@ -99,14 +129,21 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=20000)
     ap.add_argument("--tab1", action="store_true", help="also time the Tab. I test to 20 % strain")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--prepare", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args()
     if a.child:
-        if a.n == [0]:
+        if a.prepare:
+            print(json.dumps(prepare(a.n[0])), flush=True)
+        elif a.n == [0]:
             print(json.dumps(tab1_wall_time()), flush=True)
         else:
             print(json.dumps(measure(a.n[0], a.threads[0], a.steps)), flush=True)
         return
     threads = a.threads or sorted({1, os.cpu_count() or 1})
+    for n in a.n:
+        if not os.path.exists(_cache(n)):
+            subprocess.run([sys.executable, __file__, "--child", "--prepare", "--n", str(n)], check=True,
+                           capture_output=True)
     jobs = [(n, t) for n in a.n for t in threads]
     if a.tab1:
         jobs.append((0, 1))

@@ -131,6 +131,65 @@ def run(
 
 
 @app.command()
+def sweep(
+    workflow: Path = typer.Argument(..., help="workflow file (TOML), e.g. workflows/rotation.toml"),
+    store: Optional[str] = typer.Option(None, "--store", help="override the workflow's store (directory or fsspec URL)"),
+    scheduler: Optional[str] = typer.Option(None, "--scheduler", help="address of an existing dask scheduler"),
+    workers: Optional[int] = typer.Option(None, "--workers", help="local workers (default: one per core)"),
+    retries: int = typer.Option(0, "--retries", help="re-submit a failed run this many times"),
+    dry_run: bool = typer.Option(False, "--dry-run", help="print the expanded run table and exit"),
+    quiet: bool = typer.Option(False, "--quiet", help="no progress display"),
+):
+    """Run every run of WORKFLOW not yet complete in its store, on a dask cluster."""
+    from rich.console import Console
+    from rich.table import Table
+
+    from gkin import workflow as workflow_mod
+    from gkin.store import check_store_path
+
+    try:
+        wf = workflow_mod.load(workflow)
+        if workers is not None and workers < 1:
+            _fail(f"workers = {workers}: must be >= 1")
+        if retries < 0:
+            _fail(f"retries = {retries}: must be >= 0")
+        if store is None and wf.store is None:
+            _fail("store = None in [sweep]: give a store (or --store)")
+        target = store or wf.store
+        check_store_path(target)
+    except (ConfigError, StoreError) as e:
+        _fail(str(e))
+    console = Console()
+    if dry_run:
+        keys = sorted({k for r in wf.runs for k in r.varying})
+        t = Table(title=f"{wf.name}: {len(wf.runs)} runs → {target}")
+        for col in ("run", "kind", "parent", *keys):
+            t.add_column(col)
+        for r in wf.runs:
+            t.add_row(r.run_id, r.kind, r.parent or "", *[str(r.varying.get(k, "")) for k in keys])
+        console.print(t)
+        return
+    from gkin.sweep import run_sweep
+
+    try:
+        res = run_sweep(wf, target, scheduler=scheduler, workers=workers, retries=retries,
+                        progress=not quiet, console=console)
+    except (ConfigError, StoreError) as e:
+        _fail(str(e))
+    t = Table(title=f"{wf.name}: {len(res.rows)} runs in {res.wall_s:.1f} s "
+                    f"({res.submitted} computed, cluster start-up {res.startup_s:.1f} s)")
+    for col in ("run", "kind", "status", "worker", "wall s", "note"):
+        t.add_column(col)
+    for r in res.rows:
+        t.add_row(r["run_id"], r["kind"], r["status"], r["worker"], f"{r['wall_s']:.1f}", r["error"])
+    console.print(t)
+    if wf.report_out:
+        console.print(f"report: [report] out = {wf.report_out!r} is not produced yet (gkin report is not implemented)")
+    if res.failed:
+        raise typer.Exit(1)
+
+
+@app.command()
 def show(store: str = typer.Argument(..., help="zarr store")):
     """A table of the runs in STORE: status, parent, frames, wall time, parameters that vary."""
     from rich.console import Console

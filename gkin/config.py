@@ -242,7 +242,7 @@ def _build(cls, data: dict, section: str):
         tp = hints[name]
         sub = _dataclass_type(tp)
         if sub is not None:
-            if name in data:
+            if data.get(name) is not None:  # None: an absent optional section (from to_dict)
                 kwargs[name] = _build(sub, data[name], name)
             continue
         if name in data:

@@ -31,7 +31,9 @@ class RunResult:
 def branch_config(store_path: str, parent_id: str, frame: int, condition: str,
                   increment: float = 0.01, frame_every: float | None = None,
                   backend: config_mod.Backend | None = None) -> RunConfig:
-    """The configuration of a child run: the parent's, plus a [branch] section."""
+    """The configuration of a child run of a stored parent: its parameters plus [branch]."""
+    from gkin.workflow import branch_of
+
     check_store_path(store_path)
     try:
         store = open_store(store_path, mode="r")
@@ -48,20 +50,12 @@ def branch_config(store_path: str, parent_id: str, frame: int, condition: str,
     if condition not in config_mod.ROTATION_CONDITIONS:
         allowed = ", ".join(repr(c) for c in config_mod.ROTATION_CONDITIONS)
         raise ConfigError(f"condition = {condition!r}: must be one of {allowed}")
-    params = dict(parent.params)
-    pcfg = config_mod.from_dict(params)
-    effective = pcfg.branch.condition if pcfg.branch is not None else pcfg.compression.condition
-    comp = dataclasses.replace(pcfg.compression, condition=effective)
-    br = config_mod.Branch(parent=parent_id, frame=frame, condition=condition, increment=increment,
-                           frame_every=frame_every)
-    cfg = dataclasses.replace(pcfg, compression=comp, branch=br,
-                              backend=backend or config_mod.Backend())
-    # validate the assembled section the same way as a file
-    return config_mod.from_dict(config_mod.to_dict(cfg))
+    pcfg = dataclasses.replace(config_mod.from_dict(dict(parent.params)), backend=backend or config_mod.Backend())
+    return branch_of(pcfg, parent_id, frame, condition, increment, frame_every)
 
 
 def execute(cfg: RunConfig, store_path: str, *, progress: Progress | None = None,
-            force: bool = False) -> RunResult:
+            force: bool = False, extra_attrs: dict | None = None) -> RunResult:
     """Run ``cfg`` into the store unless a complete run with the same id is there already."""
     from gkin.engines import backend
     from gkin.engines.biaxial import BiaxialTest
@@ -77,7 +71,7 @@ def execute(cfg: RunConfig, store_path: str, *, progress: Progress | None = None
     if run_id in store and store.run(run_id).complete and not force:
         return RunResult(run_id, "skipped", {})
     attrs = {"params": cfg.physics_dict(), "backend": config_mod.to_dict(cfg.backend),
-             "engine": cfg.engine, "parent": None, "error": None}
+             "engine": cfg.engine, "parent": None, "error": None, **(extra_attrs or {})}
     if cfg.branch is not None:
         attrs["parent"] = {"run_id": cfg.branch.parent, "frame": cfg.branch.frame}
     writer = store.create_run(run_id, attrs)

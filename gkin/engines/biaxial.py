@@ -268,10 +268,10 @@ class BiaxialTest:
                 "shape": np.zeros(g.n, np.int8)}
 
     # ------------------------------------------------------------------ branches
-    def branch(self, sink: FrameSink, grains: dict, reference: dict, state: dict) -> dict:
-        """Continue from a stored frame ``state`` under ``cfg.branch.condition``."""
-        b = self.cfg.branch
-        t = _time.perf_counter()
+    def restore(self, grains: dict, reference: dict, state: dict, *, keep_bonds: bool = True) -> None:
+        """Rebuild the system from a stored frame: grains, walls, positions, velocities at
+        t−Δt/2, spins, rotations, shear springs and bonds keyed by grain pair, wall springs; the
+        walls are then set for compression."""
         self.grains = grains_mod.Grains(radius=np.asarray(grains["radius"]), mass=np.asarray(grains["mass"]),
                                         inertia=np.asarray(grains["inertia"]))
         self.reference = Reference(width=reference["width"], height=reference["height"],
@@ -283,25 +283,32 @@ class BiaxialTest:
             sys.set_wall(k, mode=FIXED, pos=float(state["walls"][k]))
         sys.step_count = int(state["step"])
         c, wc = state["contacts"], state["wall_contacts"]
-        # Same condition as the parent: a continuation (bonds kept as stored). Another condition
-        # starts afresh: bonds are made at the contacts present now (bonded) or none.
-        same = b.condition == self.cfg.compression.condition
-        bonded = np.asarray(c["bonded"]) if same else np.zeros(len(c["pair"]), bool)
+        bonded = np.asarray(c["bonded"]) if keep_bonds else np.zeros(len(c["pair"]), bool)
         sys.set_history(c["pair"], c["ft"], bonded, wc["grain"], wc["wall"], wc["ft"], sliding=c["sliding"])
         self._compression_walls()
         # the walls' last forces and speeds: recomputed by the first step, restored for the record
         sign = np.array([1.0, -1.0, 1.0, -1.0])
         sys.walls.force.from_numpy(np.asarray(state["wall_force"], dtype=np.float64))
         sys.walls.speed.from_numpy(sign * np.asarray(state["wall_velocity"], dtype=np.float64))
+
+    def branch(self, sink: FrameSink, grains: dict, reference: dict, state: dict) -> dict:
+        """Continue from a stored frame ``state`` under ``cfg.branch.condition``.
+
+        Same condition as the parent: a continuation (bonds kept as stored). Another condition
+        starts afresh: bonds are made at the contacts present now (bonded) or none."""
+        b = self.cfg.branch
+        t = _time.perf_counter()
+        same = b.condition == self.cfg.compression.condition
+        self.restore(grains, reference, state, keep_bonds=same)
         if same:
-            sys.set_condition("blocked" if b.condition == "blocked" else "free")
+            self.sys.set_condition("blocked" if b.condition == "blocked" else "free")
         else:
-            sys.set_condition(b.condition)
+            self.sys.set_condition(b.condition)
         sink.begin(self.grain_arrays(), self.reference.as_dict())
         fe = b.frame_every if b.frame_every is not None else self.cfg.compression.frame_every
         n_frames = max(1, int(round(b.increment / fe)))
         self._run_frames(sink, n_frames, self._steps_per_frame(fe), {"unbalanced_ratio": float("nan")})
-        return {"compress_s": _time.perf_counter() - t, "steps": int(sys.step_count)}
+        return {"compress_s": _time.perf_counter() - t, "steps": int(self.sys.step_count)}
 
     def release(self) -> None:
         if self.sys is not None:

@@ -1,0 +1,254 @@
+"""Parameter sweeps on dask.distributed, resumable, into one zarr store.
+
+- Default: a ``LocalCluster`` of processes, one single-threaded worker per core (a DEM run is
+  fastest as one serialized Taichi kernel per worker). ``address`` (``--scheduler`` or the
+  workflow's ``[cluster] address``) sends the same sweep to an existing dask cluster; the store
+  must then be reachable from every worker (shared file system or object storage).
+- One task per run, keyed by its run id; a branch task depends on its parent's task.
+- Resume: runs complete in the store are not submitted; incomplete ones are redone from
+  scratch. A run that raises is recorded ``failed`` (traceback in the store) and the others go
+  on; ``retries`` re-submits failed tasks. A worker that dies mid-run has its task rescheduled
+  by dask on another worker, and the run starts afresh there.
+- Taichi is initialised once per worker process, by a worker plugin, on a dedicated thread that
+  runs every gkin task of that worker (tasks carry the annotation ``executor="gkin-taichi"``).
+- Progress: workers publish events (topic ``gkin-progress``) that the client turns into one bar
+  for runs done/total and a line per running run (axial strain, ETA).
+- After a run completes, on its worker, every selected analysis is evaluated on it.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import dask
+from distributed.diagnostics.plugin import WorkerPlugin
+
+from gkin import config as config_mod
+from gkin.workflow import Workflow
+
+PROGRESS_TOPIC = "gkin-progress"
+TASK_TOPIC = "gkin-task"
+
+
+_TAICHI_EXECUTOR = None  # one per worker process: Taichi allocates fields only on its init thread
+
+
+def taichi_executor():
+    global _TAICHI_EXECUTOR
+    if _TAICHI_EXECUTOR is None:
+        from concurrent.futures import ThreadPoolExecutor
+
+        _TAICHI_EXECUTOR = ThreadPoolExecutor(max_workers=1, thread_name_prefix="gkin-taichi")
+    return _TAICHI_EXECUTOR
+
+
+class TaichiWorkerPlugin(WorkerPlugin):
+    """``ti.init`` once per worker process, on a dedicated thread where every run then executes
+    (Taichi refuses to allocate fields on any thread but the one that initialised it)."""
+
+    name = "gkin-taichi"
+    executor = "gkin-taichi"
+
+    def __init__(self, arch: str = "cpu", threads: int = 1, precision: str = "f64"):
+        self.arch, self.threads, self.precision = arch, threads, precision
+
+    def setup(self, worker) -> None:
+        from gkin.engines import backend
+
+        pool = taichi_executor()
+        worker.executors[self.executor] = pool
+        pool.submit(backend.init, self.arch, self.threads, self.precision).result()
+
+
+def _publisher(run_id: str, every_s: float = 0.5):
+    from distributed import get_worker
+
+    worker = get_worker()
+    last = [0.0]
+
+    def publish(phase: str, info: dict) -> None:
+        now = time.monotonic()
+        if now - last[0] < every_s:
+            return
+        last[0] = now
+        msg = {"run": run_id, "phase": phase}
+        for k in ("axial_strain", "eta_s", "target", "steps", "total_steps", "stress_error"):
+            if k in info and info[k] is not None:
+                msg[k] = float(info[k])
+        worker.log_event(PROGRESS_TOPIC, msg)
+
+    return publish
+
+
+def run_task(cfg_dict: dict, store: str, analysis: dict, *parents) -> dict:
+    """The work of one run, on a worker: execute (unless complete), then evaluate analyses."""
+    from distributed import get_worker
+
+    from gkin import runs
+
+    cfg = config_mod.from_dict(cfg_dict)
+    run_id = cfg.run_id()
+    worker = get_worker()
+    worker.log_event(TASK_TOPIC, {"run": run_id, "worker": worker.address, "pid": os.getpid()})
+    t = time.perf_counter()
+    res = runs.execute(cfg, store, progress=_publisher(run_id), extra_attrs={"worker": worker.address})
+    out = {"run_id": run_id, "status": res.status, "worker": worker.address, "wall_s": time.perf_counter() - t}
+    from gkin.analysis.evaluate import evaluate_run
+
+    out["analyses"] = evaluate_run(store, run_id, plugins=analysis.get("plugins") or None,
+                                   modules=analysis.get("modules") or (),
+                                   strain_window=analysis.get("strain_window"))
+    worker.log_event(PROGRESS_TOPIC, {"run": run_id, "phase": "done"})
+    return out
+
+
+@dataclass
+class SweepResult:
+    rows: list[dict] = field(default_factory=list)  # run_id, kind, status, worker, wall_s, error
+    submitted: int = 0
+    startup_s: float = 0.0
+    wall_s: float = 0.0
+
+    @property
+    def failed(self) -> list[dict]:
+        return [r for r in self.rows if r["status"] == "failed"]
+
+
+def _client(wf: Workflow, scheduler: str | None, workers: int | None):
+    from distributed import Client, LocalCluster
+
+    address = scheduler or wf.cluster.address
+    if address:
+        return Client(address, timeout="30s"), None
+    n = workers or wf.cluster.workers or os.cpu_count() or 1
+    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+                           silence_logs=40)
+    return Client(cluster), cluster
+
+
+def _store_path(path: str) -> str:
+    return path if "://" in path else os.path.abspath(path)
+
+
+def run_sweep(wf: Workflow, store: str | None = None, *, scheduler: str | None = None,
+              workers: int | None = None, retries: int = 0, progress: bool = True,
+              console=None) -> SweepResult:
+    """Run every run of ``wf`` not yet complete in the store; returns the table of runs."""
+    from distributed import as_completed
+
+    from gkin.store import check_store_path, open_store
+
+    t0 = time.perf_counter()
+    store = _store_path(store or wf.store)
+    check_store_path(store)
+    st = open_store(store)
+    if "workflow" not in st.root.attrs or st.root.attrs.get("workflow") != wf.text:
+        st.root.attrs.update({"workflow": wf.text, "workflow_name": wf.name})
+    complete = {r.id for r in st.runs() if r.complete}
+    result = SweepResult()
+    todo = [s for s in wf.runs if s.run_id not in complete]
+    for s in wf.runs:
+        if s.run_id in complete:
+            result.rows.append({"run_id": s.run_id, "kind": s.kind, "status": "skipped", "worker": "",
+                                "wall_s": 0.0, "error": ""})
+    if not todo:
+        result.wall_s = time.perf_counter() - t0
+        return result
+    analysis = {"plugins": list(wf.analysis.plugins), "modules": list(wf.analysis.modules),
+                "strain_window": wf.analysis.strain_window}
+    client, cluster = _client(wf, scheduler, workers)
+    try:
+        be = todo[0].cfg.backend
+        client.register_plugin(TaichiWorkerPlugin(be.arch, be.threads, be.precision))
+        result.startup_s = time.perf_counter() - t0
+        futures = {}
+        by_future = {}
+        for spec in todo:  # parents come before their branches in the table
+            deps = [futures[spec.parent]] if spec.parent in futures else []
+            with dask.annotate(executor=TaichiWorkerPlugin.executor):
+                fut = client.submit(run_task, config_mod.to_dict(spec.cfg), store, analysis, *deps,
+                                    key=f"gkin-run-{spec.run_id}", pure=False, retries=retries)
+            futures[spec.run_id] = fut
+            by_future[fut.key] = spec
+        result.submitted = len(futures)
+        display = _SweepProgress(len(todo), console) if progress else None
+        if display:
+            client.subscribe_topic(PROGRESS_TOPIC, display.event)
+            display.start()
+        try:
+            for fut in as_completed(list(futures.values())):
+                spec = by_future[fut.key]
+                row = {"run_id": spec.run_id, "kind": spec.kind, "worker": "", "wall_s": 0.0, "error": ""}
+                if fut.status == "finished":
+                    out = fut.result()
+                    row.update(status="complete", worker=out["worker"], wall_s=out["wall_s"])
+                    bad = [a for a in out.get("analyses", []) if a.get("status") == "failed"]
+                    if bad:
+                        row["error"] = "analysis failed: " + ", ".join(a["name"] for a in bad)
+                else:
+                    exc = fut.exception()
+                    row.update(status="failed", error=f"{type(exc).__name__}: {exc}".splitlines()[0][:300])
+                result.rows.append(row)
+                if display:
+                    display.finished(spec.run_id, row["status"])
+        finally:
+            if display:
+                display.stop()
+                try:
+                    client.unsubscribe_topic(PROGRESS_TOPIC)
+                except Exception:
+                    pass
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+    # a run whose task failed before writing anything still shows as failed in the table;
+    # one that raised inside the engine is already recorded failed in the store
+    order = {s.run_id: i for i, s in enumerate(wf.runs)}
+    result.rows.sort(key=lambda r: order.get(r["run_id"], 0))
+    result.wall_s = time.perf_counter() - t0
+    return result
+
+
+class _SweepProgress:
+    """One bar for runs done / total and one line per running run, fed by worker events."""
+
+    def __init__(self, total: int, console=None):
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+        self.p = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                          TextColumn("{task.fields[info]}"), TimeElapsedColumn(), console=console)
+        self.total = self.p.add_task("runs", total=total, info="")
+        self.lines: dict[str, Any] = {}
+
+    def start(self):
+        self.p.start()
+
+    def stop(self):
+        self.p.stop()
+
+    def event(self, ev) -> None:
+        _, msg = ev
+        rid = msg.get("run")
+        if msg.get("phase") == "done":
+            return
+        if rid not in self.lines:
+            self.lines[rid] = self.p.add_task(f"  {rid}", total=1.0, info="")
+        if msg.get("phase") == "consolidate":
+            info = f"consolidating (σ error {msg.get('stress_error', float('nan')):.1%})"
+            done = 0.0
+        else:
+            ea = msg.get("axial_strain", 0.0)
+            eta = msg.get("eta_s")
+            info = f"ε_a {ea:.2%}" + (f"  ETA {eta:.0f} s" if eta is not None else "")
+            done = msg.get("steps", 0.0) / max(msg.get("total_steps", 1.0), 1.0)
+        self.p.update(self.lines[rid], completed=done, info=info)
+
+    def finished(self, run_id: str, status: str) -> None:
+        self.p.advance(self.total)
+        tid = self.lines.pop(run_id, None)
+        if tid is not None:
+            self.p.remove_task(tid)

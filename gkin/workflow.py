@@ -1,0 +1,319 @@
+"""Workflows: a study as one TOML file, expanded into a table of runs.
+
+```toml
+[sweep]
+name = "quick"
+store = "out/quick.zarr"     # relative to the current directory; any fsspec URL works
+seeds = [1, 2]               # or: replicas = 2  (seeds 1 … replicas)
+
+[simulation]                 # the base run configuration: the keys of a `gkin run` file
+base = "../configs/small.toml"   # optional, relative to this workflow
+[simulation.compression]
+axial_strain = 0.04
+
+[grid]                       # every combination of the listed values
+"contact.friction" = [0.3, 0.5]
+
+[zip]                        # values taken together (all lists of one length)
+"sample.n_grains" = [200, 400]
+"compression.velocity" = [0.05, 0.02]
+
+[branches]                   # child runs from frames of every main run
+at_strain = [0.02]           # axial strains of the parent frames (multiples of frame_every)
+conditions = ["blocked", "bonded"]
+increment = 0.01
+
+[analysis]                   # which analyses to evaluate after each run (default: all)
+plugins = []                 # plugin names; [] or absent = every registered one
+modules = []                 # extra plugin modules to load by import name
+
+[cluster]                    # optional: default a LocalCluster on this machine
+address = "tcp://host:8786"  # an existing dask scheduler
+workers = 2                  # local workers (default: one per core)
+threads_per_worker = 1       # Taichi threads per run
+```
+
+Each run's id is the hash of its resolved physics parameters (:meth:`RunConfig.run_id`), so a
+run that appears twice, or in two workflows, is computed once.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from gkin import config as config_mod
+from gkin.config import ConfigError, RunConfig
+
+_SWEEP_KEYS = {"name": str, "store": str, "seeds": list, "replicas": int}
+_BRANCH_KEYS = {"at_strain": list, "conditions": list, "increment": float, "frame_every": float}
+_ANALYSIS_KEYS = {"plugins": list, "modules": list, "strain_window": float}
+_CLUSTER_KEYS = {"address": str, "workers": int, "threads_per_worker": int}
+_REPORT_KEYS = {"out": str}
+_TOP = {"sweep", "simulation", "grid", "zip", "branches", "analysis", "cluster", "report"}
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One row of the run table."""
+
+    run_id: str
+    cfg: RunConfig
+    varying: dict[str, Any]
+    parent: str | None = None  # run id of the parent (branches)
+
+    @property
+    def kind(self) -> str:
+        return "branch" if self.parent else "main"
+
+
+@dataclass(frozen=True)
+class Cluster:
+    address: str | None = None
+    workers: int | None = None
+    threads_per_worker: int = 1
+
+
+@dataclass(frozen=True)
+class Analysis:
+    plugins: tuple[str, ...] = ()
+    modules: tuple[str, ...] = ()
+    strain_window: float | None = None
+
+
+@dataclass(frozen=True)
+class Workflow:
+    name: str
+    store: str
+    runs: tuple[RunSpec, ...]
+    cluster: Cluster = field(default_factory=Cluster)
+    analysis: Analysis = field(default_factory=Analysis)
+    report_out: str | None = None
+    text: str = ""
+
+    def main_runs(self) -> list[RunSpec]:
+        return [r for r in self.runs if r.parent is None]
+
+    def branch_runs(self) -> list[RunSpec]:
+        return [r for r in self.runs if r.parent is not None]
+
+
+def _check_table(section: str, data, allowed: dict) -> dict:
+    if not isinstance(data, dict):
+        raise ConfigError(f"[{section}] = {data!r}: must be a table")
+    for k, v in data.items():
+        if k not in allowed:
+            raise ConfigError(f"{k} = {v!r} in [{section}]: unknown key (allowed: {', '.join(sorted(allowed))})")
+        tp = allowed[k]
+        ok = isinstance(v, tp) and not isinstance(v, bool) or (tp is float and isinstance(v, int) and not isinstance(v, bool))
+        if not ok:
+            word = {str: "a string", int: "an integer", float: "a number", list: "a list"}[tp]
+            raise ConfigError(f"{k} = {v!r} in [{section}]: must be {word}")
+    return data
+
+
+def _set_dotted(d: dict, dotted: str, value, section: str) -> None:
+    parts = dotted.split(".")
+    sections = {f.name for f in dataclasses.fields(RunConfig)}
+    if parts[0] not in sections or len(parts) > 2:
+        raise ConfigError(f"{dotted} = {value!r} in [{section}]: unknown key (use 'section.key', "
+                          f"section one of {', '.join(sorted(sections - {'branch'}))}, or 'seed')")
+    if len(parts) == 1:
+        d[parts[0]] = value
+    else:
+        sub = d.setdefault(parts[0], {})
+        if not isinstance(sub, dict):
+            raise ConfigError(f"{dotted} = {value!r} in [{section}]: {parts[0]} is not a table")
+        sub[parts[1]] = value
+
+
+def _axes(section: str, data) -> dict[str, list]:
+    if not isinstance(data, dict):
+        raise ConfigError(f"[{section}] = {data!r}: must be a table of key = [values]")
+    out = {}
+    for k, v in data.items():
+        if not isinstance(v, list):
+            raise ConfigError(f"{k} = {v!r} in [{section}]: must be a list of values")
+        if not v:
+            raise ConfigError(f"{k} = [] in [{section}]: must list at least one value")
+        out[k] = v
+    return out
+
+
+def _deep_merge(base: dict, over: dict) -> dict:
+    out = dict(base)
+    for k, v in over.items():
+        if isinstance(v, dict) and isinstance(out.get(k), dict):
+            out[k] = _deep_merge(out[k], v)
+        else:
+            out[k] = v
+    return out
+
+
+def _copy(d: dict) -> dict:
+    return {k: _copy(v) if isinstance(v, dict) else v for k, v in d.items()}
+
+
+def branch_of(parent: RunConfig, parent_id: str, frame: int, condition: str, increment: float,
+              frame_every: float | None = None) -> RunConfig:
+    """The configuration of a child run (the same as ``gkin run --branch`` builds)."""
+    effective = parent.branch.condition if parent.branch is not None else parent.compression.condition
+    comp = dataclasses.replace(parent.compression, condition=effective)
+    br = config_mod.Branch(parent=parent_id, frame=frame, condition=condition, increment=increment,
+                           frame_every=frame_every)
+    cfg = dataclasses.replace(parent, compression=comp, branch=br)
+    return config_mod.from_dict(config_mod.to_dict(cfg))
+
+
+def from_dict(data: dict, *, where: Path | None = None, text: str = "", threads: int | None = None) -> Workflow:
+    for k in data:
+        if k not in _TOP:
+            raise ConfigError(f"{k} = {data[k]!r} at top level: unknown section (allowed: {', '.join(sorted(_TOP))})")
+    sweep = _check_table("sweep", data.get("sweep", {}), _SWEEP_KEYS)
+    name = sweep.get("name", where.stem if where else "sweep")
+    store = sweep.get("store", f"out/{name}.zarr")
+    if "seeds" in sweep and "replicas" in sweep:
+        raise ConfigError(f"replicas = {sweep['replicas']!r} in [sweep]: give seeds or replicas, not both")
+    seeds = None
+    if "seeds" in sweep:
+        seeds = sweep["seeds"]
+        if not seeds or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds):
+            raise ConfigError(f"seeds = {seeds!r} in [sweep]: must be a non-empty list of integers >= 0")
+    elif "replicas" in sweep:
+        if sweep["replicas"] < 1:
+            raise ConfigError(f"replicas = {sweep['replicas']!r} in [sweep]: must be >= 1")
+        seeds = list(range(1, sweep["replicas"] + 1))
+
+    sim = data.get("simulation", {})
+    if not isinstance(sim, dict):
+        raise ConfigError(f"[simulation] = {sim!r}: must be a table")
+    sim = _copy(sim)
+    base = sim.pop("base", None)
+    if base is not None:
+        if not isinstance(base, str):
+            raise ConfigError(f"base = {base!r} in [simulation]: must be a path (string)")
+        bp = (where.parent / base) if where is not None else Path(base)
+        if not bp.is_file():
+            raise ConfigError(f"base = {base!r} in [simulation]: no such file ({bp})")
+        try:
+            sim = _deep_merge(tomllib.loads(bp.read_text()), sim)
+        except tomllib.TOMLDecodeError as e:
+            raise ConfigError(f"base = {base!r} in [simulation]: not valid TOML ({e})") from None
+    if threads is not None or "cluster" in data:
+        sim.setdefault("backend", {})
+    cl = _check_table("cluster", data.get("cluster", {}), _CLUSTER_KEYS)
+    tpw = threads if threads is not None else cl.get("threads_per_worker", sim.get("backend", {}).get("threads", 1))
+    if tpw < 1:
+        raise ConfigError(f"threads_per_worker = {tpw!r} in [cluster]: must be >= 1")
+    if cl.get("workers") is not None and cl["workers"] < 1:
+        raise ConfigError(f"workers = {cl['workers']!r} in [cluster]: must be >= 1")
+    sim.setdefault("backend", {})["threads"] = tpw
+    try:
+        base_cfg = config_mod.from_dict(sim)
+    except ConfigError as e:
+        raise ConfigError(f"{e} (in [simulation])") from None
+
+    grid = _axes("grid", data.get("grid", {}))
+    zipped = _axes("zip", data.get("zip", {}))
+    lengths = {len(v) for v in zipped.values()}
+    if len(lengths) > 1:
+        k = next(iter(zipped))
+        raise ConfigError(f"{k} = {zipped[k]!r} in [zip]: every list in [zip] must have the same length "
+                          f"(lengths {sorted(lengths)})")
+    combos = []
+    gkeys = list(grid)
+    for values in itertools.product(*(grid[k] for k in gkeys)) if gkeys else [()]:
+        point = dict(zip(gkeys, values))
+        if zipped:
+            for i in range(next(iter(lengths))):
+                combos.append({**point, **{k: v[i] for k, v in zipped.items()}})
+        else:
+            combos.append(point)
+
+    runs: list[RunSpec] = []
+    seen: set[str] = set()
+    main: list[tuple[RunSpec, dict]] = []
+    for combo in combos:
+        for seed in (seeds or [base_cfg.seed]):
+            d = config_mod.to_dict(base_cfg)
+            d.pop("branch", None)
+            varying = dict(combo)
+            for k, v in combo.items():
+                section = "grid" if k in grid else "zip"
+                _set_dotted(d, k, v, section)
+            if seeds is not None:
+                d["seed"] = seed
+                varying["seed"] = seed
+            try:
+                cfg = config_mod.from_dict(d)
+            except ConfigError as e:
+                raise ConfigError(f"{e} (from {', '.join(f'{k} = {v!r}' for k, v in combo.items()) or '[simulation]'})") from None
+            rid = cfg.run_id()
+            if rid in seen:
+                continue
+            seen.add(rid)
+            spec = RunSpec(rid, cfg, varying)
+            runs.append(spec)
+            main.append((spec, varying))
+
+    br = _check_table("branches", data.get("branches", {}), _BRANCH_KEYS)
+    if br:
+        conds = br.get("conditions", [])
+        strains = br.get("at_strain", [])
+        if not conds:
+            raise ConfigError("conditions = [] in [branches]: must list at least one of 'free', 'blocked', 'bonded'")
+        for c in conds:
+            if c not in config_mod.ROTATION_CONDITIONS:
+                raise ConfigError(f"conditions = {conds!r} in [branches]: {c!r} is not one of 'free', 'blocked', 'bonded'")
+        if not strains:
+            raise ConfigError("at_strain = [] in [branches]: must list at least one axial strain")
+        inc = float(br.get("increment", 0.01))
+        if not 0 < inc < 1:
+            raise ConfigError(f"increment = {inc!r} in [branches]: must be in (0, 1)")
+        fe = br.get("frame_every")
+        for spec, varying in main:
+            c = spec.cfg.compression
+            n_frames = int(round(c.axial_strain / c.frame_every))
+            for s in strains:
+                if not isinstance(s, (int, float)) or isinstance(s, bool):
+                    raise ConfigError(f"at_strain = {strains!r} in [branches]: must be numbers")
+                k = int(round(s / c.frame_every))
+                if abs(k * c.frame_every - s) > 1e-9 or not 0 <= k <= n_frames:
+                    raise ConfigError(f"at_strain = {s!r} in [branches]: must be a multiple of frame_every = "
+                                      f"{c.frame_every!r} within [0, {c.axial_strain!r}]")
+                for cond in conds:
+                    cfg = branch_of(spec.cfg, spec.run_id, k, cond, inc, fe)
+                    rid = cfg.run_id()
+                    if rid in seen:
+                        continue
+                    seen.add(rid)
+                    runs.append(RunSpec(rid, cfg, {**varying, "branch": f"{cond}@{s:g}"}, parent=spec.run_id))
+
+    an = _check_table("analysis", data.get("analysis", {}), _ANALYSIS_KEYS)
+    for key in ("plugins", "modules"):
+        if not all(isinstance(p, str) for p in an.get(key, [])):
+            raise ConfigError(f"{key} = {an[key]!r} in [analysis]: must be a list of names")
+    rep = _check_table("report", data.get("report", {}), _REPORT_KEYS)
+    return Workflow(
+        name=name, store=store, runs=tuple(runs),
+        cluster=Cluster(address=cl.get("address"), workers=cl.get("workers"), threads_per_worker=tpw),
+        analysis=Analysis(plugins=tuple(an.get("plugins", ())), modules=tuple(an.get("modules", ())),
+                          strain_window=an.get("strain_window")),
+        report_out=rep.get("out"), text=text,
+    )
+
+
+def load(path: str | Path, *, threads: int | None = None) -> Workflow:
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError(f"workflow = {str(p)!r}: no such file")
+    text = p.read_text()
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"workflow = {str(p)!r}: not valid TOML ({e})") from None
+    return from_dict(data, where=p, text=text, threads=threads)

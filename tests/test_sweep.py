@@ -1,0 +1,284 @@
+"""gkin sweep on a real 2-worker LocalCluster: both workers used, resume, faults, an existing
+cluster started by hand, and bad workflows."""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+import gkin
+from gkin import workflow
+from gkin.config import ConfigError
+
+ROOT = Path(__file__).resolve().parents[1]
+
+# small runs: 150 disks, 1 % of axial strain at 0.05 m/s, plus one branch each
+TINY = """
+[sweep]
+name = "tiny"
+seeds = [1, 2, 3]
+
+[simulation]
+seed = 1
+[simulation.sample]
+n_grains = 150
+[simulation.consolidation]
+equilibrium_ratio = 5e-3
+[simulation.compression]
+velocity = 0.05
+axial_strain = 0.01
+frame_every = 0.005
+
+[branches]
+at_strain = [0.005]
+conditions = ["blocked"]
+increment = 0.005
+"""
+
+
+def _wf(tmp_path, text=TINY, name="tiny.toml"):
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+@pytest.fixture(scope="session")
+def cluster():
+    from distributed import Client, LocalCluster
+
+    cl = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+                      silence_logs=40)
+    client = Client(cl)
+    yield cl, client
+    client.close()
+    cl.close()
+
+
+def _task_events(client) -> list[dict]:
+    return [msg for _, msg in client.get_events("gkin-task")]
+
+
+def _run_bytes(store: Path, run_ids) -> dict:
+    out = {}
+    for rid in run_ids:
+        base = store / "runs" / rid
+        for f in sorted(base.rglob("*")):
+            if f.is_file() and "analysis" not in f.relative_to(base).parts:
+                out[str(f.relative_to(store))] = hashlib.sha256(f.read_bytes()).hexdigest()
+    return out
+
+
+def test_sweep_uses_both_workers_then_resumes_without_computing(cluster, tmp_path):
+    from gkin.sweep import run_sweep
+
+    cl, client = cluster
+    wf = workflow.load(_wf(tmp_path))
+    assert len(wf.runs) == 6 and len(wf.branch_runs()) == 3
+    store = tmp_path / "s.zarr"
+    before = len(_task_events(client))
+    res = run_sweep(wf, str(store), scheduler=cl.scheduler_address, progress=False)
+    assert not res.failed and res.submitted == 6
+    events = _task_events(client)[before:]
+    assert len(events) == 6
+    assert len({e["worker"] for e in events}) == 2, "both workers must have run tasks"
+    st = gkin.open(store)
+    assert sorted(st.run_ids()) == sorted(r.run_id for r in wf.runs)
+    for r in st.runs():
+        assert r.complete and r.attrs["worker"] in {e["worker"] for e in events}
+    # branches name their parents, and ran after them
+    for spec in wf.branch_runs():
+        assert st.run(spec.run_id).parent["run_id"] == spec.parent
+
+    # resume: nothing runs, no stored byte of a complete run changes
+    snapshot = _run_bytes(store, st.run_ids())
+    n_events = len(_task_events(client))
+    res2 = run_sweep(wf, str(store), scheduler=cl.scheduler_address, progress=False)
+    assert res2.submitted == 0 and all(r["status"] == "skipped" for r in res2.rows)
+    time.sleep(0.5)
+    assert len(_task_events(client)) == n_events
+    assert _run_bytes(store, st.run_ids()) == snapshot
+
+
+def test_incomplete_run_is_redone_and_failed_run_recorded(cluster, tmp_path):
+    from gkin.sweep import run_sweep
+
+    cl, client = cluster
+    text = TINY.replace("seeds = [1, 2, 3]", "seeds = [1, 2]").replace(
+        '[branches]\nat_strain = [0.005]\nconditions = ["blocked"]\nincrement = 0.005\n', "")
+    wf = workflow.load(_wf(tmp_path, text))
+    # a run that cannot consolidate in one step: it raises on purpose
+    bad = TINY.replace("seeds = [1, 2, 3]", "seeds = [7]").replace(
+        "[simulation.consolidation]\n", "[simulation.consolidation]\nmax_steps = 1\ncheck_every = 1\n").replace(
+        '[branches]\nat_strain = [0.005]\nconditions = ["blocked"]\nincrement = 0.005\n', "")
+    wf_bad = workflow.load(_wf(tmp_path, bad, "bad.toml"))
+    store = tmp_path / "s.zarr"
+    # an incomplete leftover of the first run: resume must redo it, not skip it
+    st = gkin.open(store)
+    w = st.create_run(wf.runs[0].run_id, {"params": {}})
+    assert not st.run(wf.runs[0].run_id).complete
+    res = run_sweep(wf, str(store), scheduler=cl.scheduler_address, progress=False)
+    assert res.submitted == 2 and not res.failed
+    assert all(r.complete for r in gkin.open(store).runs())
+    res = run_sweep(wf_bad, str(store), scheduler=cl.scheduler_address, progress=False)
+    assert len(res.failed) == 1 and "max_steps" in res.failed[0]["error"]
+    failed = gkin.open(store).run(wf_bad.runs[0].run_id)
+    assert failed.status == "failed" and "ConsolidationError" in failed.attrs["error"]
+    assert sum(r.complete for r in gkin.open(store).runs()) == 2
+
+
+def test_worker_killed_mid_run_is_redone_elsewhere(cluster, tmp_path):
+    from gkin.sweep import run_sweep
+
+    cl, client = cluster
+    text = TINY.replace("seeds = [1, 2, 3]", "seeds = [11, 12]").replace(
+        "axial_strain = 0.01", "axial_strain = 0.03").replace(
+        '[branches]\nat_strain = [0.005]\nconditions = ["blocked"]\nincrement = 0.005\n', "")
+    wf = workflow.load(_wf(tmp_path, text))
+    store = tmp_path / "s.zarr"
+    before = len(_task_events(client))
+    out = {}
+    th = threading.Thread(target=lambda: out.setdefault("res", run_sweep(
+        wf, str(store), scheduler=cl.scheduler_address, progress=False)))
+    th.start()
+    killed = None
+    deadline = time.time() + 300
+    while time.time() < deadline and killed is None:
+        time.sleep(0.3)
+        events = _task_events(client)[before:]
+        try:
+            runs = list(gkin.open(store, mode="r").runs())
+        except Exception:
+            continue
+        for r in runs:
+            if r.status == "running" and r.n_frames >= 1:
+                ev = [e for e in events if e["run"] == r.id]
+                if ev:
+                    os.kill(ev[-1]["pid"], signal.SIGKILL)
+                    killed = r.id
+                    break
+    assert killed is not None, "no run was caught executing"
+    th.join(timeout=600)
+    res = out["res"]
+    assert not res.failed, res.rows
+    st = gkin.open(store)
+    assert sorted(st.run_ids()) == sorted(r.run_id for r in wf.runs)  # none duplicated
+    assert all(r.complete for r in st.runs())
+    attempts = [e for e in _task_events(client)[before:] if e["run"] == killed]
+    assert len(attempts) >= 2  # the killed run was started again
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_existing_cluster_by_address(tmp_path):
+    port = _free_port()
+    bindir = Path(sys.executable).parent
+    dask = str(bindir / "dask")
+    procs = [subprocess.Popen([dask, "scheduler", "--host", "127.0.0.1", "--port", str(port),
+                               "--dashboard-address", ":0", "--no-show"],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=tmp_path)]
+    try:
+        time.sleep(2)
+        for _ in range(2):
+            procs.append(subprocess.Popen([dask, "worker", f"tcp://127.0.0.1:{port}", "--nthreads", "1",
+                                           "--nworkers", "1", "--no-dashboard"],
+                                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=tmp_path))
+        text = TINY.replace("seeds = [1, 2, 3]", "seeds = [21, 22]").replace(
+            '[branches]\nat_strain = [0.005]\nconditions = ["blocked"]\nincrement = 0.005\n', "")
+        wfp = _wf(tmp_path, text)
+        store = tmp_path / "ext.zarr"
+        r = subprocess.run([sys.executable, "-m", "gkin.cli", "sweep", str(wfp), "--store", str(store),
+                            "--scheduler", f"tcp://127.0.0.1:{port}", "--quiet"],
+                           capture_output=True, text=True, cwd=ROOT, timeout=600)
+        assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+        st = gkin.open(store)
+        assert len(st.run_ids()) == 2 and all(x.complete for x in st.runs())
+        assert len({x.attrs["worker"] for x in st.runs()}) >= 1
+    finally:
+        for p in reversed(procs):
+            p.send_signal(signal.SIGTERM)
+        for p in procs:
+            try:
+                p.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                p.kill()
+
+
+BAD_WORKFLOWS = [
+    ("[sweep]\nnmae = 'x'\n", r"nmae = 'x' in \[sweep\]: unknown key"),
+    ("[grid]\n\"contact.friction\" = []\n", r"contact.friction = \[\] in \[grid\]: must list at least one value"),
+    ("[grid]\n\"contact.friction\" = ['high']\n", r"friction = 'high' in \[contact\]: must be a number"),
+    ("[grid]\n\"contact.frction\" = [0.3]\n", r"frction = 0.3 in \[contact\]: unknown key"),
+    ("[sweep]\nseeds = 3\n", r"seeds = 3 in \[sweep\]: must be a list"),
+    ("[cluster]\nworkers = 'two'\n", r"workers = 'two' in \[cluster\]: must be an integer"),
+    ("[branches]\nat_strain = [0.013]\nconditions = ['blocked']\n", r"at_strain = 0.013 in \[branches\]"),
+]
+
+
+@pytest.mark.parametrize("text,message", BAD_WORKFLOWS)
+def test_bad_workflow_exits_2_and_writes_nothing(text, message, tmp_path):
+    import re
+
+    wfp = _wf(tmp_path, text, "bad.toml")
+    store = tmp_path / "never.zarr"
+    r = subprocess.run([sys.executable, "-m", "gkin.cli", "sweep", str(wfp), "--store", str(store)],
+                       capture_output=True, text=True, cwd=ROOT)
+    lines = [l for l in r.stderr.splitlines() if l.strip()]
+    assert r.returncode == 2 and len(lines) == 1 and re.search(message, lines[0]), r.stderr
+    assert not store.exists()
+
+
+def test_store_path_that_is_a_file_exits_2(tmp_path):
+    wfp = _wf(tmp_path)
+    f = tmp_path / "afile"
+    f.write_text("x")
+    r = subprocess.run([sys.executable, "-m", "gkin.cli", "sweep", str(wfp), "--store", str(f)],
+                       capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 2 and "is a file" in r.stderr and f.read_text() == "x"
+
+
+def test_dry_run_prints_the_table_and_writes_nothing(tmp_path):
+    wfp = _wf(tmp_path)
+    store = tmp_path / "dry.zarr"
+    r = subprocess.run([sys.executable, "-m", "gkin.cli", "sweep", str(wfp), "--store", str(store), "--dry-run"],
+                       capture_output=True, text=True, cwd=ROOT, env={**os.environ, "COLUMNS": "200"})
+    assert r.returncode == 0
+    wf = workflow.load(wfp)
+    for spec in wf.runs:
+        assert spec.run_id in r.stdout
+    assert "blocked@0.005" in r.stdout and not store.exists()
+
+
+def test_grid_zip_and_seeds_expand():
+    wf = workflow.from_dict({
+        "sweep": {"replicas": 2},
+        "grid": {"contact.friction": [0.3, 0.5]},
+        "zip": {"sample.n_grains": [200, 400], "compression.velocity": [0.05, 0.02]},
+    })
+    assert len(wf.runs) == 2 * 2 * 2
+    combos = {(r.cfg.contact.friction, r.cfg.sample.n_grains, r.cfg.compression.velocity, r.cfg.seed) for r in wf.runs}
+    assert (0.5, 400, 0.02, 2) in combos and (0.3, 200, 0.02, 1) not in combos
+    assert len({r.run_id for r in wf.runs}) == 8
+    with pytest.raises(ConfigError, match=r"in \[zip\]: every list in \[zip\] must have the same length"):
+        workflow.from_dict({"zip": {"seed": [1, 2], "contact.friction": [0.3]}})
+
+
+def test_shipped_workflows_expand():
+    for name in ("quick", "neighbours", "rotation"):
+        wf = workflow.load(ROOT / "workflows" / f"{name}.toml")
+        assert wf.runs
+    rot = workflow.load(ROOT / "workflows" / "rotation.toml")
+    assert {r.cfg.branch.condition for r in rot.branch_runs()} == {"free", "blocked", "bonded"}
+    assert rot.main_runs()[0].cfg.sample.n_grains == 2500
