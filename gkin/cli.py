@@ -190,6 +190,112 @@ def sweep(
 
 
 @app.command()
+def plugins(
+    plugin: list[str] = typer.Option([], "--plugin", help="also load this plugin module (import name)"),
+):
+    """Every registered neighbour definition, local variable, estimator and run analysis."""
+    from rich.console import Console
+    from rich.table import Table
+
+    from gkin.analysis import plugins as plugins_mod
+
+    try:
+        regs = plugins_mod.registered(plugins_mod.manager(plugin))
+    except plugins_mod.PluginError as e:
+        _fail(str(e))
+    t = Table(title=f"{len(regs)} registered items")
+    for col in ("kind", "name", "plugin", "version", "parameters", "what"):
+        t.add_column(col)
+    for r in regs:
+        t.add_row(r.kind, r.label, r.plugin, r.version, ", ".join(f"{k}={v}" for k, v in r.item.params.items()),
+                  r.item.doc)
+    Console(width=200).print(t)
+
+
+def _analyze_one(store: str, run_id: str, modules: list, only: list, strain_window) -> tuple:
+    from gkin.analysis.evaluate import evaluate_run
+
+    return run_id, evaluate_run(store, run_id, plugins=only or None, modules=modules, strain_window=strain_window)
+
+
+@app.command()
+def analyze(
+    store: str = typer.Argument(..., help="zarr store"),
+    plugin: list[str] = typer.Option([], "--plugin", help="load this plugin module (import name)"),
+    only: list[str] = typer.Option([], "--only", help="evaluate only this item or plugin (repeatable)"),
+    strain_window: Optional[float] = typer.Option(None, "--strain-window", help="increments of this axial strain (default: consecutive frames)"),
+    scheduler: Optional[str] = typer.Option(None, "--scheduler", help="address of an existing dask scheduler"),
+    workers: Optional[int] = typer.Option(None, "--workers", help="local workers (default: one per core)"),
+):
+    """Evaluate every registered analysis on every complete run of STORE (only what is missing)."""
+    import os
+
+    from rich.console import Console
+    from rich.table import Table
+
+    from gkin.analysis import plugins as plugins_mod
+    from gkin.analysis.evaluate import select
+    from gkin.store import open_store
+
+    try:
+        st = open_store(store, mode="r")
+        select(plugins_mod.registered(plugins_mod.manager(plugin)), only or None)  # fail early
+    except (StoreError, plugins_mod.PluginError) as e:
+        _fail(str(e))
+    if strain_window is not None and not 0 < strain_window < 1:
+        _fail(f"strain_window = {strain_window}: must be in (0, 1)")
+    ids = [r.id for r in st.runs() if r.complete]
+    skipped_runs = [r.id for r in st.runs() if not r.complete]
+    store_abs = store if "://" in store else os.path.abspath(store)
+    results = {}
+    if len(ids) <= 1 and not scheduler:
+        for rid in ids:
+            results[rid] = _analyze_one(store_abs, rid, plugin, only, strain_window)[1]
+    elif ids:
+        from distributed import Client, LocalCluster, as_completed
+        from rich.progress import Progress
+
+        cluster = None
+        if scheduler:
+            client = Client(scheduler, timeout="30s")
+        else:
+            cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
+                                   processes=True, dashboard_address=None, silence_logs=40)
+            client = Client(cluster)
+        try:
+            futs = [client.submit(_analyze_one, store_abs, rid, plugin, only, strain_window, pure=False,
+                                  key=f"gkin-analyze-{rid}") for rid in ids]
+            with Progress() as prog:
+                task = prog.add_task("analyze", total=len(futs))
+                for f in as_completed(futs):
+                    rid, rows = f.result()
+                    results[rid] = rows
+                    prog.advance(task)
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+    t = Table(title=f"{store}: {len(ids)} complete runs analysed")
+    for col in ("run", "computed", "skipped", "failed"):
+        t.add_column(col)
+    failed = []
+    for rid in ids:
+        rows = results.get(rid, [])
+        bad = [r for r in rows if r["status"] == "failed"]
+        failed += [(rid, r) for r in bad]
+        t.add_row(rid, str(sum(r["status"] == "complete" for r in rows)),
+                  str(sum(r["status"] == "skipped" for r in rows)), str(len(bad)))
+    console = Console(width=200)
+    console.print(t)
+    for rid in skipped_runs:
+        console.print(f"{rid}: not complete, not analysed")
+    for rid, r in failed:
+        console.print(f"{rid}: {r['name']} failed: {r.get('error', '')}")
+    if failed:
+        raise typer.Exit(1)
+
+
+@app.command()
 def show(store: str = typer.Argument(..., help="zarr store")):
     """A table of the runs in STORE: status, parent, frames, wall time, parameters that vary."""
     from rich.console import Console

@@ -255,6 +255,18 @@ class Run:
     def wall_contacts(self, k: int) -> dict[str, np.ndarray]:
         return self._ragged("wall_contacts", k)
 
+    def increment(self, a: int, b: int):
+        """Frames a → b as an :class:`gkin.analysis.increment.Increment` (numpy arrays)."""
+        from gkin.analysis.increment import from_run
+
+        return from_run(self, a, b)
+
+    def analysis(self, path: str) -> dict:
+        """A stored analysis entry, e.g. ``run/rotation`` or ``distribution/contact/centres``."""
+        from gkin.analysis.evaluate import read_entry
+
+        return read_entry(self, path)
+
     def state(self, k: int) -> dict[str, Any]:
         """Everything the engine needs to continue from frame k."""
         st = self.frame(k)

@@ -1,65 +1,288 @@
-"""Evaluate every selected analysis on a stored run, storing results next to the trajectory.
+"""Evaluate every selected analysis on a stored run; results next to the trajectory.
 
-Results go under ``runs/<id>/analysis/<name>/`` with attrs ``plugin``, ``plugin_version``,
-``version`` and ``params``; what is stored with the same version and parameters is skipped. A
-plugin that raises fails its own entry (``status = failed`` with the traceback), never the
-store or the other analyses.
+Increments are consecutive frames (a, a+1), or (a, a+w) with w frames = ``strain_window`` /
+``frame_every``. Every combination is an *entry*, stored in its own group under
+``runs/<id>/analysis/`` with attrs ``status``, the signatures (plugin, plugin version, item
+version, parameters) of every item it involves, and ``frames`` (I, 2) of its increments:
+
+- ``distribution/<neighbours>/<variable>``: local normal and shear strain by orientation (I, bins)
+  — count, mean, std —, the eq. 9 prediction of the ``reference`` estimator binned the same way,
+  the reference's continuum curves, and the discrepancy (I,).
+- ``estimate/<neighbours>/<variable>/<estimator>``: gradient (I, 2, 2) of each pair estimator.
+- ``estimator/<estimator>``: gradient (I, 2, 2) of each frame estimator (+ its fields).
+- ``run/<analysis>``: each whole-run analysis.
+
+A variable defined on contacts only is paired with contact neighbour definitions only. An entry
+already stored complete with the same signatures is skipped, so installing a plugin and running
+``gkin analyze`` evaluates just what it adds. An entry that raises is stored ``failed`` with the
+traceback; the others go on.
 """
 
 from __future__ import annotations
 
 import json
 import traceback
+from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
+from gkin.analysis import distributions as dist_mod
 from gkin.analysis import plugins as plugins_mod
+from gkin.analysis.increment import from_run
 from gkin.store import open_store
 
+REFERENCE = "boundary"
 
-def _signature(reg) -> dict:
-    item = reg.item
-    return {"plugin": reg.plugin, "plugin_version": reg.version, "version": str(item.version),
-            "params": json.loads(json.dumps(getattr(item, "params", {}), default=str))}
+
+@dataclass
+class Entry:
+    """One stored result. ``per_increment(ctx, k)`` returns {name: (dims after 'increment', array)}
+    for increment k (stacked along a leading 'increment' axis); ``whole(ctx)`` returns
+    {name: (dims, array)} computed once (run analyses, per-triangle fields, bin centres)."""
+
+    path: str
+    signature: dict
+    per_increment: Callable | None = None
+    whole: Callable | None = None
+
+
+class _Context:
+    """The current increment and its caches (pairs, local variables, frame gradients)."""
+
+    def __init__(self, run, increments, bins):
+        self.run = run
+        self.increments = increments
+        self.bins = bins
+        self.k = None
+        self.inc = None
+        self._radius = None
+
+    def load(self, k):
+        a, b = self.increments[k]
+        self.k = k
+        self.inc = from_run(self.run, a, b)
+        self._pairs, self._dl, self._frame_grad = {}, {}, {}
+        return self.inc
+
+    def pairs(self, nd):
+        if nd.label not in self._pairs:
+            self._pairs[nd.label] = np.asarray(nd.item.pairs(self.inc), dtype=np.int64).reshape(-1, 2)
+        return self._pairs[nd.label]
+
+    def dl(self, nd, var):
+        key = (nd.label, var.label)
+        if key not in self._dl:
+            self._dl[key] = np.asarray(var.item.compute(self.inc, self.pairs(nd)), dtype=float)
+        return self._dl[key]
+
+    def frame_grad(self, est):
+        if est.label not in self._frame_grad:
+            self._frame_grad[est.label] = np.asarray(est.item.frame(self.inc), dtype=float)
+        return self._frame_grad[est.label]
+
+
+def increments_of(run, strain_window: float | None = None) -> list[tuple[int, int]]:
+    n = run.n_frames
+    w = 1
+    if strain_window is not None:
+        fe = run.params.get("branch", {}) or {}
+        fe = fe.get("frame_every") or run.params["compression"]["frame_every"]
+        w = max(1, int(round(strain_window / fe)))
+    return [(a, a + w) for a in range(0, n - w)]
+
+
+def _sig(*regs) -> dict:
+    return {f"{r.kind}:{r.label}": r.signature for r in regs}
+
+
+def select(regs, plugins=None) -> list:
+    """Restrict to the named items (label, name or plugin name); errors name what is wrong.
+
+    Naming only variables or estimators keeps every neighbour definition to combine them with
+    (and the reverse); the continuum reference (``boundary``) is always kept.
+    """
+    if not plugins:
+        return regs
+    known = {r.label for r in regs} | {getattr(r.item, "name", r.label) for r in regs} | {r.plugin for r in regs}
+    for p in plugins:
+        if p not in known:
+            raise plugins_mod.PluginError(f"plugin = {p!r}: no such plugin or analysis "
+                                          f"(registered: {', '.join(sorted({r.label for r in regs}))})")
+    keep = set(plugins)
+    chosen = [r for r in regs if {r.label, getattr(r.item, "name", ""), r.plugin} & keep]
+    kinds = {r.kind for r in chosen}
+    if kinds & {"variable", "estimator"} and "neighbours" not in kinds:
+        chosen += [r for r in regs if r.kind == "neighbours"]
+    if kinds & {"neighbours", "estimator"} and "variable" not in kinds:
+        chosen += [r for r in regs if r.kind == "variable"]
+    if "neighbours" in kinds:
+        for v in (r for r in chosen if r.kind == "variable" and r.item.contacts_only):
+            if not any(n.kind == "neighbours" and n.item.contacts for n in chosen):
+                raise plugins_mod.PluginError(
+                    f"variable = {v.label!r}: defined on contact pairs only, but no contact neighbour "
+                    f"definition is selected (add 'contact')")
+    if not any(r.label == REFERENCE for r in chosen):
+        chosen += [r for r in regs if r.label == REFERENCE]
+    return chosen
+
+
+def _gradient_result(g) -> dict:
+    g = np.asarray(g, dtype=float)
+    return {"gradient": (("row", "col"), g), "strain": (("row", "col"), 0.5 * (g + g.T))}
+
+
+def entries_for(regs, bins: int = 36) -> list[Entry]:
+    """Every increment entry of the registered items (see the module docstring)."""
+    nds = [r for r in regs if r.kind == "neighbours"]
+    vars_ = [r for r in regs if r.kind == "variable"]
+    ests = [r for r in regs if r.kind == "estimator"]
+    pair_ests = [e for e in ests if e.item.pairs is not None]
+    frame_ests = [e for e in ests if e.item.frame is not None]
+    ref = next((e for e in frame_ests if e.label == REFERENCE), None)
+    centres_deg = dist_mod.bin_centres(bins)
+    out = []
+    for nd in nds:
+        for var in vars_:
+            if var.item.contacts_only and not nd.item.contacts:
+                continue
+
+            def distribution(ctx, nd=nd, var=var):
+                l = ctx.inc.branches(ctx.pairs(nd))
+                d = dist_mod.orientation_distribution(l, ctx.dl(nd, var), bins)
+                res = {f"local_{k}": (("bin",), d[k]) for k in
+                       ("count", "normal_mean", "normal_std", "shear_mean", "shear_std")}
+                res["pairs"] = ((), np.int64(len(l)))
+                if ref is not None:
+                    g = ctx.frame_grad(ref)
+                    c = dist_mod.continuum_curves(g, bins)
+                    u = dist_mod.orientation_distribution(l, dist_mod.uniform_strain_prediction(l, g), bins)
+                    res.update({"continuum_normal": (("bin",), c["normal"]), "continuum_shear": (("bin",), c["shear"]),
+                                "uniform_normal_mean": (("bin",), u["normal_mean"]),
+                                "uniform_shear_mean": (("bin",), u["shear_mean"]),
+                                "discrepancy": ((), np.float64(dist_mod.discrepancy(d, c)))})
+                return res
+
+            sig = _sig(nd, var, *([ref] if ref else []))
+            sig["bins"] = bins
+            out.append(Entry(f"distribution/{nd.label}/{var.label}", sig, per_increment=distribution,
+                             whole=lambda ctx: {"orientation_deg": (("bin",), centres_deg)}))
+            for est in pair_ests:
+                def estimate(ctx, nd=nd, var=var, est=est):
+                    p = ctx.pairs(nd)
+                    return _gradient_result(est.item.pairs(ctx.inc.branches(p), ctx.dl(nd, var)))
+
+                out.append(Entry(f"estimate/{nd.label}/{var.label}/{est.label}", _sig(nd, var, est),
+                                 per_increment=estimate))
+    for est in frame_ests:
+        def frame_estimate(ctx, est=est):
+            res = _gradient_result(ctx.frame_grad(est))
+            if est.item.per_grain is not None:
+                res["per_grain"] = (("grain",), np.asarray(est.item.per_grain(ctx.inc), dtype=float))
+            if est.item.per_triangle is not None:
+                _, area, grad = est.item.per_triangle(ctx.inc)
+                res["triangle_strain"] = (("triangle", "row", "col"), 0.5 * (grad + grad.transpose(0, 2, 1)))
+                res["triangle_area"] = (("triangle",), area)
+            return res
+
+        out.append(Entry(f"estimator/{est.label}", _sig(est), per_increment=frame_estimate))
+    return out
+
+
+def run_entries(regs) -> list[Entry]:
+    return [Entry(f"run/{ra.label}", _sig(ra), whole=lambda ctx, ra=ra: ra.item.compute(ctx.run))
+            for ra in regs if ra.kind == "run_analysis"]
+
+
+def _stack(parts: list[dict]) -> dict:
+    """Per-increment results → arrays with a leading 'increment' axis; ragged ones (per
+    triangle) → concatenated with an offsets array."""
+    out = {}
+    for name, (dims, _) in parts[0].items():
+        arrs = [np.asarray(p[name][1]) for p in parts]
+        if dims and dims[0] == "triangle":
+            out[name] = (dims, np.concatenate(arrs))
+            off = np.concatenate([[0], np.cumsum([len(a) for a in arrs])]).astype(np.int64)
+            out.setdefault("triangle_offsets", (("increment_edge",), off))
+        else:
+            out[name] = (("increment", *dims), np.stack(arrs))
+    return out
+
+
+def _write(group, result: dict) -> None:
+    for name, (dims, arr) in result.items():
+        arr = np.asarray(arr)
+        a = group.create_array(name, shape=arr.shape, dtype=arr.dtype, dimension_names=tuple(dims),
+                               overwrite=True)
+        if arr.ndim:
+            a[...] = arr
+        else:
+            a[()] = arr
 
 
 def evaluate_run(store_path: str, run_id: str, *, plugins=None, modules=(), strain_window=None,
-                 pm=None) -> list[dict]:
-    """Evaluate on one complete run; returns one row per analysis: name, status, (error)."""
+                 bins: int = 36, pm=None) -> list[dict]:
+    """Evaluate the selected analyses on one complete run; one row per entry: name, status."""
     pm = pm or plugins_mod.manager(modules)
-    regs = plugins_mod.registered(pm)
-    if plugins:
-        names = {r.name for r in regs}
-        for p in plugins:
-            if p not in names:
-                raise plugins_mod.PluginError(f"plugins = {p!r} in [analysis]: no such analysis "
-                                              f"(registered: {', '.join(sorted(names)) or 'none'})")
-        regs = [r for r in regs if r.name in plugins]
+    regs = select(plugins_mod.registered(pm), plugins)
     store = open_store(store_path)
     run = store.run(run_id)
     if not run.complete:
-        return [{"name": r.name, "status": "skipped", "error": f"run is {run.status}"} for r in regs]
-    rows = []
-    ag = run.g.require_group("analysis")
-    for reg in regs:
-        sig = _signature(reg)
-        if reg.name in ag and ag[reg.name].attrs.get("status") == "complete" and \
-                all(ag[reg.name].attrs.get(k) == v for k, v in sig.items()):
-            rows.append({"name": reg.name, "status": "skipped"})
+        return [{"name": "*", "status": "skipped", "error": f"run is {run.status}"}]
+    increments = increments_of(run, strain_window)
+    entries = (entries_for(regs, bins) if increments else []) + run_entries(regs)
+    root = run.g.require_group("analysis")
+    frames = np.asarray(increments, dtype=np.int64).reshape(-1, 2)
+    rows, todo = {}, []
+    for e in entries:
+        want = {"signature": json.loads(json.dumps(e.signature)), "increments": frames.tolist()}
+        g = root[e.path] if e.path in root else None
+        if g is not None and g.attrs.get("status") == "complete" and g.attrs.get("signature") == want["signature"] \
+                and g.attrs.get("increments") == want["increments"]:
+            rows[e.path] = {"name": e.path, "status": "skipped"}
+        else:
+            todo.append((e, want))
+    ctx = _Context(run, increments, bins)
+    parts: dict[str, list] = {e.path: [] for e, _ in todo if e.per_increment is not None}
+    errors: dict[str, str] = {}
+    if parts:
+        for k in range(len(increments)):
+            ctx.load(k)
+            for e, _ in todo:
+                if e.per_increment is None or e.path in errors:
+                    continue
+                try:
+                    parts[e.path].append(e.per_increment(ctx))
+                except Exception as exc:  # a plugin failure fails its entry only
+                    errors[e.path] = traceback.format_exc()
+                    rows[e.path] = {"name": e.path, "status": "failed", "error": f"{type(exc).__name__}: {exc}"}
+    for e, want in todo:
+        if e.path in root:
+            del root[e.path]
+        g = root.require_group(e.path)
+        g.attrs.update({**want, "status": "running"})
+        if e.path in errors:
+            g.attrs.update({"status": "failed", "error": errors[e.path]})
             continue
-        if reg.name in ag:
-            del ag[reg.name]
-        g = ag.create_group(reg.name)
-        g.attrs.update({**sig, "status": "running"})
         try:
-            result = reg.item.compute(run)
-            for aname, (dims, arr) in result.items():
-                arr = np.asarray(arr)
-                a = g.create_array(aname, shape=arr.shape, dtype=arr.dtype, dimension_names=tuple(dims))
-                a[...] = arr
+            res = {}
+            if e.per_increment is not None:
+                res.update(_stack(parts[e.path]))
+                res["frames"] = (("increment", "end"), frames)
+            if e.whole is not None:
+                res.update(e.whole(ctx))
+            _write(g, res)
             g.attrs.update({"status": "complete"})
-            rows.append({"name": reg.name, "status": "complete"})
-        except Exception:
+            rows[e.path] = {"name": e.path, "status": "complete"}
+        except Exception as exc:
             g.attrs.update({"status": "failed", "error": traceback.format_exc()})
-            rows.append({"name": reg.name, "status": "failed", "error": traceback.format_exc().splitlines()[-1]})
-    return rows
+            rows[e.path] = {"name": e.path, "status": "failed", "error": f"{type(exc).__name__}: {exc}"}
+    return [rows[e.path] for e in entries]
+
+
+def read_entry(run, path: str) -> dict:
+    """The arrays and attrs of a stored entry (``distribution/radius(c=2.3)/centres`` …)."""
+    g = run.g[f"analysis/{path}"]
+    out = {name: a[...] for name, a in g.arrays()}
+    out["attrs"] = dict(g.attrs)
+    return out

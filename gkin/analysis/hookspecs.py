@@ -1,12 +1,21 @@
 """The extension points of gkin (pluggy project name ``"gkin"``).
 
-A plugin is a module or object with functions marked ``@gkin.analysis.hookimpl``; each hook
-returns a list of items (small frozen dataclasses from :mod:`gkin.analysis.items`). Items see
-numpy arrays, never an engine.
+A plugin is a module (or object) with functions marked ``@gkin.analysis.hookimpl`` whose names
+are the hooks below; each returns a list of items from :mod:`gkin.analysis.items`. Items see
+numpy arrays and the :class:`~gkin.analysis.increment.Increment` / :class:`~gkin.store.Run`
+readers, never an engine. The built-ins (``gkin.analysis.neighbours``, ``.variables``,
+``.estimators``, ``.statistics``) are registered through these same hooks.
 
-Conventions every item follows: SI units; branch l = x_m − x_n (from n to m); rotations
-counter-clockwise positive; 2D cross term e₃ × (ω r) = ω (−r_y, r_x); extension positive;
-branch orientation in [0°, 180°) from the x axis (lateral), the axial direction being y.
+Conventions every item follows: SI units; pairs (n, m) with branch l = x_m − x_n (from n to m);
+rotations counter-clockwise positive, radians; 2D cross term e₃ × (ω r) = ω (−r_y, r_x);
+extension positive; branch orientation in [0°, 180°) from the x axis (lateral), the axial
+direction being y.
+
+Lifecycle: the manager adds these specs, registers the built-ins, loads the entry points of
+group ``"gkin"`` and any module named on the command line or in the workflow's
+``[analysis] modules``, then checks that every hook implemented exists (a misspelt hook fails at
+start-up). Each hook is called once per evaluation; its items are combined and evaluated on
+every increment of every complete run (:mod:`gkin.analysis.evaluate`).
 """
 
 from __future__ import annotations
@@ -16,13 +25,46 @@ import pluggy
 hookspec = pluggy.HookspecMarker("gkin")
 
 
-# ---------------------------------------------------------------- whole-run analyses
+# ---------------------------------------------------------------- increments
+@hookspec
+def gkin_neighbour_definitions() -> list:
+    """Neighbour definitions: which pairs of grains carry a local variable.
+
+    Returns a list of :class:`~gkin.analysis.items.NeighbourDefinition`. ``pairs(inc)`` receives
+    an Increment and returns an (M, 2) integer array of pairs (n, m), n < m, each once, of the
+    configuration of frame ``inc.a``. Set ``contacts=True`` only for the stored contacts.
+    Must scale as O(N log N) or better.
+    """
+
+
+@hookspec
+def gkin_local_variables() -> list:
+    """Local kinematic variables δl (m) for pairs over an increment.
+
+    Returns a list of :class:`~gkin.analysis.items.LocalVariable`. ``compute(inc, pairs)``
+    receives an Increment and (M, 2) pairs (n, m) and returns (M, 2): the relative displacement
+    of m with respect to n that the variable stands for. ``contacts_only=True`` marks a variable
+    defined on contact pairs only (it is then paired with contact neighbour definitions only).
+    """
+
+
+@hookspec
+def gkin_strain_estimators() -> list:
+    """Strain estimators: the displacement gradient δa (2×2, dimensionless) of an increment.
+
+    Returns a list of :class:`~gkin.analysis.items.StrainEstimator`, each with either
+    ``pairs(l, dl)`` — branches (M, 2) and local variables (M, 2) of one neighbour definition and
+    variable — or ``frame(inc)``. δε = (δa + δaᵀ)/2, extension positive. Optional
+    ``per_triangle`` / ``per_grain`` return fields that are stored too.
+    """
+
+
+# ---------------------------------------------------------------- whole runs
 @hookspec
 def gkin_run_analyses() -> list:
     """Analyses of a whole stored run (grain rotations, sliding contacts, volumetric strain…).
 
-    Returns a list of :class:`gkin.analysis.items.RunAnalysis`. Each has a unique ``name``, a
-    ``version`` (a change of version makes ``gkin analyze`` recompute it), ``params`` (a dict
-    recorded with the result) and ``compute(run) -> dict[str, (dims, ndarray)]``, given a
-    :class:`gkin.store.Run`; the result is stored under the run's ``analysis/<name>/``.
+    Returns a list of :class:`~gkin.analysis.items.RunAnalysis`. ``compute(run)`` receives a
+    :class:`gkin.store.Run` and returns ``{name: (dimension names, ndarray)}``, stored under the
+    run's ``analysis/<label>/``.
     """

@@ -1,7 +1,8 @@
 """The plugin manager: hook specs, built-in plugins, entry points of group "gkin", named modules.
 
-As in tox 4: add the specs → register the built-ins → load entry points → ``check_pending()``
-(a misspelt hook fails at start-up, not silently).
+As in tox 4: add the specs → register the built-ins (through the same hooks as anyone) → load
+the entry points → register named modules → ``check_pending()`` (a misspelt hook fails at
+start-up, not silently). ``GKIN_TRACE_PLUGINS=1`` prints every hook call.
 """
 
 from __future__ import annotations
@@ -16,7 +17,18 @@ from gkin.analysis import hookspecs
 
 hookimpl = pluggy.HookimplMarker("gkin")
 
-BUILTIN_MODULES: tuple[str, ...] = ()
+BUILTIN_MODULES = (
+    "gkin.analysis.neighbours",
+    "gkin.analysis.variables",
+    "gkin.analysis.estimators",
+    "gkin.analysis.statistics",
+)
+HOOKS = (
+    ("gkin_neighbour_definitions", "neighbours"),
+    ("gkin_local_variables", "variable"),
+    ("gkin_strain_estimators", "estimator"),
+    ("gkin_run_analyses", "run_analysis"),
+)
 
 
 class PluginError(ValueError):
@@ -25,11 +37,19 @@ class PluginError(ValueError):
 
 @dataclass(frozen=True)
 class Registered:
-    kind: str  # run_analysis | …
-    name: str
+    kind: str  # neighbours | variable | estimator | run_analysis
+    label: str  # name with parameters, unique per kind
     plugin: str
-    version: str
+    version: str  # the plugin's version
     item: object
+
+    @property
+    def signature(self) -> dict:
+        import json
+
+        return {"plugin": self.plugin, "plugin_version": self.version,
+                "version": str(getattr(self.item, "version", "1")),
+                "params": json.loads(json.dumps(getattr(self.item, "params", {}), default=str))}
 
 
 def manager(modules=(), *, entry_points: bool = True) -> pluggy.PluginManager:
@@ -43,10 +63,9 @@ def manager(modules=(), *, entry_points: bool = True) -> pluggy.PluginManager:
         try:
             mod = importlib.import_module(name)
         except ImportError as e:
-            raise PluginError(f"plugin module = {name!r}: cannot be imported ({e})") from None
-        if pm.is_registered(mod) or pm.has_plugin(name):
-            continue
-        pm.register(mod, name=name)
+            raise PluginError(f"plugin = {name!r}: cannot be imported ({e})") from None
+        if not pm.is_registered(mod):
+            pm.register(mod, name=name)
     pm.check_pending()
     if os.environ.get("GKIN_TRACE_PLUGINS"):
         pm.trace.root.setwriter(print)
@@ -54,11 +73,12 @@ def manager(modules=(), *, entry_points: bool = True) -> pluggy.PluginManager:
     return pm
 
 
-def _plugin_of(pm, impl) -> tuple[str, str]:
-    name = pm.get_name(impl.plugin) or repr(impl.plugin)
-    dist = dict(pm.list_plugin_distinfo())
-    info = dist.get(impl.plugin)
-    version = getattr(info, "version", None) or getattr(impl.plugin, "__version__", None)
+def _plugin_of(pm, plugin) -> tuple[str, str]:
+    name = pm.get_name(plugin) or repr(plugin)
+    for p, dist in pm.list_plugin_distinfo():
+        if p is plugin:
+            return name, str(dist.version)
+    version = getattr(plugin, "__version__", None)
     if version is None:
         import gkin
 
@@ -67,15 +87,16 @@ def _plugin_of(pm, impl) -> tuple[str, str]:
 
 
 def registered(pm) -> list[Registered]:
+    """Every registered item, with the plugin (and its version) that registered it."""
     out = []
-    seen = set()
-    for hook, kind in (("gkin_run_analyses", "run_analysis"),):
-        for impl in getattr(pm.hook, hook).get_hookimpls():
-            pname, pver = _plugin_of(pm, impl)
+    seen = {}
+    for hook, kind in HOOKS:
+        for impl in reversed(getattr(pm.hook, hook).get_hookimpls()):  # registration order
+            pname, pver = _plugin_of(pm, impl.plugin)
             for item in impl.function() or []:
-                key = (kind, item.name)
+                key = (kind, item.label)
                 if key in seen:
-                    raise PluginError(f"{kind} = {item.name!r}: registered twice (again by plugin {pname})")
-                seen.add(key)
-                out.append(Registered(kind, item.name, pname, pver, item))
+                    raise PluginError(f"{kind} = {item.label!r}: registered by {seen[key]} and again by {pname}")
+                seen[key] = pname
+                out.append(Registered(kind, item.label, pname, pver, item))
     return out

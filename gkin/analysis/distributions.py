@@ -1,0 +1,87 @@
+"""Local strain versus branch orientation (Figs. 3, 6, 7) and the uniform-strain prediction (eq. 9).
+
+For pairs with branch l (frame a) and local variable δl over an increment:
+local normal strain δl·n/|l| and shear strain δl·t/|l|, n = l/|l|, t = e₃ × n = (−n_y, n_x),
+binned by the orientation θ of l in [0°, 180°) from the x axis (default 36 bins of 5°), with
+count, mean and (population) standard deviation per bin.
+
+Continuum curves of a gradient δa at orientation θ: n·δa·n and t·δa·n (for the ``boundary``
+estimator δa = δε; an estimator that sees a rotation ω adds ω to the shear curve, as the local
+shear of any affine field does).
+Uniform-strain prediction, eq. 9: δl = δε l for each pair, binned the same way.
+
+Discrepancy D between the local field and the continuum, over the non-empty bins b:
+D = sqrt(Σ_b [(m_n,b − c_n,b)² + (m_t,b − c_t,b)²] / Σ_b [c_n,b² + c_t,b²]);
+0 when the local field is the continuum's, 1 when its error is as large as the continuum itself.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def orientation(l) -> np.ndarray:
+    """Orientation of branches in [0, π) from the x axis."""
+    l = np.asarray(l, dtype=float)
+    return np.mod(np.arctan2(l[:, 1], l[:, 0]), np.pi)
+
+
+def bin_centres(bins: int = 36) -> np.ndarray:
+    """Bin centres in degrees."""
+    return (np.arange(bins) + 0.5) * 180.0 / bins
+
+
+def local_strains(l, dl) -> tuple[np.ndarray, np.ndarray]:
+    l = np.asarray(l, dtype=float)
+    dl = np.asarray(dl, dtype=float)
+    length = np.linalg.norm(l, axis=1)
+    n = l / length[:, None]
+    t = np.column_stack([-n[:, 1], n[:, 0]])
+    return np.sum(dl * n, axis=1) / length, np.sum(dl * t, axis=1) / length
+
+
+def _binned(idx, values, bins):
+    count = np.bincount(idx, minlength=bins).astype(float)
+    s = np.bincount(idx, weights=values, minlength=bins)
+    s2 = np.bincount(idx, weights=values * values, minlength=bins)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = np.where(count > 0, s / count, np.nan)
+        var = np.where(count > 0, s2 / count - mean * mean, np.nan)
+    return count, mean, np.sqrt(np.clip(var, 0.0, None))
+
+
+def orientation_distribution(l, dl, bins: int = 36) -> dict[str, np.ndarray]:
+    """Count, mean and std of the local normal and shear strains per orientation bin."""
+    theta = orientation(l)
+    idx = np.minimum((theta / np.pi * bins).astype(np.int64), bins - 1)
+    normal, shear = local_strains(l, dl)
+    count, nm, ns = _binned(idx, normal, bins)
+    _, sm, ss = _binned(idx, shear, bins)
+    return {"orientation_deg": bin_centres(bins), "count": count, "normal_mean": nm, "normal_std": ns,
+            "shear_mean": sm, "shear_std": ss}
+
+
+def continuum_curves(grad, bins: int = 36) -> dict[str, np.ndarray]:
+    """n·δa·n and t·δa·n at the bin centres."""
+    th = np.radians(bin_centres(bins))
+    n = np.column_stack([np.cos(th), np.sin(th)])
+    t = np.column_stack([-n[:, 1], n[:, 0]])
+    A = np.asarray(grad, dtype=float)
+    An = n @ A.T
+    return {"normal": np.sum(n * An, axis=1), "shear": np.sum(t * An, axis=1)}
+
+
+def uniform_strain_prediction(l, grad) -> np.ndarray:
+    """Eq. 9: δl = δε l per pair, δε = sym(δa)."""
+    A = np.asarray(grad, dtype=float)
+    eps = 0.5 * (A + A.T)
+    return np.asarray(l, dtype=float) @ eps.T
+
+
+def discrepancy(dist: dict, curves: dict) -> float:
+    ok = dist["count"] > 0
+    if not ok.any():
+        return float("nan")
+    num = np.sum((dist["normal_mean"][ok] - curves["normal"][ok]) ** 2 + (dist["shear_mean"][ok] - curves["shear"][ok]) ** 2)
+    den = np.sum(curves["normal"][ok] ** 2 + curves["shear"][ok] ** 2)
+    return float(np.sqrt(num / den)) if den > 0 else float("nan")

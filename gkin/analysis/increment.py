@@ -1,0 +1,63 @@
+"""An increment: two frames a < b of one run, as numpy arrays (what every analysis sees).
+
+Displacements and rotation increments are frame b minus frame a; the configuration (positions,
+contacts, branch vectors) is that of frame a. Rotations are counter-clockwise positive, radians.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Increment:
+    run_id: str
+    a: int
+    b: int
+    position: np.ndarray  # (N,2) at frame a, m
+    displacement: np.ndarray  # (N,2) x_b − x_a, m
+    rotation: np.ndarray  # (N,) θ_b − θ_a, rad
+    radius: np.ndarray  # (N,) m
+    contacts: dict = field(default_factory=dict)  # contacts of frame a (store layout)
+    contacts_b: dict = field(default_factory=dict)  # contacts of frame b
+    strain_a: np.ndarray = field(default_factory=lambda: np.zeros((2, 2)))  # wall strain at a
+    strain_b: np.ndarray = field(default_factory=lambda: np.zeros((2, 2)))
+    walls_a: np.ndarray = field(default_factory=lambda: np.zeros(4))  # wall positions at a
+    walls_b: np.ndarray = field(default_factory=lambda: np.zeros(4))
+    axial_strain: tuple[float, float] = (0.0, 0.0)
+
+    @property
+    def n(self) -> int:
+        return len(self.radius)
+
+    def contact_pairs(self) -> np.ndarray:
+        """Pairs (n, m) of the contacts of frame a; branch l = x_m − x_n."""
+        return np.asarray(self.contacts.get("pair", np.zeros((0, 2), np.int32)), dtype=np.int64)
+
+    def branches(self, pairs: np.ndarray) -> np.ndarray:
+        """Branch vectors l = x_m − x_n at frame a, (M,2)."""
+        pairs = np.asarray(pairs)
+        return self.position[pairs[:, 1]] - self.position[pairs[:, 0]]
+
+
+def from_run(run, a: int, b: int) -> Increment:
+    """The increment between frames a and b of a stored :class:`gkin.store.Run`."""
+    from gkin.store import StoreError
+
+    n = run.n_frames
+    for name, k in (("a", a), ("b", b)):
+        if not 0 <= k < n:
+            raise StoreError(f"frame {name} = {k} of run {run.id}: must be in [0, {n - 1}]")
+    if not a < b:
+        raise StoreError(f"frames = ({a}, {b}) of run {run.id}: need a < b")
+    fa, fb = run.frame(a), run.frame(b)
+    return Increment(
+        run_id=run.id, a=a, b=b,
+        position=fa["position"], displacement=fb["position"] - fa["position"],
+        rotation=fb["rotation"] - fa["rotation"], radius=run.grains()["radius"],
+        contacts=run.contacts(a), contacts_b=run.contacts(b),
+        strain_a=fa["strain"], strain_b=fb["strain"], walls_a=fa["walls"], walls_b=fb["walls"],
+        axial_strain=(float(fa["axial_strain"]), float(fb["axial_strain"])),
+    )

@@ -1,0 +1,69 @@
+"""Neighbour definitions: which pairs (n, m) of grains carry a local kinematic variable.
+
+- ``contact``: the stored contacts of frame a.
+- ``distance(a)``: eq. 8, d_nm ≤ (R_n + R_m)(1 + a).
+- ``radius(c)``: d_nm ≤ c·D_mean — the paper's "r ≤ 2.3 D_m" (D_mean the mean diameter).
+- ``delaunay``: pairs sharing a triangle of the Delaunay triangulation of the centres (the
+  "local array" of Section 3.2; the convex hull's long boundary triangles included).
+
+All use a KD-tree (scipy.spatial.cKDTree) or the triangulation: O(N log N). Pairs are returned
+as an (M, 2) int64 array with n < m, sorted, each pair once.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import Delaunay, cKDTree
+
+from gkin.analysis.items import NeighbourDefinition
+from gkin.analysis.plugins import hookimpl
+
+
+def _canonical(pairs: np.ndarray) -> np.ndarray:
+    p = np.sort(np.asarray(pairs, dtype=np.int64).reshape(-1, 2), axis=1)
+    if len(p) == 0:
+        return p
+    return np.unique(p, axis=0)
+
+
+def distance_pairs(positions, radii, a: float) -> np.ndarray:
+    """Eq. 8: pairs with |x_n − x_m| ≤ (R_n + R_m)(1 + a)."""
+    x = np.asarray(positions, dtype=float)
+    r = np.asarray(radii, dtype=float)
+    cand = cKDTree(x).query_pairs(2 * r.max() * (1 + a), output_type="ndarray")
+    if len(cand) == 0:
+        return np.zeros((0, 2), np.int64)
+    d = np.linalg.norm(x[cand[:, 0]] - x[cand[:, 1]], axis=1)
+    keep = d <= (r[cand[:, 0]] + r[cand[:, 1]]) * (1 + a)
+    return _canonical(cand[keep])
+
+
+def radius_pairs(positions, radii, c: float) -> np.ndarray:
+    """Pairs with |x_n − x_m| ≤ c · D_mean (D_mean = mean diameter = 2 mean(R))."""
+    x = np.asarray(positions, dtype=float)
+    cutoff = c * 2.0 * float(np.mean(radii))
+    return _canonical(cKDTree(x).query_pairs(cutoff, output_type="ndarray"))
+
+
+def delaunay_pairs(positions) -> np.ndarray:
+    """Edges of the Delaunay triangulation of the centres."""
+    tri = Delaunay(np.asarray(positions, dtype=float))
+    s = tri.simplices
+    edges = np.concatenate([s[:, [0, 1]], s[:, [1, 2]], s[:, [2, 0]]])
+    return _canonical(edges)
+
+
+@hookimpl
+def gkin_neighbour_definitions():
+    return [
+        NeighbourDefinition("contact", lambda inc: _canonical(inc.contact_pairs()), contacts=True,
+                            doc="the stored contacts of frame a"),
+        *[NeighbourDefinition("distance", (lambda a: lambda inc: distance_pairs(inc.position, inc.radius, a))(a),
+                              params={"a": a}, doc="eq. 8: d ≤ (R_n + R_m)(1 + a)")
+          for a in (0.1, 0.2)],
+        *[NeighbourDefinition("radius", (lambda c: lambda inc: radius_pairs(inc.position, inc.radius, c))(c),
+                              params={"c": c}, doc="d ≤ c · D_mean")
+          for c in (1.2, 1.5, 2.0, 2.3, 2.6, 3.0)],
+        NeighbourDefinition("delaunay", lambda inc: delaunay_pairs(inc.position),
+                            doc="edges of the Delaunay triangulation of the centres"),
+    ]

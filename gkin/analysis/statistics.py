@@ -1,0 +1,106 @@
+"""Whole-run statistics (built-in run analyses).
+
+- ``rotation``: cumulative grain rotation since frame 0 (the start of compression):
+  mean |θ| (degrees) versus axial strain (Fig. 5) and the histogram of θ at a chosen axial
+  strain (Fig. 4; default: the last frame), 5° bins on [−180°, 180°].
+- ``sliding``: per frame, the fraction of contacts at the Coulomb limit per contact-normal
+  orientation bin (Fig. 8) and overall.
+- ``contact_changes``: between consecutive frames, the contacts lost and created, by the
+  orientation of their branch (at the frame where they exist), per bin.
+- ``volumetric``: ε_v = ε_xx + ε_yy (extension positive: dilatancy > 0) versus axial strain,
+  and whether the run ends dilatant (dε_v/dε_a > 0 over the last quarter) or contractant.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from gkin.analysis.distributions import bin_centres, orientation
+from gkin.analysis.items import RunAnalysis
+from gkin.analysis.plugins import hookimpl
+
+
+def _bins(theta, bins):
+    return np.minimum((theta / np.pi * bins).astype(np.int64), bins - 1)
+
+
+def rotation_statistics(run, at_strain: float | None = None, bin_deg: float = 5.0) -> dict:
+    rot = run.series("rotation")
+    rel = np.degrees(rot - rot[0])
+    ea = run.series("axial_strain")
+    k = len(ea) - 1 if at_strain is None else int(np.argmin(np.abs(ea - at_strain)))
+    edges = np.arange(-180.0, 180.0 + bin_deg, bin_deg)
+    hist, _ = np.histogram(np.clip(rel[k], -180, 180), bins=edges)
+    return {
+        "axial_strain": (("frame",), ea),
+        "mean_abs_rotation_deg": (("frame",), np.mean(np.abs(rel), axis=1)),
+        "histogram_edges_deg": (("edge",), edges),
+        "histogram": (("bin",), hist),
+        "histogram_frame": ((), np.int64(k)),
+    }
+
+
+def sliding_statistics(run, bins: int = 36) -> dict:
+    n = run.n_frames
+    frac = np.full((n, bins), np.nan)
+    count = np.zeros((n, bins))
+    overall = np.zeros(n)
+    for k in range(n):  # per frame: vectorised within the frame
+        c = run.contacts(k)
+        th = orientation(c["normal"])
+        idx = _bins(th, bins)
+        cnt = np.bincount(idx, minlength=bins).astype(float)
+        sl = np.bincount(idx, weights=c["sliding"].astype(float), minlength=bins)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            frac[k] = np.where(cnt > 0, sl / cnt, np.nan)
+        count[k] = cnt
+        overall[k] = c["sliding"].mean() if len(c["sliding"]) else np.nan
+    return {"orientation_deg": (("bin",), bin_centres(bins)), "axial_strain": (("frame",), run.series("axial_strain")),
+            "sliding_fraction": (("frame", "bin"), frac), "contacts": (("frame", "bin"), count),
+            "sliding_fraction_all": (("frame",), overall)}
+
+
+def _keys(pair, n):
+    p = np.sort(np.asarray(pair, dtype=np.int64), axis=1)
+    return p[:, 0] * n + p[:, 1]
+
+
+def contact_changes(run, bins: int = 36) -> dict:
+    n = run.n_grains
+    F = run.n_frames
+    lost = np.zeros((max(F - 1, 0), bins))
+    created = np.zeros((max(F - 1, 0), bins))
+    prev = run.contacts(0)
+    for k in range(1, F):
+        cur = run.contacts(k)
+        ka, kb = _keys(prev["pair"], n), _keys(cur["pair"], n)
+        gone = ~np.isin(ka, kb)
+        new = ~np.isin(kb, ka)
+        lost[k - 1] = np.bincount(_bins(orientation(prev["normal"][gone]), bins), minlength=bins)
+        created[k - 1] = np.bincount(_bins(orientation(cur["normal"][new]), bins), minlength=bins)
+        prev = cur
+    return {"orientation_deg": (("bin",), bin_centres(bins)), "lost": (("increment", "bin"), lost),
+            "created": (("increment", "bin"), created)}
+
+
+def volumetric_statistics(run) -> dict:
+    s = run.series("strain")
+    ea = run.series("axial_strain")
+    ev = s[:, 0, 0] + s[:, 1, 1]
+    q = max(len(ea) // 4, 1)
+    slope = float((ev[-1] - ev[-1 - q]) / (ea[-1] - ea[-1 - q])) if len(ea) > q and ea[-1] != ea[-1 - q] else 0.0
+    return {"axial_strain": (("frame",), ea), "volumetric_strain": (("frame",), ev),
+            "dilatancy_rate": ((), np.float64(slope)), "dilatant": ((), np.bool_(slope > 0))}
+
+
+@hookimpl
+def gkin_run_analyses():
+    return [
+        RunAnalysis("rotation", rotation_statistics, params={"bin_deg": 5.0},
+                    doc="mean |rotation| vs axial strain, rotation histogram (Figs. 4–5)"),
+        RunAnalysis("sliding", sliding_statistics, params={"bins": 36},
+                    doc="fraction of sliding contacts by orientation (Fig. 8)"),
+        RunAnalysis("contact_changes", contact_changes, params={"bins": 36},
+                    doc="contacts lost and created by orientation between frames"),
+        RunAnalysis("volumetric", volumetric_statistics, doc="volumetric vs axial strain; dilatant or contractant"),
+    ]
