@@ -1,0 +1,271 @@
+"""Analysis built-ins against closed forms, the plugin contract, and evaluation on a real store."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.spatial import Delaunay
+
+import gkin
+from gkin import testing
+from gkin.analysis import (bagi, best_fit, centres, contact_point, continuum_curves, delaunay_pairs, discrepancy,
+                           distance_pairs, isotropic, orientation_distribution, radius_pairs)
+from gkin.analysis import plugins as plugins_mod
+from gkin.analysis.evaluate import evaluate_run, select
+from gkin.analysis.increment import Increment
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def packing():
+    return testing.random_packing(500, seed=3)
+
+
+def _contacts_of(x, r):
+    p = distance_pairs(x, r, 0.4)
+    l = x[p[:, 1]] - x[p[:, 0]]
+    return {"pair": p.astype(np.int32), "point": x[p[:, 0]] + 0.5 * l}
+
+
+@pytest.mark.parametrize("with_rotation", [False, True])
+def test_best_fit_recovers_any_affine_gradient_for_every_neighbour_definition(packing, with_rotation):
+    x, r = packing
+    A = np.array([[2e-3, -7e-4], [3e-4, -1.5e-3]])
+    if with_rotation:
+        A = A + np.array([[0.0, -0.02], [0.02, 0.0]])
+    inc = testing.affine_increment(x, r, A, rotation=0.02 if with_rotation else 0.0, contacts=_contacts_of(x, r))
+    regs = plugins_mod.registered(plugins_mod.manager(entry_points=False))
+    nds = [g for g in regs if g.kind == "neighbours"]
+    assert len(nds) >= 4
+    for nd in nds:
+        p = nd.item.pairs(inc)
+        g = best_fit(inc.branches(p), centres(inc, p))
+        assert np.abs(g - A).max() <= 1e-10 * np.abs(A).max(), nd.label
+
+
+def test_isotropic_recovers_the_strain_on_an_isotropic_packing():
+    x, r = testing.random_packing(1000, seed=5)
+    S = np.array([[1e-3, 4e-4], [4e-4, -2e-3]])
+    inc = testing.affine_increment(x, r, S)
+    p = radius_pairs(x, r, 2.0)
+    g = isotropic(inc.branches(p), centres(inc, p))
+    # stated tolerance: 2 % of the largest component (fabric anisotropy of a finite random packing)
+    assert np.abs(g - S).max() <= 0.02 * np.abs(S).max()
+    assert np.allclose(g, g.T)
+
+
+def test_bagi_is_exact_on_a_triangulated_domain(packing):
+    x, r = packing
+    A = np.array([[1e-3, 2e-3], [-5e-4, 4e-4]])
+    inc = testing.affine_increment(x, r, A)
+    assert np.abs(bagi(inc.position, inc.displacement) - A).max() <= 1e-12 * np.abs(A).max()
+
+
+def test_contact_point_equals_centres_without_rotation(packing):
+    x, r = packing
+    inc = testing.affine_increment(x, r, np.array([[1e-3, 2e-4], [0, -1e-3]]), contacts=_contacts_of(x, r))
+    p = inc.contact_pairs()
+    np.testing.assert_allclose(contact_point(inc, p), centres(inc, p), rtol=0, atol=1e-18)
+
+
+def test_contact_point_on_two_disks_by_hand():
+    # n at the origin, m at (2R, 0); contact point C at (R, 0).
+    R = 1e-3
+    x = np.array([[0.0, 0.0], [2 * R, 0.0]])
+    inc = Increment(run_id="hand", a=0, b=1, position=x,
+                    displacement=np.array([[1e-6, 0.0], [0.0, 3e-6]]),
+                    rotation=np.array([2e-3, -1e-3]), radius=np.array([R, R]),
+                    contacts={"pair": np.array([[0, 1]], np.int32), "point": np.array([[R, 0.0]])})
+    # eq. 1: δc = δu_m − δu_n + e₃ × (δω_m r_m − δω_n r_n), r_m = C − G_m = (−R, 0), r_n = (R, 0)
+    # e₃ × (ω r) = ω (−r_y, r_x): m: −1e-3·(0, −R) = (0, +1e-3 R); n: 2e-3·(0, R) = (0, 2e-3 R)
+    expected = np.array([-1e-6, 3e-6 + 1e-3 * R - 2e-3 * R])
+    np.testing.assert_allclose(contact_point(inc, np.array([[0, 1]]))[0], expected, rtol=1e-12)
+    # swapping n and m flips the sign
+    np.testing.assert_allclose(contact_point(inc, np.array([[1, 0]]))[0], -expected, rtol=1e-12)
+
+
+def test_contact_point_refuses_pairs_that_are_not_contacts(packing):
+    x, r = packing
+    inc = testing.affine_increment(x, r, np.zeros((2, 2)), contacts=_contacts_of(x, r))
+    with pytest.raises(ValueError, match="defined for contact pairs only"):
+        contact_point(inc, radius_pairs(x, r, 2.3))
+
+
+def _brute(x, cond):
+    i, j = np.triu_indices(len(x), 1)
+    d = np.linalg.norm(x[i] - x[j], axis=1)
+    keep = cond(i, j, d)
+    return {(a, b) for a, b in zip(i[keep].tolist(), j[keep].tolist())}
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_neighbour_pairs_against_brute_force(seed):
+    rng = np.random.default_rng(seed)
+    x = rng.uniform(0, 0.05, size=(400, 2))
+    r = rng.uniform(0.9e-3, 1.1e-3, size=400)
+    got = {tuple(p) for p in distance_pairs(x, r, 0.2).tolist()}
+    assert got == _brute(x, lambda i, j, d: d <= (r[i] + r[j]) * 1.2)
+    got = {tuple(p) for p in radius_pairs(x, r, 2.3).tolist()}
+    assert got == _brute(x, lambda i, j, d: d <= 2.3 * 2 * r.mean())
+    tri = Delaunay(x)
+    ref = set()
+    for s in tri.simplices.tolist():
+        for a, b in ((s[0], s[1]), (s[1], s[2]), (s[2], s[0])):
+            ref.add((min(a, b), max(a, b)))
+    assert {tuple(p) for p in delaunay_pairs(x).tolist()} == ref
+
+
+def test_orientation_bins_of_pure_shear_are_the_analytic_curves():
+    rng = np.random.default_rng(7)  # uniform random centres: every orientation is present
+    x = rng.uniform(0, 0.06, size=(1500, 2))
+    r = np.full(1500, 1e-3)
+    g = 1e-3
+    E = np.array([[0.0, g], [g, 0.0]])  # pure shear: n·E·n = g sin 2θ, t·E·n = g cos 2θ
+    inc = testing.affine_increment(x, r, E)
+    p = radius_pairs(x, r, 3.0)
+    l = inc.branches(p)
+    d = orientation_distribution(l, centres(inc, p), bins=36)
+    th = np.radians(d["orientation_deg"])
+    ok = d["count"] > 0
+    assert ok.sum() == 36
+    c = continuum_curves(E, 36)
+    np.testing.assert_allclose(c["normal"], g * np.sin(2 * th), atol=1e-15)
+    np.testing.assert_allclose(c["shear"], g * np.cos(2 * th), atol=1e-15)
+    # each pair exactly on its curve; bins average over 5°, so within the bin's spread
+    np.testing.assert_allclose(d["normal_mean"], g * np.sin(2 * th), atol=g * np.radians(5))
+    assert discrepancy(d, c) < 0.03
+    # exact per pair: the discrepancy of an affine field against its own per-pair curves is 0
+    A = np.array([[1e-3, 3e-4], [-2e-4, -1e-3]])
+    inc = testing.affine_increment(x, r, A)
+    d = orientation_distribution(l, centres(inc, p), bins=3600)
+    assert discrepancy(d, continuum_curves(A, 3600)) < 2e-3
+
+
+@pytest.mark.parametrize("kind", ["neighbours", "variable", "estimator"])
+def test_builtins_pass_the_plugin_contract(kind):
+    regs = [g for g in plugins_mod.registered(plugins_mod.manager(entry_points=False)) if g.kind == kind]
+    for g in regs:
+        if kind == "neighbours":
+            testing.check_neighbour_definition(g.item)
+        elif kind == "variable":
+            testing.check_local_variable(g.item)
+        elif g.label == "boundary":
+            testing.check_strain_estimator(g.item, diagonal_only=True)
+        elif g.label == "isotropic":
+            with pytest.raises(AssertionError):  # exact only on isotropic fabrics
+                testing.check_strain_estimator(g.item)
+            testing.check_strain_estimator(g.item, tolerance=0.15)
+        else:
+            testing.check_strain_estimator(g.item)
+
+
+def test_contract_catches_a_wrong_estimator():
+    from gkin.analysis.items import StrainEstimator
+
+    bad = StrainEstimator("half", pairs=lambda l, dl: 0.5 * best_fit(l, dl))
+    with pytest.raises(AssertionError, match="half"):
+        testing.check_strain_estimator(bad)
+
+
+def test_evaluate_on_a_stored_run_then_skip(small_store):
+    path, rid = small_store
+    rows = evaluate_run(path, rid)
+    assert rows and all(r["status"] in ("complete", "skipped") for r in rows)
+    run = gkin.open(path).run(rid)
+    n_inc = run.n_frames - 1
+    d = run.analysis("distribution/radius(c=2.3)/centres")
+    assert d["local_normal_mean"].shape == (n_inc, 36) and d["discrepancy"].shape == (n_inc,)
+    dc = run.analysis("distribution/contact/centres")
+    # the paper's finding: contact pairs are much further from the continuum than r ≤ 2.3 D_m
+    assert np.nanmean(dc["discrepancy"]) > np.nanmean(d["discrepancy"])
+    b = run.analysis("estimator/boundary")["strain"]
+    bf = run.analysis("estimate/radius(c=2.3)/centres/best_fit")["strain"]
+    # 300 grains: each increment's fit scatters around the walls' strain (localisation); on
+    # average over the test it is the walls' strain
+    assert abs(bf[:, 1, 1].mean() - b[:, 1, 1].mean()) < 0.1 * abs(b[:, 1, 1].mean())
+    assert np.all(np.abs(bf[:, 1, 1] - b[:, 1, 1]) < 0.3 * np.abs(b[:, 1, 1]))
+    rot = run.analysis("run/rotation")
+    assert rot["mean_abs_rotation_deg"][0] == 0 and rot["mean_abs_rotation_deg"][-1] > 0
+    sl = run.analysis("run/sliding")["sliding_fraction_all"]
+    assert np.all((sl >= 0) & (sl <= 1)) and sl[-1] > 0
+    ch = run.analysis("run/contact_changes")
+    assert ch["lost"].sum() > 0 and ch["created"].sum() > 0
+    assert "contact_point" not in str(list(run.g["analysis/distribution"].group_keys()))  # keys are neighbours
+    assert "distribution/radius(c=2.3)/contact_point" not in run.g["analysis"]
+    again = evaluate_run(path, rid)
+    assert all(r["status"] == "skipped" for r in again)
+
+
+def test_increment_api_and_frames_out_of_range(small_store):
+    from gkin.store import StoreError
+
+    path, rid = small_store
+    run = gkin.open(path).run(rid)
+    inc = run.increment(0, 2)
+    np.testing.assert_array_equal(inc.displacement, run.frame(2)["position"] - run.frame(0)["position"])
+    with pytest.raises(StoreError, match="frame b = 999"):
+        run.increment(0, 999)
+    with pytest.raises(StoreError, match="need a < b"):
+        run.increment(2, 1)
+
+
+def test_selection_errors():
+    regs = plugins_mod.registered(plugins_mod.manager(entry_points=False))
+    with pytest.raises(plugins_mod.PluginError, match="plugin = 'nosuch'"):
+        select(regs, ["nosuch"])
+    with pytest.raises(plugins_mod.PluginError, match="defined on contact pairs only"):
+        select(regs, ["contact_point", "radius(c=2.3)"])
+
+
+PLUGIN = '''
+import numpy as np
+from gkin.analysis import hookimpl, RunAnalysis, StrainEstimator, best_fit
+
+@hookimpl
+def gkin_strain_estimators():
+    return [StrainEstimator("doubled_fit", pairs=lambda l, dl: 2 * best_fit(l, dl), doc="test")]
+
+@hookimpl
+def gkin_run_analyses():
+    def boom(run):
+        raise RuntimeError("this plugin fails on purpose")
+    return [RunAnalysis("exploding", boom)]
+'''
+
+
+def test_plugin_module_by_name_is_listed_and_evaluated(small_store, tmp_path):
+    import shutil
+
+    src, rid = small_store
+    store = tmp_path / "copy.zarr"
+    shutil.copytree(src, store)
+    (tmp_path / "myplug.py").write_text(PLUGIN)
+    env = {**os.environ, "PYTHONPATH": f"{tmp_path}{os.pathsep}{os.environ.get('PYTHONPATH', '')}", "COLUMNS": "250"}
+    r = subprocess.run([sys.executable, "-m", "gkin.cli", "plugins", "--plugin", "myplug"], capture_output=True,
+                       text=True, cwd=ROOT, env=env)
+    assert r.returncode == 0 and "doubled_fit" in r.stdout and "exploding" in r.stdout
+    evaluate_run(str(store), rid)  # the built-ins first
+    r = subprocess.run([sys.executable, "-m", "gkin.cli", "analyze", str(store), "--plugin", "myplug"],
+                       capture_output=True, text=True, cwd=ROOT, env=env)
+    assert r.returncode == 1, r.stdout + r.stderr  # one entry failed: reported, not fatal to the store
+    assert "exploding" in r.stdout and "fails on purpose" in r.stdout
+    run = gkin.open(store).run(rid)
+    ent = run.g["analysis/run/exploding"]
+    assert ent.attrs["status"] == "failed" and "fails on purpose" in ent.attrs["error"]
+    new = run.analysis("estimate/radius(c=2.3)/centres/doubled_fit")
+    ref = run.analysis("estimate/radius(c=2.3)/centres/best_fit")
+    np.testing.assert_allclose(new["gradient"], 2 * ref["gradient"])
+    assert new["attrs"]["signature"]["estimator:doubled_fit"]["plugin"] == "myplug"
+    r = subprocess.run([sys.executable, "-m", "gkin.cli", "analyze", str(store), "--plugin", "nosuchmodule"],
+                       capture_output=True, text=True, cwd=ROOT, env=env)
+    assert r.returncode == 2 and "nosuchmodule" in r.stderr
+    r = subprocess.run([sys.executable, "-m", "gkin.cli", "analyze", str(store), "--only", "nosuch"],
+                       capture_output=True, text=True, cwd=ROOT, env=env)
+    assert r.returncode == 2 and "plugin = 'nosuch'" in r.stderr
