@@ -210,14 +210,18 @@ def _stack(parts: list[dict]) -> dict:
 
 
 def _write(group, result: dict) -> None:
+    """Arrays with their dimension names; 0-d results go to the group's ``scalars`` attribute
+    (xarray needs named dimensions on every array)."""
+    scalars = {}
     for name, (dims, arr) in result.items():
         arr = np.asarray(arr)
-        a = group.create_array(name, shape=arr.shape, dtype=arr.dtype, dimension_names=tuple(dims),
-                               overwrite=True)
-        if arr.ndim:
-            a[...] = arr
-        else:
-            a[()] = arr
+        if arr.ndim == 0:
+            scalars[name] = arr.item()
+            continue
+        a = group.create_array(name, shape=arr.shape, dtype=arr.dtype, dimension_names=tuple(dims), overwrite=True)
+        a[...] = arr
+    if scalars:
+        group.attrs["scalars"] = json.loads(json.dumps(scalars, default=float))
 
 
 def evaluate_run(store_path: str, run_id: str, *, plugins=None, modules=(), strain_window=None,
@@ -284,5 +288,7 @@ def read_entry(run, path: str) -> dict:
     """The arrays and attrs of a stored entry (``distribution/radius(c=2.3)/centres`` …)."""
     g = run.g[f"analysis/{path}"]
     out = {name: a[...] for name, a in g.arrays()}
-    out["attrs"] = dict(g.attrs)
+    attrs = dict(g.attrs)
+    out.update(attrs.get("scalars", {}))
+    out["attrs"] = attrs
     return out

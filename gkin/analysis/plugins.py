@@ -76,8 +76,8 @@ def manager(modules=(), *, entry_points: bool = True) -> pluggy.PluginManager:
 def _plugin_of(pm, plugin) -> tuple[str, str]:
     name = pm.get_name(plugin) or repr(plugin)
     for p, dist in pm.list_plugin_distinfo():
-        if p is plugin:
-            return name, str(dist.version)
+        if p is plugin:  # an installed package: named by its distribution
+            return str(dist.project_name), str(dist.version)
     version = getattr(plugin, "__version__", None)
     if version is None:
         import gkin

@@ -1,0 +1,74 @@
+"""The D²min plugin: the gkin estimator contract, closed forms, and evaluation by gkin analyze."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import gkin_d2min
+from gkin import testing
+
+
+def test_contract():
+    testing.check_strain_estimator(gkin_d2min.D2MIN)
+
+
+def test_affine_field_has_zero_d2min_and_a_kink_does_not():
+    x, r = testing.random_packing(400, seed=2)
+    A = np.array([[1e-3, 5e-4], [0.0, -2e-3]])
+    inc = testing.affine_increment(x, r, A)
+    J, d2, count = gkin_d2min.local_fits(inc.position, inc.displacement, 2.5 * 2 * r.mean())
+    ok = count >= 3
+    assert ok.mean() > 0.95
+    assert np.nanmax(d2) < 1e-12 * (2.5 * 2 * r.mean()) ** 2  # rounding of Σ|d_b|² − tr(X Y⁻¹ Xᵀ)
+    np.testing.assert_allclose(J[ok], np.broadcast_to(np.eye(2) + A, J[ok].shape), atol=1e-12)
+    # a localised slip (upper half moves right): non-affine near the slip line only
+    u = np.where(x[:, 1:2] > np.median(x[:, 1]), [[1e-4, 0.0]], [[0.0, 0.0]])
+    d2 = gkin_d2min.local_fits(x, u, 2.5 * 2 * r.mean())[1]
+    near = np.abs(x[:, 1] - np.median(x[:, 1])) < 2 * r.mean()
+    far = np.abs(x[:, 1] - np.median(x[:, 1])) > 4 * 2.5 * 2 * r.mean()
+    assert np.nanmean(d2[near]) > 100 * (np.nanmean(d2[far]) + 1e-30)
+
+
+def test_listed_by_gkin_plugins():
+    r = subprocess.run([sys.executable, "-m", "gkin.cli", "plugins"], capture_output=True, text=True,
+                       env={**__import__("os").environ, "COLUMNS": "250"})
+    assert r.returncode == 0 and "d2min(cutoff=2.5)" in r.stdout and "gkin-d2min" in r.stdout
+
+
+def test_gkin_analyze_evaluates_it_and_only_it(tmp_path):
+    from gkin import config, runs
+    from gkin.analysis import plugins as plugins_mod
+    from gkin.analysis.evaluate import evaluate_run
+    from gkin.engines import backend
+
+    backend.init("cpu", 1, "f64")
+    cfg = config.from_dict({"seed": 4, "sample": {"n_grains": 150},
+                            "consolidation": {"equilibrium_ratio": 5e-3},
+                            "compression": {"velocity": 0.05, "axial_strain": 0.01, "frame_every": 0.005}})
+    store = str(tmp_path / "s.zarr")
+    rid = runs.execute(cfg, store).run_id
+    # the store is analysed without the plugin (entry points off) ...
+    rows = evaluate_run(store, rid, pm=plugins_mod.manager(entry_points=False))
+    assert rows and not any("d2min" in r["name"] for r in rows)
+    import gkin
+
+    before = {k: dict(v.attrs) for k, v in gkin.open(store).run(rid).g["analysis/estimator"].groups()}
+    # ... then `gkin analyze` with the plugin installed computes its entry and nothing else
+    r = subprocess.run([sys.executable, "-m", "gkin.cli", "analyze", store], capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout + r.stderr
+    rows = evaluate_run(store, rid)  # now everything is there: all skipped
+    assert all(x["status"] == "skipped" for x in rows)
+    run = gkin.open(store).run(rid)
+    est = run.g["analysis/estimator"]
+    after = {k: dict(v.attrs) for k, v in est.groups()}
+    assert set(after) - set(before) == {"d2min(cutoff=2.5)"}
+    assert all(after[k] == before[k] for k in before)
+    d = run.analysis("estimator/d2min(cutoff=2.5)")
+    assert d["per_grain"].shape == (run.n_frames - 1, run.n_grains)
+    assert np.nanmax(d["per_grain"]) > 0
+    bf = run.analysis("estimator/boundary")["strain"]
+    assert np.all(np.abs(d["strain"][:, 1, 1] - bf[:, 1, 1]) < 0.3 * np.abs(bf[:, 1, 1]))
