@@ -184,7 +184,10 @@ def sweep(
         t.add_row(r["run_id"], r["kind"], r["status"], r["worker"], f"{r['wall_s']:.1f}", r["error"])
     console.print(t)
     if wf.report_out:
-        console.print(f"report: [report] out = {wf.report_out!r} is not produced yet (gkin report is not implemented)")
+        from gkin.report import build
+
+        index = build(target, wf.report_out, progress=not quiet, console=console)
+        console.print(f"report: {index}")
     if res.failed:
         raise typer.Exit(1)
 
@@ -293,6 +296,26 @@ def analyze(
         console.print(f"{rid}: {r['name']} failed: {r.get('error', '')}")
     if failed:
         raise typer.Exit(1)
+
+
+@app.command()
+def report(
+    store: str = typer.Argument(..., help="zarr store"),
+    out: Path = typer.Option(..., "--out", help="directory for the figures and index.html"),
+    quiet: bool = typer.Option(False, "--quiet", help="no progress bar"),
+):
+    """Every figure the runs of STORE allow, and a static DIR/index.html summarising the study."""
+    from gkin.report import build
+    from gkin.store import open_store
+
+    try:
+        open_store(store, mode="r")
+        if out.exists() and not out.is_dir():
+            _fail(f"out = {str(out)!r}: is a file, not a directory")
+    except StoreError as e:
+        _fail(str(e))
+    index = build(store, out, progress=not quiet)
+    typer.echo(f"report: {index}")
 
 
 @app.command()

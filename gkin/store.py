@@ -267,6 +267,21 @@ class Run:
 
         return read_entry(self, path)
 
+    def to_xarray(self):
+        """The run's frames as an xarray Dataset (dims frame, grain, component, wall, row, col),
+        grain properties as coordinates; needs the optional ``xarray`` extra."""
+        try:
+            import xarray as xr
+        except ImportError:
+            raise ImportError("Run.to_xarray needs xarray: pip install 'gkin[xarray]'") from None
+        n = self.n_frames
+        ds = xr.open_zarr(self.g.store, group=f"{self.g.path}/frames", consolidated=False, zarr_format=3)
+        ds = ds.isel(frame=slice(0, n))
+        grains = xr.open_zarr(self.g.store, group=f"{self.g.path}/grains", consolidated=False, zarr_format=3)
+        ds = ds.assign_coords({f"grain_{k}": grains[k] for k in grains.data_vars})
+        ds.attrs.update({"run_id": self.id, "status": self.status})
+        return ds
+
     def state(self, k: int) -> dict[str, Any]:
         """Everything the engine needs to continue from frame k."""
         st = self.frame(k)

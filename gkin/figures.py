@@ -1,0 +1,322 @@
+"""The paper's figures from a store (matplotlib, object-oriented: no pyplot state is used).
+
+Every function takes stored :class:`gkin.store.Run` objects (analysis entries already
+evaluated) and returns a :class:`matplotlib.figure.Figure`:
+
+- :func:`strain_vs_orientation` — local normal (top) and shear (bottom) strain versus branch
+  orientation, one curve per neighbour definition / local variable, the continuum curve overlaid
+  (Figs. 3, 6, 7); ``polar=True`` draws the same as rose diagrams.
+- :func:`rotation_histogram` (Fig. 4), :func:`mean_rotation` (Fig. 5).
+- :func:`sliding_vs_orientation` (Fig. 8), :func:`contact_changes` (lost and created).
+- :func:`macro_response` — stress ratio σ₁/σ₃ and volumetric strain versus axial strain.
+- :func:`discrepancy_vs_distance` — which r/D_m makes the local field the continuum's.
+- :func:`snapshot` — the grains coloured by rotation or non-affine displacement, force chains
+  as lines of width ∝ normal force.
+
+Strains are in the store's convention (extension positive); the local strains of a distribution
+are averaged over the chosen increments.
+"""
+
+from __future__ import annotations
+
+import re
+from contextlib import contextmanager
+
+import numpy as np
+from matplotlib import rc_context
+from matplotlib.collections import EllipseCollection, LineCollection
+from matplotlib.figure import Figure
+
+STYLE = {
+    "font.size": 9, "axes.titlesize": 9, "axes.labelsize": 9, "legend.fontsize": 7,
+    "axes.grid": True, "grid.alpha": 0.3, "axes.spines.top": False, "axes.spines.right": False,
+    "lines.linewidth": 1.3, "figure.dpi": 110, "savefig.bbox": "tight",
+}
+CONTINUUM = {"color": "black", "lw": 2.0, "ls": "--"}
+
+
+@contextmanager
+def house_style():
+    with rc_context(STYLE):
+        yield
+
+
+def _figure(w=6.0, h=4.0) -> Figure:
+    return Figure(figsize=(w, h), layout="constrained")
+
+
+def _label(run) -> str:
+    p = run.params
+    b = p.get("branch")
+    if b:
+        return f"{b['condition']} ({run.id[:6]})"
+    c = p.get("compression", {}).get("condition", "free")
+    return f"{c} ({run.id[:6]})"
+
+
+def _entry(run, path):
+    try:
+        return run.analysis(path)
+    except KeyError:
+        return None
+
+
+def distribution_entries(run) -> list[str]:
+    """The stored distribution entries of a run: 'neighbours/variable' paths."""
+    if "analysis/distribution" not in run.g:
+        return []
+    g = run.g["analysis/distribution"]
+    out = []
+    for nd, sub in g.groups():
+        for var, e in sub.groups():
+            if e.attrs.get("status") == "complete":
+                out.append(f"{nd}/{var}")
+    return sorted(out)
+
+
+def _mean_over(d, key, sel):
+    with np.errstate(invalid="ignore"):
+        return np.nanmean(d[key][sel], axis=0) if np.any(sel) else np.full(d[key].shape[1], np.nan)
+
+
+def strain_vs_orientation(run, combos=None, increments=None, polar: bool = False) -> Figure:
+    """Figs. 3, 6, 7: local strain vs orientation for the given 'neighbours/variable' combos
+    (default: contact/contact_point, contact/centres, radius(c=2.3)/centres), mean over the
+    chosen increments (default: all), with the continuum (boundary) curve."""
+    combos = combos or [c for c in ("contact/contact_point", "contact/centres", "radius(c=2.3)/centres")
+                        if c in distribution_entries(run)]
+    with house_style():
+        fig = _figure(6.0, 5.0)
+        kw = {"projection": "polar"} if polar else {}
+        axes = [fig.add_subplot(2, 1, 1, **kw), fig.add_subplot(2, 1, 2, **kw)]
+        cont = None
+        for combo in combos:
+            d = _entry(run, f"distribution/{combo}")
+            if d is None:
+                continue
+            n = d["local_normal_mean"].shape[0]
+            sel = np.zeros(n, bool)
+            sel[list(range(n)) if increments is None else increments] = True
+            th = d["orientation_deg"]
+            x = np.radians(np.concatenate([th, th + 180])) if polar else th
+            for ax, key in zip(axes, ("normal", "shear")):
+                y = _mean_over(d, f"local_{key}_mean", sel)
+                ax.plot(x, np.concatenate([y, y]) if polar else y, marker="." if not polar else None, label=combo)
+            cont = d
+            csel = sel
+        if cont is not None:
+            th = cont["orientation_deg"]
+            x = np.radians(np.concatenate([th, th + 180])) if polar else th
+            for ax, key in zip(axes, ("normal", "shear")):
+                y = _mean_over(cont, f"continuum_{key}", csel)
+                ax.plot(x, np.concatenate([y, y]) if polar else y, label="continuum (boundary)", **CONTINUUM)
+        for ax, name in zip(axes, ("compressive / extensive strain δl·n/|l|", "shear strain δl·t/|l|")):
+            ax.set_title(name)
+            if not polar:
+                ax.set_xlabel("branch orientation (°)")
+                ax.set_xlim(0, 180)
+                ax.set_xticks(range(0, 181, 30))
+        axes[0].legend(loc="best")
+        fig.suptitle(f"local strain vs orientation — run {_label(run)}")
+    return fig
+
+
+def rotation_histogram(runs, at_strain: float | None = None) -> Figure:
+    """Fig. 4: distribution of grain rotations (since the start of compression), one per run."""
+    with house_style():
+        fig = _figure(5.5, 3.8)
+        ax = fig.add_subplot()
+        for run in runs:
+            d = _entry(run, "run/rotation")
+            if d is None:
+                continue
+            rot = run.series("rotation")
+            ea = run.series("axial_strain")
+            k = len(ea) - 1 if at_strain is None else int(np.argmin(np.abs(ea - at_strain)))
+            rel = np.degrees(rot[k] - rot[0])
+            edges = d["histogram_edges_deg"]
+            h, _ = np.histogram(np.clip(rel, edges[0], edges[-1]), bins=edges)
+            ax.stairs(h / max(h.sum(), 1), edges, label=f"{_label(run)} at ε_a = {ea[k]:.1%}")
+        ax.set_xlabel("rotation (°)")
+        ax.set_ylabel("fraction of grains")
+        ax.legend()
+        ax.set_title("distribution of grain rotations")
+    return fig
+
+
+def mean_rotation(runs) -> Figure:
+    """Fig. 5: mean |rotation| versus axial strain."""
+    with house_style():
+        fig = _figure(5.5, 3.8)
+        ax = fig.add_subplot()
+        for run in runs:
+            d = _entry(run, "run/rotation")
+            if d is not None:
+                ax.plot(100 * d["axial_strain"], d["mean_abs_rotation_deg"], label=_label(run))
+        ax.set_xlabel("axial strain (%)")
+        ax.set_ylabel("mean |rotation| (°)")
+        ax.legend()
+        ax.set_title("mean absolute grain rotation")
+    return fig
+
+
+def sliding_vs_orientation(runs, frames=None) -> Figure:
+    """Fig. 8: fraction of sliding contacts versus contact orientation (mean over frames ≥ 1)."""
+    with house_style():
+        fig = _figure(5.5, 3.8)
+        ax = fig.add_subplot()
+        for run in runs:
+            d = _entry(run, "run/sliding")
+            if d is None:
+                continue
+            sel = slice(1, None) if frames is None else frames
+            with np.errstate(invalid="ignore"):
+                y = np.nanmean(d["sliding_fraction"][sel], axis=0)
+            ax.plot(d["orientation_deg"], y, marker=".", label=_label(run))
+        ax.set_xlabel("contact orientation (°)")
+        ax.set_ylabel("fraction of sliding contacts")
+        ax.set_xlim(0, 180)
+        ax.set_xticks(range(0, 181, 30))
+        ax.legend()
+        ax.set_title("sliding contacts")
+    return fig
+
+
+def contact_changes(runs) -> Figure:
+    """Contacts lost and created between frames, by orientation (summed over the run)."""
+    with house_style():
+        fig = _figure(6.0, 4.5)
+        a1, a2 = fig.add_subplot(2, 1, 1), fig.add_subplot(2, 1, 2)
+        for run in runs:
+            d = _entry(run, "run/contact_changes")
+            if d is None:
+                continue
+            a1.plot(d["orientation_deg"], d["lost"].sum(axis=0), label=_label(run))
+            a2.plot(d["orientation_deg"], d["created"].sum(axis=0), label=_label(run))
+        for ax, t in ((a1, "contacts lost"), (a2, "contacts created")):
+            ax.set_title(t)
+            ax.set_xlim(0, 180)
+            ax.set_xticks(range(0, 181, 30))
+            ax.set_ylabel("count")
+        a2.set_xlabel("branch orientation (°)")
+        a1.legend()
+    return fig
+
+
+def macro_response(runs) -> Figure:
+    """Stress ratio σ₁/σ₃ and volumetric strain (dilatancy > 0) versus axial strain."""
+    with house_style():
+        fig = _figure(6.0, 5.0)
+        a1, a2 = fig.add_subplot(2, 1, 1), fig.add_subplot(2, 1, 2, sharex=None)
+        for run in runs:
+            s = run.series("stress")
+            e = run.series("strain")
+            ea = 100 * run.series("axial_strain")
+            with np.errstate(divide="ignore", invalid="ignore"):
+                a1.plot(ea, s[:, 1, 1] / s[:, 0, 0], label=_label(run))
+            a2.plot(ea, 100 * (e[:, 0, 0] + e[:, 1, 1]), label=_label(run))
+        a1.set_ylabel("σ₁ / σ₃")
+        a2.set_ylabel("volumetric strain (%)")
+        a2.set_xlabel("axial strain (%)")
+        a1.legend()
+        a1.set_title("stress ratio")
+        a2.set_title("volumetric strain (extension positive: dilatancy)")
+    return fig
+
+
+def discrepancy_by_neighbours(run) -> dict[str, float]:
+    """Mean discrepancy over the increments for every stored 'neighbours/centres' entry."""
+    out = {}
+    for combo in distribution_entries(run):
+        nd, var = combo.split("/")
+        if var != "centres":
+            continue
+        d = _entry(run, f"distribution/{combo}")
+        with np.errstate(invalid="ignore"):
+            out[nd] = float(np.nanmean(d["discrepancy"]))
+    return out
+
+
+def radius_discrepancy(run) -> tuple[np.ndarray, np.ndarray]:
+    """(c values, mean discrepancy) of the radius(c) definitions, c = r/D_m, sorted by c."""
+    pts = []
+    for nd, v in discrepancy_by_neighbours(run).items():
+        m = re.fullmatch(r"radius\(c=([0-9.eE+-]+)\)", nd)
+        if m:
+            pts.append((float(m.group(1)), v))
+    pts.sort()
+    return np.array([p[0] for p in pts]), np.array([p[1] for p in pts])
+
+
+def discrepancy_vs_distance(runs) -> Figure:
+    """Discrepancy between local and continuum strain fields versus neighbour distance r/D_m."""
+    with house_style():
+        fig = _figure(5.5, 3.8)
+        ax = fig.add_subplot()
+        for run in runs:
+            c, d = radius_discrepancy(run)
+            if len(c):
+                ax.plot(c, d, marker="o", label=_label(run))
+            contact = discrepancy_by_neighbours(run).get("contact")
+            if contact is not None:
+                ax.axhline(contact, ls=":", lw=1, color=ax.lines[-1].get_color() if ax.lines else "grey")
+        ax.set_xlabel("neighbour distance r / D_m (centres)")
+        ax.set_ylabel("discrepancy from the continuum")
+        ax.set_ylim(bottom=0)
+        ax.legend()
+        ax.set_title("which neighbours carry the continuum strain (dotted: contacts)")
+    return fig
+
+
+def snapshot(run, frame: int = -1, color: str = "rotation", reference: int = 0) -> Figure:
+    """The grains of a frame coloured by rotation since ``reference`` (°) or by the norm of their
+    non-affine displacement (displacement minus the walls' affine field), with force chains."""
+    fr = run.frame(frame)
+    f0 = run.frame(reference)
+    x = fr["position"]
+    r = run.grains()["radius"]
+    if color == "rotation":
+        val = np.degrees(fr["rotation"] - f0["rotation"])
+        clabel = "rotation (°)"
+        cmap = "coolwarm"
+        lim = max(np.percentile(np.abs(val), 98), 1e-9)
+        vmin, vmax = -lim, lim
+    elif color == "nonaffine":
+        u = fr["position"] - f0["position"]
+        w0, w1 = f0["walls"], fr["walls"]
+        Fx = (w1[1] - w1[0]) / (w0[1] - w0[0])
+        Fy = (w1[3] - w1[2]) / (w0[3] - w0[2])
+        x0 = f0["position"]
+        affine = np.column_stack([(Fx - 1) * (x0[:, 0] - w0[0]) + (w1[0] - w0[0]),
+                                  (Fy - 1) * (x0[:, 1] - w0[2]) + (w1[2] - w0[2])])
+        val = np.linalg.norm(u - affine, axis=1) / (2 * r.mean())
+        clabel = "non-affine displacement / D_m"
+        cmap = "viridis"
+        vmin, vmax = 0, max(np.percentile(val, 98), 1e-12)
+    else:
+        raise ValueError(f"color = {color!r}: must be 'rotation' or 'nonaffine'")
+    c = run.contacts(frame)
+    with house_style():
+        W = fr["walls"][1] - fr["walls"][0]
+        H = fr["walls"][3] - fr["walls"][2]
+        fig = _figure(4.0 * max(W / H, 0.4) + 1.2, 4.5)
+        ax = fig.add_subplot()
+        coll = EllipseCollection(2 * r, 2 * r, np.zeros_like(r), offsets=x, units="xy",
+                                 offset_transform=ax.transData, cmap=cmap, edgecolors="none")
+        coll.set_array(val)
+        coll.set_clim(vmin, vmax)
+        ax.add_collection(coll)
+        fn = np.clip(c["fn"], 0, None)
+        if len(fn):
+            seg = np.stack([x[c["pair"][:, 0]], x[c["pair"][:, 1]]], axis=1)
+            lw = 3.0 * fn / max(fn.max(), 1e-30)
+            ax.add_collection(LineCollection(seg, linewidths=lw, colors="black", alpha=0.8))
+        w = fr["walls"]
+        ax.plot([w[0], w[1], w[1], w[0], w[0]], [w[2], w[2], w[3], w[3], w[2]], color="grey", lw=1)
+        ax.set_aspect("equal")
+        ax.set_xlim(w[0] - 0.02 * W, w[1] + 0.02 * W)
+        ax.set_ylim(w[2] - 0.02 * H, w[3] + 0.02 * H)
+        ax.set_axis_off()
+        fig.colorbar(coll, ax=ax, label=clabel, shrink=0.8)
+        ax.set_title(f"{_label(run)}, frame {frame % run.n_frames}, ε_a = {fr['axial_strain']:.1%}")
+    return fig

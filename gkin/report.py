@@ -1,0 +1,191 @@
+"""``gkin report STORE --out DIR``: every figure the store's runs allow and a static index.html.
+
+Headline numbers (each stated with its definition on the page):
+- mean |rotation| at 20 % axial strain per material (main runs; at the frame nearest 20 %, or
+  the last one when the run stops earlier — the strain is printed);
+- dilatant or contractant per run/condition: the sign of dε_v/dε_a over the last quarter of the
+  run (ε_v extension positive), from the ``run/volumetric`` analysis;
+- the smallest r/D_m whose local field matches the continuum: the smallest c of the
+  ``radius(c)`` neighbour definitions (centres variable) whose mean discrepancy over the
+  increments is within ``TOLERANCE`` (10 %) of the best c — where the discrepancy stops
+  improving with distance.
+"""
+
+from __future__ import annotations
+
+import html
+import traceback
+from pathlib import Path
+
+import numpy as np
+
+from gkin import figures
+from gkin.store import open_store
+
+TOLERANCE = 0.10
+
+
+def _save(fig, out: Path, name: str) -> list[str]:
+    files = []
+    for ext in ("png", "svg"):
+        p = out / f"{name}.{ext}"
+        fig.savefig(p)
+        files.append(p.name)
+    return files
+
+
+def smallest_matching_distance(run, tolerance: float = TOLERANCE):
+    c, d = figures.radius_discrepancy(run)
+    ok = np.isfinite(d)
+    if not ok.any():
+        return None
+    c, d = c[ok], d[ok]
+    best = d.min()
+    k = int(np.argmax(d <= (1 + tolerance) * best))
+    return {"c": float(c[k]), "discrepancy": float(d[k]), "best_c": float(c[np.argmin(d)]), "best": float(best),
+            "contact": figures.discrepancy_by_neighbours(run).get("contact")}
+
+
+def _flatten(d: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in (d or {}).items():
+        if isinstance(v, dict):
+            out.update(_flatten(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def plan(store) -> list[tuple[str, str, callable]]:
+    """(file stem, caption, () -> Figure) for every figure the store's runs allow."""
+    runs = [r for r in store.runs() if r.complete and r.n_frames >= 2]
+    main = [r for r in runs if not r.parent]
+    with_analysis = [r for r in runs if "analysis" in r.g]
+    items = []
+    if runs:
+        items.append(("macro", "Stress ratio and volumetric strain versus axial strain (dilatancy at a glance)",
+                      lambda: figures.macro_response(runs)))
+    rot = [r for r in main if "analysis/run/rotation" in r.g]
+    if rot:
+        items.append(("rotation_histogram", "Fig. 4 — distribution of grain rotations at 20 % (or the last frame)",
+                      lambda: figures.rotation_histogram(rot, at_strain=0.2)))
+        items.append(("mean_rotation", "Fig. 5 — mean |rotation| versus axial strain",
+                      lambda: figures.mean_rotation(rot)))
+    sl = [r for r in with_analysis if "analysis/run/sliding" in r.g]
+    if sl:
+        items.append(("sliding", "Fig. 8 — fraction of sliding contacts versus contact orientation",
+                      lambda: figures.sliding_vs_orientation(sl)))
+    cc = [r for r in with_analysis if "analysis/run/contact_changes" in r.g]
+    if cc:
+        items.append(("contact_changes", "Contacts lost and created versus orientation",
+                      lambda: figures.contact_changes(cc)))
+    dd = [r for r in with_analysis if len(figures.radius_discrepancy(r)[0])]
+    if dd:
+        items.append(("discrepancy", "Discrepancy of the local field from the continuum versus r/D_m",
+                      lambda: figures.discrepancy_vs_distance(dd)))
+    for r in with_analysis:
+        if figures.distribution_entries(r):
+            items.append((f"strain_{r.id}", f"Figs. 3/6/7 — local strain versus orientation, run {figures._label(r)}",
+                          lambda r=r: figures.strain_vs_orientation(r)))
+            items.append((f"strain_polar_{r.id}", f"The same as rose diagrams, run {figures._label(r)}",
+                          lambda r=r: figures.strain_vs_orientation(r, polar=True)))
+    for r in main:
+        items.append((f"snapshot_rotation_{r.id}", f"Last frame of {figures._label(r)}: rotations and force chains",
+                      lambda r=r: figures.snapshot(r, -1, "rotation")))
+        items.append((f"snapshot_nonaffine_{r.id}", f"Last frame of {figures._label(r)}: non-affine displacement",
+                      lambda r=r: figures.snapshot(r, -1, "nonaffine")))
+    return items
+
+
+def build(store_path: str, out: str | Path, *, progress: bool = True, console=None) -> Path:
+    """Write every figure and ``index.html`` into ``out``; returns the index path."""
+    store = open_store(store_path, mode="r")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    items = plan(store)
+    made, errors = [], []
+    bar = None
+    if progress:
+        from rich.progress import Progress
+
+        bar = Progress(console=console)
+        bar.start()
+        task = bar.add_task("figures", total=len(items))
+    try:
+        for stem, caption, make in items:
+            try:
+                fig = make()
+                made.append((stem, caption, _save(fig, out, stem)))
+            except Exception:
+                errors.append((stem, traceback.format_exc().splitlines()[-1]))
+            if bar:
+                bar.advance(task)
+    finally:
+        if bar:
+            bar.stop()
+    index = out / "index.html"
+    index.write_text(_html(store, made, errors))
+    return index
+
+
+def _html(store, made, errors) -> str:
+    runs = list(store.runs())
+    flat = {r.id: _flatten(r.params) for r in runs}
+    keys = sorted({k for d in flat.values() for k in d})
+    varying = [k for k in keys if len({repr(d.get(k)) for d in flat.values()}) > 1]
+    e = html.escape
+    rows = []
+    for r in runs:
+        par = r.parent
+        note = ""
+        if r.status == "failed":
+            note = (r.attrs.get("error") or "").strip().splitlines()[-1:] or [""]
+            note = note[0]
+        rows.append("<tr>" + "".join(f"<td>{e(str(v))}</td>" for v in (
+            r.id, r.status, f"{par['run_id']}:{par['frame']}" if par else "", r.n_frames,
+            *[flat[r.id].get(k, "") for k in varying], note)) + "</tr>")
+    head = "".join(f"<th>{e(h)}</th>" for h in ("run", "status", "parent", "frames", *varying, "note"))
+    # headline numbers
+    lines = []
+    for r in (r for r in runs if r.complete and not r.parent and "analysis/run/rotation" in r.g):
+        d = r.analysis("run/rotation")
+        k = int(np.argmin(np.abs(d["axial_strain"] - 0.2)))
+        lines.append(f"<li>mean |rotation| of {e(figures._label(r))}: <b>{d['mean_abs_rotation_deg'][k]:.1f}°</b> "
+                     f"at ε<sub>a</sub> = {d['axial_strain'][k]:.1%}</li>")
+    for r in (r for r in runs if r.complete and "analysis/run/volumetric" in r.g):
+        d = r.analysis("run/volumetric")
+        word = "dilatant" if d["dilatant"] else "contractant"
+        lines.append(f"<li>{e(figures._label(r))}: <b>{word}</b> (dε<sub>v</sub>/dε<sub>a</sub> = "
+                     f"{d['dilatancy_rate']:+.2f} over the last quarter)</li>")
+    for r in (r for r in runs if r.complete and "analysis" in r.g):
+        m = smallest_matching_distance(r)
+        if m:
+            extra = f", contacts: {m['contact']:.2f}" if m.get("contact") is not None else ""
+            lines.append(f"<li>{e(figures._label(r))}: local field of the centres matches the continuum from "
+                         f"<b>r ≤ {m['c']:g} D<sub>m</sub></b> (discrepancy {m['discrepancy']:.2f}, best "
+                         f"{m['best']:.2f} at {m['best_c']:g} D<sub>m</sub>{extra})</li>")
+    figs = "".join(
+        f"<figure><a href='{e(files[1])}'><img src='{e(files[0])}' alt='{e(stem)}'></a>"
+        f"<figcaption>{e(caption)}</figcaption></figure>" for stem, caption, files in made)
+    errs = "".join(f"<li>{e(stem)}: {e(msg)}</li>" for stem, msg in errors)
+    not_ok = [r for r in runs if not r.complete]
+    bad = "".join(f"<li>{e(r.id)}: {e(r.status)}</li>" for r in not_ok)
+    return f"""<!doctype html>
+<html><head><meta charset="utf-8"><title>gkin report — {e(store.path)}</title>
+<style>body{{font-family:sans-serif;max-width:1100px;margin:2em auto;color:#222}}
+table{{border-collapse:collapse;font-size:13px}}td,th{{border:1px solid #ccc;padding:3px 6px}}
+figure{{display:inline-block;width:48%;margin:0.5%;vertical-align:top}}img{{width:100%}}
+figcaption{{font-size:13px}}</style></head><body>
+<h1>gkin report</h1><p>Store <code>{e(store.path)}</code>: {len(runs)} runs, {len(runs) - len(not_ok)} complete.</p>
+<h2>Headline numbers</h2><ul>{''.join(lines) or '<li>none: no analysed run</li>'}</ul>
+<p style="font-size:12px">Definitions: rotations since the start of compression; dilatant when
+dε<sub>v</sub>/dε<sub>a</sub> &gt; 0 over the last quarter of the run (ε<sub>v</sub> extension positive);
+the smallest r/D<sub>m</sub> is the smallest radius(c) definition whose mean discrepancy is within
+{TOLERANCE:.0%} of the best one's (discrepancy: RMS difference of local and continuum curves over the
+orientation bins, divided by the continuum's RMS).</p>
+<h2>Runs</h2><table><tr>{head}</tr>{''.join(rows)}</table>
+{f'<h2>Not complete</h2><ul>{bad}</ul>' if bad else ''}
+<h2>Figures</h2>{figs or '<p>none</p>'}
+{f'<h2>Figures that failed</h2><ul>{errs}</ul>' if errs else ''}
+</body></html>
+"""

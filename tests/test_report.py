@@ -1,0 +1,121 @@
+"""Figures and the report from a small store made in the test (structure, not pixels)."""
+
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import gkin
+from gkin import figures, runs
+from gkin.analysis.evaluate import evaluate_run
+from conftest import small_config
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def analysed(small_store, tmp_path_factory):
+    src, rid = small_store
+    path = str(tmp_path_factory.mktemp("rep") / "s.zarr")
+    shutil.copytree(src, path)
+    child = runs.execute(runs.branch_config(path, rid, 4, "blocked", increment=0.01), path).run_id
+    for r in (rid, child):
+        evaluate_run(path, r)
+    return path, rid, child
+
+
+def _lines(ax):
+    return [l for l in ax.get_lines() if l.get_label() and not l.get_label().startswith("_")]
+
+
+def test_strain_vs_orientation(analysed):
+    path, rid, _ = analysed
+    run = gkin.open(path).run(rid)
+    fig = figures.strain_vs_orientation(run)
+    axes = fig.get_axes()
+    assert len(axes) == 2
+    for ax in axes:
+        labels = [l.get_label() for l in _lines(ax)]
+        assert labels == ["contact/contact_point", "contact/centres", "radius(c=2.3)/centres", "continuum (boundary)"]
+        assert ax.get_xlabel() == "branch orientation (°)"
+    assert "compressive" in axes[0].get_title() and "shear" in axes[1].get_title()
+    # the continuum line is the boundary strain's n·ε·n averaged over increments
+    d = run.analysis("distribution/contact/centres")
+    np.testing.assert_allclose(_lines(axes[0])[-1].get_ydata(), np.nanmean(d["continuum_normal"], axis=0))
+    polar = figures.strain_vs_orientation(run, polar=True)
+    assert all(ax.name == "polar" for ax in polar.get_axes())
+
+
+def test_rotation_sliding_changes_macro_discrepancy(analysed):
+    path, rid, child = analysed
+    st = gkin.open(path)
+    main, br = st.run(rid), st.run(child)
+    f = figures.mean_rotation([main, br])
+    ax = f.get_axes()[0]
+    assert len(_lines(ax)) == 2 and ax.get_ylabel() == "mean |rotation| (°)"
+    assert _lines(ax)[0].get_ydata()[0] == 0
+    f = figures.rotation_histogram([main], at_strain=0.2)
+    assert len(f.get_axes()[0].patches) == 1  # one stairs per run
+    f = figures.sliding_vs_orientation([main, br])
+    assert len(_lines(f.get_axes()[0])) == 2 and f.get_axes()[0].get_xlabel() == "contact orientation (°)"
+    f = figures.contact_changes([main])
+    assert len(f.get_axes()) == 2 and [a.get_title() for a in f.get_axes()] == ["contacts lost", "contacts created"]
+    f = figures.macro_response([main, br])
+    assert len(f.get_axes()) == 2 and all(len(_lines(a)) == 2 for a in f.get_axes())
+    f = figures.discrepancy_vs_distance([main])
+    line = _lines(f.get_axes()[0])[0]
+    assert list(line.get_xdata()) == [1.2, 1.5, 2.0, 2.3, 2.6, 3.0]
+
+
+@pytest.mark.parametrize("color", ["rotation", "nonaffine"])
+def test_snapshot(analysed, color):
+    path, rid, _ = analysed
+    run = gkin.open(path).run(rid)
+    fig = figures.snapshot(run, -1, color)
+    ax = fig.get_axes()[0]
+    circles, chains = ax.collections[0], ax.collections[1]
+    assert len(circles.get_offsets()) == run.n_grains
+    assert len(chains.get_segments()) == len(run.contacts(run.n_frames - 1)["pair"])
+    assert len(fig.get_axes()) == 2  # the colour bar
+    with pytest.raises(ValueError, match="color = 'mass'"):
+        figures.snapshot(run, -1, "mass")
+
+
+def test_report_writes_index_and_only_existing_files_and_lists_failures(analysed, tmp_path):
+    path, rid, child = analysed
+    store = tmp_path / "s.zarr"
+    shutil.copytree(path, store)
+    st = gkin.open(store)
+    w = st.create_run("broken00", {"params": {"seed": 99}})
+    w.fail("Traceback ...\nRuntimeError: this run failed on purpose")
+    out = tmp_path / "report"
+    r = subprocess.run([sys.executable, "-m", "gkin.cli", "report", str(store), "--out", str(out), "--quiet"],
+                       capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    index = (out / "index.html").read_text()
+    refs = re.findall(r"(?:src|href)='([^']+)'", index)
+    assert len(refs) >= 20
+    for ref in refs:
+        assert (out / ref).is_file(), ref
+    for stem in ("macro", "mean_rotation", "rotation_histogram", "sliding", "contact_changes", "discrepancy",
+                 f"strain_{rid}", f"strain_{child}", f"snapshot_rotation_{rid}"):
+        assert f"{stem}.png" in refs and f"{stem}.svg" in refs, stem
+    assert "broken00" in index and "failed on purpose" in index
+    assert "mean |rotation|" in index and ("dilatant" in index or "contractant" in index)
+    assert re.search(r"r ≤ [0-9.]+ D<sub>m</sub>", index)
+
+
+def test_to_xarray(small_store):
+    pytest.importorskip("xarray")
+    path, rid = small_store
+    run = gkin.open(path).run(rid)
+    ds = run.to_xarray()
+    assert ds.sizes["frame"] == run.n_frames and ds.sizes["grain"] == run.n_grains
+    np.testing.assert_array_equal(ds["position"].isel(frame=2).values, run.frame(2)["position"])
+    assert "grain_radius" in ds.coords
