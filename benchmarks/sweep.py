@@ -1,7 +1,8 @@
 """Sweep overhead: N small runs on 2 local workers versus the same runs one by one.
 
 Prints one JSON object per line: the single-run wall time (mean of the runs done by hand in one
-process, kernels already compiled), the sweep's wall time, the cluster start-up time, and the
+process, kernels already compiled: ``runs.execute`` then ``evaluate_run``, the work of one sweep
+task), the sweep's wall time, the cluster start-up time, and the
 ratio  sweep_time / (single × N / workers + start-up)  that the issue bounds at 1.1.
 
     python benchmarks/sweep.py              # N = 6 runs of 300 disks, 2 workers
@@ -34,6 +35,7 @@ frame_every = 0.005
 BY_HAND = r"""
 import json, sys, time
 from gkin import workflow, runs
+from gkin.analysis.evaluate import evaluate_run
 from gkin.engines import backend
 backend.init("cpu", 1, "f64")
 wf = workflow.load(sys.argv[1])
@@ -41,9 +43,13 @@ store = sys.argv[2]
 # warm-up: compile the kernels once (a sweep worker compiles once too)
 warm = workflow.load(sys.argv[3])
 runs.execute(warm.runs[0].cfg, store + ".warm")
+evaluate_run(store + ".warm", warm.runs[0].run_id)
 times = []
-for spec in wf.runs:
-    t = time.perf_counter(); runs.execute(spec.cfg, store); times.append(time.perf_counter() - t)
+for spec in wf.runs:  # what the sweep does for each run: the run, then its analyses
+    t = time.perf_counter()
+    runs.execute(spec.cfg, store)
+    evaluate_run(store, spec.run_id)
+    times.append(time.perf_counter() - t)
 print("TIMES", json.dumps(times))
 """
 
