@@ -96,8 +96,9 @@ def measure(n: int, threads: int, steps: int) -> dict:
     d = sys_.diagnostics()
     pairs = sys_.n_pairs()
     bt.release()
+    ns = 1e9 * el / (n * steps)
     limit = ("one serialized kernel for all steps: no launch cost; bound by the pair loop (a square "
-             "root and a division per contact, ~60 ns per grain-step)" if threads == 1 else
+             f"root and a division per contact: {ns:.0f} ns per grain-step)" if threads == 1 else
              "one parallel kernel launch per step (5 offloaded tasks, each a thread-pool dispatch of "
              "~100 µs here) plus float atomics on forces: launch-bound below ~1e5 grains on the CPU")
     return {"engine": "dem", "n": n, "threads": threads, "steps": steps, "dt": 1e-6,

@@ -74,8 +74,6 @@ def run(
     quiet: bool = typer.Option(False, "--quiet", help="no progress bar"),
 ):
     """Run one biaxial test (or, with --branch, a child run) into STORE."""
-    import dataclasses
-
     from gkin import config as config_mod
     from gkin import runs
 
@@ -95,12 +93,10 @@ def run(
             if config is None:
                 _fail("config = None: give a CONFIG.toml, or --branch RUN_ID:FRAME")
             cfg = config_mod.load(config)
-        be = cfg.backend
         if threads is not None or arch is not None:
-            d = config_mod.to_dict(be)
-            d.update({k: v for k, v in (("threads", threads), ("arch", arch)) if v is not None})
-            be = config_mod._build(config_mod.Backend, d, "backend")
-            cfg = dataclasses.replace(cfg, backend=be)
+            d = config_mod.to_dict(cfg)
+            d["backend"].update({k: v for k, v in (("threads", threads), ("arch", arch)) if v is not None})
+            cfg = config_mod.from_dict(d)
         from gkin.store import check_store_path
 
         check_store_path(store)
@@ -331,7 +327,9 @@ def show(store: str = typer.Argument(..., help="zarr store")):
     except StoreError as e:
         _fail(str(e))
     runs = list(st.runs())
-    flat = {r.id: _flatten(r.params) for r in runs}
+    from gkin.config import flatten
+
+    flat = {r.id: flatten(r.params) for r in runs}
     keys = sorted({k for d in flat.values() for k in d})
     varying = [k for k in keys if len({repr(d.get(k)) for d in flat.values()}) > 1]
     t = Table(title=f"{store}: {len(runs)} runs")
@@ -343,16 +341,6 @@ def show(store: str = typer.Argument(..., help="zarr store")):
                   f"{r.attrs.get('timings', {}).get('wall_s', float('nan')):.1f}",
                   *[str(flat[r.id].get(k, "")) for k in varying])
     Console().print(t)
-
-
-def _flatten(d: dict, prefix: str = "") -> dict:
-    out = {}
-    for k, v in (d or {}).items():
-        if isinstance(v, dict):
-            out.update(_flatten(v, f"{prefix}{k}."))
-        else:
-            out[f"{prefix}{k}"] = v
-    return out
 
 
 def main() -> None:

@@ -313,6 +313,17 @@ def to_dict(obj) -> dict:
     return dataclasses.asdict(obj)
 
 
+def flatten(d: dict, prefix: str = "") -> dict:
+    """Nested parameters as {"section.key": value} (tables of runs show what varies)."""
+    out = {}
+    for k, v in (d or {}).items():
+        if isinstance(v, dict):
+            out.update(flatten(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
 def replace(cfg: RunConfig, **sections) -> RunConfig:
     """A copy of ``cfg`` with whole sections or top-level keys replaced."""
     return dataclasses.replace(cfg, **sections)

@@ -24,7 +24,7 @@ from contextlib import contextmanager
 
 import numpy as np
 from matplotlib import rc_context
-from matplotlib.collections import EllipseCollection, LineCollection
+from matplotlib.collections import EllipseCollection, LineCollection, PolyCollection
 from matplotlib.figure import Figure
 
 STYLE = {
@@ -268,6 +268,22 @@ def discrepancy_vs_distance(runs) -> Figure:
     return fig
 
 
+def polygons(grains: dict, position, rotation) -> list[np.ndarray]:
+    """Grain outlines in the lab frame: a polygon's body-frame ``vertices`` (N, V_max, 2, the
+    first ``n_vertices`` used) turned by its cumulative rotation and moved to its centre; disks
+    (shape 0) as 32-gons of their radius."""
+    V = np.asarray(grains["vertices"], dtype=float)
+    nv = np.asarray(grains["n_vertices"])
+    shape = np.asarray(grains["shape"])
+    r = np.asarray(grains["radius"])
+    c, s = np.cos(rotation), np.sin(rotation)
+    rot = np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)  # (N,2,2)
+    lab = np.einsum("nij,nvj->nvi", rot, V) + np.asarray(position)[:, None, :]
+    t = np.linspace(0, 2 * np.pi, 32, endpoint=False)
+    circle = np.column_stack([np.cos(t), np.sin(t)])
+    return [lab[i, : nv[i]] if shape[i] != 0 else position[i] + r[i] * circle for i in range(len(r))]
+
+
 def snapshot(run, frame: int = -1, color: str = "rotation", reference: int = 0) -> Figure:
     """The grains of a frame coloured by rotation since ``reference`` (°) or by the norm of their
     non-affine displacement (displacement minus the walls' affine field), with force chains."""
@@ -301,8 +317,12 @@ def snapshot(run, frame: int = -1, color: str = "rotation", reference: int = 0) 
         H = fr["walls"][3] - fr["walls"][2]
         fig = _figure(4.0 * max(W / H, 0.4) + 1.2, 4.5)
         ax = fig.add_subplot()
-        coll = EllipseCollection(2 * r, 2 * r, np.zeros_like(r), offsets=x, units="xy",
-                                 offset_transform=ax.transData, cmap=cmap, edgecolors="none")
+        grains = run.grains()
+        if "vertices" in grains and np.any(grains.get("shape", 0) != 0):
+            coll = PolyCollection(polygons(grains, x, fr["rotation"]), cmap=cmap, edgecolors="none")
+        else:
+            coll = EllipseCollection(2 * r, 2 * r, np.zeros_like(r), offsets=x, units="xy",
+                                     offset_transform=ax.transData, cmap=cmap, edgecolors="none")
         coll.set_array(val)
         coll.set_clim(vmin, vmax)
         ax.add_collection(coll)

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from gkin import figures
+from gkin.config import flatten
 from gkin.store import open_store
 
 TOLERANCE = 0.10
@@ -44,16 +45,6 @@ def smallest_matching_distance(run, tolerance: float = TOLERANCE):
     k = int(np.argmax(d <= (1 + tolerance) * best))
     return {"c": float(c[k]), "discrepancy": float(d[k]), "best_c": float(c[np.argmin(d)]), "best": float(best),
             "contact": figures.discrepancy_by_neighbours(run).get("contact")}
-
-
-def _flatten(d: dict, prefix: str = "") -> dict:
-    out = {}
-    for k, v in (d or {}).items():
-        if isinstance(v, dict):
-            out.update(_flatten(v, f"{prefix}{k}."))
-        else:
-            out[f"{prefix}{k}"] = v
-    return out
 
 
 def plan(store) -> list[tuple[str, str, callable]]:
@@ -130,7 +121,7 @@ def build(store_path: str, out: str | Path, *, progress: bool = True, console=No
 
 def _html(store, made, errors) -> str:
     runs = list(store.runs())
-    flat = {r.id: _flatten(r.params) for r in runs}
+    flat = {r.id: flatten(r.params) for r in runs}
     keys = sorted({k for d in flat.values() for k in d})
     varying = [k for k in keys if len({repr(d.get(k)) for d in flat.values()}) > 1]
     e = html.escape

@@ -6,6 +6,7 @@ Layout (every array has ``dimension_names``, so xarray can open any group)::
       runs/<run_id>/                 attrs: run_id, params, status, error, parent, reference,
                                             timings, versions, backend
         grains/    radius (N), mass (N), inertia (N), shape (N)          [grain]
+                   vertices (N,V,2), n_vertices (N) for polygons          [grain, vertex, component]
         frames/    time, step, axial_strain                               [frame]
                    strain, stress, stress_love                            [frame, row, col]
                    walls, wall_velocity, wall_force                       [frame, wall]
@@ -98,8 +99,8 @@ class RunWriter:
         gg = g.require_group("grains")
         for name, arr in grains.items():
             arr = np.asarray(arr)
-            a = gg.create_array(name, shape=arr.shape, dtype=arr.dtype, dimension_names=("grain",),
-                                overwrite=True)
+            dims = ("grain", "vertex", "component")[: arr.ndim]  # vertices: (N, V_max, 2)
+            a = gg.create_array(name, shape=arr.shape, dtype=arr.dtype, dimension_names=dims, overwrite=True)
             a[...] = arr
         self.n = len(grains["radius"])
         n = self.n

@@ -119,3 +119,33 @@ def test_to_xarray(small_store):
     assert ds.sizes["frame"] == run.n_frames and ds.sizes["grain"] == run.n_grains
     np.testing.assert_array_equal(ds["position"].isel(frame=2).values, run.frame(2)["position"])
     assert "grain_radius" in ds.coords
+
+
+def test_snapshot_draws_polygons_as_they_are(tmp_path):
+    from gkin.store import open_store
+    from test_store import _frame
+
+    rng = np.random.default_rng(0)
+    st = open_store(tmp_path / "poly.zarr")
+    w = st.create_run("poly", {"params": {}})
+    n = 3
+    sq = 1e-3 * np.array([[1, 1], [-1, 1], [-1, -1], [1, -1]], float)
+    verts = np.zeros((n, 4, 2))
+    verts[0], verts[1] = sq, 0.5 * sq
+    w.begin({"radius": np.array([1.4e-3, 0.7e-3, 1e-3]), "mass": np.ones(n), "inertia": np.ones(n),
+             "shape": np.array([1, 1, 0], np.int8), "vertices": verts, "n_vertices": np.array([4, 4, 0])},
+            {"region": [0, 0, 1, 1]})
+    for k in range(2):
+        f = _frame(n, 0, k, rng)
+        f["position"] = np.array([[0.0, 0.0], [3e-3, 0.0], [0.0, 3e-3]])
+        f["rotation"] = np.array([np.pi / 4, 0.0, 0.0]) * k
+        f["walls"] = np.array([-3e-3, 6e-3, -3e-3, 6e-3])
+        w.write_frame(f)
+    w.complete()
+    fig = figures.snapshot(gkin.open(tmp_path / "poly.zarr").run("poly"), -1, "rotation")
+    paths = fig.get_axes()[0].collections[0].get_paths()
+    assert len(paths) == 3
+    first = paths[0].vertices[:4]
+    # the square turned by 45°: a vertex on the x axis at √2 mm
+    assert np.isclose(np.abs(first[:, 0]).max(), np.sqrt(2) * 1e-3) and np.isclose(np.abs(first[:, 1]).min(), 0, atol=1e-12)
+    assert len(paths[2].vertices) >= 32  # the disk

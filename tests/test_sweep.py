@@ -197,6 +197,7 @@ def test_existing_cluster_by_address(tmp_path):
                                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=tmp_path))
         text = TINY.replace("seeds = [1, 2, 3]", "seeds = [21, 22]").replace(
             '[branches]\nat_strain = [0.005]\nconditions = ["blocked"]\nincrement = 0.005\n', "")
+        text += f'\n[report]\nout = "{tmp_path / "ext-report"}"\n'
         wfp = _wf(tmp_path, text)
         store = tmp_path / "ext.zarr"
         r = subprocess.run([sys.executable, "-m", "gkin.cli", "sweep", str(wfp), "--store", str(store),
@@ -206,6 +207,7 @@ def test_existing_cluster_by_address(tmp_path):
         st = gkin.open(store)
         assert len(st.run_ids()) == 2 and all(x.complete for x in st.runs())
         assert len({x.attrs["worker"] for x in st.runs()}) >= 1
+        assert (tmp_path / "ext-report" / "index.html").is_file()  # the sweep ends with its report
     finally:
         for p in reversed(procs):
             p.send_signal(signal.SIGTERM)

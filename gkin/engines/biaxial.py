@@ -186,7 +186,7 @@ class BiaxialTest:
         wall_contacts = sys.wall_contacts()
         sign = np.array([1.0, -1.0, 1.0, -1.0])
         return {
-            "time": (sys.step_count - 0) * self.dt,
+            "time": sys.step_count * self.dt,
             "step": sys.step_count,
             "axial_strain": -strain[1, 1],
             "strain": strain,
