@@ -120,3 +120,29 @@ def test_blocked_rotation_keeps_spins_zero():
     st = sys.state()
     assert np.all(st["spin"] == 0.0) and np.all(st["rotation"] == 0.0)
     sys.release()
+
+
+def test_wall_friction_spring_then_coulomb():
+    from gkin.engines.walls import BOTTOM, FIXED
+
+    r, kw, mu_w = 1e-3, 1e8, 0.4
+    sys, g = two_disks(r, dt=1e-7, local_damping=0.0)
+    sys.set_walls(kn=kw, ks=kw, mu=mu_w)
+    delta0, vx = 1e-6, 1e-3
+    # grain 0 pressed into the bottom wall by delta0 and dragged along it; grain 1 far away
+    sys.set_state(np.array([[0.0, -0.5 + r - delta0], [0.4, 0.4]]), velocity=np.array([[vx, 0.0], [0.0, 0.0]]))
+    sys.set_fixed([True, True])
+    sys.set_wall(BOTTOM, mode=FIXED, pos=-0.5)
+    fn = kw * delta0
+    steps = int(0.5 * mu_w * fn / kw / (vx * sys.dt))
+    sys.advance(steps)
+    wc = sys.wall_contacts()
+    assert list(wc["wall"]) == [BOTTOM]
+    assert wc["fn"][0] == pytest.approx(fn, rel=1e-9)
+    # wall normal n = +y, t = ẑ × n = (−1, 0); slip rate along t is −vx, so ft = +k_s vx t > 0:
+    # a force along (−1, 0), against the motion
+    assert wc["ft"][0] == pytest.approx(kw * vx * sys.dt * steps, rel=1e-6)
+    sys.advance(4 * steps)
+    wc = sys.wall_contacts()
+    assert abs(wc["ft"][0]) == pytest.approx(mu_w * fn, rel=1e-9)
+    sys.release()
