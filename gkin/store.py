@@ -302,7 +302,10 @@ class Store:
         return f"Store({self.path!r}, runs={len(self.run_ids())})"
 
     def _runs(self) -> zarr.Group:
-        return self.root.require_group("runs")
+        try:
+            return self.root.require_group("runs")
+        except zarr.errors.ContainsGroupError:  # another writer created it in between
+            return self.root["runs"]
 
     def run_ids(self) -> list[str]:
         if "runs" not in self.root:
@@ -352,6 +355,9 @@ def open_store(path: str | Path, mode: str = "a") -> Store:
     if mode == "r" and "://" not in path and not Path(path).exists():
         raise StoreError(f"store = {path!r}: does not exist")
     root = zarr.open_group(path, mode=mode, zarr_format=3)
-    if mode != "r" and "schema" not in root.attrs:
-        root.attrs.update({"schema": SCHEMA, "gkin_version": gkin.__version__})
-    return Store(root, path)
+    store = Store(root, path)
+    if mode != "r":
+        if "schema" not in root.attrs:
+            root.attrs.update({"schema": SCHEMA, "gkin_version": gkin.__version__})
+        store._runs()  # made by whoever opens the store first (the sweep's coordinator), not by racing workers
+    return store
