@@ -6,7 +6,6 @@ the key, the value and what is allowed, and exits with status 2 before anything 
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 from typing import Optional
 
@@ -149,8 +148,6 @@ def sweep(
             _fail(f"workers = {workers}: must be >= 1")
         if retries < 0:
             _fail(f"retries = {retries}: must be >= 0")
-        if store is None and wf.store is None:
-            _fail("store = None in [sweep]: give a store (or --store)")
         target = store or wf.store
         check_store_path(target)
     except (ConfigError, StoreError) as e:
@@ -251,16 +248,12 @@ def analyze(
         for rid in ids:
             results[rid] = _analyze_one(store_abs, rid, plugin, only, strain_window)[1]
     elif ids:
-        from distributed import Client, LocalCluster, as_completed
+        from distributed import as_completed
         from rich.progress import Progress
 
-        cluster = None
-        if scheduler:
-            client = Client(scheduler, timeout="30s")
-        else:
-            cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
-                                   processes=True, dashboard_address=None, silence_logs=40)
-            client = Client(cluster)
+        from gkin.sweep import client_for
+
+        client, cluster = client_for(scheduler, workers)
         try:
             futs = [client.submit(_analyze_one, store_abs, rid, plugin, only, strain_window, pure=False,
                                   key=f"gkin-analyze-{rid}") for rid in ids]

@@ -38,7 +38,7 @@ def branch_config(store_path: str, parent_id: str, frame: int, condition: str,
     try:
         store = open_store(store_path, mode="r")
     except StoreError:
-        raise
+        raise  # already one line naming the store
     except Exception as e:  # not a zarr store at all
         raise StoreError(f"store = {store_path!r}: cannot be opened ({e})") from None
     parent = store.run(parent_id)

@@ -117,15 +117,15 @@ class SweepResult:
         return [r for r in self.rows if r["status"] == "failed"]
 
 
-def _client(wf: Workflow, scheduler: str | None, workers: int | None):
+def client_for(address: str | None = None, workers: int | None = None):
+    """(client, local cluster or None): an existing scheduler at ``address``, else a LocalCluster
+    of single-threaded worker processes (default one per core)."""
     from distributed import Client, LocalCluster
 
-    address = scheduler or wf.cluster.address
     if address:
         return Client(address, timeout="30s"), None
-    n = workers or wf.cluster.workers or os.cpu_count() or 1
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-                           silence_logs=40)
+    cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
+                           dashboard_address=None, silence_logs=40)
     return Client(cluster), cluster
 
 
@@ -159,7 +159,7 @@ def run_sweep(wf: Workflow, store: str | None = None, *, scheduler: str | None =
         return result
     analysis = {"plugins": list(wf.analysis.plugins), "modules": list(wf.analysis.modules),
                 "strain_window": wf.analysis.strain_window}
-    client, cluster = _client(wf, scheduler, workers)
+    client, cluster = client_for(scheduler or wf.cluster.address, workers or wf.cluster.workers)
     try:
         be = todo[0].cfg.backend
         client.register_plugin(TaichiWorkerPlugin(be.arch, be.threads, be.precision))

@@ -159,8 +159,7 @@ def check_neighbour_definition(nd, *, seed: int = 0) -> None:
     assert p.min() >= 0 and p.max() < len(x), f"{nd.name}: index out of range"
     if nd.contacts:
         return
-    perm = np.random.default_rng(seed).permutation(len(x))  # new label of grain i: inv[i]
-    inv = np.argsort(perm)
+    perm = np.random.default_rng(seed).permutation(len(x))  # grain k of the relabelled set is perm[k]
     inc2 = affine_increment(x[perm], r[perm], np.zeros((2, 2)))
     p2 = np.asarray(nd.pairs(inc2))
     back = np.sort(perm[p2], axis=1)

@@ -203,8 +203,6 @@ def from_dict(data: dict, *, where: Path | None = None, text: str = "", threads:
             sim = _deep_merge(tomllib.loads(bp.read_text()), sim)
         except tomllib.TOMLDecodeError as e:
             raise ConfigError(f"base = {base!r} in [simulation]: not valid TOML ({e})") from None
-    if threads is not None or "cluster" in data:
-        sim.setdefault("backend", {})
     cl = _check_table("cluster", data.get("cluster", {}), _CLUSTER_KEYS)
     tpw = threads if threads is not None else cl.get("threads_per_worker", sim.get("backend", {}).get("threads", 1))
     if tpw < 1:

@@ -14,7 +14,6 @@ import pytest
 import gkin
 from gkin import figures, runs
 from gkin.analysis.evaluate import evaluate_run
-from conftest import small_config
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import json
-import os
 import signal
 import subprocess
 import sys
@@ -15,7 +13,7 @@ import pytest
 import zarr
 
 import gkin
-from gkin.store import RunWriter, StoreError, open_store
+from gkin.store import StoreError, open_store
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -149,9 +147,6 @@ def test_interrupted_run_is_never_complete_and_is_redone(tmp_path, sig):
         assert run.status == "failed" and run.attrs["error"] == "interrupted"
     else:
         assert run.status == "running"
-    # the same command again starts the run afresh (short version: same id needs same params,
-    # so check only that an incomplete run is not skipped)
-    from gkin import config, runs as runs_mod
-
+    # an incomplete run stays in the store as not complete: the next `gkin run` redoes it
     st = open_store(store)
     assert rid in st and not st.run(rid).complete

@@ -123,7 +123,7 @@ def test_incomplete_run_is_redone_and_failed_run_recorded(cluster, tmp_path):
     store = tmp_path / "s.zarr"
     # an incomplete leftover of the first run: resume must redo it, not skip it
     st = gkin.open(store)
-    w = st.create_run(wf.runs[0].run_id, {"params": {}})
+    st.create_run(wf.runs[0].run_id, {"params": {}})
     assert not st.run(wf.runs[0].run_id).complete
     res = run_sweep(wf, str(store), scheduler=cl.scheduler_address, progress=False)
     assert res.submitted == 2 and not res.failed

@@ -56,7 +56,6 @@ class _Context:
         self.bins = bins
         self.k = None
         self.inc = None
-        self._radius = None
 
     def load(self, k):
         a, b = self.increments[k]
@@ -86,9 +85,9 @@ def increments_of(run, strain_window: float | None = None) -> list[tuple[int, in
     n = run.n_frames
     w = 1
     if strain_window is not None:
-        fe = run.params.get("branch", {}) or {}
-        fe = fe.get("frame_every") or run.params["compression"]["frame_every"]
-        w = max(1, int(round(strain_window / fe)))
+        branch = run.params.get("branch") or {}
+        frame_every = branch.get("frame_every") or run.params["compression"]["frame_every"]
+        w = max(1, int(round(strain_window / frame_every)))
     return [(a, a + w) for a in range(0, n - w)]
 
 

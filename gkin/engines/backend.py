@@ -8,7 +8,6 @@ silent fall-back to the CPU.
 
 from __future__ import annotations
 
-import os
 
 _STATE: dict | None = None
 

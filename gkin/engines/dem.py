@@ -26,7 +26,7 @@ for large N or on a GPU).
 import numpy as np
 import taichi as ti
 
-from gkin.engines.broadphase import ACTIVE, BONDED, N_PAIRS, OVERFLOW, SLIDING, NeighbourList
+from gkin.engines.broadphase import ACTIVE, BONDED, N_PAIRS, OVERFLOW, REBUILDS, SLIDING, NeighbourList
 from gkin.engines.walls import Walls
 
 FREE, BLOCKED = 0, 1
@@ -54,7 +54,7 @@ class DEM:
         r_lo, r_hi = self._bounds(r, r_bounds)
         self.n = n
         self.threads = threads
-        self._fb = fb = ti.FieldsBuilder()
+        fb = ti.FieldsBuilder()
         self.x = ti.Vector.field(2, float)
         self.v = ti.Vector.field(2, float)
         self.f = ti.Vector.field(2, float)
@@ -112,7 +112,6 @@ class DEM:
         r = np.asarray(radius, dtype=np.float64)
         self.radius.from_numpy(r)
         m = np.asarray(mass, dtype=np.float64)
-        self.mass = m
         self.inv_mass.from_numpy(np.where(m > 0, 1.0 / np.where(m > 0, m, 1.0), 0.0))
         inert = np.asarray(inertia, dtype=np.float64)
         self.inv_inertia.from_numpy(np.where(inert > 0, 1.0 / np.where(inert > 0, inert, 1.0), 0.0))
@@ -446,7 +445,7 @@ class DEM:
             "kinetic_energy": float(d[D_KE]) if valid else float("nan"),
             "n_contacts": int(nc),
             "n_sliding": int(d[D_SLIDING]),
-            "rebuilds": int(self.nl.state[2]),
+            "rebuilds": int(self.nl.state[REBUILDS]),
         }
 
     # ------------------------------------------------------------------ state in and out

@@ -19,7 +19,6 @@ import taichi as ti
 
 LEFT, RIGHT, BOTTOM, TOP = 0, 1, 2, 3
 FIXED, VELOCITY, SERVO = 0, 1, 2
-WALL_NAMES = ("left", "right", "bottom", "top")
 
 
 @ti.func
