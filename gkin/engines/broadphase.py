@@ -9,6 +9,9 @@ Assumptions
 - The contact history of a pair (the shear spring ``fs``, the ``BONDED`` and ``ACTIVE`` flags;
   ``fs`` is non-zero only on a pair flagged ``ACTIVE``) survives a rebuild: each new pair looks itself up in the old segment of i (a few entries). A bonded pair
   stays in the list whatever its distance (a bond is unbreakable).
+- An owner may ask for ``history`` more floats per pair (``hist``, a vector per pair: the
+  contact-dynamics engine keeps the impulses of each contact point there for the warm start);
+  they are carried over a rebuild like ``fs``.
 - Cells have a side of at least 2 R_max + skin and cover a fixed region; grains outside it are
   clamped to the border cells, which stays correct (clamping never separates neighbours), only
   slower.
@@ -38,9 +41,11 @@ def pair_capacity_per_grain(r_min: float, r_max: float, skin: float) -> int:
 
 @ti.data_oriented
 class NeighbourList:
-    def __init__(self, n: int, r_min: float, r_max: float, skin: float, region, fb: ti.FieldsBuilder):
+    def __init__(self, n: int, r_min: float, r_max: float, skin: float, region, fb: ti.FieldsBuilder,
+                 history: int = 0):
         """``region`` = (x0, y0, x1, y1): the part of the plane the cells cover."""
         self.n = n
+        self.history = int(history)
         self.skin = float(skin)
         self.h = 2.0 * r_max + skin
         x0, y0, x1, y1 = region
@@ -70,6 +75,11 @@ class NeighbourList:
         self.old_fs = ti.field(float)
         fb.dense(ti.i, self.cap).place(self.j, self.flags, self.fs)  # read every step
         fb.dense(ti.i, self.cap).place(self.old_j, self.old_flags, self.old_fs)  # only at rebuilds
+        if self.history:
+            self.hist = ti.Vector.field(self.history, float)
+            self.old_hist = ti.Vector.field(self.history, float)
+            fb.dense(ti.i, self.cap).place(self.hist)
+            fb.dense(ti.i, self.cap).place(self.old_hist)
         self.state = ti.field(ti.i32)
         fb.dense(ti.i, 4).place(self.state)
 
@@ -112,6 +122,8 @@ class NeighbourList:
             self.old_j[k] = self.j[k]
             self.old_flags[k] = self.flags[k]
             self.old_fs[k] = self.fs[k]
+            if ti.static(self.history > 0):
+                self.old_hist[k] = self.hist[k]
         # 2. cell list (counting sort)
         for c in range(self.ncell + 1):
             self.cell_cursor[c] = 0
@@ -182,9 +194,13 @@ class NeighbourList:
                                         self.j[k] = jj
                                         self.fs[k] = 0.0
                                         self.flags[k] = 0
+                                        if ti.static(self.history > 0):
+                                            self.hist[k] = ti.Vector.zero(float, self.history)
                                         for q in range(self.old_start[i], self.old_start[i + 1]):
                                             if self.old_j[q] == jj:
                                                 self.fs[k] = self.old_fs[q]
+                                                if ti.static(self.history > 0):
+                                                    self.hist[k] = self.old_hist[q]
                                                 # invariant used by the step: fs != 0 ⇒ flags != 0
                                                 self.flags[k] = self.old_flags[q] & (BONDED | ACTIVE)
                                         k += 1
@@ -193,5 +209,7 @@ class NeighbourList:
                         self.j[k] = self.old_j[q]
                         self.fs[k] = self.old_fs[q]
                         self.flags[k] = BONDED
+                        if ti.static(self.history > 0):
+                            self.hist[k] = self.old_hist[q]
                         k += 1
             self.x_ref[i] = x[i]

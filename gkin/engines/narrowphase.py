@@ -1,0 +1,147 @@
+"""Narrow phase of the contact-dynamics engine: gaps, normals and contact points of two grains.
+
+Conventions (those of the store): for a pair (i, j) the normal n points from j to i, the gap g
+is the distance between the two surfaces along n (negative: interpenetration), and the contact
+point is the middle of the two surface points. Polygons are convex, counter-clockwise, given by
+their lab-frame vertices ``wv[grain, k]`` (k < nv[grain]); the outward normal of edge
+a → b is (b − a)ᵀ turned clockwise, ((b − a)_y, −(b − a)_x)/|b − a|.
+
+- disk–disk: g = |x_i − x_j| − R_i − R_j, n = (x_i − x_j)/|x_i − x_j|; one point.
+- polygon–disk: signed distance of the disk's centre to the polygon (closest point on the
+  boundary, or the least-deep edge when the centre is inside); one point.
+- polygon–polygon, by separating axes: the separation along the outward normal of an edge is the
+  least signed distance of the other polygon's vertices to it; the edge of largest separation
+  over both polygons is the *reference* edge (for convex polygons its separation is minus the
+  penetration depth when they overlap, and a lower bound of the distance when they do not). The
+  *incident* edge of the other polygon is the one whose normal is most opposed to the reference
+  normal; it is clipped to the reference edge's extent. Each clipped end within the alert
+  distance is a contact point: one point (vertex–edge) or two (edge–edge, e.g. a face resting
+  flat), slot 0 from the incident edge's first vertex, slot 1 from its second.
+- grain–wall: a disk gives one point; a polygon its two vertices nearest the wall (each kept
+  if within the alert distance).
+"""
+
+import taichi as ti
+
+BIG = 1e300
+
+
+@ti.func
+def cross2(a, b):
+    return a[0] * b[1] - a[1] * b[0]
+
+
+@ti.func
+def edge_normal(a, b):
+    e = b - a
+    return ti.Vector([e[1], -e[0]]) / e.norm()
+
+
+@ti.func
+def disk_disk(xi, ri, xj, rj):
+    d = xi - xj
+    dist = d.norm()
+    n = ti.Vector([1.0, 0.0])
+    if dist > 0.0:
+        n = d / dist
+    g = dist - ri - rj
+    return n, xj + (rj + 0.5 * g) * n, g
+
+
+@ti.func
+def polygon_disk(wv: ti.template(), p, nvp, c, r):
+    """Polygon p against a disk of centre c, radius r: (normal from the polygon to the disk,
+    contact point, gap)."""
+    smax = -BIG
+    kmax = 0
+    for k in range(nvp):
+        a = wv[p, k]
+        s = (c - a).dot(edge_normal(a, wv[p, (k + 1) % nvp]))
+        if s > smax:
+            smax = s
+            kmax = k
+    n = edge_normal(wv[p, kmax], wv[p, (kmax + 1) % nvp])
+    q = c - smax * n
+    g = smax - r
+    if smax > 0.0:  # centre outside: the closest boundary point
+        best = BIG
+        for k in range(nvp):
+            a = wv[p, k]
+            e = wv[p, (k + 1) % nvp] - a
+            t = ti.min(ti.max((c - a).dot(e) / e.dot(e), 0.0), 1.0)
+            y = a + t * e
+            d2 = (c - y).dot(c - y)
+            if d2 < best:
+                best = d2
+                q = y
+        dist = ti.sqrt(best)
+        n = (c - q) / dist
+        g = dist - r
+    return n, q + 0.5 * g * n, g
+
+
+@ti.func
+def max_separation(wv: ti.template(), a, nva, b, nvb):
+    """Largest separation of polygon b from an edge of polygon a: (separation, edge)."""
+    best = -BIG
+    kbest = 0
+    for k in range(nva):
+        p = wv[a, k]
+        nk = edge_normal(p, wv[a, (k + 1) % nva])
+        s = BIG
+        for m in range(nvb):
+            s = ti.min(s, (wv[b, m] - p).dot(nk))
+        if s > best:
+            best = s
+            kbest = k
+    return best, kbest
+
+
+@ti.func
+def _clip(c1, c2, d1, d2):
+    """Keep the part of segment c1–c2 where the signed distance d ≥ 0 (d1, d2 at its ends);
+    returns (c1, c2, non-empty)."""
+    ok = 1
+    a = c1
+    b = c2
+    if d1 < 0.0 and d2 < 0.0:
+        ok = 0
+    elif d1 < 0.0:
+        a = c1 + (c2 - c1) * (d1 / (d1 - d2))
+    elif d2 < 0.0:
+        b = c2 + (c1 - c2) * (d2 / (d2 - d1))
+    return a, b, ok
+
+
+@ti.func
+def polygon_polygon(wv: ti.template(), i, nvi, j, nvj, scale):
+    """Polygons i and j: (normal from j to i, point 0, point 1, gap 0, gap 1, clipped non-empty).
+    ``scale`` (a length of the pair) only sets the tie-break between reference edges."""
+    sa, ka = max_separation(wv, i, nvi, j, nvj)
+    sb, kb = max_separation(wv, j, nvj, i, nvi)
+    rp, nvr, kr, iq, nvq = i, nvi, ka, j, nvj
+    flip = 1.0  # normal from j to i = flip · reference normal
+    if sb > sa + 1e-9 * scale:
+        rp, nvr, kr, iq, nvq = j, nvj, kb, i, nvi
+        flip = 1.0
+    else:
+        flip = -1.0
+    p1 = wv[rp, kr]
+    p2 = wv[rp, (kr + 1) % nvr]
+    length = (p2 - p1).norm()
+    tr = (p2 - p1) / length
+    nr = ti.Vector([tr[1], -tr[0]])
+    dmin = BIG
+    ki = 0
+    for k in range(nvq):
+        d = edge_normal(wv[iq, k], wv[iq, (k + 1) % nvq]).dot(nr)
+        if d < dmin:
+            dmin = d
+            ki = k
+    q1 = wv[iq, ki]
+    q2 = wv[iq, (ki + 1) % nvq]
+    e1, e2, ok1 = _clip(q1, q2, (q1 - p1).dot(tr), (q2 - p1).dot(tr))
+    c1, c2, ok2 = _clip(e1, e2, length - (e1 - p1).dot(tr), length - (e2 - p1).dot(tr))
+    g1 = (c1 - p1).dot(nr)
+    g2 = (c2 - p1).dot(nr)
+    return flip * nr, c1 - 0.5 * g1 * nr, c2 - 0.5 * g2 * nr, g1, g2, ok1 * ok2
