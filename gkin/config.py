@@ -1,9 +1,15 @@
 """Run configuration: TOML → frozen dataclasses, validated before anything is written.
 
 A configuration file for ``gkin run`` has one table per section below (``[sample]``,
-``[contact]``, ``[time]``, ``[consolidation]``, ``[compression]``, ``[backend]``) plus the top-level
-keys ``engine`` and ``seed``. Every key is optional; the defaults reproduce Tab. I of the paper
-(see ``gkin/configs/pfc2d_tab1.toml`` for the explicit file).
+``[contact]``, ``[time]``, ``[consolidation]``, ``[compression]``, ``[backend]``, and ``[cd]`` for the
+contact-dynamics engine) plus the top-level keys ``engine`` and ``seed``. Every key is optional;
+the defaults reproduce Tab. I of the paper (see ``configs/pfc2d_tab1.toml`` for the explicit
+file; ``configs/cd_tab2_*.toml`` are Tab. II).
+
+Which keys an engine reads: ``engine = "dem"`` ignores ``[cd]`` and ``sample.shape`` must be
+``"disk"``; ``engine = "cd"`` (rigid grains) reads from ``[contact]`` only the two friction
+coefficients, from ``[time]`` only ``skin``, and from ``[consolidation]`` everything but
+``servo_gain``. Keys an engine ignores are not part of its run id.
 
 Units are SI throughout: metres, kilograms, seconds, pascals, newtons per metre of stiffness.
 Stresses given here are *compressive positive* (what a geomechanics user types: σ₀ = 100 kPa);
@@ -41,6 +47,7 @@ def _spec(default, doc: str, *, ge=None, gt=None, le=None, lt=None, choices=None
 
 
 ROTATION_CONDITIONS = ("free", "blocked", "bonded")
+_POLYGON_KEYS = ("shape", "elongation", "min_vertices", "max_vertices", "vertex_jitter")
 
 
 @dataclass(frozen=True)
@@ -60,6 +67,17 @@ class Sample:
     )
     gap: float = _spec(
         0.12, "generation lattice spacing = d_max·(1 + gap); grains jittered inside it", gt=0, le=1
+    )
+    shape: str = _spec(
+        "disk", "grain shape: 'disk', 'polygon' (convex, no preferential direction) or 'elongated' "
+        "(convex, aspect ratio 'elongation'); polygons need engine = 'cd'",
+        choices=("disk", "polygon", "elongated"),
+    )
+    elongation: float = _spec(3.0, "aspect ratio of 'elongated' polygons", ge=1)
+    min_vertices: int = _spec(5, "fewest vertices of a polygon (uniform on [min, max])", ge=3, le=16)
+    max_vertices: int = _spec(8, "most vertices of a polygon", ge=3, le=16)
+    vertex_jitter: float = _spec(
+        0.3, "vertex angles φ_k = φ₀ + (2π/n)(k + ξ_k), ξ_k uniform on ±vertex_jitter", ge=0, lt=0.5
     )
 
 
@@ -127,6 +145,27 @@ class Compression:
 
 
 @dataclass(frozen=True)
+class ContactDynamics:
+    """Moreau–Jean contact dynamics (``engine = "cd"``): rigid grains, NLGS solver."""
+
+    dt: float = _spec(2e-5, "time step h, s", gt=0)
+    theta: float = _spec(0.5, "θ of the θ-method", ge=0.5, le=1)
+    restitution: float = _spec(0.0, "Newton normal restitution e", ge=0, le=1)
+    alert: float = _spec(0.02, "alert distance as a fraction of the mean diameter", gt=0, le=0.5)
+    tolerance: float = _spec(
+        1.666e-4, "NLGS stops when sqrt(Σ|Δr|²/Σ|r|²) over a sweep is below this (LMGC90's Quad norm)",
+        gt=0, lt=1,
+    )
+    max_iterations: int = _spec(2000, "most NLGS sweeps in one step", ge=1)
+    check_every: int = _spec(10, "NLGS sweeps between two convergence checks", ge=1)
+    sweep_order: str = _spec("forward", "order of the contacts in a sweep",
+                             choices=("forward", "backward", "alternating", "shuffled"))
+    wall_mass: float = _spec(
+        0.1, "mass of a pressure-controlled wall, as a fraction of the total mass of the grains", gt=0
+    )
+
+
+@dataclass(frozen=True)
 class Backend:
     """Where the kernels run. Not part of the run id: it changes speed, not physics."""
 
@@ -148,13 +187,17 @@ class Branch:
 
 @dataclass(frozen=True)
 class RunConfig:
-    engine: str = _spec("dem", "simulation engine", choices=("dem",))
+    engine: str = _spec(
+        "dem", "simulation engine: 'dem' (soft contacts, PFC2D-like) or 'cd' (contact dynamics, rigid)",
+        choices=("dem", "cd"),
+    )
     seed: int = _spec(1, "random seed of the sample", ge=0)
     sample: Sample = field(default_factory=Sample)
     contact: Contact = field(default_factory=Contact)
     time: Time = field(default_factory=Time)
     consolidation: Consolidation = field(default_factory=Consolidation)
     compression: Compression = field(default_factory=Compression)
+    cd: ContactDynamics = field(default_factory=ContactDynamics)
     backend: Backend = field(default_factory=Backend)
     branch: Branch | None = None
 
@@ -165,6 +208,19 @@ class RunConfig:
         d.pop("backend")
         if d.get("branch") is None:
             d.pop("branch", None)
+        if self.engine == "dem":
+            d.pop("cd")
+            for k in _POLYGON_KEYS:
+                d["sample"].pop(k)
+        else:
+            d["contact"] = {k: d["contact"][k] for k in ("friction", "wall_friction")}
+            d["time"] = {"skin": d["time"]["skin"]}
+            d["consolidation"].pop("servo_gain")
+            if self.sample.shape == "disk":
+                for k in _POLYGON_KEYS:
+                    d["sample"].pop(k)
+            elif self.sample.shape == "polygon":
+                d["sample"].pop("elongation")
         return d
 
     def run_id(self) -> str:
@@ -274,12 +330,30 @@ def _cross_checks(cfg: RunConfig) -> None:
                 f"n_grains = {s.n_grains} in [sample]: at most {cap} fit a "
                 f"{s.width:g} m × {s.width * s.aspect_ratio:g} m box at spacing d_max·(1+gap)"
             )
+    if s.min_vertices > s.max_vertices:
+        raise ConfigError(
+            f"min_vertices = {s.min_vertices} in [sample]: must be <= max_vertices = {s.max_vertices}"
+        )
+    if cfg.engine == "dem" and s.shape != "disk":
+        raise ConfigError(
+            f"shape = {s.shape!r} in [sample]: engine 'dem' takes only 'disk' (polygons need engine = 'cd')"
+        )
+    if cfg.engine == "cd":
+        if cfg.backend.threads != 1:
+            raise ConfigError(
+                f"threads = {cfg.backend.threads} in [backend]: engine 'cd' runs one serialized kernel "
+                "(Gauss–Seidel sweeps are sequential); must be 1"
+            )
+        if cfg.backend.arch != "cpu":
+            raise ConfigError(
+                f"arch = {cfg.backend.arch!r} in [backend]: engine 'cd' has no GPU variant; must be 'cpu'"
+            )
     c = cfg.compression
     if c.frame_every > c.axial_strain:
         raise ConfigError(
             f"frame_every = {c.frame_every!r} in [compression]: must be <= axial_strain = {c.axial_strain!r}"
         )
-    if cfg.time.dt is not None:
+    if cfg.time.dt is not None and cfg.engine == "dem":
         from gkin.engines.timestep import critical_time_step
 
         dtc = critical_time_step(cfg)

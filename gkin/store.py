@@ -14,7 +14,8 @@ Layout (every array has ``dimension_names``, so xarray can open any group)::
         contacts/  offsets (F+1)  [frame_edge]; pair (M,2), point, normal (M,2); fn, ft, sliding,
                    bonded (M)     [contact(, end|component)]
         wall_contacts/ offsets (F+1); grain, wall, fn, ft (M); point, normal (M,2)
-        solver/    unbalanced_ratio, kinetic_energy, n_contacts, n_sliding, rebuilds   [frame]
+        solver/    unbalanced_ratio, kinetic_energy, n_contacts, n_sliding, rebuilds;    [frame]
+                   iterations, residual, mean_iterations, unconverged_steps (engine "cd")
         analysis/<name>/…            written by gkin.analysis
 
 Ragged contacts are flat arrays plus an ``offsets`` array whose entry F+1 is written *last* for
@@ -48,7 +49,10 @@ _FRAME_SCALARS = {
 _FRAME_TENSORS = ("strain", "stress", "stress_love")
 _FRAME_WALLS = ("walls", "wall_velocity", "wall_force")
 _SOLVER = {"unbalanced_ratio": "f8", "kinetic_energy": "f8", "n_contacts": "i8", "n_sliding": "i8",
-           "rebuilds": "i8"}
+           "rebuilds": "i8",
+           # contact dynamics: NLGS sweeps and residual of the frame's last step, mean sweeps and
+           # steps that hit max_iterations since the previous frame (NaN / -1 for the DEM)
+           "iterations": "i8", "residual": "f8", "mean_iterations": "f8", "unconverged_steps": "i8"}
 _CONTACT_FIELDS = {
     "pair": ("i4", (2,), ("contact", "end")),
     "point": ("f8", (2,), ("contact", "component")),

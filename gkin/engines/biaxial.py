@@ -1,10 +1,12 @@
 """The biaxial test protocol: generate → consolidate → compress → frames; and branches.
 
-1. *Generate*: N disks, diameters uniform on [d_min, d_max], on a jittered lattice (no overlap) in a
-   box of height/width ``aspect_ratio`` (default 2: the paper gives no ratio; 2:1 is the usual
-   PFC2D biaxial specimen), closed by four walls.
-2. *Consolidate*: the four walls are servo-controlled to σ₀ (friction may be lowered for this
-   phase). The sample is consolidated when, at a check (every ``check_every`` steps),
+1. *Generate*: N grains (disks, or polygons for the contact-dynamics engine), diameters uniform
+   on [d_min, d_max], on a jittered lattice (no overlap) in a box of height/width
+   ``aspect_ratio`` (default 2: the paper gives no ratio; 2:1 is the usual PFC2D biaxial
+   specimen), closed by four walls.
+2. *Consolidate*: the four walls are servo-controlled to σ₀ (DEM; pressure-controlled walls with
+   a mass for contact dynamics, whose rigid grains leave no room for a servo; friction may be
+   lowered for this phase). The sample is consolidated when, at a check (every ``check_every`` steps),
    every wall stress is within ``tolerance`` of σ₀ **and** the mean unbalanced force over the
    mean contact force is below ``equilibrium_ratio`` (PFC's "ratio" criterion).
 3. *Compress*: bottom wall fixed, top wall moving down at ``velocity``, lateral walls servo-held at
@@ -31,7 +33,6 @@ from typing import Callable, Protocol
 import numpy as np
 
 from gkin.engines import grains as grains_mod
-from gkin.engines.dem import DEM
 from gkin.engines.timestep import contact_stiffness, time_step
 from gkin.engines.walls import BOTTOM, FIXED, LEFT, RIGHT, SERVO, TOP, VELOCITY
 
@@ -85,19 +86,25 @@ def love_weber_stress(contacts: dict, wall_contacts: dict, position: np.ndarray,
 
 
 class BiaxialTest:
-    """One biaxial test (or branch) of the DEM engine, writing frames to a sink."""
+    """One biaxial test (or branch) of the DEM or the contact-dynamics engine, writing frames to a sink."""
 
     def __init__(self, cfg, *, progress: Progress = _noop):
         self.cfg = cfg
         self.progress = progress
-        self.dt = time_step(cfg)
+        self.cd = cfg.engine == "cd"
+        self.dt = cfg.cd.dt if self.cd else time_step(cfg)
         self.k = contact_stiffness(cfg.contact)
-        self.sys: DEM | None = None
+        self.chunk = 500 if self.cd else 20000  # steps between two progress reports
+        self.sys = None
         self.reference: Reference | None = None
         self.grains: grains_mod.Grains | None = None
 
     # ------------------------------------------------------------------ set-up
-    def _build(self, grains: grains_mod.Grains, region) -> DEM:
+    def _build(self, grains: grains_mod.Grains, region):
+        if self.cd:
+            return self._build_cd(grains, region)
+        from gkin.engines.dem import DEM
+
         cfg = self.cfg
         d_mean = 0.5 * (cfg.sample.d_min + cfg.sample.d_max)
         sys = DEM.create(grains.radius, grains.mass, grains.inertia, region=region,
@@ -113,12 +120,40 @@ class BiaxialTest:
         sys.set_gravity((0.0, 0.0))
         return sys
 
+    def _build_cd(self, grains: grains_mod.Grains, region):
+        """Contact dynamics: alert distance and radius bounds from the configured size range
+        (fixed per configuration, so runs of one configuration share compiled kernels)."""
+        from gkin.engines.cd import ContactDynamics
+
+        cfg = self.cfg
+        s, c = cfg.sample, cfg.cd
+        d_mean = 0.5 * (s.d_min + s.d_max)
+        alert = c.alert * d_mean
+        vmax = 1 if s.shape == "disk" else s.max_vertices
+        sys = ContactDynamics.create(grains, region=region, skin=cfg.time.skin * d_mean, alert=alert,
+                                     r_bounds=(0.25 * s.d_min, 0.75 * s.d_max), vmax=vmax)
+        sys.set_solver(dt=c.dt, theta=c.theta, restitution=c.restitution, alert=alert,
+                       tolerance=c.tolerance, max_iterations=c.max_iterations, check_every=c.check_every,
+                       order=c.sweep_order)
+        sys.set_friction(cfg.contact.friction)
+        sys.set_walls(mass=c.wall_mass * float(np.sum(grains.mass)), mu=cfg.contact.wall_friction,
+                      thickness=s.thickness, max_speed=cfg.consolidation.max_wall_speed)
+        sys.set_gravity((0.0, 0.0))
+        return sys
+
     def generate(self) -> None:
         s = self.cfg.sample
         rng = np.random.default_rng(self.cfg.seed)
         pos, box = grains_mod.jittered_lattice(s.n_grains, s.d_max, s.gap, s.aspect_ratio, rng, s.width)
         d = grains_mod.uniform_diameters(s.n_grains, s.d_min, s.d_max, rng)
-        self.grains = grains_mod.disks(0.5 * d, s.density, s.thickness)
+        if s.shape == "disk":
+            self.grains = grains_mod.disks(0.5 * d, s.density, s.thickness)
+        else:  # lattice points are the centres of the circles the polygons are inscribed in
+            verts = grains_mod.random_polygon_vertices(
+                d, rng, elongation=s.elongation if s.shape == "elongated" else 1.0,
+                n_min=s.min_vertices, n_max=s.max_vertices, jitter=s.vertex_jitter)
+            self.grains = grains_mod.polygons(verts, s.density, s.thickness)
+            pos = pos + np.array([grains_mod.polygon_properties(v)[1] for v in verts])
         W, H = box
         self.region = (-0.5 * W, -0.1 * H, 1.5 * W, 1.1 * H)
         self.sys = self._build(self.grains, self.region)
@@ -130,7 +165,7 @@ class BiaxialTest:
         cfg = self.cfg.consolidation
         sys = self.sys
         mu = self.cfg.contact.friction if cfg.friction is None else cfg.friction
-        sys.prm[3] = mu  # MU
+        sys.set_friction(mu)
         for k in range(4):
             sys.set_wall(k, mode=SERVO, target=cfg.stress)
         steps = 0
@@ -165,7 +200,7 @@ class BiaxialTest:
     def _compression_walls(self) -> None:
         sys = self.sys
         c = self.cfg.compression
-        sys.prm[3] = self.cfg.contact.friction
+        sys.set_friction(self.cfg.contact.friction)
         sys.set_wall(BOTTOM, mode=FIXED)
         sys.set_wall(TOP, mode=VELOCITY, speed=c.velocity)
         for k in (LEFT, RIGHT):
@@ -200,8 +235,7 @@ class BiaxialTest:
             "wall_contacts": wall_contacts,
         }
 
-    def _run_frames(self, sink: FrameSink, n_frames: int, steps_per_frame: int, first_diag: dict,
-                    chunk: int = 20000) -> None:
+    def _run_frames(self, sink: FrameSink, n_frames: int, steps_per_frame: int, first_diag: dict) -> None:
         """Write frame 0 (current state), then n_frames more, steps_per_frame apart."""
         sys = self.sys
         fr = self.frame()
@@ -215,7 +249,7 @@ class BiaxialTest:
         for k in range(1, n_frames + 1):
             left = steps_per_frame
             while left > 0:
-                m = min(chunk, left)
+                m = min(self.chunk, left)
                 diag = sys.advance(m, diagnostics=(m == left))
                 left -= m
                 done += m
@@ -231,7 +265,7 @@ class BiaxialTest:
             sys.force_rebuild()
 
     def _axial_strain(self) -> float:
-        p = self.sys.walls.pos
+        p = self.sys.wall_positions()
         return (self.reference.height - (p[TOP] - p[BOTTOM])) / self.reference.height
 
     def _steps_per_frame(self, frame_every: float) -> int:
@@ -263,17 +297,14 @@ class BiaxialTest:
         return timings
 
     def grain_arrays(self) -> dict:
-        g = self.grains
-        return {"radius": g.radius, "mass": g.mass, "inertia": g.inertia,
-                "shape": np.zeros(g.n, np.int8)}
+        return self.grains.arrays()
 
     # ------------------------------------------------------------------ branches
     def restore(self, grains: dict, reference: dict, state: dict, *, keep_bonds: bool = True) -> None:
         """Rebuild the system from a stored frame: grains, walls, positions, velocities at
         t−Δt/2, spins, rotations, shear springs and bonds keyed by grain pair, wall springs; the
         walls are then set for compression."""
-        self.grains = grains_mod.Grains(radius=np.asarray(grains["radius"]), mass=np.asarray(grains["mass"]),
-                                        inertia=np.asarray(grains["inertia"]))
+        self.grains = grains_mod.Grains.from_arrays(grains)
         self.reference = Reference(width=reference["width"], height=reference["height"],
                                    step=reference["step"], region=tuple(reference["region"]))
         self.sys = self._build(self.grains, self.reference.region)
@@ -284,12 +315,18 @@ class BiaxialTest:
         sys.step_count = int(state["step"])
         c, wc = state["contacts"], state["wall_contacts"]
         bonded = np.asarray(c["bonded"]) if keep_bonds else np.zeros(len(c["pair"]), bool)
+        sign = np.array([1.0, -1.0, 1.0, -1.0])
+        speed = sign * np.asarray(state["wall_velocity"], dtype=np.float64)
+        if self.cd:
+            sys.set_history(c["pair"], c["fn"], c["ft"], bonded)
+            self._compression_walls()
+            sys.set_wall_speeds(speed)  # pressure-controlled walls carry their velocity
+            return
         sys.set_history(c["pair"], c["ft"], bonded, wc["grain"], wc["wall"], wc["ft"], sliding=c["sliding"])
         self._compression_walls()
         # the walls' last forces and speeds: recomputed by the first step, restored for the record
-        sign = np.array([1.0, -1.0, 1.0, -1.0])
         sys.walls.force.from_numpy(np.asarray(state["wall_force"], dtype=np.float64))
-        sys.walls.speed.from_numpy(sign * np.asarray(state["wall_velocity"], dtype=np.float64))
+        sys.walls.speed.from_numpy(speed)
 
     def branch(self, sink: FrameSink, grains: dict, reference: dict, state: dict) -> dict:
         """Continue from a stored frame ``state`` under ``cfg.branch.condition``.

@@ -330,6 +330,13 @@ class ContactDynamics:
             self.x[self.n + k] = p
         self._wall_inverse_mass(k)
 
+    def set_wall_speeds(self, speeds) -> None:
+        """Inward speeds of the four walls (a restart: pressure-controlled walls move on)."""
+        v = self.v.to_numpy()
+        nrm = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
+        v[self.n:] = np.asarray(speeds, dtype=np.float64)[:, None] * nrm
+        self.v.from_numpy(v)
+
     @property
     def dt(self) -> float:
         return self._dt

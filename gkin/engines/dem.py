@@ -195,6 +195,14 @@ class DEM:
         if pos is not None:
             w.pos[k] = pos
 
+    def set_friction(self, mu: float, wall_mu: float | None = None) -> None:
+        self.prm[MU] = mu
+        if wall_mu is not None:
+            self.walls.prm[self.walls.MU] = wall_mu
+
+    def wall_positions(self):
+        return self.walls.pos.to_numpy()
+
     @property
     def dt(self) -> float:
         return self._dt

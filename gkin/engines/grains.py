@@ -65,14 +65,16 @@ def disks(radius, density: float, thickness: float = 1.0) -> Grains:
 def polygon_properties(vertices) -> tuple[float, np.ndarray, float]:
     """Area, centroid and polar second moment of area about the centroid of a simple polygon
     given counter-clockwise (vertices (n, 2)); mass = ρ t A, inertia = ρ t J."""
-    p = np.asarray(vertices, dtype=np.float64)
+    p0 = np.asarray(vertices, dtype=np.float64)
+    o = p0.mean(axis=0)  # work relative to the vertices' mean: no cancellation far from the origin
+    p = p0 - o
     q = np.roll(p, -1, axis=0)
     c = p[:, 0] * q[:, 1] - q[:, 0] * p[:, 1]
     area = 0.5 * c.sum()
     centroid = ((p + q) * c[:, None]).sum(axis=0) / (6.0 * area)
     j0 = (c * (p[:, 0] ** 2 + p[:, 0] * q[:, 0] + q[:, 0] ** 2
                + p[:, 1] ** 2 + p[:, 1] * q[:, 1] + q[:, 1] ** 2)).sum() / 12.0
-    return float(area), centroid, float(j0 - area * centroid.dot(centroid))
+    return float(area), centroid + o, float(j0 - area * centroid.dot(centroid))
 
 
 def polygons(vertex_lists, density: float, thickness: float = 1.0) -> Grains:

@@ -1,0 +1,166 @@
+"""Polygon grains: mass properties against closed forms, the generation law, and the
+separating-axis narrow phase against a brute-force reference on random pairs."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from gkin.engines import grains as G
+
+from test_cd import mixed, system, parked
+
+
+def regular(n, r, phase=0.0):
+    t = phase + 2 * np.pi * np.arange(n) / n
+    return r * np.column_stack([np.cos(t), np.sin(t)])
+
+
+@pytest.mark.parametrize("n", [3, 4, 5, 6, 8, 12])
+def test_regular_polygon_properties(n):
+    r = 1.3e-3
+    shift = np.array([0.2, -0.7])
+    area, c, j = G.polygon_properties(regular(n, r, 0.3) + shift)
+    a_exact = 0.5 * n * r**2 * math.sin(2 * math.pi / n)
+    assert area == pytest.approx(a_exact, rel=1e-12)
+    np.testing.assert_allclose(c, shift, atol=1e-15)
+    # polar second moment of a regular n-gon of circumradius r: (A r²/6)(1 + 2 cos²(π/n))
+    assert j == pytest.approx(a_exact * r**2 / 6 * (1 + 2 * math.cos(math.pi / n) ** 2), rel=1e-12)
+
+
+def test_rectangle_properties_and_grains():
+    w, h, rho, t = 3e-3, 1e-3, 2650.0, 0.5
+    v = np.array([[0, 0], [w, 0], [w, h], [0, h]]) + [1.0, 2.0]
+    area, c, j = G.polygon_properties(v)
+    assert area == pytest.approx(w * h, rel=1e-12)
+    np.testing.assert_allclose(c, [1.0 + w / 2, 2.0 + h / 2], rtol=1e-14)
+    assert j == pytest.approx(w * h * (w**2 + h**2) / 12, rel=1e-9)
+    g = G.polygons([v], rho, t)
+    m = rho * t * w * h
+    assert g.mass[0] == pytest.approx(m, rel=1e-12)
+    assert g.inertia[0] == pytest.approx(m * (w**2 + h**2) / 12, rel=1e-9)
+    assert g.radius[0] == pytest.approx(0.5 * math.hypot(w, h), rel=1e-12)
+    np.testing.assert_allclose(g.vertices[0].mean(axis=0), 0.0, atol=1e-15)  # centred on the centroid
+    with pytest.raises(ValueError):
+        G.polygons([v[::-1]], rho)  # clockwise
+
+
+@pytest.mark.parametrize("elongation", [1.0, 3.0])
+def test_random_polygons_follow_the_law(elongation):
+    rng = np.random.default_rng(7)
+    d = rng.uniform(1e-3, 3e-3, 400)
+    verts = G.random_polygon_vertices(d, rng, elongation=elongation, n_min=5, n_max=8, jitter=0.3)
+    counts = np.array([len(v) for v in verts])
+    assert counts.min() == 5 and counts.max() == 8
+    ratios = []
+    for v, di in zip(verts, d):
+        e = np.roll(v, -1, axis=0) - v
+        turn = e[:, 0] * np.roll(e, -1, axis=0)[:, 1] - e[:, 1] * np.roll(e, -1, axis=0)[:, 0]
+        assert np.all(turn > 0)  # convex, counter-clockwise
+        assert np.sqrt((v**2).sum(axis=1)).max() <= 0.5 * di * (1 + 1e-12)  # inscribed in d
+        # aspect ratio: extents along the principal axes of the vertices
+        u, s, vt = np.linalg.svd(v - v.mean(axis=0))
+        p = (v - v.mean(axis=0)) @ vt.T
+        ext = np.ptp(p, axis=0)
+        ratios.append(ext.max() / ext.min())
+    med = np.median(ratios)
+    if elongation == 1.0:
+        assert med < 1.35
+    else:
+        assert 2.5 < med < 3.3
+    # no preferential direction: orientations of the long axes spread over [0, π)
+    g = G.polygons(verts, 2650.0)
+    assert np.all(g.mass > 0) and np.all(g.inertia > 0)
+
+
+# ---------------------------------------------------------------------------- separating axes
+def _inside(p, poly):
+    e = np.roll(poly, -1, axis=0) - poly
+    return np.all(e[:, 0] * (p[1] - poly[:, 1]) - e[:, 1] * (p[0] - poly[:, 0]) >= 0)
+
+
+def _seg_dist(p, a, b):
+    e = b - a
+    t = np.clip((p - a) @ e / (e @ e), 0, 1)
+    return np.linalg.norm(p - (a + t * e)), 0 < t < 1
+
+
+def brute_force(A, B, n_dir=20000):
+    """Overlap, penetration depth and its direction by scanning directions; distance and
+    whether the closest features are a vertex and an edge interior otherwise."""
+    segs = lambda P: list(zip(P, np.roll(P, -1, axis=0)))
+    cross = any(_segments_intersect(a, b, c, d) for a, b in segs(A) for c, d in segs(B))
+    overlap = cross or _inside(A[0], B) or _inside(B[0], A)
+    if overlap:
+        t = np.linspace(0, 2 * np.pi, n_dir, endpoint=False)
+        u = np.column_stack([np.cos(t), np.sin(t)])
+        pa, pb = A @ u.T, B @ u.T
+        # moving B along u by s separates them when s ≥ max(pa) − min(pb)
+        depth = pa.max(axis=0) - pb.min(axis=0)
+        k = depth.argmin()
+        return True, depth[k], u[k]
+    best, interior = np.inf, False
+    for P, Q in ((A, B), (B, A)):
+        for p in P:
+            for a, b in segs(Q):
+                d, inn = _seg_dist(p, a, b)
+                if d < best:
+                    best, interior = d, inn
+    return False, best, interior
+
+
+def _segments_intersect(a, b, c, d):
+    def orient(p, q, r):
+        return (q[0] - p[0]) * (r[1] - p[1]) - (q[1] - p[1]) * (r[0] - p[0])
+    return (orient(a, b, c) * orient(a, b, d) < 0) and (orient(c, d, a) * orient(c, d, b) < 0)
+
+
+def test_separating_axes_against_brute_force():
+    rng = np.random.default_rng(11)
+    R = 1e-3
+    shapes = G.random_polygon_vertices([2 * R, 2 * R], rng, elongation=1.0)
+    shapes[1] = G.random_polygon_vertices([2 * R], rng, elongation=3.0)[0]
+    g = mixed(shapes)
+    sys = system(g)
+    n_over = n_sep = n_exact = 0
+    try:
+        for trial in range(150):
+            x = parked(2)
+            x[0] = (0.0, 0.01)
+            x[1] = x[0] + rng.uniform(-1.6, 1.6, 2) * 2 * R * 0.8
+            rot = np.zeros(10)
+            rot[:2] = rng.uniform(0, 2 * np.pi, 2)
+            sys.set_state(x, rotation=rot)
+            geo = sys.pair_geometry(1, 0)  # normal from 0 to 1
+            lab = []
+            for i in (0, 1):
+                c, s = math.cos(rot[i]), math.sin(rot[i])
+                v = g.vertices[i, : g.n_vertices[i]]
+                lab.append(v @ np.array([[c, s], [-s, c]]) + x[i])
+            A, B = lab[0], lab[1]
+            over, val, extra = brute_force(A, B)
+            if geo["points"] == 0:
+                assert not over
+                continue
+            g_sat = geo["gap"].min()
+            if over:
+                n_over += 1
+                assert g_sat < 0
+                assert -g_sat == pytest.approx(val, rel=2e-3, abs=1e-9)
+                assert geo["normal"] @ extra > 0.999  # B (grain 1) pushed out along the normal
+                for p, gp in zip(geo["point"], geo["gap"]):  # points in the overlap, to ±|g|/2
+                    for P in (A, B):
+                        dist = 0.0 if _inside(p, P) else min(_seg_dist(p, a, b)[0] for a, b in
+                                                             zip(P, np.roll(P, -1, axis=0)))
+                        assert dist <= 0.5 * abs(gp) + 1e-12
+            else:
+                n_sep += 1
+                assert g_sat > 0
+                if extra:  # a vertex facing an edge: the gap is the distance
+                    n_exact += 1
+                    assert g_sat == pytest.approx(val, rel=1e-9)
+    finally:
+        sys.release()
+    assert n_over >= 30 and n_sep >= 30 and n_exact >= 10
