@@ -161,7 +161,7 @@ class ContactDynamics:
     sweep_order: str = _spec("forward", "order of the contacts in a sweep",
                              choices=("forward", "backward", "alternating", "shuffled"))
     wall_mass: float = _spec(
-        0.1, "mass of a pressure-controlled wall, as a fraction of the total mass of the grains", gt=0
+        1.0, "mass of a pressure-controlled wall, as a fraction of the total mass of the grains", gt=0
     )
 
 

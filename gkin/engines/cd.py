@@ -96,16 +96,17 @@ class ContactDynamics:
         r_lo, r_hi = self._bounds(grains.radius, r_bounds)
         fb = ti.FieldsBuilder()
         nb = self.nb
-        self.x = ti.Vector.field(2, float)
+        # what a Gauss–Seidel sweep touches, interleaved per body (one cache line)
         self.v = ti.Vector.field(2, float)
-        self.v0 = ti.Vector.field(2, float)
-        self.im = ti.Vector.field(2, float)  # inverse mass per direction (walls: along their axis)
-        self.f_ext = ti.Vector.field(2, float)
-        fb.dense(ti.i, nb).place(self.x, self.v, self.v0, self.im, self.f_ext)
         self.w = ti.field(float)
-        self.w0 = ti.field(float)
+        self.im = ti.Vector.field(2, float)  # inverse mass per direction (walls: along their axis)
         self.ii = ti.field(float)
-        fb.dense(ti.i, nb).place(self.w, self.w0, self.ii)
+        fb.dense(ti.i, nb).place(self.v, self.w, self.im, self.ii)
+        self.x = ti.Vector.field(2, float)
+        self.v0 = ti.Vector.field(2, float)
+        self.f_ext = ti.Vector.field(2, float)
+        self.w0 = ti.field(float)
+        fb.dense(ti.i, nb).place(self.x, self.v0, self.f_ext, self.w0)
         self.ang = ti.field(float)
         self.radius = ti.field(float)
         self.nv = ti.field(ti.i32)
@@ -128,17 +129,12 @@ class ContactDynamics:
         # contacts of the current step
         self.cap = 6 * n + 8 * 4 + 64
         cap = self.cap
+        # what the local solver reads and writes, interleaved per contact
         self.c_a = ti.field(ti.i32)
         self.c_b = ti.field(ti.i32)
-        self.c_src = ti.field(ti.i32)
-        self.c_flag = ti.field(ti.i32)
-        fb.dense(ti.i, cap).place(self.c_a, self.c_b, self.c_src, self.c_flag)
         self.c_n = ti.Vector.field(2, float)
         self.c_ra = ti.Vector.field(2, float)
         self.c_rb = ti.Vector.field(2, float)
-        self.c_p = ti.Vector.field(2, float)
-        fb.dense(ti.i, cap).place(self.c_n, self.c_ra, self.c_rb, self.c_p)
-        self.c_g = ti.field(float)
         self.c_umin = ti.field(float)
         self.c_mu = ti.field(float)
         self.c_wnn = ti.field(float)
@@ -146,8 +142,13 @@ class ContactDynamics:
         self.c_wtt = ti.field(float)
         self.c_rn = ti.field(float)
         self.c_rt = ti.field(float)
-        fb.dense(ti.i, cap).place(self.c_g, self.c_umin, self.c_mu, self.c_wnn, self.c_wnt, self.c_wtt,
-                                  self.c_rn, self.c_rt)
+        self.c_flag = ti.field(ti.i32)
+        fb.dense(ti.i, cap).place(self.c_a, self.c_b, self.c_n, self.c_ra, self.c_rb, self.c_umin, self.c_mu,
+                                  self.c_wnn, self.c_wnt, self.c_wtt, self.c_rn, self.c_rt, self.c_flag)
+        self.c_src = ti.field(ti.i32)
+        self.c_p = ti.Vector.field(2, float)
+        self.c_g = ti.field(float)
+        fb.dense(ti.i, cap).place(self.c_src, self.c_p, self.c_g)
         self.prm = ti.field(float)
         fb.dense(ti.i, 16).place(self.prm)
         self.ist = ti.field(ti.i64)
@@ -412,9 +413,10 @@ class ContactDynamics:
             if self.mode[k] == SERVO:
                 nrm = wall_normal(k)
                 f = self.target[k] * self.wall_length(k) * self.prm[THICK]
-                v = self.v[n + k] + h * self.im[n + k] * (f * nrm)
-                u = ti.min(v.dot(nrm), self.prm[UMAX])
-                self.v[n + k] = u * nrm
+                # the speed cap acts on the velocity carried over (free flight), never on the
+                # push of this step, which the contacts must balance in full
+                u = ti.min(self.v[n + k].dot(nrm), self.prm[UMAX])
+                self.v[n + k] = u * nrm + h * self.im[n + k] * (f * nrm)
         for i in range(n):
             if self.nv[i] > 0:
                 c, s = ti.cos(self.ang[i]), ti.sin(self.ang[i])
