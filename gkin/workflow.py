@@ -11,6 +11,14 @@ base = "../configs/small.toml"   # optional, relative to this workflow
 [simulation.compression]
 axial_strain = 0.04
 
+# or several base configurations, each expanded the same way (grid, zip, seeds), named:
+# [[simulation]]
+# name = "tab1"
+# base = "../configs/pfc2d_tab1.toml"
+# [[simulation]]
+# name = "tab2-polygons"
+# base = "../configs/cd_tab2_polygons.toml"
+
 [grid]                       # every combination of the listed values
 "contact.friction" = [0.3, 0.5]
 
@@ -22,6 +30,7 @@ axial_strain = 0.04
 at_strain = [0.02]           # axial strains of the parent frames (multiples of frame_every)
 conditions = ["blocked", "bonded"]
 increment = 0.01
+of = ["tab1"]                # only from the main runs of these named simulations (default: all)
 
 [analysis]                   # which analyses to evaluate after each run (default: all)
 plugins = []                 # plugin names; [] or absent = every registered one
@@ -50,7 +59,8 @@ from gkin import config as config_mod
 from gkin.config import ConfigError, RunConfig
 
 _SWEEP_KEYS = {"name": str, "store": str, "seeds": list, "replicas": int}
-_BRANCH_KEYS = {"at_strain": list, "conditions": list, "increment": float, "frame_every": float}
+_BRANCH_KEYS = {"at_strain": list, "conditions": list, "increment": float, "frame_every": float,
+                "of": list}
 _ANALYSIS_KEYS = {"plugins": list, "modules": list, "strain_window": float}
 _CLUSTER_KEYS = {"address": str, "workers": int, "threads_per_worker": int}
 _REPORT_KEYS = {"out": str}
@@ -188,33 +198,24 @@ def from_dict(data: dict, *, where: Path | None = None, text: str = "", threads:
             raise ConfigError(f"replicas = {sweep['replicas']!r} in [sweep]: must be >= 1")
         seeds = list(range(1, sweep["replicas"] + 1))
 
-    sim = data.get("simulation", {})
-    if not isinstance(sim, dict):
-        raise ConfigError(f"[simulation] = {sim!r}: must be a table")
-    sim = _copy(sim)
-    base = sim.pop("base", None)
-    if base is not None:
-        if not isinstance(base, str):
-            raise ConfigError(f"base = {base!r} in [simulation]: must be a path (string)")
-        bp = (where.parent / base) if where is not None else Path(base)
-        if not bp.is_file():
-            raise ConfigError(f"base = {base!r} in [simulation]: no such file ({bp})")
-        try:
-            sim = _deep_merge(tomllib.loads(bp.read_text()), sim)
-        except tomllib.TOMLDecodeError as e:
-            raise ConfigError(f"base = {base!r} in [simulation]: not valid TOML ({e})") from None
+    sims = data.get("simulation", {})
+    if isinstance(sims, dict):
+        sims = [sims]
+    if not isinstance(sims, list) or not sims or not all(isinstance(x, dict) for x in sims):
+        raise ConfigError(f"[simulation] = {sims!r}: must be a table or an array of tables [[simulation]]")
     cl = _check_table("cluster", data.get("cluster", {}), _CLUSTER_KEYS)
-    tpw = threads if threads is not None else cl.get("threads_per_worker", sim.get("backend", {}).get("threads", 1))
-    if tpw < 1:
-        raise ConfigError(f"threads_per_worker = {tpw!r} in [cluster]: must be >= 1")
     if cl.get("workers") is not None and cl["workers"] < 1:
         raise ConfigError(f"workers = {cl['workers']!r} in [cluster]: must be >= 1")
-    sim.setdefault("backend", {})["threads"] = tpw
-    try:
-        base_cfg = config_mod.from_dict(sim)
-    except ConfigError as e:
-        raise ConfigError(f"{e} (in [simulation])") from None
-
+    bases: list[tuple[str | None, RunConfig]] = []
+    tpw = None
+    names: set[str] = set()
+    for sim in sims:
+        name_k, cfg_k, tpw_k = _simulation(sim, where, cl, threads, several=len(sims) > 1)
+        if name_k in names:
+            raise ConfigError(f"name = {name_k!r} in [[simulation]]: names must be unique")
+        names.add(name_k)
+        bases.append((name_k, cfg_k))
+        tpw = tpw_k if tpw is None else tpw
     grid = _axes("grid", data.get("grid", {}))
     zipped = _axes("zip", data.get("zip", {}))
     lengths = {len(v) for v in zipped.values()}
@@ -234,12 +235,12 @@ def from_dict(data: dict, *, where: Path | None = None, text: str = "", threads:
 
     runs: list[RunSpec] = []
     seen: set[str] = set()
-    main: list[tuple[RunSpec, dict]] = []
-    for combo in combos:
+    main: list[tuple[RunSpec, dict, str | None]] = []
+    for (sim_name, base_cfg), combo in itertools.product(bases, combos):
         for seed in (seeds or [base_cfg.seed]):
             d = config_mod.to_dict(base_cfg)
             d.pop("branch", None)
-            varying = dict(combo)
+            varying = dict(combo) if len(bases) == 1 else {"simulation": sim_name, **combo}
             for k, v in combo.items():
                 section = "grid" if k in grid else "zip"
                 _set_dotted(d, k, v, section)
@@ -256,7 +257,7 @@ def from_dict(data: dict, *, where: Path | None = None, text: str = "", threads:
             seen.add(rid)
             spec = RunSpec(rid, cfg, varying)
             runs.append(spec)
-            main.append((spec, varying))
+            main.append((spec, varying, sim_name))
 
     br = _check_table("branches", data.get("branches", {}), _BRANCH_KEYS)
     if br:
@@ -273,7 +274,15 @@ def from_dict(data: dict, *, where: Path | None = None, text: str = "", threads:
         if not 0 < inc < 1:
             raise ConfigError(f"increment = {inc!r} in [branches]: must be in (0, 1)")
         fe = br.get("frame_every")
-        for spec, varying in main:
+        of = br.get("of")
+        if of is not None:
+            for o in of:
+                if o not in names:
+                    raise ConfigError(f"of = {of!r} in [branches]: {o!r} is not a simulation name "
+                                      f"(names: {', '.join(sorted(n for n in names if n))})")
+        for spec, varying, sim_name in main:
+            if of is not None and sim_name not in of:
+                continue
             c = spec.cfg.compression
             n_frames = int(round(c.axial_strain / c.frame_every))
             for s in strains:
@@ -303,6 +312,35 @@ def from_dict(data: dict, *, where: Path | None = None, text: str = "", threads:
                           strain_window=an.get("strain_window")),
         report_out=rep.get("out"), text=text,
     )
+
+
+def _simulation(sim: dict, where: Path | None, cl: dict, threads: int | None, several: bool):
+    """One [simulation] table (or one of [[simulation]]): (name, base configuration, threads)."""
+    sim = _copy(sim)
+    name = sim.pop("name", None)
+    where_s = f"[[simulation]] {name!r}" if several else "[simulation]"
+    if several and not isinstance(name, str):
+        raise ConfigError(f"name = {name!r} in [[simulation]]: each simulation needs a name (a string)")
+    base = sim.pop("base", None)
+    if base is not None:
+        if not isinstance(base, str):
+            raise ConfigError(f"base = {base!r} in {where_s}: must be a path (string)")
+        bp = (where.parent / base) if where is not None else Path(base)
+        if not bp.is_file():
+            raise ConfigError(f"base = {base!r} in {where_s}: no such file ({bp})")
+        try:
+            sim = _deep_merge(tomllib.loads(bp.read_text()), sim)
+        except tomllib.TOMLDecodeError as e:
+            raise ConfigError(f"base = {base!r} in {where_s}: not valid TOML ({e})") from None
+    tpw = threads if threads is not None else cl.get("threads_per_worker", sim.get("backend", {}).get("threads", 1))
+    if tpw < 1:
+        raise ConfigError(f"threads_per_worker = {tpw!r} in [cluster]: must be >= 1")
+    sim.setdefault("backend", {})["threads"] = tpw
+    try:
+        cfg = config_mod.from_dict(sim)
+    except ConfigError as e:
+        raise ConfigError(f"{e} (in {where_s})") from None
+    return name, cfg, tpw
 
 
 def load(path: str | Path, *, threads: int | None = None) -> Workflow:

@@ -226,6 +226,11 @@ BAD_WORKFLOWS = [
     ("[sweep]\nseeds = 3\n", r"seeds = 3 in \[sweep\]: must be a list"),
     ("[cluster]\nworkers = 'two'\n", r"workers = 'two' in \[cluster\]: must be an integer"),
     ("[branches]\nat_strain = [0.013]\nconditions = ['blocked']\n", r"at_strain = 0.013 in \[branches\]"),
+    ("[[simulation]]\nname = 'a'\n[[simulation]]\nseed = 2\n", r"name = None in \[\[simulation\]\]: each simulation needs a name"),
+    ("[[simulation]]\nname = 'a'\n[[simulation]]\nname = 'b'\n[branches]\nof = ['c']\nat_strain = [0.0]\nconditions = ['free']\n",
+     r"of = \['c'\] in \[branches\]: 'c' is not a simulation name"),
+    ("[simulation]\nengine = 'cd'\n[simulation.sample]\nshape = 'square'\n", r"shape = 'square' in \[sample\]: must be one of"),
+    ("[simulation.sample]\nshape = 'polygon'\n", r"shape = 'polygon' in \[sample\]: engine 'dem' takes only 'disk'"),
 ]
 
 
@@ -283,4 +288,14 @@ def test_shipped_workflows_expand():
         assert wf.runs
     rot = workflow.load(ROOT / "workflows" / "rotation.toml")
     assert {r.cfg.branch.condition for r in rot.branch_runs()} == {"free", "blocked", "bonded"}
-    assert rot.main_runs()[0].cfg.sample.n_grains == 2500
+    main = {r.varying["simulation"]: r.cfg for r in rot.main_runs()}
+    assert main["tab1-dem-disks"].sample.n_grains == 2500 and main["tab1-dem-disks"].engine == "dem"
+    # Tab. II: three contact-dynamics materials, branches only from the Tab. I run
+    tab2 = [c for n, c in main.items() if n.startswith("tab2")]
+    assert {c.sample.shape for c in tab2} == {"disk", "polygon", "elongated"}
+    for c in tab2:
+        assert c.engine == "cd" and c.sample.n_grains == 2000
+        assert (c.sample.d_min, c.sample.d_max) == (1e-3, 3e-3)
+        assert (c.contact.friction, c.contact.wall_friction, c.cd.restitution) == (0.3, 0.0, 0.0)
+        assert c.lateral_stress == 1e4 and c.compression.axial_strain == 0.2
+    assert {r.parent for r in rot.branch_runs()} == {r.run_id for r in rot.main_runs() if r.cfg.engine == "dem"}
