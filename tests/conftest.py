@@ -37,6 +37,21 @@ def small_store(tmp_path_factory):
     return path, res.run_id
 
 
+# the same sample, test and loading as SMALL, with rigid grains (contact dynamics)
+CD_SMALL = {"engine": "cd", "cd": {"dt": 2e-5}, "consolidation": {"check_every": 500}}
+
+
+@pytest.fixture(scope="session")
+def cd_store(tmp_path_factory):
+    """A store with one complete contact-dynamics biaxial test of the SMALL sample."""
+    from gkin import runs
+
+    path = str(tmp_path_factory.mktemp("cdstore") / "cd.zarr")
+    cfg = small_config(**CD_SMALL)
+    res = runs.execute(cfg, path)
+    return path, res.run_id
+
+
 def far_walls(sys, size: float = 1.0) -> None:
     """Put the four walls far away (unit tests of grain–grain contacts)."""
     from gkin.engines.walls import FIXED
