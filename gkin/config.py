@@ -156,6 +156,10 @@ class ContactDynamics:
         1.666e-4, "NLGS stops when sqrt(Σ|Δr|²/Σ|r|²) over a sweep is below this (LMGC90's Quad norm)",
         gt=0, lt=1,
     )
+    compaction_tolerance: float = _spec(
+        1e-2, "NLGS tolerance (and at most 200 sweeps a step) while the walls compact the initial "
+        "loose sample, until every wall stress is within 10 × consolidation.tolerance of σ₀", gt=0, lt=1,
+    )
     max_iterations: int = _spec(2000, "most NLGS sweeps in one step", ge=1)
     check_every: int = _spec(10, "NLGS sweeps between two convergence checks", ge=1)
     sweep_order: str = _spec("forward", "order of the contacts in a sweep",

@@ -6,7 +6,9 @@
    specimen), closed by four walls.
 2. *Consolidate*: the four walls are servo-controlled to σ₀ (DEM; pressure-controlled walls with
    a mass for contact dynamics, whose rigid grains leave no room for a servo; friction may be
-   lowered for this phase). The sample is consolidated when, at a check (every ``check_every`` steps),
+   lowered for this phase). Contact dynamics compacts the initial gas with a looser solver
+   (tolerance ``cd.compaction_tolerance``, at most 200 sweeps a step) until every wall stress is within 10 × ``tolerance``
+   of σ₀; the criterion below is then met with the run's own solver tolerance. The sample is consolidated when, at a check (every ``check_every`` steps),
    every wall stress is within ``tolerance`` of σ₀ **and** the mean unbalanced force over the
    mean contact force is below ``equilibrium_ratio`` (PFC's "ratio" criterion).
 3. *Compress*: bottom wall fixed, top wall moving down at ``velocity``, lateral walls servo-held at
@@ -170,6 +172,9 @@ class BiaxialTest:
             sys.set_wall(k, mode=SERVO, target=cfg.stress)
         steps = 0
         t0 = _time.perf_counter()
+        loose = self.cd and self.cfg.cd.compaction_tolerance > self.cfg.cd.tolerance
+        if loose:  # contact dynamics: compact the loose gas with a looser solver first
+            sys.set_tolerance(self.cfg.cd.compaction_tolerance, min(200, self.cfg.cd.max_iterations))
         while True:
             diag = sys.advance(cfg.check_every)
             steps += cfg.check_every
@@ -178,7 +183,11 @@ class BiaxialTest:
             info = {"steps": steps, "stress_error": err, "unbalanced_ratio": diag["unbalanced_ratio"],
                     "steps_per_s": steps / max(_time.perf_counter() - t0, 1e-9)}
             self.progress("consolidate", info)
-            if err <= cfg.tolerance and diag["unbalanced_ratio"] <= cfg.equilibrium_ratio:
+            if loose and err <= 10 * cfg.tolerance:
+                sys.set_tolerance(self.cfg.cd.tolerance, self.cfg.cd.max_iterations)
+                loose = False
+                continue
+            if err <= cfg.tolerance and diag["unbalanced_ratio"] <= cfg.equilibrium_ratio and not loose:
                 info["wall_stress"] = sig.tolist()
                 return info
             if steps >= cfg.max_steps:

@@ -107,6 +107,8 @@ class ContactDynamics:
         self.f_ext = ti.Vector.field(2, float)
         self.w0 = ti.field(float)
         fb.dense(ti.i, nb).place(self.x, self.v0, self.f_ext, self.w0)
+        self.x_next = ti.Vector.field(2, float)  # the next middle configuration (list builds)
+        fb.dense(ti.i, nb).place(self.x_next)
         self.ang = ti.field(float)
         self.radius = ti.field(float)
         self.nv = ti.field(ti.i32)
@@ -291,6 +293,11 @@ class ContactDynamics:
         self.prm[TOL] = tolerance
         self.ist[MAXIT], self.ist[CHECK] = int(max_iterations), int(check_every)
         self.ist[ORDER] = SWEEP_ORDERS.index(order)
+
+    def set_tolerance(self, tolerance: float, max_iterations: int | None = None) -> None:
+        self.prm[TOL] = tolerance
+        if max_iterations is not None:
+            self.ist[MAXIT] = int(max_iterations)
 
     def set_friction(self, mu: float, wall_mu: float | None = None) -> None:
         self.prm[MU] = mu
@@ -909,9 +916,14 @@ class ContactDynamics:
 
     @ti.kernel
     def _rebuild_serial(self):
+        """Build the list at the next step's middle configuration, where detection happens (so
+        a grain fast enough to move skin/2 in half a step cannot ask for a rebuild forever)."""
+        a = (1.0 - self.prm[THETA]) * self.prm[DT]
         ti.loop_config(serialize=True)
         for _ in range(1):
-            self.nl.rebuild(self.x, self.radius)
+            for i in range(self.n):
+                self.x_next[i] = self.x[i] + a * self.v[i]
+            self.nl.rebuild(self.x_next, self.radius)
 
     @ti.kernel
     def _set_history(self, pair: ti.types.ndarray(), rn: ti.types.ndarray(), rt: ti.types.ndarray(),
