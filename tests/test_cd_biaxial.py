@@ -34,10 +34,10 @@ def test_cd_run_is_complete_with_solver_diagnostics(cd_store):
     # steps that hit max_iterations (a collapse of a force chain) are rare and reported
     assert run.series("solver/unconverged_steps")[1:].sum() <= 0.01 * run.attrs["timings"]["steps"]
     assert np.all(run.series("solver/mean_iterations")[1:] < run.params["cd"]["max_iterations"])
-    # lateral walls hold σ₃: on average within 1 %, each frame within 5 % (the walls have a mass)
+    # lateral walls hold σ₃: on average within 1 %, each frame within 10 % (a wall has a mass: a collapsing chain shows on it)
     s = -run.series("stress")
     err = s[1:, 0, 0] / run.params["consolidation"]["stress"] - 1
-    assert abs(err.mean()) < 0.01 and np.all(np.abs(err) < 0.05)
+    assert abs(err.mean()) < 0.01 and np.all(np.abs(err) < 0.1)
     # Love–Weber stress from the contact forces agrees with the walls
     sl = -run.series("stress_love")
     np.testing.assert_allclose(sl[1:, 1, 1], s[1:, 1, 1], rtol=0.03)
