@@ -51,7 +51,10 @@ def _label(run) -> str:
     if b:
         return f"{b['condition']} ({run.id[:6]})"
     c = p.get("compression", {}).get("condition", "free")
-    return f"{c} ({run.id[:6]})"
+    engine = p.get("engine", "dem")
+    shape = p.get("sample", {}).get("shape", "disk")
+    material = {"disk": "disks", "polygon": "polygons", "elongated": "elongated polygons"}.get(shape, shape)
+    return f"{engine.upper()} {material}, {c} ({run.id[:6]})"
 
 
 def _entry(run, path):

@@ -25,6 +25,11 @@ BAD = [
     ("[sample]\nn_grains = 5000\nwidth = 0.05\n", r"n_grains = 5000 in \[sample\]: at most \d+ fit"),
     ("[compression]\ncondition = 'glued'\n", r"condition = 'glued' in \[compression\]: must be one of"),
     ("[backend]\narch = 'tpu'\n", r"arch = 'tpu' in \[backend\]: must be one of"),
+    ("engine = 'cd'\n[backend]\nthreads = 2\n", r"threads = 2 in \[backend\]: engine 'cd' runs one serialized kernel"),
+    ("[sample]\nshape = 'elongated'\n", r"shape = 'elongated' in \[sample\]: engine 'dem' takes only 'disk'"),
+    ("engine = 'cd'\n[sample]\nshape = 'polygon'\nmin_vertices = 9\n", r"min_vertices = 9 in \[sample\]: must be <= max_vertices = 8"),
+    ("engine = 'cd'\n[cd]\ntheta = 0.3\n", r"theta = 0.3 in \[cd\]: must be >= 0.5"),
+    ("engine = 'cd'\n[cd]\nsweep_order = 'random'\n", r"sweep_order = 'random' in \[cd\]: must be one of"),
 ]
 
 
@@ -88,6 +93,28 @@ def test_stiffness_convention_and_critical_step():
     assert k2.kn == 1e8
     m = 2650 * 3.141592653589793 * (0.9e-3) ** 2
     assert critical_time_step(cfg) == pytest.approx(2 * (m / (6 * 5e7)) ** 0.5)
+
+
+def test_shipped_tab2_configs_are_the_paper():
+    from pathlib import Path
+
+    for shape, code in (("disks", "disk"), ("polygons", "polygon"), ("elongated", "elongated")):
+        c = config.load(Path(__file__).resolve().parents[1] / "configs" / f"cd_tab2_{shape}.toml")
+        assert c.engine == "cd" and c.sample.shape == code and c.sample.n_grains == 2000
+        assert (c.sample.d_min, c.sample.d_max) == (1e-3, 3e-3)
+        assert (c.contact.friction, c.contact.wall_friction) == (0.3, 0.0)
+        assert c.lateral_stress == 1e4 and c.consolidation.stress == 1e4
+        assert c.cd.restitution == 0.0 and c.cd.theta == 0.5 and c.compression.axial_strain == 0.2
+    assert c.sample.elongation == 3.0
+
+
+def test_run_id_of_cd_ignores_what_cd_does_not_read():
+    a = config.from_dict({"engine": "cd"})
+    assert config.from_dict({"engine": "cd", "contact": {"kn": 5e7}, "time": {"safety": 0.1}}).run_id() == a.run_id()
+    assert config.from_dict({"engine": "cd", "contact": {"friction": 0.5}}).run_id() != a.run_id()
+    assert config.from_dict({"engine": "cd", "cd": {"tolerance": 1e-3}}).run_id() != a.run_id()
+    # and the DEM's run id does not see the contact-dynamics section
+    assert config.from_dict({"cd": {"dt": 1e-3}}).run_id() == config.from_dict({}).run_id()
 
 
 def test_run_id_ignores_backend_and_tracks_physics():
