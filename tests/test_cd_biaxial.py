@@ -47,12 +47,37 @@ def test_cd_run_is_complete_with_solver_diagnostics(cd_store):
         assert len(c["pair"]) > run.n_grains
 
 
-def test_peak_friction_angle_dem_and_cd_agree(small_store, cd_store):
+class _Frames(list):
+    """A frame sink that keeps the frames in memory."""
+
+    def begin(self, grains, reference):
+        pass
+
+    def write_frame(self, frame):
+        self.append(frame)
+
+
+def test_peak_friction_angle_dem_and_cd_agree(small_store):
+    """The same sample — the DEM's consolidated packing, frame 0 of the stored DEM run — loaded
+    the same way by both engines: peak friction angles within 2°. (Each engine consolidating its
+    own packing from the lattice is not the same sample: a 300-grain peak moves by several
+    degrees with the packing alone.)"""
     dem = gkin.open(small_store[0]).run(small_store[1])
-    cd = gkin.open(cd_store[0]).run(cd_store[1])
-    phi_dem, phi_cd = peak_friction_angle(dem), peak_friction_angle(cd)
-    assert 10 < phi_dem < 40
+    cfg = small_config(**CD_SMALL)
+    t = BiaxialTest(cfg)
+    frames = _Frames()
+    try:
+        t.restore(dem.grains(), dem.attrs["reference"], dem.state(0))
+        t.sys.set_condition("free")
+        t._run_frames(frames, dem.n_frames - 1, t._steps_per_frame(cfg.compression.frame_every), {})
+    finally:
+        t.release()
+    s = -np.array([f["stress"] for f in frames[1:]])  # frame 0: no CD step yet, no forces
+    s1, s3 = s[:, 1, 1], s[:, 0, 0]
+    phi_cd = math.degrees(float(np.max(np.arcsin((s1 - s3) / (s1 + s3)))))
+    phi_dem = peak_friction_angle(dem)
     print(f"peak friction angle: DEM {phi_dem:.2f}°, CD {phi_cd:.2f}°")
+    assert 10 < phi_dem < 40
     assert abs(phi_dem - phi_cd) <= 2.0, (phi_dem, phi_cd)
 
 
