@@ -424,7 +424,12 @@ class ContactDynamics:
                 # push of this step, which the contacts must balance in full
                 u = ti.min(self.v[n + k].dot(nrm), self.prm[UMAX])
                 self.v[n + k] = u * nrm + h * self.im[n + k] * (f * nrm)
-        for i in range(n):
+        self.place_vertices()
+
+    @ti.func
+    def place_vertices(self):
+        """Lab-frame vertices of the polygons at the current positions and rotations."""
+        for i in range(self.n):
             if self.nv[i] > 0:
                 c, s = ti.cos(self.ang[i]), ti.sin(self.ang[i])
                 for k in range(self.nv[i]):
@@ -971,12 +976,8 @@ class ContactDynamics:
     @ti.kernel
     def _vertices_now(self):
         ti.loop_config(serialize=True)
-        for i in range(self.n):
-            if self.nv[i] > 0:
-                c, s = ti.cos(self.ang[i]), ti.sin(self.ang[i])
-                for k in range(self.nv[i]):
-                    p = self.vb[i, k]
-                    self.wv[i, k] = self.x[i] + ti.Vector([c * p[0] - s * p[1], s * p[0] + c * p[1]])
+        for _ in range(1):
+            self.place_vertices()
 
     @ti.kernel
     def _probe(self, i: ti.i32, j: ti.i32, out: ti.types.ndarray()):
