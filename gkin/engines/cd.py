@@ -54,6 +54,7 @@ import taichi as ti
 
 from gkin.engines.broadphase import ACTIVE, BONDED, N_PAIRS, OVERFLOW, REBUILDS, SLIDING, NeighbourList
 from gkin.engines.narrowphase import cross2, disk_disk, polygon_disk, polygon_polygon
+from gkin.engines.pool import PooledSystem
 from gkin.engines.walls import BOTTOM, FIXED, LEFT, RIGHT, SERVO, TOP, VELOCITY, wall_normal
 
 FREE, BLOCKED = 0, 1
@@ -84,7 +85,7 @@ def wall_normal_dyn(k):
 
 
 @ti.data_oriented
-class ContactDynamics:
+class ContactDynamics(PooledSystem):
     """One contact-dynamics system: grains, walls as bodies, neighbour list, contacts."""
 
     def __init__(self, grains, *, region, skin: float, alert: float, r_bounds=None, vmax=None):
@@ -161,16 +162,7 @@ class ContactDynamics:
         self._key = self.shape_key(grains, region, skin, alert, r_bounds, vmax)
         self._load(grains)
 
-    _POOL: dict = {}
-    _POOL_MAX = 4
-
-    @staticmethod
-    def _bounds(r, r_bounds) -> tuple[float, float]:
-        r = np.asarray(r, dtype=np.float64)
-        lo, hi = (float(r.min()), float(r.max())) if r_bounds is None else map(float, r_bounds)
-        if r.min() < lo * (1 - 1e-12) or r.max() > hi * (1 + 1e-12):
-            raise ValueError(f"radii outside r_bounds = {r_bounds}")
-        return lo, hi
+    _POOL: dict = {}  # see gkin.engines.pool
 
     @staticmethod
     def _vmax(grains, vmax=None) -> int:
@@ -189,9 +181,8 @@ class ContactDynamics:
         """A system for these grains; ``r_bounds`` (radius range) and ``vmax`` (most vertices)
         fix the compile-time shape, so systems of other grains with the same bounds share it."""
         key = cls.shape_key(grains, region, skin, alert, r_bounds, vmax)
-        idle = cls._POOL.get(key)
-        if idle:
-            sys = idle.pop()
+        sys = cls._idle(key)
+        if sys is not None:
             sys._reset()
             sys._load(grains)
             return sys
@@ -267,22 +258,6 @@ class ContactDynamics:
             self.set_speed[k] = 0.0
             self.force[k] = 0.0
             self.n_wall_contacts[k] = 0
-
-    def release(self) -> None:
-        """Done with this system: kept for reuse by :meth:`create` (a few per process), else freed."""
-        if self._tree is None or self._released:
-            return
-        self._released = True
-        idle = self._POOL.setdefault(self._key, [])
-        if sum(len(v) for v in self._POOL.values()) < self._POOL_MAX:
-            idle.append(self)
-        else:
-            self.destroy()
-
-    def destroy(self) -> None:
-        if self._tree is not None:
-            self._tree.destroy()
-            self._tree = None
 
     # ------------------------------------------------------------------ parameters
     def set_solver(self, *, dt: float, theta: float = 0.5, restitution: float = 0.0, alert: float,

@@ -27,6 +27,7 @@ import numpy as np
 import taichi as ti
 
 from gkin.engines.broadphase import ACTIVE, BONDED, N_PAIRS, OVERFLOW, REBUILDS, SLIDING, NeighbourList
+from gkin.engines.pool import PooledSystem
 from gkin.engines.walls import Walls
 
 FREE, BLOCKED = 0, 1
@@ -42,7 +43,7 @@ ERR_OVERFLOW = 1
 
 
 @ti.data_oriented
-class DEM:
+class DEM(PooledSystem):
     """One DEM system: grains, neighbour list, walls. Fields are released by :meth:`release`."""
 
     def __init__(self, radius, mass, inertia, *, region, skin: float, threads: int = 1, r_bounds=None):
@@ -82,15 +83,7 @@ class DEM:
     # Taichi compiles kernels per instance (a few seconds each): a released system is kept and
     # handed out again for the same compile-time shape, so a worker running many runs of one
     # size, or a test suite, compiles once.
-    _POOL: dict = {}
-    _POOL_MAX = 4
-
-    @staticmethod
-    def _bounds(r, r_bounds) -> tuple[float, float]:
-        lo, hi = (float(r.min()), float(r.max())) if r_bounds is None else map(float, r_bounds)
-        if r.min() < lo * (1 - 1e-12) or r.max() > hi * (1 + 1e-12):
-            raise ValueError(f"radii outside r_bounds = {r_bounds}")
-        return lo, hi
+    _POOL: dict = {}  # see gkin.engines.pool
 
     @classmethod
     def shape_key(cls, radius, region, skin, threads, r_bounds=None) -> tuple:
@@ -100,9 +93,8 @@ class DEM:
     @classmethod
     def create(cls, radius, mass, inertia, *, region, skin: float, threads: int = 1, r_bounds=None) -> "DEM":
         key = cls.shape_key(radius, region, skin, threads, r_bounds)
-        idle = cls._POOL.get(key)
-        if idle:
-            sys = idle.pop()
+        sys = cls._idle(key)
+        if sys is not None:
             sys._reset()
             sys._load(radius, mass, inertia)
             return sys
@@ -158,23 +150,6 @@ class DEM:
             self.walls.set_speed[k] = 0.0
             self.walls.mode[k] = 0
             self.walls.n_contacts[k] = 0
-
-    def release(self) -> None:
-        """Done with this system: kept for reuse by :meth:`create` (a few per process), else freed."""
-        if self._tree is None or self._released:
-            return
-        self._released = True
-        idle = self._POOL.setdefault(self._key, [])
-        if sum(len(v) for v in self._POOL.values()) < self._POOL_MAX:
-            idle.append(self)
-        else:
-            self.destroy()
-
-    def destroy(self) -> None:
-        """Free the fields now."""
-        if self._tree is not None:
-            self._tree.destroy()
-            self._tree = None
 
     # ------------------------------------------------------------------ parameters
     def set_contact(self, *, kn, ks, mu, local_damping=0.0, normal_damping=0.0, shear_damping=0.0):
