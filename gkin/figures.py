@@ -341,5 +341,5 @@ def snapshot(run, frame: int = -1, color: str = "rotation", reference: int = 0) 
         ax.set_ylim(w[2] - 0.02 * H, w[3] + 0.02 * H)
         ax.set_axis_off()
         fig.colorbar(coll, ax=ax, label=clabel, shrink=0.8)
-        ax.set_title(f"{_label(run)}, frame {frame % run.n_frames}, ε_a = {fr['axial_strain']:.1%}")
+        ax.set_title(f"{_label(run)}\nframe {frame % run.n_frames}, ε_a = {fr['axial_strain']:.1%}")
     return fig
