@@ -124,8 +124,11 @@ def test_interrupted_run_is_never_complete_and_is_redone(tmp_path, sig):
     cfgp = tmp_path / "long.toml"
     cfgp.write_text(LONG)
     store = tmp_path / "s.zarr"
+    # the child gets SIGINT's default disposition, as from a terminal (an ignored SIGINT is
+    # inherited, and Python then installs no KeyboardInterrupt handler)
     proc = subprocess.Popen([sys.executable, "-m", "gkin.cli", "run", str(cfgp), "--store", str(store), "--quiet"],
-                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.time() + 240
     rid = None
     while time.time() < deadline:
