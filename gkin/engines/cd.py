@@ -55,7 +55,7 @@ import taichi as ti
 from gkin.engines.broadphase import ACTIVE, BONDED, N_PAIRS, OVERFLOW, REBUILDS, SLIDING, NeighbourList
 from gkin.engines.narrowphase import cross2, disk_disk, polygon_disk, polygon_polygon
 from gkin.engines.pool import PooledSystem
-from gkin.engines.walls import BOTTOM, FIXED, LEFT, RIGHT, SERVO, TOP, VELOCITY, wall_normal
+from gkin.engines.walls import BOTTOM, FIXED, LEFT, NORMALS, RIGHT, SERVO, TOP, VELOCITY, wall_normal
 
 FREE, BLOCKED = 0, 1
 SWEEP_ORDERS = ("forward", "backward", "alternating", "shuffled")
@@ -301,7 +301,7 @@ class ContactDynamics(PooledSystem):
         self.mode[k] = mode
         self.target[k] = target
         self.set_speed[k] = speed
-        nrm = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])[k]
+        nrm = np.array(NORMALS)[k]
         if mode == VELOCITY:
             self.v[self.n + k] = speed * nrm
         elif mode == FIXED:
@@ -316,7 +316,7 @@ class ContactDynamics(PooledSystem):
     def set_wall_speeds(self, speeds) -> None:
         """Inward speeds of the four walls (a restart: pressure-controlled walls move on)."""
         v = self.v.to_numpy()
-        nrm = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
+        nrm = np.array(NORMALS)
         v[self.n:] = np.asarray(speeds, dtype=np.float64)[:, None] * nrm
         self.v.from_numpy(v)
 
@@ -830,7 +830,7 @@ class ContactDynamics(PooledSystem):
 
     def wall_state(self) -> dict:
         vw = self.v.to_numpy()[self.n:]
-        nrm = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
+        nrm = np.array(NORMALS)
         return {"pos": self.wall_positions(), "speed": (vw * nrm).sum(axis=1),
                 "force": self.force.to_numpy(), "n_contacts": self.n_wall_contacts.to_numpy()}
 

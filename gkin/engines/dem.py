@@ -28,7 +28,7 @@ import taichi as ti
 
 from gkin.engines.broadphase import ACTIVE, BONDED, N_PAIRS, OVERFLOW, REBUILDS, SLIDING, NeighbourList
 from gkin.engines.pool import PooledSystem
-from gkin.engines.walls import Walls
+from gkin.engines.walls import NORMALS, Walls
 
 FREE, BLOCKED = 0, 1
 
@@ -536,7 +536,7 @@ class DEM(PooledSystem):
         gaps = np.column_stack([x[:, 0] - wp[0], wp[1] - x[:, 0], x[:, 1] - wp[2], wp[3] - x[:, 1]])
         pen = r[:, None] - gaps
         gi, wk = np.nonzero(pen > 0)
-        normals = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
+        normals = np.array(NORMALS)
         nrm = normals[wk]
         point = x[gi] - (r[gi] - pen[gi, wk])[:, None] * nrm
         return {"grain": gi.astype(np.int32), "wall": wk.astype(np.int8), "point": point,

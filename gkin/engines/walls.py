@@ -19,6 +19,7 @@ import taichi as ti
 
 LEFT, RIGHT, BOTTOM, TOP = 0, 1, 2, 3
 FIXED, VELOCITY, SERVO = 0, 1, 2
+NORMALS = ((1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0))  # inward normal of each wall
 
 
 @ti.func
