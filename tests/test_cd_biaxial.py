@@ -113,3 +113,35 @@ def test_solver_converges_and_ordering_does_not_matter(cd_store, friction):
             np.testing.assert_allclose(f, f0, rtol=50 * tol)
         else:
             np.testing.assert_allclose(f, f0, rtol=0.05)
+
+
+@pytest.mark.parametrize("condition", ["blocked", "bonded"])
+def test_rotation_conditions_in_contact_dynamics(cd_store, condition):
+    """From a stored frame: blocked keeps every spin zero and every rotation where it was;
+    bonded makes every force-carrying contact bilateral, and none of them is lost."""
+    path, rid = cd_store
+    run = gkin.open(path).run(rid)
+    cfg = small_config(**CD_SMALL)
+    t = BiaxialTest(cfg)
+    try:
+        state = run.state(4)
+        t.restore(run.grains(), run.attrs["reference"], state)
+        t.sys.advance(1)  # forces of the restored configuration
+        n_bonds = t.sys.set_condition(condition)
+        before = {tuple(p) for p in t.sys.contacts()["pair"]}
+        t.sys.advance(500)
+        st = t.sys.state()
+        c = t.sys.contacts()
+        if condition == "blocked":
+            assert n_bonds == 0
+            assert np.all(st["spin"] == 0.0)
+            rot0 = t.sys.state()["rotation"]
+            t.sys.advance(50)
+            np.testing.assert_array_equal(t.sys.state()["rotation"], rot0)
+        else:
+            assert n_bonds >= len(before) > run.n_grains
+            after = {tuple(p) for p, b in zip(c["pair"], c["bonded"]) if b}
+            assert before <= after  # no bond lost
+            assert not np.any(c["sliding"][c["bonded"]])
+    finally:
+        t.release()
