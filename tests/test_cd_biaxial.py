@@ -16,11 +16,16 @@ from gkin.engines.biaxial import BiaxialTest
 from conftest import CD_SMALL, small_config
 
 
-def peak_friction_angle(run) -> float:
-    """max over frames of asin((σ1 − σ3)/(σ1 + σ3)), σ compressive positive, in degrees."""
-    s = -run.series("stress")
+def peak_angle(stress) -> float:
+    """max over frames of asin((σ1 − σ3)/(σ1 + σ3)), σ compressive positive, in degrees
+    (``stress`` (F, 2, 2) in the store's tension-positive convention, axial = yy)."""
+    s = -np.asarray(stress)
     s1, s3 = s[:, 1, 1], s[:, 0, 0]
     return math.degrees(float(np.max(np.arcsin((s1 - s3) / (s1 + s3)))))
+
+
+def peak_friction_angle(run) -> float:
+    return peak_angle(run.series("stress"))
 
 
 def test_cd_run_is_complete_with_solver_diagnostics(cd_store):
@@ -41,7 +46,7 @@ def test_cd_run_is_complete_with_solver_diagnostics(cd_store):
     # Love–Weber stress from the contact forces agrees with the walls
     sl = -run.series("stress_love")
     np.testing.assert_allclose(sl[1:, 1, 1], s[1:, 1, 1], rtol=0.03)
-    # rigid grains: no contact overlaps beyond the scheme's (1 − θ) h |v| at impact
+    # a dense, force-carrying network at the start and the end (more contacts than grains)
     for k in (0, run.n_frames - 1):
         c = run.contacts(k)
         assert len(c["pair"]) > run.n_grains
@@ -72,9 +77,7 @@ def test_peak_friction_angle_dem_and_cd_agree(small_store):
         t._run_frames(frames, dem.n_frames - 1, t._steps_per_frame(cfg.compression.frame_every), {})
     finally:
         t.release()
-    s = -np.array([f["stress"] for f in frames[1:]])  # frame 0: no CD step yet, no forces
-    s1, s3 = s[:, 1, 1], s[:, 0, 0]
-    phi_cd = math.degrees(float(np.max(np.arcsin((s1 - s3) / (s1 + s3)))))
+    phi_cd = peak_angle(np.array([f["stress"] for f in frames[1:]]))  # frame 0: no CD step yet
     phi_dem = peak_friction_angle(dem)
     print(f"peak friction angle: DEM {phi_dem:.2f}°, CD {phi_cd:.2f}°")
     assert 10 < phi_dem < 40

@@ -187,7 +187,7 @@ class BiaxialTest:
                 sys.set_tolerance(self.cfg.cd.tolerance, self.cfg.cd.max_iterations)
                 loose = False
                 continue
-            if err <= cfg.tolerance and diag["unbalanced_ratio"] <= cfg.equilibrium_ratio and not loose:
+            if err <= cfg.tolerance and diag["unbalanced_ratio"] <= cfg.equilibrium_ratio:
                 info["wall_stress"] = sig.tolist()
                 return info
             if steps >= cfg.max_steps:

@@ -120,12 +120,10 @@ def polygon_polygon(wv: ti.template(), i, nvi, j, nvj, scale):
     sa, ka = max_separation(wv, i, nvi, j, nvj)
     sb, kb = max_separation(wv, j, nvj, i, nvi)
     rp, nvr, kr, iq, nvq = i, nvi, ka, j, nvj
-    flip = 1.0  # normal from j to i = flip · reference normal
+    flip = -1.0  # normal from j to i = flip · reference normal (outward of the reference)
     if sb > sa + 1e-9 * scale:
         rp, nvr, kr, iq, nvq = j, nvj, kb, i, nvi
         flip = 1.0
-    else:
-        flip = -1.0
     p1 = wv[rp, kr]
     p2 = wv[rp, (kr + 1) % nvr]
     length = (p2 - p1).norm()
