@@ -1,7 +1,8 @@
 """Run configuration: TOML → frozen dataclasses, validated before anything is written.
 
 A configuration file for ``gkin run`` has one table per section below (``[sample]``,
-``[contact]``, ``[time]``, ``[consolidation]``, ``[compression]``, ``[backend]``, and ``[cd]`` for the
+``[preparation]``, ``[contact]``, ``[time]``, ``[consolidation]``, ``[compression]``, ``[backend]``,
+and ``[cd]`` for the
 contact-dynamics engine) plus the top-level keys ``engine`` and ``seed``. Every key is optional;
 the defaults reproduce Tab. I of the paper (see ``configs/pfc2d_tab1.toml`` for the explicit
 file; ``configs/cd_tab2_*.toml`` are Tab. II).
@@ -47,6 +48,7 @@ def _spec(default, doc: str, *, ge=None, gt=None, le=None, lt=None, choices=None
 
 
 ROTATION_CONDITIONS = ("free", "blocked", "bonded")
+MAX_GAS_FRACTION = 0.4  # random sequential addition of these shapes jams not far above
 _POLYGON_KEYS = ("shape", "elongation", "min_vertices", "max_vertices", "vertex_jitter")
 
 
@@ -61,12 +63,12 @@ class Sample:
         2650.0, "grain density, kg/m³ (assumption: Tab. I gives none; quartz)", gt=0
     )
     thickness: float = _spec(1.0, "out-of-plane thickness t, m (PFC2D: unit thickness)", gt=0)
-    aspect_ratio: float = _spec(2.0, "height / width of the generation box", gt=0)
-    width: float | None = _spec(
-        None, "width of the generation box, m (default: sized so that the grains fit)", gt=0
+    aspect_ratio: float = _spec(
+        2.0, "height / width of the sample: of the gas, kept by the isotropic preparation to frame 0", gt=0
     )
-    gap: float = _spec(
-        0.12, "generation lattice spacing = d_max·(1 + gap); grains jittered inside it", gt=0, le=1
+    width: float | None = _spec(
+        None, "width of the initial gas's box, m (default: sized from the grains' true areas and "
+        "preparation.initial_fraction)", gt=0
     )
     shape: str = _spec(
         "disk", "grain shape: 'disk', 'polygon' (convex, no preferential direction) or 'elongated' "
@@ -107,26 +109,52 @@ class Time:
     """Time step and neighbour list."""
 
     safety: float = _spec(
-        0.2, "dt = safety · dt_critical, with dt_critical = 2·sqrt(m_min / (6 k_max))", gt=0, le=1
+        0.4, "dt = safety · dt_critical, dt_critical = 2·sqrt(m_min / (4 Z_max k_max)) the limit of a "
+        "dense packing (Z_max = 6 contacts, the triangular lattice), half the one-contact limit", gt=0, le=0.5
     )
-    dt: float | None = _spec(None, "force a time step, s (must not exceed dt_critical)", gt=0)
+    dt: float | None = _spec(None, "force a time step, s (at most 0.5 · dt_critical)", gt=0)
     skin: float = _spec(0.1, "Verlet skin as a fraction of the mean diameter", gt=0, le=2)
 
 
 @dataclass(frozen=True)
+class Preparation:
+    """How the sample is made: a random gas, compacted isotropically to σ₀ (see
+    :mod:`gkin.engines.preparation`). The contact friction is restored before compression."""
+
+    method: str = _spec(
+        "walls", "'walls': the four walls close at one strain rate (each at a speed proportional to the "
+        "box length it shortens); 'radius_growth': the grains grow in a fixed box (PFC's radius "
+        "expansion), then the walls close", choices=("walls", "radius_growth"),
+    )
+    initial_fraction: float = _spec(
+        0.3, "solid fraction of the random gas (true grain areas / box area), the same for every shape",
+        gt=0, le=MAX_GAS_FRACTION,
+    )
+    box_fraction: float = _spec(
+        0.8, "radius_growth: solid fraction of the fixed box once the grains have grown to full size",
+        gt=0, lt=1,
+    )
+    friction: float | None = _spec(
+        None, "grain–grain friction while preparing (default: contact.friction); 0 gives the densest "
+        "sample, contact.friction or more a loose one", ge=0,
+    )
+    strain_rate: float = _spec(
+        1.0, "fastest isotropic compaction rate, 1/s: walls move at ½ ε̇ × the length they shorten; "
+        "grains grow at Ṙ/R = ε̇", gt=0,
+    )
+
+
+@dataclass(frozen=True)
 class Consolidation:
-    """Isotropic consolidation by four servo-controlled walls."""
+    """The consolidated state: isotropic stress σ₀ on every wall, static sample."""
 
     stress: float = _spec(1e5, "target isotropic stress σ₀, Pa (compressive positive)", gt=0)
     tolerance: float = _spec(0.01, "|σ_wall/σ₀ − 1| allowed on every wall", gt=0, lt=1)
     equilibrium_ratio: float = _spec(
         1e-3, "mean unbalanced force / mean contact force below which the sample is static", gt=0
     )
-    friction: float | None = _spec(
-        None, "friction during consolidation (default: contact.friction)", ge=0
-    )
     servo_gain: float = _spec(0.5, "PFC servo relaxation factor α (G = α A / (k_w N_c dt))", gt=0, le=1)
-    max_wall_speed: float = _spec(0.2, "largest servo wall speed, m/s", gt=0)
+    max_wall_speed: float = _spec(0.2, "largest wall speed while preparing, m/s", gt=0)
     max_steps: int = _spec(3_000_000, "give up consolidating after this many steps", ge=1)
     check_every: int = _spec(2000, "steps between two checks of the criterion", ge=1)
 
@@ -167,6 +195,16 @@ class ContactDynamics:
     wall_mass: float = _spec(
         1.0, "mass of a pressure-controlled wall, as a fraction of the total mass of the grains", gt=0
     )
+    gap_correction: float = _spec(
+        0.1, "β: Signorini on the anticipated gap, g + h·u_n⁺ ≥ (1 − β)·min(g, 0): each step removes the "
+        "fraction β of an interpenetration (the drift the solver's tolerance leaves); 0 only stops it "
+        "growing, 1 removes it in one step (many more sweeps). The preparation uses 1", ge=0, le=1,
+    )
+    average_steps: int = _spec(
+        200, "K: a frame's wall stresses and contact forces (and a consolidation check's wall "
+        "stresses) are their means over the last K steps (rigid contacts' impulses fluctuate from "
+        "step to step)", ge=1,
+    )
 
 
 @dataclass(frozen=True)
@@ -197,6 +235,7 @@ class RunConfig:
     )
     seed: int = _spec(1, "random seed of the sample", ge=0)
     sample: Sample = field(default_factory=Sample)
+    preparation: Preparation = field(default_factory=Preparation)
     contact: Contact = field(default_factory=Contact)
     time: Time = field(default_factory=Time)
     consolidation: Consolidation = field(default_factory=Consolidation)
@@ -212,6 +251,11 @@ class RunConfig:
         d.pop("backend")
         if d.get("branch") is None:
             d.pop("branch", None)
+        prep = d["preparation"]
+        if prep["friction"] is None:  # resolved: the same physics has one id
+            prep["friction"] = self.contact.friction
+        if self.preparation.method != "radius_growth":
+            prep.pop("box_fraction")
         if self.engine == "dem":
             d.pop("cd")
             for k in _POLYGON_KEYS:
@@ -326,13 +370,18 @@ def _cross_checks(cfg: RunConfig) -> None:
             f"d_min = {s.d_min!r} in [sample]: must be <= d_max = {s.d_max!r}"
         )
     if s.width is not None:
-        from gkin.engines.grains import lattice_capacity
-
-        cap = lattice_capacity(s.width, s.width * s.aspect_ratio, s.d_max * (1 + s.gap))
-        if s.n_grains > cap:
+        if s.width <= 2 * s.d_max or s.width * s.aspect_ratio <= 2 * s.d_max:
+            raise ConfigError(f"width = {s.width!r} in [sample]: must exceed 2·d_max = {2 * s.d_max:g} m")
+        # disks fill the most (a polygon inscribed in d has less area): an upper bound
+        area = s.n_grains * math.pi / 4 * (s.d_min**2 + s.d_min * s.d_max + s.d_max**2) / 3
+        fill = area / (s.width * s.width * s.aspect_ratio)
+        p = cfg.preparation
+        limit = 1.0 if p.method == "radius_growth" else MAX_GAS_FRACTION
+        if fill > limit:
             raise ConfigError(
-                f"n_grains = {s.n_grains} in [sample]: at most {cap} fit a "
-                f"{s.width:g} m × {s.width * s.aspect_ratio:g} m box at spacing d_max·(1+gap)"
+                f"n_grains = {s.n_grains} in [sample]: the grains fill up to {fill:.2f} of the "
+                f"{s.width:g} m × {s.width * s.aspect_ratio:g} m box (width); a random gas "
+                f"({p.method}) needs at most {limit:g}"
             )
     if s.min_vertices > s.max_vertices:
         raise ConfigError(
@@ -358,13 +407,20 @@ def _cross_checks(cfg: RunConfig) -> None:
             f"frame_every = {c.frame_every!r} in [compression]: must be <= axial_strain = {c.axial_strain!r}"
         )
     if cfg.time.dt is not None and cfg.engine == "dem":
-        from gkin.engines.timestep import critical_time_step
+        from gkin.engines.timestep import MAX_SAFETY, critical_time_step
 
         dtc = critical_time_step(cfg)
-        if cfg.time.dt > dtc:
+        if cfg.time.dt > MAX_SAFETY * dtc:
             raise ConfigError(
-                f"dt = {cfg.time.dt!r} in [time]: must be <= the critical time step {dtc:.4g} s"
+                f"dt = {cfg.time.dt!r} in [time]: must be <= {MAX_SAFETY:g} × the critical time step "
+                f"{dtc:.4g} s of a dense packing = {MAX_SAFETY * dtc:.4g} s"
             )
+    p = cfg.preparation
+    if p.method == "radius_growth" and p.initial_fraction >= p.box_fraction:
+        raise ConfigError(
+            f"initial_fraction = {p.initial_fraction!r} in [preparation]: must be < box_fraction = "
+            f"{p.box_fraction!r} (the grains grow from the gas to the box's fraction)"
+        )
 
 
 def from_dict(data: dict) -> RunConfig:

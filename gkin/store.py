@@ -12,7 +12,7 @@ Layout (every array has ``dimension_names``, so xarray can open any group)::
                    walls, wall_velocity, wall_force                       [frame, wall]
                    position, velocity (F,N,2); rotation, spin (F,N)       [frame, grain(, component)]
         contacts/  offsets (F+1)  [frame_edge]; pair (M,2), point, normal (M,2); fn, ft, sliding,
-                   bonded (M)     [contact(, end|component)]
+                   slipping, bonded (M)     [contact(, end|component)]
         wall_contacts/ offsets (F+1); grain, wall, fn, ft (M); point, normal (M,2)
         solver/    unbalanced_ratio, kinetic_energy, n_contacts, n_sliding, rebuilds;    [frame]
                    iterations, residual, mean_iterations, unconverged_steps (engine "cd")
@@ -40,7 +40,7 @@ import zarr
 
 import gkin
 
-SCHEMA = 1
+SCHEMA = 2  # 2: contacts/slipping; sliding is the Coulomb limit in both engines
 COMPLETE, RUNNING, FAILED = "complete", "running", "failed"
 
 _FRAME_SCALARS = {
@@ -60,6 +60,7 @@ _CONTACT_FIELDS = {
     "fn": ("f8", (), ("contact",)),
     "ft": ("f8", (), ("contact",)),
     "sliding": ("bool", (), ("contact",)),
+    "slipping": ("bool", (), ("contact",)),
     "bonded": ("bool", (), ("contact",)),
 }
 _WALL_CONTACT_FIELDS = {
@@ -254,7 +255,7 @@ class Run:
         return {name: a[lo:hi] for name, a in cg.arrays() if name != "offsets"}
 
     def contacts(self, k: int) -> dict[str, np.ndarray]:
-        """Grain–grain contacts of frame k: pair, point, normal, fn, ft, sliding, bonded."""
+        """Grain–grain contacts of frame k: pair, point, normal, fn, ft, sliding, slipping, bonded."""
         return self._ragged("contacts", k)
 
     def wall_contacts(self, k: int) -> dict[str, np.ndarray]:

@@ -12,6 +12,7 @@ backend.init("cpu", 1, "f64")
 SMALL = {
     "seed": 3,
     "sample": {"n_grains": 300},
+    "preparation": {"friction": 0.0},  # dense, as the Tab. I file
     "compression": {"velocity": 0.05, "axial_strain": 0.08, "frame_every": 0.005},
 }
 

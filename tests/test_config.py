@@ -6,6 +6,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from gkin import config
@@ -21,8 +22,8 @@ BAD = [
     ("[contact]\nkn = -1e8\n", r"kn = -100000000.0 in \[contact\]: must be > 0"),
     ("[contact]\nfriction = -0.3\n", r"friction = -0.3 in \[contact\]: must be >= 0"),
     ("[sample]\nd_min = 3e-3\nd_max = 2e-3\n", r"d_min = 0.003 in \[sample\]: must be <= d_max"),
-    ("[time]\ndt = 1e-4\n", r"dt = 0.0001 in \[time\]: must be <= the critical time step"),
-    ("[sample]\nn_grains = 5000\nwidth = 0.05\n", r"n_grains = 5000 in \[sample\]: at most \d+ fit"),
+    ("[time]\ndt = 1e-4\n", r"dt = 0.0001 in \[time\]: must be <= 0.5 × the critical time step"),
+    ("[sample]\nn_grains = 5000\nwidth = 0.05\n", r"n_grains = 5000 in \[sample\]: the grains fill up to 3.\d+ of"),
     ("[compression]\ncondition = 'glued'\n", r"condition = 'glued' in \[compression\]: must be one of"),
     ("[backend]\narch = 'tpu'\n", r"arch = 'tpu' in \[backend\]: must be one of"),
     ("engine = 'cd'\n[backend]\nthreads = 2\n", r"threads = 2 in \[backend\]: engine 'cd' runs one serialized kernel"),
@@ -30,6 +31,14 @@ BAD = [
     ("engine = 'cd'\n[sample]\nshape = 'polygon'\nmin_vertices = 9\n", r"min_vertices = 9 in \[sample\]: must be <= max_vertices = 8"),
     ("engine = 'cd'\n[cd]\ntheta = 0.3\n", r"theta = 0.3 in \[cd\]: must be >= 0.5"),
     ("engine = 'cd'\n[cd]\nsweep_order = 'random'\n", r"sweep_order = 'random' in \[cd\]: must be one of"),
+    ("[time]\nsafety = 0.8\n", r"safety = 0.8 in \[time\]: must be <= 0.5"),
+    ("[preparation]\nmethod = 'pluviation'\n", r"method = 'pluviation' in \[preparation\]: must be one of 'walls', 'radius_growth'"),
+    ("[preparation]\ninitial_fraction = 0.6\n", r"initial_fraction = 0.6 in \[preparation\]: must be <= 0.4"),
+    ("[preparation]\nmethod = 'radius_growth'\ninitial_fraction = 0.3\nbox_fraction = 0.2\n",
+     r"initial_fraction = 0.3 in \[preparation\]: must be < box_fraction = 0.2"),
+    ("[preparation]\nfriction = -1\n", r"friction = -1.0 in \[preparation\]: must be >= 0"),
+    ("engine = 'cd'\n[cd]\ngap_correction = 2\n", r"gap_correction = 2.0 in \[cd\]: must be <= 1"),
+    ("engine = 'cd'\n[cd]\naverage_steps = 0\n", r"average_steps = 0 in \[cd\]: must be >= 1"),
 ]
 
 
@@ -85,14 +94,43 @@ def test_shipped_tab1_config_is_the_paper():
     assert cfg.compression.axial_strain == 0.2
 
 
+def _lattice_max_omega2(k: float, m: float, radius: float) -> float:
+    """Largest ω² of the periodic triangular lattice of equal free disks (mass m, inertia
+    m R²/2), k_n = k_t = k: Bloch waves over (u_x, u_y, R θ) on a 41 × 41 grid of wave vectors."""
+    inv_mass = np.diag([1 / m, 1 / m, 1 / (0.5 * m * radius**2)])
+    a1, a2 = np.array([2 * radius, 0.0]), np.array([radius, np.sqrt(3) * radius])
+    best = 0.0
+    for q1 in np.linspace(0, 1, 41):
+        for q2 in np.linspace(0, 1, 41):
+            K = np.zeros((3, 3), complex)
+            for i1, i2 in ((1, 0), (-1, 0), (0, 1), (0, -1), (1, -1), (-1, 1)):
+                n = -(i1 * a1 + i2 * a2) / (2 * radius)  # from the neighbour to the disk
+                t = np.array([-n[1], n[0]])
+                phase = np.exp(2j * np.pi * (q1 * i1 + q2 * i2))
+                # δ_n = (u_i − u_j)·n, δ_t = (u_i − u_j)·t − R(θ_i + θ_j)
+                for bi, bj in (((n[0], n[1], 0), (-n[0], -n[1], 0)), ((t[0], t[1], -radius), (-t[0], -t[1], -radius))):
+                    K += k * (np.outer(bi, bi) + np.outer(bi, bj) * phase)
+            best = max(best, float(np.linalg.eigvals(inv_mass @ K).real.max()))
+    return best
+
+
 def test_stiffness_convention_and_critical_step():
     cfg = config.from_dict({})
     k = contact_stiffness(cfg.contact)
     assert k.kn == 5e7 and k.wall_kn == 5e7  # PFC2D: balls in series
     k2 = contact_stiffness(config.from_dict({"contact": {"stiffness_convention": "contact"}}).contact)
     assert k2.kn == 1e8
-    m = 2650 * 3.141592653589793 * (0.9e-3) ** 2
-    assert critical_time_step(cfg) == pytest.approx(2 * (m / (6 * 5e7)) ** 0.5)
+    # the critical step is that of the densest packing, the triangular lattice of the lightest
+    # disks (Bloch waves), half the one-contact estimate 2 sqrt(m / 6k)
+    r = 0.9e-3
+    m = 2650 * np.pi * r**2
+    w2 = _lattice_max_omega2(5e7, m, r)
+    assert critical_time_step(cfg) == pytest.approx(2 / np.sqrt(w2), rel=1e-9)
+    assert critical_time_step(cfg) == pytest.approx(0.5 * 2 * (m / (6 * 5e7)) ** 0.5, rel=1e-12)
+    # the default step is 0.4 of it (the 0.2 of the one-contact estimate PFC2D users know)
+    from gkin.engines.timestep import time_step
+
+    assert time_step(cfg) == pytest.approx(0.4 * critical_time_step(cfg))
 
 
 def test_shipped_tab2_configs_are_the_paper():
@@ -105,6 +143,8 @@ def test_shipped_tab2_configs_are_the_paper():
         assert (c.contact.friction, c.contact.wall_friction) == (0.3, 0.0)
         assert c.lateral_stress == 1e4 and c.consolidation.stress == 1e4
         assert c.cd.restitution == 0.0 and c.cd.theta == 0.5 and c.compression.axial_strain == 0.2
+        # the same preparation for the three materials: dense, from the same gas fraction
+        assert (c.preparation.friction, c.preparation.initial_fraction) == (0.0, 0.3)
     assert c.sample.elongation == 3.0
 
 

@@ -66,10 +66,10 @@ def test_tangential_spring_then_coulomb_sliding():
     assert c["fn"][0] == pytest.approx(fn, rel=1e-4)
     # shear force on grain 0 along t = ẑ × n, n from grain 1 to grain 0: t = +x (dragged along)
     assert c["ft"][0] == pytest.approx(ks * u, rel=1e-3)
-    assert not c["sliding"][0]
+    assert not c["slipping"][0]
     sys.advance(3 * steps_elastic)
     c = sys.contacts()
-    assert c["sliding"][0]
+    assert c["slipping"][0]
     # ft was clipped with f_n of the last force evaluation, one step before this geometry
     assert abs(c["ft"][0]) == pytest.approx(mu * c["fn"][0], rel=1e-6)
     sys.release()

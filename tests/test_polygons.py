@@ -100,6 +100,11 @@ def brute_force(A, B, n_dir=20000):
         # moving B along u by s separates them when s ≥ max(pa) − min(pb)
         depth = pa.max(axis=0) - pb.min(axis=0)
         k = depth.argmin()
+        # the extent has a kink at the minimum (first-order error of a coarse scan): refine
+        t = t[k] + np.linspace(-2, 2, 4001) * (2 * np.pi / n_dir)
+        u = np.column_stack([np.cos(t), np.sin(t)])
+        depth = (A @ u.T).max(axis=0) - (B @ u.T).min(axis=0)
+        k = depth.argmin()
         return True, depth[k], u[k]
     best, interior = np.inf, False
     for P, Q in ((A, B), (B, A)):
@@ -164,3 +169,76 @@ def test_separating_axes_against_brute_force():
     finally:
         sys.release()
     assert n_over >= 30 and n_sep >= 30 and n_exact >= 10
+
+
+# --------------------------------------------------------------------------- degenerate pairs
+SIDE = 2e-3  # squares of side 2 mm (R = 1e-3 in test_cd)
+ALERT_CD = 2e-5  # the alert distance of test_cd.system
+
+
+def _squares(x1, rot1=0.0):
+    """Grain 0: a square at the origin-ish; grain 1 at x1 turned by rot1."""
+    h = SIDE / 2
+    sq = np.array([[-h, -h], [h, -h], [h, h], [-h, h]])
+    g = mixed([sq, sq])
+    x = parked(2)
+    x[0] = (0.0, 0.01)
+    x[1] = x[0] + np.asarray(x1)
+    rot = np.zeros(10)
+    rot[1] = rot1
+    return g, x, rot
+
+
+def test_corner_to_corner_within_alert_is_a_contact():
+    """Two squares turned by 45°, corner facing corner 0.5 × alert apart: the clipping of the
+    incident edge is empty, so the closest features give the contact (before: no point at all,
+    found only once the corners had interpenetrated)."""
+    d = SIDE / math.sqrt(2)  # half-diagonal
+    gap = 0.5 * ALERT_CD
+    g, x, rot = _squares((0.0, 2 * d + gap))
+    rot[0] = rot[1] = math.pi / 4
+    sys = system(g)
+    try:
+        sys.set_state(x, rotation=rot)
+        geo = sys.pair_geometry(1, 0)
+    finally:
+        sys.release()
+    assert geo["points"] == 1
+    assert geo["gap"][0] == pytest.approx(gap, rel=1e-9)
+    np.testing.assert_allclose(geo["normal"], [0.0, 1.0], atol=1e-9)  # from grain 0 to grain 1
+    np.testing.assert_allclose(geo["point"][0], x[0] + (0.0, d + gap / 2), atol=1e-12)
+
+
+def test_vertex_at_an_edge_end_gives_one_point():
+    """Square 1 resting on square 0 shifted by a full side: the two touch only where a corner
+    of each meets the end of the other's edge. Clipping gives a segment of zero length, whose
+    two ends are one point: it is one contact point (before: two identical points, a contact
+    counted twice)."""
+    gap = 1e-7
+    g, x, rot = _squares((SIDE, SIDE + gap))
+    sys = system(g)
+    try:
+        sys.set_state(x, rotation=rot)
+        geo = sys.pair_geometry(1, 0)
+    finally:
+        sys.release()
+    assert geo["points"] == 1
+    assert geo["gap"][0] == pytest.approx(gap, rel=1e-6)
+
+
+def test_reference_edge_and_point_slots_are_stable_under_tiny_rotations():
+    """Square 1 flat on square 0 (face to face, slightly overlapping), turned by ±1e-7 rad: the
+    same two contact points in the same slots (the warm start is per slot), not swapped because
+    the reference edge moved from one square to the other (before: the slots swapped)."""
+    pts = []
+    for eps in (1e-7, -1e-7):
+        g, x, rot = _squares((0.3 * SIDE, SIDE - 1e-6), rot1=eps)
+        sys = system(g)
+        try:
+            sys.set_state(x, rotation=rot)
+            geo = sys.pair_geometry(1, 0)
+        finally:
+            sys.release()
+        assert geo["points"] == 2
+        pts.append(geo["point"])
+    np.testing.assert_allclose(pts[0], pts[1], atol=1e-9)

@@ -22,6 +22,7 @@ BUILTIN_MODULES = (
     "gkin.analysis.variables",
     "gkin.analysis.estimators",
     "gkin.analysis.statistics",
+    "gkin.analysis.state",
 )
 HOOKS = (
     ("gkin_neighbour_definitions", "neighbours"),

@@ -1,24 +1,19 @@
-"""The biaxial test protocol: generate → consolidate → compress → frames; and branches.
+"""The biaxial test protocol: prepare → compress → frames; and branches.
 
-1. *Generate*: N grains (disks, or polygons for the contact-dynamics engine), diameters uniform
-   on [d_min, d_max], on a jittered lattice (no overlap) in a box of height/width
-   ``aspect_ratio`` (default 2: the paper gives no ratio; 2:1 is the usual PFC2D biaxial
-   specimen), closed by four walls.
-2. *Consolidate*: the four walls are servo-controlled to σ₀ (DEM; pressure-controlled walls with
-   a mass for contact dynamics, whose rigid grains leave no room for a servo; friction may be
-   lowered for this phase). Contact dynamics compacts the initial gas with a looser solver
-   (tolerance ``cd.compaction_tolerance``, at most 200 sweeps a step) until every wall stress is within 10 × ``tolerance``
-   of σ₀; the criterion below is then met with the run's own solver tolerance. The sample is consolidated when, at a check (every ``check_every`` steps),
-   every wall stress is within ``tolerance`` of σ₀ **and** the mean unbalanced force over the
-   mean contact force is below ``equilibrium_ratio`` (PFC's "ratio" criterion).
-3. *Compress*: bottom wall fixed, top wall moving down at ``velocity``, lateral walls servo-held at
-   σ₃; a frame every ``frame_every`` of axial strain ε_a = (H₀ − H)/H₀ (H₀ at the start of
-   compression) until ``axial_strain``. The rotation condition applies from frame 0.
-4. *Branch*: from any stored frame, the same compression continues for ``increment`` under
+1. *Prepare* (:mod:`gkin.engines.preparation`): N grains (disks, or polygons for the
+   contact-dynamics engine) in a random gas with the configured aspect ratio H/W (default 2: the
+   paper gives none; 2:1 is the usual PFC2D biaxial specimen), compacted isotropically (walls at
+   one strain rate, or radius growth) with the preparation friction, to σ₀ on every wall and a
+   static sample. The contact friction is then restored.
+2. *Compress*: bottom wall fixed, top wall moving down at ``velocity``, lateral walls servo-held at
+   σ₃ (DEM; pressure-controlled walls with a mass for contact dynamics); a frame every
+   ``frame_every`` of axial strain ε_a = (H₀ − H)/H₀ (H₀ at the start of compression) until
+   ``axial_strain``. The rotation condition applies from frame 0.
+3. *Branch*: from any stored frame, the same compression continues for ``increment`` under
    another rotation condition. Each frame holds the whole state the next step needs (positions,
    cumulative rotations, velocities at t−Δt/2, spins, walls, shear springs keyed by grain pair,
    bonds, wall shear springs), and the neighbour list is rebuilt at every frame boundary, so a
-   branch under the *same* condition reproduces the parent bitwise on one thread.
+   branch under the *same* condition of the DEM reproduces the parent bitwise on one thread.
 
 Stress and strain tensors are reported in the continuum convention (tension and extension
 positive): σ_xx = −(F_left + F_right)/(2 H t), σ_yy = −(F_bottom + F_top)/(2 W t),
@@ -28,6 +23,7 @@ positive): σ_xx = −(F_left + F_right)/(2 H t), σ_yy = −(F_bottom + F_top)/
 
 from __future__ import annotations
 
+import math
 import time as _time
 from dataclasses import dataclass
 from typing import Callable, Protocol
@@ -35,6 +31,8 @@ from typing import Callable, Protocol
 import numpy as np
 
 from gkin.engines import grains as grains_mod
+from gkin.engines import preparation
+from gkin.engines.preparation import ConsolidationError  # noqa: F401  (raised by prepare)
 from gkin.engines.timestep import contact_stiffness, time_step
 from gkin.engines.walls import BOTTOM, FIXED, LEFT, RIGHT, SERVO, TOP, VELOCITY
 
@@ -42,10 +40,6 @@ from gkin.engines.walls import BOTTOM, FIXED, LEFT, RIGHT, SERVO, TOP, VELOCITY
 class FrameSink(Protocol):
     def begin(self, grains: dict, reference: dict) -> None: ...
     def write_frame(self, frame: dict) -> None: ...
-
-
-class ConsolidationError(RuntimeError):
-    pass
 
 
 Progress = Callable[[str, dict], None]
@@ -67,6 +61,20 @@ class Reference:
     def as_dict(self) -> dict:
         return {"width": self.width, "height": self.height, "step": self.step,
                 "region": list(self.region)}
+
+
+SLIDING_TOLERANCE = 1e-3  # ε of the one meaning of sliding, both engines
+
+
+def at_coulomb_limit(fn, ft, mu: float, bonded=None, eps: float = SLIDING_TOLERANCE) -> np.ndarray:
+    """*Sliding* contacts, one meaning for both engines (PFC2D's): at the Coulomb limit,
+    |f_t| ≥ μ f_n (1 − ε) with f_n > 0, ε = 1e-3; a bond never slides. (Contact dynamics' own
+    flag, at the limit *and* slipping at the last step, is stored apart as ``slipping``.)"""
+    fn, ft = np.asarray(fn, dtype=np.float64), np.asarray(ft, dtype=np.float64)
+    out = (fn > 0) & (np.abs(ft) >= mu * fn * (1.0 - eps))
+    if bonded is not None:
+        out &= ~np.asarray(bonded, bool)
+    return out
 
 
 def love_weber_stress(contacts: dict, wall_contacts: dict, position: np.ndarray, area: float) -> np.ndarray:
@@ -136,7 +144,7 @@ class BiaxialTest:
                                      r_bounds=(0.25 * s.d_min, 0.75 * s.d_max), vmax=vmax)
         sys.set_solver(dt=c.dt, theta=c.theta, restitution=c.restitution, alert=alert,
                        tolerance=c.tolerance, max_iterations=c.max_iterations, check_every=c.check_every,
-                       order=c.sweep_order)
+                       order=c.sweep_order, average_steps=c.average_steps)
         sys.set_friction(cfg.contact.friction)
         sys.set_walls(mass=c.wall_mass * float(np.sum(grains.mass)), mu=cfg.contact.wall_friction,
                       thickness=s.thickness, max_speed=cfg.consolidation.max_wall_speed)
@@ -144,58 +152,25 @@ class BiaxialTest:
         return sys
 
     def generate(self) -> None:
-        s = self.cfg.sample
+        """The random gas, in a system whose walls enclose its box."""
         rng = np.random.default_rng(self.cfg.seed)
-        pos, box = grains_mod.jittered_lattice(s.n_grains, s.d_max, s.gap, s.aspect_ratio, rng, s.width)
-        d = grains_mod.uniform_diameters(s.n_grains, s.d_min, s.d_max, rng)
-        if s.shape == "disk":
-            self.grains = grains_mod.disks(0.5 * d, s.density, s.thickness)
-        else:  # lattice points are the centres of the circles the polygons are inscribed in
-            verts = grains_mod.random_polygon_vertices(
-                d, rng, elongation=s.elongation if s.shape == "elongated" else 1.0,
-                n_min=s.min_vertices, n_max=s.max_vertices, jitter=s.vertex_jitter)
-            self.grains = grains_mod.polygons(verts, s.density, s.thickness)
-            pos = pos + np.array([grains_mod.polygon_properties(v)[1] for v in verts])
-        W, H = box
-        self.region = (-0.5 * W, -0.1 * H, 1.5 * W, 1.1 * H)
+        g = preparation.gas(self.cfg, rng)
+        self.grains = g.grains
+        W, H = g.box
+        # the cell grid covers the gas and the sample's lateral expansion; its extent is rounded
+        # to 10 d_max so that runs of one configuration (other seeds) share compiled kernels
+        q = 10 * self.cfg.sample.d_max
+        Wq, Hq = q * math.ceil(W / q), q * math.ceil(H / q)
+        self.region = (-0.5 * Wq, -0.1 * Hq, 1.5 * Wq, 1.1 * Hq)
         self.sys = self._build(self.grains, self.region)
-        self.sys.set_state(pos)
-        for k, p in zip((LEFT, RIGHT, BOTTOM, TOP), (0.0, box[0], 0.0, box[1])):
+        self.sys.set_state(g.position)
+        self.sys.set_growth(g.scale)
+        for k, p in zip((LEFT, RIGHT, BOTTOM, TOP), (0.0, W, 0.0, H)):
             self.sys.set_wall(k, mode=FIXED, pos=p)
 
     def consolidate(self) -> dict:
-        cfg = self.cfg.consolidation
-        sys = self.sys
-        mu = self.cfg.contact.friction if cfg.friction is None else cfg.friction
-        sys.set_friction(mu)
-        for k in range(4):
-            sys.set_wall(k, mode=SERVO, target=cfg.stress)
-        steps = 0
-        t0 = _time.perf_counter()
-        loose = self.cd and self.cfg.cd.compaction_tolerance > self.cfg.cd.tolerance
-        if loose:  # contact dynamics: compact the loose gas with a looser solver first
-            sys.set_tolerance(self.cfg.cd.compaction_tolerance, min(200, self.cfg.cd.max_iterations))
-        while True:
-            diag = sys.advance(cfg.check_every)
-            steps += cfg.check_every
-            sig = self.wall_stresses()
-            err = float(np.max(np.abs(sig / cfg.stress - 1.0)))
-            info = {"steps": steps, "stress_error": err, "unbalanced_ratio": diag["unbalanced_ratio"],
-                    "steps_per_s": steps / max(_time.perf_counter() - t0, 1e-9)}
-            self.progress("consolidate", info)
-            if loose and err <= 10 * cfg.tolerance:
-                sys.set_tolerance(self.cfg.cd.tolerance, self.cfg.cd.max_iterations)
-                loose = False
-                continue
-            if err <= cfg.tolerance and diag["unbalanced_ratio"] <= cfg.equilibrium_ratio:
-                info["wall_stress"] = sig.tolist()
-                return info
-            if steps >= cfg.max_steps:
-                raise ConsolidationError(
-                    f"max_steps = {cfg.max_steps} in [consolidation]: not consolidated (stress error "
-                    f"{err:.3g}, unbalanced ratio {diag['unbalanced_ratio']:.3g}); raise max_steps or "
-                    "loosen tolerance / equilibrium_ratio"
-                )
+        """Compact the gas to σ₀ and equilibrium (:func:`gkin.engines.preparation.compact`)."""
+        return preparation.compact(self.sys, self.cfg, self.wall_stresses, self.progress)
 
     def wall_stresses(self) -> np.ndarray:
         """Normal stress on each wall (left, right, bottom, top), Pa, compressive positive."""
@@ -210,6 +185,8 @@ class BiaxialTest:
         sys = self.sys
         c = self.cfg.compression
         sys.set_friction(self.cfg.contact.friction)
+        if self.cd:
+            sys.set_gap_correction(self.cfg.cd.gap_correction)
         sys.set_wall(BOTTOM, mode=FIXED)
         sys.set_wall(TOP, mode=VELOCITY, speed=c.velocity)
         for k in (LEFT, RIGHT):
@@ -227,6 +204,8 @@ class BiaxialTest:
         F = w["force"]
         stress = np.diag([-(F[LEFT] + F[RIGHT]) / (2 * Hd * t), -(F[BOTTOM] + F[TOP]) / (2 * Wd * t)])
         contacts = sys.contacts()
+        contacts["sliding"] = at_coulomb_limit(contacts["fn"], contacts["ft"], self.cfg.contact.friction,
+                                               contacts["bonded"])
         wall_contacts = sys.wall_contacts()
         sign = np.array([1.0, -1.0, 1.0, -1.0])
         return {
@@ -331,7 +310,7 @@ class BiaxialTest:
             self._compression_walls()
             sys.set_wall_speeds(speed)  # pressure-controlled walls carry their velocity
             return
-        sys.set_history(c["pair"], c["ft"], bonded, wc["grain"], wc["wall"], wc["ft"], sliding=c["sliding"])
+        sys.set_history(c["pair"], c["ft"], bonded, wc["grain"], wc["wall"], wc["ft"], sliding=c["slipping"])
         self._compression_walls()
         # the walls' last forces and speeds: recomputed by the first step, restored for the record
         sys.walls.force.from_numpy(np.asarray(state["wall_force"], dtype=np.float64))

@@ -15,11 +15,16 @@ Assumptions and method (Moreau 1994; Jean 1999; the scheme LMGC90 users know)
      local velocity u_α = H_αᵀ v, u = (v_i + ω_i ẑ × r_i) − (v_j + ω_j ẑ × r_j) on (n, t);
   4. unknown impulses r_α = (r_n, r_t) over the step such that v⁺ = v_free + M⁻¹ Σ_α H_α r_α and,
      at each contact,
-       - Signorini at velocity level with gap anticipation:
-         u_n⁺ ≥ u_min ⊥ r_n ≥ 0, u_min = −g/(θh) if g > 0 (the contact may close, but not
-         beyond contact, by the end of the step), u_min = e·max(−u_n⁻, 0) if g ≤ 0 (Newton
-         restitution e, 0 by default; an existing interpenetration is never pushed apart, and
-         never grows);
+       - Signorini at velocity level on the anticipated gap: the next detection happens at
+         q_m + h v⁺, where the gap is g + h u_n⁺ to first order, so
+         u_n⁺ ≥ u_min ⊥ r_n ≥ 0 with u_min = −g/h if g > 0 (the contact may close, but not
+         beyond contact, by the next detection; at the end of the step the gap is still
+         ≥ (1 − θ) g ≥ 0), and u_min = max(e·max(−u_n⁻, 0), −β g/h) if g ≤ 0 (Newton restitution
+         e, 0 by default; ``gap_correction`` β removes that fraction of an interpenetration per
+         step: 0.1 by default, 1 while preparing). Without it (β = 0) the interpenetration left by
+         the solver's tolerance drifts: measured 7e-3 d in 500 steps of a loaded 600-disk sample
+         at tolerance 1.666e-4; with β = 0.1 the worst stays below 5e-4 d and 5 % of compression
+         takes 2.6× the time of β = 0 and a quarter of that of β = 1 (more sweeps per step);
        - exact Coulomb friction: |r_t| ≤ μ r_n; |r_t| < μ r_n ⇒ u_t⁺ = 0; otherwise r_t = −μ r_n
          sign(u_t⁺) (the contact *slides*);
        - a bonded contact is bilateral: u_n⁺ = u_t⁺ = 0, r unbounded;
@@ -36,10 +41,15 @@ Assumptions and method (Moreau 1994; Jean 1999; the scheme LMGC90 users know)
   Iterations and residual of each step, and the steps that did not converge, are reported.
   Sweep order: forward, backward, alternating (symmetric Gauss–Seidel) or a shuffled (strided)
   permutation; the result does not depend on it beyond the tolerance (tested).
-- Forces reported: f = r / h (mean contact force over the step); a contact is *in contact*
-  when it carries r_n > 0 (or is bonded), *sliding* when |r_t| = μ r_n and it slips
-  (|u_t⁺| > 1e-6 alert/h): rigid contacts can hold self-equilibrated tangential impulses at the
-  Coulomb limit without slipping (a square resting on two corners), which are not sliding.
+- Forces reported: f = r̄ / h with r̄ the mean impulse over the last ``average_steps`` K steps
+  of an advance (a frame's, or a consolidation check's): the wall forces and the contact forces
+  are time averages, as a rigid contact's impulses fluctuate from step to step; a contact is
+  stored when it is a candidate at the last step and r̄_n > 0 (or bonded). The unbalanced force
+  of a grain is its momentum change over the same K steps over K h. A contact is *slipping*
+  when |r_t| = μ r_n at the last step and it slips (|u_t⁺| > 1e-6 alert/h): rigid contacts can
+  hold self-equilibrated tangential impulses at the Coulomb limit without slipping (a square
+  resting on two corners). *Sliding* (at the Coulomb limit, the one meaning of both engines) is
+  decided by the protocol from the stored forces (:func:`gkin.engines.biaxial.at_coulomb_limit`).
 - Rotation conditions: free; blocked (ω ≡ 0: infinite inertia); bonded (bilateral contacts at
   every contact carrying force when the condition starts).
 
@@ -55,15 +65,17 @@ import taichi as ti
 from gkin.engines.broadphase import ACTIVE, BONDED, N_PAIRS, OVERFLOW, REBUILDS, SLIDING, NeighbourList
 from gkin.engines.narrowphase import cross2, disk_disk, polygon_disk, polygon_polygon
 from gkin.engines.pool import PooledSystem
-from gkin.engines.walls import BOTTOM, FIXED, LEFT, NORMALS, RIGHT, SERVO, TOP, VELOCITY, wall_normal
+from gkin.engines.walls import BOTTOM, FIXED, ISOTROPIC, LEFT, NORMALS, RIGHT, SERVO, TOP, VELOCITY, wall_normal
 
 FREE, BLOCKED = 0, 1
 SWEEP_ORDERS = ("forward", "backward", "alternating", "shuffled")
 
 # float parameters
 DT, THETA, GX, GY, MU, MU_W, RESTITUTION, ALERT, TOL, THICK, UMAX = range(11)
+SCALE, GROW, CORRECTION, ERATE, OUTWARD, P_ISO = range(11, 17)
+N_PRM = 24
 # int state
-CONDITION, REBUILD, ERROR, STEP, NC, ITER, ORDER, MAXIT, CHECK = range(9)
+CONDITION, REBUILD, ERROR, STEP, NC, ITER, ORDER, MAXIT, CHECK, AVG_COUNT = range(10)
 # diagnostics: last step (residual, iterations) and sums over the steps of a chunk
 D_UNBAL, D_SUMFN, D_NCONTACT, D_KE, D_SLIDING, D_RES, D_ITSUM, D_STEPS, D_UNCONV = range(9)
 
@@ -109,25 +121,32 @@ class ContactDynamics(PooledSystem):
         self.w0 = ti.field(float)
         fb.dense(ti.i, nb).place(self.x, self.v0, self.f_ext, self.w0)
         self.x_next = ti.Vector.field(2, float)  # the next middle configuration (list builds)
-        fb.dense(ti.i, nb).place(self.x_next)
+        self.v_win = ti.Vector.field(2, float)  # velocities at the start of the averaging window
+        fb.dense(ti.i, nb).place(self.x_next, self.v_win)
         self.ang = ti.field(float)
         self.radius = ti.field(float)
+        self.radius0 = ti.field(float)  # full size (radius = scale · radius0 while growing)
         self.nv = ti.field(ti.i32)
-        fb.dense(ti.i, n).place(self.ang, self.radius, self.nv)
+        fb.dense(ti.i, n).place(self.ang, self.radius, self.radius0, self.nv)
         self.vb = ti.Vector.field(2, float)  # body-frame vertices
         self.wv = ti.Vector.field(2, float)  # lab-frame vertices at the middle configuration
         fb.dense(ti.ij, (n, self.vmax)).place(self.vb, self.wv)
-        self.whist = ti.Vector.field(2 * WALL_SLOTS, float)  # wall impulses (warm start)
+        # wall impulses per point slot: (r_n, r_t) × 2 for the warm start, then their sums over the
+        # averaging window
+        self.whist = ti.Vector.field(4 * WALL_SLOTS, float)
         fb.dense(ti.ij, (n, 4)).place(self.whist)
         # walls
         self.mode = ti.field(ti.i32)
         self.target = ti.field(float)
         self.set_speed = ti.field(float)
         self.force = ti.field(float)
+        self.force_sum = ti.field(float)  # Σ over the averaging window of the wall's force
         self.n_wall_contacts = ti.field(ti.i32)
-        fb.dense(ti.i, 4).place(self.mode, self.target, self.set_speed, self.force, self.n_wall_contacts)
+        fb.dense(ti.i, 4).place(self.mode, self.target, self.set_speed, self.force, self.force_sum,
+                                self.n_wall_contacts)
         # neighbour list: pairs whose circumscribed circles are within alert + skin
-        self.nl = NeighbourList(n, r_lo, r_hi, alert + skin, region, fb, history=4)
+        # per pair: (r_n, r_t) of point slots 0 and 1 (warm start), then their sums over the window
+        self.nl = NeighbourList(n, r_lo, r_hi, alert + skin, region, fb, history=8)
         self.skin = float(skin)
         # contacts of the current step
         self.cap = 6 * n + 8 * 4 + 64
@@ -153,7 +172,7 @@ class ContactDynamics(PooledSystem):
         self.c_g = ti.field(float)
         fb.dense(ti.i, cap).place(self.c_src, self.c_p, self.c_g)
         self.prm = ti.field(float)
-        fb.dense(ti.i, 16).place(self.prm)
+        fb.dense(ti.i, N_PRM).place(self.prm)
         self.ist = ti.field(ti.i64)
         fb.dense(ti.i, 16).place(self.ist)
         self.diag = ti.field(float)
@@ -191,6 +210,7 @@ class ContactDynamics(PooledSystem):
     def _load(self, grains) -> None:
         n = self.n
         self.radius.from_numpy(np.asarray(grains.radius, dtype=np.float64))
+        self.radius0.from_numpy(np.asarray(grains.radius, dtype=np.float64))
         m = np.asarray(grains.mass, dtype=np.float64)
         im = np.where(m > 0, 1.0 / np.where(m > 0, m, 1.0), 0.0)
         inert = np.asarray(grains.inertia, dtype=np.float64)
@@ -217,6 +237,9 @@ class ContactDynamics(PooledSystem):
         self.prm[TOL] = 1e-4
         self.prm[THICK] = 1.0
         self.prm[UMAX] = 1e30
+        self.prm[SCALE] = 1.0
+        self.prm[CORRECTION] = 1.0
+        self.average_steps = 1
         self._dt = 0.0
         self._released = False
         self._blocked = False
@@ -234,7 +257,7 @@ class ContactDynamics(PooledSystem):
             self.ang[i] = 0.0
             self.nl.x_ref[i] = ti.Vector([0.0, 0.0])
             for k in ti.static(range(4)):
-                self.whist[i, k] = ti.Vector.zero(float, 2 * WALL_SLOTS)
+                self.whist[i, k] = ti.Vector.zero(float, 4 * WALL_SLOTS)
         for i in range(self.n + 1):
             self.nl.start[i] = 0
             self.nl.old_start[i] = 0
@@ -242,13 +265,14 @@ class ContactDynamics(PooledSystem):
             self.nl.j[k] = 0
             self.nl.flags[k] = 0
             self.nl.fs[k] = 0.0
-            self.nl.hist[k] = ti.Vector.zero(float, 4)
+            self.nl.hist[k] = ti.Vector.zero(float, 8)
             self.nl.old_j[k] = 0
             self.nl.old_flags[k] = 0
             self.nl.old_fs[k] = 0.0
-            self.nl.old_hist[k] = ti.Vector.zero(float, 4)
-        for k in range(16):
+            self.nl.old_hist[k] = ti.Vector.zero(float, 8)
+        for k in range(N_PRM):
             self.prm[k] = 0.0
+        for k in range(16):
             self.ist[k] = 0
             self.diag[k] = 0.0
         for k in range(4):
@@ -257,13 +281,17 @@ class ContactDynamics(PooledSystem):
             self.target[k] = 0.0
             self.set_speed[k] = 0.0
             self.force[k] = 0.0
+            self.force_sum[k] = 0.0
             self.n_wall_contacts[k] = 0
 
     # ------------------------------------------------------------------ parameters
     def set_solver(self, *, dt: float, theta: float = 0.5, restitution: float = 0.0, alert: float,
                    tolerance: float = 1e-4, max_iterations: int = 1000, check_every: int = 10,
-                   order: str = "forward") -> None:
+                   order: str = "forward", average_steps: int = 1) -> None:
+        """``average_steps`` K: the wall forces and contact forces reported after an advance are the
+        means over its last K steps (1: the last step's impulses over h)."""
         self.dt = dt
+        self.average_steps = max(1, int(average_steps))
         self.prm[THETA], self.prm[RESTITUTION], self.prm[ALERT] = theta, restitution, alert
         self.prm[TOL] = tolerance
         self.ist[MAXIT], self.ist[CHECK] = int(max_iterations), int(check_every)
@@ -286,6 +314,32 @@ class ContactDynamics(PooledSystem):
         self.prm[MU_W], self.prm[THICK], self.prm[UMAX] = mu, thickness, max_speed
         for k in range(4):
             self._wall_inverse_mass(k)
+
+    def set_compaction(self, strain_rate: float, outward_only: bool = False) -> None:
+        """ε̇_max of the walls' ISOTROPIC mode, and whether they may only give way."""
+        self.prm[ERATE], self.prm[OUTWARD] = strain_rate, float(outward_only)
+        self.prm[P_ISO] = 0.0
+
+    def set_gap_correction(self, factor: float) -> None:
+        """Signorini on the anticipated gap for interpenetrated contacts too: u_n⁺ ≥ −factor·g/h
+        when g < 0 (1: an interpenetration is removed in one step; 0: it is only not made worse)."""
+        self.prm[CORRECTION] = factor
+
+    def set_growth(self, scale: float, rate: float = 0.0) -> None:
+        """Every grain becomes ``scale`` × its full size (about its centroid); it then grows at
+        Ṙ/R = ``rate`` (1/s) a step until full size (0: no growth)."""
+        self.prm[SCALE] = scale
+        self.prm[GROW] = rate * self._dt
+        self._apply_scale()
+
+    @property
+    def scale(self) -> float:
+        return float(self.prm[SCALE])
+
+    @ti.kernel
+    def _apply_scale(self):
+        for i in range(self.n):
+            self.radius[i] = self.prm[SCALE] * self.radius0[i]
 
     def _wall_inverse_mass(self, k: int) -> None:
         axis = 0 if k in (LEFT, RIGHT) else 1
@@ -369,18 +423,59 @@ class ContactDynamics(PooledSystem):
         return out
 
     @ti.func
+    def shortened(self, k: ti.template()):
+        """The box length wall k shortens when it moves in (W for the lateral walls, H otherwise)."""
+        n = self.n
+        out = 0.0
+        if ti.static(k == LEFT or k == RIGHT):
+            out = self.x[n + RIGHT][0] - self.x[n + LEFT][0]
+        else:
+            out = self.x[n + TOP][1] - self.x[n + BOTTOM][1]
+        return out
+
+    @ti.func
+    def isotropic_rate(self):
+        """Strain rate of the ISOTROPIC walls (compaction positive): ε̇ = ε̇_max (σ₀ − p̄)/σ₀
+        clamped to ±ε̇_max, p̄ the mean wall stress of the previous steps (exponential average
+        over ~20 steps: rigid grains make one step's impulses noisy); ½|ε̇| max(W, H) ≤ u_max."""
+        p = 0.0
+        for k in ti.static(range(4)):
+            p += 0.25 * self.force[k] / (self.wall_length(k) * self.prm[THICK])
+        self.prm[P_ISO] += 0.05 * (p - self.prm[P_ISO])
+        emax = self.prm[ERATE]
+        sig0 = self.target[0]
+        e = emax * ti.min(ti.max((sig0 - self.prm[P_ISO]) / sig0, -1.0), 1.0)
+        cap = 2.0 * self.prm[UMAX] / ti.max(self.shortened(LEFT), self.shortened(BOTTOM))
+        e = ti.min(ti.max(e, -cap), cap)
+        if self.prm[OUTWARD] != 0.0:
+            e = ti.min(e, 0.0)
+        return e
+
+    @ti.func
     def predict(self):
         """Middle configuration and free velocities."""
         h = self.prm[DT]
         a = (1.0 - self.prm[THETA]) * h
         g = ti.Vector([self.prm[GX], self.prm[GY]])
         n = self.n
+        if self.prm[GROW] > 0.0:
+            sc = ti.min(self.prm[SCALE] * (1.0 + self.prm[GROW]), 1.0)
+            self.prm[SCALE] = sc
+            for i in range(n):
+                self.radius[i] = sc * self.radius0[i]
+            if sc >= 1.0:
+                self.prm[GROW] = 0.0
+        e = 0.0
+        if self.mode[0] == ISOTROPIC:
+            e = self.isotropic_rate()
         for k in ti.static(range(4)):
             nrm = wall_normal(k)
             if self.mode[k] == VELOCITY:
                 self.v[n + k] = self.set_speed[k] * nrm
             elif self.mode[k] == FIXED:
                 self.v[n + k] = ti.Vector([0.0, 0.0])
+            elif self.mode[k] == ISOTROPIC:
+                self.v[n + k] = 0.5 * e * self.shortened(k) * nrm
             self.force[k] = 0.0
             self.n_wall_contacts[k] = 0
         for b in range(self.nb):
@@ -406,7 +501,8 @@ class ContactDynamics(PooledSystem):
         """Lab-frame vertices of the polygons at the current positions and rotations."""
         for i in range(self.n):
             if self.nv[i] > 0:
-                c, s = ti.cos(self.ang[i]), ti.sin(self.ang[i])
+                sc = self.prm[SCALE]
+                c, s = sc * ti.cos(self.ang[i]), sc * ti.sin(self.ang[i])
                 for k in range(self.nv[i]):
                     p = self.vb[i, k]
                     self.wv[i, k] = self.x[i] + ti.Vector([c * p[0] - s * p[1], s * p[0] + c * p[1]])
@@ -432,10 +528,11 @@ class ContactDynamics(PooledSystem):
             un0 = (self.v0[a] - self.v0[b]).dot(nrm) + self.w0[a] * an - self.w0[b] * bn
             umin = 0.0
             if not bonded:
-                if g > 0.0:
-                    umin = -g / (self.prm[THETA] * self.prm[DT])
+                h = self.prm[DT]
+                if g > 0.0:  # the gap at the next detection, g + h u_n⁺, may close but not go below 0
+                    umin = -g / h
                 else:
-                    umin = self.prm[RESTITUTION] * ti.max(-un0, 0.0)
+                    umin = ti.max(self.prm[RESTITUTION] * ti.max(-un0, 0.0), -self.prm[CORRECTION] * g / h)
             self.c_a[c], self.c_b[c], self.c_src[c] = a, b, src
             self.c_flag[c] = bonded
             self.c_n[c], self.c_ra[c], self.c_rb[c], self.c_p[c] = nrm, ra, rb, p
@@ -452,8 +549,8 @@ class ContactDynamics(PooledSystem):
 
     @ti.func
     def narrow_phase(self, i, j):
-        """Narrow phase of grains i, j: (number of points 1–2, normal j → i, points, gaps);
-        a pair of polygons whose clipping is empty has no point."""
+        """Narrow phase of grains i, j: (number of points 0–2, normal j → i, points, gaps)
+        (:mod:`gkin.engines.narrowphase`)."""
         xi, ri, nvi = self.x[i], self.radius[i], self.nv[i]
         xj, rj, nvj = self.x[j], self.radius[j], self.nv[j]
         cnt = 1
@@ -470,9 +567,7 @@ class ContactDynamics(PooledSystem):
             m, p0, g0 = polygon_disk(self.wv, pg, self.nv[pg], self.x[dk], self.radius[dk])
             nrm = sgn * m
         else:
-            ok = 0
-            nrm, p0, p1, g0, g1, ok = polygon_polygon(self.wv, i, nvi, j, nvj, ri + rj)
-            cnt = 2 * ok
+            cnt, nrm, p0, p1, g0, g1 = polygon_polygon(self.wv, i, nvi, j, nvj, ri + rj)
         return cnt, nrm, p0, p1, g0, g1
 
     @ti.func
@@ -517,7 +612,8 @@ class ContactDynamics(PooledSystem):
             for k in range(nl.start[i], nl.start[i + 1]):
                 j = nl.j[k]
                 old = nl.hist[k]
-                nl.hist[k] = ti.Vector.zero(float, 4)
+                for q in ti.static(range(4)):  # the warm start is taken; the window's sums stay
+                    nl.hist[k][q] = 0.0
                 bonded = nl.flags[k] & BONDED
                 nl.flags[k] = bonded
                 d = self.x[i] - self.x[j]
@@ -537,7 +633,8 @@ class ContactDynamics(PooledSystem):
             i = q // 4
             kw = q % 4
             old = self.whist[i, kw]
-            self.whist[i, kw] = ti.Vector.zero(float, 2 * WALL_SLOTS)
+            for s4 in ti.static(range(2 * WALL_SLOTS)):
+                self.whist[i, kw][s4] = 0.0
             gc = (self.x[i] - self.x[n + kw]).dot(wall_normal_dyn(kw)) - self.radius[i]
             if gc <= alert:
                 cnt, nrm, p0, p1, g0, g1 = self.wall_geometry(i, kw)
@@ -646,8 +743,25 @@ class ContactDynamics(PooledSystem):
             self.diag[D_UNCONV] += 1
 
     @ti.func
-    def finish(self, diag: ti.i32):
-        """Keep the impulses for the next step's warm start; walls' forces; q⁺ = q_m + θ h v⁺."""
+    def zero_window(self):
+        """Start the averaging window: the sums of impulses and wall forces back to zero."""
+        for k in range(self.nl.state[N_PAIRS]):
+            for q in ti.static(range(4, 8)):
+                self.nl.hist[k][q] = 0.0
+        for i in range(self.n):
+            for kw in ti.static(range(4)):
+                for q in ti.static(range(2 * WALL_SLOTS, 4 * WALL_SLOTS)):
+                    self.whist[i, kw][q] = 0.0
+        for kw in ti.static(range(4)):
+            self.force_sum[kw] = 0.0
+        for b in range(self.nb):
+            self.v_win[b] = self.v[b]
+        self.ist[AVG_COUNT] = 0
+
+    @ti.func
+    def finish(self, diag: ti.i32, window: ti.i32):
+        """Keep the impulses for the next step's warm start (and, in the averaging window, add
+        them to their sums); walls' forces; q⁺ = q_m + θ h v⁺."""
         h = self.prm[DT]
         n = self.n
         nl = self.nl
@@ -658,24 +772,25 @@ class ContactDynamics(PooledSystem):
             rn, rt = self.c_rn[c], self.c_rt[c]
             if src >= 0:
                 k = src // 2
-                if src % 2 == 0:
-                    nl.hist[k][0] = rn
-                    nl.hist[k][1] = rt
-                else:
-                    nl.hist[k][2] = rn
-                    nl.hist[k][3] = rt
+                sl = 2 * (src % 2)
+                nl.hist[k][sl] = rn
+                nl.hist[k][sl + 1] = rt
+                if window:
+                    nl.hist[k][4 + sl] += rn
+                    nl.hist[k][5 + sl] += rt
                 if rn > 0.0 or self.c_flag[c] != 0:
                     nl.flags[k] |= ACTIVE
             else:
                 q = -1 - src
                 i = q // (4 * WALL_SLOTS)
                 kw = (q // WALL_SLOTS) % 4
-                if q % WALL_SLOTS == 0:
-                    self.whist[i, kw][0] = rn
-                    self.whist[i, kw][1] = rt
-                else:
-                    self.whist[i, kw][2] = rn
-                    self.whist[i, kw][3] = rt
+                sl = 2 * (q % WALL_SLOTS)
+                self.whist[i, kw][sl] = rn
+                self.whist[i, kw][sl + 1] = rt
+                if window:
+                    self.whist[i, kw][2 * WALL_SLOTS + sl] += rn
+                    self.whist[i, kw][2 * WALL_SLOTS + sl + 1] += rt
+                    self.force_sum[kw] += rn / h
                 self.force[kw] += rn / h
                 if rn > 0.0:
                     self.n_wall_contacts[kw] += 1
@@ -693,7 +808,13 @@ class ContactDynamics(PooledSystem):
         for b in range(self.nb):
             v = self.v[b]
             if diag and b < n and self.im[b][0] > 0.0:
-                self.diag[D_UNBAL] += (v - self.v0[b]).norm() / (h * self.im[b][0])
+                # the net force on the grain, mean over the averaging window: m Δv / (K h)
+                dv = v - self.v0[b]
+                k_steps = 1.0
+                if window:
+                    dv = v - self.v_win[b]
+                    k_steps = ti.cast(self.ist[AVG_COUNT], float)
+                self.diag[D_UNBAL] += dv.norm() / (k_steps * h * self.im[b][0])
                 self.diag[D_KE] += 0.5 * v.dot(v) / self.im[b][0]
                 if self.ii[b] > 0.0:
                     self.diag[D_KE] += 0.5 * self.w[b] * self.w[b] / self.ii[b]
@@ -712,18 +833,21 @@ class ContactDynamics(PooledSystem):
         return self.ist[REBUILD]
 
     @ti.func
-    def step(self, diag: ti.i32):
+    def step(self, diag: ti.i32, window: ti.i32):
         self.predict()
         self.detect()
         if self.ist[ERROR] == 0:
             self.solve()
-            self.finish(diag)
+            if window:
+                self.ist[AVG_COUNT] += 1
+            self.finish(diag, window)
             self.ist[STEP] += 1
 
     @ti.kernel
-    def _advance_serial(self, nsteps: ti.i32, diag_last: ti.i32) -> ti.i32:
-        """Up to ``nsteps`` steps; stops early (returning the steps done) when the neighbour list
-        must be rebuilt first: the rebuild is its own kernel (it compiles faster apart)."""
+    def _advance_serial(self, nsteps: ti.i32, diag_last: ti.i32, window: ti.i32) -> ti.i32:
+        """Up to ``nsteps`` steps, the last ``window`` of them averaged; stops early (returning
+        the steps done) when the neighbour list must be rebuilt first: the rebuild is its own
+        kernel (it compiles faster apart)."""
         done = 0
         ti.loop_config(serialize=True)
         for s in range(nsteps):
@@ -732,7 +856,9 @@ class ContactDynamics(PooledSystem):
                     d = 0
                     if diag_last != 0 and s == nsteps - 1:
                         d = 1
-                    self.step(d)
+                    if nsteps - s == window:
+                        self.zero_window()
+                    self.step(d, nsteps - s <= window)
                     done += 1
         return done
 
@@ -754,8 +880,10 @@ class ContactDynamics(PooledSystem):
             raise RuntimeError("this contact-dynamics system was released")
         self._zero_diag()
         left = nsteps
+        window = min(self.average_steps, nsteps)
+        self.ist[AVG_COUNT] = 0
         while left > 0:
-            left -= int(self._advance_serial(left, int(diagnostics)))
+            left -= int(self._advance_serial(left, int(diagnostics), window))
             self._check()
             if left > 0:
                 self._rebuild()
@@ -829,15 +957,21 @@ class ContactDynamics(PooledSystem):
         return np.array([xw[LEFT, 0], xw[RIGHT, 0], xw[BOTTOM, 1], xw[TOP, 1]])
 
     def wall_state(self) -> dict:
+        """Wall positions, inward speeds, and the normal force of the grains on each wall: the
+        mean over the last advance's averaging window (``average_steps``)."""
         vw = self.v.to_numpy()[self.n:]
         nrm = np.array(NORMALS)
+        count = int(self.ist[AVG_COUNT])
+        force = self.force_sum.to_numpy() / count if count else self.force.to_numpy()
         return {"pos": self.wall_positions(), "speed": (vw * nrm).sum(axis=1),
-                "force": self.force.to_numpy(), "n_contacts": self.n_wall_contacts.to_numpy()}
+                "force": force, "n_contacts": self.n_wall_contacts.to_numpy()}
 
     @ti.kernel
     def _extract(self, a: ti.types.ndarray(), b: ti.types.ndarray(), src: ti.types.ndarray(),
                  point: ti.types.ndarray(), normal: ti.types.ndarray(), rn: ti.types.ndarray(),
-                 rt: ti.types.ndarray(), flags: ti.types.ndarray(), gap: ti.types.ndarray()):
+                 rt: ti.types.ndarray(), flags: ti.types.ndarray(), gap: ti.types.ndarray(),
+                 mean_rn: ti.types.ndarray(), mean_rt: ti.types.ndarray()):
+        count = self.ist[AVG_COUNT]
         for c in range(ti.cast(self.ist[NC], ti.i32)):
             a[c], b[c], src[c] = self.c_a[c], self.c_b[c], self.c_src[c]
             for q in ti.static(range(2)):
@@ -845,25 +979,40 @@ class ContactDynamics(PooledSystem):
                 normal[c, q] = self.c_n[c][q]
             rn[c], rt[c], gap[c] = self.c_rn[c], self.c_rt[c], self.c_g[c]
             flags[c] = self.c_flag[c]
+            mean_rn[c], mean_rt[c] = rn[c], rt[c]
+            if count > 0:
+                s = self.c_src[c]
+                if s >= 0:
+                    sl = 2 * (s % 2)
+                    mean_rn[c] = self.nl.hist[s // 2][4 + sl] / count
+                    mean_rt[c] = self.nl.hist[s // 2][5 + sl] / count
+                else:
+                    q = -1 - s
+                    sl = 2 * WALL_SLOTS + 2 * (q % WALL_SLOTS)
+                    mean_rn[c] = self.whist[q // (4 * WALL_SLOTS), (q // WALL_SLOTS) % 4][sl] / count
+                    mean_rt[c] = self.whist[q // (4 * WALL_SLOTS), (q // WALL_SLOTS) % 4][sl + 1] / count
 
     def step_contacts(self, all_candidates: bool = False) -> dict:
-        """The contacts of the last step (those carrying r_n > 0 or bonded, unless
-        ``all_candidates``): bodies a, b (b ≥ N: wall b − N), source slot, point, normal (b → a),
-        impulses r_n, r_t, flags, gap."""
+        """The contacts of the last step (those whose impulse averaged over the window is
+        r_n > 0, or bonded, unless ``all_candidates``): bodies a, b (b ≥ N: wall b − N), source
+        slot, point, normal (b → a), the last step's impulses r_n, r_t and their means over the
+        averaging window, flags, gap (at the middle configuration of the last step)."""
         m = int(self.ist[NC])
         out = {"a": np.zeros(m, np.int32), "b": np.zeros(m, np.int32), "src": np.zeros(m, np.int32),
                "point": np.zeros((m, 2)), "normal": np.zeros((m, 2)), "rn": np.zeros(m),
-               "rt": np.zeros(m), "flags": np.zeros(m, np.int32), "gap": np.zeros(m)}
+               "rt": np.zeros(m), "flags": np.zeros(m, np.int32), "gap": np.zeros(m),
+               "mean_rn": np.zeros(m), "mean_rt": np.zeros(m)}
         if m:
             self._extract(*out.values())
         if not all_candidates:
-            keep = (out["rn"] > 0) | ((out["flags"] & BONDED) != 0)
+            keep = (out["mean_rn"] > 0) | ((out["flags"] & BONDED) != 0)
             out = {k: v[keep] for k, v in out.items()}
         return out
 
     def contacts(self) -> dict:
-        """Grain–grain contacts carrying force: pair (i<j), point, normal (j→i), f_n = r_n/h,
-        f_t = r_t/h (along ẑ×n), sliding, bonded; canonical order (i, j, point slot)."""
+        """Grain–grain contacts carrying force: pair (i<j), point, normal (j→i), f_n, f_t (along
+        ẑ×n) the mean impulse over the averaging window over h, slipping (at the Coulomb limit and
+        slipping at the last step), bonded; canonical order (i, j, point slot)."""
         c = self.step_contacts()
         g = c["b"] < self.n
         c = {k: v[g] for k, v in c.items()}
@@ -871,18 +1020,20 @@ class ContactDynamics(PooledSystem):
         c = {k: v[order] for k, v in c.items()}
         h = self.dt
         return {"pair": np.column_stack([c["a"], c["b"]]).astype(np.int32), "point": c["point"],
-                "normal": c["normal"], "fn": c["rn"] / h, "ft": c["rt"] / h,
-                "sliding": (c["flags"] & SLIDING) != 0, "bonded": (c["flags"] & BONDED) != 0}
+                "normal": c["normal"], "fn": c["mean_rn"] / h, "ft": c["mean_rt"] / h,
+                "slipping": (c["flags"] & SLIDING) != 0, "bonded": (c["flags"] & BONDED) != 0}
 
     def wall_contacts(self) -> dict:
-        """Grain–wall contacts carrying force: grain, wall, point, normal (into the sample), f_n, f_t."""
+        """Grain–wall contacts carrying force: grain, wall, point, normal (into the sample), f_n,
+        f_t (means over the averaging window)."""
         c = self.step_contacts()
         w = c["b"] >= self.n
         c = {k: v[w] for k, v in c.items()}
         order = np.lexsort((-c["src"], c["a"]))
         c = {k: v[order] for k, v in c.items()}
         return {"grain": c["a"].astype(np.int32), "wall": (c["b"] - self.n).astype(np.int8),
-                "point": c["point"], "normal": c["normal"], "fn": c["rn"] / self.dt, "ft": c["rt"] / self.dt}
+                "point": c["point"], "normal": c["normal"], "fn": c["mean_rn"] / self.dt,
+                "ft": c["mean_rt"] / self.dt}
 
     @ti.kernel
     def _bond_contacts(self) -> ti.i32:
@@ -903,7 +1054,7 @@ class ContactDynamics(PooledSystem):
         for _ in range(1):
             for i in range(self.n):
                 self.x_next[i] = self.x[i] + a * self.v[i]
-            self.nl.rebuild(self.x_next, self.radius)
+            self.nl.rebuild(self.x_next, self.radius0)
 
     @ti.kernel
     def _set_history(self, pair: ti.types.ndarray(), rn: ti.types.ndarray(), rt: ti.types.ndarray(),

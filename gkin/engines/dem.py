@@ -15,6 +15,10 @@ Assumptions
 - Rotation conditions: FREE; BLOCKED (ω ≡ 0, rotations frozen); bonded contacts (flag BONDED on a
   pair): the normal spring carries tension, the shear spring never slides, the pair is never lost.
 - Grains with inverse mass 0 are *fixed*: they move with their prescribed velocity.
+- Radius growth (the preparation, :mod:`gkin.engines.preparation`): every radius is s·R with a
+  common scale s that grows by the factor (1 + ε̇ Δt) a step up to 1; masses and inertias keep
+  their full-size values meanwhile (the preparation's dynamics is not measured, and the time
+  step stays valid), and the neighbour list is built with the full radii.
 
 Speed: with one thread, :meth:`DEM.advance` runs many steps inside one serialized kernel (one
 launch per chunk; the Verlet list is rebuilt in-kernel when a grain has moved skin/2). With more
@@ -33,7 +37,7 @@ from gkin.engines.walls import NORMALS, Walls
 FREE, BLOCKED = 0, 1
 
 # float parameters
-DT, KN, KS, MU, ALPHA, BETA_N, BETA_S, GX, GY = range(9)
+DT, KN, KS, MU, ALPHA, BETA_N, BETA_S, GX, GY, SCALE, GROW = range(11)
 # int state
 CONDITION, REBUILD, ERROR, STEP = range(4)
 # diagnostics (accumulated on the last step of a chunk)
@@ -67,7 +71,9 @@ class DEM(PooledSystem):
         self.radius = ti.field(float)
         self.inv_mass = ti.field(float)
         self.inv_inertia = ti.field(float)
-        fb.dense(ti.i, n).place(self.w, self.theta, self.tq, self.radius, self.inv_mass, self.inv_inertia)
+        self.radius0 = ti.field(float)  # full-size radii (radius = scale · radius0 while growing)
+        fb.dense(ti.i, n).place(self.w, self.theta, self.tq, self.radius, self.inv_mass, self.inv_inertia,
+                                self.radius0)
         self.prm = ti.field(float)
         fb.dense(ti.i, 16).place(self.prm)
         self.ist = ti.field(ti.i64)
@@ -103,6 +109,8 @@ class DEM(PooledSystem):
     def _load(self, radius, mass, inertia) -> None:
         r = np.asarray(radius, dtype=np.float64)
         self.radius.from_numpy(r)
+        self.radius0.from_numpy(r)
+        self.prm[SCALE] = 1.0
         m = np.asarray(mass, dtype=np.float64)
         self.inv_mass.from_numpy(np.where(m > 0, 1.0 / np.where(m > 0, m, 1.0), 0.0))
         inert = np.asarray(inertia, dtype=np.float64)
@@ -160,6 +168,27 @@ class DEM(PooledSystem):
         w = self.walls
         w.prm[w.KN], w.prm[w.KS], w.prm[w.MU] = kn, ks, mu
         w.prm[w.ALPHA], w.prm[w.UMAX], w.prm[w.THICK] = servo_alpha, max_speed, thickness
+
+    def set_compaction(self, strain_rate: float, outward_only: bool = False) -> None:
+        """ε̇_max of the walls' ISOTROPIC mode, and whether they may only give way."""
+        w = self.walls
+        w.prm[w.ERATE], w.prm[w.OUTWARD] = strain_rate, float(outward_only)
+
+    def set_growth(self, scale: float, rate: float = 0.0) -> None:
+        """Every radius becomes ``scale`` × its full size; it then grows at Ṙ/R = ``rate`` (1/s)
+        a step until full size (0: no growth)."""
+        self.prm[SCALE] = scale
+        self.prm[GROW] = rate * self._dt
+        self._apply_scale()
+
+    @property
+    def scale(self) -> float:
+        return float(self.prm[SCALE])
+
+    @ti.kernel
+    def _apply_scale(self):
+        for i in range(self.n):
+            self.radius[i] = self.prm[SCALE] * self.radius0[i]
 
     def set_wall(self, k: int, *, mode: int, pos=None, target=0.0, speed=0.0):
         w = self.walls
@@ -335,7 +364,19 @@ class DEM(PooledSystem):
                 self.ist[REBUILD] = 1
 
     @ti.func
+    def grow(self):
+        g = self.prm[GROW]
+        if g > 0.0:
+            sc = ti.min(self.prm[SCALE] * (1.0 + g), 1.0)
+            self.prm[SCALE] = sc
+            for i in range(self.n):
+                self.radius[i] = sc * self.radius0[i]
+            if sc >= 1.0:
+                self.prm[GROW] = 0.0
+
+    @ti.func
     def step(self, diag: ti.i32):
+        self.grow()
         self.walls.begin_step()
         self.forces(diag)
         self.walls.update(self.prm[DT])
@@ -345,7 +386,7 @@ class DEM(PooledSystem):
     @ti.func
     def rebuild_if_needed(self):
         if self.ist[REBUILD] != 0:
-            self.nl.rebuild(self.x, self.radius)
+            self.nl.rebuild(self.x, self.radius0)
             self.ist[REBUILD] = 0
             if self.nl.state[OVERFLOW] != 0:
                 self.ist[ERROR] = ERR_OVERFLOW
@@ -369,13 +410,13 @@ class DEM(PooledSystem):
 
     @ti.kernel
     def _rebuild_kernel(self):
-        self.nl.rebuild(self.x, self.radius)
+        self.nl.rebuild(self.x, self.radius0)
 
     @ti.kernel
     def _rebuild_serial(self):
         ti.loop_config(serialize=True)
         for _ in range(1):
-            self.nl.rebuild(self.x, self.radius)
+            self.nl.rebuild(self.x, self.radius0)
 
     @ti.kernel
     def _zero_diag(self):
@@ -510,7 +551,8 @@ class DEM(PooledSystem):
 
     def contacts(self) -> dict:
         """Grain–grain contacts now: pair (i<j), contact point, normal (j→i), elastic f_n
-        (tension negative for bonds), f_t (shear spring, along ẑ×n), sliding, bonded."""
+        (tension negative for bonds), f_t (shear spring, along ẑ×n), slipping (the shear spring
+        was capped at μ f_n at the last step), bonded."""
         m = int(self._count_contacts())
         pair = np.zeros((m, 2), np.int32)
         point = np.zeros((m, 2))
@@ -524,7 +566,7 @@ class DEM(PooledSystem):
             order = np.lexsort((pair[:, 1], pair[:, 0]))
             pair, point, normal, fn, ft, flags = (a[order] for a in (pair, point, normal, fn, ft, flags))
         return {"pair": pair, "point": point, "normal": normal, "fn": fn, "ft": ft,
-                "sliding": (flags & SLIDING) != 0, "bonded": (flags & BONDED) != 0}
+                "slipping": (flags & SLIDING) != 0, "bonded": (flags & BONDED) != 0}
 
     def wall_contacts(self) -> dict:
         """Grain–wall contacts now: grain, wall, contact point, normal (into the sample), f_n, f_t."""

@@ -4,10 +4,13 @@ Disks of radius R and thickness t (PFC2D's unit thickness by default):
 m = ρ π R² t,  I = m R² / 2.
 Diameters are drawn from a uniform distribution on [d_min, d_max] with a seeded generator.
 
-Placement: a jittered lattice. Grains sit on a rectangular lattice of spacing
-a = d_max (1 + gap), each displaced by a uniform random jitter of at most (a − d_max)/2 in
-each direction and assigned a random diameter, so no two grains overlap and the walls
-compact a disordered, non-overlapping gas (the "wall compaction" method of PFC users).
+Placement: a random gas (:func:`random_gas`). Grains are placed one batch at a time at
+uniform random positions in a box [0, W] × [0, H], largest first, each kept only if it overlaps
+no grain already placed (random sequential addition, with the true shapes: disks by distance,
+polygons by separating axes, :mod:`gkin.geometry`). The box is sized from the grains' *true*
+areas, W·H = Σ A / φ₀, so every shape starts from the same solid fraction φ₀; polygons keep the
+random orientation they were generated with (no preferential direction, elongated ones
+included). There is no lattice, hence no imprint of one on the fabric.
 """
 
 from __future__ import annotations
@@ -16,6 +19,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial import cKDTree
+
+from gkin import geometry
 
 
 DISK, POLYGON = 0, 1  # stored ``shape`` codes
@@ -109,7 +115,9 @@ def random_polygon_vertices(diameters, rng: np.random.Generator, *, elongation: 
     n = len(d)
     counts = rng.integers(n_min, n_max + 1, size=n)
     phi0 = rng.uniform(0.0, 2 * np.pi, size=n)
-    psi = rng.uniform(0.0, np.pi, size=n)
+    # long axes: a stratified random sample of [0, π) (each uniform, the sample exactly isotropic
+    # up to 1/n: no preferential direction from the draw itself)
+    psi = np.pi * (rng.permutation(n) + rng.uniform(0.0, 1.0, size=n)) / n
     xi = rng.uniform(-jitter, jitter, size=(n, n_max))
     k = np.arange(n_max)
     phi = phi0[:, None] + 2 * np.pi / counts[:, None] * (k[None, :] + xi)
@@ -136,35 +144,74 @@ def uniform_diameters(n: int, d_min: float, d_max: float, rng: np.random.Generat
     return rng.uniform(d_min, d_max, size=n)
 
 
-def lattice_capacity(width: float, height: float, spacing: float) -> int:
-    return int(width // spacing) * int(height // spacing)
+def areas(g: Grains) -> np.ndarray:
+    """True areas (N,) of the grains, m² (per unit thickness)."""
+    return geometry.grain_areas(g.radius, g.n_vertices if g.polygonal else None,
+                                g.vertices if g.polygonal else None)
 
 
-def lattice_box(n: int, aspect_ratio: float, spacing: float) -> tuple[int, int]:
-    """Columns and rows of the smallest lattice of about the given aspect ratio holding n."""
-    nx = max(1, math.ceil(math.sqrt(n / aspect_ratio)))
-    ny = math.ceil(n / nx)
-    return nx, ny
+def gas_box(total_area: float, fraction: float, aspect_ratio: float, width: float | None = None) -> tuple[float, float]:
+    """(W, H) of the box in which grains of total true area ``total_area`` have solid fraction
+    ``fraction``: H/W = ``aspect_ratio``; a given ``width`` fixes W instead (then H = W·aspect)."""
+    if width is not None:
+        return float(width), float(width * aspect_ratio)
+    w = np.sqrt(total_area / (fraction * aspect_ratio))
+    return float(w), float(w * aspect_ratio)
 
 
-def jittered_lattice(
-    n: int, d_max: float, gap: float, aspect_ratio: float, rng: np.random.Generator,
-    width: float | None = None,
-) -> tuple[np.ndarray, tuple[float, float]]:
-    """Centres of n grains in a box [0, W] × [0, H]; returns (positions (n,2), (W, H))."""
-    a = d_max * (1.0 + gap)
-    if width is None:
-        nx, ny = lattice_box(n, aspect_ratio, a)
-        W, H = nx * a, ny * a
-    else:
-        W, H = width, width * aspect_ratio
-        nx, ny = int(W // a), int(H // a)
-        if nx * ny < n:
-            raise ValueError(f"n_grains = {n}: at most {nx * ny} fit a {W:g} m × {H:g} m box")
-    cells = rng.permutation(nx * ny)[:n]
-    cells.sort()  # row-major order: spatially coherent memory layout
-    ix, iy = cells % nx, cells // nx
-    jitter = 0.5 * (a - d_max)
-    x = (ix + 0.5) * a + rng.uniform(-jitter, jitter, n)
-    y = (iy + 0.5) * a + rng.uniform(-jitter, jitter, n)
-    return np.column_stack([x, y]), (W, H)
+class GasError(ValueError):
+    """The grains do not fit the box as a random gas (the solid fraction is too high)."""
+
+
+def random_gas(g: Grains, box: tuple[float, float], rng: np.random.Generator, *, scale: float = 1.0,
+               clearance: float = 0.0, max_rounds: int = 400) -> np.ndarray:
+    """Centroids (N, 2) of a random gas of the grains ``g`` (sizes × ``scale``) in the box
+    [0, W] × [0, H] (the module docstring); no two grains closer than ``clearance`` and none
+    nearer a wall than that. Raises :class:`GasError` when it cannot place every grain."""
+    W, H = box
+    n = g.n
+    R = scale * np.asarray(g.radius, dtype=np.float64)  # circumscribed radii
+    nv = g.n_vertices if g.polygonal else None
+    verts = g.vertices if g.polygonal else None
+    rot = np.zeros(n)
+    pos = np.full((n, 2), np.nan)
+    placed = np.zeros(n, bool)
+    todo = np.argsort(-R, kind="stable")
+    lo = R + clearance
+    if np.any(2 * lo >= min(W, H)):
+        raise GasError(f"a grain of diameter {2 * R.max():g} m does not fit a {W:g} m × {H:g} m box")
+    reach = 2 * R.max() + clearance
+    for _ in range(max_rounds):
+        if todo.size == 0:
+            return pos
+        # several proposals per grain when few are left (the free space is then small)
+        tries = int(np.clip(4096 // todo.size, 1, 256))
+        who = np.repeat(todo, tries)
+        p = np.column_stack([rng.uniform(lo[who], W - lo[who]), rng.uniform(lo[who], H - lo[who])])
+        bad = np.zeros(who.size, bool)
+        if placed.any():  # against the grains already there
+            done = np.flatnonzero(placed)
+            m = cKDTree(pos[done]).sparse_distance_matrix(cKDTree(p), reach, output_type="ndarray")
+            if len(m):
+                tmp = np.vstack([pos, p])  # proposal q is grain n + q here
+                pairs = np.column_stack([n + m["j"], done[m["i"]]])
+                gaps = geometry.pair_gaps(pairs, tmp, np.zeros(len(tmp)), np.r_[R, R[who]] / scale,
+                                          None if nv is None else np.r_[nv, nv[who]],
+                                          None if verts is None else np.vstack([verts, verts[who]]), scale)
+                bad[np.unique(m["j"][gaps < clearance])] = True
+        # the first good proposal of each grain
+        first = np.flatnonzero(~bad)
+        _, k = np.unique(who[first], return_index=True)
+        first = first[k]
+        cand, p = who[first], p[first]
+        pos[cand] = p
+        keep = np.ones(cand.size, bool)
+        m = cKDTree(p).query_pairs(reach, output_type="ndarray")  # within the batch: the later one goes
+        if len(m):
+            gaps = geometry.pair_gaps(cand[m], pos, rot, R / scale, nv, verts, scale)
+            keep[np.unique(m[gaps < clearance].max(axis=1))] = False
+        placed[cand[keep]] = True
+        pos[cand[~keep]] = np.nan
+        todo = todo[~placed[todo]]
+    raise GasError(f"{todo.size} of {n} grains could not be placed in a {W:g} m × {H:g} m box as a "
+                   "random gas: lower the initial solid fraction")

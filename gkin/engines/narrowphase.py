@@ -16,7 +16,11 @@ a → b is (b − a)ᵀ turned clockwise, ((b − a)_y, −(b − a)_x)/|b − a
   *incident* edge of the other polygon is the one whose normal is most opposed to the reference
   normal; it is clipped to the reference edge's extent. Each clipped end within the alert
   distance is a contact point: one point (vertex–edge) or two (edge–edge, e.g. a face resting
-  flat), slot 0 from the incident edge's first vertex, slot 1 from its second.
+  flat), slot 0 the one first along the tangent ẑ × n. Degenerate cases: polygon j's edge is
+  the reference only if it separates more than i's by a relative tolerance (no swap under a
+  rotation of round-off size); two clipped ends closer than 1e-3 (R_i + R_j) are one point (a
+  vertex at an edge's end); an empty clipping (corner facing corner, still apart) falls back to
+  the closest features, one point at their exact distance.
 - grain–wall: a disk gives one point; a polygon its two vertices nearest the wall (each kept
   if within the alert distance).
 """
@@ -24,6 +28,8 @@ a → b is (b − a)ᵀ turned clockwise, ((b − a)_y, −(b − a)_x)/|b − a
 import taichi as ti
 
 BIG = 1e300
+REFERENCE_TOL = 1e-6  # relative tolerance (× R_i + R_j) of the reference edge's choice
+MERGE_TOL = 1e-3  # two contact points closer than this (× R_i + R_j) are one
 
 
 @ti.func
@@ -114,14 +120,46 @@ def _clip(c1, c2, d1, d2):
 
 
 @ti.func
+def _closest_on_edges(wv: ti.template(), p, nvp, q, nvq):
+    """Closest pair of points between the vertices of p and the edges of q: (distance², point
+    on p, point on q)."""
+    best = BIG
+    a_best = wv[p, 0]
+    b_best = wv[q, 0]
+    for m in range(nvp):
+        v = wv[p, m]
+        for k in range(nvq):
+            a = wv[q, k]
+            e = wv[q, (k + 1) % nvq] - a
+            t = ti.min(ti.max((v - a).dot(e) / e.dot(e), 0.0), 1.0)
+            y = a + t * e
+            d2 = (v - y).dot(v - y)
+            if d2 < best:
+                best = d2
+                a_best = v
+                b_best = y
+    return best, a_best, b_best
+
+
+@ti.func
 def polygon_polygon(wv: ti.template(), i, nvi, j, nvj, scale):
-    """Polygons i and j: (normal from j to i, point 0, point 1, gap 0, gap 1, clipped non-empty).
-    ``scale`` (a length of the pair) only sets the tie-break between reference edges."""
+    """Polygons i and j: (number of points 0–2, normal from j to i, point 0, point 1, gap 0,
+    gap 1). ``scale`` (a length of the pair, R_i + R_j) sets the tolerances.
+
+    - Reference edge: the edge of largest separation, polygon i's unless j's separates more by
+      ``REFERENCE_TOL`` × scale (a relative tolerance: two faces nearly parallel do not swap
+      roles under a rotation of round-off size).
+    - Points: the clipped ends of the incident edge, in the order of their coordinate along the
+      tangent t = ẑ × n (slots that do not depend on which polygon is the reference); two ends
+      closer than ``MERGE_TOL`` × scale are one point (the deeper one): a vertex at an edge's end.
+    - An empty clipping (corner facing corner) falls back to the closest features: one point,
+      the exact distance, the normal along the closest-point direction.
+    """
     sa, ka = max_separation(wv, i, nvi, j, nvj)
     sb, kb = max_separation(wv, j, nvj, i, nvi)
     rp, nvr, kr, iq, nvq = i, nvi, ka, j, nvj
     flip = -1.0  # normal from j to i = flip · reference normal (outward of the reference)
-    if sb > sa + 1e-9 * scale:
+    if sb > sa + REFERENCE_TOL * scale:
         rp, nvr, kr, iq, nvq = j, nvj, kb, i, nvi
         flip = 1.0
     p1 = wv[rp, kr]
@@ -142,4 +180,34 @@ def polygon_polygon(wv: ti.template(), i, nvi, j, nvj, scale):
     c1, c2, ok2 = _clip(e1, e2, length - (e1 - p1).dot(tr), length - (e2 - p1).dot(tr))
     g1 = (c1 - p1).dot(nr)
     g2 = (c2 - p1).dot(nr)
-    return flip * nr, c1 - 0.5 * g1 * nr, c2 - 0.5 * g2 * nr, g1, g2, ok1 * ok2
+    nrm = flip * nr
+    cnt = 2 * ok1 * ok2
+    if cnt == 0 and ti.max(sa, sb) > 0.0:  # corner facing corner, apart: the closest features
+        da, pa, qa = _closest_on_edges(wv, i, nvi, j, nvj)  # pa on i, qa on j
+        db, pb, qb = _closest_on_edges(wv, j, nvj, i, nvi)  # pb on j, qb on i
+        pi, pj = pa, qa
+        if db < da:
+            pi, pj = qb, pb
+        d = pi - pj
+        dist = d.norm()
+        if dist > 0.0:
+            nrm = d / dist
+            cnt = 1
+            g1 = dist
+            c1 = pj + 0.5 * d
+            g2 = BIG
+            c2 = c1
+    else:
+        c1 = c1 - 0.5 * g1 * nr
+        c2 = c2 - 0.5 * g2 * nr
+        if (c2 - c1).norm() < MERGE_TOL * scale:
+            cnt = 1
+            if g2 < g1:
+                c1, g1 = c2, g2
+            g2 = BIG
+        else:
+            tng = ti.Vector([-nrm[1], nrm[0]])
+            if (c2 - c1).dot(tng) < 0.0:  # slot order along the tangent
+                c1, c2 = c2, c1
+                g1, g2 = g2, g1
+    return cnt, nrm, c1, c2, g1, g2

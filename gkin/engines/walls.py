@@ -1,4 +1,4 @@
-"""Four rigid, axis-aligned walls around the sample: fixed, driven at a velocity, or servo-controlled.
+"""Four rigid, axis-aligned walls around the sample: fixed, driven, servo-controlled, or isotropic.
 
 Walls are numbered LEFT, RIGHT, BOTTOM, TOP; ``pos`` holds x of the lateral walls and y of the
 horizontal ones; each wall's normal points into the sample. ``speed`` is the wall's inward
@@ -12,13 +12,21 @@ Servo (PFC2D): the inward speed is u = G (σ_target − σ_wall), G = α A / (k_
 the wall's current length × thickness and N_c its number of contacts; |u| ≤ u_max. α < 1 keeps
 the wall's stiffness response below one step's worth of overlap change. With no contact the
 wall approaches at u_max.
+
+Isotropic (the preparation): the four walls close at one strain rate ε̇, each at the inward
+speed ½ ε̇ L where L is the box length it shortens (W for the lateral walls, H for the others),
+so the box keeps its shape. ε̇ is the PFC servo applied to the mean wall stress p:
+ε̇ = α (σ_target − p) / (Δt S), with S = ⟨k_w N_c L / (2 L_wall t)⟩ over the walls the stress
+response of the walls' contacts to a unit strain, |ε̇| ≤ ε̇_max and ½ |ε̇| max(W, H) ≤ u_max;
+with no wall contact ε̇ = ε̇_max. ``outward only`` keeps ε̇ ≤ 0 (walls that only give way, while
+grains grow in a fixed box).
 """
 
 
 import taichi as ti
 
 LEFT, RIGHT, BOTTOM, TOP = 0, 1, 2, 3
-FIXED, VELOCITY, SERVO = 0, 1, 2
+FIXED, VELOCITY, SERVO, ISOTROPIC = 0, 1, 2, 3
 NORMALS = ((1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0))  # inward normal of each wall
 
 
@@ -51,11 +59,11 @@ class Walls:
                                 self.mode, self.n_contacts)
         self.fs = ti.field(float)  # shear spring per grain and wall
         fb.dense(ti.ij, (n, 4)).place(self.fs)
-        # kn_w, ks_w, mu_w, servo alpha, u_max, thickness
+        # kn_w, ks_w, mu_w, servo alpha, u_max, thickness, isotropic ε̇_max, outward only (0/1)
         self.prm = ti.field(float)
         fb.dense(ti.i, 8).place(self.prm)
 
-    KN, KS, MU, ALPHA, UMAX, THICK = 0, 1, 2, 3, 4, 5
+    KN, KS, MU, ALPHA, UMAX, THICK, ERATE, OUTWARD = 0, 1, 2, 3, 4, 5, 6, 7
 
     @ti.func
     def begin_step(self):
@@ -132,8 +140,42 @@ class Walls:
         return self.force[k] / (self.length(k) * self.prm[self.THICK])
 
     @ti.func
+    def shortened(self, k: ti.template()):
+        """The box length wall k shortens when it moves in: W for the lateral walls, H otherwise."""
+        out = 0.0
+        if ti.static(k == LEFT or k == RIGHT):
+            out = self.pos[RIGHT] - self.pos[LEFT]
+        else:
+            out = self.pos[TOP] - self.pos[BOTTOM]
+        return out
+
+    @ti.func
+    def isotropic_rate(self, dt):
+        """The strain rate ε̇ of the isotropic mode (module docstring), compaction positive."""
+        p = 0.0
+        stiff = 0.0
+        nc = 0
+        for k in ti.static(range(4)):
+            p += 0.25 * self.stress(k)
+            stiff += 0.25 * self.prm[self.KN] * self.n_contacts[k] * self.shortened(k) / (
+                2.0 * self.length(k) * self.prm[self.THICK])
+            nc += self.n_contacts[k]
+        emax = self.prm[self.ERATE]
+        e = emax
+        if nc > 0 and stiff > 0.0:
+            e = ti.min(ti.max(self.prm[self.ALPHA] * (self.target[0] - p) / (dt * stiff), -emax), emax)
+        cap = 2.0 * self.prm[self.UMAX] / ti.max(self.shortened(LEFT), self.shortened(BOTTOM))
+        e = ti.min(ti.max(e, -cap), cap)
+        if self.prm[self.OUTWARD] != 0.0:
+            e = ti.min(e, 0.0)
+        return e
+
+    @ti.func
     def update(self, dt):
         """Servo / drive the walls for one step, then move them."""
+        e = 0.0
+        if self.mode[0] == ISOTROPIC:
+            e = self.isotropic_rate(dt)
         for k in ti.static(range(4)):
             u = 0.0
             if self.mode[k] == VELOCITY:
@@ -148,8 +190,11 @@ class Walls:
                 else:
                     u = umax
                 u = ti.min(ti.max(u, -umax), umax)
+            elif self.mode[k] == ISOTROPIC:
+                u = 0.5 * e * self.shortened(k)
             self.speed[k] = u
+        for k in ti.static(range(4)):  # move after every speed is known (the isotropic ones share W, H)
             sgn = 1.0
             if ti.static(k == RIGHT or k == TOP):
                 sgn = -1.0
-            self.pos[k] += sgn * u * dt
+            self.pos[k] += sgn * self.speed[k] * dt

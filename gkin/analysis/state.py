@@ -1,0 +1,144 @@
+"""The state of the sample at every stored frame (the built-in run analysis ``state``).
+
+What a PFC2D or LMGC90 user checks before reading any result, computed from the stored arrays
+only (positions, rotations, grain shapes, walls, contacts; nothing the engine reported is
+trusted):
+
+- ``solid_fraction`` φ = Σ A_p / (W H), A_p the grains' true areas (π R², or the polygon's own),
+  W, H the distances between the walls; ``aspect_ratio`` H/W.
+- ``coordination`` Z = 2 M / N, M the grain pairs in contact (a polygon pair touching edge to
+  edge counts once); ``coordination_no_rattlers`` Z* = 2 M* / N* without the rattlers: grains with
+  fewer than 2 contacts (grains or walls), removed repeatedly (a removal can make new ones);
+  ``rattler_fraction`` = 1 − N*/N.
+- ``fabric_anisotropy`` a = 2 |⟨e^{2iθ}⟩| over the contact normals θ of the pairs, and its
+  direction ``fabric_direction_deg`` = ½ arg⟨e^{2iθ}⟩ in [0°, 180°) from the x axis (90°: the
+  axial direction); for a density of normals (1/π)(1 + a cos 2(θ − θ_a)).
+- ``long_axis_anisotropy`` |⟨e^{2iφ}⟩| over the grains' long axes φ (polygons; NaN for disks)
+  and ``long_axis_direction_deg``.
+- ``hexatic_order`` ⟨|ψ₆|⟩ over the grains, ψ₆ = (1/n) Σ_k e^{6iθ_k} over each grain's Delaunay
+  neighbours (edges longer than 2 (R_i + R_j), the hull's slivers, left out); about 1 in a
+  triangular crystal, ~0.3–0.5 in a random packing (disks; NaN when the sample has polygons).
+- ``inertial_number`` I = ε̇ d √(ρ/p): ε̇ = |v_top − v_bottom| / H the axial strain rate from the
+  walls' stored velocities, d the mean diameter (d_min + d_max)/2, ρ the grain density, p the
+  mean wall stress (compressive).
+- ``mean_gap``, ``worst_gap``: mean and least signed gap of the contact pairs at the stored
+  configuration, divided by the mean diameter (:func:`gkin.geometry.pair_gaps`: exact for disks,
+  separating axes for polygons; negative is overlap: the DEM's soft overlap, the contact
+  dynamics' interpenetration).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import Delaunay
+
+from gkin import geometry
+from gkin.analysis.items import RunAnalysis
+from gkin.analysis.plugins import hookimpl
+
+QUANTITIES = ("solid_fraction", "aspect_ratio", "coordination", "coordination_no_rattlers", "rattler_fraction",
+              "fabric_anisotropy", "fabric_direction_deg", "long_axis_anisotropy", "long_axis_direction_deg",
+              "hexatic_order", "inertial_number", "mean_gap", "worst_gap", "mean_stress")
+
+
+def _direction(z: complex) -> float:
+    return float(np.degrees(0.5 * np.angle(z)) % 180.0)
+
+
+def non_rattlers(pairs: np.ndarray, wall_grains: np.ndarray, n: int, min_contacts: int = 2) -> np.ndarray:
+    """Mask (N,) of the grains left when those with fewer than ``min_contacts`` contacts (grain
+    pairs and wall contacts) are removed, repeatedly."""
+    keep = np.ones(n, bool)
+    walls = np.bincount(np.asarray(wall_grains, dtype=np.int64), minlength=n)
+    while True:
+        live = keep[pairs[:, 0]] & keep[pairs[:, 1]]
+        z = np.bincount(pairs[live].ravel(), minlength=n) + walls
+        drop = keep & (z < min_contacts)
+        if not drop.any():
+            return keep
+        keep &= ~drop
+
+
+def hexatic_order(position: np.ndarray, radius: np.ndarray) -> float:
+    """⟨|ψ₆|⟩ over the grains, Delaunay neighbours (module docstring)."""
+    if len(position) < 3:
+        return float("nan")
+    s = Delaunay(position).simplices
+    e = np.unique(np.sort(np.concatenate([s[:, [0, 1]], s[:, [1, 2]], s[:, [2, 0]]]), axis=1), axis=0)
+    d = position[e[:, 1]] - position[e[:, 0]]
+    e = e[np.linalg.norm(d, axis=1) <= 2 * (radius[e[:, 0]] + radius[e[:, 1]])]
+    d = position[e[:, 1]] - position[e[:, 0]]
+    z = np.exp(6j * np.arctan2(d[:, 1], d[:, 0]))  # the same for both ends (6θ and 6(θ+π))
+    n = len(position)
+    cnt = np.bincount(e.ravel(), minlength=n)
+    psi = np.bincount(e[:, 0], weights=z.real, minlength=n) + np.bincount(e[:, 1], weights=z.real, minlength=n) \
+        + 1j * (np.bincount(e[:, 0], weights=z.imag, minlength=n) + np.bincount(e[:, 1], weights=z.imag, minlength=n))
+    ok = cnt > 0
+    return float(np.mean(np.abs(psi[ok] / cnt[ok])))
+
+
+def frame_state(frame: dict, contacts: dict, wall_contacts: dict, grains: dict, params: dict) -> dict:
+    """The quantities of the module docstring for one stored frame (scalars)."""
+    x, rot = frame["position"], frame["rotation"]
+    r = grains["radius"]
+    n = len(r)
+    nv = grains.get("n_vertices")
+    verts = grains.get("vertices")
+    if nv is not None:
+        nv = np.where(np.asarray(grains["shape"]) == 0, 0, nv)
+    w = frame["walls"]
+    W, H = w[1] - w[0], w[3] - w[2]
+    s = params["sample"]
+    d_mean = 0.5 * (s["d_min"] + s["d_max"])
+    pairs = np.unique(np.sort(np.asarray(contacts["pair"], dtype=np.int64).reshape(-1, 2), axis=1), axis=0)
+    out = {"solid_fraction": geometry.grain_areas(r, nv, verts).sum() / (W * H), "aspect_ratio": H / W,
+           "coordination": 2 * len(pairs) / n}
+    keep = non_rattlers(pairs, wall_contacts["grain"], n)
+    live = keep[pairs[:, 0]] & keep[pairs[:, 1]]
+    out["coordination_no_rattlers"] = 2 * live.sum() / keep.sum() if keep.any() else 0.0
+    out["rattler_fraction"] = 1.0 - keep.mean()
+    # one normal per pair (the rows of one pair share it)
+    if len(pairs):
+        key = np.sort(np.asarray(contacts["pair"], dtype=np.int64), axis=1)
+        _, first = np.unique(key, axis=0, return_index=True)
+        nrm = np.asarray(contacts["normal"])[first]
+        zf = np.mean(np.exp(2j * np.arctan2(nrm[:, 1], nrm[:, 0])))
+        out["fabric_anisotropy"], out["fabric_direction_deg"] = 2 * abs(zf), _direction(zf)
+        gaps = geometry.pair_gaps(pairs, x, rot, r, nv, verts) / d_mean
+        out["mean_gap"], out["worst_gap"] = float(gaps.mean()), float(gaps.min())
+    else:
+        out["fabric_anisotropy"] = out["fabric_direction_deg"] = out["mean_gap"] = out["worst_gap"] = np.nan
+    poly = nv is not None and np.any(nv > 0)
+    if poly:
+        sel = nv > 0
+        za = np.mean(np.exp(2j * geometry.long_axis_angles(verts[sel], nv[sel], rot[sel])))
+        out["long_axis_anisotropy"], out["long_axis_direction_deg"] = abs(za), _direction(za)
+        out["hexatic_order"] = np.nan
+    else:
+        out["long_axis_anisotropy"] = out["long_axis_direction_deg"] = np.nan
+        out["hexatic_order"] = hexatic_order(x, r)
+    stress = -np.asarray(frame["stress"])  # compressive positive
+    p = 0.5 * (stress[0, 0] + stress[1, 1])
+    v = frame["wall_velocity"]  # along each wall's axis (docs/conventions.md)
+    rate = abs(v[3] - v[2]) / H
+    out["mean_stress"] = p
+    out["inertial_number"] = rate * d_mean * np.sqrt(s["density"] / p) if p > 0 else np.nan
+    return {k: float(v) for k, v in out.items()}
+
+
+def state_statistics(run) -> dict:
+    grains = run.grains()
+    params = run.params
+    rows = [frame_state(run.frame(k), run.contacts(k), run.wall_contacts(k), grains, params)
+            for k in range(run.n_frames)]  # per frame; each frame vectorised
+    out = {"axial_strain": (("frame",), run.series("axial_strain"))}
+    for q in QUANTITIES:
+        out[q] = (("frame",), np.array([row[q] for row in rows]))
+    return out
+
+
+@hookimpl
+def gkin_run_analyses():
+    return [RunAnalysis("state", state_statistics, doc="the sample's state per frame: solid fraction, "
+                        "coordination (with and without rattlers), H/W, fabric and long-axis anisotropy, "
+                        "hexatic order, inertial number, gaps")]

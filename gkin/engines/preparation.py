@@ -1,0 +1,131 @@
+"""Preparation of a sample, the same for both engines: a random gas compacted isotropically to σ₀.
+
+1. *Gas* (:func:`gas`): N grains (diameters uniform on [d_min, d_max]; disks, or polygons with
+   their random orientation) placed at random without overlap (:func:`grains.random_gas`), no
+   lattice. The box has the configured aspect ratio H/W and is sized from the grains' true areas:
+   - ``method = "walls"``: full-size grains at solid fraction φ₀ = ``initial_fraction`` (or in
+     the box of the configured ``width``);
+   - ``method = "radius_growth"`` (PFC's radius expansion): the box is the one the full-size
+     grains fill at ``box_fraction``, and they start at the scale s₀ = sqrt(φ₀ / box_fraction),
+     so every shape and both methods start from the same φ₀.
+2. *Compaction* (:func:`compact`), with the grain–grain friction ``preparation.friction``
+   (0: dense; the contact friction or more: loose), the four walls in the ISOTROPIC mode at σ₀:
+   one strain rate for the whole box, each wall at ½ ε̇ × the length it shortens, so the box keeps
+   its aspect ratio (DEM: PFC's servo on the mean wall stress; contact dynamics: the walls are
+   driven at ε̇ = ε̇_max (σ₀ − p̄)/σ₀, rigid grains leaving no stiffness to servo on).
+   ``radius_growth``: first the grains grow at Ṙ/R = ε̇_max to full size in the fixed box, the
+   walls only giving way if the mean stress exceeds σ₀; then the same isotropic compaction.
+   Contact dynamics prepares with the gap-correcting Signorini condition (an interpenetration is
+   removed in one step, ``docs/conventions.md``) and a looser solver (``cd.compaction_tolerance``).
+3. *Equilibrium*: once the mean wall stress is within 10 × ``consolidation.tolerance`` of σ₀,
+   the contact friction is restored (the PFC2D user's sequence: compact with a low friction,
+   then set the friction of the test and cycle to equilibrium) and each wall is servo-controlled
+   (DEM) or pressure-controlled (contact dynamics) to σ₀ on its own, with the run's own solver
+   tolerance; the frictional packing barely changes shape in this phase. The sample is consolidated when, at a check (every
+   ``check_every`` steps), every wall stress is within ``tolerance`` of σ₀ **and** the mean
+   unbalanced force over the mean contact force is below ``equilibrium_ratio`` (PFC's "ratio").
+
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from gkin.engines import grains as grains_mod
+from gkin.engines.walls import ISOTROPIC, SERVO
+
+
+class ConsolidationError(RuntimeError):
+    pass
+
+
+@dataclass
+class Gas:
+    grains: grains_mod.Grains  # full-size grains
+    position: np.ndarray  # (N, 2) centroids
+    box: tuple[float, float]  # (W, H) of the gas's box, origin at (0, 0)
+    scale: float  # the grains' initial size / full size
+
+
+def make_grains(cfg, rng: np.random.Generator) -> grains_mod.Grains:
+    s = cfg.sample
+    d = grains_mod.uniform_diameters(s.n_grains, s.d_min, s.d_max, rng)
+    return grains_mod.make_grains(s.shape, d, s.density, s.thickness, rng, elongation=s.elongation,
+                                  n_min=s.min_vertices, n_max=s.max_vertices, jitter=s.vertex_jitter)
+
+
+def gas(cfg, rng: np.random.Generator) -> Gas:
+    """The random initial gas of the configuration (module docstring, step 1)."""
+    s, p = cfg.sample, cfg.preparation
+    g = make_grains(cfg, rng)
+    total = float(grains_mod.areas(g).sum())
+    if p.method == "radius_growth":
+        box = grains_mod.gas_box(total, p.box_fraction, s.aspect_ratio, s.width)
+        fill = total / (box[0] * box[1])  # box_fraction, or what a given width makes it
+        scale = math.sqrt(min(p.initial_fraction / fill, 1.0))
+    else:
+        box = grains_mod.gas_box(total, p.initial_fraction, s.aspect_ratio, s.width)
+        scale = 1.0
+    try:
+        pos = grains_mod.random_gas(g, box, rng, scale=scale, clearance=1e-3 * s.d_min)
+    except grains_mod.GasError as e:
+        from gkin.config import ConfigError
+
+        raise ConfigError(f"initial_fraction = {p.initial_fraction!r} in [preparation]: {e}") from None
+    return Gas(grains=g, position=pos, box=box, scale=scale)
+
+
+def compact(sys, cfg, wall_stresses, progress=lambda phase, info: None) -> dict:
+    """Compact the gas in ``sys`` to σ₀ and equilibrium (module docstring, steps 2–3); returns
+    what the protocol records: steps, stress error, unbalanced ratio, wall stresses, phases."""
+    c, p = cfg.consolidation, cfg.preparation
+    cd = cfg.engine == "cd"
+    mu = cfg.contact.friction if p.friction is None else p.friction
+    sys.set_friction(mu)
+    growing = p.method == "radius_growth"
+    sys.set_compaction(p.strain_rate, outward_only=growing)
+    if growing:
+        sys.set_growth(sys.scale, p.strain_rate)  # from the gas's scale (set by the protocol)
+    for k in range(4):
+        sys.set_wall(k, mode=ISOTROPIC, target=c.stress)
+    if cd:
+        sys.set_gap_correction(1.0)
+        if cfg.cd.compaction_tolerance > cfg.cd.tolerance:
+            sys.set_tolerance(cfg.cd.compaction_tolerance, min(200, cfg.cd.max_iterations))
+    phase = "grow" if growing else "isotropic"
+    phase_steps = {}
+    steps = 0
+    t0 = time.perf_counter()
+    while True:
+        diag = sys.advance(c.check_every)
+        steps += c.check_every
+        sig = wall_stresses()
+        err = float(np.max(np.abs(sig / c.stress - 1.0)))
+        mean_err = abs(float(np.mean(sig)) / c.stress - 1.0)
+        info = {"steps": steps, "phase": phase, "stress_error": err, "unbalanced_ratio": diag["unbalanced_ratio"],
+                "steps_per_s": steps / max(time.perf_counter() - t0, 1e-9)}
+        progress("consolidate", info)
+        if phase == "grow" and sys.scale >= 1.0:
+            phase_steps[phase], phase = steps, "isotropic"
+            sys.set_compaction(p.strain_rate, outward_only=False)
+        elif phase == "isotropic" and mean_err <= 10 * c.tolerance:
+            phase_steps[phase], phase = steps, "equilibrium"
+            sys.set_friction(cfg.contact.friction)
+            for k in range(4):
+                sys.set_wall(k, mode=SERVO, target=c.stress)
+            if cd:
+                sys.set_tolerance(cfg.cd.tolerance, cfg.cd.max_iterations)
+        elif phase == "equilibrium" and err <= c.tolerance and diag["unbalanced_ratio"] <= c.equilibrium_ratio:
+            phase_steps[phase] = steps
+            info.update(wall_stress=sig.tolist(), phase_steps=phase_steps, friction=mu)
+            return info
+        if steps >= c.max_steps:
+            raise ConsolidationError(
+                f"max_steps = {c.max_steps} in [consolidation]: not consolidated ({phase} phase, stress "
+                f"error {err:.3g}, unbalanced ratio {diag['unbalanced_ratio']:.3g}); raise max_steps or "
+                "loosen tolerance / equilibrium_ratio"
+            )
