@@ -309,10 +309,13 @@ def report(
 
 @app.command()
 def show(store: str = typer.Argument(..., help="zarr store")):
-    """A table of the runs in STORE: status, parent, frames, wall time, parameters that vary."""
+    """A table of the runs in STORE: status, parent, frames, wall time, the sample's state at
+    frame 0 (solid fraction, coordination, H/W, anisotropies, inertial number, gaps) and the
+    parameters that vary."""
     from rich.console import Console
     from rich.table import Table
 
+    from gkin.analysis.state import SUMMARY, state_at, summary_cells
     from gkin.store import open_store
 
     try:
@@ -326,14 +329,28 @@ def show(store: str = typer.Argument(..., help="zarr store")):
     keys = sorted({k for d in flat.values() for k in d})
     varying = [k for k in keys if len({repr(d.get(k)) for d in flat.values()}) > 1]
     t = Table(title=f"{store}: {len(runs)} runs")
-    for col in ("run", "status", "parent", "frames", "wall s", *varying):
-        t.add_column(col)
+    for col in ("run", "status", "parent", "frames", "wall s"):
+        t.add_column(col, no_wrap=True)
+    for _, head, _ in SUMMARY:
+        t.add_column(head, no_wrap=True)
     for r in runs:
         par = r.parent
+        state = summary_cells(state_at(r, 0)) if r.n_frames else [""] * len(SUMMARY)
         t.add_row(r.id, r.status, f"{par['run_id']}:{par['frame']}" if par else "", str(r.n_frames),
-                  f"{r.attrs.get('timings', {}).get('wall_s', float('nan')):.1f}",
-                  *[str(flat[r.id].get(k, "")) for k in varying])
-    Console().print(t)
+                  f"{r.attrs.get('timings', {}).get('wall_s', float('nan')):.1f}", *state)
+    console = Console()
+    console.print(t)
+    console.print("state at frame 0 (gkin.analysis.state): φ solid fraction, Z and Z* (no rattlers) "
+                  "coordination, a = 2|⟨e²ⁱᶿ⟩| of the contact normals, |⟨e²ⁱᵠ⟩| of polygons' long "
+                  "axes, |ψ₆| hexatic order, I inertial number, mean and worst gap over d")
+    if varying:
+        p = Table(title="parameters that vary")
+        p.add_column("run", no_wrap=True)
+        for k in varying:
+            p.add_column(k)
+        for r in runs:
+            p.add_row(r.id, *[str(flat[r.id].get(k, "")) for k in varying])
+        console.print(p)
 
 
 def main() -> None:

@@ -164,24 +164,28 @@ def mean_rotation(runs) -> Figure:
 
 
 def sliding_vs_orientation(runs, frames=None) -> Figure:
-    """Fig. 8: fraction of sliding contacts versus contact orientation (mean over frames ≥ 1)."""
+    """Fig. 8: the distribution of sliding contacts (at the Coulomb limit) versus contact
+    orientation — their number per 5° bin, mean over the frames ≥ 1 — and, below, the fraction
+    of the contacts of each bin that slide."""
     with house_style():
-        fig = _figure(5.5, 3.8)
-        ax = fig.add_subplot()
+        fig = _figure(5.5, 5.5)
+        a1, a2 = fig.add_subplot(2, 1, 1), fig.add_subplot(2, 1, 2)
         for run in runs:
             d = _entry(run, "run/sliding")
             if d is None:
                 continue
             sel = slice(1, None) if frames is None else frames
             with np.errstate(invalid="ignore"):
-                y = np.nanmean(d["sliding_fraction"][sel], axis=0)
-            ax.plot(d["orientation_deg"], y, marker=".", label=_label(run))
-        ax.set_xlabel("contact orientation (°)")
-        ax.set_ylabel("fraction of sliding contacts")
-        ax.set_xlim(0, 180)
-        ax.set_xticks(range(0, 181, 30))
-        ax.legend()
-        ax.set_title("sliding contacts")
+                a1.plot(d["orientation_deg"], np.mean(d["sliding"][sel], axis=0), marker=".", label=_label(run))
+                a2.plot(d["orientation_deg"], np.nanmean(d["sliding_fraction"][sel], axis=0), marker=".")
+        a1.set_ylabel("sliding contacts per bin")
+        a2.set_ylabel("fraction sliding")
+        for ax in (a1, a2):
+            ax.set_xlim(0, 180)
+            ax.set_xticks(range(0, 181, 30))
+        a2.set_xlabel("contact orientation (°)")
+        a1.legend()
+        a1.set_title("sliding contacts (|f_t| ≥ μ f_n)")
     return fig
 
 
@@ -207,17 +211,19 @@ def contact_changes(runs) -> Figure:
 
 
 def macro_response(runs) -> Figure:
-    """Stress ratio σ₁/σ₃ and volumetric strain (dilatancy > 0) versus axial strain."""
+    """Stress ratio σ₁/σ₃ and volumetric strain ln(A/A₀) of the true area (dilatancy > 0)
+    versus axial strain."""
     with house_style():
         fig = _figure(6.0, 5.0)
         a1, a2 = fig.add_subplot(2, 1, 1), fig.add_subplot(2, 1, 2, sharex=None)
         for run in runs:
             s = run.series("stress")
-            e = run.series("strain")
             ea = 100 * run.series("axial_strain")
             with np.errstate(divide="ignore", invalid="ignore"):
                 a1.plot(ea, s[:, 1, 1] / s[:, 0, 0], label=_label(run))
-            a2.plot(ea, 100 * (e[:, 0, 0] + e[:, 1, 1]), label=_label(run))
+            w = run.series("walls")
+            area = (w[:, 1] - w[:, 0]) * (w[:, 3] - w[:, 2])
+            a2.plot(ea, 100 * np.log(area / area[0]), label=_label(run))
         a1.set_ylabel("σ₁ / σ₃")
         a2.set_ylabel("volumetric strain (%)")
         a2.set_xlabel("axial strain (%)")

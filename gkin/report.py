@@ -4,7 +4,9 @@ Headline numbers (each stated with its definition on the page):
 - mean |rotation| at 20 % axial strain per material (main runs; at the frame nearest 20 %, or
   the last one when the run stops earlier — the strain is printed);
 - dilatant or contractant per run/condition: the sign of dε_v/dε_a over the last quarter of the
-  run (ε_v extension positive), from the ``run/volumetric`` analysis;
+  run (ε_v = ln(A/A₀) of the true area between the walls, extension positive), from the
+  ``run/volumetric`` analysis;
+- the samples: their state at frame 0 and at the last frame (``gkin.analysis.state``).
 - the smallest r/D_m whose local field matches the continuum: the smallest c of the
   ``radius(c)`` neighbour definitions (centres variable) whose mean discrepancy over the
   increments is within ``TOLERANCE`` (10 %) of the best c — where the discrepancy stops
@@ -64,7 +66,8 @@ def plan(store) -> list[tuple[str, str, callable]]:
                       lambda: figures.mean_rotation(rot)))
     sl = [r for r in with_analysis if "analysis/run/sliding" in r.g]
     if sl:
-        items.append(("sliding", "Fig. 8 — fraction of sliding contacts versus contact orientation",
+        items.append(("sliding", "Fig. 8 — distribution of sliding contacts (|f_t| ≥ μ f_n) versus contact "
+                      "orientation; below, the fraction of each bin's contacts that slide",
                       lambda: figures.sliding_vs_orientation(sl)))
     cc = [r for r in with_analysis if "analysis/run/contact_changes" in r.g]
     if cc:
@@ -155,6 +158,23 @@ def _html(store, made, errors) -> str:
             lines.append(f"<li>{e(figures._label(r))}: local field of the centres matches the continuum from "
                          f"<b>r ≤ {m['c']:g} D<sub>m</sub></b> (discrepancy {m['discrepancy']:.2f}, best "
                          f"{m['best']:.2f} at {m['best_c']:g} D<sub>m</sub>{extra})</li>")
+    from gkin.analysis.state import SUMMARY, state_at, summary_cells
+
+    srows = []
+    for r in (r for r in runs if r.complete and r.n_frames):
+        for k in sorted({0, r.n_frames - 1}):
+            st = state_at(r, k)
+            ea = float(r.series("axial_strain")[k])
+            srows.append("<tr>" + "".join(f"<td>{e(str(v))}</td>" for v in (
+                figures._label(r), f"{k} ({ea:.1%})", *summary_cells(st))) + "</tr>")
+    shead = "".join(f"<th>{e(h)}</th>" for h in ("run", "frame (ε_a)", *[h for _, h, _ in SUMMARY]))
+    samples = (f"<h2>Samples</h2><table><tr>{shead}</tr>{''.join(srows)}</table>"
+               "<p style='font-size:12px'>φ: solid fraction (true grain areas / box between the walls); Z, Z*: "
+               "coordination number, with and without rattlers (grains with fewer than 2 contacts); H/W: "
+               "aspect ratio; a = 2|⟨e<sup>2iθ</sup>⟩| over contact normals; |⟨e<sup>2iφ</sup>⟩| over polygons' "
+               "long axes; |ψ₆|: hexatic order (disks); I = ε̇ d √(ρ/p): inertial number; gap/d, worst/d: "
+               "mean and least signed gap of the contacts over the mean diameter (negative: overlap).</p>"
+               if srows else "")
     figs = "".join(
         f"<figure><a href='{e(files[1])}'><img src='{e(files[0])}' alt='{e(stem)}'></a>"
         f"<figcaption>{e(caption)}</figcaption></figure>" for stem, caption, files in made)
@@ -170,10 +190,12 @@ figcaption{{font-size:13px}}</style></head><body>
 <h1>gkin report</h1><p>Store <code>{e(store.path)}</code>: {len(runs)} runs, {len(runs) - len(not_ok)} complete.</p>
 <h2>Headline numbers</h2><ul>{''.join(lines) or '<li>none: no analysed run</li>'}</ul>
 <p style="font-size:12px">Definitions: rotations since the start of compression; dilatant when
-dε<sub>v</sub>/dε<sub>a</sub> &gt; 0 over the last quarter of the run (ε<sub>v</sub> extension positive);
+dε<sub>v</sub>/dε<sub>a</sub> &gt; 0 over the last quarter of the run (ε<sub>v</sub> = ln(A/A₀) of the true
+area between the walls, extension positive);
 the smallest r/D<sub>m</sub> is the smallest radius(c) definition whose mean discrepancy is within
 {TOLERANCE:.0%} of the best one's (discrepancy: RMS difference of local and continuum curves over the
 orientation bins, divided by the continuum's RMS).</p>
+{samples}
 <h2>Runs</h2><table><tr>{head}</tr>{''.join(rows)}</table>
 {f'<h2>Not complete</h2><ul>{bad}</ul>' if bad else ''}
 <h2>Figures</h2>{figs or '<p>none</p>'}

@@ -83,6 +83,7 @@ def execute(cfg: RunConfig, store_path: str, *, progress: Progress | None = None
         else:
             timings = test.branch(writer, *parent_state)
         timings["wall_s"] = time.perf_counter() - t0
+        writer.set(loading=test.loading(), **({"preparation": test.prepared} if test.prepared else {}))
         writer.complete(timings=timings)
     except BaseException as e:
         msg = "interrupted" if isinstance(e, KeyboardInterrupt) else traceback.format_exc()

@@ -13,7 +13,8 @@ SMALL = {
     "seed": 3,
     "sample": {"n_grains": 300},
     "preparation": {"friction": 0.0},  # dense, as the Tab. I file
-    "compression": {"velocity": 0.05, "axial_strain": 0.08, "frame_every": 0.005},
+    # quasi-static: I = ε̇ d √(ρ/σ₃) ≈ 8e-5 (≤ 1e-4, the regime of the shipped Tab. I/II files)
+    "compression": {"velocity": 0.0125, "axial_strain": 0.08, "frame_every": 0.005},
 }
 
 
@@ -39,7 +40,7 @@ def small_store(tmp_path_factory):
 
 
 # the same sample, test and loading as SMALL, with rigid grains (contact dynamics)
-CD_SMALL = {"engine": "cd", "cd": {"dt": 2e-5}, "consolidation": {"check_every": 500}}
+CD_SMALL = {"engine": "cd", "cd": {"dt": 5e-5}, "consolidation": {"check_every": 500}}
 
 
 @pytest.fixture(scope="session")

@@ -10,10 +10,11 @@ import numpy as np
 import pytest
 
 import gkin
-from gkin import config
+from gkin import config, runs
 from gkin.engines.biaxial import BiaxialTest
 
 from conftest import CD_SMALL, small_config
+from test_biaxial import check_love_weber_equals_walls
 
 
 def peak_angle(stress) -> float:
@@ -39,17 +40,32 @@ def test_cd_run_is_complete_with_solver_diagnostics(cd_store):
     # steps that hit max_iterations (a collapse of a force chain) are rare and reported
     assert run.series("solver/unconverged_steps")[1:].sum() <= 0.01 * run.attrs["timings"]["steps"]
     assert np.all(run.series("solver/mean_iterations")[1:] < run.params["cd"]["max_iterations"])
-    # lateral walls hold σ₃: on average within 1 %, each frame within 10 % (a wall has a mass: a collapsing chain shows on it)
+    # lateral walls hold σ₃ within 3 % at every frame (a frame's wall stress is the mean over
+    # its last average_steps steps: rigid contacts' impulses jump from step to step)
     s = -run.series("stress")
-    err = s[1:, 0, 0] / run.params["consolidation"]["stress"] - 1
-    assert abs(err.mean()) < 0.01 and np.all(np.abs(err) < 0.1)
-    # Love–Weber stress from the contact forces agrees with the walls
-    sl = -run.series("stress_love")
-    np.testing.assert_allclose(sl[1:, 1, 1], s[1:, 1, 1], rtol=0.03)
+    err = s[:, 0, 0] / run.params["consolidation"]["stress"] - 1
+    assert np.all(np.abs(err) < 0.03), err
+    # the stress recomputed from the stored contacts, walls included, is the walls' within 1 %
+    check_love_weber_equals_walls(run)
     # a dense, force-carrying network at the start and the end (more contacts than grains)
     for k in (0, run.n_frames - 1):
         c = run.contacts(k)
         assert len(c["pair"]) > run.n_grains
+
+
+@pytest.mark.parametrize("wall_mass", [0.01, 1.0])
+def test_lateral_stress_held_at_every_frame_whatever_the_wall_mass(wall_mass, tmp_path):
+    """Pressure-controlled lateral walls from 1 % to 100 % of the grains' mass: σ₃ within 3 % of
+    the target at every frame, and the stored contacts' stress the walls' within 1 %."""
+    cfg = small_config(**{**CD_SMALL, "cd": {**CD_SMALL["cd"], "wall_mass": wall_mass}},
+                       compression={"axial_strain": 0.02})
+    path = str(tmp_path / "s.zarr")
+    run = gkin.open(path).run(runs.execute(cfg, path).run_id)
+    s = -run.series("stress")
+    err = s[:, 0, 0] / cfg.lateral_stress - 1
+    print(f"wall mass {wall_mass}: σ₃ error per frame {np.round(err, 4)}")
+    assert run.n_frames == 5 and np.all(np.abs(err) < 0.03), err
+    check_love_weber_equals_walls(run)
 
 
 class _Frames(list):
@@ -114,20 +130,40 @@ def _one_step(run, frame, order, tol, friction):
 @pytest.mark.parametrize("friction", [0.0, 0.3])
 def test_solver_converges_and_ordering_does_not_matter(cd_store, friction):
     """From a stored state of the consolidated, loaded sample, one step with each sweep order.
-    Frictionless, the step is a convex problem whose velocities are unique: every order gives
-    them to within 20× the tolerance (the walls' forces 50×). With friction neither velocities nor forces are unique
-    (rigid grains); the walls' forces still agree within 5 % (3 % measured on the top wall)."""
+    Frictionless, the step is a convex problem whose velocities are unique: the orders' velocities
+    differ by what the tolerance leaves (measured: 5e-5 of the fastest grain's speed at 1e-6) and
+    100× less at a 100× tighter tolerance — they converge to one solution; the walls' forces agree
+    within 50× the tolerance. With friction neither velocities nor forces are unique (rigid
+    grains): one step's wall forces differ by up to 7 % between orders (measured); what a frame
+    stores, their mean over ``average_steps`` steps, agrees within 3 % (measured 2.2 %)."""
     path, rid = cd_store
     run = gkin.open(path).run(rid)
-    tol = 1e-6 if friction == 0 else run.params["cd"]["tolerance"]
-    v0, f0 = _one_step(run, 2, "forward", tol, friction)
+    if friction == 0:
+        diff = {}
+        for tol in (1e-6, 1e-8):
+            v0, f0 = _one_step(run, 2, "forward", tol, friction)
+            diff[tol] = 0.0
+            for order in ("backward", "shuffled"):
+                v, f = _one_step(run, 2, order, tol, friction)
+                diff[tol] = max(diff[tol], float(np.abs(v - v0).max()))
+                np.testing.assert_allclose(f, f0, rtol=50 * tol)
+            assert diff[tol] <= 200 * tol * np.abs(v0).max()
+        assert diff[1e-8] <= 0.02 * diff[1e-6]
+        return
+    # with friction, what a frame stores: the walls' forces averaged over average_steps steps
+    forces = {}
+    for order in ("forward", "backward", "shuffled"):
+        cfg = small_config(**{**CD_SMALL, "cd": {**CD_SMALL["cd"], "sweep_order": order}})
+        t = BiaxialTest(cfg)
+        try:
+            t.restore(run.grains(), run.attrs["reference"], run.state(2))
+            t.sys.set_condition("free")
+            t.sys.advance(cfg.cd.average_steps)
+            forces[order] = t.sys.wall_state()["force"]
+        finally:
+            t.release()
     for order in ("backward", "shuffled"):
-        v, f = _one_step(run, 2, order, tol, friction)
-        if friction == 0:
-            assert np.abs(v - v0).max() <= 20 * tol * np.abs(v0).max()
-            np.testing.assert_allclose(f, f0, rtol=50 * tol)
-        else:
-            np.testing.assert_allclose(f, f0, rtol=0.05)
+        np.testing.assert_allclose(forces[order], forces["forward"], rtol=0.03)
 
 
 @pytest.mark.parametrize("condition", ["blocked", "bonded"])

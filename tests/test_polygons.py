@@ -242,3 +242,45 @@ def test_reference_edge_and_point_slots_are_stable_under_tiny_rotations():
         assert geo["points"] == 2
         pts.append(geo["point"])
     np.testing.assert_allclose(pts[0], pts[1], atol=1e-9)
+
+
+def test_numpy_pair_gaps_against_brute_force():
+    """gkin.geometry.pair_gaps (what the preparation and the sample's state use): exact
+    penetration depth of overlapping polygons, exact distance when a vertex faces an edge, and a
+    lower bound otherwise; polygon–disk and disk–disk exact."""
+    from gkin import geometry
+
+    rng = np.random.default_rng(3)
+    R = 1e-3
+    verts = G.random_polygon_vertices([2 * R] * 60, rng, elongation=1.0)
+    verts += G.random_polygon_vertices([2 * R] * 60, rng, elongation=3.0)
+    g = G.polygons(verts, 2650.0)
+    n = g.n
+    x = rng.uniform(0, 3.2 * R, (n, 2))
+    rot = rng.uniform(0, 2 * np.pi, n)
+    pairs = np.column_stack([np.arange(0, n, 2), np.arange(1, n, 2)])
+    gaps = geometry.pair_gaps(pairs, x, rot, g.radius, g.n_vertices, g.vertices)
+    lab = geometry.lab_vertices(g.vertices, x, rot)
+    n_over = n_exact = 0
+    for (i, j), gp in zip(pairs, gaps):
+        A, B = lab[i, : g.n_vertices[i]], lab[j, : g.n_vertices[j]]
+        over, val, extra = brute_force(A, B)
+        if over:
+            n_over += 1
+            assert gp == pytest.approx(-val, rel=1e-4)
+        else:
+            assert 0 < gp <= val * (1 + 1e-9)
+            if extra:
+                n_exact += 1
+                assert gp == pytest.approx(val, rel=1e-9)
+    assert n_over >= 5 and n_exact >= 5
+    # a disk against a polygon: the exact distance (here against the polygon's own vertices)
+    nv = g.n_vertices.copy()
+    nv[1] = 0  # grain 1 a disk of radius R/2
+    r = g.radius.copy()
+    r[1] = 0.5 * R
+    x[1] = x[0] + (3 * R, 0.0)
+    gp = geometry.pair_gaps([[0, 1]], x, rot, r, nv, g.vertices)[0]
+    A = lab[0, : g.n_vertices[0]]
+    d = min(_seg_dist(x[1], a, b)[0] for a, b in zip(A, np.roll(A, -1, axis=0)))
+    assert gp == pytest.approx(d - 0.5 * R, rel=1e-12)

@@ -61,8 +61,12 @@ def test_rotation_sliding_changes_macro_discrepancy(analysed):
     assert _lines(ax)[0].get_ydata()[0] == 0
     f = figures.rotation_histogram([main], at_strain=0.2)
     assert len(f.get_axes()[0].patches) == 1  # one stairs per run
-    f = figures.sliding_vs_orientation([main, br])
-    assert len(_lines(f.get_axes()[0])) == 2 and f.get_axes()[0].get_xlabel() == "contact orientation (°)"
+    f = figures.sliding_vs_orientation([main, br])  # Fig. 8: the count of sliding contacts, then the fraction
+    a1, a2 = f.get_axes()
+    assert len(_lines(a1)) == 2 and a1.get_ylabel() == "sliding contacts per bin"
+    assert a2.get_xlabel() == "contact orientation (°)"
+    d = main.analysis("run/sliding")
+    np.testing.assert_allclose(_lines(a1)[0].get_ydata(), d["sliding"][1:].mean(axis=0))
     f = figures.contact_changes([main])
     assert len(f.get_axes()) == 2 and [a.get_title() for a in f.get_axes()] == ["contacts lost", "contacts created"]
     f = figures.macro_response([main, br])

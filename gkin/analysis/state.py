@@ -142,3 +142,29 @@ def gkin_run_analyses():
     return [RunAnalysis("state", state_statistics, doc="the sample's state per frame: solid fraction, "
                         "coordination (with and without rattlers), H/W, fabric and long-axis anisotropy, "
                         "hexatic order, inertial number, gaps")]
+
+
+def state_at(run, k: int = 0) -> dict:
+    """The state of frame ``k`` of a stored run: from its ``run/state`` entry when that is
+    stored complete, else computed now from the frame (the same function)."""
+    try:
+        d = run.analysis("run/state")
+        if d["attrs"].get("status") == "complete" and all(len(d[q]) == run.n_frames for q in QUANTITIES):
+            kk = k % run.n_frames
+            return {q: float(d[q][kk]) for q in QUANTITIES}
+    except (KeyError, ValueError):
+        pass
+    return frame_state(run.frame(k), run.contacts(k), run.wall_contacts(k), run.grains(), run.params)
+
+
+# the columns a table of samples shows: (quantity, heading, format)
+SUMMARY = (("solid_fraction", "φ", "{:.3f}"), ("coordination", "Z", "{:.2f}"),
+           ("coordination_no_rattlers", "Z*", "{:.2f}"), ("aspect_ratio", "H/W", "{:.3f}"),
+           ("fabric_anisotropy", "a", "{:.3f}"), ("long_axis_anisotropy", "|⟨e²ⁱᵠ⟩|", "{:.3f}"),
+           ("hexatic_order", "|ψ₆|", "{:.2f}"), ("inertial_number", "I", "{:.1e}"),
+           ("mean_gap", "gap/d", "{:+.1e}"), ("worst_gap", "worst/d", "{:+.1e}"))
+
+
+def summary_cells(state: dict) -> list[str]:
+    """The SUMMARY columns of a state as text (blank where not defined: NaN)."""
+    return ["" if not np.isfinite(state[q]) else fmt.format(state[q]) for q, _, fmt in SUMMARY]

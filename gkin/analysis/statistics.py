@@ -3,12 +3,13 @@
 - ``rotation``: cumulative grain rotation since frame 0 (the start of compression):
   mean |θ| (degrees) versus axial strain (Fig. 5) and the histogram of θ at a chosen axial
   strain (Fig. 4; default: the last frame), 5° bins on [−180°, 180°].
-- ``sliding``: per frame, the fraction of contacts at the Coulomb limit per contact-normal
-  orientation bin (Fig. 8) and overall.
+- ``sliding``: per frame, the contacts at the Coulomb limit (recomputed from the stored forces)
+  per contact-normal orientation bin: their count (Fig. 8) and fraction, and overall.
 - ``contact_changes``: between consecutive frames, the contacts lost and created, by the
   orientation of their branch (at the frame where they exist), per bin.
-- ``volumetric``: ε_v = ε_xx + ε_yy (extension positive: dilatancy > 0) versus axial strain,
-  and whether the run ends dilatant (dε_v/dε_a > 0 over the last quarter) or contractant.
+- ``volumetric``: ε_v = ln(A/A₀) of the true area between the walls (extension positive:
+  dilatancy > 0) versus axial strain, and whether the run ends dilatant (dε_v/dε_a > 0 over the
+  last quarter) or contractant.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import numpy as np
 from gkin.analysis.distributions import bin_centres, orientation
 from gkin.analysis.items import RunAnalysis
 from gkin.analysis.plugins import hookimpl
+from gkin.mechanics import at_coulomb_limit
 
 
 def _bins(theta, bins):
@@ -41,21 +43,31 @@ def rotation_statistics(run, at_strain: float | None = None, bin_deg: float = 5.
 
 
 def sliding_statistics(run, bins: int = 36) -> dict:
+    """Per frame and contact-normal orientation bin: the contacts, the sliding ones (at the
+    Coulomb limit, recomputed from the stored f_n, f_t and the run's μ:
+    :func:`gkin.mechanics.at_coulomb_limit`), their fraction; and overall. Contact dynamics'
+    ``slipping`` contacts (at the limit and slipping) are counted apart where stored."""
     n = run.n_frames
+    mu = float(run.params["contact"]["friction"])
     frac = np.full((n, bins), np.nan)
     count = np.zeros((n, bins))
-    overall = np.zeros(n)
+    sliding = np.zeros((n, bins))
+    slipping = np.zeros((n, bins))
+    overall = np.full(n, np.nan)
     for k in range(n):  # per frame: vectorised within the frame
         c = run.contacts(k)
-        th = orientation(c["normal"])
-        idx = _bins(th, bins)
-        cnt = np.bincount(idx, minlength=bins).astype(float)
-        sl = np.bincount(idx, weights=c["sliding"].astype(float), minlength=bins)
+        idx = _bins(orientation(c["normal"]), bins)
+        at_limit = at_coulomb_limit(c["fn"], c["ft"], mu, c["bonded"]).astype(float)
+        count[k] = np.bincount(idx, minlength=bins)
+        sliding[k] = np.bincount(idx, weights=at_limit, minlength=bins)
+        if "slipping" in c:
+            slipping[k] = np.bincount(idx, weights=c["slipping"].astype(float), minlength=bins)
         with np.errstate(invalid="ignore", divide="ignore"):
-            frac[k] = np.where(cnt > 0, sl / cnt, np.nan)
-        count[k] = cnt
-        overall[k] = c["sliding"].mean() if len(c["sliding"]) else np.nan
+            frac[k] = np.where(count[k] > 0, sliding[k] / count[k], np.nan)
+        if len(at_limit):
+            overall[k] = at_limit.mean()
     return {"orientation_deg": (("bin",), bin_centres(bins)), "axial_strain": (("frame",), run.series("axial_strain")),
+            "sliding": (("frame", "bin"), sliding), "slipping": (("frame", "bin"), slipping),
             "sliding_fraction": (("frame", "bin"), frac), "contacts": (("frame", "bin"), count),
             "sliding_fraction_all": (("frame",), overall)}
 
@@ -84,9 +96,13 @@ def contact_changes(run, bins: int = 36) -> dict:
 
 
 def volumetric_statistics(run) -> dict:
-    s = run.series("strain")
+    """ε_v = ln(A/A₀), A = W·H the true area between the walls (extension positive: dilatancy
+    > 0; finite strain, not the trace of the engineering strains), versus axial strain, and
+    whether the run ends dilatant: dε_v/dε_a > 0 over the last quarter of its frames."""
+    w = run.series("walls")
+    area = (w[:, 1] - w[:, 0]) * (w[:, 3] - w[:, 2])
+    ev = np.log(area / area[0])
     ea = run.series("axial_strain")
-    ev = s[:, 0, 0] + s[:, 1, 1]
     q = max(len(ea) // 4, 1)
     slope = float((ev[-1] - ev[-1 - q]) / (ea[-1] - ea[-1 - q])) if len(ea) > q and ea[-1] != ea[-1 - q] else 0.0
     return {"axial_strain": (("frame",), ea), "volumetric_strain": (("frame",), ev),
@@ -98,9 +114,10 @@ def gkin_run_analyses():
     return [
         RunAnalysis("rotation", rotation_statistics, params={"bin_deg": 5.0},
                     doc="mean |rotation| vs axial strain, rotation histogram (Figs. 4–5)"),
-        RunAnalysis("sliding", sliding_statistics, params={"bins": 36},
-                    doc="fraction of sliding contacts by orientation (Fig. 8)"),
+        RunAnalysis("sliding", sliding_statistics, params={"bins": 36}, version="2",
+                    doc="sliding contacts (Coulomb limit) by orientation: count (Fig. 8) and fraction"),
         RunAnalysis("contact_changes", contact_changes, params={"bins": 36},
                     doc="contacts lost and created by orientation between frames"),
-        RunAnalysis("volumetric", volumetric_statistics, doc="volumetric vs axial strain; dilatant or contractant"),
+        RunAnalysis("volumetric", volumetric_statistics, version="2",
+                    doc="true-area volumetric strain vs axial strain; dilatant or contractant"),
     ]

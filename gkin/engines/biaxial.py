@@ -31,6 +31,7 @@ from typing import Callable, Protocol
 import numpy as np
 
 from gkin.engines import grains as grains_mod
+from gkin.mechanics import at_coulomb_limit, love_weber_stress
 from gkin.engines import preparation
 from gkin.engines.preparation import ConsolidationError  # noqa: F401  (raised by prepare)
 from gkin.engines.timestep import contact_stiffness, time_step
@@ -63,38 +64,6 @@ class Reference:
                 "region": list(self.region)}
 
 
-SLIDING_TOLERANCE = 1e-3  # ε of the one meaning of sliding, both engines
-
-
-def at_coulomb_limit(fn, ft, mu: float, bonded=None, eps: float = SLIDING_TOLERANCE) -> np.ndarray:
-    """*Sliding* contacts, one meaning for both engines (PFC2D's): at the Coulomb limit,
-    |f_t| ≥ μ f_n (1 − ε) with f_n > 0, ε = 1e-3; a bond never slides. (Contact dynamics' own
-    flag, at the limit *and* slipping at the last step, is stored apart as ``slipping``.)"""
-    fn, ft = np.asarray(fn, dtype=np.float64), np.asarray(ft, dtype=np.float64)
-    out = (fn > 0) & (np.abs(ft) >= mu * fn * (1.0 - eps))
-    if bonded is not None:
-        out &= ~np.asarray(bonded, bool)
-    return out
-
-
-def love_weber_stress(contacts: dict, wall_contacts: dict, position: np.ndarray, area: float) -> np.ndarray:
-    """σ_ab = (1/A) Σ_p Σ_c (x_c − x_p)_a f_b (tension positive), A = area × thickness."""
-    pair = contacts["pair"]
-    n, fn, ft = contacts["normal"], contacts["fn"], contacts["ft"]
-    t = np.column_stack([-n[:, 1], n[:, 0]])
-    f = fn[:, None] * n + ft[:, None] * t  # force on pair[:,0] by pair[:,1]
-    l = position[pair[:, 0]] - position[pair[:, 1]]  # branch from j to i
-    s = -np.einsum("ka,kb->ab", l, f)
-    g = wall_contacts["grain"]
-    if len(g):
-        nw = wall_contacts["normal"]
-        tw = np.column_stack([-nw[:, 1], nw[:, 0]])
-        fw = wall_contacts["fn"][:, None] * nw + wall_contacts["ft"][:, None] * tw
-        r = wall_contacts["point"] - position[g]
-        s += np.einsum("ka,kb->ab", r, fw)
-    return s / area
-
-
 class BiaxialTest:
     """One biaxial test (or branch) of the DEM or the contact-dynamics engine, writing frames to a sink."""
 
@@ -108,6 +77,7 @@ class BiaxialTest:
         self.sys = None
         self.reference: Reference | None = None
         self.grains: grains_mod.Grains | None = None
+        self.prepared: dict | None = None  # what the preparation reports (phases, steps, friction)
 
     # ------------------------------------------------------------------ set-up
     def _build(self, grains: grains_mod.Grains, region):
@@ -259,21 +229,28 @@ class BiaxialTest:
     def _steps_per_frame(self, frame_every: float) -> int:
         return max(1, int(round(frame_every * self.reference.height / (self.cfg.compression.velocity * self.dt))))
 
-    def run(self, sink: FrameSink) -> dict:
-        """Generate, consolidate and compress, writing frames to ``sink``."""
+    def prepare(self) -> dict:
+        """Generate and consolidate; the sample is then ready for compression (walls set, the
+        strain reference taken, the rotation condition on): what frame 0 records."""
         timings = {}
         t = _time.perf_counter()
         self.generate()
         timings["generate_s"] = _time.perf_counter() - t
         t = _time.perf_counter()
-        cons = self.consolidate()
+        self.prepared = self.consolidate()
         timings["consolidate_s"] = _time.perf_counter() - t
         w = self.sys.wall_state()["pos"]
         self.reference = Reference(width=float(w[RIGHT] - w[LEFT]), height=float(w[TOP] - w[BOTTOM]),
                                    step=self.sys.step_count, region=self.region)
-        sink.begin(self.grain_arrays(), self.reference.as_dict())
         self._compression_walls()
         self.sys.set_condition(self.cfg.compression.condition)
+        return timings
+
+    def run(self, sink: FrameSink) -> dict:
+        """Prepare and compress, writing frames to ``sink``."""
+        timings = self.prepare()
+        cons = self.prepared
+        sink.begin(self.grain_arrays(), self.reference.as_dict())
         c = self.cfg.compression
         n_frames = int(round(c.axial_strain / c.frame_every))
         spf = self._steps_per_frame(c.frame_every)
@@ -283,6 +260,15 @@ class BiaxialTest:
         timings["steps"] = int(self.sys.step_count)
         timings["consolidation_steps"] = int(cons["steps"])
         return timings
+
+    def loading(self) -> dict:
+        """The loading's regime, stored with the run: axial strain rate ε̇ = v / H₀ (1/s) and
+        inertial number I = ε̇ d √(ρ/σ₃), d the mean diameter (d_min + d_max)/2 (the per-frame
+        value, from the walls' velocities and mean stress, is in the ``state`` analysis)."""
+        s = self.cfg.sample
+        rate = self.cfg.compression.velocity / self.reference.height
+        d = 0.5 * (s.d_min + s.d_max)
+        return {"axial_strain_rate": rate, "inertial_number": rate * d * math.sqrt(s.density / self.cfg.lateral_stress)}
 
     def grain_arrays(self) -> dict:
         return self.grains.arrays()

@@ -49,7 +49,7 @@ Assumptions and method (Moreau 1994; Jean 1999; the scheme LMGC90 users know)
   when |r_t| = μ r_n at the last step and it slips (|u_t⁺| > 1e-6 alert/h): rigid contacts can
   hold self-equilibrated tangential impulses at the Coulomb limit without slipping (a square
   resting on two corners). *Sliding* (at the Coulomb limit, the one meaning of both engines) is
-  decided by the protocol from the stored forces (:func:`gkin.engines.biaxial.at_coulomb_limit`).
+  decided by the protocol from the stored forces (:func:`gkin.mechanics.at_coulomb_limit`).
 - Rotation conditions: free; blocked (ω ≡ 0: infinite inertia); bonded (bilateral contacts at
   every contact carrying force when the condition starts).
 

@@ -504,8 +504,14 @@ class DEM(PooledSystem):
         }
 
     def wall_state(self) -> dict:
+        """Wall positions, inward speeds and the normal force of the grains on each wall, the
+        latter at the current configuration (the sum of :meth:`wall_contacts`' f_n, as the stored
+        contacts are): the kernel's own ``walls.force`` is that of the last force evaluation,
+        one step earlier (2 % off for the moving top wall of Tab. I)."""
         w = self.walls
-        return {"pos": w.pos.to_numpy(), "speed": w.speed.to_numpy(), "force": w.force.to_numpy(),
+        wc = self.wall_contacts()
+        force = np.bincount(wc["wall"].astype(np.int64), weights=wc["fn"], minlength=4)
+        return {"pos": w.pos.to_numpy(), "speed": w.speed.to_numpy(), "force": force,
                 "n_contacts": w.n_contacts.to_numpy()}
 
     # contacts of the current configuration
