@@ -307,15 +307,22 @@ def report(
     typer.echo(f"report: {index}")
 
 
+def _console():
+    """A console; when the output is not a terminal (a pipe, a file), wide enough for tables."""
+    from rich.console import Console
+
+    c = Console()
+    return c if c.is_terminal else Console(width=200)
+
+
 @app.command()
 def show(store: str = typer.Argument(..., help="zarr store")):
-    """A table of the runs in STORE: status, parent, frames, wall time, the sample's state at
-    frame 0 (solid fraction, coordination, H/W, anisotropies, inertial number, gaps) and the
-    parameters that vary."""
-    from rich.console import Console
+    """The runs in STORE: status, parent, frames, wall time; the sample's state at frame 0 (solid
+    fraction, coordination, H/W, anisotropies, inertial number, gaps); the parameters that vary."""
     from rich.table import Table
 
     from gkin.analysis.state import SUMMARY, state_at, summary_cells
+    from gkin.figures import _label
     from gkin.store import open_store
 
     try:
@@ -325,31 +332,36 @@ def show(store: str = typer.Argument(..., help="zarr store")):
     runs = list(st.runs())
     from gkin.config import flatten
 
+    console = _console()
+    t = Table(title=f"{store}: {len(runs)} runs")
+    for col in ("run", "material", "status", "parent", "frames", "wall s"):
+        t.add_column(col)
+    for r in runs:
+        par = r.parent
+        t.add_row(r.id, _label(r).rsplit(" (", 1)[0], r.status, f"{par['run_id']}:{par['frame']}" if par else "",
+                  str(r.n_frames), f"{r.attrs.get('timings', {}).get('wall_s', float('nan')):.1f}")
+    console.print(t)
+    s = Table(title="the sample at frame 0")
+    s.add_column("run")
+    for _, head, _ in SUMMARY:
+        s.add_column(head, justify="right")
+    for r in runs:
+        if r.n_frames:
+            s.add_row(r.id, *summary_cells(state_at(r, 0)))
+    console.print(s)
+    console.print("φ solid fraction; Z, Z* coordination (Z* without rattlers); a = 2|⟨e²ⁱᶿ⟩| over the "
+                  "contact normals; |⟨e²ⁱᵠ⟩| over polygons' long axes; |ψ₆| hexatic order; I inertial "
+                  "number; mean and worst gap over the mean diameter (gkin.analysis.state)")
     flat = {r.id: flatten(r.params) for r in runs}
     keys = sorted({k for d in flat.values() for k in d})
     varying = [k for k in keys if len({repr(d.get(k)) for d in flat.values()}) > 1]
-    t = Table(title=f"{store}: {len(runs)} runs")
-    for col in ("run", "status", "parent", "frames", "wall s"):
-        t.add_column(col, no_wrap=True)
-    for _, head, _ in SUMMARY:
-        t.add_column(head, no_wrap=True)
-    for r in runs:
-        par = r.parent
-        state = summary_cells(state_at(r, 0)) if r.n_frames else [""] * len(SUMMARY)
-        t.add_row(r.id, r.status, f"{par['run_id']}:{par['frame']}" if par else "", str(r.n_frames),
-                  f"{r.attrs.get('timings', {}).get('wall_s', float('nan')):.1f}", *state)
-    console = Console()
-    console.print(t)
-    console.print("state at frame 0 (gkin.analysis.state): φ solid fraction, Z and Z* (no rattlers) "
-                  "coordination, a = 2|⟨e²ⁱᶿ⟩| of the contact normals, |⟨e²ⁱᵠ⟩| of polygons' long "
-                  "axes, |ψ₆| hexatic order, I inertial number, mean and worst gap over d")
-    if varying:
+    if varying:  # one row per parameter: as many columns as runs, not as parameters
         p = Table(title="parameters that vary")
-        p.add_column("run", no_wrap=True)
-        for k in varying:
-            p.add_column(k)
+        p.add_column("parameter")
         for r in runs:
-            p.add_row(r.id, *[str(flat[r.id].get(k, "")) for k in varying])
+            p.add_column(r.id[:6])
+        for k in varying:
+            p.add_row(k, *["" if flat[r.id].get(k) is None else str(flat[r.id][k]) for r in runs])
         console.print(p)
 
 

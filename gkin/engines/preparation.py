@@ -17,8 +17,10 @@
    walls only giving way if the mean stress exceeds σ₀; then the same isotropic compaction.
    Contact dynamics prepares with the gap-correcting Signorini condition (an interpenetration is
    removed in one step, ``docs/conventions.md``) and a looser solver (``cd.compaction_tolerance``).
-3. *Equilibrium*: once the mean wall stress is within 10 × ``consolidation.tolerance`` of σ₀,
-   the contact friction is restored (the PFC2D user's sequence: compact with a low friction,
+3. *Equilibrium*: once the isotropic compaction is done — DEM: the mean wall stress within
+   ``consolidation.tolerance`` of σ₀ and the sample static (a fast compaction passes through σ₀
+   long before the packing is dense); contact dynamics: the mean wall stress within 10 ×
+   ``tolerance`` (driven walls cannot hold rigid grains at a stress) —, the contact friction is restored (the PFC2D user's sequence: compact with a low friction,
    then set the friction of the test and cycle to equilibrium) and each wall is servo-controlled
    (DEM) or pressure-controlled (contact dynamics) to σ₀ on its own, with the run's own solver
    tolerance; the frictional packing barely changes shape in this phase. The sample is consolidated when, at a check (every
@@ -112,7 +114,8 @@ def compact(sys, cfg, wall_stresses, progress=lambda phase, info: None) -> dict:
         if phase == "grow" and sys.scale >= 1.0:
             phase_steps[phase], phase = steps, "isotropic"
             sys.set_compaction(p.strain_rate, outward_only=False)
-        elif phase == "isotropic" and mean_err <= 10 * c.tolerance:
+        elif phase == "isotropic" and (mean_err <= 10 * c.tolerance if cd else
+                                       mean_err <= c.tolerance and diag["unbalanced_ratio"] <= c.equilibrium_ratio):
             phase_steps[phase], phase = steps, "equilibrium"
             sys.set_friction(cfg.contact.friction)
             for k in range(4):
