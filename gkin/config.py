@@ -193,12 +193,17 @@ class ContactDynamics:
     sweep_order: str = _spec("forward", "order of the contacts in a sweep",
                              choices=("forward", "backward", "alternating", "shuffled"))
     wall_mass: float = _spec(
-        1.0, "mass of a pressure-controlled wall, as a fraction of the total mass of the grains", gt=0
+        0.1, "mass of a pressure-controlled wall, as a fraction of the total mass of the grains (a "
+        "heavy wall's inertia shows in the stress it applies when the sample yields)", gt=0
     )
     gap_correction: float = _spec(
         0.1, "β: Signorini on the anticipated gap, g + h·u_n⁺ ≥ (1 − β)·min(g, 0): each step removes the "
         "fraction β of an interpenetration (the drift the solver's tolerance leaves); 0 only stops it "
         "growing, 1 removes it in one step (many more sweeps). The preparation uses 1", ge=0, le=1,
+    )
+    max_interpenetration: float = _spec(
+        2.5e-4, "s / d_mean: the anticipated gap at the next detection is never below −s (a contact deeper "
+        "than that is brought back to −s in one step; β alone acts on the shallower ones)", gt=0, le=0.1,
     )
     average_steps: int = _spec(
         200, "K: a frame's wall stresses and contact forces (and a consolidation check's wall "

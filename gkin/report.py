@@ -4,7 +4,7 @@ Headline numbers (each stated with its definition on the page):
 - mean |rotation| at 20 % axial strain per material (main runs; at the frame nearest 20 %, or
   the last one when the run stops earlier — the strain is printed);
 - dilatant or contractant per run/condition: the sign of dε_v/dε_a over the last quarter of the
-  run (ε_v = ln(A/A₀) of the true area between the walls, extension positive), from the
+  run, or over the whole increment of a branch (ε_v = ln(A/A₀) of the true area between the walls, extension positive), from the
   ``run/volumetric`` analysis;
 - the samples: their state at frame 0 and at the last frame (``gkin.analysis.state``).
 - the smallest r/D_m whose local field matches the continuum: the smallest c of the
@@ -150,7 +150,7 @@ def _html(store, made, errors) -> str:
         d = r.analysis("run/volumetric")
         word = "dilatant" if d["dilatant"] else "contractant"
         lines.append(f"<li>{e(figures._label(r))}: <b>{word}</b> (dε<sub>v</sub>/dε<sub>a</sub> = "
-                     f"{d['dilatancy_rate']:+.2f} over the last quarter)</li>")
+                     f"{d['dilatancy_rate']:+.2f} from ε<sub>a</sub> = {d['dilatancy_from_strain']:.1%})</li>")
     for r in (r for r in runs if r.complete and "analysis" in r.g):
         m = smallest_matching_distance(r)
         if m:
@@ -190,8 +190,8 @@ figcaption{{font-size:13px}}</style></head><body>
 <h1>gkin report</h1><p>Store <code>{e(store.path)}</code>: {len(runs)} runs, {len(runs) - len(not_ok)} complete.</p>
 <h2>Headline numbers</h2><ul>{''.join(lines) or '<li>none: no analysed run</li>'}</ul>
 <p style="font-size:12px">Definitions: rotations since the start of compression; dilatant when
-dε<sub>v</sub>/dε<sub>a</sub> &gt; 0 over the last quarter of the run (ε<sub>v</sub> = ln(A/A₀) of the true
-area between the walls, extension positive);
+dε<sub>v</sub>/dε<sub>a</sub> &gt; 0 over the last quarter of the run, or the whole increment of a branch
+(ε<sub>v</sub> = ln(A/A₀) of the true area between the walls, extension positive);
 the smallest r/D<sub>m</sub> is the smallest radius(c) definition whose mean discrepancy is within
 {TOLERANCE:.0%} of the best one's (discrepancy: RMS difference of local and continuum curves over the
 orientation bins, divided by the continuum's RMS).</p>

@@ -13,8 +13,9 @@ SMALL = {
     "seed": 3,
     "sample": {"n_grains": 300},
     "preparation": {"friction": 0.0},  # dense, as the Tab. I file
-    # quasi-static: I = ε̇ d √(ρ/σ₃) ≈ 8e-5 (≤ 1e-4, the regime of the shipped Tab. I/II files)
-    "compression": {"velocity": 0.0125, "axial_strain": 0.08, "frame_every": 0.005},
+    # quasi-static: I = ε̇ d √(ρ/σ₃) ≈ 4e-5 (between the shipped Tab. I and Tab. II files' 2e-5
+    # and 8e-5; at 8e-5 the 300 grains' inertia showed as 1.2 % between Love–Weber and the walls)
+    "compression": {"velocity": 0.006, "axial_strain": 0.08, "frame_every": 0.005},
 }
 
 

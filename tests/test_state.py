@@ -133,10 +133,10 @@ def test_show_prints_the_state_at_frame_0(small_store):
     r = subprocess.run([sys.executable, "-m", "gkin.cli", "show", path], capture_output=True, text=True,
                        cwd=ROOT, env={"COLUMNS": "250", "PATH": ""})
     assert r.returncode == 0, r.stderr
-    row = next(line for line in r.stdout.splitlines() if rid in line)
+    rows = [line for line in r.stdout.splitlines() if rid in line]
     st = gkin.open(path).run(rid)
     from gkin.analysis.state import state_at
 
     phi = state_at(st, 0)["solid_fraction"]
-    assert f"{phi:.3f}" in row
+    assert len(rows) == 2 and f"{phi:.3f}" in rows[1]  # the runs, then the sample at frame 0
     assert "φ" in r.stdout and "H/W" in r.stdout and "worst/d" in r.stdout

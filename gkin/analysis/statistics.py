@@ -9,7 +9,7 @@
   orientation of their branch (at the frame where they exist), per bin.
 - ``volumetric``: ε_v = ln(A/A₀) of the true area between the walls (extension positive:
   dilatancy > 0) versus axial strain, and whether the run ends dilatant (dε_v/dε_a > 0 over the
-  last quarter) or contractant.
+  last quarter; a branch: over its whole increment) or contractant.
 """
 
 from __future__ import annotations
@@ -98,15 +98,17 @@ def contact_changes(run, bins: int = 36) -> dict:
 def volumetric_statistics(run) -> dict:
     """ε_v = ln(A/A₀), A = W·H the true area between the walls (extension positive: dilatancy
     > 0; finite strain, not the trace of the engineering strains), versus axial strain, and
-    whether the run ends dilatant: dε_v/dε_a > 0 over the last quarter of its frames."""
+    whether the run ends dilatant: dε_v/dε_a > 0 over the last quarter of its frames — over the
+    whole increment for a branch (the paper's "for the strain increment analysed")."""
     w = run.series("walls")
     area = (w[:, 1] - w[:, 0]) * (w[:, 3] - w[:, 2])
     ev = np.log(area / area[0])
     ea = run.series("axial_strain")
-    q = max(len(ea) // 4, 1)
-    slope = float((ev[-1] - ev[-1 - q]) / (ea[-1] - ea[-1 - q])) if len(ea) > q and ea[-1] != ea[-1 - q] else 0.0
+    q = len(ea) - 1 if run.params.get("branch") else max(len(ea) // 4, 1)
+    slope = float((ev[-1] - ev[-1 - q]) / (ea[-1] - ea[-1 - q])) if 0 < q < len(ea) and ea[-1] != ea[-1 - q] else 0.0
     return {"axial_strain": (("frame",), ea), "volumetric_strain": (("frame",), ev),
-            "dilatancy_rate": ((), np.float64(slope)), "dilatant": ((), np.bool_(slope > 0))}
+            "dilatancy_rate": ((), np.float64(slope)), "dilatant": ((), np.bool_(slope > 0)),
+            "dilatancy_from_strain": ((), np.float64(ea[-1 - q] if 0 < q < len(ea) else ea[0]))}
 
 
 @hookimpl
@@ -118,6 +120,6 @@ def gkin_run_analyses():
                     doc="sliding contacts (Coulomb limit) by orientation: count (Fig. 8) and fraction"),
         RunAnalysis("contact_changes", contact_changes, params={"bins": 36},
                     doc="contacts lost and created by orientation between frames"),
-        RunAnalysis("volumetric", volumetric_statistics, version="2",
+        RunAnalysis("volumetric", volumetric_statistics, version="3",
                     doc="true-area volumetric strain vs axial strain; dilatant or contractant"),
     ]

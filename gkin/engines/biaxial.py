@@ -74,6 +74,7 @@ class BiaxialTest:
         self.dt = cfg.cd.dt if self.cd else time_step(cfg)
         self.k = contact_stiffness(cfg.contact)
         self.chunk = 500 if self.cd else 20000  # steps between two progress reports
+        self.window = cfg.cd.average_steps if self.cd else 1  # steps a frame's forces average over
         self.sys = None
         self.reference: Reference | None = None
         self.grains: grains_mod.Grains | None = None
@@ -156,7 +157,9 @@ class BiaxialTest:
         c = self.cfg.compression
         sys.set_friction(self.cfg.contact.friction)
         if self.cd:
-            sys.set_gap_correction(self.cfg.cd.gap_correction)
+            s = self.cfg.sample
+            sys.set_gap_correction(self.cfg.cd.gap_correction,
+                                   self.cfg.cd.max_interpenetration * 0.5 * (s.d_min + s.d_max))
         sys.set_wall(BOTTOM, mode=FIXED)
         sys.set_wall(TOP, mode=VELOCITY, speed=c.velocity)
         for k in (LEFT, RIGHT):
@@ -208,6 +211,8 @@ class BiaxialTest:
             left = steps_per_frame
             while left > 0:
                 m = min(self.chunk, left)
+                if 0 < left - m < self.window:  # the frame's last advance holds its averaging window
+                    m = left - self.window
                 diag = sys.advance(m, diagnostics=(m == left))
                 left -= m
                 done += m

@@ -72,7 +72,7 @@ SWEEP_ORDERS = ("forward", "backward", "alternating", "shuffled")
 
 # float parameters
 DT, THETA, GX, GY, MU, MU_W, RESTITUTION, ALERT, TOL, THICK, UMAX = range(11)
-SCALE, GROW, CORRECTION, ERATE, OUTWARD, P_ISO = range(11, 17)
+SCALE, GROW, CORRECTION, ERATE, OUTWARD, P_ISO, MAX_PEN = range(11, 18)
 N_PRM = 24
 # int state
 CONDITION, REBUILD, ERROR, STEP, NC, ITER, ORDER, MAXIT, CHECK, AVG_COUNT = range(10)
@@ -239,6 +239,7 @@ class ContactDynamics(PooledSystem):
         self.prm[UMAX] = 1e30
         self.prm[SCALE] = 1.0
         self.prm[CORRECTION] = 1.0
+        self.prm[MAX_PEN] = 1e30
         self.average_steps = 1
         self._dt = 0.0
         self._released = False
@@ -320,10 +321,14 @@ class ContactDynamics(PooledSystem):
         self.prm[ERATE], self.prm[OUTWARD] = strain_rate, float(outward_only)
         self.prm[P_ISO] = 0.0
 
-    def set_gap_correction(self, factor: float) -> None:
+    def set_gap_correction(self, factor: float, max_interpenetration: float | None = None) -> None:
         """Signorini on the anticipated gap for interpenetrated contacts too: u_n⁺ ≥ −factor·g/h
-        when g < 0 (1: an interpenetration is removed in one step; 0: it is only not made worse)."""
+        when g < 0 (1: an interpenetration is removed in one step; 0: it is only not made worse),
+        and u_n⁺ ≥ −(g + s)/h: never deeper than ``max_interpenetration`` s (m) at the next
+        detection."""
         self.prm[CORRECTION] = factor
+        if max_interpenetration is not None:
+            self.prm[MAX_PEN] = max_interpenetration
 
     def set_growth(self, scale: float, rate: float = 0.0) -> None:
         """Every grain becomes ``scale`` × its full size (about its centroid); it then grows at
@@ -532,7 +537,9 @@ class ContactDynamics(PooledSystem):
                 if g > 0.0:  # the gap at the next detection, g + h u_n⁺, may close but not go below 0
                     umin = -g / h
                 else:
-                    umin = ti.max(self.prm[RESTITUTION] * ti.max(-un0, 0.0), -self.prm[CORRECTION] * g / h)
+                    # restitution; a fraction β of the interpenetration removed; never deeper than MAX_PEN
+                    umin = ti.max(self.prm[RESTITUTION] * ti.max(-un0, 0.0), -self.prm[CORRECTION] * g / h,
+                                  -(g + self.prm[MAX_PEN]) / h)
             self.c_a[c], self.c_b[c], self.c_src[c] = a, b, src
             self.c_flag[c] = bonded
             self.c_n[c], self.c_ra[c], self.c_rb[c], self.c_p[c] = nrm, ra, rb, p
