@@ -62,13 +62,10 @@ def main(argv=None) -> int:
             test.sys.set_condition(cfg.compression.condition)
             info["sample"] = f"frame 0 of {rid}"
         else:
-            test.generate()
             t0 = time.perf_counter()
-            cons = test.consolidate()
-            info.update(sample="consolidated here", consolidate_s=round(time.perf_counter() - t0, 1),
-                        consolidation_steps=cons["steps"])
-            test._compression_walls()
-            test.sys.set_condition(cfg.compression.condition)
+            test.prepare()
+            info.update(sample="prepared here", consolidate_s=round(time.perf_counter() - t0, 1),
+                        consolidation_steps=test.prepared["steps"])
         test.sys.advance(5)  # compile, warm start
         t0 = time.perf_counter()
         d = test.sys.advance(args.steps)

@@ -45,7 +45,7 @@ def _config(n: int, threads: int):
 def _cache(n: int) -> str:
     d = os.path.join(os.environ.get("XDG_CACHE_HOME", os.path.expanduser("~/.cache")), "gkin-bench")
     os.makedirs(d, exist_ok=True)
-    return os.path.join(d, f"packing_N{n}_s12345.pkl")
+    return os.path.join(d, f"packing_v2_N{n}_s12345.pkl")  # v2: the random gas, isotropic compaction
 
 
 def prepare(n: int) -> dict:
@@ -55,15 +55,11 @@ def prepare(n: int) -> dict:
     from gkin.engines import backend
 
     backend.init("cpu", 1, "f64")
-    from gkin.engines.biaxial import BiaxialTest, Reference
+    from gkin.engines.biaxial import BiaxialTest
 
     bt = BiaxialTest(_config(n, 1))
     t = time.perf_counter()
-    bt.generate()
-    bt.consolidate()
-    w = bt.sys.wall_state()["pos"]
-    bt.reference = Reference(width=float(w[1] - w[0]), height=float(w[3] - w[2]), step=bt.sys.step_count,
-                             region=bt.region)
+    bt.prepare()  # the random gas, compacted isotropically to 100 kPa (gkin.engines.preparation)
     state = bt.frame()
     with open(_cache(n), "wb") as f:
         pickle.dump({"grains": bt.grain_arrays(), "reference": bt.reference.as_dict(), "state": state,

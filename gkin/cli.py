@@ -123,6 +123,12 @@ def run(
     else:
         t = res.timings
         typer.echo(f"{res.run_id}: complete in {t.get('wall_s', 0):.1f} s ({t.get('steps', 0)} steps) → {store}")
+    from gkin.analysis.state import SUMMARY, state_at, summary_cells
+    from gkin.store import open_store
+
+    r = open_store(store, mode="r").run(res.run_id)
+    cells = summary_cells(state_at(r, 0))
+    typer.echo("frame 0: " + ", ".join(f"{h} {c}" for (_, h, _), c in zip(SUMMARY, cells) if c))
 
 
 @app.command()

@@ -977,7 +977,8 @@ class ContactDynamics(PooledSystem):
     def _extract(self, a: ti.types.ndarray(), b: ti.types.ndarray(), src: ti.types.ndarray(),
                  point: ti.types.ndarray(), normal: ti.types.ndarray(), rn: ti.types.ndarray(),
                  rt: ti.types.ndarray(), flags: ti.types.ndarray(), gap: ti.types.ndarray(),
-                 mean_rn: ti.types.ndarray(), mean_rt: ti.types.ndarray()):
+                 mean_rn: ti.types.ndarray(), mean_rt: ti.types.ndarray(),
+                 pair_rn: ti.types.ndarray(), pair_rt: ti.types.ndarray()):
         count = self.ist[AVG_COUNT]
         for c in range(ti.cast(self.ist[NC], ti.i32)):
             a[c], b[c], src[c] = self.c_a[c], self.c_b[c], self.c_src[c]
@@ -987,30 +988,43 @@ class ContactDynamics(PooledSystem):
             rn[c], rt[c], gap[c] = self.c_rn[c], self.c_rt[c], self.c_g[c]
             flags[c] = self.c_flag[c]
             mean_rn[c], mean_rt[c] = rn[c], rt[c]
+            pair_rn[c], pair_rt[c] = rn[c], rt[c]
             if count > 0:
                 s = self.c_src[c]
+                h = ti.Vector.zero(float, 8)
+                sl = 0
                 if s >= 0:
+                    h = self.nl.hist[s // 2]
                     sl = 2 * (s % 2)
-                    mean_rn[c] = self.nl.hist[s // 2][4 + sl] / count
-                    mean_rt[c] = self.nl.hist[s // 2][5 + sl] / count
                 else:
                     q = -1 - s
-                    sl = 2 * WALL_SLOTS + 2 * (q % WALL_SLOTS)
-                    mean_rn[c] = self.whist[q // (4 * WALL_SLOTS), (q // WALL_SLOTS) % 4][sl] / count
-                    mean_rt[c] = self.whist[q // (4 * WALL_SLOTS), (q // WALL_SLOTS) % 4][sl + 1] / count
+                    h = self.whist[q // (4 * WALL_SLOTS), (q // WALL_SLOTS) % 4]
+                    sl = 2 * (q % WALL_SLOTS)
+                mean_rn[c], mean_rt[c] = h[4 + sl] / count, h[5 + sl] / count
+                # both point slots of the pair (or grain and wall): what a pair seen with one point
+                # at the last step carried over the window through either slot
+                pair_rn[c], pair_rt[c] = (h[4] + h[6]) / count, (h[5] + h[7]) / count
 
     def step_contacts(self, all_candidates: bool = False) -> dict:
         """The contacts of the last step (those whose impulse averaged over the window is
         r_n > 0, or bonded, unless ``all_candidates``): bodies a, b (b ≥ N: wall b − N), source
         slot, point, normal (b → a), the last step's impulses r_n, r_t and their means over the
-        averaging window, flags, gap (at the middle configuration of the last step)."""
+        averaging window (a pair seen with one point at the last step: both its slots' means,
+        so that no pair's force is lost when its point count changed in the window), flags, gap
+        (at the middle configuration of the last step)."""
         m = int(self.ist[NC])
         out = {"a": np.zeros(m, np.int32), "b": np.zeros(m, np.int32), "src": np.zeros(m, np.int32),
                "point": np.zeros((m, 2)), "normal": np.zeros((m, 2)), "rn": np.zeros(m),
                "rt": np.zeros(m), "flags": np.zeros(m, np.int32), "gap": np.zeros(m),
-               "mean_rn": np.zeros(m), "mean_rt": np.zeros(m)}
+               "mean_rn": np.zeros(m), "mean_rt": np.zeros(m), "pair_rn": np.zeros(m), "pair_rt": np.zeros(m)}
         if m:
             self._extract(*out.values())
+            # a pair (or grain and wall) with one point at the last step carries the window's
+            # impulses of both its slots (the point count and slots change when polygons roll)
+            key = out["a"].astype(np.int64) * self.nb + out["b"]
+            _, inv, cnt = np.unique(key, return_inverse=True, return_counts=True)
+            one = cnt[inv] == 1
+            out["mean_rn"][one], out["mean_rt"][one] = out["pair_rn"][one], out["pair_rt"][one]
         if not all_candidates:
             keep = (out["mean_rn"] > 0) | ((out["flags"] & BONDED) != 0)
             out = {k: v[keep] for k, v in out.items()}
