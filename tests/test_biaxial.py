@@ -40,19 +40,6 @@ def test_lateral_stress_held_and_deviator_peaks(small_store):
     assert np.all(np.diff(ea) > 0)
 
 
-def test_love_weber_stress_matches_walls(small_store):
-    path, rid = small_store
-    run = gkin.open(path).run(rid)
-    walls, love = run.series("stress"), run.series("stress_love")
-    # static (consolidated) frame: the two measures agree; under loading they differ by the
-    # inertial term (1/V) Σ m a ⊗ x, small in a quasi-static test
-    np.testing.assert_allclose(np.diag(love[0]), np.diag(walls[0]), rtol=0.01)
-    for k in range(run.n_frames):
-        np.testing.assert_allclose(np.diag(love[k]), np.diag(walls[k]), rtol=0.05)
-        # moment equilibrium: the Love–Weber tensor is symmetric (up to rotational inertia)
-        assert abs(love[k][0, 1] - love[k][1, 0]) < 0.01 * abs(love[k][1, 1])
-
-
 def test_same_seed_same_result(small_store, tmp_path):
     path, rid = small_store
     res = runs.execute(small_config(), str(tmp_path / "again.zarr"))
@@ -140,4 +127,8 @@ def test_stress_from_stored_contacts_is_the_wall_stress(small_store):
     """Anyone can recompute the stress from the stored contacts (walls included): it is the
     walls' stress within 1 % at every frame, and the protocol's own Love–Weber tensor."""
     path, rid = small_store
-    check_love_weber_equals_walls(gkin.open(path).run(rid))
+    run = gkin.open(path).run(rid)
+    check_love_weber_equals_walls(run)
+    for k in range(run.n_frames):  # moment equilibrium: symmetric (up to rotational inertia)
+        love = love_weber_from_store(run, k)
+        assert abs(love[0, 1] - love[1, 0]) < 0.01 * abs(love[1, 1])

@@ -10,23 +10,11 @@ import numpy as np
 import pytest
 
 import gkin
-from gkin import config, runs
+from gkin import runs
 from gkin.engines.biaxial import BiaxialTest
 
 from conftest import CD_SMALL, small_config
 from test_biaxial import check_love_weber_equals_walls
-
-
-def peak_angle(stress) -> float:
-    """max over frames of asin((σ1 − σ3)/(σ1 + σ3)), σ compressive positive, in degrees
-    (``stress`` (F, 2, 2) in the store's tension-positive convention, axial = yy)."""
-    s = -np.asarray(stress)
-    s1, s3 = s[:, 1, 1], s[:, 0, 0]
-    return math.degrees(float(np.max(np.arcsin((s1 - s3) / (s1 + s3)))))
-
-
-def peak_friction_angle(run) -> float:
-    return peak_angle(run.series("stress"))
 
 
 def test_cd_run_is_complete_with_solver_diagnostics(cd_store):
