@@ -15,6 +15,17 @@ time; then the differences and whether they are within the bounds.
 
 A single sample's peak is one draw: two runs that differ in anything diverge grain by grain
 (chaos), so part of any difference is sample noise, larger for fewer grains.
+
+Measured here (2000 grains, to 20 %, I ≈ 8e-5 → 2e-5):
+- elongated polygons: peak 27.13° → 26.58° (−0.55°), mean |rotation| 15.9° → 16.2° (+1.7 %): within
+  both bounds;
+- disks: peak 21.16° → 21.74° (+0.58°) but mean |rotation| 55.5° → 85.9° (+55 %), median 32.9° →
+  42.1°: **not** within 10 %. The rigid disks' rotations grow with time, not only with strain:
+  rolling without sliding dissipates nothing in contact dynamics (restitution 0 acts on normal
+  velocities only), 2.4 % of the grains turn more than 360° in the slow run (0.8 % in the fast),
+  up to 16 turns, and the rattlers' mean goes 90° → 125°. A tighter solver (tolerance 3e-5
+  instead of 1.666e-4) lowers the fast run's mean at 10 % by 10 % only (34.5° → 31.5°), so it is
+  not the solver's noise. Polygons were not measured (about 30 min).
 """
 
 from __future__ import annotations

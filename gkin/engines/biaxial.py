@@ -31,11 +31,11 @@ from typing import Callable, Protocol
 import numpy as np
 
 from gkin.engines import grains as grains_mod
-from gkin.mechanics import at_coulomb_limit, love_weber_stress
 from gkin.engines import preparation
 from gkin.engines.preparation import ConsolidationError  # noqa: F401  (raised by prepare)
 from gkin.engines.timestep import contact_stiffness, time_step
 from gkin.engines.walls import BOTTOM, FIXED, LEFT, RIGHT, SERVO, TOP, VELOCITY
+from gkin.mechanics import at_coulomb_limit, love_weber_stress
 
 
 class FrameSink(Protocol):
