@@ -189,6 +189,16 @@ def _squares(x1, rot1=0.0):
     return g, x, rot
 
 
+def _pair_geometry(g, x, rot):
+    """The narrow phase of grains 1 and 0 (normal from 0 to 1) in this configuration."""
+    sys = system(g)
+    try:
+        sys.set_state(x, rotation=rot)
+        return sys.pair_geometry(1, 0)
+    finally:
+        sys.release()
+
+
 def test_corner_to_corner_within_alert_is_a_contact():
     """Two squares turned by 45°, corner facing corner 0.5 × alert apart: the clipping of the
     incident edge is empty, so the closest features give the contact (before: no point at all,
@@ -197,12 +207,7 @@ def test_corner_to_corner_within_alert_is_a_contact():
     gap = 0.5 * ALERT_CD
     g, x, rot = _squares((0.0, 2 * d + gap))
     rot[0] = rot[1] = math.pi / 4
-    sys = system(g)
-    try:
-        sys.set_state(x, rotation=rot)
-        geo = sys.pair_geometry(1, 0)
-    finally:
-        sys.release()
+    geo = _pair_geometry(g, x, rot)
     assert geo["points"] == 1
     assert geo["gap"][0] == pytest.approx(gap, rel=1e-9)
     np.testing.assert_allclose(geo["normal"], [0.0, 1.0], atol=1e-9)  # from grain 0 to grain 1
@@ -216,12 +221,7 @@ def test_vertex_at_an_edge_end_gives_one_point():
     counted twice)."""
     gap = 1e-7
     g, x, rot = _squares((SIDE, SIDE + gap))
-    sys = system(g)
-    try:
-        sys.set_state(x, rotation=rot)
-        geo = sys.pair_geometry(1, 0)
-    finally:
-        sys.release()
+    geo = _pair_geometry(g, x, rot)
     assert geo["points"] == 1
     assert geo["gap"][0] == pytest.approx(gap, rel=1e-6)
 
@@ -233,12 +233,7 @@ def test_reference_edge_and_point_slots_are_stable_under_tiny_rotations():
     pts = []
     for eps in (1e-7, -1e-7):
         g, x, rot = _squares((0.3 * SIDE, SIDE - 1e-6), rot1=eps)
-        sys = system(g)
-        try:
-            sys.set_state(x, rotation=rot)
-            geo = sys.pair_geometry(1, 0)
-        finally:
-            sys.release()
+        geo = _pair_geometry(g, x, rot)
         assert geo["points"] == 2
         pts.append(geo["point"])
     np.testing.assert_allclose(pts[0], pts[1], atol=1e-9)

@@ -133,7 +133,8 @@ def test_show_prints_the_state_at_frame_0(small_store):
     r = subprocess.run([sys.executable, "-m", "gkin.cli", "show", path], capture_output=True, text=True,
                        cwd=ROOT, env={"COLUMNS": "250", "PATH": ""})
     assert r.returncode == 0, r.stderr
-    rows = [line for line in r.stdout.splitlines() if rid in line]
+    # the rows whose first cell is this run (branches made by other tests name it as their parent)
+    rows = [line for line in r.stdout.splitlines() if line.split("│")[1:2] == [f" {rid} "]]
     st = gkin.open(path).run(rid)
     from gkin.analysis.state import state_at
 
