@@ -27,6 +27,8 @@ from matplotlib import rc_context
 from matplotlib.collections import EllipseCollection, LineCollection, PolyCollection
 from matplotlib.figure import Figure
 
+from gkin.analysis.statistics import rotation_edges
+
 STYLE = {
     "font.size": 9, "axes.titlesize": 9, "axes.labelsize": 9, "legend.fontsize": 7,
     "axes.grid": True, "grid.alpha": 0.3, "axes.spines.top": False, "axes.spines.right": False,
@@ -77,15 +79,29 @@ def distribution_entries(run) -> list[str]:
     return sorted(out)
 
 
-def _mean_over(d, key, sel):
+def _per_unit_strain(run, d) -> np.ndarray:
+    """Δε_a of each stored increment of an entry (its ``frames``)."""
+    ea = run.series("axial_strain")
+    fr = np.asarray(d["frames"], dtype=np.int64)
+    return ea[fr[:, 1]] - ea[fr[:, 0]]
+
+
+def _mean_over(d, key, sel, scale=None):
+    """Mean over the selected increments of an entry's (increment, bin) array, each increment
+    divided by ``scale`` (its Δε_a) when given."""
+    v = d[key][sel]
+    if scale is not None:
+        v = v / scale[sel][:, None]
     with np.errstate(invalid="ignore"):
-        return np.nanmean(d[key][sel], axis=0) if np.any(sel) else np.full(d[key].shape[1], np.nan)
+        return np.nanmean(v, axis=0) if np.any(sel) else np.full(d[key].shape[1], np.nan)
 
 
 def strain_vs_orientation(run, combos=None, increments=None, polar: bool = False) -> Figure:
     """Figs. 3, 6, 7: local strain vs orientation for the given 'neighbours/variable' combos
-    (default: contact/contact_point, contact/centres, radius(c=2.3)/centres), mean over the
-    chosen increments (default: all), with the continuum (boundary) curve."""
+    (default: contact/contact_point, contact/centres, radius(c=2.3)/centres), with the continuum
+    (boundary) curve, **per unit axial strain**: each increment's bin means divided by its
+    Δε_a, then averaged over the chosen increments (default: all) — so that curves from
+    increments of different sizes are comparable (see ``run/increment_convergence``)."""
     combos = combos or [c for c in ("contact/contact_point", "contact/centres", "radius(c=2.3)/centres")
                         if c in distribution_entries(run)]
     with house_style():
@@ -100,27 +116,61 @@ def strain_vs_orientation(run, combos=None, increments=None, polar: bool = False
             n = d["local_normal_mean"].shape[0]
             sel = np.zeros(n, bool)
             sel[list(range(n)) if increments is None else increments] = True
+            dea = _per_unit_strain(run, d)
             th = d["orientation_deg"]
             x = np.radians(np.concatenate([th, th + 180])) if polar else th
             for ax, key in zip(axes, ("normal", "shear")):
-                y = _mean_over(d, f"local_{key}_mean", sel)
+                y = _mean_over(d, f"local_{key}_mean", sel, dea)
                 ax.plot(x, np.concatenate([y, y]) if polar else y, marker="." if not polar else None, label=combo)
-            cont = d
-            csel = sel
+            cont, csel, cdea = d, sel, dea
         if cont is not None:
             th = cont["orientation_deg"]
             x = np.radians(np.concatenate([th, th + 180])) if polar else th
             for ax, key in zip(axes, ("normal", "shear")):
-                y = _mean_over(cont, f"continuum_{key}", csel)
+                y = _mean_over(cont, f"continuum_{key}", csel, cdea)
                 ax.plot(x, np.concatenate([y, y]) if polar else y, label="continuum (boundary)", **CONTINUUM)
-        for ax, name in zip(axes, ("compressive / extensive strain δl·n/|l|", "shear strain δl·t/|l|")):
+            fr = np.asarray(cont["frames"])[csel]
+            ea = run.series("axial_strain")
+            span = f"increments of {np.mean(cdea[csel]):.2%} over ε_a {ea[fr[0, 0]]:.1%}–{ea[fr[-1, 1]]:.1%}"
+        else:
+            span = ""
+        for ax, name in zip(axes, ("compressive / extensive strain δl·n/|l| per unit Δε_a",
+                                   "shear strain δl·t/|l| per unit Δε_a")):
             ax.set_title(name)
             if not polar:
                 ax.set_xlabel("branch orientation (°)")
                 ax.set_xlim(0, 180)
                 ax.set_xticks(range(0, 181, 30))
         axes[0].legend(loc="best")
-        fig.suptitle(f"local strain vs orientation — run {_label(run)}")
+        fig.suptitle(f"local strain vs orientation — run {_label(run)}\n{span}", fontsize=10)
+    return fig
+
+
+def increment_convergence(run) -> Figure:
+    """Contact-point curves (eq. 1) per unit axial strain at the increment sizes of
+    ``run/increment_convergence``: exact rotations at each size, the first-order form at the
+    largest, the rate form at the finest."""
+    d = run.analysis("run/increment_convergence")
+    forms = str(d["forms"]).split(",")
+    th = d["orientation_deg"]
+    size = d["increment_strain"]
+    with house_style():
+        fig = _figure(6.0, 5.0)
+        axes = [fig.add_subplot(2, 1, 1), fig.add_subplot(2, 1, 2)]
+        for ax, key in zip(axes, ("normal_per_strain", "shear_per_strain")):
+            for j in range(len(size)):
+                if np.isfinite(size[j]):
+                    ax.plot(th, d[key][forms.index("exact"), j], marker=".", label=f"exact, Δε_a = {size[j]:.2%}")
+            big = int(np.nanargmax(size)) if np.isfinite(size).any() else 0
+            ax.plot(th, d[key][forms.index("linear"), big], ls="--", label=f"first order, Δε_a = {size[big]:.2%}")
+            ax.plot(th, d[key][forms.index("rate"), 0], ls=":", color="k", label="rate form (velocities)")
+            ax.set_xlim(0, 180)
+            ax.set_xticks(range(0, 181, 30))
+        axes[0].set_title("contact points: δc·n/|l| per unit Δε_a")
+        axes[1].set_title("δc·t/|l| per unit Δε_a")
+        axes[1].set_xlabel("branch orientation (°)")
+        axes[0].legend(fontsize=7)
+        fig.suptitle(f"convergence with increment size — run {_label(run)}", fontsize=10)
     return fig
 
 
@@ -133,12 +183,15 @@ def rotation_histogram(runs, at_strain: float | None = None) -> Figure:
             d = _entry(run, "run/rotation")
             if d is None:
                 continue
-            rot = run.series("rotation")
             ea = run.series("axial_strain")
-            k = len(ea) - 1 if at_strain is None else int(np.argmin(np.abs(ea - at_strain)))
-            rel = np.degrees(rot[k] - rot[0])
-            edges = d["histogram_edges_deg"]
-            h, _ = np.histogram(np.clip(rel, edges[0], edges[-1]), bins=edges)
+            if at_strain is None:  # the stored histogram (its edges cover every grain)
+                k, edges, h = int(d["histogram_frame"]), d["histogram_edges_deg"], d["histogram"]
+            else:
+                rot = run.series("rotation")
+                k = int(np.argmin(np.abs(ea - at_strain)))
+                rel = np.degrees(rot[k] - rot[0])
+                edges = rotation_edges(rel)
+                h, _ = np.histogram(rel, bins=edges)
             ax.stairs(h / max(h.sum(), 1), edges, label=f"{_label(run)} at ε_a = {ea[k]:.1%}")
         ax.set_xlabel("rotation (°)")
         ax.set_ylabel("fraction of grains")

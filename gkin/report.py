@@ -3,9 +3,10 @@
 Headline numbers (each stated with its definition on the page):
 - mean |rotation| at 20 % axial strain per material (main runs; at the frame nearest 20 %, or
   the last one when the run stops earlier — the strain is printed);
-- dilatant or contractant per run/condition: the sign of dε_v/dε_a over the last quarter of the
-  run, or over the whole increment of a branch (ε_v = ln(A/A₀) of the true area between the walls, extension positive), from the
-  ``run/volumetric`` analysis;
+- dilatant or contractant per run/condition: the sign of Δε_v/Δε_a over the last 5 % of axial
+  strain of a main run, or over the whole increment of a branch (ε_v = ln(A/A₀) of the true area
+  between the walls, extension positive), with the window and Δε_v, from ``run/volumetric``;
+- the convergence of the contact-point curves with increment size (``run/increment_convergence``);
 - the samples: their state at frame 0 and at the last frame (``gkin.analysis.state``).
 - the smallest r/D_m whose local field matches the continuum: the smallest c of the
   ``radius(c)`` neighbour definitions (centres variable) whose mean discrepancy over the
@@ -83,6 +84,10 @@ def plan(store) -> list[tuple[str, str, callable]]:
                           lambda r=r: figures.strain_vs_orientation(r)))
             items.append((f"strain_polar_{r.id}", f"The same as rose diagrams, run {figures._label(r)}",
                           lambda r=r: figures.strain_vs_orientation(r, polar=True)))
+    for r in (r for r in with_analysis if "analysis/run/increment_convergence" in r.g
+              and r.g["analysis/run/increment_convergence"].attrs.get("status") == "complete"):
+        items.append((f"convergence_{r.id}", f"Contact-point curves (eq. 1) versus increment size, run "
+                      f"{figures._label(r)}", lambda r=r: figures.increment_convergence(r)))
     for r in main:
         items.append((f"snapshot_rotation_{r.id}", f"Last frame of {figures._label(r)}: rotations and force chains",
                       lambda r=r: figures.snapshot(r, -1, "rotation")))
@@ -149,8 +154,25 @@ def _html(store, made, errors) -> str:
     for r in (r for r in runs if r.complete and "analysis/run/volumetric" in r.g):
         d = r.analysis("run/volumetric")
         word = "dilatant" if d["dilatant"] else "contractant"
-        lines.append(f"<li>{e(figures._label(r))}: <b>{word}</b> (dε<sub>v</sub>/dε<sub>a</sub> = "
-                     f"{d['dilatancy_rate']:+.2f} from ε<sub>a</sub> = {d['dilatancy_from_strain']:.1%})</li>")
+        to = d.get("dilatancy_to_strain", d["axial_strain"][-1])
+        dv = d.get("volumetric_change", float("nan"))
+        lines.append(f"<li>{e(figures._label(r))}: <b>{word}</b> over ε<sub>a</sub> = "
+                     f"{d['dilatancy_from_strain']:.1%}–{to:.1%}: Δ ln(A/A₀) = {dv:+.2%}, "
+                     f"Δε<sub>v</sub>/Δε<sub>a</sub> = {d['dilatancy_rate']:+.2f} (true area W·H)</li>")
+    for r in (r for r in runs if r.complete and "analysis/run/increment_convergence" in r.g
+              and r.g["analysis/run/increment_convergence"].attrs.get("status") == "complete"):
+        d = r.analysis("run/increment_convergence")
+        forms = str(d["forms"]).split(",")
+        size, diff = d["increment_strain"], d["difference"]
+        ok = np.flatnonzero(np.isfinite(size))
+        if len(ok) < 2:
+            continue
+        ex, li, ra = (forms.index(f) for f in ("exact", "linear", "rate"))
+        parts = ", ".join(f"{size[j]:.2%}: {diff[ex, j]:.2f}" for j in ok[1:])
+        lines.append(f"<li>{e(figures._label(r))}: contact-point curves (eq. 1, exact rotations) per unit "
+                     f"Δε<sub>a</sub> differ from those of {size[ok[0]]:.2%} increments by {parts}; "
+                     f"first order at {size[ok[-1]]:.2%}: {diff[li, ok[-1]]:.2f}; rate form: "
+                     f"{diff[ra, ok[0]]:.2f} (relative RMS over the bins)</li>")
     for r in (r for r in runs if r.complete and "analysis" in r.g):
         m = smallest_matching_distance(r)
         if m:
@@ -190,8 +212,11 @@ figcaption{{font-size:13px}}</style></head><body>
 <h1>gkin report</h1><p>Store <code>{e(store.path)}</code>: {len(runs)} runs, {len(runs) - len(not_ok)} complete.</p>
 <h2>Headline numbers</h2><ul>{''.join(lines) or '<li>none: no analysed run</li>'}</ul>
 <p style="font-size:12px">Definitions: rotations since the start of compression; dilatant when
-dε<sub>v</sub>/dε<sub>a</sub> &gt; 0 over the last quarter of the run, or the whole increment of a branch
-(ε<sub>v</sub> = ln(A/A₀) of the true area between the walls, extension positive);
+Δε<sub>v</sub>/Δε<sub>a</sub> &gt; 0 over the stated window (the last 5 % of axial strain of a main run,
+the whole increment of a branch; ε<sub>v</sub> = ln(A/A₀) of the true area W·H between the walls,
+extension positive); local strain curves are per unit axial strain (each increment divided by its
+Δε<sub>a</sub>), contact points by eq. 1 with exact finite rotations, a pair touching at two points
+counted once at their midpoint;
 the smallest r/D<sub>m</sub> is the smallest radius(c) definition whose mean discrepancy is within
 {TOLERANCE:.0%} of the best one's (discrepancy: RMS difference of local and continuum curves over the
 orientation bins, divided by the continuum's RMS).</p>

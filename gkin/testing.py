@@ -52,7 +52,8 @@ def random_packing(n: int = 400, seed: int = 0, d_min: float = 1.8e-3, d_max: fl
 def affine_increment(positions, radii, A, rotation: float = 0.0, translation=(0.0, 0.0),
                      contacts: dict | None = None) -> Increment:
     """An increment whose displacement field is δu = A x + t, every grain also turning by
-    ``rotation`` (a rigid rotation of the grains adds nothing to the centres' field)."""
+    ``rotation`` (a rigid rotation of the grains adds nothing to the centres' field), over a
+    unit duration at constant velocity δu and spin ``rotation``."""
     x = np.asarray(positions, dtype=float)
     A = np.asarray(A, dtype=float)
     u = x @ A.T + np.asarray(translation)
@@ -61,9 +62,11 @@ def affine_increment(positions, radii, A, rotation: float = 0.0, translation=(0.
     corners = np.array([[lo[0], lo[1]], [hi[0], hi[1]]])
     moved = corners + corners @ A.T
     walls_b = np.array([moved[0, 0], moved[1, 0], moved[0, 1], moved[1, 1]])
+    # over a unit duration, at constant velocity and spin
     return Increment(run_id="synthetic", a=0, b=1, position=x, displacement=u,
                      rotation=np.full(len(x), rotation), radius=np.asarray(radii, dtype=float),
-                     contacts=contacts or {}, walls_a=walls_a, walls_b=walls_b)
+                     contacts=contacts or {}, walls_a=walls_a, walls_b=walls_b,
+                     velocity=u.copy(), spin=np.full(len(x), rotation), duration=1.0)
 
 
 def _estimate(est, inc, pairs=None):
@@ -71,9 +74,9 @@ def _estimate(est, inc, pairs=None):
     from gkin.analysis.variables import centres
 
     if est.pairs is None:
-        return np.asarray(est.frame(inc), dtype=float)
+        return np.asarray(est.from_frame(inc), dtype=float)
     p = delaunay_pairs(inc.position) if pairs is None else pairs
-    return np.asarray(est.pairs(inc.branches(p), centres(inc, p)), dtype=float)
+    return np.asarray(est.from_pairs(inc.branches(p), centres(inc, p)), dtype=float)
 
 
 def check_strain_estimator(est, *, tolerance: float = 1e-10, diagonal_only: bool = False,
@@ -131,13 +134,13 @@ def check_local_variable(var, *, seed: int = 0) -> None:
         contacts = {"pair": p.astype(np.int32), "point": x[p[:, 0]] + 0.5 * l,
                     "normal": -l / np.linalg.norm(l, axis=1)[:, None]}
     inc = affine_increment(x, r, np.zeros((2, 2)), translation=(1e-4, 2e-4), contacts=contacts)
-    dl = np.asarray(var.compute(inc, p))
+    dl = np.asarray(var.evaluate(inc, p))
     assert dl.shape == (len(p), 2), f"{var.name}: output of shape {dl.shape}, expected {(len(p), 2)}"
     assert np.abs(dl).max() <= 1e-15, f"{var.name}: a rigid translation gives δl ≠ 0"
     rng = np.random.default_rng(seed)
     inc = affine_increment(x, r, rng.normal(scale=1e-3, size=(2, 2)), rotation=0.0, contacts=contacts)
-    dl = np.asarray(var.compute(inc, p))
-    flipped = np.asarray(var.compute(inc, p[:, ::-1]))
+    dl = np.asarray(var.evaluate(inc, p))
+    flipped = np.asarray(var.evaluate(inc, p[:, ::-1]))
     assert np.allclose(flipped, -dl, rtol=1e-12, atol=1e-18), f"{var.name}: swapping n and m must flip δl"
 
 
@@ -151,7 +154,7 @@ def check_neighbour_definition(nd, *, seed: int = 0) -> None:
         p = distance_pairs(x, r, 0.4)
         contacts = {"pair": p.astype(np.int32)}
     inc = affine_increment(x, r, np.zeros((2, 2)), contacts=contacts)
-    p = np.asarray(nd.pairs(inc))
+    p = np.asarray(nd.find(inc))
     assert p.ndim == 2 and p.shape[1] == 2, f"{nd.name}: pairs of shape {p.shape}, expected (M, 2)"
     assert np.issubdtype(p.dtype, np.integer), f"{nd.name}: pairs must be integers"
     assert np.all(p[:, 0] < p[:, 1]), f"{nd.name}: pairs must have n < m"
@@ -161,7 +164,7 @@ def check_neighbour_definition(nd, *, seed: int = 0) -> None:
         return
     perm = np.random.default_rng(seed).permutation(len(x))  # grain k of the relabelled set is perm[k]
     inc2 = affine_increment(x[perm], r[perm], np.zeros((2, 2)))
-    p2 = np.asarray(nd.pairs(inc2))
+    p2 = np.asarray(nd.find(inc2))
     back = np.sort(perm[p2], axis=1)
     a = {tuple(q) for q in p.tolist()}
     b = {tuple(q) for q in back.tolist()}

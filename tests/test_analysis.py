@@ -18,6 +18,7 @@ from gkin.analysis import (bagi, best_fit, centres, contact_point, continuum_cur
 from gkin.analysis import plugins as plugins_mod
 from gkin.analysis.evaluate import evaluate_run, select
 from gkin.analysis.increment import Increment
+from gkin.analysis.variables import contact_point_linear, contact_point_rate
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -44,7 +45,7 @@ def test_best_fit_recovers_any_affine_gradient_for_every_neighbour_definition(pa
     nds = [g for g in regs if g.kind == "neighbours"]
     assert len(nds) >= 4
     for nd in nds:
-        p = nd.item.pairs(inc)
+        p = nd.item.find(inc)
         g = best_fit(inc.branches(p), centres(inc, p))
         assert np.abs(g - A).max() <= 1e-10 * np.abs(A).max(), nd.label
 
@@ -82,12 +83,59 @@ def test_contact_point_on_two_disks_by_hand():
                     displacement=np.array([[1e-6, 0.0], [0.0, 3e-6]]),
                     rotation=np.array([2e-3, -1e-3]), radius=np.array([R, R]),
                     contacts={"pair": np.array([[0, 1]], np.int32), "point": np.array([[R, 0.0]])})
-    # eq. 1: δc = δu_m − δu_n + e₃ × (δω_m r_m − δω_n r_n), r_m = C − G_m = (−R, 0), r_n = (R, 0)
+    # eq. 1 as printed: δc = δu_m − δu_n + e₃ × (δω_m r_m − δω_n r_n), r_m = C − G_m = (−R, 0), r_n = (R, 0)
     # e₃ × (ω r) = ω (−r_y, r_x): m: −1e-3·(0, −R) = (0, +1e-3 R); n: 2e-3·(0, R) = (0, 2e-3 R)
-    expected = np.array([-1e-6, 3e-6 + 1e-3 * R - 2e-3 * R])
-    np.testing.assert_allclose(contact_point(inc, np.array([[0, 1]]))[0], expected, rtol=1e-12)
+    linear = np.array([-1e-6, 3e-6 + 1e-3 * R - 2e-3 * R])
+    np.testing.assert_allclose(contact_point_linear(inc, np.array([[0, 1]]))[0], linear, rtol=1e-12)
+    # exact: (R(θ) − I) r: m: θ = −1e-3, r = (−R, 0) → (R(1 − cos 1e-3), R sin 1e-3);
+    #                     n: θ = 2e-3,  r = (R, 0)  → (R(cos 2e-3 − 1), R sin 2e-3)
+    exact = np.array([-1e-6 + R * (1 - np.cos(1e-3)) - R * (np.cos(2e-3) - 1),
+                      3e-6 + R * np.sin(1e-3) - R * np.sin(2e-3)])
+    np.testing.assert_allclose(contact_point(inc, np.array([[0, 1]]))[0], exact, rtol=1e-12)
+    assert abs(exact[0] - linear[0]) > 1e-3 * abs(linear[0])  # the second-order term is there
     # swapping n and m flips the sign
-    np.testing.assert_allclose(contact_point(inc, np.array([[1, 0]]))[0], -expected, rtol=1e-12)
+    np.testing.assert_allclose(contact_point(inc, np.array([[1, 0]]))[0], -exact, rtol=1e-12)
+
+
+@pytest.mark.parametrize("angle_deg", [1.0, 30.0, 120.0])
+def test_contact_point_is_zero_for_a_rigid_rotation_of_the_whole_packing(packing, angle_deg):
+    """Every grain turned by φ about the origin, as one rigid body: the contact point moves the
+    same as a point of either grain, δc = 0 exactly, at any angle; the first-order form is wrong
+    by about |r| φ²/2."""
+    x, r = packing
+    phi = np.radians(angle_deg)
+    Rot = np.array([[np.cos(phi), -np.sin(phi)], [np.sin(phi), np.cos(phi)]])
+    inc = testing.affine_increment(x, r, Rot - np.eye(2), rotation=phi, contacts=_contacts_of(x, r))
+    p = inc.contact_pairs()
+    scale = r.mean() * phi
+    assert np.abs(contact_point(inc, p)).max() < 1e-12 * scale
+    err = np.abs(contact_point_linear(inc, p)).max()
+    assert err > 0.2 * r.min() * phi ** 2
+
+
+def test_two_point_contacts_are_one_contact_at_their_midpoint():
+    R = 1e-3
+    x = np.array([[0.0, 0.0], [2 * R, 0.0]])
+    two = {"pair": np.array([[0, 1], [0, 1]], np.int32), "point": np.array([[R, 0.5 * R], [R, -0.3 * R]])}
+    one = {"pair": np.array([[0, 1]], np.int32), "point": np.array([[R, 0.1 * R]])}
+    kw = dict(run_id="hand", a=0, b=1, position=x, displacement=np.array([[1e-6, 0.0], [0.0, 3e-6]]),
+              rotation=np.array([0.3, -0.2]), radius=np.array([R, R]))
+    got = contact_point(Increment(contacts=two, **kw), np.array([[0, 1]]))
+    np.testing.assert_allclose(got, contact_point(Increment(contacts=one, **kw), np.array([[0, 1]])), rtol=1e-13)
+    assert got.shape == (1, 2)
+
+
+def test_contact_point_rate_is_the_velocity_field_times_the_duration():
+    R = 1e-3
+    x = np.array([[0.0, 0.0], [2 * R, 0.0]])
+    v = np.array([[1e-3, 0.0], [0.0, 2e-3]])
+    w = np.array([0.5, -0.25])
+    inc = Increment(run_id="hand", a=0, b=1, position=x, displacement=np.zeros((2, 2)), rotation=np.zeros(2),
+                    radius=np.array([R, R]), contacts={"pair": np.array([[0, 1]], np.int32), "point": np.array([[R, 0.0]])},
+                    velocity=v, spin=w, duration=2e-3)
+    # v_m − v_n + e₃ × (ω_m r_m − ω_n r_n): r_m = (−R, 0): −0.25 (0, −R); r_n = (R, 0): 0.5 (0, R)
+    expected = 2e-3 * np.array([-1e-3, 2e-3 + 0.25 * R - 0.5 * R])
+    np.testing.assert_allclose(contact_point_rate(inc, np.array([[0, 1]]))[0], expected, rtol=1e-12)
 
 
 def test_contact_point_refuses_pairs_that_are_not_contacts(packing):

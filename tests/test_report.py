@@ -44,9 +44,14 @@ def test_strain_vs_orientation(analysed):
         assert labels == ["contact/contact_point", "contact/centres", "radius(c=2.3)/centres", "continuum (boundary)"]
         assert ax.get_xlabel() == "branch orientation (°)"
     assert "compressive" in axes[0].get_title() and "shear" in axes[1].get_title()
-    # the continuum line is the boundary strain's n·ε·n averaged over increments
+    # the continuum line is the boundary strain's n·ε·n per unit axial strain, averaged over increments
     d = run.analysis("distribution/contact/centres")
-    np.testing.assert_allclose(_lines(axes[0])[-1].get_ydata(), np.nanmean(d["continuum_normal"], axis=0))
+    ea = run.series("axial_strain")
+    dea = ea[d["frames"][:, 1]] - ea[d["frames"][:, 0]]
+    assert np.all(dea > 0)
+    np.testing.assert_allclose(_lines(axes[0])[-1].get_ydata(), np.nanmean(d["continuum_normal"] / dea[:, None], axis=0))
+    # compression along y: the continuum's normal strain at 90° is about −1 per unit Δε_a
+    assert -1.05 < _lines(axes[0])[-1].get_ydata()[17] < -0.9
     polar = figures.strain_vs_orientation(run, polar=True)
     assert all(ax.name == "polar" for ax in polar.get_axes())
 

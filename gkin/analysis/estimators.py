@@ -14,9 +14,20 @@ Frame estimators (need no pairs):
 - ``boundary``: from the walls, the continuum reference: δa = diag(ΔW/W_a, ΔH/H_a).
 - ``bagi`` (Bagi 1996): the area average over the Delaunay triangulation of the centres of the
   gradient of the piecewise-linear interpolation of the displacements, δa = (1/A) Σ_T A_T ∇u_T
-  (= (1/A) ∮ u ⊗ n ds over the triangulated domain: exact for any affine field).
+  (= (1/A) ∮ u ⊗ n ds over the triangulated domain: exact for any affine field), over the
+  triangles that are local arrays (below).
 - ``local_array``: the gradient of each Delaunay triangle (Section 3.4), returned per triangle
-  with its area; its area average is ``bagi``.
+  with its area; its area-weighted mean is ``bagi``.
+
+Local arrays are the Delaunay triangles of the centres that are not slivers: a triangle is kept
+when its quality q = 4√3 A / (a² + b² + c²) (1 equilateral, 0 flat) is at least
+``MIN_TRIANGLE_QUALITY`` = 0.1 (a flat triangle of three touching disks at 170° has q ≈ 0.1) and,
+grain radii known, each edge is at most ``MAX_EDGE_FACTOR`` = 2 times the sum of its grains'
+radii (the convex hull's long boundary triangles are not local arrays).
+
+Refusals (``ValueError`` with the reason): pair estimators need branches of non-zero length;
+``best_fit`` needs branches that span the plane — the condition number of Σ l ⊗ l at most
+``MAX_CONDITION`` = 1e4 (nearly collinear branches make the fit a division by noise).
 """
 
 from __future__ import annotations
@@ -28,21 +39,43 @@ from gkin.analysis.items import StrainEstimator
 from gkin.analysis.plugins import hookimpl
 
 DIM = 2
+MAX_CONDITION = 1e4
+MIN_TRIANGLE_QUALITY = 0.1
+MAX_EDGE_FACTOR = 2.0
+
+
+def _branches(name, l, dl):
+    l = np.asarray(l, dtype=float).reshape(-1, 2)
+    dl = np.asarray(dl, dtype=float).reshape(-1, 2)
+    if len(l) != len(dl):
+        raise ValueError(f"{name}: {len(l)} branches but {len(dl)} local variables")
+    zero = np.sum(l * l, axis=1) == 0.0
+    if zero.any():
+        raise ValueError(f"{name}: {int(zero.sum())} of {len(l)} branches have zero length (coincident centres)")
+    return l, dl
+
+
+def condition_number(l) -> float:
+    """λ_max / λ_min of Σ l ⊗ l (inf when the branches are collinear)."""
+    ev = np.linalg.eigvalsh(np.asarray(l, dtype=float).T @ np.asarray(l, dtype=float))
+    return float(ev[-1] / ev[0]) if ev[0] > 0 else float("inf")
 
 
 def best_fit(l, dl) -> np.ndarray:
-    l = np.asarray(l, dtype=float)
-    dl = np.asarray(dl, dtype=float)
+    l, dl = _branches("best_fit", l, dl)
     if len(l) < 2:
-        raise ValueError("best_fit: needs at least 2 non-parallel branches")
+        raise ValueError(f"best_fit: needs at least 2 non-parallel branches, got {len(l)}")
+    cond = condition_number(l)
+    if not cond <= MAX_CONDITION:
+        raise ValueError(f"best_fit: the {len(l)} branches are nearly collinear (condition number of "
+                         f"Σ l⊗l = {cond:.2g} > {MAX_CONDITION:g}): the fit is undetermined")
     H = l.T @ l
     B = dl.T @ l
     return np.linalg.solve(H.T, B.T).T  # B H⁻¹
 
 
 def isotropic(l, dl) -> np.ndarray:
-    l = np.asarray(l, dtype=float)
-    dl = np.asarray(dl, dtype=float)
+    l, dl = _branches("isotropic", l, dl)
     n = len(l)
     if n == 0:
         raise ValueError("isotropic: needs at least one branch")
@@ -58,25 +91,42 @@ def boundary(inc) -> np.ndarray:
     return np.diag([(Wb - Wa) / Wa, (Hb - Ha) / Ha])
 
 
-def triangle_gradients(positions, displacements):
-    """Per Delaunay triangle: (simplices (T,3), areas (T,), gradients (T,2,2))."""
+def local_arrays(positions, radii=None):
+    """The Delaunay triangles of the centres that are local arrays (see the module docstring):
+    (simplices (T,3), areas (T,), quality (T,)), slivers and over-long edges removed."""
     x = np.asarray(positions, dtype=float)
-    u = np.asarray(displacements, dtype=float)
-    tri = Delaunay(x)
-    s = tri.simplices
+    s = Delaunay(x).simplices
     e1 = x[s[:, 1]] - x[s[:, 0]]
     e2 = x[s[:, 2]] - x[s[:, 0]]
-    E = np.stack([e1, e2], axis=2)  # columns are edges: (T,2,2)
+    e3 = x[s[:, 2]] - x[s[:, 1]]
+    area = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
+    sq = [np.sum(e * e, axis=1) for e in (e1, e2, e3)]
+    quality = 4.0 * np.sqrt(3.0) * area / (sq[0] + sq[1] + sq[2])
+    keep = quality >= MIN_TRIANGLE_QUALITY
+    if radii is not None:
+        r = np.asarray(radii, dtype=float)
+        for (i, j), e2sq in zip(((0, 1), (0, 2), (1, 2)), sq):
+            keep &= e2sq <= (MAX_EDGE_FACTOR * (r[s[:, i]] + r[s[:, j]])) ** 2
+    return s[keep], area[keep], quality[keep]
+
+
+def triangle_gradients(positions, displacements, radii=None):
+    """Per local array (Delaunay triangle, slivers out): (simplices (T,3), areas (T,),
+    gradients (T,2,2)) of the linear interpolation of the displacements, ∇u E = δU with E the
+    triangle's edge vectors from its first vertex as columns."""
+    x = np.asarray(positions, dtype=float)
+    u = np.asarray(displacements, dtype=float)
+    s, area, _ = local_arrays(x, radii)
+    if len(s) == 0:
+        raise ValueError("local_array: no Delaunay triangle is a local array (all slivers)")
+    E = np.stack([x[s[:, 1]] - x[s[:, 0]], x[s[:, 2]] - x[s[:, 0]]], axis=2)  # columns are edges
     du = np.stack([u[s[:, 1]] - u[s[:, 0]], u[s[:, 2]] - u[s[:, 0]]], axis=2)
-    det = E[:, 0, 0] * E[:, 1, 1] - E[:, 0, 1] * E[:, 1, 0]
-    area = 0.5 * np.abs(det)
-    keep = area > 1e-14 * np.max(area)
-    grad = du[keep] @ np.linalg.inv(E[keep])  # ∇u E = du
-    return s[keep], area[keep], grad
+    return s, area, du @ np.linalg.inv(E)
 
 
-def bagi(positions, displacements) -> np.ndarray:
-    _, area, grad = triangle_gradients(positions, displacements)
+def bagi(positions, displacements, radii=None) -> np.ndarray:
+    """Area-weighted mean of the local arrays' gradients (Bagi 1996)."""
+    _, area, grad = triangle_gradients(positions, displacements, radii)
     return np.einsum("t,tij->ij", area, grad) / area.sum()
 
 
@@ -86,9 +136,9 @@ def gkin_strain_estimators():
         StrainEstimator("best_fit", pairs=best_fit, doc="eqs. 2–6: least-squares fit of δa to δl"),
         StrainEstimator("isotropic", pairs=isotropic, doc="eq. 7, l₀² = mean squared branch length"),
         StrainEstimator("boundary", frame=boundary, doc="from the walls (continuum reference)"),
-        StrainEstimator("bagi", frame=lambda inc: bagi(inc.position, inc.displacement),
-                        doc="Bagi 1996: area average over the Delaunay triangulation"),
-        StrainEstimator("local_array", frame=lambda inc: bagi(inc.position, inc.displacement),
-                        per_triangle=lambda inc: triangle_gradients(inc.position, inc.displacement),
-                        doc="Section 3.4: strain of each Delaunay triangle; value = its area average"),
+        StrainEstimator("bagi", frame=lambda inc: bagi(inc.position, inc.displacement, inc.radius), version="2",
+                        doc="Bagi 1996: area average over the local arrays (Delaunay, slivers out)"),
+        StrainEstimator("local_array", frame=lambda inc: bagi(inc.position, inc.displacement, inc.radius),
+                        per_triangle=lambda inc: triangle_gradients(inc.position, inc.displacement, inc.radius),
+                        version="2", doc="Section 3.4: strain of each local array; value = their area-weighted mean"),
     ]

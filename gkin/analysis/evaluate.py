@@ -66,18 +66,18 @@ class _Context:
 
     def pairs(self, nd):
         if nd.label not in self._pairs:
-            self._pairs[nd.label] = np.asarray(nd.item.pairs(self.inc), dtype=np.int64).reshape(-1, 2)
+            self._pairs[nd.label] = np.asarray(nd.item.find(self.inc), dtype=np.int64).reshape(-1, 2)
         return self._pairs[nd.label]
 
     def dl(self, nd, var):
         key = (nd.label, var.label)
         if key not in self._dl:
-            self._dl[key] = np.asarray(var.item.compute(self.inc, self.pairs(nd)), dtype=float)
+            self._dl[key] = np.asarray(var.item.evaluate(self.inc, self.pairs(nd)), dtype=float)
         return self._dl[key]
 
     def frame_grad(self, est):
         if est.label not in self._frame_grad:
-            self._frame_grad[est.label] = np.asarray(est.item.frame(self.inc), dtype=float)
+            self._frame_grad[est.label] = np.asarray(est.item.from_frame(self.inc), dtype=float)
         return self._frame_grad[est.label]
 
 
@@ -169,7 +169,7 @@ def entries_for(regs, bins: int = 36) -> list[Entry]:
             for est in pair_ests:
                 def estimate(ctx, nd=nd, var=var, est=est):
                     p = ctx.pairs(nd)
-                    return _gradient_result(est.item.pairs(ctx.inc.branches(p), ctx.dl(nd, var)))
+                    return _gradient_result(est.item.from_pairs(ctx.inc.branches(p), ctx.dl(nd, var)))
 
                 out.append(Entry(f"estimate/{nd.label}/{var.label}/{est.label}", _sig(nd, var, est),
                                  per_increment=estimate))
@@ -177,9 +177,11 @@ def entries_for(regs, bins: int = 36) -> list[Entry]:
         def frame_estimate(ctx, est=est):
             res = _gradient_result(ctx.frame_grad(est))
             if est.item.per_grain is not None:
-                res["per_grain"] = (("grain",), np.asarray(est.item.per_grain(ctx.inc), dtype=float))
+                field = np.asarray(est.item.grain_field(ctx.inc), dtype=float)
+                res["per_grain"] = (("grain",), field)
+                res["per_grain_undefined"] = ((), np.int64(np.count_nonzero(~np.isfinite(field))))
             if est.item.per_triangle is not None:
-                _, area, grad = est.item.per_triangle(ctx.inc)
+                _, area, grad = est.item.triangle_field(ctx.inc)
                 res["triangle_strain"] = (("triangle", "row", "col"), 0.5 * (grad + grad.transpose(0, 2, 1)))
                 res["triangle_area"] = (("triangle",), area)
             return res
@@ -189,7 +191,7 @@ def entries_for(regs, bins: int = 36) -> list[Entry]:
 
 
 def run_entries(regs) -> list[Entry]:
-    return [Entry(f"run/{ra.label}", _sig(ra), whole=lambda ctx, ra=ra: ra.item.compute(ctx.run))
+    return [Entry(f"run/{ra.label}", _sig(ra), whole=lambda ctx, ra=ra: ra.item.evaluate(ctx.run))
             for ra in regs if ra.kind == "run_analysis"]
 
 

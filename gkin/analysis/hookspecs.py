@@ -11,6 +11,15 @@ rotations counter-clockwise positive, radians; 2D cross term e₃ × (ω r) = ω
 extension positive; branch orientation in [0°, 180°) from the x axis (lateral), the axial
 direction being y.
 
+Parameters: every callable of an item is called with the item's ``params`` as keyword
+arguments (``NeighbourDefinition("distance", lambda inc, a: ..., params={"a": 0.1})``), so what
+is recorded is what is computed; a changed parameter changes the item's signature and its
+entries are recomputed.
+
+Refusals: an item that cannot compute (too few or collinear branches, no local array…) raises
+``ValueError`` with the reason; its entry is stored ``failed`` with that message and the other
+entries go on. A per-grain field puts NaN where it is undefined (gkin counts them).
+
 Lifecycle: the manager adds these specs, registers the built-ins, loads the entry points of
 group ``"gkin"`` and any module named on the command line or in the workflow's
 ``[analysis] modules``, then checks that every hook implemented exists (a misspelt hook fails at

@@ -1,7 +1,9 @@
 """An increment: two frames a < b of one run, as numpy arrays (what every analysis sees).
 
 Displacements and rotation increments are frame b minus frame a; the configuration (positions,
-contacts, branch vectors) is that of frame a. Rotations are counter-clockwise positive, radians.
+contacts, branch vectors) is that of frame a. Rotations are counter-clockwise positive, radians,
+and not wrapped (a grain that turned 400° between a and b has rotation 6.98). Velocities and
+spins are those stored at frame a; ``duration`` is t_b − t_a.
 """
 
 from __future__ import annotations
@@ -27,6 +29,9 @@ class Increment:
     walls_a: np.ndarray = field(default_factory=lambda: np.zeros(4))  # wall positions at a
     walls_b: np.ndarray = field(default_factory=lambda: np.zeros(4))
     axial_strain: tuple[float, float] = (0.0, 0.0)
+    velocity: np.ndarray | None = None  # (N,2) at frame a, m/s
+    spin: np.ndarray | None = None  # (N,) at frame a, rad/s
+    duration: float = 0.0  # t_b − t_a, s
 
     @property
     def n(self) -> int:
@@ -60,4 +65,5 @@ def from_run(run, a: int, b: int) -> Increment:
         contacts=run.contacts(a), contacts_b=run.contacts(b),
         strain_a=fa["strain"], strain_b=fb["strain"], walls_a=fa["walls"], walls_b=fb["walls"],
         axial_strain=(float(fa["axial_strain"]), float(fb["axial_strain"])),
+        velocity=fa["velocity"], spin=fa["spin"], duration=float(fb["time"] - fa["time"]),
     )

@@ -1,4 +1,9 @@
-"""The small frozen dataclasses that plugins register through the hooks (see hookspecs)."""
+"""The small frozen dataclasses that plugins register through the hooks (see hookspecs).
+
+Every callable of an item receives the item's ``params`` as keyword arguments (the methods below
+are how gkin calls them), so an item computes with exactly the parameters it records: changing
+one changes the item's signature, and ``gkin analyze`` recomputes it.
+"""
 
 from __future__ import annotations
 
@@ -27,6 +32,9 @@ class NeighbourDefinition:
     def label(self) -> str:
         return _label(self.name, self.params)
 
+    def find(self, inc):
+        return self.pairs(inc, **self.params)
+
 
 @dataclass(frozen=True)
 class LocalVariable:
@@ -43,6 +51,9 @@ class LocalVariable:
     def label(self) -> str:
         return _label(self.name, self.params)
 
+    def evaluate(self, inc, pairs):
+        return self.compute(inc, pairs, **self.params)
+
 
 @dataclass(frozen=True)
 class StrainEstimator:
@@ -50,7 +61,8 @@ class StrainEstimator:
 
     Exactly one of ``pairs(l, dl)`` (from branches and local variables of one neighbour
     definition) or ``frame(inc)`` (from the increment itself: walls, triangulations…) is given.
-    ``per_triangle(inc)`` optionally returns (simplices, areas, gradients) for a field.
+    ``per_triangle(inc)`` optionally returns (simplices, areas, gradients) for a field,
+    ``per_grain(inc)`` an (N,) field (NaN where it is undefined for a grain).
     """
 
     name: str
@@ -66,6 +78,18 @@ class StrainEstimator:
     def label(self) -> str:
         return _label(self.name, self.params)
 
+    def from_pairs(self, l, dl):
+        return self.pairs(l, dl, **self.params)
+
+    def from_frame(self, inc):
+        return self.frame(inc, **self.params)
+
+    def grain_field(self, inc):
+        return self.per_grain(inc, **self.params)
+
+    def triangle_field(self, inc):
+        return self.per_triangle(inc, **self.params)
+
 
 @dataclass(frozen=True)
 class RunAnalysis:
@@ -80,3 +104,6 @@ class RunAnalysis:
     @property
     def label(self) -> str:
         return self.name  # one per name; its parameters are recorded with the result
+
+    def evaluate(self, run):
+        return self.compute(run, **self.params)

@@ -23,6 +23,7 @@ BUILTIN_MODULES = (
     "gkin.analysis.estimators",
     "gkin.analysis.statistics",
     "gkin.analysis.state",
+    "gkin.analysis.convergence",
 )
 HOOKS = (
     ("gkin_neighbour_definitions", "neighbours"),

@@ -15,8 +15,15 @@ def _pairs(x, cutoff):
     return p.astype(np.int64).reshape(-1, 2)
 
 
+MAX_CONDITION = 1e4  # as gkin's best fit: a grain whose neighbours are nearly collinear has no fit
+
+
 def local_fits(positions, displacements, cutoff: float):
-    """Per grain: (J (N,2,2), D²min (N,), neighbour count (N,)); vectorised over pairs."""
+    """Per grain: (J (N,2,2), D²min (N,), neighbour count (N,)); vectorised over pairs.
+
+    A grain with fewer than 3 neighbours within the cutoff, or whose neighbour vectors are
+    nearly collinear (condition number of Σ d⊗d above MAX_CONDITION), has no local fit: its J
+    and D²min are NaN and the other grains are unaffected."""
     x = np.asarray(positions, dtype=float)
     u = np.asarray(displacements, dtype=float)
     n = len(x)
@@ -34,33 +41,36 @@ def local_fits(positions, displacements, cutoff: float):
             Y[:, a, b] = np.bincount(i, weights=da[:, a] * da[:, b], minlength=n)
     count = np.bincount(i, minlength=n)
     sb = np.bincount(i, weights=np.sum(db * db, axis=1), minlength=n)
-    ok = count >= 3
+    ev = np.linalg.eigvalsh(Y)  # (N,2), ascending
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ok = (count >= 3) & (ev[:, 0] > 0) & (ev[:, 1] <= MAX_CONDITION * ev[:, 0])
     J = np.full((n, 2, 2), np.nan)
     d2 = np.full(n, np.nan)
     Yinv = np.linalg.inv(Y[ok])
     J[ok] = X[ok] @ Yinv
     d2[ok] = sb[ok] - np.einsum("nab,nbc,nac->n", X[ok], Yinv, X[ok])
-    return J, np.maximum(d2, 0.0), count
+    return J, np.where(ok, np.maximum(d2, 0.0), np.nan), count
 
 
 def _cutoff(inc, c):
     return c * 2.0 * float(np.mean(inc.radius))
 
 
-def d2min_field(inc, c: float = 2.5):
-    return local_fits(inc.position, inc.displacement, _cutoff(inc, c))[1]
+def d2min_field(inc, cutoff: float = 2.5):
+    """Per grain D²min (m²), cutoff in mean diameters."""
+    return local_fits(inc.position, inc.displacement, _cutoff(inc, cutoff))[1]
 
 
-def global_fit(inc, c: float = 2.5):
-    p = _pairs(inc.position, _cutoff(inc, c))
+def global_fit(inc, cutoff: float = 2.5):
+    p = _pairs(inc.position, _cutoff(inc, cutoff))
     l = inc.position[p[:, 1]] - inc.position[p[:, 0]]
     dl = inc.displacement[p[:, 1]] - inc.displacement[p[:, 0]]
     return best_fit(l, dl)
 
 
 D2MIN = StrainEstimator(
-    "d2min", frame=lambda inc: global_fit(inc, 2.5), per_grain=lambda inc: d2min_field(inc, 2.5),
-    params={"cutoff": 2.5}, doc="Falk & Langer D²min: best affine fit within 2.5 D_mean; per-grain D²min (m²)",
+    "d2min", frame=global_fit, per_grain=d2min_field, params={"cutoff": 2.5}, version="2",
+    doc="Falk & Langer D²min: best affine fit within cutoff × D_mean; per-grain D²min (m², NaN without a local fit)",
 )
 
 

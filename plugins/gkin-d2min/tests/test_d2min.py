@@ -71,3 +71,17 @@ def test_gkin_analyze_evaluates_it_and_only_it(tmp_path):
     assert np.nanmax(d["per_grain"]) > 0
     bf = run.analysis("estimator/boundary")["strain"]
     assert np.all(np.abs(d["strain"][:, 1, 1] - bf[:, 1, 1]) < 0.3 * np.abs(bf[:, 1, 1]))
+
+
+def test_a_grain_with_collinear_neighbours_gets_nan_and_the_frame_survives():
+    x, r = testing.random_packing(300, seed=4)
+    d = 2 * r.mean()
+    far = x.max(axis=0) + 20 * d
+    line = far + np.column_stack([np.arange(5) * d, np.zeros(5)])  # five grains in a row, far away
+    xs = np.concatenate([x, line])
+    u = np.concatenate([x @ np.array([[1e-3, 0.0], [0.0, -1e-3]]).T, line * 1e-3])
+    J, d2, count = gkin_d2min.local_fits(xs, u, 2.5 * d)
+    assert np.any(count[-5:] >= 3)  # some of the row have ≥ 3 neighbours ...
+    assert np.all(np.isnan(d2[-5:])) and np.all(np.isnan(J[-5:]))  # ... all collinear: no fit
+    ok = count[:-5] >= 3
+    assert np.all(np.isfinite(d2[:-5][ok])) and ok.mean() > 0.95

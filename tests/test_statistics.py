@@ -1,0 +1,124 @@
+"""Run statistics on hand-built runs with known answers; items compute with the parameters they
+record (issue 11)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from gkin.analysis import statistics as st
+
+
+class HandRun:
+    """The reader interface a run analysis sees (gkin.store.Run), over arrays given by hand."""
+
+    def __init__(self, *, position, rotation=None, walls=None, axial_strain=None, contacts=None, params=None):
+        self.position = np.asarray(position, dtype=float)  # (F, N, 2)
+        F, N = self.position.shape[:2]
+        self.n_frames, self.n_grains = F, N
+        self._series = {
+            "rotation": np.zeros((F, N)) if rotation is None else np.asarray(rotation, dtype=float),
+            "walls": np.tile([0.0, 1.0, 0.0, 2.0], (F, 1)) if walls is None else np.asarray(walls, dtype=float),
+            "axial_strain": np.linspace(0, 0.01, F) if axial_strain is None else np.asarray(axial_strain, dtype=float),
+        }
+        self._contacts = contacts or [{"pair": np.zeros((0, 2), np.int32)} for _ in range(F)]
+        self.params = params or {"contact": {"friction": 0.5}}
+
+    def series(self, name):
+        return self._series[name]
+
+    def frame(self, k):
+        return {"position": self.position[k]}
+
+    def contacts(self, k):
+        return self._contacts[k]
+
+
+def test_rotations_in_degrees_and_histogram_covering_every_grain():
+    rot = np.array([[0.0, 0.0, 0.0, 0.0], [np.pi / 2, -np.pi, np.radians(296.0), 0.1]])
+    run = HandRun(position=np.zeros((2, 4, 2)), rotation=rot + 1.0)  # relative to frame 0
+    d = st.rotation_statistics(run)
+    deg = np.array([90.0, 180.0, 296.0, np.degrees(0.1)])
+    np.testing.assert_allclose(d["mean_abs_rotation_deg"][1][1], deg.mean(), rtol=1e-12)
+    edges, hist = d["histogram_edges_deg"][1], d["histogram"][1]
+    assert edges[-1] >= 300.0 and edges[0] == -180.0 and hist.sum() == 4
+    k = np.searchsorted(edges, 296.0) - 1
+    assert hist[k] == 1 and edges[k] <= 296.0 < edges[k + 1]  # in its own bin, not clipped at 180°
+
+
+def _hand_contact_frames():
+    """Grains 0..4 on a line; frame 0: pairs (0,1), (1,2) at two points, (2,3) vertical branch;
+    frame 1: (0,1), (1,2) at one point, (3,4). Lost: (2,3); created: (3,4)."""
+    pos = np.array([[0.0, 0.0], [2.0, 0.0], [4.0, 0.0], [4.0, 2.0], [6.0, 2.0]])
+    c0 = {"pair": np.array([[0, 1], [1, 2], [2, 1], [2, 3]], np.int32)}
+    c1 = {"pair": np.array([[1, 0], [1, 2], [4, 3]], np.int32)}
+    return HandRun(position=np.stack([pos, pos]), contacts=[c0, c1])
+
+
+def test_contacts_lost_and_created_per_pair_by_branch_orientation():
+    d = st.contact_changes(_hand_contact_frames(), bins=4)  # bins of 45°
+    lost, created = d["lost"][1][0], d["created"][1][0]
+    # (2,3): branch (0, 2), 90° → bin 2; (3,4): branch (2, 0), 0° → bin 0
+    np.testing.assert_array_equal(lost, [0, 0, 1, 0])
+    np.testing.assert_array_equal(created, [1, 0, 0, 0])
+    np.testing.assert_array_equal(d["contacts"][1][0], [2, 0, 1, 0])  # three pairs at frame 0, not four rows
+
+
+def _box(W, H):
+    return np.column_stack([np.zeros_like(W), W, np.zeros_like(H), H])
+
+
+def test_volumetric_strain_is_the_true_area_not_the_trace():
+    ea = np.linspace(0.0, 0.2, 5)
+    # isochoric: W grows 25 %, H shortens 20 % — the engineering trace says +5 %, the area 0
+    W = 1.0 + 0.25 * ea / 0.2
+    H = 2.0 * (1.0 - ea)
+    iso = st.volumetric_statistics(HandRun(position=np.zeros((5, 1, 2)), walls=_box(W, 1.0 / W), axial_strain=ea),
+                                   window=0.2)
+    assert np.abs(iso["volumetric_strain"][1]).max() < 1e-14 and not iso["dilatant"][1]
+    # contractant: W +20 %, H −20 %: trace 0, area −4 %
+    W = 1.0 + ea
+    run = HandRun(position=np.zeros((5, 1, 2)), walls=_box(W, H), axial_strain=ea)
+    d = st.volumetric_statistics(run, window=0.2)
+    np.testing.assert_allclose(d["area_change"][1][-1], 1.2 * 0.8 - 1.0, rtol=1e-12)
+    np.testing.assert_allclose(d["volumetric_strain"][1][-1], np.log(0.96), rtol=1e-12)
+    assert not d["dilatant"][1] and d["dilatancy_rate"][1] < 0
+    # the window: the last 5 % of axial strain only
+    d = st.volumetric_statistics(run, window=0.05)
+    np.testing.assert_allclose([d["dilatancy_from_strain"][1], d["dilatancy_to_strain"][1]], [0.15, 0.2], rtol=1e-12)
+    np.testing.assert_allclose(d["volumetric_change"][1], np.log(1.2 * 0.8) - np.log(1.15 * 0.85), rtol=1e-12)
+
+
+def test_sliding_counts_recomputed_from_the_forces():
+    pos = np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 2.0]])
+    c = {"pair": np.array([[0, 1], [1, 2]], np.int32), "normal": np.array([[1.0, 0.0], [0.0, 1.0]]),
+         "fn": np.array([1.0, 1.0]), "ft": np.array([0.5, 0.2]), "bonded": np.zeros(2, bool)}
+    d = st.sliding_statistics(HandRun(position=pos[None], contacts=[c]), bins=2)
+    np.testing.assert_array_equal(d["sliding"][1][0], [1, 0])  # μ = 0.5: the first at the limit
+    np.testing.assert_array_equal(d["contacts"][1][0], [1, 1])
+
+
+def test_an_item_computes_with_the_parameters_it_records(small_store):
+    """Registering the same analysis with another `bins` recomputes it, with that many bins."""
+    import gkin
+    from gkin.analysis import RunAnalysis, hookimpl
+    from gkin.analysis import plugins as plugins_mod
+    from gkin.analysis.evaluate import evaluate_run
+
+    path, rid = small_store
+
+    def evaluate(bins):
+        class Plugin:
+            @hookimpl
+            def gkin_run_analyses(self):
+                return [RunAnalysis("sliding_rebinned", st.sliding_statistics, params={"bins": bins})]
+
+        pm = plugins_mod.manager(entry_points=False)
+        pm.register(Plugin(), name="rebinning")
+        rows = evaluate_run(path, rid, plugins=["sliding_rebinned"], pm=pm)
+        return {r["name"]: r["status"] for r in rows}["run/sliding_rebinned"]
+
+    assert evaluate(12) == "complete"
+    assert gkin.open(path).run(rid).analysis("run/sliding_rebinned")["sliding"].shape[1] == 12
+    assert evaluate(12) == "skipped"
+    assert evaluate(18) == "complete"
+    assert gkin.open(path).run(rid).analysis("run/sliding_rebinned")["sliding"].shape[1] == 18
