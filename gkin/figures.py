@@ -27,6 +27,7 @@ from matplotlib import rc_context
 from matplotlib.collections import EllipseCollection, LineCollection, PolyCollection
 from matplotlib.figure import Figure
 
+from gkin.analysis.distributions import discrepancy
 from gkin.analysis.statistics import rotation_edges
 
 STYLE = {
@@ -98,12 +99,13 @@ def _mean_over(d, key, sel, scale=None):
 
 def strain_vs_orientation(run, combos=None, increments=None, polar: bool = False) -> Figure:
     """Figs. 3, 6, 7: local strain vs orientation for the given 'neighbours/variable' combos
-    (default: contact/contact_point, contact/centres, radius(c=2.3)/centres), with the continuum
+    (default: contact/contact_point — eq. 1 with exact rotations —, contact/contact_point_linear
+    — eq. 1 as printed —, contact/centres, radius(c=2.3)/centres), with the continuum
     (boundary) curve, **per unit axial strain**: each increment's bin means divided by its
     Δε_a, then averaged over the chosen increments (default: all) — so that curves from
     increments of different sizes are comparable (see ``run/increment_convergence``)."""
-    combos = combos or [c for c in ("contact/contact_point", "contact/centres", "radius(c=2.3)/centres")
-                        if c in distribution_entries(run)]
+    combos = combos or [c for c in ("contact/contact_point", "contact/contact_point_linear", "contact/centres",
+                                    "radius(c=2.3)/centres") if c in distribution_entries(run)]
     with house_style():
         fig = _figure(6.0, 5.0)
         kw = {"projection": "polar"} if polar else {}
@@ -243,7 +245,8 @@ def sliding_vs_orientation(runs, frames=None) -> Figure:
 
 
 def contact_changes(runs) -> Figure:
-    """Contacts lost and created between frames, by orientation (summed over the run)."""
+    """Contacts lost and created between consecutive frames, per grain pair, by the orientation
+    of the pair's branch (summed over the run's increments)."""
     with house_style():
         fig = _figure(6.0, 4.5)
         a1, a2 = fig.add_subplot(2, 1, 1), fig.add_subplot(2, 1, 2)
@@ -253,7 +256,7 @@ def contact_changes(runs) -> Figure:
                 continue
             a1.plot(d["orientation_deg"], d["lost"].sum(axis=0), label=_label(run))
             a2.plot(d["orientation_deg"], d["created"].sum(axis=0), label=_label(run))
-        for ax, t in ((a1, "contacts lost"), (a2, "contacts created")):
+        for ax, t in ((a1, "contacts lost (grain pairs)"), (a2, "contacts created (grain pairs)")):
             ax.set_title(t)
             ax.set_xlim(0, 180)
             ax.set_xticks(range(0, 181, 30))
@@ -286,23 +289,38 @@ def macro_response(runs) -> Figure:
     return fig
 
 
-def discrepancy_by_neighbours(run) -> dict[str, float]:
-    """Mean discrepancy over the increments for every stored 'neighbours/centres' entry."""
+def curve_discrepancy(run, d, components=("normal", "shear")) -> float:
+    """The discrepancy (:func:`gkin.analysis.distributions.discrepancy`) between an entry's
+    local curves and its continuum curves as the figures show them: per unit axial strain,
+    averaged over the increments (single increments' fluctuations average out, as in Figs. 3,
+    6, 7)."""
+    sel = np.ones(d["local_normal_mean"].shape[0], bool)
+    dea = _per_unit_strain(run, d)
+    local = {"count": d["local_count"].sum(axis=0),
+             "normal_mean": _mean_over(d, "local_normal_mean", sel, dea),
+             "shear_mean": _mean_over(d, "local_shear_mean", sel, dea)}
+    cont = {"normal": _mean_over(d, "continuum_normal", sel, dea), "shear": _mean_over(d, "continuum_shear", sel, dea)}
+    return discrepancy(local, cont, components)
+
+
+def discrepancy_by_neighbours(run, components=("normal", "shear")) -> dict[str, float]:
+    """The discrepancy of the increment-averaged curves (:func:`curve_discrepancy`) for every
+    stored 'neighbours/centres' entry, over the given components."""
     out = {}
     for combo in distribution_entries(run):
         nd, var = combo.split("/")
         if var != "centres":
             continue
         d = _entry(run, f"distribution/{combo}")
-        with np.errstate(invalid="ignore"):
-            out[nd] = float(np.nanmean(d["discrepancy"]))
+        if "continuum_normal" in d:
+            out[nd] = curve_discrepancy(run, d, components)
     return out
 
 
-def radius_discrepancy(run) -> tuple[np.ndarray, np.ndarray]:
-    """(c values, mean discrepancy) of the radius(c) definitions, c = r/D_m, sorted by c."""
+def radius_discrepancy(run, components=("normal", "shear")) -> tuple[np.ndarray, np.ndarray]:
+    """(c values, discrepancy) of the radius(c) definitions, c = r/D_m, sorted by c."""
     pts = []
-    for nd, v in discrepancy_by_neighbours(run).items():
+    for nd, v in discrepancy_by_neighbours(run, components).items():
         m = re.fullmatch(r"radius\(c=([0-9.eE+-]+)\)", nd)
         if m:
             pts.append((float(m.group(1)), v))

@@ -8,10 +8,12 @@ Headline numbers (each stated with its definition on the page):
   between the walls, extension positive), with the window and Δε_v, from ``run/volumetric``;
 - the convergence of the contact-point curves with increment size (``run/increment_convergence``);
 - the samples: their state at frame 0 and at the last frame (``gkin.analysis.state``).
-- the smallest r/D_m whose local field matches the continuum: the smallest c of the
-  ``radius(c)`` neighbour definitions (centres variable) whose mean discrepancy over the
-  increments is within ``TOLERANCE`` (10 %) of the best c — where the discrepancy stops
-  improving with distance.
+- the discrepancy of the centres' local field from the continuum — of its normal
+  (compressive/extensive) component, the paper's criterion, and of both components —, at best
+  and from the smallest c of the
+  ``radius(c)`` neighbour definitions (centres variable) whose discrepancy — of the curves per
+  unit axial strain averaged over the increments, as the figures show them — is within
+  ``TOLERANCE`` (10 %) of the best c's: where the discrepancy stops improving with distance.
 """
 
 from __future__ import annotations
@@ -38,8 +40,8 @@ def _save(fig, out: Path, name: str) -> list[str]:
     return files
 
 
-def smallest_matching_distance(run, tolerance: float = TOLERANCE):
-    c, d = figures.radius_discrepancy(run)
+def smallest_matching_distance(run, tolerance: float = TOLERANCE, components=("normal", "shear")):
+    c, d = figures.radius_discrepancy(run, components)
     ok = np.isfinite(d)
     if not ok.any():
         return None
@@ -47,7 +49,7 @@ def smallest_matching_distance(run, tolerance: float = TOLERANCE):
     best = d.min()
     k = int(np.argmax(d <= (1 + tolerance) * best))
     return {"c": float(c[k]), "discrepancy": float(d[k]), "best_c": float(c[np.argmin(d)]), "best": float(best),
-            "contact": figures.discrepancy_by_neighbours(run).get("contact")}
+            "contact": figures.discrepancy_by_neighbours(run, components).get("contact")}
 
 
 def plan(store) -> list[tuple[str, str, callable]]:
@@ -163,23 +165,31 @@ def _html(store, made, errors) -> str:
               and r.g["analysis/run/increment_convergence"].attrs.get("status") == "complete"):
         d = r.analysis("run/increment_convergence")
         forms = str(d["forms"]).split(",")
-        size, diff = d["increment_strain"], d["difference"]
+        size = d["increment_strain"]
         ok = np.flatnonzero(np.isfinite(size))
         if len(ok) < 2:
             continue
-        ex, li, ra = (forms.index(f) for f in ("exact", "linear", "rate"))
-        parts = ", ".join(f"{size[j]:.2%}: {diff[ex, j]:.2f}" for j in ok[1:])
-        lines.append(f"<li>{e(figures._label(r))}: contact-point curves (eq. 1, exact rotations) per unit "
-                     f"Δε<sub>a</sub> differ from those of {size[ok[0]]:.2%} increments by {parts}; "
-                     f"first order at {size[ok[-1]]:.2%}: {diff[li, ok[-1]]:.2f}; rate form: "
-                     f"{diff[ra, ok[0]]:.2f} (relative RMS over the bins)</li>")
+        ex, li = forms.index("exact"), forms.index("linear")
+        dn, ds = d["difference_normal"], d["difference_shear"]
+
+        def moves(i):
+            return ", ".join(f"{size[j]:.2%}: {dn[i, j]:.2f} / {ds[i, j]:.2f}" for j in ok[1:])
+
+        lines.append(f"<li>{e(figures._label(r))}: contact-point curves per unit Δε<sub>a</sub> (normal / shear) "
+                     f"move from those of {size[ok[0]]:.2%} increments by {moves(ex)} with exact rotations, "
+                     f"{moves(li)} in first order; at {size[ok[0]]:.2%} the two forms differ by "
+                     f"{d['form_gap_normal'][li]:.2f} / {d['form_gap_shear'][li]:.2f} (RMS over the bins / the "
+                     f"continuum's RMS)</li>")
     for r in (r for r in runs if r.complete and "analysis" in r.g):
-        m = smallest_matching_distance(r)
-        if m:
-            extra = f", contacts: {m['contact']:.2f}" if m.get("contact") is not None else ""
-            lines.append(f"<li>{e(figures._label(r))}: local field of the centres matches the continuum from "
-                         f"<b>r ≤ {m['c']:g} D<sub>m</sub></b> (discrepancy {m['discrepancy']:.2f}, best "
-                         f"{m['best']:.2f} at {m['best_c']:g} D<sub>m</sub>{extra})</li>")
+        m = smallest_matching_distance(r, components=("normal",))
+        both = smallest_matching_distance(r)
+        if m and both:
+            extra = f", contact neighbours {m['contact']:.2f}" if m.get("contact") is not None else ""
+            lines.append(f"<li>{e(figures._label(r))}: discrepancy of the centres' compressive/extensive field from "
+                         f"the continuum <b>{m['best']:.2f}</b> at best (r ≤ {m['best_c']:g} D<sub>m</sub>), within "
+                         f"{TOLERANCE:.0%} of it from <b>r ≤ {m['c']:g} D<sub>m</sub></b> ({m['discrepancy']:.2f})"
+                         f"{extra}; normal and shear together {both['best']:.2f} at best (r ≤ {both['best_c']:g} "
+                         f"D<sub>m</sub>)</li>")
     from gkin.analysis.state import SUMMARY, state_at, summary_cells
 
     srows = []
@@ -217,9 +227,9 @@ the whole increment of a branch; ε<sub>v</sub> = ln(A/A₀) of the true area W�
 extension positive); local strain curves are per unit axial strain (each increment divided by its
 Δε<sub>a</sub>), contact points by eq. 1 with exact finite rotations, a pair touching at two points
 counted once at their midpoint;
-the smallest r/D<sub>m</sub> is the smallest radius(c) definition whose mean discrepancy is within
-{TOLERANCE:.0%} of the best one's (discrepancy: RMS difference of local and continuum curves over the
-orientation bins, divided by the continuum's RMS).</p>
+the smallest r/D<sub>m</sub> is the smallest radius(c) definition whose discrepancy is within
+{TOLERANCE:.0%} of the best one's (discrepancy: RMS difference of the local and continuum curves, per unit
+axial strain and averaged over the increments, over the orientation bins, divided by the continuum's RMS).</p>
 {samples}
 <h2>Runs</h2><table><tr>{head}</tr>{''.join(rows)}</table>
 {f'<h2>Not complete</h2><ul>{bad}</ul>' if bad else ''}

@@ -41,7 +41,8 @@ def test_strain_vs_orientation(analysed):
     assert len(axes) == 2
     for ax in axes:
         labels = [l.get_label() for l in _lines(ax)]
-        assert labels == ["contact/contact_point", "contact/centres", "radius(c=2.3)/centres", "continuum (boundary)"]
+        assert labels == ["contact/contact_point", "contact/contact_point_linear", "contact/centres",
+                          "radius(c=2.3)/centres", "continuum (boundary)"]
         assert ax.get_xlabel() == "branch orientation (°)"
     assert "compressive" in axes[0].get_title() and "shear" in axes[1].get_title()
     # the continuum line is the boundary strain's n·ε·n per unit axial strain, averaged over increments
@@ -73,7 +74,7 @@ def test_rotation_sliding_changes_macro_discrepancy(analysed):
     d = main.analysis("run/sliding")
     np.testing.assert_allclose(_lines(a1)[0].get_ydata(), d["sliding"][1:].mean(axis=0))
     f = figures.contact_changes([main])
-    assert len(f.get_axes()) == 2 and [a.get_title() for a in f.get_axes()] == ["contacts lost", "contacts created"]
+    assert len(f.get_axes()) == 2 and [a.get_title() for a in f.get_axes()] == ["contacts lost (grain pairs)", "contacts created (grain pairs)"]
     f = figures.macro_response([main, br])
     assert len(f.get_axes()) == 2 and all(len(_lines(a)) == 2 for a in f.get_axes())
     f = figures.discrepancy_vs_distance([main])

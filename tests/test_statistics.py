@@ -122,3 +122,33 @@ def test_an_item_computes_with_the_parameters_it_records(small_store):
     assert evaluate(12) == "skipped"
     assert evaluate(18) == "complete"
     assert gkin.open(path).run(rid).analysis("run/sliding_rebinned")["sliding"].shape[1] == 18
+
+
+def test_contact_point_curves_converge_with_increment_size(small_store, tmp_path):
+    """A branch recording every 0.02 %: each form's contact-point curves per unit axial strain
+    from 0.1 % increments are closer to its 0.02 % curves than those of 0.5 % are; at 0.02 % the
+    first-order and exact forms of eq. 1 are close (rotations are small over one frame); a
+    bonded sample (no contact lost, rotations small) is converged."""
+    import shutil
+
+    import gkin
+    from gkin import runs
+    from gkin.analysis.convergence import FORMS, increment_convergence
+
+    src, rid = small_store
+    path = str(tmp_path / "s.zarr")
+    shutil.copytree(src, path)
+    out = {}
+    for cond in ("free", "bonded"):
+        child = runs.execute(runs.branch_config(path, rid, 2, cond, increment=0.005, frame_every=0.0002), path).run_id
+        out[cond] = increment_convergence(gkin.open(path).run(child))
+    d = out["free"]
+    np.testing.assert_allclose(d["increment_strain"][1], [0.0002, 0.001, 0.005], rtol=0.01)
+    ex, li = list(FORMS).index("exact"), list(FORMS).index("linear")
+    for key in ("difference_normal", "difference_shear"):
+        diff = d[key][1]
+        assert diff[ex, 0] == 0 and diff[li, 0] == 0
+        assert diff[ex, 1] < diff[ex, 2]
+    assert d["form_gap_normal"][1][li] < 0.3 and d["form_gap_shear"][1][li] < 0.1
+    b = out["bonded"]
+    assert np.nanmax(b["difference_normal"][1][[ex, li]]) < 0.2 and np.nanmax(b["difference_shear"][1][[ex, li]]) < 0.2

@@ -12,16 +12,22 @@ the variable:
 - ``linear``: eq. 1 as printed, first order in the rotations;
 - ``rate``: the rate form at each increment's first frame (velocities and spins), × its duration.
 
-Its ``difference`` (form, window) is the relative RMS distance of each curve from the exact
-curve at the finest window, over the bins with contacts and both components (normal, shear):
-sqrt(Σ_b |m_b − m_b,ref|²) / sqrt(Σ_b |m_b,ref|²) — 0 when converged.
+Per form, ``difference_normal`` and ``difference_shear`` (form, window) are the RMS distance
+over the bins of its curve at each window from its own curve at the finest window, divided by
+the RMS of the continuum's curve of that component (the boundary strain per unit Δε_a,
+``continuum_normal``, ``continuum_shear``: a contact-point normal curve near 0 is compared with
+the scale of the strain field, not with itself) — 0 when converged; ``form_gap_normal`` and
+``form_gap_shear`` (form,) the same distance of each form from the exact one at the finest
+window. Both forms of eq. 1 have the same limit; they differ by terms of second order in the
+rotations, which per unit strain vanish as the increment does — how fast is what this measures.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from gkin.analysis.distributions import bin_centres, orientation_distribution
+from gkin.analysis.distributions import bin_centres, continuum_curves, orientation_distribution
+from gkin.analysis.estimators import boundary
 from gkin.analysis.increment import from_run
 from gkin.analysis.items import RunAnalysis
 from gkin.analysis.plugins import hookimpl
@@ -36,10 +42,11 @@ def _contact_pairs(inc):
 
 
 def curves_per_unit_strain(run, window: int, span: int, bins: int = 36) -> dict[str, np.ndarray]:
-    """For each form: (normal (bins,), shear (bins,)) per unit axial strain, averaged over the
-    increments (a, a + window) tiling frames [0, span]."""
+    """For each form, and for the continuum (key ``"continuum"``): (normal (bins,), shear
+    (bins,)) per unit axial strain, averaged over the increments (a, a + window) tiling frames
+    [0, span]."""
     ea = run.series("axial_strain")
-    acc = {f: [np.zeros(bins), np.zeros(bins), np.zeros(bins)] for f in FORMS}  # Σ normal, Σ shear, n
+    acc = {f: [np.zeros(bins), np.zeros(bins), np.zeros(bins)] for f in (*FORMS, "continuum")}  # Σ normal, Σ shear, n
     for a in range(0, span, window):
         inc = from_run(run, a, a + window)
         dea = float(ea[a + window] - ea[a])
@@ -47,6 +54,10 @@ def curves_per_unit_strain(run, window: int, span: int, bins: int = 36) -> dict[
         if len(p) == 0 or dea == 0:
             continue
         l = inc.branches(p)
+        c = continuum_curves(boundary(inc), bins)
+        acc["continuum"][0] += c["normal"] / dea
+        acc["continuum"][1] += c["shear"] / dea
+        acc["continuum"][2] += 1
         for form, f in FORMS.items():
             d = orientation_distribution(l, f(inc, p), bins)
             ok = d["count"] > 0
@@ -60,13 +71,10 @@ def curves_per_unit_strain(run, window: int, span: int, bins: int = 36) -> dict[
     return out
 
 
-def _distance(curve, ref) -> float:
-    ok = np.isfinite(curve[0]) & np.isfinite(ref[0])
-    if not ok.any():
-        return float("nan")
-    num = np.sum((curve[0][ok] - ref[0][ok]) ** 2 + (curve[1][ok] - ref[1][ok]) ** 2)
-    den = np.sum(ref[0][ok] ** 2 + ref[1][ok] ** 2)
-    return float(np.sqrt(num / den)) if den > 0 else float("nan")
+def _rms_distance(a, b, scale) -> float:
+    ok = np.isfinite(a) & np.isfinite(b)
+    den = np.sqrt(np.mean(scale ** 2)) if np.all(np.isfinite(scale)) else np.nan
+    return float(np.sqrt(np.mean((a[ok] - b[ok]) ** 2)) / den) if ok.any() and den > 0 else float("nan")
 
 
 def increment_convergence(run, windows=(1, 5, 25), bins: int = 36) -> dict:
@@ -79,6 +87,7 @@ def increment_convergence(run, windows=(1, 5, 25), bins: int = 36) -> dict:
     normal = np.full((len(FORMS), W, bins), np.nan)
     shear = np.full((len(FORMS), W, bins), np.nan)
     size = np.full(W, np.nan)
+    cont = np.full((2, bins), np.nan)
     for j, w in enumerate(windows):
         if w not in fit:
             continue
@@ -86,19 +95,27 @@ def increment_convergence(run, windows=(1, 5, 25), bins: int = 36) -> dict:
         c = curves_per_unit_strain(run, w, span, bins)
         for i, form in enumerate(FORMS):
             normal[i, j], shear[i, j] = c[form]
-    ref = (normal[0, 0], shear[0, 0])
-    diff = np.array([[_distance((normal[i, j], shear[i, j]), ref) for j in range(W)] for i in range(len(FORMS))])
+        if j == 0:
+            cont = np.asarray(c["continuum"])
+    F = range(len(FORMS))
+    diff_n = np.array([[_rms_distance(normal[i, j], normal[i, 0], cont[0]) for j in range(W)] for i in F])
+    diff_s = np.array([[_rms_distance(shear[i, j], shear[i, 0], cont[1]) for j in range(W)] for i in F])
+    gap_n = np.array([_rms_distance(normal[i, 0], normal[0, 0], cont[0]) for i in F])
+    gap_s = np.array([_rms_distance(shear[i, 0], shear[0, 0], cont[1]) for i in F])
     return {"orientation_deg": (("bin",), bin_centres(bins)), "windows": (("window",), np.asarray(windows, np.int64)),
             "forms": ((), ",".join(FORMS)),  # the order of the 'form' axis
             "increment_strain": (("window",), size),
             "normal_per_strain": (("form", "window", "bin"), normal),
             "shear_per_strain": (("form", "window", "bin"), shear),
-            "difference": (("form", "window"), diff),
+            "difference_normal": (("form", "window"), diff_n), "difference_shear": (("form", "window"), diff_s),
+            "form_gap_normal": (("form",), gap_n), "form_gap_shear": (("form",), gap_s),
+            "continuum_normal": (("bin",), cont[0]), "continuum_shear": (("bin",), cont[1]),
             "span_frames": ((), np.int64(span))}
 
 
 @hookimpl
 def gkin_run_analyses():
     return [RunAnalysis("increment_convergence", increment_convergence, params={"windows": [1, 5, 25], "bins": 36},
+                        version="3",
                         doc="contact-point curves per unit axial strain at several increment sizes; "
                             "exact, first-order and rate forms of eq. 1")]

@@ -12,7 +12,8 @@ Uniform-strain prediction, eq. 9: δl = δε l for each pair, binned the same wa
 
 Discrepancy D between the local field and the continuum, over the non-empty bins b:
 D = sqrt(Σ_b [(m_n,b − c_n,b)² + (m_t,b − c_t,b)²] / Σ_b [c_n,b² + c_t,b²]);
-0 when the local field is the continuum's, 1 when its error is as large as the continuum itself.
+0 when the local field is the continuum's, 1 when its error is as large as the continuum itself;
+D_n the same over the normal component alone.
 """
 
 from __future__ import annotations
@@ -78,10 +79,12 @@ def uniform_strain_prediction(l, grad) -> np.ndarray:
     return np.asarray(l, dtype=float) @ eps.T
 
 
-def discrepancy(dist: dict, curves: dict) -> float:
+def discrepancy(dist: dict, curves: dict, components=("normal", "shear")) -> float:
+    """D over the given components (default both; ``("normal",)``: the compressive/extensive
+    field alone, the paper's criterion for r ≤ 2.3 D_m)."""
     ok = dist["count"] > 0
     if not ok.any():
         return float("nan")
-    num = np.sum((dist["normal_mean"][ok] - curves["normal"][ok]) ** 2 + (dist["shear_mean"][ok] - curves["shear"][ok]) ** 2)
-    den = np.sum(curves["normal"][ok] ** 2 + curves["shear"][ok] ** 2)
+    num = sum(np.sum((dist[f"{c}_mean"][ok] - curves[c][ok]) ** 2) for c in components)
+    den = sum(np.sum(curves[c][ok] ** 2) for c in components)
     return float(np.sqrt(num / den)) if den > 0 else float("nan")

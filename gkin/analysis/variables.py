@@ -83,24 +83,24 @@ def _contact_arms(inc, pairs, name):
     return pairs, c - inc.position[m], c - inc.position[n]
 
 
-def contact_point(inc, pairs=None) -> np.ndarray:
-    """Eq. 1, exact for rigid grains at finite rotation (default pairs: every contact of frame a)."""
-    pairs, r_m, r_n = _contact_arms(inc, pairs, "contact_point")
+def _eq1(inc, pairs, name, moved):
+    """δu_m − δu_n + moved(δθ_m, r_m) − moved(δθ_n, r_n) for contact pairs of frame a."""
+    pairs, r_m, r_n = _contact_arms(inc, pairs, name)
     if r_m is None:
         return np.zeros((0, 2))
     n, m = pairs[:, 0], pairs[:, 1]
     u, w = inc.displacement, inc.rotation
-    return u[m] - u[n] + _rotate_minus_identity(w[m], r_m) - _rotate_minus_identity(w[n], r_n)
+    return u[m] - u[n] + moved(w[m], r_m) - moved(w[n], r_n)
+
+
+def contact_point(inc, pairs=None) -> np.ndarray:
+    """Eq. 1, exact for rigid grains at finite rotation (default pairs: every contact of frame a)."""
+    return _eq1(inc, pairs, "contact_point", _rotate_minus_identity)
 
 
 def contact_point_linear(inc, pairs=None) -> np.ndarray:
     """Eq. 1 as printed (first order in the rotation increments)."""
-    pairs, r_m, r_n = _contact_arms(inc, pairs, "contact_point_linear")
-    if r_m is None:
-        return np.zeros((0, 2))
-    n, m = pairs[:, 0], pairs[:, 1]
-    u, w = inc.displacement, inc.rotation
-    return u[m] - u[n] + _cross_e3(w[m], r_m) - _cross_e3(w[n], r_n)
+    return _eq1(inc, pairs, "contact_point_linear", _cross_e3)
 
 
 def contact_point_rate(inc, pairs=None) -> np.ndarray:
