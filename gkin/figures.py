@@ -176,28 +176,39 @@ def increment_convergence(run) -> Figure:
     return fig
 
 
-def rotation_histogram(runs, at_strain: float | None = None) -> Figure:
-    """Fig. 4: distribution of grain rotations (since the start of compression), one per run."""
+def rotation_histogram(runs, at_strain: float | None = None, coverage: float = 0.99) -> Figure:
+    """Fig. 4: distribution of grain rotations (since the start of compression), one per run.
+    The histograms cover every grain; the view spans ±180° or, wider, the ``coverage`` fraction
+    of each run's grains, and each label counts the grains beyond the view and the extreme."""
     with house_style():
         fig = _figure(5.5, 3.8)
         ax = fig.add_subplot()
+        view = 180.0
+        drawn = []  # (step patch, rotations in degrees)
         for run in runs:
             d = _entry(run, "run/rotation")
             if d is None:
                 continue
             ea = run.series("axial_strain")
+            rot = run.series("rotation")
             if at_strain is None:  # the stored histogram (its edges cover every grain)
                 k, edges, h = int(d["histogram_frame"]), d["histogram_edges_deg"], d["histogram"]
             else:
-                rot = run.series("rotation")
                 k = int(np.argmin(np.abs(ea - at_strain)))
-                rel = np.degrees(rot[k] - rot[0])
-                edges = rotation_edges(rel)
-                h, _ = np.histogram(rel, bins=edges)
-            ax.stairs(h / max(h.sum(), 1), edges, label=f"{_label(run)} at ε_a = {ea[k]:.1%}")
+                edges = rotation_edges(np.degrees(rot[k] - rot[0]))
+                h, _ = np.histogram(np.degrees(rot[k] - rot[0]), bins=edges)
+            rel = np.degrees(rot[k] - rot[0])
+            view = max(view, 30.0 * np.ceil(np.quantile(np.abs(rel), coverage) / 30.0))
+            drawn.append((ax.stairs(h / max(h.sum(), 1), edges, label=f"{_label(run)} at ε_a = {ea[k]:.1%}"), rel))
+        for patch, rel in drawn:
+            out = int(np.count_nonzero(np.abs(rel) > view))
+            if out:
+                patch.set_label(f"{patch.get_label()}; {out} beyond ±{view:.0f}° "
+                                f"(extreme {rel[np.argmax(np.abs(rel))]:.0f}°)")
+        ax.set_xlim(-view, view)
         ax.set_xlabel("rotation (°)")
         ax.set_ylabel("fraction of grains")
-        ax.legend()
+        ax.legend(fontsize=7)
         ax.set_title("distribution of grain rotations")
     return fig
 

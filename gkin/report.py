@@ -151,8 +151,12 @@ def _html(store, made, errors) -> str:
     for r in (r for r in runs if r.complete and not r.parent and "analysis/run/rotation" in r.g):
         d = r.analysis("run/rotation")
         k = int(np.argmin(np.abs(d["axial_strain"] - 0.2)))
+        extra = ""
+        if "median_abs_rotation_deg" in d:
+            extra = (f" (median {d['median_abs_rotation_deg'][k]:.1f}°; {int(d['grains_beyond_360_deg'][k])} of "
+                     f"{r.n_grains} grains past a full turn)")
         lines.append(f"<li>mean |rotation| of {e(figures._label(r))}: <b>{d['mean_abs_rotation_deg'][k]:.1f}°</b> "
-                     f"at ε<sub>a</sub> = {d['axial_strain'][k]:.1%}</li>")
+                     f"at ε<sub>a</sub> = {d['axial_strain'][k]:.1%}{extra}</li>")
     for r in (r for r in runs if r.complete and "analysis/run/volumetric" in r.g):
         d = r.analysis("run/volumetric")
         word = "dilatant" if d["dilatant"] else "contractant"

@@ -1,7 +1,9 @@
 """Whole-run statistics (built-in run analyses).
 
 - ``rotation``: cumulative grain rotation since frame 0 (the start of compression), in degrees,
-  not wrapped: mean |θ| versus axial strain (Fig. 5) and the histogram of θ at a chosen axial
+  not wrapped: mean |θ| versus axial strain (Fig. 5) — with the median |θ| and the number of
+  grains past a full turn, since a few free-spinning grains (rattlers) can carry a large share
+  of the mean — and the histogram of θ at a chosen axial
   strain (Fig. 4; default: the last frame) in 5° bins over [−180°, 180°] widened to cover every
   grain (a grain that turned 296° is in the 295–300° bin, not clipped into the last one).
 - ``sliding``: per frame, the contact points at the Coulomb limit (recomputed from the stored
@@ -49,6 +51,8 @@ def rotation_statistics(run, at_strain: float | None = None, bin_deg: float = 5.
     return {
         "axial_strain": (("frame",), ea),
         "mean_abs_rotation_deg": (("frame",), np.mean(np.abs(rel), axis=1)),
+        "median_abs_rotation_deg": (("frame",), np.median(np.abs(rel), axis=1)),
+        "grains_beyond_360_deg": (("frame",), np.count_nonzero(np.abs(rel) > 360.0, axis=1)),
         "histogram_edges_deg": (("edge",), edges),
         "histogram": (("bin",), hist),
         "histogram_frame": ((), np.int64(k)),
@@ -135,7 +139,7 @@ def volumetric_statistics(run, window: float = 0.05) -> dict:
 @hookimpl
 def gkin_run_analyses():
     return [
-        RunAnalysis("rotation", rotation_statistics, params={"bin_deg": 5.0}, version="2",
+        RunAnalysis("rotation", rotation_statistics, params={"bin_deg": 5.0}, version="3",
                     doc="mean |rotation| vs axial strain, rotation histogram (Figs. 4–5)"),
         RunAnalysis("sliding", sliding_statistics, params={"bins": 36}, version="2",
                     doc="sliding contacts (Coulomb limit) by orientation: count (Fig. 8) and fraction"),

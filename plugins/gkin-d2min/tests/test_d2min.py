@@ -60,7 +60,7 @@ def test_gkin_analyze_evaluates_it_and_only_it(tmp_path):
     r = subprocess.run([sys.executable, "-m", "gkin.cli", "analyze", store], capture_output=True, text=True)
     assert r.returncode == 0, r.stdout + r.stderr
     rows = evaluate_run(store, rid)  # now everything is there: all skipped
-    assert all(x["status"] == "skipped" for x in rows)
+    assert all(x["status"] == "skipped" for x in rows), [x for x in rows if x["status"] != "skipped"]
     run = gkin.open(store).run(rid)
     est = run.g["analysis/estimator"]
     after = {k: dict(v.attrs) for k, v in est.groups()}
