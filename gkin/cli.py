@@ -101,12 +101,17 @@ def run(
         check_store_path(store)
     except (ConfigError, StoreError) as e:
         _fail(str(e))
+    from gkin.lease import StoreBusy, held
+
     try:
-        if quiet:
-            res = runs.execute(cfg, store, force=force)
-        else:
-            with _RunProgress() as prog:
-                res = runs.execute(cfg, store, progress=prog, force=force)
+        with held(store, "gkin run"):
+            if quiet:
+                res = runs.execute(cfg, store, force=force)
+            else:
+                with _RunProgress() as prog:
+                    res = runs.execute(cfg, store, progress=prog, force=force)
+    except StoreBusy as e:
+        _fail(str(e), 1)
     except KeyboardInterrupt:
         typer.echo("gkin: interrupted; the run is marked failed (not complete)", err=True)
         raise typer.Exit(130)
@@ -156,8 +161,15 @@ def sweep(
             _fail(f"retries = {retries}: must be >= 0")
         target = store or wf.store
         check_store_path(target)
+        from gkin.analysis import plugins as plugins_mod
+        from gkin.analysis.evaluate import select
+
+        # the analyses are checked before anything is computed (--dry-run too)
+        select(plugins_mod.registered(plugins_mod.manager(wf.analysis.modules)), list(wf.analysis.plugins) or None)
     except (ConfigError, StoreError) as e:
         _fail(str(e))
+    except ValueError as e:  # PluginError: a plugin or module named in [analysis]
+        _fail(f"{e} in [analysis] of {workflow}")
     console = Console()
     if dry_run:
         keys = sorted({k for r in wf.runs for k in r.varying})
@@ -168,15 +180,19 @@ def sweep(
             t.add_row(r.run_id, r.kind, r.parent or "", *[str(r.varying.get(k, "")) for k in keys])
         console.print(t)
         return
+    from gkin.lease import StoreBusy, held
     from gkin.sweep import run_sweep
 
     try:
-        res = run_sweep(wf, target, scheduler=scheduler, workers=workers, retries=retries,
-                        progress=not quiet, console=console)
+        with held(target, "gkin sweep"):
+            res = run_sweep(wf, target, scheduler=scheduler, workers=workers, retries=retries,
+                            progress=not quiet, console=console)
+    except StoreBusy as e:
+        _fail(str(e), 1)
     except (ConfigError, StoreError) as e:
         _fail(str(e))
     t = Table(title=f"{wf.name}: {len(res.rows)} runs in {res.wall_s:.1f} s "
-                    f"({res.submitted} computed, cluster start-up {res.startup_s:.1f} s)")
+                    f"({res.submitted} computed, {res.analysed} analysed, cluster start-up {res.startup_s:.1f} s)")
     for col in ("run", "kind", "status", "worker", "wall s", "note"):
         t.add_column(col)
     for r in res.rows:
@@ -232,9 +248,6 @@ def analyze(
     """Evaluate every registered analysis on every complete run of STORE (only what is missing)."""
     import os
 
-    from rich.console import Console
-    from rich.table import Table
-
     from gkin.analysis import plugins as plugins_mod
     from gkin.analysis.evaluate import select
     from gkin.store import open_store
@@ -249,6 +262,17 @@ def analyze(
     ids = [r.id for r in st.runs() if r.complete]
     skipped_runs = [r.id for r in st.runs() if not r.complete]
     store_abs = store if "://" in store else os.path.abspath(store)
+    from gkin.lease import StoreBusy, held
+
+    try:
+        with held(store_abs, "gkin analyze"):
+            results = _analyze_all(store_abs, ids, plugin, only, strain_window, scheduler, workers)
+    except StoreBusy as e:
+        _fail(str(e), 1)
+    _analysis_table(store, ids, skipped_runs, results)
+
+
+def _analyze_all(store_abs, ids, plugin, only, strain_window, scheduler, workers) -> dict:
     results = {}
     if len(ids) <= 1 and not scheduler:
         for rid in ids:
@@ -273,6 +297,13 @@ def analyze(
             client.close()
             if cluster is not None:
                 cluster.close()
+    return results
+
+
+def _analysis_table(store, ids, skipped_runs, results) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
     t = Table(title=f"{store}: {len(ids)} complete runs analysed")
     for col in ("run", "computed", "skipped", "failed"):
         t.add_column(col)

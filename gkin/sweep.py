@@ -13,7 +13,12 @@
   runs every gkin task of that worker (tasks carry the annotation ``executor="gkin-taichi"``).
 - Progress: workers publish events (topic ``gkin-progress``) that the client turns into one bar
   for runs done/total and a line per running run (axial strain, ETA).
-- After a run completes, on its worker, every selected analysis is evaluated on it.
+- After a run completes, on its worker, every selected analysis is evaluated on it. A run
+  already complete whose analyses are missing, failed, left ``running`` or lost an array (a
+  sweep killed between the run's completion and its analyses) gets them evaluated (status
+  ``analysed``).
+- The coordinator holds the store's lease (:mod:`gkin.lease`): a second sweep, run or analyze
+  on the same local store fails at once with one line naming the holder.
 """
 
 from __future__ import annotations
@@ -83,6 +88,20 @@ def _publisher(run_id: str, every_s: float = 0.5):
     return publish
 
 
+def analysis_task(run_id: str, store: str, analysis: dict) -> dict:
+    """On a worker: evaluate the missing analyses of a run already complete in the store."""
+    from distributed import get_worker
+
+    from gkin.analysis.evaluate import evaluate_run
+
+    worker = get_worker()
+    t = time.perf_counter()
+    rows = evaluate_run(store, run_id, plugins=analysis.get("plugins") or None, modules=analysis.get("modules") or (),
+                        strain_window=analysis.get("strain_window"))
+    return {"run_id": run_id, "status": "analysed", "worker": worker.address, "wall_s": time.perf_counter() - t,
+            "analyses": rows}
+
+
 def run_task(cfg_dict: dict, store: str, analysis: dict, *parents) -> dict:
     """The work of one run, on a worker: execute (unless complete), then evaluate analyses."""
     from distributed import get_worker
@@ -108,7 +127,8 @@ def run_task(cfg_dict: dict, store: str, analysis: dict, *parents) -> dict:
 @dataclass
 class SweepResult:
     rows: list[dict] = field(default_factory=list)  # run_id, kind, status, worker, wall_s, error
-    submitted: int = 0
+    submitted: int = 0  # runs computed
+    analysed: int = 0  # complete runs whose missing analyses were evaluated
     startup_s: float = 0.0
     wall_s: float = 0.0
 
@@ -150,18 +170,28 @@ def run_sweep(wf: Workflow, store: str | None = None, *, scheduler: str | None =
     complete = {r.id for r in st.runs() if r.complete}
     result = SweepResult()
     todo = [s for s in wf.runs if s.run_id not in complete]
-    for s in wf.runs:
-        if s.run_id in complete:
-            result.rows.append({"run_id": s.run_id, "kind": s.kind, "status": "skipped", "worker": "",
-                                "wall_s": 0.0, "error": ""})
-    if not todo:
-        result.wall_s = time.perf_counter() - t0
-        return result
     analysis = {"plugins": list(wf.analysis.plugins), "modules": list(wf.analysis.modules),
                 "strain_window": wf.analysis.strain_window}
+    # complete runs whose analyses are missing, failed, interrupted or incomplete get them evaluated
+    from gkin.analysis import plugins as plugins_mod
+    from gkin.analysis.evaluate import pending
+
+    pm = plugins_mod.manager(analysis["modules"])
+    unanalysed = []
+    for s in wf.runs:
+        if s.run_id not in complete:
+            continue
+        if pending(store, s.run_id, plugins=analysis["plugins"] or None, strain_window=analysis["strain_window"], pm=pm):
+            unanalysed.append(s)
+        else:
+            result.rows.append({"run_id": s.run_id, "kind": s.kind, "status": "skipped", "worker": "",
+                                "wall_s": 0.0, "error": ""})
+    if not todo and not unanalysed:
+        result.wall_s = time.perf_counter() - t0
+        return result
     client, cluster = client_for(scheduler or wf.cluster.address, workers or wf.cluster.workers)
     try:
-        be = todo[0].cfg.backend
+        be = (todo or unanalysed)[0].cfg.backend
         client.register_plugin(TaichiWorkerPlugin(be.arch, be.threads, be.precision))
         result.startup_s = time.perf_counter() - t0
         futures = {}
@@ -173,8 +203,14 @@ def run_sweep(wf: Workflow, store: str | None = None, *, scheduler: str | None =
                                     key=f"gkin-run-{spec.run_id}", pure=False, retries=retries)
             futures[spec.run_id] = fut
             by_future[fut.key] = spec
-        result.submitted = len(futures)
-        display = _SweepProgress(len(todo), console) if progress else None
+        for spec in unanalysed:
+            fut = client.submit(analysis_task, spec.run_id, store, analysis, key=f"gkin-analysis-{spec.run_id}",
+                                pure=False, retries=retries)
+            futures[spec.run_id] = fut
+            by_future[fut.key] = spec
+        result.submitted = len(todo)
+        result.analysed = len(unanalysed)
+        display = _SweepProgress(len(todo) + len(unanalysed), console) if progress else None
         if display:
             client.subscribe_topic(PROGRESS_TOPIC, display.event)
             display.start()
@@ -184,7 +220,8 @@ def run_sweep(wf: Workflow, store: str | None = None, *, scheduler: str | None =
                 row = {"run_id": spec.run_id, "kind": spec.kind, "worker": "", "wall_s": 0.0, "error": ""}
                 if fut.status == "finished":
                     out = fut.result()
-                    row.update(status="complete", worker=out["worker"], wall_s=out["wall_s"])
+                    row.update(status=out.get("status") if out.get("status") == "analysed" else "complete",
+                               worker=out["worker"], wall_s=out["wall_s"])
                     bad = [a for a in out.get("analyses", []) if a.get("status") == "failed"]
                     if bad:
                         row["error"] = "analysis failed: " + ", ".join(a["name"] for a in bad)

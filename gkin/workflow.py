@@ -50,6 +50,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -304,6 +305,9 @@ def from_dict(data: dict, *, where: Path | None = None, text: str = "", threads:
     for key in ("plugins", "modules"):
         if not all(isinstance(p, str) for p in an.get(key, [])):
             raise ConfigError(f"{key} = {an[key]!r} in [analysis]: must be a list of names")
+    sw = an.get("strain_window")
+    if sw is not None and not (math.isfinite(sw) and 0 < sw < 1):
+        raise ConfigError(f"strain_window = {sw!r} in [analysis]: must be a number in (0, 1)")
     rep = _check_table("report", data.get("report", {}), _REPORT_KEYS)
     return Workflow(
         name=name, store=store, runs=tuple(runs),

@@ -231,6 +231,11 @@ BAD_WORKFLOWS = [
      r"of = \['c'\] in \[branches\]: 'c' is not a simulation name"),
     ("[simulation]\nengine = 'cd'\n[simulation.sample]\nshape = 'square'\n", r"shape = 'square' in \[sample\]: must be one of"),
     ("[simulation.sample]\nshape = 'polygon'\n", r"shape = 'polygon' in \[sample\]: engine 'dem' takes only 'disk'"),
+    # the analyses are checked before anything is computed
+    ("[analysis]\nplugins = ['nonexistent']\n", r"plugin = 'nonexistent': no such plugin or analysis .* in \[analysis\]"),
+    ("[analysis]\nmodules = ['no_such_module']\n", r"plugin = 'no_such_module': cannot be imported .* in \[analysis\]"),
+    ("[analysis]\nstrain_window = nan\n", r"strain_window = nan in \[analysis\]: must be a number in \(0, 1\)"),
+    ("[analysis]\nstrain_window = -0.01\n", r"strain_window = -0.01 in \[analysis\]"),
 ]
 
 
@@ -299,3 +304,93 @@ def test_shipped_workflows_expand():
         assert (c.contact.friction, c.contact.wall_friction, c.cd.restitution) == (0.3, 0.0, 0.0)
         assert c.lateral_stress == 1e4 and c.compression.axial_strain == 0.2
     assert {r.parent for r in rot.branch_runs()} == {r.run_id for r in rot.main_runs() if r.cfg.engine == "dem"}
+
+
+ONE_RUN = TINY.replace("seeds = [1, 2, 3]", "seeds = [1]").replace(
+    '[branches]\nat_strain = [0.005]\nconditions = ["blocked"]\nincrement = 0.005\n', "")
+
+
+def test_analysis_checked_before_computing_in_dry_run_too(tmp_path):
+    wfp = _wf(tmp_path, TINY + "\n[analysis]\nplugins = ['nonexistent']\n")
+    r = subprocess.run([sys.executable, "-m", "gkin.cli", "sweep", str(wfp), "--store", str(tmp_path / "s.zarr"),
+                        "--dry-run"], capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 2 and "nonexistent" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
+def test_killed_between_completion_and_analyses_the_next_sweep_finishes_them(cluster, tmp_path):
+    """A run complete without its analyses (the coordinator killed in between), or with an entry
+    that lost an array, is not 'skipped': the next sweep evaluates what is missing, and only that."""
+    import shutil
+
+    from gkin.analysis.evaluate import evaluate_run, pending
+    from gkin.sweep import run_sweep
+
+    cl, _ = cluster
+    text = TINY.replace("seeds = [1, 2, 3]", "seeds = [1, 2]").replace(
+        '[branches]\nat_strain = [0.005]\nconditions = ["blocked"]\nincrement = 0.005\n', "")
+    wf = workflow.load(_wf(tmp_path, text))
+    store = tmp_path / "s.zarr"
+    assert not run_sweep(wf, str(store), scheduler=cl.scheduler_address, progress=False).failed
+    a, b = (r.run_id for r in wf.runs)
+    shutil.rmtree(store / "runs" / a / "analysis")  # killed before its analyses
+    entry = store / "runs" / b / "analysis" / "distribution" / "delaunay" / "centres"
+    shutil.rmtree(entry / "local_count")  # an entry that lost an array
+    assert pending(str(store), a) and pending(str(store), b) == ["distribution/delaunay/centres"]
+    res = run_sweep(wf, str(store), scheduler=cl.scheduler_address, progress=False)
+    assert res.submitted == 0 and res.analysed == 2 and {r["status"] for r in res.rows} == {"analysed"}
+    for rid in (a, b):
+        assert pending(str(store), rid) == []
+        assert all(x["status"] == "skipped" for x in evaluate_run(str(store), rid))
+    assert run_sweep(wf, str(store), scheduler=cl.scheduler_address, progress=False).analysed == 0
+
+
+def test_a_second_writer_is_refused_in_one_line_and_writes_nothing(tmp_path):
+    from gkin.lease import held, lease_path
+
+    wfp = _wf(tmp_path, ONE_RUN)
+    store = tmp_path / "s.zarr"
+    with held(str(store), "a test"):
+        r = subprocess.run([sys.executable, "-m", "gkin.cli", "sweep", str(wfp), "--store", str(store)],
+                           capture_output=True, text=True, cwd=ROOT)
+        lines = [l for l in r.stderr.splitlines() if l.strip()]
+        assert r.returncode == 1 and len(lines) == 1 and "in use by a test" in lines[0], r.stderr
+        assert not store.exists()
+    assert not os.path.exists(lease_path(str(store)))  # released
+
+
+def test_a_dead_holders_lease_is_taken_over(tmp_path):
+    import json
+
+    from gkin.lease import StoreBusy, acquire, lease_path, release
+
+    store = str(tmp_path / "s.zarr")
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    path = lease_path(store)
+    with open(path, "w") as f:
+        json.dump({"pid": int(dead.stdout), "host": socket.gethostname(), "command": "gkin sweep", "since": 0}, f)
+    got = acquire(store, "me")
+    assert got == path and json.load(open(path))["pid"] == os.getpid()
+    with pytest.raises(StoreBusy, match="in use by me"):
+        acquire(store, "another")
+    release(got)
+    assert not os.path.exists(path)
+
+
+def test_two_sweeps_at_once_one_refused_and_every_entry_whole(tmp_path):
+    from gkin.analysis.evaluate import pending
+
+    wfp = _wf(tmp_path, ONE_RUN)
+    store = tmp_path / "s.zarr"
+    cmd = [sys.executable, "-m", "gkin.cli", "sweep", str(wfp), "--store", str(store), "--workers", "1", "--quiet"]
+    procs = [subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT) for _ in range(2)]
+    outs = [p.communicate(timeout=600) for p in procs]
+    codes = sorted(p.returncode for p in procs)
+    assert codes == [0, 1], outs
+    refused = next(o for p, o in zip(procs, outs) if p.returncode == 1)
+    assert "in use by gkin sweep" in refused[1] and len(refused[1].strip().splitlines()) == 1
+    st = gkin.open(store)
+    assert all(r.complete for r in st.runs()) and len(list(st.runs())) == 1
+    assert all(pending(str(store), r.id) == [] for r in st.runs())
+    r = subprocess.run([sys.executable, "-m", "gkin.cli", "report", str(store), "--out", str(tmp_path / "rep"), "--quiet"],
+                       capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 0, r.stderr

@@ -13,8 +13,9 @@ version, parameters) of every item it involves, and ``frames`` (I, 2) of its inc
 - ``run/<analysis>``: each whole-run analysis.
 
 A variable defined on contacts only is paired with contact neighbour definitions only. An entry
-already stored complete with the same signatures is skipped, so installing a plugin and running
-``gkin analyze`` evaluates just what it adds. An entry that raises is stored ``failed`` with the
+already stored complete with the same signatures, and still holding every array its completion
+recorded (attr ``arrays``: name → shape, written with the ``complete`` mark, last), is skipped,
+so installing a plugin and running ``gkin analyze`` evaluates just what it adds. An entry that raises is stored ``failed`` with the
 traceback; the others go on.
 """
 
@@ -225,6 +226,44 @@ def _write(group, result: dict) -> None:
         group.attrs["scalars"] = json.loads(json.dumps(scalars, default=float))
 
 
+def is_current(root, path: str, want: dict) -> bool:
+    """Whether the stored entry ``path`` is complete with the wanted signature and increments and
+    still holds every array its completion recorded, with its shape (an entry that lost an
+    array — an interrupted or concurrent writer, a deleted file — is recomputed)."""
+    if path not in root:
+        return False
+    g = root[path]
+    attrs = g.attrs
+    if attrs.get("status") != "complete" or attrs.get("signature") != want["signature"] \
+            or attrs.get("increments") != want["increments"] or not isinstance(attrs.get("arrays"), dict):
+        return False
+    try:
+        for name, shape in attrs["arrays"].items():
+            if name not in g or list(g[name].shape) != list(shape):
+                return False
+    except Exception:  # unreadable metadata: not current
+        return False
+    return True
+
+
+def pending(store_path: str, run_id: str, *, plugins=None, modules=(), strain_window=None, bins: int = 36,
+            pm=None) -> list[str]:
+    """The entries :func:`evaluate_run` would compute on a complete run (nothing is written)."""
+    pm = pm or plugins_mod.manager(modules)
+    regs = select(plugins_mod.registered(pm), plugins)
+    run = open_store(store_path, mode="r").run(run_id)
+    if not run.complete:
+        return []
+    increments = increments_of(run, strain_window)
+    entries = (entries_for(regs, bins) if increments else []) + run_entries(regs)
+    frames = np.asarray(increments, dtype=np.int64).reshape(-1, 2).tolist()
+    if "analysis" not in run.g:
+        return [e.path for e in entries]
+    root = run.g["analysis"]
+    return [e.path for e in entries
+            if not is_current(root, e.path, {"signature": json.loads(json.dumps(e.signature)), "increments": frames})]
+
+
 def evaluate_run(store_path: str, run_id: str, *, plugins=None, modules=(), strain_window=None,
                  bins: int = 36, pm=None) -> list[dict]:
     """Evaluate the selected analyses on one complete run; one row per entry: name, status."""
@@ -241,9 +280,7 @@ def evaluate_run(store_path: str, run_id: str, *, plugins=None, modules=(), stra
     rows, todo = {}, []
     for e in entries:
         want = {"signature": json.loads(json.dumps(e.signature)), "increments": frames.tolist()}
-        g = root[e.path] if e.path in root else None
-        if g is not None and g.attrs.get("status") == "complete" and g.attrs.get("signature") == want["signature"] \
-                and g.attrs.get("increments") == want["increments"]:
+        if is_current(root, e.path, want):
             rows[e.path] = {"name": e.path, "status": "skipped"}
         else:
             todo.append((e, want))
@@ -277,7 +314,9 @@ def evaluate_run(store_path: str, run_id: str, *, plugins=None, modules=(), stra
             if e.whole is not None:
                 res.update(e.whole(ctx))
             _write(g, res)
-            g.attrs.update({"status": "complete"})
+            # the mark comes last, with what the entry holds (checked before it is ever skipped)
+            g.attrs.update({"arrays": {name: list(np.shape(arr)) for name, (_, arr) in res.items()
+                                       if np.ndim(arr) > 0}, "status": "complete"})
             rows[e.path] = {"name": e.path, "status": "complete"}
         except Exception as exc:
             g.attrs.update({"status": "failed", "error": traceback.format_exc()})
