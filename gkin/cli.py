@@ -353,6 +353,52 @@ def _console():
 
 
 @app.command()
+def verify(
+    store: str = typer.Argument(..., help="zarr store"),
+    quick: bool = typer.Option(False, "--quick", help="presence and sizes only (no CRC-32 of every chunk)"),
+):
+    """Check every complete run of STORE against the manifest written at its completion: missing,
+    truncated, altered or unexpected chunks and metadata, per run. Exit 1 on any problem."""
+    from rich.console import Console
+    from rich.table import Table
+
+    from gkin.integrity import check_run
+    from gkin.store import open_store
+
+    try:
+        st = open_store(store, mode="r")
+        ids = st.run_ids()
+    except StoreError as e:
+        _fail(str(e))
+    except ValueError as e:  # unreadable metadata of the store or of its runs group
+        _fail(f"store = {store!r}: unreadable metadata ({type(e).__name__}: {e})", 1)
+    t = Table(title=f"{store}: {len(ids)} runs verified" + (" (sizes only)" if quick else ""))
+    for col in ("run", "status", "keys", "problems"):
+        t.add_column(col)
+    bad = []
+    for rid in ids:
+        try:
+            g = st.root[f"runs/{rid}"]
+            status = g.attrs.get("status", "?")
+        except Exception as e:  # the run's own zarr.json
+            bad.append((rid, f"bad metadata runs/{rid}/zarr.json ({type(e).__name__})"))
+            t.add_row(rid, "?", "", "1")
+            continue
+        if status != "complete":
+            t.add_row(rid, status, "", "not complete: not verified")
+            continue
+        problems = check_run(g, digests=not quick)
+        bad += [(rid, p) for p in problems]
+        t.add_row(rid, status, str(len(g.attrs.get("manifest") or {})), str(len(problems)))
+    console = Console(width=200)
+    console.print(t)
+    for rid, p in bad:
+        console.print(f"{rid}: {p}")
+    if bad:
+        raise typer.Exit(1)
+
+
+@app.command()
 def show(store: str = typer.Argument(..., help="zarr store")):
     """The runs in STORE: status, parent, frames, wall time; the sample's state at frame 0 (solid
     fraction, coordination, H/W, anisotropies, inertial number, gaps); the parameters that vary."""

@@ -22,6 +22,8 @@ Ragged contacts are flat arrays plus an ``offsets`` array whose entry F+1 is wri
 frame F: a frame exists once its offsets entry does (the commit marker). ``status`` becomes
 ``complete`` only after the last frame is flushed; a run killed midway stays ``running`` and a run
 that raised is ``failed`` with its traceback in ``error`` — neither is ever taken for complete.
+The complete mark carries the run's ``manifest`` (every key, its size and CRC-32:
+:mod:`gkin.integrity`), against which ``gkin verify`` and the analyses check it.
 
 Conventions (stated once, see docs/conventions.md): SI units; tensors tension/extension
 positive; normals of grain contacts point from ``pair[:,1]`` to ``pair[:,0]``; ``ft`` is the shear
@@ -175,8 +177,12 @@ class RunWriter:
         self.g.attrs.update(_jsonable(attrs))
 
     def complete(self, **attrs) -> None:
-        """Mark the run complete: only after the last frame is written."""
-        self.g.attrs.update(_jsonable({**attrs, "n_frames": self.n_frames, "status": COMPLETE}))
+        """Mark the run complete: only after the last frame is written, with the manifest of
+        what it holds (:mod:`gkin.integrity`)."""
+        from gkin.integrity import manifest
+
+        self.g.attrs.update(_jsonable({**attrs, "n_frames": self.n_frames, "manifest": manifest(self.g),
+                                       "status": COMPLETE}))
 
     def fail(self, error: str) -> None:
         self.g.attrs.update({"status": FAILED, "error": error, "n_frames": self.n_frames})

@@ -273,6 +273,13 @@ def evaluate_run(store_path: str, run_id: str, *, plugins=None, modules=(), stra
     run = store.run(run_id)
     if not run.complete:
         return [{"name": "*", "status": "skipped", "error": f"run is {run.status}"}]
+    from gkin.integrity import check_run
+
+    damaged = [p for p in check_run(run.g, digests=False) if not p.startswith("no manifest")]
+    if damaged:  # never analyse what a missing chunk would read as (zeros)
+        more = f" and {len(damaged) - 3} more" if len(damaged) > 3 else ""
+        return [{"name": "*", "status": "failed",
+                 "error": f"run {run_id} is damaged: {'; '.join(damaged[:3])}{more} (gkin verify {store_path})"}]
     increments = increments_of(run, strain_window)
     entries = (entries_for(regs, bins) if increments else []) + run_entries(regs)
     root = run.g.require_group("analysis")

@@ -1,0 +1,85 @@
+"""A complete run's manifest: gkin verify names missing, truncated and altered chunks; analyses
+refuse a damaged run instead of reading zeros (issue 12)."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def tiny_store(tmp_path_factory):
+    from gkin import config, runs
+
+    path = tmp_path_factory.mktemp("integrity") / "t.zarr"
+    cfg = config.from_dict({"seed": 5, "sample": {"n_grains": 150}, "consolidation": {"equilibrium_ratio": 5e-3},
+                            "compression": {"velocity": 0.05, "axial_strain": 0.015, "frame_every": 0.005}})
+    rid = runs.execute(cfg, str(path)).run_id
+    return path, rid
+
+
+def _copy(src, tmp_path):
+    dst = tmp_path / "copy.zarr"
+    shutil.copytree(src, dst)
+    return dst
+
+
+def _verify(store, *extra):
+    return subprocess.run([sys.executable, "-m", "gkin.cli", "verify", str(store), *extra],
+                          capture_output=True, text=True, cwd=ROOT, env={"COLUMNS": "200", "PATH": ""})
+
+
+def test_an_intact_run_verifies(tiny_store):
+    import gkin
+
+    path, rid = tiny_store
+    man = gkin.open(path).run(rid).attrs["manifest"]
+    assert "frames/position/c/2/0/0" in man and all(len(v) == 2 for v in man.values())
+    r = _verify(path)
+    assert r.returncode == 0, r.stdout + r.stderr
+
+
+def test_a_deleted_chunk_is_named_and_not_analysed_as_zeros(tiny_store, tmp_path):
+    from gkin.analysis.evaluate import evaluate_run
+
+    path, rid = tiny_store
+    store = _copy(path, tmp_path)
+    (store / "runs" / rid / "frames" / "position" / "c" / "2" / "0" / "0").unlink()
+    for extra in ((), ("--quick",)):
+        r = _verify(store, *extra)
+        assert r.returncode == 1 and f"{rid}: missing frames/position/c/2/0/0" in r.stdout, r.stdout
+    rows = evaluate_run(str(store), rid)
+    assert len(rows) == 1 and rows[0]["status"] == "failed" and "missing frames/position/c/2/0/0" in rows[0]["error"]
+    r = subprocess.run([sys.executable, "-m", "gkin.cli", "analyze", str(store)], capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 1 and "damaged" in r.stdout and "Traceback" not in r.stderr
+
+
+def test_a_truncated_and_an_altered_chunk(tiny_store, tmp_path):
+    from gkin.analysis.evaluate import evaluate_run
+
+    path, rid = tiny_store
+    store = _copy(path, tmp_path)
+    chunk = store / "runs" / rid / "frames" / "rotation" / "c" / "1" / "0"
+    data = chunk.read_bytes()
+    chunk.write_bytes(data[: len(data) // 2])
+    r = _verify(store, "--quick")
+    assert r.returncode == 1 and "truncated frames/rotation/c/1/0" in r.stdout
+    rows = evaluate_run(str(store), rid)  # no zstd traceback: refused before decoding
+    assert rows[0]["status"] == "failed" and "truncated frames/rotation/c/1/0" in rows[0]["error"]
+    chunk.write_bytes(data[:-1] + bytes([data[-1] ^ 0xFF]))  # same size, one byte flipped
+    r = _verify(store)
+    assert r.returncode == 1 and "altered frames/rotation/c/1/0 (CRC-32 differs)" in r.stdout
+
+
+def test_bad_array_metadata_is_named(tiny_store, tmp_path):
+    path, rid = tiny_store
+    store = _copy(path, tmp_path)
+    (store / "runs" / rid / "frames" / "spin" / "zarr.json").write_text("{ not json")
+    r = _verify(store)
+    assert r.returncode == 1 and "frames/spin/zarr.json" in r.stdout
