@@ -68,13 +68,17 @@ def execute(cfg: RunConfig, store_path: str, *, progress: Progress | None = None
         src = open_store(store_path, mode="r").run(cfg.branch.parent)
         parent_state = (src.grains(), src.attrs["reference"], src.state(cfg.branch.frame))
     store = open_store(store_path, mode="a")
-    if run_id in store and store.run(run_id).complete and not force:
+    exists = run_id in store and store.run(run_id).complete
+    if exists and not force:
         return RunResult(run_id, "skipped", {})
     attrs = {"params": cfg.physics_dict(), "backend": config_mod.to_dict(cfg.backend),
              "engine": cfg.engine, "parent": None, "error": None, **(extra_attrs or {})}
     if cfg.branch is not None:
         attrs["parent"] = {"run_id": cfg.branch.parent, "frame": cfg.branch.frame}
-    writer = store.create_run(run_id, attrs)
+    # --force on a complete run: the replacement is written beside it and swapped in at
+    # completion, so that a kill leaves the old run (and its analyses) as they were
+    replacing = exists and force
+    writer = store.create_replacement(run_id, attrs) if replacing else store.create_run(run_id, attrs)
     test = BiaxialTest(cfg, progress=progress or (lambda phase, info: None))
     t0 = time.perf_counter()
     try:
@@ -85,6 +89,8 @@ def execute(cfg: RunConfig, store_path: str, *, progress: Progress | None = None
         timings["wall_s"] = time.perf_counter() - t0
         writer.set(loading=test.loading(), **({"preparation": test.prepared} if test.prepared else {}))
         writer.complete(timings=timings)
+        if replacing:
+            store.commit_replacement(run_id)
     except BaseException as e:
         msg = "interrupted" if isinstance(e, KeyboardInterrupt) else traceback.format_exc()
         writer.fail(msg)

@@ -347,6 +347,37 @@ class Store:
     def delete_run(self, run_id: str) -> None:
         del self._runs()[run_id]
 
+    # ---- replacing a complete run (``--force``): written beside it, swapped at completion
+    def is_local(self) -> bool:
+        return "://" not in self.path
+
+    def create_replacement(self, run_id: str, attrs: dict) -> RunWriter:
+        """A fresh group ``staging/<run_id>`` for a run that will replace ``runs/<run_id>``;
+        the stored run stays as it is until :meth:`commit_replacement` (local stores only)."""
+        if not self.is_local():
+            raise StoreError(f"store = {self.path!r}: --force needs a local store (a run is replaced by renaming "
+                             f"directories, which object stores cannot do atomically)")
+        staging = self.root.require_group("staging")
+        if run_id in staging:
+            del staging[run_id]  # a replacement that was killed before
+        g = staging.create_group(run_id)
+        g.attrs.update(_jsonable({**attrs, "run_id": run_id, "status": RUNNING, "versions": versions()}))
+        return RunWriter(g)
+
+    def commit_replacement(self, run_id: str) -> None:
+        """Swap ``staging/<run_id>`` (complete) in for ``runs/<run_id>``: two directory renames."""
+        import os
+        import shutil
+
+        base = Path(self.path)
+        new, cur, old = base / "staging" / run_id, base / "runs" / run_id, base / "staging" / f"{run_id}.old"
+        if old.exists():
+            shutil.rmtree(old)
+        if cur.exists():
+            os.rename(cur, old)
+        os.rename(new, cur)
+        shutil.rmtree(old, ignore_errors=True)
+
 
 def check_store_path(path: str) -> None:
     """Fail early (exit 2 in the CLI) when the store location cannot be a store."""

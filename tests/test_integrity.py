@@ -83,3 +83,51 @@ def test_bad_array_metadata_is_named(tiny_store, tmp_path):
     (store / "runs" / rid / "frames" / "spin" / "zarr.json").write_text("{ not json")
     r = _verify(store)
     assert r.returncode == 1 and "frames/spin/zarr.json" in r.stdout
+
+
+TINY_TOML = """seed = 5
+[sample]
+n_grains = 150
+[consolidation]
+equilibrium_ratio = 5e-3
+[compression]
+velocity = 0.05
+axial_strain = 0.015
+frame_every = 0.005
+"""
+
+
+def test_force_killed_midway_leaves_the_old_run_and_its_analyses(tiny_store, tmp_path):
+    import os
+    import signal
+    import time
+
+    import gkin
+    from gkin.analysis.evaluate import evaluate_run
+
+    path, rid = tiny_store
+    store = _copy(path, tmp_path)
+    evaluate_run(str(store), rid)
+    before = {p: p.read_bytes() for p in (store / "runs" / rid).rglob("*") if p.is_file()}
+    cfgp = tmp_path / "tiny.toml"
+    cfgp.write_text(TINY_TOML)
+    proc = subprocess.Popen([sys.executable, "-m", "gkin.cli", "run", str(cfgp), "--store", str(store), "--force",
+                             "--quiet"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    frames = store / "staging" / rid / "frames" / "position" / "c"
+    t0 = time.time()
+    while not (frames.exists() and any(frames.iterdir())) and time.time() - t0 < 120 and proc.poll() is None:
+        time.sleep(0.05)
+    assert proc.poll() is None, "the replacement finished before it could be killed"
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    after = {p: p.read_bytes() for p in (store / "runs" / rid).rglob("*") if p.is_file()}
+    assert after == before  # the old run, byte for byte, analyses included
+    run = gkin.open(store).run(rid)
+    assert run.complete and all(x["status"] == "skipped" for x in evaluate_run(str(store), rid))
+    # run to the end, --force swaps the new run in (same physics: the same frames)
+    r = subprocess.run([sys.executable, "-m", "gkin.cli", "run", str(cfgp), "--store", str(store), "--force", "--quiet"],
+                       cwd=ROOT, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert not (store / "staging" / rid).exists()
+    new = gkin.open(store).run(rid)
+    assert new.complete and "analysis" not in new.g and _verify(store).returncode == 0
