@@ -23,6 +23,12 @@ def _fail(msg: str, code: int = 2):
     raise typer.Exit(code)
 
 
+def _warn_broken(st) -> None:
+    """One line per run of the store whose metadata cannot be read (left out, the others go on)."""
+    for msg in st.broken.values():
+        typer.echo(f"gkin: warning: {msg}; skipped", err=True)
+
+
 class _RunProgress:
     """A rich progress display for one run: consolidation, then axial strain."""
 
@@ -191,6 +197,8 @@ def sweep(
         _fail(str(e), 1)
     except (ConfigError, StoreError) as e:
         _fail(str(e))
+    for rid, msg in res.broken.items():
+        typer.echo(f"gkin: warning: {msg}; " + ("redone" if rid in {s.run_id for s in wf.runs} else "left alone"), err=True)
     t = Table(title=f"{wf.name}: {len(res.rows)} runs in {res.wall_s:.1f} s "
                     f"({res.submitted} computed, {res.analysed} analysed, cluster start-up {res.startup_s:.1f} s)")
     for col in ("run", "kind", "status", "worker", "wall s", "note"):
@@ -259,8 +267,10 @@ def analyze(
         _fail(str(e))
     if strain_window is not None and not 0 < strain_window < 1:
         _fail(f"strain_window = {strain_window}: must be in (0, 1)")
-    ids = [r.id for r in st.runs() if r.complete]
-    skipped_runs = [r.id for r in st.runs() if not r.complete]
+    readable = list(st.runs())
+    _warn_broken(st)
+    ids = [r.id for r in readable if r.complete]
+    skipped_runs = [r.id for r in readable if not r.complete]
     store_abs = store if "://" in store else os.path.abspath(store)
     from gkin.lease import StoreBusy, held
 
@@ -340,7 +350,7 @@ def report(
             _fail(f"out = {str(out)!r}: is a file, not a directory")
     except StoreError as e:
         _fail(str(e))
-    index = build(store, out, progress=not quiet)
+    index = build(store, out, progress=not quiet, console=_console())
     typer.echo(f"report: {index}")
 
 
@@ -413,6 +423,7 @@ def show(store: str = typer.Argument(..., help="zarr store")):
     except StoreError as e:
         _fail(str(e))
     runs = list(st.runs())
+    _warn_broken(st)
     from gkin.config import flatten
 
     console = _console()

@@ -126,6 +126,9 @@ def build(store_path: str, out: str | Path, *, progress: bool = True, console=No
             bar.stop()
     index = out / "index.html"
     index.write_text(_html(store, made, errors))
+    if console is not None:
+        for msg in store.broken.values():
+            console.print(f"warning: {msg}; not in the report")
     return index
 
 
@@ -217,6 +220,7 @@ def _html(store, made, errors) -> str:
     errs = "".join(f"<li>{e(stem)}: {e(msg)}</li>" for stem, msg in errors)
     not_ok = [r for r in runs if not r.complete]
     bad = "".join(f"<li>{e(r.id)}: {e(r.status)}</li>" for r in not_ok)
+    bad += "".join(f"<li>{e(rid)}: unreadable, left out — {e(msg)}</li>" for rid, msg in store.broken.items())
     return f"""<!doctype html>
 <html><head><meta charset="utf-8"><title>gkin report — {e(store.path)}</title>
 <style>body{{font-family:sans-serif;max-width:1100px;margin:2em auto;color:#222}}

@@ -308,24 +308,45 @@ class Store:
     def __init__(self, root: zarr.Group, path: str):
         self.root = root
         self.path = path
+        self.broken: dict[str, str] = {}  # run id → why it cannot be read (filled by runs())
 
     def __repr__(self) -> str:
         return f"Store({self.path!r}, runs={len(self.run_ids())})"
 
     def _runs(self) -> zarr.Group:
         try:
-            return self.root.require_group("runs")
-        except zarr.errors.ContainsGroupError:  # another writer created it in between
-            return self.root["runs"]
+            try:
+                return self.root.require_group("runs")
+            except zarr.errors.ContainsGroupError:  # another writer created it in between
+                return self.root["runs"]
+        except ValueError as e:  # JSONDecodeError and the like: the runs group's own metadata
+            raise StoreError(f"store = {self.path!r}: unreadable metadata runs/zarr.json "
+                             f"({type(e).__name__}: {e})") from None
+
+    def _list(self, prefix: str) -> list[str]:
+        from zarr.core.sync import sync
+
+        async def names():
+            return [k async for k in self.root.store.list_dir(prefix)]
+
+        return sync(names())
 
     def run_ids(self) -> list[str]:
-        if "runs" not in self.root:
+        """The runs of the store, from the listing (a run with bad metadata is still listed:
+        :meth:`run` then names the file)."""
+        runs = self._list("runs/") if "zarr.json" in self._list("") else []
+        if "zarr.json" not in runs:
             return []
-        return sorted(name for name, _ in self.root["runs"].groups())
+        return sorted(n for n in runs if n != "zarr.json" and "zarr.json" in self._list(f"runs/{n}/"))
 
     def runs(self) -> Iterator[Run]:
+        """Every readable run; one whose metadata cannot be read is left out and named in
+        ``broken`` (the others go on)."""
         for rid in self.run_ids():
-            yield self.run(rid)
+            try:
+                yield self.run(rid)
+            except StoreError as e:
+                self.broken[rid] = str(e)
 
     def __contains__(self, run_id: str) -> bool:
         return run_id in self.run_ids()
@@ -333,13 +354,26 @@ class Store:
     def run(self, run_id: str) -> Run:
         if run_id not in self.run_ids():
             raise StoreError(f"run = {run_id!r}: not in store {self.path} (runs: {', '.join(self.run_ids()) or 'none'})")
-        return Run(self.root[f"runs/{run_id}"], run_id)
+        try:
+            g = self._runs()[run_id]
+            g.attrs.get("status")
+        except ValueError as e:
+            raise StoreError(f"run = {run_id!r}: unreadable metadata runs/{run_id}/zarr.json in {self.path} "
+                             f"({type(e).__name__}: {e})") from None
+        return Run(g, run_id)
 
     def create_run(self, run_id: str, attrs: dict) -> RunWriter:
         """A fresh group for ``run_id`` (an incomplete previous attempt is discarded)."""
         runs = self._runs()
         if run_id in self.run_ids():
-            del runs[run_id]
+            try:
+                del runs[run_id]
+            except ValueError:  # its metadata cannot be read: remove the directory itself
+                if not self.is_local():
+                    raise StoreError(f"run = {run_id!r}: unreadable metadata in {self.path}; remove it by hand") from None
+                import shutil
+
+                shutil.rmtree(Path(self.path) / "runs" / run_id)
         g = runs.create_group(run_id)
         g.attrs.update(_jsonable({**attrs, "run_id": run_id, "status": RUNNING, "versions": versions()}))
         return RunWriter(g)
@@ -396,7 +430,10 @@ def open_store(path: str | Path, mode: str = "a") -> Store:
     check_store_path(path)
     if mode == "r" and "://" not in path and not Path(path).exists():
         raise StoreError(f"store = {path!r}: does not exist")
-    root = zarr.open_group(path, mode=mode, zarr_format=3)
+    try:
+        root = zarr.open_group(path, mode=mode, zarr_format=3)
+    except ValueError as e:  # JSONDecodeError, a foreign zarr format…
+        raise StoreError(f"store = {path!r}: unreadable metadata zarr.json ({type(e).__name__}: {e})") from None
     store = Store(root, path)
     if mode != "r":
         if "schema" not in root.attrs:

@@ -129,6 +129,7 @@ class SweepResult:
     rows: list[dict] = field(default_factory=list)  # run_id, kind, status, worker, wall_s, error
     submitted: int = 0  # runs computed
     analysed: int = 0  # complete runs whose missing analyses were evaluated
+    broken: dict = field(default_factory=dict)  # run id → why its metadata cannot be read (redone if in the workflow)
     startup_s: float = 0.0
     wall_s: float = 0.0
 
@@ -168,7 +169,7 @@ def run_sweep(wf: Workflow, store: str | None = None, *, scheduler: str | None =
     if "workflow" not in st.root.attrs or st.root.attrs.get("workflow") != wf.text:
         st.root.attrs.update({"workflow": wf.text, "workflow_name": wf.name})
     complete = {r.id for r in st.runs() if r.complete}
-    result = SweepResult()
+    result = SweepResult(broken=dict(st.broken))
     todo = [s for s in wf.runs if s.run_id not in complete]
     analysis = {"plugins": list(wf.analysis.plugins), "modules": list(wf.analysis.modules),
                 "strain_window": wf.analysis.strain_window}

@@ -131,3 +131,29 @@ def test_force_killed_midway_leaves_the_old_run_and_its_analyses(tiny_store, tmp
     assert not (store / "staging" / rid).exists()
     new = gkin.open(store).run(rid)
     assert new.complete and "analysis" not in new.g and _verify(store).returncode == 0
+
+
+def test_a_run_with_bad_metadata_is_named_and_the_others_go_on(tiny_store, tmp_path):
+    path, rid = tiny_store
+    store = _copy(path, tmp_path)
+    shutil.copytree(store / "runs" / rid, store / "runs" / "0123456789ab")
+    (store / "runs" / "0123456789ab" / "zarr.json").write_text("{ not json")
+    env = {"COLUMNS": "200", "PATH": ""}
+    for cmd in (["show", str(store)], ["analyze", str(store)], ["report", str(store), "--out", str(tmp_path / "rep"), "--quiet"]):
+        r = subprocess.run([sys.executable, "-m", "gkin.cli", *cmd], capture_output=True, text=True, cwd=ROOT, env=env)
+        assert r.returncode == 0, (cmd, r.stdout, r.stderr)
+        assert "runs/0123456789ab/zarr.json" in r.stdout + r.stderr and "Traceback" not in r.stderr, cmd
+        if cmd[0] == "show":
+            assert rid in r.stdout
+    assert "0123456789ab: unreadable" in (tmp_path / "rep" / "index.html").read_text()
+    r = _verify(store)
+    assert r.returncode == 1 and "runs/0123456789ab/zarr.json" in r.stdout
+
+
+def test_bad_root_metadata_is_one_line(tiny_store, tmp_path):
+    path, _ = tiny_store
+    store = _copy(path, tmp_path)
+    (store / "zarr.json").write_text("{ not json")
+    r = subprocess.run([sys.executable, "-m", "gkin.cli", "show", str(store)], capture_output=True, text=True, cwd=ROOT)
+    lines = [l for l in r.stderr.splitlines() if l.strip()]
+    assert r.returncode == 2 and len(lines) == 1 and "zarr.json" in lines[0], r.stderr
