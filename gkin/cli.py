@@ -187,14 +187,17 @@ def sweep(
         console.print(t)
         return
     from gkin.lease import StoreBusy, held
-    from gkin.sweep import run_sweep
+    from gkin.sweep import SchedulerError, run_sweep
 
     try:
         with held(target, "gkin sweep"):
             res = run_sweep(wf, target, scheduler=scheduler, workers=workers, retries=retries,
                             progress=not quiet, console=console)
-    except StoreBusy as e:
+    except (StoreBusy, SchedulerError) as e:
         _fail(str(e), 1)
+    except KeyboardInterrupt:
+        typer.echo("gkin: interrupted; complete runs are kept, the others are redone by the next sweep", err=True)
+        raise typer.Exit(130)
     except (ConfigError, StoreError) as e:
         _fail(str(e))
     for rid, msg in res.broken.items():
@@ -274,10 +277,12 @@ def analyze(
     store_abs = store if "://" in store else os.path.abspath(store)
     from gkin.lease import StoreBusy, held
 
+    from gkin.sweep import SchedulerError
+
     try:
         with held(store_abs, "gkin analyze"):
             results = _analyze_all(store_abs, ids, plugin, only, strain_window, scheduler, workers)
-    except StoreBusy as e:
+    except (StoreBusy, SchedulerError) as e:
         _fail(str(e), 1)
     _analysis_table(store, ids, skipped_runs, results)
 

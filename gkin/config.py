@@ -57,8 +57,8 @@ class Sample:
     """The grains and the box they are generated in."""
 
     n_grains: int = _spec(2500, "number of grains", ge=2)
-    d_min: float = _spec(1.8e-3, "smallest diameter, m (uniform distribution of diameters)", gt=0)
-    d_max: float = _spec(2.2e-3, "largest diameter, m", gt=0)
+    d_min: float = _spec(1.8e-3, "smallest diameter, m (uniform distribution of diameters)", ge=1e-6, le=1.0)
+    d_max: float = _spec(2.2e-3, "largest diameter, m", ge=1e-6, le=1.0)
     density: float = _spec(
         2650.0, "grain density, kg/m³ (assumption: Tab. I gives none; quartz)", gt=0
     )
@@ -441,7 +441,9 @@ def load(path: str | Path) -> RunConfig:
     if not p.is_file():
         raise ConfigError(f"config = {str(p)!r}: no such file")
     try:
-        data = tomllib.loads(p.read_text())
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+    except UnicodeDecodeError as e:
+        raise ConfigError(f"config = {str(p)!r}: not UTF-8 text (byte {e.start})") from None
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"config = {str(p)!r}: not valid TOML ({e})") from None
     return from_dict(data)

@@ -8,7 +8,7 @@ touches it every ``HEARTBEAT_S``. A second writer fails at once with one line na
 A lease is stale — and taken over — when its holder is on this host and its pid is gone, or
 when it has not been touched for ``STALE_S`` (a holder on another host that died).
 
-Stores given as URLs (``s3://…``, ``memory://…``) have no lease: object stores offer no atomic
+Stores given as URLs (``s3://…``) have no lease: object stores offer no atomic
 create; one writer at a time is then the user's to ensure (see the README).
 """
 

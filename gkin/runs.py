@@ -54,6 +54,29 @@ def branch_config(store_path: str, parent_id: str, frame: int, condition: str,
     return branch_of(pcfg, parent_id, frame, condition, increment, frame_every)
 
 
+def memory_estimate(cfg: RunConfig) -> int:
+    """Bytes a run needs by gkin's own estimate: N × (neighbour capacity × 96 B + 2 KiB) —
+    the neighbour list with its contact history, plus the per-grain state and frame buffers."""
+    from gkin.engines.broadphase import pair_capacity_per_grain
+
+    s = cfg.sample
+    cap = pair_capacity_per_grain(s.d_min / 2, s.d_max / 2, 0.2 * s.d_max)
+    return int(s.n_grains * (cap * 96 + 2048))
+
+
+def _check_memory(cfg: RunConfig) -> None:
+    import os
+
+    try:
+        total = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):
+        return
+    need = memory_estimate(cfg)
+    if need > 0.8 * total:
+        raise ConfigError(f"n_grains = {cfg.sample.n_grains} in [sample]: needs about {need / 2**30:.1f} GiB by "
+                          f"gkin's estimate, more than 80 % of this machine's {total / 2**30:.1f} GiB")
+
+
 def execute(cfg: RunConfig, store_path: str, *, progress: Progress | None = None,
             force: bool = False, extra_attrs: dict | None = None) -> RunResult:
     """Run ``cfg`` into the store unless a complete run with the same id is there already."""
@@ -61,6 +84,7 @@ def execute(cfg: RunConfig, store_path: str, *, progress: Progress | None = None
     from gkin.engines.biaxial import BiaxialTest
 
     check_store_path(store_path)
+    _check_memory(cfg)
     backend.from_config(cfg.backend)
     run_id = cfg.run_id()
     parent_state = None

@@ -415,6 +415,9 @@ class Store:
 
 def check_store_path(path: str) -> None:
     """Fail early (exit 2 in the CLI) when the store location cannot be a store."""
+    if str(path).startswith("memory://"):
+        raise StoreError(f"store = {str(path)!r}: a memory:// store vanishes with the process that made it "
+                         f"(and workers cannot see it); give a directory or an object-store URL")
     if "://" in str(path):
         return
     p = Path(path)

@@ -35,6 +35,10 @@ from gkin import config as config_mod
 from gkin.workflow import Workflow
 
 PROGRESS_TOPIC = "gkin-progress"
+
+
+class SchedulerError(RuntimeError):
+    """The dask scheduler named by --scheduler or [cluster] address cannot be reached."""
 TASK_TOPIC = "gkin-task"
 
 
@@ -144,7 +148,11 @@ def client_for(address: str | None = None, workers: int | None = None):
     from distributed import Client, LocalCluster
 
     if address:
-        return Client(address, timeout="30s"), None
+        try:
+            return Client(address, timeout="10s"), None
+        except (OSError, ValueError, TypeError) as e:  # unreachable, refused, not an address
+            raise SchedulerError(f"scheduler = {address!r}: cannot connect ({type(e).__name__}: "
+                                 f"{str(e).splitlines()[0] if str(e) else 'no reply'})") from None
     cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
                            dashboard_address=None, silence_logs=40)
     return Client(cluster), cluster
@@ -165,6 +173,8 @@ def run_sweep(wf: Workflow, store: str | None = None, *, scheduler: str | None =
     t0 = time.perf_counter()
     store = _store_path(store or wf.store)
     check_store_path(store)
+    address = scheduler or wf.cluster.address
+    early = client_for(address) if address else None  # an unreachable scheduler writes nothing
     st = open_store(store)
     if "workflow" not in st.root.attrs or st.root.attrs.get("workflow") != wf.text:
         st.root.attrs.update({"workflow": wf.text, "workflow_name": wf.name})
@@ -188,9 +198,11 @@ def run_sweep(wf: Workflow, store: str | None = None, *, scheduler: str | None =
             result.rows.append({"run_id": s.run_id, "kind": s.kind, "status": "skipped", "worker": "",
                                 "wall_s": 0.0, "error": ""})
     if not todo and not unanalysed:
+        if early is not None:
+            early[0].close()
         result.wall_s = time.perf_counter() - t0
         return result
-    client, cluster = client_for(scheduler or wf.cluster.address, workers or wf.cluster.workers)
+    client, cluster = early or client_for(None, workers or wf.cluster.workers)
     try:
         be = (todo or unanalysed)[0].cfg.backend
         client.register_plugin(TaichiWorkerPlugin(be.arch, be.threads, be.precision))

@@ -351,7 +351,10 @@ def load(path: str | Path, *, threads: int | None = None) -> Workflow:
     p = Path(path)
     if not p.is_file():
         raise ConfigError(f"workflow = {str(p)!r}: no such file")
-    text = p.read_text()
+    try:
+        text = p.read_text(encoding="utf-8")
+    except UnicodeDecodeError as e:
+        raise ConfigError(f"workflow = {str(p)!r}: not UTF-8 text (byte {e.start})") from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:

@@ -129,6 +129,8 @@ def select(regs, plugins=None) -> list:
 
 def _gradient_result(g) -> dict:
     g = np.asarray(g, dtype=float)
+    if g.shape != (2, 2):
+        raise ValueError(f"estimator returned a gradient of shape {g.shape}, must be (2, 2)")
     return {"gradient": (("row", "col"), g), "strain": (("row", "col"), 0.5 * (g + g.T))}
 
 

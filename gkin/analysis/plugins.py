@@ -37,6 +37,13 @@ class PluginError(ValueError):
     pass
 
 
+def _item_types():
+    from gkin.analysis import items
+
+    return {"neighbours": items.NeighbourDefinition, "variable": items.LocalVariable,
+            "estimator": items.StrainEstimator, "run_analysis": items.RunAnalysis}
+
+
 @dataclass(frozen=True)
 class Registered:
     kind: str  # neighbours | variable | estimator | run_analysis
@@ -60,15 +67,27 @@ def manager(modules=(), *, entry_points: bool = True) -> pluggy.PluginManager:
     for name in BUILTIN_MODULES:
         pm.register(importlib.import_module(name), name=name)
     if entry_points:
-        pm.load_setuptools_entrypoints("gkin")
+        try:
+            pm.load_setuptools_entrypoints("gkin")
+        except Exception as e:  # an installed plugin that fails to import or to register
+            raise PluginError(f"entry points of group 'gkin': a plugin failed to load "
+                              f"({type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''})") from None
     for name in modules:
         try:
             mod = importlib.import_module(name)
         except ImportError as e:
             raise PluginError(f"plugin = {name!r}: cannot be imported ({e})") from None
+        except Exception as e:  # the module raised while importing
+            raise PluginError(f"plugin = {name!r}: raised on import ({type(e).__name__}: {e})") from None
         if not pm.is_registered(mod):
-            pm.register(mod, name=name)
-    pm.check_pending()
+            try:
+                pm.register(mod, name=name)
+            except pluggy.PluginValidationError as e:
+                raise PluginError(f"plugin = {name!r}: {e}") from None
+    try:
+        pm.check_pending()
+    except pluggy.PluginValidationError as e:  # a misspelt hook
+        raise PluginError(f"plugins: {e}") from None
     if os.environ.get("GKIN_TRACE_PLUGINS"):
         pm.trace.root.setwriter(print)
         pm.enable_tracing()
@@ -92,10 +111,19 @@ def registered(pm) -> list[Registered]:
     """Every registered item, with the plugin (and its version) that registered it."""
     out = []
     seen = {}
+    ITEM_TYPES = _item_types()
     for hook, kind in HOOKS:
         for impl in reversed(getattr(pm.hook, hook).get_hookimpls()):  # registration order
             pname, pver = _plugin_of(pm, impl.plugin)
-            for item in impl.function() or []:
+            items = impl.function()
+            if items is None:
+                items = []
+            if not isinstance(items, (list, tuple)):
+                raise PluginError(f"{hook} of {pname}: returned {type(items).__name__}, must return a list of "
+                                  f"{ITEM_TYPES[kind].__name__}")
+            for item in items:
+                if not isinstance(item, ITEM_TYPES[kind]):
+                    raise PluginError(f"{hook} of {pname}: returned {item!r}, not a {ITEM_TYPES[kind].__name__}")
                 key = (kind, item.label)
                 if key in seen:
                     raise PluginError(f"{kind} = {item.label!r}: registered by {seen[key]} and again by {pname}")

@@ -1,0 +1,87 @@
+"""Bad input and bad surroundings: one line naming what and where, the right exit status, and
+nothing written (issue 12, items 6–8)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _gkin(*args, cwd=ROOT, env=None):
+    import os
+
+    r = subprocess.run([sys.executable, "-m", "gkin.cli", *map(str, args)], capture_output=True, text=True,
+                       cwd=cwd, env={**os.environ, **(env or {})})
+    return r, [l for l in r.stderr.splitlines() if l.strip()]
+
+
+@pytest.mark.parametrize("content,message", [
+    (b"seed = 1 # \xff\xfe\n", "not UTF-8 text"),
+    (b"seed = 1\n[sample]\nd_min = 1e-300\nd_max = 1e-300\n", "d_min = 1e-300 in [sample]: must be >= 1e-06"),
+    (b"seed = 1\n[sample]\nd_min = 1e300\nd_max = 1e300\n", "d_min = 1e+300 in [sample]: must be <= 1"),
+    (b"seed = 1\n[sample]\nn_grains = 10000000\n", "n_grains = 10000000 in [sample]: needs about"),
+])
+def test_bad_run_config_is_one_line_and_writes_nothing(content, message, tmp_path):
+    cfg = tmp_path / "c.toml"
+    cfg.write_bytes(content)
+    store = tmp_path / "s.zarr"
+    r, lines = _gkin("run", cfg, "--store", store, "--quiet")
+    assert r.returncode == 2 and len(lines) == 1 and message in lines[0], r.stderr
+    assert not store.exists()
+
+
+def test_memory_store_is_refused(tmp_path):
+    r, lines = _gkin("sweep", ROOT / "workflows" / "quick.toml", "--store", "memory://x")
+    assert r.returncode == 2 and len(lines) == 1 and "memory://" in lines[0]
+
+
+@pytest.mark.parametrize("address", ["tcp://127.0.0.1:1", "garbage"])
+def test_unreachable_scheduler_is_one_line_and_writes_nothing(address, tmp_path):
+    store = tmp_path / "s.zarr"
+    r, lines = _gkin("sweep", ROOT / "workflows" / "quick.toml", "--store", store, "--scheduler", address, "--quiet")
+    assert r.returncode == 1 and len(lines) == 1 and f"scheduler = {address!r}: cannot connect" in lines[0], r.stderr
+    assert not store.exists()
+
+
+BAD_PLUGINS = {
+    "misspelt": ("import gkin.analysis\n@gkin.analysis.hookimpl\ndef gkin_run_analysis():\n    return []\n",
+                 "unknown hook 'gkin_run_analysis'"),
+    "not_items": ("import gkin.analysis\n@gkin.analysis.hookimpl\ndef gkin_run_analyses():\n    return [42]\n",
+                  "returned 42, not a RunAnalysis"),
+    "raising": ("raise RuntimeError('boom')\n", "raised on import (RuntimeError: boom)"),
+}
+
+
+@pytest.mark.parametrize("name", sorted(BAD_PLUGINS))
+def test_bad_plugin_module_is_one_line(name, small_store, tmp_path):
+    code, message = BAD_PLUGINS[name]
+    (tmp_path / f"gkinbad_{name}.py").write_text(code)
+    path, _ = small_store
+    r, lines = _gkin("analyze", path, "--plugin", f"gkinbad_{name}", env={"PYTHONPATH": str(tmp_path)})
+    assert r.returncode == 2 and len(lines) == 1 and message in lines[0], r.stderr
+
+
+def test_an_estimator_returning_a_3x3_gradient_fails_its_entry_only(small_store):
+    import numpy as np
+
+    from gkin.analysis import StrainEstimator, hookimpl
+    from gkin.analysis import plugins as plugins_mod
+    from gkin.analysis.evaluate import evaluate_run
+
+    class Plugin:
+        @hookimpl
+        def gkin_strain_estimators(self):
+            return [StrainEstimator("three_by_three", pairs=lambda l, dl: np.eye(3))]
+
+    pm = plugins_mod.manager(entry_points=False)
+    pm.register(Plugin(), name="three")
+    path, rid = small_store
+    rows = {r["name"]: r for r in evaluate_run(path, rid, plugins=["three_by_three", "contact"], pm=pm)}
+    bad = rows["estimate/contact/centres/three_by_three"]
+    assert bad["status"] == "failed" and "shape (3, 3), must be (2, 2)" in bad["error"]
+    assert rows["distribution/contact/centres"]["status"] in ("complete", "skipped")
