@@ -195,9 +195,39 @@ class Run:
     def __init__(self, group: zarr.Group, run_id: str):
         self.g = group
         self.id = run_id
+        self._missing: set[str] | None = None
 
     def __repr__(self) -> str:
         return f"Run({self.id!r}, status={self.status!r}, frames={self.n_frames})"
+
+    def _missing_keys(self) -> set[str]:
+        """Keys of the manifest of a complete run that the store no longer has (one listing,
+        once per Run): zarr would read them as zeros."""
+        if self._missing is None:
+            man = self.g.attrs.get("manifest") if self.complete else None
+            if isinstance(man, dict):
+                from gkin.integrity import _own_keys
+
+                self._missing = set(man) - set(_own_keys(self.g)[1])
+            else:
+                self._missing = set()
+        return self._missing
+
+    def _require(self, keys) -> None:
+        missing = self._missing_keys()
+        if missing:
+            gone = sorted(set(keys) & missing)
+            if gone:
+                raise StoreError(f"run {self.id}: chunk {gone[0]} is missing from the store (it would read as "
+                                 f"zeros); gkin verify lists what else is damaged")
+
+    def _chunk_keys(self, path: str, lo: int, hi: int) -> list[str]:
+        """The chunk keys of array ``path`` holding rows lo..hi-1 (chunked along its first axis only)."""
+        a = self.g[path]
+        if hi <= lo:
+            return []
+        c0, tail = a.chunks[0], ["0"] * (a.ndim - 1)
+        return ["/".join([path, "c", str(i), *tail]) for i in range(lo // c0, (hi - 1) // c0 + 1)]
 
     @property
     def attrs(self) -> dict:
@@ -244,21 +274,31 @@ class Run:
     def series(self, name: str) -> np.ndarray:
         """A per-frame quantity over all committed frames: 'time', 'strain', 'solver/…', …"""
         path = name if "/" in name else f"frames/{name}"
+        if self._missing_keys():
+            self._require(self._chunk_keys(path, 0, self.n_frames))
         return self.g[path][: self.n_frames]
 
     def frame(self, k: int) -> dict[str, Any]:
         """Every per-frame array of frame k (positions, velocities, walls, tensors, …)."""
         k = self._check_frame(k)
         fr = self.g["frames"]
-        out = {name: fr[name][k] for name, _ in fr.arrays()}
+        names = [name for name, _ in fr.arrays()]
+        if self._missing_keys():
+            self._require([key for name in names for key in self._chunk_keys(f"frames/{name}", k, k + 1)])
+        out = {name: fr[name][k] for name in names}
         out["step"] = int(out["step"])
         return out
 
     def _ragged(self, gname: str, k: int) -> dict[str, np.ndarray]:
         k = self._check_frame(k)
         cg = self.g[gname]
+        if self._missing_keys():
+            self._require(self._chunk_keys(f"{gname}/offsets", k, k + 2))
         lo, hi = (int(v) for v in cg["offsets"][k:k + 2])
-        return {name: a[lo:hi] for name, a in cg.arrays() if name != "offsets"}
+        arrays = [(name, a) for name, a in cg.arrays() if name != "offsets"]
+        if self._missing_keys():
+            self._require([key for name, _ in arrays for key in self._chunk_keys(f"{gname}/{name}", lo, hi)])
+        return {name: a[lo:hi] for name, a in arrays}
 
     def contacts(self, k: int) -> dict[str, np.ndarray]:
         """Grain–grain contacts of frame k: pair, point, normal, fn, ft, sliding, slipping, bonded."""

@@ -157,3 +157,21 @@ def test_bad_root_metadata_is_one_line(tiny_store, tmp_path):
     r = subprocess.run([sys.executable, "-m", "gkin.cli", "show", str(store)], capture_output=True, text=True, cwd=ROOT)
     lines = [l for l in r.stderr.splitlines() if l.strip()]
     assert r.returncode == 2 and len(lines) == 1 and "zarr.json" in lines[0], r.stderr
+
+
+def test_reading_a_missing_chunk_of_a_complete_run_raises_instead_of_zeros(tiny_store, tmp_path):
+    import gkin
+    from gkin.store import StoreError
+
+    path, rid = tiny_store
+    store = _copy(path, tmp_path)
+    (store / "runs" / rid / "frames" / "position" / "c" / "2" / "0" / "0").unlink()
+    (store / "runs" / rid / "contacts" / "offsets" / "c" / "0").unlink()
+    run = gkin.open(store).run(rid)
+    run.frame(1)  # intact frames still read
+    with pytest.raises(StoreError, match="chunk frames/position/c/2/0/0 is missing"):
+        run.frame(2)
+    with pytest.raises(StoreError, match="chunk frames/position/c/2/0/0 is missing"):
+        run.series("position")
+    with pytest.raises(StoreError, match="chunk contacts/offsets/c/0 is missing"):
+        run.contacts(0)
