@@ -23,6 +23,12 @@ def _fail(msg: str, code: int = 2):
     raise typer.Exit(code)
 
 
+def _os_error(store, e: OSError) -> str:
+    """One line for a file-system failure (read-only store, disk full, …)."""
+    where = f" ({e.filename})" if getattr(e, "filename", None) else ""
+    return f"store = {str(store)!r}: {e.strerror or type(e).__name__}{where}"
+
+
 def _warn_broken(st) -> None:
     """One line per run of the store whose metadata cannot be read (left out, the others go on)."""
     for msg in st.broken.values():
@@ -121,13 +127,19 @@ def run(
     except KeyboardInterrupt:
         typer.echo("gkin: interrupted; the run is marked failed (not complete)", err=True)
         raise typer.Exit(130)
+    except OSError as e:
+        _fail(_os_error(store, e), 1)
     except (ConfigError, StoreError) as e:
         _fail(str(e))
     except Exception as e:  # backend errors and the like
         from gkin.engines.backend import BackendError
+        from gkin.engines.preparation import ConsolidationError
 
         if isinstance(e, BackendError):
             _fail(str(e))
+        if isinstance(e, ConsolidationError):  # the physics did not get there: recorded failed in the store
+            _fail(f"run failed: {str(e).splitlines()[0]} (the run is marked failed in {store}; its traceback is in "
+                  f"its attrs['error'])", 1)
         raise
     if res.status == "skipped":
         typer.echo(f"{res.run_id}: already complete in {store} (use --force to recompute)")
@@ -198,6 +210,8 @@ def sweep(
     except KeyboardInterrupt:
         typer.echo("gkin: interrupted; complete runs are kept, the others are redone by the next sweep", err=True)
         raise typer.Exit(130)
+    except OSError as e:
+        _fail(_os_error(target, e), 1)
     except (ConfigError, StoreError) as e:
         _fail(str(e))
     for rid, msg in res.broken.items():
@@ -284,6 +298,8 @@ def analyze(
             results = _analyze_all(store_abs, ids, plugin, only, strain_window, scheduler, workers)
     except (StoreBusy, SchedulerError) as e:
         _fail(str(e), 1)
+    except OSError as e:
+        _fail(_os_error(store, e), 1)
     _analysis_table(store, ids, skipped_runs, results)
 
 

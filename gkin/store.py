@@ -359,6 +359,8 @@ class Store:
                 return self.root.require_group("runs")
             except zarr.errors.ContainsGroupError:  # another writer created it in between
                 return self.root["runs"]
+        except zarr.errors.ContainsArrayError:
+            raise StoreError(f"store = {self.path!r}: 'runs' is an array, not a group of runs: not a gkin store") from None
         except ValueError as e:  # JSONDecodeError and the like: the runs group's own metadata
             raise StoreError(f"store = {self.path!r}: unreadable metadata runs/zarr.json "
                              f"({type(e).__name__}: {e})") from None
@@ -459,6 +461,16 @@ def check_store_path(path: str) -> None:
         raise StoreError(f"store = {str(path)!r}: a memory:// store vanishes with the process that made it "
                          f"(and workers cannot see it); give a directory or an object-store URL")
     if "://" in str(path):
+        import fsspec
+
+        proto = str(path).split("://", 1)[0]
+        try:
+            fsspec.get_filesystem_class(proto)
+        except ValueError:
+            raise StoreError(f"store = {str(path)!r}: unknown protocol {proto!r} (fsspec knows "
+                             f"{', '.join(sorted(fsspec.available_protocols())[:12])}, …)") from None
+        except ImportError as e:
+            raise StoreError(f"store = {str(path)!r}: protocol {proto!r} needs a package ({e})") from None
         return
     p = Path(path)
     if p.exists() and not p.is_dir():

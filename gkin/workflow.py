@@ -219,6 +219,11 @@ def from_dict(data: dict, *, where: Path | None = None, text: str = "", threads:
         tpw = tpw_k if tpw is None else tpw
     grid = _axes("grid", data.get("grid", {}))
     zipped = _axes("zip", data.get("zip", {}))
+    for section, axes in (("grid", grid), ("zip", zipped)):
+        for k in axes:
+            if k.split(".")[0] in ("branch", "backend"):
+                raise ConfigError(f"{k} = {axes[k]!r} in [{section}]: [{k.split('.')[0]}] cannot be swept "
+                                  f"({'use [branches]' if k.startswith('branch') else 'give it in the simulation or on the command line'})")
     lengths = {len(v) for v in zipped.values()}
     if len(lengths) > 1:
         k = next(iter(zipped))
@@ -254,6 +259,10 @@ def from_dict(data: dict, *, where: Path | None = None, text: str = "", threads:
                 raise ConfigError(f"{e} (from {', '.join(f'{k} = {v!r}' for k, v in combo.items()) or '[simulation]'})") from None
             rid = cfg.run_id()
             if rid in seen:
+                if len(bases) > 1 and any(m[0].run_id == rid and m[2] != sim_name for m in main):
+                    other = next(m[2] for m in main if m[0].run_id == rid)
+                    raise ConfigError(f"name = {sim_name!r} in [[simulation]]: the same run as simulation "
+                                      f"{other!r} (identical physics); give them different parameters or keep one")
                 continue
             seen.add(rid)
             spec = RunSpec(rid, cfg, varying)
@@ -309,6 +318,8 @@ def from_dict(data: dict, *, where: Path | None = None, text: str = "", threads:
     if sw is not None and not (math.isfinite(sw) and 0 < sw < 1):
         raise ConfigError(f"strain_window = {sw!r} in [analysis]: must be a number in (0, 1)")
     rep = _check_table("report", data.get("report", {}), _REPORT_KEYS)
+    if rep.get("out") is not None and Path(rep["out"]).exists() and not Path(rep["out"]).is_dir():
+        raise ConfigError(f"out = {rep['out']!r} in [report]: is a file, not a directory")
     return Workflow(
         name=name, store=store, runs=tuple(runs),
         cluster=Cluster(address=cl.get("address"), workers=cl.get("workers"), threads_per_worker=tpw),

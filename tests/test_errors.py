@@ -85,3 +85,21 @@ def test_an_estimator_returning_a_3x3_gradient_fails_its_entry_only(small_store)
     bad = rows["estimate/contact/centres/three_by_three"]
     assert bad["status"] == "failed" and "shape (3, 3), must be (2, 2)" in bad["error"]
     assert rows["distribution/contact/centres"]["status"] in ("complete", "skipped")
+
+
+def test_unknown_store_protocol_is_one_line():
+    r, lines = _gkin("show", "foo://bucket/s.zarr")
+    assert r.returncode == 2 and len(lines) == 1 and "unknown protocol 'foo'" in lines[0], r.stderr
+
+
+def test_a_run_that_cannot_consolidate_is_one_line_and_recorded(tmp_path):
+    import gkin
+
+    cfg = tmp_path / "c.toml"
+    cfg.write_text("seed = 7\n[sample]\nn_grains = 150\n[consolidation]\nmax_steps = 1\ncheck_every = 1\n"
+                   "[compression]\naxial_strain = 0.005\nframe_every = 0.005\n")
+    store = tmp_path / "s.zarr"
+    r, lines = _gkin("run", cfg, "--store", store, "--quiet")
+    assert r.returncode == 1 and len(lines) == 1 and "run failed:" in lines[0] and "Traceback" not in r.stderr, r.stderr
+    (run,) = gkin.open(store).runs()
+    assert run.status == "failed" and "ConsolidationError" in run.attrs["error"]

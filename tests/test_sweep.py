@@ -227,7 +227,7 @@ BAD_WORKFLOWS = [
     ("[cluster]\nworkers = 'two'\n", r"workers = 'two' in \[cluster\]: must be an integer"),
     ("[branches]\nat_strain = [0.013]\nconditions = ['blocked']\n", r"at_strain = 0.013 in \[branches\]"),
     ("[[simulation]]\nname = 'a'\n[[simulation]]\nseed = 2\n", r"name = None in \[\[simulation\]\]: each simulation needs a name"),
-    ("[[simulation]]\nname = 'a'\n[[simulation]]\nname = 'b'\n[branches]\nof = ['c']\nat_strain = [0.0]\nconditions = ['free']\n",
+    ("[[simulation]]\nname = 'a'\n[[simulation]]\nname = 'b'\nseed = 2\n[branches]\nof = ['c']\nat_strain = [0.0]\nconditions = ['free']\n",
      r"of = \['c'\] in \[branches\]: 'c' is not a simulation name"),
     ("[simulation]\nengine = 'cd'\n[simulation.sample]\nshape = 'square'\n", r"shape = 'square' in \[sample\]: must be one of"),
     ("[simulation.sample]\nshape = 'polygon'\n", r"shape = 'polygon' in \[sample\]: engine 'dem' takes only 'disk'"),
@@ -236,6 +236,9 @@ BAD_WORKFLOWS = [
     ("[analysis]\nmodules = ['no_such_module']\n", r"plugin = 'no_such_module': cannot be imported .* in \[analysis\]"),
     ("[analysis]\nstrain_window = nan\n", r"strain_window = nan in \[analysis\]: must be a number in \(0, 1\)"),
     ("[analysis]\nstrain_window = -0.01\n", r"strain_window = -0.01 in \[analysis\]"),
+    ("[grid]\n\"branch.parent\" = ['abc']\n", r"branch.parent = \['abc'\] in \[grid\]: \[branch\] cannot be swept"),
+    ("[report]\nout = 'README.md'\n", r"out = 'README.md' in \[report\]: is a file"),
+    ("[[simulation]]\nname = 'a'\n[[simulation]]\nname = 'b'\n", r"name = 'b' in \[\[simulation\]\]: the same run as simulation 'a'"),
 ]
 
 
