@@ -490,6 +490,9 @@ def open_store(path: str | Path, mode: str = "a") -> Store:
     except ValueError as e:  # JSONDecodeError, a foreign zarr format…
         raise StoreError(f"store = {path!r}: unreadable metadata zarr.json ({type(e).__name__}: {e})") from None
     store = Store(root, path)
+    if "schema" not in root.attrs and (root.attrs or store._list("") != ["zarr.json"]):
+        raise StoreError(f"store = {path!r}: a zarr store not made by gkin (its root has no 'schema' attribute); "
+                         f"give a new or a gkin store")
     if mode != "r":
         if "schema" not in root.attrs:
             root.attrs.update({"schema": SCHEMA, "gkin_version": gkin.__version__})

@@ -103,3 +103,39 @@ def test_a_run_that_cannot_consolidate_is_one_line_and_recorded(tmp_path):
     assert r.returncode == 1 and len(lines) == 1 and "run failed:" in lines[0] and "Traceback" not in r.stderr, r.stderr
     (run,) = gkin.open(store).runs()
     assert run.status == "failed" and "ConsolidationError" in run.attrs["error"]
+
+
+def test_a_foreign_zarr_store_is_refused_and_left_untouched(tmp_path):
+    import zarr
+
+    store = tmp_path / "foreign.zarr"
+    g = zarr.open_group(str(store), mode="w", zarr_format=3)
+    g.attrs["owner"] = "someone else"
+    runs = g.require_group("runs").require_group("abc")
+    runs.attrs["status"] = "complete"
+    before = sorted((p.relative_to(store), p.read_bytes()) for p in store.rglob("*") if p.is_file())
+    for cmd in (["analyze", store], ["sweep", ROOT / "workflows" / "quick.toml", "--store", store, "--quiet"],
+                ["show", store]):
+        r, lines = _gkin(*cmd)
+        assert r.returncode == 2 and len(lines) == 1 and "not made by gkin" in lines[0], (cmd, r.stderr)
+    after = sorted((p.relative_to(store), p.read_bytes()) for p in store.rglob("*") if p.is_file())
+    assert after == before and not (tmp_path / "foreign.zarr.lease").exists()
+
+
+def test_a_plugin_calling_sys_exit_fails_its_entry_only(small_store):
+    import sys as _sys
+
+    from gkin.analysis import RunAnalysis, hookimpl
+    from gkin.analysis import plugins as plugins_mod
+    from gkin.analysis.evaluate import evaluate_run
+
+    class Plugin:
+        @hookimpl
+        def gkin_run_analyses(self):
+            return [RunAnalysis("exits", lambda run: _sys.exit(3))]
+
+    pm = plugins_mod.manager(entry_points=False)
+    pm.register(Plugin(), name="exiting")
+    path, rid = small_store
+    rows = {r["name"]: r for r in evaluate_run(path, rid, plugins=["exits"], pm=pm)}
+    assert rows["run/exits"]["status"] == "failed" and "SystemExit" in rows["run/exits"]["error"]

@@ -304,7 +304,7 @@ def evaluate_run(store_path: str, run_id: str, *, plugins=None, modules=(), stra
                     continue
                 try:
                     parts[e.path].append(e.per_increment(ctx))
-                except Exception as exc:  # a plugin failure fails its entry only
+                except (Exception, SystemExit) as exc:  # a plugin failure (even sys.exit) fails its entry only
                     errors[e.path] = traceback.format_exc()
                     rows[e.path] = {"name": e.path, "status": "failed", "error": f"{type(exc).__name__}: {exc}"}
     for e, want in todo:
@@ -327,7 +327,7 @@ def evaluate_run(store_path: str, run_id: str, *, plugins=None, modules=(), stra
             g.attrs.update({"arrays": {name: list(np.shape(arr)) for name, (_, arr) in res.items()
                                        if np.ndim(arr) > 0}, "status": "complete"})
             rows[e.path] = {"name": e.path, "status": "complete"}
-        except Exception as exc:
+        except (Exception, SystemExit) as exc:
             g.attrs.update({"status": "failed", "error": traceback.format_exc()})
             rows[e.path] = {"name": e.path, "status": "failed", "error": f"{type(exc).__name__}: {exc}"}
     return [rows[e.path] for e in entries]
