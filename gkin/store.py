@@ -379,6 +379,12 @@ class Store:
         runs = self._list("runs/") if "zarr.json" in self._list("") else []
         if "zarr.json" not in runs:
             return []
+        try:
+            node = self.root["runs"]
+        except ValueError as e:
+            raise StoreError(f"store = {self.path!r}: unreadable metadata runs/zarr.json ({type(e).__name__}: {e})") from None
+        if not isinstance(node, zarr.Group):
+            raise StoreError(f"store = {self.path!r}: 'runs' is an array, not a group of runs: not a gkin store")
         return sorted(n for n in runs if n != "zarr.json" and "zarr.json" in self._list(f"runs/{n}/"))
 
     def runs(self) -> Iterator[Run]:
@@ -493,6 +499,7 @@ def open_store(path: str | Path, mode: str = "a") -> Store:
     if "schema" not in root.attrs and (root.attrs or store._list("") != ["zarr.json"]):
         raise StoreError(f"store = {path!r}: a zarr store not made by gkin (its root has no 'schema' attribute); "
                          f"give a new or a gkin store")
+    store.run_ids()  # a 'runs' node that is not a readable group fails here, in one line
     if mode != "r":
         if "schema" not in root.attrs:
             root.attrs.update({"schema": SCHEMA, "gkin_version": gkin.__version__})

@@ -40,7 +40,7 @@ def test_memory_store_is_refused(tmp_path):
     assert r.returncode == 2 and len(lines) == 1 and "memory://" in lines[0]
 
 
-@pytest.mark.parametrize("address", ["tcp://127.0.0.1:1", "garbage"])
+@pytest.mark.parametrize("address", ["tcp://127.0.0.1:1", "garbage", "http://127.0.0.1:1"])
 def test_unreachable_scheduler_is_one_line_and_writes_nothing(address, tmp_path):
     store = tmp_path / "s.zarr"
     r, lines = _gkin("sweep", ROOT / "workflows" / "quick.toml", "--store", store, "--scheduler", address, "--quiet")
@@ -139,3 +139,36 @@ def test_a_plugin_calling_sys_exit_fails_its_entry_only(small_store):
     path, rid = small_store
     rows = {r["name"]: r for r in evaluate_run(path, rid, plugins=["exits"], pm=pm)}
     assert rows["run/exits"]["status"] == "failed" and "SystemExit" in rows["run/exits"]["error"]
+
+
+def test_a_runs_array_is_one_line(tmp_path):
+    import numpy as np
+
+    import gkin
+
+    store = tmp_path / "s.zarr"
+    st = gkin.open(store)  # a gkin store ...
+    del st.root["runs"]
+    a = st.root.create_array("runs", shape=(3,), dtype="f8", dimension_names=("x",))  # ... whose runs is an array
+    a[...] = np.arange(3.0)
+    r, lines = _gkin("show", store)
+    assert r.returncode == 2 and len(lines) == 1 and "'runs' is an array" in lines[0], r.stderr
+
+
+def test_ctrl_c_of_a_sweep_says_what_is_kept(tmp_path):
+    import signal
+    import time
+
+    wf = ROOT / "workflows" / "quick.toml"
+    store = tmp_path / "s.zarr"
+    proc = subprocess.Popen([sys.executable, "-m", "gkin.cli", "sweep", str(wf), "--store", str(store), "--quiet"],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    t0 = time.time()
+    while not (store / "runs").exists() and time.time() - t0 < 120:
+        time.sleep(0.1)
+    time.sleep(1.0)
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=120)
+    lines = [l for l in err.splitlines() if l.strip() and "distributed" not in l]
+    assert proc.returncode == 130 and any("interrupted; complete runs are kept" in l for l in lines), err
+    assert "/gkin/" not in err  # no gkin traceback (distributed may log its own teardown)
