@@ -6,6 +6,7 @@ the key, the value and what is allowed, and exits with status 2 before anything 
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Optional
 
@@ -27,6 +28,26 @@ def _os_error(store, e: OSError) -> str:
     """One line for a file-system failure (read-only store, disk full, …)."""
     where = f" ({e.filename})" if getattr(e, "filename", None) else ""
     return f"store = {str(store)!r}: {e.strerror or type(e).__name__}{where}"
+
+
+@contextmanager
+def _writer_errors(store, interrupted: str, busy: tuple = ()):
+    """The failures of a command that writes into a store, each one line: the store is busy (or
+    the scheduler unreachable) → 1; interrupted → 130 with what is kept; a file-system failure →
+    1; bad input → 2."""
+    from gkin.lease import StoreBusy
+
+    try:
+        yield
+    except (StoreBusy, *busy) as e:
+        _fail(str(e), 1)
+    except KeyboardInterrupt:
+        typer.echo(f"gkin: interrupted; {interrupted}", err=True)
+        raise typer.Exit(130)
+    except OSError as e:
+        _fail(_os_error(store, e), 1)
+    except (ConfigError, StoreError) as e:
+        _fail(str(e))
 
 
 def _warn_broken(st) -> None:
@@ -113,24 +134,17 @@ def run(
         check_store_path(store)
     except (ConfigError, StoreError) as e:
         _fail(str(e))
-    from gkin.lease import StoreBusy, held
+    from gkin.lease import held
 
     try:
-        with held(store, "gkin run"):
+        with _writer_errors(store, "the run is marked failed (not complete)"), held(store, "gkin run"):
             if quiet:
                 res = runs.execute(cfg, store, force=force)
             else:
                 with _RunProgress() as prog:
                     res = runs.execute(cfg, store, progress=prog, force=force)
-    except StoreBusy as e:
-        _fail(str(e), 1)
-    except KeyboardInterrupt:
-        typer.echo("gkin: interrupted; the run is marked failed (not complete)", err=True)
-        raise typer.Exit(130)
-    except OSError as e:
-        _fail(_os_error(store, e), 1)
-    except (ConfigError, StoreError) as e:
-        _fail(str(e))
+    except typer.Exit:
+        raise
     except Exception as e:  # backend errors and the like
         from gkin.engines.backend import BackendError
         from gkin.engines.preparation import ConsolidationError
@@ -198,22 +212,13 @@ def sweep(
             t.add_row(r.run_id, r.kind, r.parent or "", *[str(r.varying.get(k, "")) for k in keys])
         console.print(t)
         return
-    from gkin.lease import StoreBusy, held
+    from gkin.lease import held
     from gkin.sweep import SchedulerError, run_sweep
 
-    try:
-        with held(target, "gkin sweep"):
-            res = run_sweep(wf, target, scheduler=scheduler, workers=workers, retries=retries,
-                            progress=not quiet, console=console)
-    except (StoreBusy, SchedulerError) as e:
-        _fail(str(e), 1)
-    except KeyboardInterrupt:
-        typer.echo("gkin: interrupted; complete runs are kept, the others are redone by the next sweep", err=True)
-        raise typer.Exit(130)
-    except OSError as e:
-        _fail(_os_error(target, e), 1)
-    except (ConfigError, StoreError) as e:
-        _fail(str(e))
+    with _writer_errors(target, "complete runs are kept, the others are redone by the next sweep", (SchedulerError,)), \
+            held(target, "gkin sweep"):
+        res = run_sweep(wf, target, scheduler=scheduler, workers=workers, retries=retries,
+                        progress=not quiet, console=console)
     for rid, msg in res.broken.items():
         typer.echo(f"gkin: warning: {msg}; " + ("redone" if rid in {s.run_id for s in wf.runs} else "left alone"), err=True)
     t = Table(title=f"{wf.name}: {len(res.rows)} runs in {res.wall_s:.1f} s "
@@ -289,17 +294,12 @@ def analyze(
     ids = [r.id for r in readable if r.complete]
     skipped_runs = [r.id for r in readable if not r.complete]
     store_abs = store if "://" in store else os.path.abspath(store)
-    from gkin.lease import StoreBusy, held
+    from gkin.lease import held
 
     from gkin.sweep import SchedulerError
 
-    try:
-        with held(store_abs, "gkin analyze"):
-            results = _analyze_all(store_abs, ids, plugin, only, strain_window, scheduler, workers)
-    except (StoreBusy, SchedulerError) as e:
-        _fail(str(e), 1)
-    except OSError as e:
-        _fail(_os_error(store, e), 1)
+    with _writer_errors(store, "complete analysis entries are kept", (SchedulerError,)), held(store_abs, "gkin analyze"):
+        results = _analyze_all(store_abs, ids, plugin, only, strain_window, scheduler, workers)
     _analysis_table(store, ids, skipped_runs, results)
 
 
