@@ -124,7 +124,7 @@ def main() -> None:
     ap.add_argument("--n", type=int, nargs="*", default=[2500, 20000])
     ap.add_argument("--threads", type=int, nargs="*", default=None)
     ap.add_argument("--steps", type=int, default=20000)
-    ap.add_argument("--tab1", action="store_true", help="also time the Tab. I test to 20 % strain")
+    ap.add_argument("--tab1", action="store_true", help="also time the Tab. I test to 20 %% strain")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--prepare", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args()

@@ -288,10 +288,6 @@ class RunConfig:
 
 
 # --------------------------------------------------------------------------- validation
-def _section_of(cls) -> str:
-    return cls.__name__.lower()
-
-
 def _type_name(tp) -> str:
     return {int: "an integer", float: "a number", str: "a string", bool: "true or false"}.get(
         tp, str(tp)
@@ -463,8 +459,3 @@ def flatten(d: dict, prefix: str = "") -> dict:
         else:
             out[f"{prefix}{k}"] = v
     return out
-
-
-def replace(cfg: RunConfig, **sections) -> RunConfig:
-    """A copy of ``cfg`` with whole sections or top-level keys replaced."""
-    return dataclasses.replace(cfg, **sections)

@@ -10,8 +10,8 @@ Checks (each raises ``AssertionError`` naming what failed):
 
 - estimators: an affine displacement field δu = A x (any 2×2 A, with or without a rigid rotation)
   on a random packing → the gradient A (pair estimators from the ``centres`` variable on Delaunay
-  pairs; frame estimators from the increment), exact to 1e-10 relative unless the estimator
-  declares it cannot be (``exact_affine=False``, then symmetric part within ``tolerance``);
+  pairs; frame estimators from the increment), exact to ``tolerance`` (1e-10) relative — pass a
+  larger ``tolerance`` for an estimator exact only on isotropic fabrics;
   rigid motion (translation + rotation) → zero strain; permuting the pairs → the same result;
   output shape (2, 2) and finite.
 - local variables: shape (M, 2); a rigid translation gives δl = 0 (centres) and a uniform
@@ -26,9 +26,6 @@ from __future__ import annotations
 import numpy as np
 
 from gkin.analysis.increment import Increment
-
-ROTATION = 0.01  # rad, the rigid rotation added in the checks
-
 
 def random_packing(n: int = 400, seed: int = 0, d_min: float = 1.8e-3, d_max: float = 2.2e-3):
     """n non-overlapping disks (positions, radii) with a statistically isotropic second-order
