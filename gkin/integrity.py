@@ -1,6 +1,8 @@
 """What a complete run holds, and whether it still does.
 
-When a run is marked complete its writer records a **manifest** (run attr ``manifest``): every
+Chunks are written with zstd's frame checksum (``gkin.store.COMPRESSORS``): an altered chunk
+fails to decode when read (a damaged-store error), never reads as other numbers. When a run is
+marked complete its writer also records a **manifest** (run attr ``manifest``): every
 stored key of the run's group — array metadata and chunks, the analyses and the run's own
 ``zarr.json`` excepted — with its size in bytes and CRC-32. Zarr reads a missing chunk as its
 fill value (zeros) and cannot tell a deleted chunk from an empty one; the manifest can:

@@ -39,6 +39,7 @@ from typing import Any, Iterator
 
 import numpy as np
 import zarr
+from zarr.codecs import ZstdCodec
 
 import gkin
 
@@ -74,6 +75,8 @@ _WALL_CONTACT_FIELDS = {
     "ft": ("f8", (), ("contact",)),
 }
 _CONTACT_CHUNK = 1 << 16
+# zstd with its frame checksum: a chunk altered on disk fails to decode instead of reading wrong
+COMPRESSORS = (ZstdCodec(level=0, checksum=True),)
 
 
 class StoreError(ValueError):
@@ -107,36 +110,36 @@ class RunWriter:
         for name, arr in grains.items():
             arr = np.asarray(arr)
             dims = ("grain", "vertex", "component")[: arr.ndim]  # vertices: (N, V_max, 2)
-            a = gg.create_array(name, shape=arr.shape, dtype=arr.dtype, dimension_names=dims, overwrite=True)
+            a = gg.create_array(name, shape=arr.shape, dtype=arr.dtype, dimension_names=dims, overwrite=True, compressors=COMPRESSORS)
             a[...] = arr
         self.n = len(grains["radius"])
         n = self.n
         fr = g.require_group("frames")
         for name, (dt, _) in _FRAME_SCALARS.items():
-            fr.create_array(name, shape=(0,), chunks=(1024,), dtype=dt, dimension_names=("frame",), overwrite=True)
+            fr.create_array(name, shape=(0,), chunks=(1024,), dtype=dt, dimension_names=("frame",), overwrite=True, compressors=COMPRESSORS)
         for name in _FRAME_TENSORS:
             fr.create_array(name, shape=(0, 2, 2), chunks=(1024, 2, 2), dtype="f8",
-                            dimension_names=("frame", "row", "col"), overwrite=True)
+                            dimension_names=("frame", "row", "col"), overwrite=True, compressors=COMPRESSORS)
         for name in _FRAME_WALLS:
             fr.create_array(name, shape=(0, 4), chunks=(1024, 4), dtype="f8",
-                            dimension_names=("frame", "wall"), overwrite=True)
+                            dimension_names=("frame", "wall"), overwrite=True, compressors=COMPRESSORS)
         for name in ("position", "velocity"):
             fr.create_array(name, shape=(0, n, 2), chunks=(1, n, 2), dtype="f8",
-                            dimension_names=("frame", "grain", "component"), overwrite=True)
+                            dimension_names=("frame", "grain", "component"), overwrite=True, compressors=COMPRESSORS)
         for name in ("rotation", "spin"):
             fr.create_array(name, shape=(0, n), chunks=(1, n), dtype="f8",
-                            dimension_names=("frame", "grain"), overwrite=True)
+                            dimension_names=("frame", "grain"), overwrite=True, compressors=COMPRESSORS)
         sv = g.require_group("solver")
         for name, dt in _SOLVER.items():
             sv.create_array(name, shape=(0,), chunks=(1024,), dtype=dt, dimension_names=("frame",),
-                            overwrite=True)
+                            overwrite=True, compressors=COMPRESSORS)
         for gname, fields in (("contacts", _CONTACT_FIELDS), ("wall_contacts", _WALL_CONTACT_FIELDS)):
             cg = g.require_group(gname)
             for name, (dt, tail, dims) in fields.items():
                 cg.create_array(name, shape=(0, *tail), chunks=(_CONTACT_CHUNK, *tail), dtype=dt,
-                                dimension_names=dims, overwrite=True)
+                                dimension_names=dims, overwrite=True, compressors=COMPRESSORS)
             off = cg.create_array("offsets", shape=(1,), chunks=(1024,), dtype="i8",
-                                  dimension_names=("frame_edge",), overwrite=True)
+                                  dimension_names=("frame_edge",), overwrite=True, compressors=COMPRESSORS)
             off[0] = 0
         g.attrs["reference"] = _jsonable(reference)
 
@@ -221,6 +224,15 @@ class Run:
                 raise StoreError(f"run {self.id}: chunk {gone[0]} is missing from the store (it would read as "
                                  f"zeros); gkin verify lists what else is damaged")
 
+    def _decoded(self, path: str, read):
+        """``read()``, with a chunk that fails to decode (its zstd checksum, a truncated file)
+        reported as a damaged store instead of a codec traceback."""
+        try:
+            return read()
+        except RuntimeError as e:
+            raise StoreError(f"run {self.id}: {path} cannot be decoded ({str(e).splitlines()[0]}): the store is "
+                             f"damaged; gkin verify lists what") from None
+
     def _chunk_keys(self, path: str, lo: int, hi: int) -> list[str]:
         """The chunk keys of array ``path`` holding rows lo..hi-1 (chunked along its first axis only)."""
         a = self.g[path]
@@ -276,7 +288,7 @@ class Run:
         path = name if "/" in name else f"frames/{name}"
         if self._missing_keys():
             self._require(self._chunk_keys(path, 0, self.n_frames))
-        return self.g[path][: self.n_frames]
+        return self._decoded(path, lambda: self.g[path][: self.n_frames])
 
     def frame(self, k: int) -> dict[str, Any]:
         """Every per-frame array of frame k (positions, velocities, walls, tensors, …)."""
@@ -285,7 +297,7 @@ class Run:
         names = [name for name, _ in fr.arrays()]
         if self._missing_keys():
             self._require([key for name in names for key in self._chunk_keys(f"frames/{name}", k, k + 1)])
-        out = {name: fr[name][k] for name in names}
+        out = {name: self._decoded(f"frames/{name}", lambda name=name: fr[name][k]) for name in names}
         out["step"] = int(out["step"])
         return out
 
@@ -298,7 +310,7 @@ class Run:
         arrays = [(name, a) for name, a in cg.arrays() if name != "offsets"]
         if self._missing_keys():
             self._require([key for name, _ in arrays for key in self._chunk_keys(f"{gname}/{name}", lo, hi)])
-        return {name: a[lo:hi] for name, a in arrays}
+        return {name: self._decoded(f"{gname}/{name}", lambda a=a: a[lo:hi]) for name, a in arrays}
 
     def contacts(self, k: int) -> dict[str, np.ndarray]:
         """Grain–grain contacts of frame k: pair, point, normal, fn, ft, sliding, slipping, bonded."""

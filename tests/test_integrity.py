@@ -75,6 +75,14 @@ def test_a_truncated_and_an_altered_chunk(tiny_store, tmp_path):
     chunk.write_bytes(data[:-1] + bytes([data[-1] ^ 0xFF]))  # same size, one byte flipped
     r = _verify(store)
     assert r.returncode == 1 and "altered frames/rotation/c/1/0 (CRC-32 differs)" in r.stdout
+    # an ordinary read fails on zstd's checksum instead of returning altered numbers
+    import gkin
+    from gkin.store import StoreError
+
+    run = gkin.open(store).run(rid)
+    run.frame(0)
+    with pytest.raises(StoreError, match="frames/rotation cannot be decoded"):
+        run.frame(1)
 
 
 def test_bad_array_metadata_is_named(tiny_store, tmp_path):

@@ -31,7 +31,7 @@ import numpy as np
 from gkin.analysis import distributions as dist_mod
 from gkin.analysis import plugins as plugins_mod
 from gkin.analysis.increment import from_run
-from gkin.store import open_store
+from gkin.store import COMPRESSORS, open_store
 
 REFERENCE = "boundary"
 
@@ -222,7 +222,8 @@ def _write(group, result: dict) -> None:
         if arr.ndim == 0:
             scalars[name] = arr.item()
             continue
-        a = group.create_array(name, shape=arr.shape, dtype=arr.dtype, dimension_names=tuple(dims), overwrite=True)
+        a = group.create_array(name, shape=arr.shape, dtype=arr.dtype, dimension_names=tuple(dims), overwrite=True,
+                               compressors=COMPRESSORS)
         a[...] = arr
     if scalars:
         group.attrs["scalars"] = json.loads(json.dumps(scalars, default=float))
