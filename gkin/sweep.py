@@ -35,11 +35,11 @@ from gkin import config as config_mod
 from gkin.workflow import Workflow
 
 PROGRESS_TOPIC = "gkin-progress"
+TASK_TOPIC = "gkin-task"
 
 
 class SchedulerError(RuntimeError):
     """The dask scheduler named by --scheduler or [cluster] address cannot be reached."""
-TASK_TOPIC = "gkin-task"
 
 
 _TAICHI_EXECUTOR = None  # one per worker process: Taichi allocates fields only on its init thread
@@ -165,16 +165,27 @@ def _store_path(path: str) -> str:
 def run_sweep(wf: Workflow, store: str | None = None, *, scheduler: str | None = None,
               workers: int | None = None, retries: int = 0, progress: bool = True,
               console=None) -> SweepResult:
-    """Run every run of ``wf`` not yet complete in the store; returns the table of runs."""
-    from distributed import as_completed
-
-    from gkin.store import check_store_path, open_store
+    """Run every run of ``wf`` not yet complete in the store (and the missing analyses of the
+    complete ones); returns the table of runs."""
+    from gkin.store import check_store_path
 
     t0 = time.perf_counter()
     store = _store_path(store or wf.store)
     check_store_path(store)
     address = scheduler or wf.cluster.address
     early = client_for(address) if address else None  # an unreachable scheduler writes nothing
+    try:
+        return _run_sweep(wf, store, early, t0, workers=workers, retries=retries, progress=progress, console=console)
+    finally:
+        if early is not None:
+            early[0].close()
+
+
+def _run_sweep(wf, store, early, t0, *, workers, retries, progress, console) -> SweepResult:
+    from distributed import as_completed
+
+    from gkin.store import open_store
+
     st = open_store(store)
     if "workflow" not in st.root.attrs or st.root.attrs.get("workflow") != wf.text:
         st.root.attrs.update({"workflow": wf.text, "workflow_name": wf.name})
@@ -198,8 +209,6 @@ def run_sweep(wf: Workflow, store: str | None = None, *, scheduler: str | None =
             result.rows.append({"run_id": s.run_id, "kind": s.kind, "status": "skipped", "worker": "",
                                 "wall_s": 0.0, "error": ""})
     if not todo and not unanalysed:
-        if early is not None:
-            early[0].close()
         result.wall_s = time.perf_counter() - t0
         return result
     client, cluster = early or client_for(None, workers or wf.cluster.workers)
@@ -233,7 +242,7 @@ def run_sweep(wf: Workflow, store: str | None = None, *, scheduler: str | None =
                 row = {"run_id": spec.run_id, "kind": spec.kind, "worker": "", "wall_s": 0.0, "error": ""}
                 if fut.status == "finished":
                     out = fut.result()
-                    row.update(status=out.get("status") if out.get("status") == "analysed" else "complete",
+                    row.update(status="analysed" if out.get("status") == "analysed" else "complete",
                                worker=out["worker"], wall_s=out["wall_s"])
                     bad = [a for a in out.get("analyses", []) if a.get("status") == "failed"]
                     if bad:
