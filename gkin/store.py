@@ -79,6 +79,13 @@ _CONTACT_CHUNK = 1 << 16
 COMPRESSORS = (ZstdCodec(level=0, checksum=True),)
 
 
+def _new_array(group, name, shape, chunks, dtype, dims):
+    """An array of a run: named dimensions, zstd with its checksum (``COMPRESSORS``)."""
+    kw = {} if chunks is None else {"chunks": chunks}
+    return group.create_array(name, shape=shape, dtype=dtype, dimension_names=tuple(dims), overwrite=True,
+                              compressors=COMPRESSORS, **kw)
+
+
 class StoreError(ValueError):
     pass
 
@@ -110,37 +117,28 @@ class RunWriter:
         for name, arr in grains.items():
             arr = np.asarray(arr)
             dims = ("grain", "vertex", "component")[: arr.ndim]  # vertices: (N, V_max, 2)
-            a = gg.create_array(name, shape=arr.shape, dtype=arr.dtype, dimension_names=dims, overwrite=True, compressors=COMPRESSORS)
-            a[...] = arr
+            _new_array(gg, name, arr.shape, None, arr.dtype, dims)[...] = arr
         self.n = len(grains["radius"])
         n = self.n
         fr = g.require_group("frames")
         for name, (dt, _) in _FRAME_SCALARS.items():
-            fr.create_array(name, shape=(0,), chunks=(1024,), dtype=dt, dimension_names=("frame",), overwrite=True, compressors=COMPRESSORS)
+            _new_array(fr, name, (0,), (1024,), dt, ("frame",))
         for name in _FRAME_TENSORS:
-            fr.create_array(name, shape=(0, 2, 2), chunks=(1024, 2, 2), dtype="f8",
-                            dimension_names=("frame", "row", "col"), overwrite=True, compressors=COMPRESSORS)
+            _new_array(fr, name, (0, 2, 2), (1024, 2, 2), "f8", ("frame", "row", "col"))
         for name in _FRAME_WALLS:
-            fr.create_array(name, shape=(0, 4), chunks=(1024, 4), dtype="f8",
-                            dimension_names=("frame", "wall"), overwrite=True, compressors=COMPRESSORS)
+            _new_array(fr, name, (0, 4), (1024, 4), "f8", ("frame", "wall"))
         for name in ("position", "velocity"):
-            fr.create_array(name, shape=(0, n, 2), chunks=(1, n, 2), dtype="f8",
-                            dimension_names=("frame", "grain", "component"), overwrite=True, compressors=COMPRESSORS)
+            _new_array(fr, name, (0, n, 2), (1, n, 2), "f8", ("frame", "grain", "component"))
         for name in ("rotation", "spin"):
-            fr.create_array(name, shape=(0, n), chunks=(1, n), dtype="f8",
-                            dimension_names=("frame", "grain"), overwrite=True, compressors=COMPRESSORS)
+            _new_array(fr, name, (0, n), (1, n), "f8", ("frame", "grain"))
         sv = g.require_group("solver")
         for name, dt in _SOLVER.items():
-            sv.create_array(name, shape=(0,), chunks=(1024,), dtype=dt, dimension_names=("frame",),
-                            overwrite=True, compressors=COMPRESSORS)
+            _new_array(sv, name, (0,), (1024,), dt, ("frame",))
         for gname, fields in (("contacts", _CONTACT_FIELDS), ("wall_contacts", _WALL_CONTACT_FIELDS)):
             cg = g.require_group(gname)
             for name, (dt, tail, dims) in fields.items():
-                cg.create_array(name, shape=(0, *tail), chunks=(_CONTACT_CHUNK, *tail), dtype=dt,
-                                dimension_names=dims, overwrite=True, compressors=COMPRESSORS)
-            off = cg.create_array("offsets", shape=(1,), chunks=(1024,), dtype="i8",
-                                  dimension_names=("frame_edge",), overwrite=True, compressors=COMPRESSORS)
-            off[0] = 0
+                _new_array(cg, name, (0, *tail), (_CONTACT_CHUNK, *tail), dt, dims)
+            _new_array(cg, "offsets", (1,), (1024,), "i8", ("frame_edge",))[0] = 0
         g.attrs["reference"] = _jsonable(reference)
 
     def write_frame(self, frame: dict) -> None:
@@ -365,17 +363,20 @@ class Store:
     def __repr__(self) -> str:
         return f"Store({self.path!r}, runs={len(self.run_ids())})"
 
+    def _runs_error(self, e: Exception) -> StoreError:
+        if isinstance(e, zarr.errors.ContainsArrayError):
+            return StoreError(f"store = {self.path!r}: 'runs' is an array, not a group of runs: not a gkin store")
+        return StoreError(f"store = {self.path!r}: unreadable metadata runs/zarr.json ({type(e).__name__}: {e})")
+
     def _runs(self) -> zarr.Group:
+        """The runs group, made if missing (writers)."""
         try:
             try:
                 return self.root.require_group("runs")
             except zarr.errors.ContainsGroupError:  # another writer created it in between
                 return self.root["runs"]
-        except zarr.errors.ContainsArrayError:
-            raise StoreError(f"store = {self.path!r}: 'runs' is an array, not a group of runs: not a gkin store") from None
-        except ValueError as e:  # JSONDecodeError and the like: the runs group's own metadata
-            raise StoreError(f"store = {self.path!r}: unreadable metadata runs/zarr.json "
-                             f"({type(e).__name__}: {e})") from None
+        except ValueError as e:  # an array there, or metadata that does not parse
+            raise self._runs_error(e) from None
 
     def _list(self, prefix: str) -> list[str]:
         from zarr.core.sync import sync
@@ -384,6 +385,9 @@ class Store:
             return [k async for k in self.root.store.list_dir(prefix)]
 
         return sync(names())
+
+    def _has_run(self, run_id: str) -> bool:
+        return "zarr.json" in self._list(f"runs/{run_id}/")
 
     def run_ids(self) -> list[str]:
         """The runs of the store, from the listing (a run with bad metadata is still listed:
@@ -394,10 +398,10 @@ class Store:
         try:
             node = self.root["runs"]
         except ValueError as e:
-            raise StoreError(f"store = {self.path!r}: unreadable metadata runs/zarr.json ({type(e).__name__}: {e})") from None
+            raise self._runs_error(e) from None
         if not isinstance(node, zarr.Group):
-            raise StoreError(f"store = {self.path!r}: 'runs' is an array, not a group of runs: not a gkin store")
-        return sorted(n for n in runs if n != "zarr.json" and "zarr.json" in self._list(f"runs/{n}/"))
+            raise self._runs_error(zarr.errors.ContainsArrayError("runs"))
+        return sorted(n for n in runs if n != "zarr.json" and self._has_run(n))
 
     def runs(self) -> Iterator[Run]:
         """Every readable run; one whose metadata cannot be read is left out and named in
@@ -409,10 +413,10 @@ class Store:
                 self.broken[rid] = str(e)
 
     def __contains__(self, run_id: str) -> bool:
-        return run_id in self.run_ids()
+        return self._has_run(run_id)
 
     def run(self, run_id: str) -> Run:
-        if run_id not in self.run_ids():
+        if not self._has_run(run_id):
             raise StoreError(f"run = {run_id!r}: not in store {self.path} (runs: {', '.join(self.run_ids()) or 'none'})")
         try:
             g = self._runs()[run_id]
@@ -425,7 +429,7 @@ class Store:
     def create_run(self, run_id: str, attrs: dict) -> RunWriter:
         """A fresh group for ``run_id`` (an incomplete previous attempt is discarded)."""
         runs = self._runs()
-        if run_id in self.run_ids():
+        if self._has_run(run_id):
             try:
                 del runs[run_id]
             except ValueError:  # its metadata cannot be read: remove the directory itself
