@@ -80,8 +80,8 @@ def acquire(store: str, command: str) -> str | None:
         try:
             fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
         except FileExistsError:
-            holder = _holder(path)
-            if holder and not _stale(path, holder):
+            holder = _holder(path)  # {} while its maker has created it but not yet written it
+            if not _stale(path, holder):  # an unreadable lease is stale only once untouched for STALE_S
                 raise StoreBusy(f"store = {store!r}: in use by {_describe(holder)}; wait for it to finish, "
                                 f"or delete {path} if that process is gone") from None
             try:  # stale (or unreadable and untouched): take it over

@@ -397,3 +397,14 @@ def test_two_sweeps_at_once_one_refused_and_every_entry_whole(tmp_path):
     r = subprocess.run([sys.executable, "-m", "gkin.cli", "report", str(store), "--out", str(tmp_path / "rep"), "--quiet"],
                        capture_output=True, text=True, cwd=ROOT)
     assert r.returncode == 0, r.stderr
+
+
+def test_a_lease_being_written_is_not_taken_over(tmp_path):
+    """Between its maker's O_EXCL create and its write the lease file is empty: a second writer
+    must not read that as stale (it would remove it and both would write)."""
+    from gkin.lease import StoreBusy, acquire, lease_path
+
+    store = str(tmp_path / "s.zarr")
+    open(lease_path(store), "w").close()
+    with pytest.raises(StoreBusy, match="in use by"):
+        acquire(store, "me")
