@@ -26,19 +26,23 @@ from __future__ import annotations
 
 import numpy as np
 
-from gkin.analysis.distributions import bin_centres, continuum_curves, orientation_distribution
+from gkin.analysis.distributions import (
+    bin_centres,
+    continuum_curves,
+    orientation_distribution,
+)
 from gkin.analysis.estimators import boundary
 from gkin.analysis.increment import from_run
 from gkin.analysis.items import RunAnalysis
+from gkin.analysis.neighbours import canonical_pairs
 from gkin.analysis.plugins import hookimpl
-from gkin.analysis.variables import contact_point, contact_point_linear, contact_point_rate, pair_keys
+from gkin.analysis.variables import (
+    contact_point,
+    contact_point_linear,
+    contact_point_rate,
+)
 
 FORMS = {"exact": contact_point, "linear": contact_point_linear, "rate": contact_point_rate}
-
-
-def _contact_pairs(inc):
-    keys = np.unique(pair_keys(inc.contact_pairs(), inc.n))
-    return np.column_stack([keys // inc.n, keys % inc.n])
 
 
 def curves_per_unit_strain(run, window: int, span: int, bins: int = 36) -> dict[str, np.ndarray]:
@@ -50,7 +54,7 @@ def curves_per_unit_strain(run, window: int, span: int, bins: int = 36) -> dict[
     for a in range(0, span, window):
         inc = from_run(run, a, a + window)
         dea = float(ea[a + window] - ea[a])
-        p = _contact_pairs(inc)
+        p = canonical_pairs(inc.contact_pairs())
         if len(p) == 0 or dea == 0:
             continue
         l = inc.branches(p)

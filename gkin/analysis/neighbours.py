@@ -22,7 +22,8 @@ from gkin.analysis.items import NeighbourDefinition
 from gkin.analysis.plugins import hookimpl
 
 
-def _canonical(pairs: np.ndarray) -> np.ndarray:
+def canonical_pairs(pairs: np.ndarray) -> np.ndarray:
+    """(M, 2) int64 pairs with n < m, sorted, each once (either orientation given)."""
     p = np.sort(np.asarray(pairs, dtype=np.int64).reshape(-1, 2), axis=1)
     if len(p) == 0:
         return p
@@ -38,14 +39,14 @@ def distance_pairs(positions, radii, a: float) -> np.ndarray:
         return np.zeros((0, 2), np.int64)
     d = np.linalg.norm(x[cand[:, 0]] - x[cand[:, 1]], axis=1)
     keep = d <= (r[cand[:, 0]] + r[cand[:, 1]]) * (1 + a)
-    return _canonical(cand[keep])
+    return canonical_pairs(cand[keep])
 
 
 def radius_pairs(positions, radii, c: float) -> np.ndarray:
     """Pairs with |x_n − x_m| ≤ c · D_mean (D_mean = mean diameter = 2 mean(R))."""
     x = np.asarray(positions, dtype=float)
     cutoff = c * 2.0 * float(np.mean(radii))
-    return _canonical(cKDTree(x).query_pairs(cutoff, output_type="ndarray"))
+    return canonical_pairs(cKDTree(x).query_pairs(cutoff, output_type="ndarray"))
 
 
 def delaunay_pairs(positions, radii=None) -> np.ndarray:
@@ -53,7 +54,7 @@ def delaunay_pairs(positions, radii=None) -> np.ndarray:
     MAX_EDGE_FACTOR (R_n + R_m)."""
     x = np.asarray(positions, dtype=float)
     s = Delaunay(x).simplices
-    edges = _canonical(np.concatenate([s[:, [0, 1]], s[:, [1, 2]], s[:, [2, 0]]]))
+    edges = canonical_pairs(np.concatenate([s[:, [0, 1]], s[:, [1, 2]], s[:, [2, 0]]]))
     if radii is None:
         return edges
     r = np.asarray(radii, dtype=float)
@@ -64,7 +65,7 @@ def delaunay_pairs(positions, radii=None) -> np.ndarray:
 @hookimpl
 def gkin_neighbour_definitions():
     return [
-        NeighbourDefinition("contact", lambda inc: _canonical(inc.contact_pairs()), contacts=True,
+        NeighbourDefinition("contact", lambda inc: canonical_pairs(inc.contact_pairs()), contacts=True,
                             doc="the stored contacts of frame a"),
         *[NeighbourDefinition("distance", lambda inc, a: distance_pairs(inc.position, inc.radius, a),
                               params={"a": a}, doc="eq. 8: d ≤ (R_n + R_m)(1 + a)")

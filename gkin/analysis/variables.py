@@ -21,6 +21,7 @@ from __future__ import annotations
 import numpy as np
 
 from gkin.analysis.items import LocalVariable
+from gkin.analysis.neighbours import canonical_pairs
 from gkin.analysis.plugins import hookimpl
 
 
@@ -71,11 +72,8 @@ def _points_of(inc, pairs, name: str):
 
 
 def _contact_arms(inc, pairs, name):
-    pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2) if pairs is not None else None
-    if pairs is None:
-        pairs = inc.contact_pairs()
-        keys = np.unique(pair_keys(pairs, inc.n))
-        pairs = np.column_stack([keys // inc.n, keys % inc.n]) if len(keys) else np.zeros((0, 2), np.int64)
+    # default: every contact of frame a, one per grain pair
+    pairs = canonical_pairs(inc.contact_pairs()) if pairs is None else np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
     if len(pairs) == 0:
         return pairs, None, None
     c = _points_of(inc, pairs, name)
