@@ -80,7 +80,7 @@ def distribution_entries(run) -> list[str]:
     return sorted(out)
 
 
-def _per_unit_strain(run, d) -> np.ndarray:
+def _increment_strain(run, d) -> np.ndarray:
     """Δε_a of each stored increment of an entry (its ``frames``)."""
     ea = run.series("axial_strain")
     fr = np.asarray(d["frames"], dtype=np.int64)
@@ -118,7 +118,7 @@ def strain_vs_orientation(run, combos=None, increments=None, polar: bool = False
             n = d["local_normal_mean"].shape[0]
             sel = np.zeros(n, bool)
             sel[list(range(n)) if increments is None else increments] = True
-            dea = _per_unit_strain(run, d)
+            dea = _increment_strain(run, d)
             th = d["orientation_deg"]
             x = np.radians(np.concatenate([th, th + 180])) if polar else th
             for ax, key in zip(axes, ("normal", "shear")):
@@ -306,7 +306,7 @@ def curve_discrepancy(run, d, components=("normal", "shear")) -> float:
     averaged over the increments (single increments' fluctuations average out, as in Figs. 3,
     6, 7)."""
     sel = np.ones(d["local_normal_mean"].shape[0], bool)
-    dea = _per_unit_strain(run, d)
+    dea = _increment_strain(run, d)
     local = {"count": d["local_count"].sum(axis=0),
              "normal_mean": _mean_over(d, "local_normal_mean", sel, dea),
              "shear_mean": _mean_over(d, "local_shear_mean", sel, dea)}

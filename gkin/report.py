@@ -40,6 +40,11 @@ def _save(fig, out: Path, name: str) -> list[str]:
     return files
 
 
+def _complete_entry(run, path: str) -> bool:
+    key = f"analysis/{path}"
+    return key in run.g and run.g[key].attrs.get("status") == "complete"
+
+
 def smallest_matching_distance(run, tolerance: float = TOLERANCE, components=("normal", "shear")):
     c, d = figures.radius_discrepancy(run, components)
     ok = np.isfinite(d)
@@ -86,8 +91,7 @@ def plan(store) -> list[tuple[str, str, callable]]:
                           lambda r=r: figures.strain_vs_orientation(r)))
             items.append((f"strain_polar_{r.id}", f"The same as rose diagrams, run {figures._label(r)}",
                           lambda r=r: figures.strain_vs_orientation(r, polar=True)))
-    for r in (r for r in with_analysis if "analysis/run/increment_convergence" in r.g
-              and r.g["analysis/run/increment_convergence"].attrs.get("status") == "complete"):
+    for r in (r for r in with_analysis if _complete_entry(r, "run/increment_convergence")):
         items.append((f"convergence_{r.id}", f"Contact-point curves (eq. 1) versus increment size, run "
                       f"{figures._label(r)}", lambda r=r: figures.increment_convergence(r)))
     for r in main:
@@ -168,8 +172,7 @@ def _html(store, made, errors) -> str:
         lines.append(f"<li>{e(figures._label(r))}: <b>{word}</b> over ε<sub>a</sub> = "
                      f"{d['dilatancy_from_strain']:.1%}–{to:.1%}: Δ ln(A/A₀) = {dv:+.2%}, "
                      f"Δε<sub>v</sub>/Δε<sub>a</sub> = {d['dilatancy_rate']:+.2f} (true area W·H)</li>")
-    for r in (r for r in runs if r.complete and "analysis/run/increment_convergence" in r.g
-              and r.g["analysis/run/increment_convergence"].attrs.get("status") == "complete"):
+    for r in (r for r in runs if r.complete and _complete_entry(r, "run/increment_convergence")):
         d = r.analysis("run/increment_convergence")
         forms = str(d["forms"]).split(",")
         size = d["increment_strain"]
