@@ -30,10 +30,12 @@ from typing import Callable, Protocol
 
 import numpy as np
 
+from gkin.engines import engine_class
 from gkin.engines import grains as grains_mod
 from gkin.engines import preparation
+from gkin.engines import walls
+from gkin.engines.engine import Engine
 from gkin.engines.preparation import ConsolidationError  # noqa: F401  (raised by prepare)
-from gkin.engines.timestep import contact_stiffness, time_step
 from gkin.engines.walls import BOTTOM, FIXED, LEFT, RIGHT, SERVO, TOP, VELOCITY
 from gkin.mechanics import at_coulomb_limit, love_weber_stress
 
@@ -70,57 +72,16 @@ class BiaxialTest:
     def __init__(self, cfg, *, progress: Progress = _noop):
         self.cfg = cfg
         self.progress = progress
-        self.cd = cfg.engine == "cd"
-        self.dt = cfg.cd.dt if self.cd else time_step(cfg)
-        self.k = contact_stiffness(cfg.contact)
-        self.chunk = 500 if self.cd else 20000  # steps between two progress reports
-        self.window = cfg.cd.average_steps if self.cd else 1  # steps a frame's forces average over
-        self.sys = None
+        self.engine = engine_class(cfg.engine)
+        self.dt = self.engine.time_step(cfg)
+        self.sys: Engine | None = None
         self.reference: Reference | None = None
         self.grains: grains_mod.Grains | None = None
         self.prepared: dict | None = None  # what the preparation reports (phases, steps, friction)
 
     # ------------------------------------------------------------------ set-up
-    def _build(self, grains: grains_mod.Grains, region):
-        if self.cd:
-            return self._build_cd(grains, region)
-        from gkin.engines.dem import DEM
-
-        cfg = self.cfg
-        d_mean = 0.5 * (cfg.sample.d_min + cfg.sample.d_max)
-        sys = DEM.create(grains.radius, grains.mass, grains.inertia, region=region,
-                         skin=cfg.time.skin * d_mean, threads=cfg.backend.threads,
-                         r_bounds=(0.5 * cfg.sample.d_min, 0.5 * cfg.sample.d_max))
-        sys.dt = self.dt
-        c = cfg.contact
-        sys.set_contact(kn=self.k.kn, ks=self.k.ks, mu=c.friction, local_damping=c.local_damping,
-                        normal_damping=c.normal_damping, shear_damping=c.shear_damping)
-        sys.set_walls(kn=self.k.wall_kn, ks=self.k.wall_ks, mu=c.wall_friction,
-                      thickness=cfg.sample.thickness, servo_alpha=cfg.consolidation.servo_gain,
-                      max_speed=cfg.consolidation.max_wall_speed)
-        sys.set_gravity((0.0, 0.0))
-        return sys
-
-    def _build_cd(self, grains: grains_mod.Grains, region):
-        """Contact dynamics: alert distance and radius bounds from the configured size range
-        (fixed per configuration, so runs of one configuration share compiled kernels)."""
-        from gkin.engines.cd import ContactDynamics
-
-        cfg = self.cfg
-        s, c = cfg.sample, cfg.cd
-        d_mean = 0.5 * (s.d_min + s.d_max)
-        alert = c.alert * d_mean
-        vmax = 1 if s.shape == "disk" else s.max_vertices
-        sys = ContactDynamics.create(grains, region=region, skin=cfg.time.skin * d_mean, alert=alert,
-                                     r_bounds=(0.25 * s.d_min, 0.75 * s.d_max), vmax=vmax)
-        sys.set_solver(dt=c.dt, theta=c.theta, restitution=c.restitution, alert=alert,
-                       tolerance=c.tolerance, max_iterations=c.max_iterations, check_every=c.check_every,
-                       order=c.sweep_order, average_steps=c.average_steps)
-        sys.set_friction(cfg.contact.friction)
-        sys.set_walls(mass=c.wall_mass * float(np.sum(grains.mass)), mu=cfg.contact.wall_friction,
-                      thickness=s.thickness, max_speed=cfg.consolidation.max_wall_speed)
-        sys.set_gravity((0.0, 0.0))
-        return sys
+    def _build(self, grains: grains_mod.Grains, region) -> Engine:
+        return self.engine.from_config(self.cfg, grains, region)
 
     def generate(self) -> None:
         """The random gas, in a system whose walls enclose its box."""
@@ -146,20 +107,14 @@ class BiaxialTest:
     def wall_stresses(self) -> np.ndarray:
         """Normal stress on each wall (left, right, bottom, top), Pa, compressive positive."""
         w = self.sys.wall_state()
-        p = w["pos"]
-        Wd, Hd = p[RIGHT] - p[LEFT], p[TOP] - p[BOTTOM]
-        L = np.array([Hd, Hd, Wd, Wd]) * self.cfg.sample.thickness
-        return w["force"] / L
+        return w["force"] / (walls.lengths(w["pos"]) * self.cfg.sample.thickness)
 
     # ------------------------------------------------------------------ compression
     def _compression_walls(self) -> None:
         sys = self.sys
         c = self.cfg.compression
         sys.set_friction(self.cfg.contact.friction)
-        if self.cd:
-            s = self.cfg.sample
-            sys.set_gap_correction(self.cfg.cd.gap_correction,
-                                   self.cfg.cd.max_interpenetration * 0.5 * (s.d_min + s.d_max))
+        sys.begin_compression(self.cfg)
         sys.set_wall(BOTTOM, mode=FIXED)
         sys.set_wall(TOP, mode=VELOCITY, speed=c.velocity)
         for k in (LEFT, RIGHT):
@@ -180,7 +135,6 @@ class BiaxialTest:
         contacts["sliding"] = at_coulomb_limit(contacts["fn"], contacts["ft"], self.cfg.contact.friction,
                                                contacts["bonded"])
         wall_contacts = sys.wall_contacts()
-        sign = np.array([1.0, -1.0, 1.0, -1.0])
         return {
             "time": sys.step_count * self.dt,
             "step": sys.step_count,
@@ -189,7 +143,7 @@ class BiaxialTest:
             "stress": stress,
             "stress_love": love_weber_stress(contacts, wall_contacts, st["position"], Wd * Hd * t),
             "walls": p,
-            "wall_velocity": sign * w["speed"],
+            "wall_velocity": np.array(walls.SIGN) * w["speed"],
             "wall_force": F,
             **st,
             "contacts": contacts,
@@ -210,9 +164,9 @@ class BiaxialTest:
         for k in range(1, n_frames + 1):
             left = steps_per_frame
             while left > 0:
-                m = min(self.chunk, left)
-                if 0 < left - m < self.window:  # the frame's last advance holds its averaging window
-                    m = left - self.window
+                m = min(sys.CHUNK_STEPS, left)
+                if 0 < left - m < sys.average_steps:  # the frame's last advance holds its averaging window
+                    m = left - sys.average_steps
                 diag = sys.advance(m, diagnostics=(m == left))
                 left -= m
                 done += m
@@ -292,20 +246,12 @@ class BiaxialTest:
         for k in range(4):
             sys.set_wall(k, mode=FIXED, pos=float(state["walls"][k]))
         sys.step_count = int(state["step"])
-        c, wc = state["contacts"], state["wall_contacts"]
+        c = state["contacts"]
         bonded = np.asarray(c["bonded"]) if keep_bonds else np.zeros(len(c["pair"]), bool)
-        sign = np.array([1.0, -1.0, 1.0, -1.0])
-        speed = sign * np.asarray(state["wall_velocity"], dtype=np.float64)
-        if self.cd:
-            sys.set_history(c["pair"], c["fn"], c["ft"], bonded)
-            self._compression_walls()
-            sys.set_wall_speeds(speed)  # pressure-controlled walls carry their velocity
-            return
-        sys.set_history(c["pair"], c["ft"], bonded, wc["grain"], wc["wall"], wc["ft"], sliding=c["slipping"])
+        sys.restore_contacts(c, state["wall_contacts"], bonded)
         self._compression_walls()
-        # the walls' last forces and speeds: recomputed by the first step, restored for the record
-        sys.walls.force.from_numpy(np.asarray(state["wall_force"], dtype=np.float64))
-        sys.walls.speed.from_numpy(speed)
+        inward = np.array(walls.SIGN) * np.asarray(state["wall_velocity"], dtype=np.float64)
+        sys.restore_walls(inward, state["wall_force"])
 
     def branch(self, sink: FrameSink, grains: dict, reference: dict, state: dict) -> dict:
         """Continue from a stored frame ``state`` under ``cfg.branch.condition``.

@@ -30,25 +30,30 @@ for large N or on a GPU).
 import numpy as np
 import taichi as ti
 
-from gkin.engines.broadphase import ACTIVE, BONDED, N_PAIRS, OVERFLOW, REBUILDS, SLIDING, NeighbourList
-from gkin.engines.pool import PooledSystem
-from gkin.engines.walls import NORMALS, Walls
-
-FREE, BLOCKED = 0, 1
+from gkin.engines import walls as walls_mod
+from gkin.engines.broadphase import ACTIVE, BONDED, OVERFLOW, REBUILDS, SLIDING, NeighbourList
+from gkin.engines.engine import BLOCKED, FREE, EngineBase, EngineError, inverse, unbalanced_ratio
+from gkin.engines.slots import Slots
+from gkin.engines.timestep import contact_stiffness, time_step
+from gkin.engines.walls import PRM as WALL_PRM
+from gkin.engines.walls import Walls
 
 # float parameters
-DT, KN, KS, MU, ALPHA, BETA_N, BETA_S, GX, GY, SCALE, GROW = range(11)
+PRM = Slots("DT", "KN", "KS", "MU", "ALPHA", "BETA_N", "BETA_S", "GX", "GY", "SCALE", "GROW")
 # int state
-CONDITION, REBUILD, ERROR, STEP = range(4)
+IST = Slots("CONDITION", "REBUILD", "ERROR", "STEP")
 # diagnostics (accumulated on the last step of a chunk)
-D_UNBAL, D_SUMFN, D_NCONTACT, D_KE, D_SLIDING = range(5)
+DIAG = Slots("UNBAL", "SUMFN", "NCONTACT", "KE", "SLIDING")
 
 ERR_OVERFLOW = 1
 
 
 @ti.data_oriented
-class DEM(PooledSystem):
+class DEM(EngineBase):
     """One DEM system: grains, neighbour list, walls. Fields are released by :meth:`release`."""
+
+    PRM, IST = PRM, IST
+    CHUNK_STEPS = 20000  # steps between two progress reports (one serialized launch each)
 
     def __init__(self, radius, mass, inertia, *, region, skin: float, threads: int = 1, r_bounds=None):
         """Prefer :meth:`create`, which reuses a released system of the same shape.
@@ -63,8 +68,7 @@ class DEM(PooledSystem):
         self.x = ti.Vector.field(2, float)
         self.v = ti.Vector.field(2, float)
         self.f = ti.Vector.field(2, float)
-        self.f_ext = ti.Vector.field(2, float)
-        fb.dense(ti.i, n).place(self.x, self.v, self.f, self.f_ext)
+        fb.dense(ti.i, n).place(self.x, self.v, self.f)
         self.w = ti.field(float)
         self.theta = ti.field(float)
         self.tq = ti.field(float)
@@ -74,12 +78,9 @@ class DEM(PooledSystem):
         self.radius0 = ti.field(float)  # full-size radii (radius = scale · radius0 while growing)
         fb.dense(ti.i, n).place(self.w, self.theta, self.tq, self.radius, self.inv_mass, self.inv_inertia,
                                 self.radius0)
-        self.prm = ti.field(float)
-        fb.dense(ti.i, 16).place(self.prm)
-        self.ist = ti.field(ti.i64)
-        fb.dense(ti.i, 8).place(self.ist)
-        self.diag = ti.field(float)
-        fb.dense(ti.i, 8).place(self.diag)
+        self.prm = PRM.field(float, fb)
+        self.ist = IST.field(ti.i64, fb)
+        self.diag = DIAG.field(float, fb)
         self.nl = NeighbourList(n, r_lo, r_hi, skin, region, fb)
         self.walls = Walls(n, fb)
         self._tree = fb.finalize()
@@ -106,16 +107,36 @@ class DEM(PooledSystem):
             return sys
         return cls(radius, mass, inertia, region=region, skin=skin, threads=threads, r_bounds=r_bounds)
 
+    @classmethod
+    def from_config(cls, cfg, grains, region) -> "DEM":
+        """The system of a run: the configuration's contact law (stiffnesses from
+        :func:`gkin.engines.timestep.contact_stiffness`), walls, time step; the cells and pair
+        list sized by the configured size range, so runs of one configuration share kernels."""
+        s, c = cfg.sample, cfg.contact
+        d_mean = 0.5 * (s.d_min + s.d_max)
+        sys = cls.create(grains.radius, grains.mass, grains.inertia, region=region, skin=cfg.time.skin * d_mean,
+                         threads=cfg.backend.threads, r_bounds=(0.5 * s.d_min, 0.5 * s.d_max))
+        sys.dt = cls.time_step(cfg)
+        k = contact_stiffness(c)
+        sys.set_contact(kn=k.kn, ks=k.ks, mu=c.friction, local_damping=c.local_damping,
+                        normal_damping=c.normal_damping, shear_damping=c.shear_damping)
+        sys.set_walls(kn=k.wall_kn, ks=k.wall_ks, mu=c.wall_friction, thickness=s.thickness,
+                      servo_alpha=cfg.consolidation.servo_gain, max_speed=cfg.consolidation.max_wall_speed)
+        sys.set_gravity((0.0, 0.0))
+        return sys
+
+    @staticmethod
+    def time_step(cfg) -> float:
+        return time_step(cfg)
+
     def _load(self, radius, mass, inertia) -> None:
         r = np.asarray(radius, dtype=np.float64)
         self.radius.from_numpy(r)
         self.radius0.from_numpy(r)
-        self.prm[SCALE] = 1.0
-        m = np.asarray(mass, dtype=np.float64)
-        self.inv_mass.from_numpy(np.where(m > 0, 1.0 / np.where(m > 0, m, 1.0), 0.0))
-        inert = np.asarray(inertia, dtype=np.float64)
-        self.inv_inertia.from_numpy(np.where(inert > 0, 1.0 / np.where(inert > 0, inert, 1.0), 0.0))
-        self.ist[REBUILD] = 1
+        self.prm[PRM.SCALE] = 1.0
+        self.inv_mass.from_numpy(inverse(mass))
+        self.inv_inertia.from_numpy(inverse(inertia))
+        self.ist[IST.REBUILD] = 1
         self._dt = 0.0
         self._released = False
 
@@ -126,7 +147,6 @@ class DEM(PooledSystem):
             self.x[i] = ti.Vector([0.0, 0.0])
             self.v[i] = ti.Vector([0.0, 0.0])
             self.f[i] = ti.Vector([0.0, 0.0])
-            self.f_ext[i] = ti.Vector([0.0, 0.0])
             self.w[i] = 0.0
             self.theta[i] = 0.0
             self.tq[i] = 0.0
@@ -143,11 +163,13 @@ class DEM(PooledSystem):
             self.nl.old_j[k] = 0
             self.nl.old_flags[k] = 0
             self.nl.old_fs[k] = 0.0
-        for k in range(16):
+        for k in range(PRM.size):
             self.prm[k] = 0.0
-        for k in range(8):
+        for k in range(IST.size):
             self.ist[k] = 0
+        for k in range(DIAG.size):
             self.diag[k] = 0.0
+        for k in range(WALL_PRM.size):
             self.walls.prm[k] = 0.0
         for k in range(4):
             self.nl.state[k] = 0
@@ -161,34 +183,18 @@ class DEM(PooledSystem):
 
     # ------------------------------------------------------------------ parameters
     def set_contact(self, *, kn, ks, mu, local_damping=0.0, normal_damping=0.0, shear_damping=0.0):
-        self.prm[KN], self.prm[KS], self.prm[MU] = kn, ks, mu
-        self.prm[ALPHA], self.prm[BETA_N], self.prm[BETA_S] = local_damping, normal_damping, shear_damping
+        self.prm[PRM.KN], self.prm[PRM.KS], self.prm[PRM.MU] = kn, ks, mu
+        self.prm[PRM.ALPHA], self.prm[PRM.BETA_N], self.prm[PRM.BETA_S] = local_damping, normal_damping, shear_damping
 
     def set_walls(self, *, kn, ks, mu, thickness=1.0, servo_alpha=0.5, max_speed=0.2):
         w = self.walls
-        w.prm[w.KN], w.prm[w.KS], w.prm[w.MU] = kn, ks, mu
-        w.prm[w.ALPHA], w.prm[w.UMAX], w.prm[w.THICK] = servo_alpha, max_speed, thickness
+        w.prm[WALL_PRM.KN], w.prm[WALL_PRM.KS], w.prm[WALL_PRM.MU] = kn, ks, mu
+        w.prm[WALL_PRM.ALPHA], w.prm[WALL_PRM.UMAX], w.prm[WALL_PRM.THICK] = servo_alpha, max_speed, thickness
 
     def set_compaction(self, strain_rate: float, outward_only: bool = False) -> None:
         """ε̇_max of the walls' ISOTROPIC mode, and whether they may only give way."""
         w = self.walls
-        w.prm[w.ERATE], w.prm[w.OUTWARD] = strain_rate, float(outward_only)
-
-    def set_growth(self, scale: float, rate: float = 0.0) -> None:
-        """Every radius becomes ``scale`` × its full size; it then grows at Ṙ/R = ``rate`` (1/s)
-        a step until full size (0: no growth)."""
-        self.prm[SCALE] = scale
-        self.prm[GROW] = rate * self._dt
-        self._apply_scale()
-
-    @property
-    def scale(self) -> float:
-        return float(self.prm[SCALE])
-
-    @ti.kernel
-    def _apply_scale(self):
-        for i in range(self.n):
-            self.radius[i] = self.prm[SCALE] * self.radius0[i]
+        w.prm[WALL_PRM.ERATE], w.prm[WALL_PRM.OUTWARD] = strain_rate, float(outward_only)
 
     def set_wall(self, k: int, *, mode: int, pos=None, target=0.0, speed=0.0):
         w = self.walls
@@ -200,51 +206,32 @@ class DEM(PooledSystem):
             w.pos[k] = pos
 
     def set_friction(self, mu: float, wall_mu: float | None = None) -> None:
-        self.prm[MU] = mu
+        self.prm[PRM.MU] = mu
         if wall_mu is not None:
-            self.walls.prm[self.walls.MU] = wall_mu
+            self.walls.prm[WALL_PRM.MU] = wall_mu
 
     def wall_positions(self):
         return self.walls.pos.to_numpy()
 
-    @property
-    def dt(self) -> float:
-        return self._dt
-
-    @dt.setter
-    def dt(self, value: float) -> None:
-        self._dt = float(value)
-        self.prm[DT] = value
-
-    def set_gravity(self, g) -> None:
-        self.prm[GX], self.prm[GY] = g
-
     def set_condition(self, condition: str) -> int:
         """Switch the rotation condition; 'bonded' bonds every pair in contact now (returns count)."""
+        self._check_condition(condition)
         if condition == "blocked":
-            self.ist[CONDITION] = BLOCKED
+            self.ist[IST.CONDITION] = BLOCKED
             self._zero_spin()
             return 0
-        self.ist[CONDITION] = FREE
+        self.ist[IST.CONDITION] = FREE
         if condition == "bonded":
             self._refresh_list()
             return int(self._bond_contacts())
         return 0
 
-    @property
-    def step_count(self) -> int:
-        return int(self.ist[STEP])
-
-    @step_count.setter
-    def step_count(self, value: int) -> None:
-        self.ist[STEP] = value
-
     # ------------------------------------------------------------------ the step
     @ti.func
     def forces(self, diag: ti.i32):
-        dt = self.prm[DT]
-        kn, ks, mu = self.prm[KN], self.prm[KS], self.prm[MU]
-        bn, bs = self.prm[BETA_N], self.prm[BETA_S]
+        dt = self.prm[PRM.DT]
+        kn, ks, mu = self.prm[PRM.KN], self.prm[PRM.KS], self.prm[PRM.MU]
+        bn, bs = self.prm[PRM.BETA_N], self.prm[PRM.BETA_S]
         nl = self.nl
         for i in range(self.n):
             xi, vi, wi, ri = self.x[i], self.v[i], self.w[i], self.radius[i]
@@ -313,25 +300,25 @@ class DEM(PooledSystem):
                 self.f[i] += fi
                 self.tq[i] += mom_i
             if diag:
-                self.diag[D_SUMFN] += sfn
-                self.diag[D_NCONTACT] += nc
-                self.diag[D_SLIDING] += nsl
+                self.diag[DIAG.SUMFN] += sfn
+                self.diag[DIAG.NCONTACT] += nc
+                self.diag[DIAG.SLIDING] += nsl
 
     @ti.func
     def integrate(self, diag: ti.i32):
-        dt = self.prm[DT]
-        alpha = self.prm[ALPHA]
-        g = ti.Vector([self.prm[GX], self.prm[GY]])
-        blocked = self.ist[CONDITION] == BLOCKED
+        dt = self.prm[PRM.DT]
+        alpha = self.prm[PRM.ALPHA]
+        g = ti.Vector([self.prm[PRM.GX], self.prm[PRM.GY]])
+        blocked = self.ist[IST.CONDITION] == BLOCKED
         half_skin2 = (0.5 * self.nl.skin) ** 2
         for i in range(self.n):
             im = self.inv_mass[i]
             v = self.v[i]
             if im > 0.0:
-                fnet = self.f[i] + self.f_ext[i] + g / im
+                fnet = self.f[i] + g / im
                 if diag:
-                    self.diag[D_UNBAL] += fnet.norm()
-                    self.diag[D_KE] += 0.5 * v.dot(v) / im
+                    self.diag[DIAG.UNBAL] += fnet.norm()
+                    self.diag[DIAG.KE] += 0.5 * v.dot(v) / im
                 for c in ti.static(range(2)):
                     if v[c] > 0.0:
                         fnet[c] -= alpha * ti.abs(fnet[c])
@@ -349,7 +336,7 @@ class DEM(PooledSystem):
                 if ii > 0.0:
                     m = self.tq[i]
                     if diag:
-                        self.diag[D_KE] += 0.5 * w * w / ii
+                        self.diag[DIAG.KE] += 0.5 * w * w / ii
                     if w > 0.0:
                         m -= alpha * ti.abs(m)
                     elif w < 0.0:
@@ -361,43 +348,43 @@ class DEM(PooledSystem):
             self.tq[i] = 0.0
             dx = x - self.nl.x_ref[i]
             if dx.dot(dx) > half_skin2:
-                self.ist[REBUILD] = 1
+                self.ist[IST.REBUILD] = 1
 
     @ti.func
     def grow(self):
-        g = self.prm[GROW]
+        g = self.prm[PRM.GROW]
         if g > 0.0:
-            sc = ti.min(self.prm[SCALE] * (1.0 + g), 1.0)
-            self.prm[SCALE] = sc
+            sc = ti.min(self.prm[PRM.SCALE] * (1.0 + g), 1.0)
+            self.prm[PRM.SCALE] = sc
             for i in range(self.n):
                 self.radius[i] = sc * self.radius0[i]
             if sc >= 1.0:
-                self.prm[GROW] = 0.0
+                self.prm[PRM.GROW] = 0.0
 
     @ti.func
     def step(self, diag: ti.i32):
         self.grow()
         self.walls.begin_step()
         self.forces(diag)
-        self.walls.update(self.prm[DT])
+        self.walls.update(self.prm[PRM.DT])
         self.integrate(diag)
-        self.ist[STEP] += 1
+        self.ist[IST.STEP] += 1
 
     @ti.func
     def rebuild_if_needed(self):
-        if self.ist[REBUILD] != 0:
+        if self.ist[IST.REBUILD] != 0:
             self.nl.rebuild(self.x, self.radius0)
-            self.ist[REBUILD] = 0
+            self.ist[IST.REBUILD] = 0
             if self.nl.state[OVERFLOW] != 0:
-                self.ist[ERROR] = ERR_OVERFLOW
+                self.ist[IST.ERROR] = ERR_OVERFLOW
 
     @ti.kernel
     def _advance_serial(self, nsteps: ti.i32, diag_last: ti.i32):
         ti.loop_config(serialize=True)
         for s in range(nsteps):
-            if self.ist[ERROR] == 0:
+            if self.ist[IST.ERROR] == 0:
                 self.rebuild_if_needed()
-                if self.ist[ERROR] == 0:
+                if self.ist[IST.ERROR] == 0:
                     d = 0
                     if diag_last != 0 and s == nsteps - 1:
                         d = 1
@@ -406,7 +393,7 @@ class DEM(PooledSystem):
     @ti.kernel
     def _step_parallel(self, diag: ti.i32) -> ti.i64:
         self.step(diag)
-        return self.ist[REBUILD]
+        return self.ist[IST.REBUILD]
 
     @ti.kernel
     def _rebuild_kernel(self):
@@ -420,7 +407,7 @@ class DEM(PooledSystem):
 
     @ti.kernel
     def _zero_diag(self):
-        for k in range(8):
+        for k in range(DIAG.size):
             self.diag[k] = 0.0
 
     def _refresh_list(self) -> None:
@@ -429,29 +416,28 @@ class DEM(PooledSystem):
             self._rebuild_serial()
         else:
             self._rebuild_kernel()
-        self.ist[REBUILD] = 0
+        self.ist[IST.REBUILD] = 0
         if self.nl.state[OVERFLOW]:
-            self.ist[ERROR] = ERR_OVERFLOW
+            self.ist[IST.ERROR] = ERR_OVERFLOW
         self._check()
 
     def _check(self) -> None:
-        if self.ist[ERROR] == ERR_OVERFLOW:
-            raise RuntimeError(
+        if self.ist[IST.ERROR] == ERR_OVERFLOW:
+            raise EngineError(
                 f"neighbour list overflow: more than {self.nl.cap} pairs; grains overlap far more "
                 "than a DEM contact should (time step or stiffness too small for the loading?)"
             )
 
     def advance(self, nsteps: int, diagnostics: bool = True) -> dict:
         """Run ``nsteps`` steps; diagnostics are gathered on the last one."""
-        if self._tree is None or self._released:
-            raise RuntimeError("this DEM system was released")
+        self._require_live()
         self._zero_diag()
         if nsteps <= 0:
             return self.diagnostics(False)
         if self.threads == 1:
             self._advance_serial(nsteps, int(diagnostics))
         else:
-            rebuild = self.ist[REBUILD]
+            rebuild = self.ist[IST.REBUILD]
             for s in range(nsteps):
                 if rebuild:
                     self._refresh_list()
@@ -461,14 +447,13 @@ class DEM(PooledSystem):
 
     def diagnostics(self, valid: bool = True) -> dict:
         d = self.diag.to_numpy()
-        nc = d[D_NCONTACT]
-        mean_f = d[D_SUMFN] / nc if nc > 0 else 0.0
-        ratio = (d[D_UNBAL] / self.n) / mean_f if mean_f > 0 else float("inf")
+        nc = d[DIAG.NCONTACT]
+        ratio = unbalanced_ratio(d[DIAG.UNBAL], self.n, d[DIAG.SUMFN], nc)
         return {
-            "unbalanced_ratio": float(ratio) if valid else float("nan"),
-            "kinetic_energy": float(d[D_KE]) if valid else float("nan"),
+            "unbalanced_ratio": ratio if valid else float("nan"),
+            "kinetic_energy": float(d[DIAG.KE]) if valid else float("nan"),
             "n_contacts": int(nc),
-            "n_sliding": int(d[D_SLIDING]),
+            "n_sliding": int(d[DIAG.SLIDING]),
             "rebuilds": int(self.nl.state[REBUILDS]),
         }
 
@@ -480,7 +465,7 @@ class DEM(PooledSystem):
         self.v.from_numpy(np.ascontiguousarray(z2 if velocity is None else velocity, dtype=np.float64))
         self.w.from_numpy(np.ascontiguousarray(z1 if spin is None else spin, dtype=np.float64))
         self.theta.from_numpy(np.ascontiguousarray(z1 if rotation is None else rotation, dtype=np.float64))
-        self.ist[REBUILD] = 1
+        self.ist[IST.REBUILD] = 1
 
     def set_fixed(self, mask) -> None:
         """Make grains in ``mask`` fixed (infinite mass and inertia, prescribed velocity)."""
@@ -491,9 +476,6 @@ class DEM(PooledSystem):
         ii[mask] = 0.0
         self.inv_mass.from_numpy(im)
         self.inv_inertia.from_numpy(ii)
-
-    def set_external_force(self, force) -> None:
-        self.f_ext.from_numpy(np.ascontiguousarray(force, dtype=np.float64))
 
     def state(self) -> dict:
         return {
@@ -531,7 +513,7 @@ class DEM(PooledSystem):
     def _extract_contacts(self, pair: ti.types.ndarray(), point: ti.types.ndarray(),
                           normal: ti.types.ndarray(), fn: ti.types.ndarray(),
                           ft: ti.types.ndarray(), flags: ti.types.ndarray()):
-        kn = self.prm[KN]
+        kn = self.prm[PRM.KN]
         for _ in range(1):
             m = 0
             for i in range(self.n):
@@ -580,12 +562,10 @@ class DEM(PooledSystem):
         x, r = st["position"], self.radius.to_numpy()
         wp = self.walls.pos.to_numpy()
         fsw = self.walls.fs.to_numpy()
-        kn = float(self.walls.prm[self.walls.KN])
-        gaps = np.column_stack([x[:, 0] - wp[0], wp[1] - x[:, 0], x[:, 1] - wp[2], wp[3] - x[:, 1]])
-        pen = r[:, None] - gaps
+        kn = float(self.walls.prm[WALL_PRM.KN])
+        pen = r[:, None] - walls_mod.gaps(x, wp)
         gi, wk = np.nonzero(pen > 0)
-        normals = np.array(NORMALS)
-        nrm = normals[wk]
+        nrm = walls_mod.normals()[wk]
         point = x[gi] - (r[gi] - pen[gi, wk])[:, None] * nrm
         return {"grain": gi.astype(np.int32), "wall": wk.astype(np.int8), "point": point,
                 "normal": nrm, "fn": kn * pen[gi, wk], "ft": fsw[gi, wk]}
@@ -622,11 +602,21 @@ class DEM(PooledSystem):
             missing = self._set_history(pair, np.ascontiguousarray(ft, dtype=np.float64),
                                         np.ascontiguousarray(bonded, dtype=np.int32), sl, m)
             if missing:
-                raise RuntimeError(f"{missing} stored contacts are not neighbours in this configuration")
+                raise EngineError(f"{missing} stored contacts are not neighbours in this configuration")
         fsw = np.zeros((self.n, 4))
         if wall_grain is not None and len(wall_grain):
             fsw[np.asarray(wall_grain), np.asarray(wall)] = wall_ft
         self.walls.fs.from_numpy(fsw)
+
+    def restore_contacts(self, contacts: dict, wall_contacts: dict, bonded) -> None:
+        """A stored frame's contact history: shear springs and bonds by grain pair, wall springs."""
+        c, wc = contacts, wall_contacts
+        self.set_history(c["pair"], c["ft"], bonded, wc["grain"], wc["wall"], wc["ft"], sliding=c["slipping"])
+
+    def restore_walls(self, inward_speed, force) -> None:
+        """The walls' last speeds and forces, for the record: the first step recomputes both."""
+        self.walls.force.from_numpy(np.asarray(force, dtype=np.float64))
+        self.walls.speed.from_numpy(np.asarray(inward_speed, dtype=np.float64))
 
     @ti.kernel
     def _bond_contacts(self) -> ti.i32:
@@ -641,15 +631,4 @@ class DEM(PooledSystem):
                     cnt += 1
         return cnt
 
-    @ti.kernel
-    def _zero_spin(self):
-        for i in range(self.n):
-            self.w[i] = 0.0
 
-    def force_rebuild(self) -> None:
-        """Rebuild the list at the start of the next step (frame boundaries: a restart from
-        this state then sees exactly the same list, hence bitwise the same trajectory)."""
-        self.ist[REBUILD] = 1
-
-    def n_pairs(self) -> int:
-        return int(self.nl.state[N_PAIRS])

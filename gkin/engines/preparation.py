@@ -85,7 +85,6 @@ def compact(sys, cfg, wall_stresses, progress=lambda phase, info: None) -> dict:
     """Compact the gas in ``sys`` to σ₀ and equilibrium (module docstring, steps 2–3); returns
     what the protocol records: steps, stress error, unbalanced ratio, wall stresses, phases."""
     c, p = cfg.consolidation, cfg.preparation
-    cd = cfg.engine == "cd"
     mu = cfg.contact.friction if p.friction is None else p.friction
     sys.set_friction(mu)
     growing = p.method == "radius_growth"
@@ -94,10 +93,7 @@ def compact(sys, cfg, wall_stresses, progress=lambda phase, info: None) -> dict:
         sys.set_growth(sys.scale, p.strain_rate)  # from the gas's scale (set by the protocol)
     for k in range(4):
         sys.set_wall(k, mode=ISOTROPIC, target=c.stress)
-    if cd:
-        sys.set_gap_correction(1.0)
-        if cfg.cd.compaction_tolerance > cfg.cd.tolerance:
-            sys.set_tolerance(cfg.cd.compaction_tolerance, min(200, cfg.cd.max_iterations))
+    sys.begin_compaction(cfg)
     phase = "grow" if growing else "isotropic"
     phase_steps = {}
     steps = 0
@@ -114,14 +110,12 @@ def compact(sys, cfg, wall_stresses, progress=lambda phase, info: None) -> dict:
         if phase == "grow" and sys.scale >= 1.0:
             phase_steps[phase], phase = steps, "isotropic"
             sys.set_compaction(p.strain_rate, outward_only=False)
-        elif phase == "isotropic" and (mean_err <= 10 * c.tolerance if cd else
-                                       mean_err <= c.tolerance and diag["unbalanced_ratio"] <= c.equilibrium_ratio):
+        elif phase == "isotropic" and sys.isotropic_reached(mean_err, diag["unbalanced_ratio"], cfg):
             phase_steps[phase], phase = steps, "equilibrium"
             sys.set_friction(cfg.contact.friction)
             for k in range(4):
                 sys.set_wall(k, mode=SERVO, target=c.stress)
-            if cd:
-                sys.set_tolerance(cfg.cd.tolerance, cfg.cd.max_iterations)
+            sys.end_compaction(cfg)
         elif phase == "equilibrium" and err <= c.tolerance and diag["unbalanced_ratio"] <= c.equilibrium_ratio:
             phase_steps[phase] = steps
             info.update(wall_stress=sig.tolist(), phase_steps=phase_steps, friction=mu)

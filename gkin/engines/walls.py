@@ -23,29 +23,84 @@ grains grow in a fixed box).
 """
 
 
+import numpy as np
 import taichi as ti
 
+from gkin.engines.slots import Slots
+
 LEFT, RIGHT, BOTTOM, TOP = 0, 1, 2, 3
+WALLS = (LEFT, RIGHT, BOTTOM, TOP)
 FIXED, VELOCITY, SERVO, ISOTROPIC = 0, 1, 2, 3
+
+# The one table of the walls' geometry: every other statement of it is derived from these.
 NORMALS = ((1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0))  # inward normal of each wall
+AXIS = tuple(0 if nx != 0.0 else 1 for nx, _ in NORMALS)  # the coordinate a wall's position is
+SIGN = tuple(NORMALS[k][AXIS[k]] for k in WALLS)  # +1: the wall moves in along +axis (LEFT, BOTTOM)
+
+
+def normals() -> np.ndarray:
+    """(4, 2) inward normals, the rows of ``NORMALS``."""
+    return np.array(NORMALS)
+
+
+def box(pos) -> tuple[float, float]:
+    """(W, H) of the box whose walls are at ``pos`` (left, right, bottom, top)."""
+    return float(pos[RIGHT] - pos[LEFT]), float(pos[TOP] - pos[BOTTOM])
+
+
+def lengths(pos) -> np.ndarray:
+    """Length of each wall (the lateral walls span H, the others W)."""
+    W, H = box(pos)
+    return np.array([W if AXIS[k] else H for k in WALLS])
+
+
+def gaps(x, pos) -> np.ndarray:
+    """(N, 4) distance of the points ``x`` from each wall along its inward normal."""
+    x = np.asarray(x)
+    return np.column_stack([SIGN[k] * (x[:, AXIS[k]] - pos[k]) for k in WALLS])
 
 
 @ti.func
-def wall_normal(k: ti.template()):
-    nx, ny = 0.0, 0.0
-    if ti.static(k == LEFT):
-        nx = 1.0
-    elif ti.static(k == RIGHT):
-        nx = -1.0
-    elif ti.static(k == BOTTOM):
-        ny = 1.0
+def wall_normal(k):
+    """Inward normal of wall k (known at compile time or not)."""
+    nrm = ti.Vector([0.0, 0.0])
+    for q in ti.static(WALLS):
+        if k == q:
+            nrm = ti.Vector(NORMALS[q])
+    return nrm
+
+
+@ti.func
+def span(k: ti.template(), left, right, bottom, top):
+    """Length of wall k in the box (left, right, bottom, top): H for the lateral walls, W otherwise."""
+    out = 0.0
+    if ti.static(AXIS[k] == 0):
+        out = top - bottom
     else:
-        ny = -1.0
-    return ti.Vector([nx, ny])
+        out = right - left
+    return out
+
+
+@ti.func
+def shortened(k: ti.template(), left, right, bottom, top):
+    """The box length wall k shortens when it moves in: W for the lateral walls, H otherwise."""
+    out = 0.0
+    if ti.static(AXIS[k] == 0):
+        out = right - left
+    else:
+        out = top - bottom
+    return out
+
+
+# kn_w, ks_w, mu_w, servo gain α, u_max, thickness, isotropic ε̇_max, outward only (0/1)
+PRM = Slots("KN", "KS", "MU", "ALPHA", "UMAX", "THICK", "ERATE", "OUTWARD")
 
 
 @ti.data_oriented
 class Walls:
+    """The DEM's walls: positions, speeds and forces, the servo and the grain–wall springs.
+    (Contact dynamics makes the walls bodies of its own: :mod:`gkin.engines.cd.bodies`.)"""
+
     def __init__(self, n: int, fb: ti.FieldsBuilder):
         self.n = n
         self.pos = ti.field(float)
@@ -59,11 +114,7 @@ class Walls:
                                 self.mode, self.n_contacts)
         self.fs = ti.field(float)  # shear spring per grain and wall
         fb.dense(ti.ij, (n, 4)).place(self.fs)
-        # kn_w, ks_w, mu_w, servo alpha, u_max, thickness, isotropic ε̇_max, outward only (0/1)
-        self.prm = ti.field(float)
-        fb.dense(ti.i, 8).place(self.prm)
-
-    KN, KS, MU, ALPHA, UMAX, THICK, ERATE, OUTWARD = 0, 1, 2, 3, 4, 5, 6, 7
+        self.prm = PRM.field(float, fb)
 
     @ti.func
     def begin_step(self):
@@ -75,14 +126,10 @@ class Walls:
     def gap(self, k: ti.template(), p):
         """Distance from the wall to point p, along the inward normal."""
         g = 0.0
-        if ti.static(k == LEFT):
-            g = p[0] - self.pos[LEFT]
-        elif ti.static(k == RIGHT):
-            g = self.pos[RIGHT] - p[0]
-        elif ti.static(k == BOTTOM):
-            g = p[1] - self.pos[BOTTOM]
+        if ti.static(SIGN[k] > 0):
+            g = p[AXIS[k]] - self.pos[k]
         else:
-            g = self.pos[TOP] - p[1]
+            g = self.pos[k] - p[AXIS[k]]
         return g
 
     @ti.func
@@ -93,7 +140,7 @@ class Walls:
         mom = 0.0
         nc = 0
         sfn = 0.0
-        kn, ks, mu = self.prm[self.KN], self.prm[self.KS], self.prm[self.MU]
+        kn, ks, mu = self.prm[PRM.KN], self.prm[PRM.KS], self.prm[PRM.MU]
         for k in ti.static(range(4)):
             pen = radius - self.gap(k, p)
             if pen > 0.0:
@@ -127,27 +174,17 @@ class Walls:
 
     @ti.func
     def length(self, k: ti.template()):
-        out = 0.0
-        if ti.static(k == LEFT or k == RIGHT):
-            out = self.pos[TOP] - self.pos[BOTTOM]
-        else:
-            out = self.pos[RIGHT] - self.pos[LEFT]
-        return out
+        return span(k, self.pos[LEFT], self.pos[RIGHT], self.pos[BOTTOM], self.pos[TOP])
 
     @ti.func
     def stress(self, k: ti.template()):
         """Normal stress on wall k, Pa, compressive positive."""
-        return self.force[k] / (self.length(k) * self.prm[self.THICK])
+        return self.force[k] / (self.length(k) * self.prm[PRM.THICK])
 
     @ti.func
     def shortened(self, k: ti.template()):
         """The box length wall k shortens when it moves in: W for the lateral walls, H otherwise."""
-        out = 0.0
-        if ti.static(k == LEFT or k == RIGHT):
-            out = self.pos[RIGHT] - self.pos[LEFT]
-        else:
-            out = self.pos[TOP] - self.pos[BOTTOM]
-        return out
+        return shortened(k, self.pos[LEFT], self.pos[RIGHT], self.pos[BOTTOM], self.pos[TOP])
 
     @ti.func
     def isotropic_rate(self, dt):
@@ -157,16 +194,16 @@ class Walls:
         nc = 0
         for k in ti.static(range(4)):
             p += 0.25 * self.stress(k)
-            stiff += 0.25 * self.prm[self.KN] * self.n_contacts[k] * self.shortened(k) / (
-                2.0 * self.length(k) * self.prm[self.THICK])
+            stiff += 0.25 * self.prm[PRM.KN] * self.n_contacts[k] * self.shortened(k) / (
+                2.0 * self.length(k) * self.prm[PRM.THICK])
             nc += self.n_contacts[k]
-        emax = self.prm[self.ERATE]
+        emax = self.prm[PRM.ERATE]
         e = emax
         if nc > 0 and stiff > 0.0:
-            e = ti.min(ti.max(self.prm[self.ALPHA] * (self.target[0] - p) / (dt * stiff), -emax), emax)
-        cap = 2.0 * self.prm[self.UMAX] / ti.max(self.shortened(LEFT), self.shortened(BOTTOM))
+            e = ti.min(ti.max(self.prm[PRM.ALPHA] * (self.target[0] - p) / (dt * stiff), -emax), emax)
+        cap = 2.0 * self.prm[PRM.UMAX] / ti.max(self.shortened(LEFT), self.shortened(BOTTOM))
         e = ti.min(ti.max(e, -cap), cap)
-        if self.prm[self.OUTWARD] != 0.0:
+        if self.prm[PRM.OUTWARD] != 0.0:
             e = ti.min(e, 0.0)
         return e
 
@@ -181,11 +218,11 @@ class Walls:
             if self.mode[k] == VELOCITY:
                 u = self.set_speed[k]
             elif self.mode[k] == SERVO:
-                umax = self.prm[self.UMAX]
+                umax = self.prm[PRM.UMAX]
                 nc = self.n_contacts[k]
                 if nc > 0:
-                    area = self.length(k) * self.prm[self.THICK]
-                    g = self.prm[self.ALPHA] * area / (self.prm[self.KN] * nc * dt)
+                    area = self.length(k) * self.prm[PRM.THICK]
+                    g = self.prm[PRM.ALPHA] * area / (self.prm[PRM.KN] * nc * dt)
                     u = g * (self.target[k] - self.stress(k))
                 else:
                     u = umax
@@ -194,7 +231,4 @@ class Walls:
                 u = 0.5 * e * self.shortened(k)
             self.speed[k] = u
         for k in ti.static(range(4)):  # move after every speed is known (the isotropic ones share W, H)
-            sgn = 1.0
-            if ti.static(k == RIGHT or k == TOP):
-                sgn = -1.0
-            self.pos[k] += sgn * self.speed[k] * dt
+            self.pos[k] += SIGN[k] * self.speed[k] * dt

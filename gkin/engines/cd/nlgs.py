@@ -1,0 +1,134 @@
+"""Contact dynamics' solver: non-linear Gauss–Seidel over the step's contacts.
+
+Each local problem (Signorini–Coulomb on one contact, the others frozen) is solved exactly;
+the body velocities take each impulse change at once, so W_αβ (α ≠ β) is never assembled.
+Convergence: LMGC90's "Quad" norm, ‖Δr‖/‖r‖ over a sweep below the tolerance, checked every
+``check_every`` sweeps; sweep order by name (``SWEEP_ORDERS``). :mod:`gkin.engines.cd`, step 4.
+"""
+
+import taichi as ti
+
+from gkin.engines.cd.parameters import ALTERNATING, BACKWARD, DIAG, IST, PRM, SHUFFLED, SWEEP_ORDERS
+from gkin.engines.narrowphase import cross2
+
+
+class NLGS:
+    """Mixin of :class:`gkin.engines.cd.ContactDynamics`: the local solver and the sweeps."""
+
+    def set_solver(self, *, dt: float, theta: float = 0.5, restitution: float = 0.0, alert: float,
+                   tolerance: float = 1e-4, max_iterations: int = 1000, check_every: int = 10,
+                   order: str = "forward", average_steps: int = 1) -> None:
+        """``average_steps`` K: the wall forces and contact forces reported after an advance are the
+        means over its last K steps (1: the last step's impulses over h)."""
+        self.dt = dt
+        self.average_steps = max(1, int(average_steps))
+        self.prm[PRM.THETA], self.prm[PRM.RESTITUTION], self.prm[PRM.ALERT] = theta, restitution, alert
+        self.prm[PRM.TOL] = tolerance
+        self.ist[IST.MAXIT], self.ist[IST.CHECK] = int(max_iterations), int(check_every)
+        if order not in SWEEP_ORDERS:
+            raise ValueError(f"sweep order {order!r}: must be one of {', '.join(SWEEP_ORDERS)}")
+        self.ist[IST.ORDER] = SWEEP_ORDERS.index(order)
+
+
+    def set_tolerance(self, tolerance: float, max_iterations: int | None = None) -> None:
+        self.prm[PRM.TOL] = tolerance
+        if max_iterations is not None:
+            self.ist[IST.MAXIT] = int(max_iterations)
+
+
+    @ti.func
+    def local_solve(self, c):
+        """Solve contact c exactly with the others frozen; returns |Δr|², |r|²."""
+        a, b = self.c_a[c], self.c_b[c]
+        nrm = self.c_n[c]
+        tng = ti.Vector([-nrm[1], nrm[0]])
+        ra, rb = self.c_ra[c], self.c_rb[c]
+        dv = self.v[a] - self.v[b]
+        un = dv.dot(nrm) + self.w[a] * cross2(ra, nrm) - self.w[b] * cross2(rb, nrm)
+        ut = dv.dot(tng) + self.w[a] * cross2(ra, tng) - self.w[b] * cross2(rb, tng)
+        wnn, wnt, wtt = self.c_wnn[c], self.c_wnt[c], self.c_wtt[c]
+        rn0, rt0 = self.c_rn[c], self.c_rt[c]
+        fn = un - (wnn * rn0 + wnt * rt0) - self.c_umin[c]  # free local velocity, shifted
+        ft = ut - (wnt * rn0 + wtt * rt0)
+        det = wnn * wtt - wnt * wnt
+        rn, rt = 0.0, 0.0
+        if self.c_flag[c] != 0:  # bonded: bilateral
+            rn = -(wtt * fn - wnt * ft) / det
+            rt = -(wnn * ft - wnt * fn) / det
+        elif fn < 0.0:
+            mu = self.c_mu[c]
+            sn = -(wtt * fn - wnt * ft) / det  # sticking
+            st = -(wnn * ft - wnt * fn) / det
+            if sn >= 0.0 and ti.abs(st) <= mu * sn:
+                rn, rt = sn, st
+            else:
+                sig = 1.0  # r_t = -sig mu r_n: sig = sign of the slip
+                if st > 0.0:
+                    sig = -1.0
+                den = wnn - sig * mu * wnt
+                if den > 0.0:
+                    rn = -fn / den
+                    rt = -sig * mu * rn
+        drn, drt = rn - rn0, rt - rt0
+        imp = drn * nrm + drt * tng
+        self.v[a] += self.im[a] * imp
+        self.w[a] += self.ii[a] * cross2(ra, imp)
+        self.v[b] -= self.im[b] * imp
+        self.w[b] -= self.ii[b] * cross2(rb, imp)
+        self.c_rn[c], self.c_rt[c] = rn, rt
+        return drn * drn + drt * drt, rn * rn + rt * rt
+
+    @ti.func
+    def slip(self, c):
+        """Tangential relative velocity u_t at contact c, from the current velocities."""
+        a, b = self.c_a[c], self.c_b[c]
+        tng = ti.Vector([-self.c_n[c][1], self.c_n[c][0]])
+        return (self.v[a] - self.v[b]).dot(tng) + self.w[a] * cross2(self.c_ra[c], tng) \
+            - self.w[b] * cross2(self.c_rb[c], tng)
+
+    @ti.func
+    def solve(self):
+        """Non-linear Gauss–Seidel to the tolerance (or max_iterations sweeps)."""
+        m = ti.cast(self.ist[IST.NC], ti.i32)
+        maxit = ti.cast(self.ist[IST.MAXIT], ti.i32)
+        check = ti.cast(self.ist[IST.CHECK], ti.i32)
+        order = self.ist[IST.ORDER]
+        tol = self.prm[PRM.TOL]
+        stride = 1
+        if order == SHUFFLED and m > 2:  # a stride coprime with m: a permutation of the contacts
+            stride = ti.cast(0.618 * m, ti.i32) + 1
+            while True:
+                a, bb = stride, m
+                while bb != 0:
+                    a, bb = bb, a % bb
+                if a == 1:
+                    break
+                stride += 1
+        it = 0
+        res = 0.0
+        done = m == 0
+        while not done:
+            sd, sr = 0.0, 0.0
+            backward = order == BACKWARD or (order == ALTERNATING and it % 2 == 1)
+            for s in range(m):
+                c = s
+                if backward:
+                    c = m - 1 - s
+                elif order == SHUFFLED:
+                    c = ti.cast((ti.cast(s, ti.i64) * stride) % m, ti.i32)
+                d2, r2 = self.local_solve(c)
+                sd += d2
+                sr += r2
+            it += 1
+            if it % check == 0 or it >= maxit:
+                res = 0.0
+                if sr > 0.0:
+                    res = ti.sqrt(sd / sr)
+                if res < tol or it >= maxit:
+                    done = True
+        self.ist[IST.ITER] = it
+        self.diag[DIAG.RES] = res
+        self.diag[DIAG.ITSUM] += it
+        self.diag[DIAG.STEPS] += 1
+        if it >= maxit and res >= tol:
+            self.diag[DIAG.UNCONV] += 1

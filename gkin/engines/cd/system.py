@@ -1,0 +1,411 @@
+"""The contact-dynamics system: its fields, one step (predict, detect, solve, finish), advance.
+
+The method and its assumptions are stated in :mod:`gkin.engines.cd`; the rooms it is built from:
+:mod:`~gkin.engines.cd.bodies`, :mod:`~gkin.engines.cd.detection`, :mod:`~gkin.engines.cd.nlgs`,
+:mod:`~gkin.engines.cd.contacts`, with the named slots of :mod:`~gkin.engines.cd.parameters`.
+"""
+
+import numpy as np
+import taichi as ti
+
+from gkin.engines.broadphase import ACTIVE, BONDED, REBUILDS, SLIDING, NeighbourList
+from gkin.engines.cd.bodies import Bodies
+from gkin.engines.cd.contacts import ContactRecord
+from gkin.engines.cd.detection import Detection
+from gkin.engines.cd.nlgs import NLGS
+from gkin.engines.cd.parameters import (DIAG, ERR_CONTACTS, ERR_OVERFLOW, IST, PRM, WALL_SLOTS,
+                                        decode_slot)
+from gkin.engines.engine import EngineBase, EngineError, unbalanced_ratio
+from gkin.engines.walls import FIXED, ISOTROPIC, SERVO, VELOCITY, wall_normal
+
+
+@ti.data_oriented
+class ContactDynamics(Bodies, Detection, NLGS, ContactRecord, EngineBase):
+    """One contact-dynamics system: grains, walls as bodies, neighbour list, contacts."""
+
+    PRM, IST = PRM, IST
+    CHUNK_STEPS = 500  # steps between two progress reports
+
+    def __init__(self, grains, *, region, skin: float, alert: float, r_bounds=None, vmax=None):
+        """Prefer :meth:`create`, which reuses a released system of the same shape."""
+        n = grains.n
+        self.n = n
+        self.nb = n + 4
+        self.vmax = self._vmax(grains, vmax)
+        r_lo, r_hi = self._bounds(grains.radius, r_bounds)
+        fb = ti.FieldsBuilder()
+        nb = self.nb
+        # what a Gauss–Seidel sweep touches, interleaved per body (one cache line)
+        self.v = ti.Vector.field(2, float)
+        self.w = ti.field(float)
+        self.im = ti.Vector.field(2, float)  # inverse mass per direction (walls: along their axis)
+        self.ii = ti.field(float)
+        fb.dense(ti.i, nb).place(self.v, self.w, self.im, self.ii)
+        self.x = ti.Vector.field(2, float)
+        self.v0 = ti.Vector.field(2, float)
+        self.w0 = ti.field(float)
+        fb.dense(ti.i, nb).place(self.x, self.v0, self.w0)
+        self.x_next = ti.Vector.field(2, float)  # the next middle configuration (list builds)
+        self.v_win = ti.Vector.field(2, float)  # velocities at the start of the averaging window
+        fb.dense(ti.i, nb).place(self.x_next, self.v_win)
+        self.ang = ti.field(float)
+        self.radius = ti.field(float)
+        self.radius0 = ti.field(float)  # full size (radius = scale · radius0 while growing)
+        self.nv = ti.field(ti.i32)
+        fb.dense(ti.i, n).place(self.ang, self.radius, self.radius0, self.nv)
+        self.vb = ti.Vector.field(2, float)  # body-frame vertices
+        self.wv = ti.Vector.field(2, float)  # lab-frame vertices at the middle configuration
+        fb.dense(ti.ij, (n, self.vmax)).place(self.vb, self.wv)
+        # wall impulses per point slot: (r_n, r_t) × 2 for the warm start, then their sums over the
+        # averaging window
+        self.whist = ti.Vector.field(4 * WALL_SLOTS, float)
+        fb.dense(ti.ij, (n, 4)).place(self.whist)
+        # walls
+        self.mode = ti.field(ti.i32)
+        self.target = ti.field(float)
+        self.set_speed = ti.field(float)
+        self.force = ti.field(float)
+        self.force_sum = ti.field(float)  # Σ over the averaging window of the wall's force
+        self.n_wall_contacts = ti.field(ti.i32)
+        fb.dense(ti.i, 4).place(self.mode, self.target, self.set_speed, self.force, self.force_sum,
+                                self.n_wall_contacts)
+        # neighbour list: pairs whose circumscribed circles are within alert + skin
+        # per pair: (r_n, r_t) of point slots 0 and 1 (warm start), then their sums over the window
+        self.nl = NeighbourList(n, r_lo, r_hi, alert + skin, region, fb, history=8)
+        self.skin = float(skin)
+        # contacts of the current step
+        self.cap = 6 * n + 8 * 4 + 64
+        cap = self.cap
+        # what the local solver reads and writes, interleaved per contact
+        self.c_a = ti.field(ti.i32)
+        self.c_b = ti.field(ti.i32)
+        self.c_n = ti.Vector.field(2, float)
+        self.c_ra = ti.Vector.field(2, float)
+        self.c_rb = ti.Vector.field(2, float)
+        self.c_umin = ti.field(float)
+        self.c_mu = ti.field(float)
+        self.c_wnn = ti.field(float)
+        self.c_wnt = ti.field(float)
+        self.c_wtt = ti.field(float)
+        self.c_rn = ti.field(float)
+        self.c_rt = ti.field(float)
+        self.c_flag = ti.field(ti.i32)
+        fb.dense(ti.i, cap).place(self.c_a, self.c_b, self.c_n, self.c_ra, self.c_rb, self.c_umin, self.c_mu,
+                                  self.c_wnn, self.c_wnt, self.c_wtt, self.c_rn, self.c_rt, self.c_flag)
+        self.c_src = ti.field(ti.i32)
+        self.c_p = ti.Vector.field(2, float)
+        self.c_g = ti.field(float)
+        fb.dense(ti.i, cap).place(self.c_src, self.c_p, self.c_g)
+        self.prm = PRM.field(float, fb)
+        self.ist = IST.field(ti.i64, fb)
+        self.diag = DIAG.field(float, fb)
+        self._tree = fb.finalize()
+        self._key = self.shape_key(grains, region, skin, alert, r_bounds, vmax)
+        self._load(grains)
+
+    _POOL: dict = {}  # see gkin.engines.pool
+
+    _POOL: dict = {}  # see gkin.engines.pool
+
+    @staticmethod
+    def _vmax(grains, vmax=None) -> int:
+        nv = 0 if grains.n_vertices is None else int(np.max(grains.n_vertices))
+        if vmax is not None and vmax < nv:
+            raise ValueError(f"vmax = {vmax}: the grains have up to {nv} vertices")
+        return max(3, nv if vmax is None else int(vmax))
+
+    @classmethod
+    def shape_key(cls, grains, region, skin, alert, r_bounds=None, vmax=None) -> tuple:
+        return (grains.n, cls._vmax(grains, vmax), *cls._bounds(grains.radius, r_bounds), float(skin),
+                float(alert), tuple(map(float, region)))
+
+    @classmethod
+    def create(cls, grains, *, region, skin: float, alert: float, r_bounds=None, vmax=None) -> "ContactDynamics":
+        """A system for these grains; ``r_bounds`` (radius range) and ``vmax`` (most vertices)
+        fix the compile-time shape, so systems of other grains with the same bounds share it."""
+        key = cls.shape_key(grains, region, skin, alert, r_bounds, vmax)
+        sys = cls._idle(key)
+        if sys is not None:
+            sys._reset()
+            sys._load(grains)
+            return sys
+        return cls(grains, region=region, skin=skin, alert=alert, r_bounds=r_bounds, vmax=vmax)
+
+    @classmethod
+    def from_config(cls, cfg, grains, region) -> "ContactDynamics":
+        """The system of a run: alert distance and radius bounds from the configured size range
+        (fixed per configuration, so runs of one configuration share compiled kernels)."""
+        s, c = cfg.sample, cfg.cd
+        d_mean = 0.5 * (s.d_min + s.d_max)
+        alert = c.alert * d_mean
+        vmax = 1 if s.shape == "disk" else s.max_vertices
+        sys = cls.create(grains, region=region, skin=cfg.time.skin * d_mean, alert=alert,
+                         r_bounds=(0.25 * s.d_min, 0.75 * s.d_max), vmax=vmax)
+        sys.set_solver(dt=c.dt, theta=c.theta, restitution=c.restitution, alert=alert,
+                       tolerance=c.tolerance, max_iterations=c.max_iterations, check_every=c.check_every,
+                       order=c.sweep_order, average_steps=c.average_steps)
+        sys.set_friction(cfg.contact.friction)
+        sys.set_walls(mass=c.wall_mass * float(np.sum(grains.mass)), mu=cfg.contact.wall_friction,
+                      thickness=s.thickness, max_speed=cfg.consolidation.max_wall_speed)
+        sys.set_gravity((0.0, 0.0))
+        return sys
+
+    @staticmethod
+    def time_step(cfg) -> float:
+        return cfg.cd.dt
+
+    @ti.kernel
+    def _reset(self):
+        for b in range(self.nb):
+            self.x[b] = ti.Vector([0.0, 0.0])
+            self.v[b] = ti.Vector([0.0, 0.0])
+            self.v0[b] = ti.Vector([0.0, 0.0])
+            self.w[b] = 0.0
+            self.w0[b] = 0.0
+        for i in range(self.n):
+            self.ang[i] = 0.0
+            self.nl.x_ref[i] = ti.Vector([0.0, 0.0])
+            for k in ti.static(range(4)):
+                self.whist[i, k] = ti.Vector.zero(float, 4 * WALL_SLOTS)
+        for i in range(self.n + 1):
+            self.nl.start[i] = 0
+            self.nl.old_start[i] = 0
+        for k in range(self.nl.cap):
+            self.nl.j[k] = 0
+            self.nl.flags[k] = 0
+            self.nl.fs[k] = 0.0
+            self.nl.hist[k] = ti.Vector.zero(float, 8)
+            self.nl.old_j[k] = 0
+            self.nl.old_flags[k] = 0
+            self.nl.old_fs[k] = 0.0
+            self.nl.old_hist[k] = ti.Vector.zero(float, 8)
+        for k in range(PRM.size):
+            self.prm[k] = 0.0
+        for k in range(IST.size):
+            self.ist[k] = 0
+        for k in range(DIAG.size):
+            self.diag[k] = 0.0
+        for k in range(4):
+            self.nl.state[k] = 0
+            self.mode[k] = 0
+            self.target[k] = 0.0
+            self.set_speed[k] = 0.0
+            self.force[k] = 0.0
+            self.force_sum[k] = 0.0
+            self.n_wall_contacts[k] = 0
+
+    def set_friction(self, mu: float, wall_mu: float | None = None) -> None:
+        self.prm[PRM.MU] = mu
+        if wall_mu is not None:
+            self.prm[PRM.MU_W] = wall_mu
+
+    def set_gap_correction(self, factor: float, max_interpenetration: float | None = None) -> None:
+        """Signorini on the anticipated gap for interpenetrated contacts too: u_n⁺ ≥ −factor·g/h
+        when g < 0 (1: an interpenetration is removed in one step; 0: it is only not made worse),
+        and u_n⁺ ≥ −(g + s)/h: never deeper than ``max_interpenetration`` s (m) at the next
+        detection."""
+        self.prm[PRM.CORRECTION] = factor
+        if max_interpenetration is not None:
+            self.prm[PRM.MAX_PEN] = max_interpenetration
+
+    # ------------------------------------------------------------------ the protocol's phases
+    def begin_compaction(self, cfg) -> None:
+        """Interpenetrations removed in one step; the compaction's looser tolerance."""
+        self.set_gap_correction(1.0)
+        if cfg.cd.compaction_tolerance > cfg.cd.tolerance:
+            self.set_tolerance(cfg.cd.compaction_tolerance, min(200, cfg.cd.max_iterations))
+
+    def isotropic_reached(self, mean_stress_error: float, unbalanced: float, cfg) -> bool:
+        """Rigid grains: the mean wall stress within 10 × the tolerance (one step's impulses are
+        noisy; the equilibrium phase then holds every wall at σ₀ and the sample static)."""
+        return mean_stress_error <= 10 * cfg.consolidation.tolerance
+
+    def end_compaction(self, cfg) -> None:
+        self.set_tolerance(cfg.cd.tolerance, cfg.cd.max_iterations)
+
+    def begin_compression(self, cfg) -> None:
+        s = cfg.sample
+        self.set_gap_correction(cfg.cd.gap_correction, cfg.cd.max_interpenetration * 0.5 * (s.d_min + s.d_max))
+
+    # ------------------------------------------------------------------ the step
+    @ti.func
+    def predict(self):
+        """Middle configuration and free velocities."""
+        h = self.prm[PRM.DT]
+        a = (1.0 - self.prm[PRM.THETA]) * h
+        g = ti.Vector([self.prm[PRM.GX], self.prm[PRM.GY]])
+        n = self.n
+        if self.prm[PRM.GROW] > 0.0:
+            sc = ti.min(self.prm[PRM.SCALE] * (1.0 + self.prm[PRM.GROW]), 1.0)
+            self.prm[PRM.SCALE] = sc
+            for i in range(n):
+                self.radius[i] = sc * self.radius0[i]
+            if sc >= 1.0:
+                self.prm[PRM.GROW] = 0.0
+        e = 0.0
+        if self.mode[0] == ISOTROPIC:
+            e = self.isotropic_rate()
+        for k in ti.static(range(4)):
+            nrm = wall_normal(k)
+            if self.mode[k] == VELOCITY:
+                self.v[n + k] = self.set_speed[k] * nrm
+            elif self.mode[k] == FIXED:
+                self.v[n + k] = ti.Vector([0.0, 0.0])
+            elif self.mode[k] == ISOTROPIC:
+                self.v[n + k] = 0.5 * e * self.shortened(k) * nrm
+            self.force[k] = 0.0
+            self.n_wall_contacts[k] = 0
+        for b in range(self.nb):
+            self.v0[b] = self.v[b]
+            self.w0[b] = self.w[b]
+            self.x[b] += a * self.v[b]
+        for i in range(n):
+            self.ang[i] += a * self.w[i]
+            if self.im[i][0] > 0.0:
+                self.v[i] += h * g
+        for k in ti.static(range(4)):
+            if self.mode[k] == SERVO:
+                nrm = wall_normal(k)
+                f = self.target[k] * self.wall_length(k) * self.prm[PRM.THICK]
+                # the speed cap acts on the velocity carried over (free flight), never on the
+                # push of this step, which the contacts must balance in full
+                u = ti.min(self.v[n + k].dot(nrm), self.prm[PRM.UMAX])
+                self.v[n + k] = u * nrm + h * self.im[n + k] * (f * nrm)
+        self.place_vertices()
+
+    @ti.func
+    def finish(self, diag: ti.i32, window: ti.i32):
+        """Keep the impulses for the next step's warm start (and, in the averaging window, add
+        them to their sums); walls' forces; q⁺ = q_m + θ h v⁺."""
+        h = self.prm[PRM.DT]
+        n = self.n
+        nl = self.nl
+        m = ti.cast(self.ist[IST.NC], ti.i32)
+        slip_min = 1e-6 * self.prm[PRM.ALERT] / h
+        for c in range(m):
+            src = self.c_src[c]
+            rn, rt = self.c_rn[c], self.c_rt[c]
+            wall, owner, slot = decode_slot(src)
+            if wall < 0:
+                k = owner
+                sl = 2 * slot
+                nl.hist[k][sl] = rn
+                nl.hist[k][sl + 1] = rt
+                if window:
+                    nl.hist[k][4 + sl] += rn
+                    nl.hist[k][5 + sl] += rt
+                if rn > 0.0 or self.c_flag[c] != 0:
+                    nl.flags[k] |= ACTIVE
+            else:
+                i, kw = owner, wall
+                sl = 2 * slot
+                self.whist[i, kw][sl] = rn
+                self.whist[i, kw][sl + 1] = rt
+                if window:
+                    self.whist[i, kw][2 * WALL_SLOTS + sl] += rn
+                    self.whist[i, kw][2 * WALL_SLOTS + sl + 1] += rt
+                    self.force_sum[kw] += rn / h
+                self.force[kw] += rn / h
+                if rn > 0.0:
+                    self.n_wall_contacts[kw] += 1
+            if self.c_flag[c] != BONDED:
+                self.c_flag[c] = 0
+                if rn > 0.0 and ti.abs(rt) >= self.c_mu[c] * rn * (1.0 - 1e-9) and \
+                        ti.abs(self.slip(c)) > slip_min:
+                    self.c_flag[c] = SLIDING
+            if diag and rn > 0.0:
+                self.diag[DIAG.SUMFN] += rn / h
+                self.diag[DIAG.NCONTACT] += 1
+                if self.c_flag[c] == SLIDING:
+                    self.diag[DIAG.SLIDING] += 1
+        a = self.prm[PRM.THETA] * h
+        for b in range(self.nb):
+            v = self.v[b]
+            if diag and b < n and self.im[b][0] > 0.0:
+                # the net force on the grain, mean over the averaging window: m Δv / (K h)
+                dv = v - self.v0[b]
+                k_steps = 1.0
+                if window:
+                    dv = v - self.v_win[b]
+                    k_steps = ti.cast(self.ist[IST.AVG_COUNT], float)
+                self.diag[DIAG.UNBAL] += dv.norm() / (k_steps * h * self.im[b][0])
+                self.diag[DIAG.KE] += 0.5 * v.dot(v) / self.im[b][0]
+                if self.ii[b] > 0.0:
+                    self.diag[DIAG.KE] += 0.5 * self.w[b] * self.w[b] / self.ii[b]
+            self.x[b] += a * v
+        for i in range(n):
+            self.ang[i] += a * self.w[i]
+
+    @ti.func
+    def step(self, diag: ti.i32, window: ti.i32):
+        self.predict()
+        self.detect()
+        if self.ist[IST.ERROR] == 0:
+            self.solve()
+            if window:
+                self.ist[IST.AVG_COUNT] += 1
+            self.finish(diag, window)
+            self.ist[IST.STEP] += 1
+
+    @ti.kernel
+    def _advance_serial(self, nsteps: ti.i32, diag_last: ti.i32, window: ti.i32) -> ti.i32:
+        """Up to ``nsteps`` steps, the last ``window`` of them averaged; stops early (returning
+        the steps done) when the neighbour list must be rebuilt first: the rebuild is its own
+        kernel (it compiles faster apart)."""
+        done = 0
+        ti.loop_config(serialize=True)
+        for s in range(nsteps):
+            if self.ist[IST.ERROR] == 0 and done == s:
+                if self.needs_rebuild() == 0:
+                    d = 0
+                    if diag_last != 0 and s == nsteps - 1:
+                        d = 1
+                    if nsteps - s == window:
+                        self.zero_window()
+                    self.step(d, nsteps - s <= window)
+                    done += 1
+        return done
+
+    @ti.kernel
+    def _zero_diag(self):
+        for k in range(DIAG.size):
+            self.diag[k] = 0.0
+
+    def _check(self) -> None:
+        e = int(self.ist[IST.ERROR])
+        if e == ERR_OVERFLOW:
+            raise EngineError(f"neighbour list overflow: more than {self.nl.cap} pairs")
+        if e == ERR_CONTACTS:
+            raise EngineError(f"more than {self.cap} contacts in one step")
+
+    def advance(self, nsteps: int, diagnostics: bool = True) -> dict:
+        """Run ``nsteps`` steps; contact statistics from the last one, solver sums over all."""
+        self._require_live()
+        self._zero_diag()
+        left = nsteps
+        window = min(self.average_steps, nsteps)
+        self.ist[IST.AVG_COUNT] = 0
+        while left > 0:
+            left -= int(self._advance_serial(left, int(diagnostics), window))
+            self._check()
+            if left > 0:
+                self._rebuild()
+        return self.diagnostics(diagnostics and nsteps > 0)
+
+    def diagnostics(self, valid: bool = True) -> dict:
+        d = self.diag.to_numpy()
+        nc = d[DIAG.NCONTACT]
+        ratio = unbalanced_ratio(d[DIAG.UNBAL], self.n, d[DIAG.SUMFN], nc)
+        steps = max(d[DIAG.STEPS], 1.0)
+        return {
+            "unbalanced_ratio": ratio if valid else float("nan"),
+            "kinetic_energy": float(d[DIAG.KE]) if valid else float("nan"),
+            "n_contacts": int(nc),
+            "n_sliding": int(d[DIAG.SLIDING]),
+            "rebuilds": int(self.nl.state[REBUILDS]),
+            "iterations": int(self.ist[IST.ITER]),
+            "residual": float(d[DIAG.RES]),
+            "mean_iterations": float(d[DIAG.ITSUM] / steps),
+            "unconverged_steps": int(d[DIAG.UNCONV]),
+            "candidates": int(self.ist[IST.NC]),
+        }
