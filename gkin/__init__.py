@@ -3,6 +3,6 @@
 Data flows one way: config → engines → store → analysis → figures.
 """
 
-__version__ = "0.1.0"
+from gkin.version import __version__  # noqa: F401
 
 from gkin.store import open_store as open  # noqa: E402,F401  (gkin.open(store) → Store)

@@ -35,7 +35,7 @@ def _writer_errors(store, interrupted: str, busy: tuple = ()):
     """The failures of a command that writes into a store, each one line: the store is busy (or
     the scheduler unreachable) → 1; interrupted → 130 with what is kept; a file-system failure →
     1; bad input → 2."""
-    from gkin.lease import StoreBusy
+    from gkin.store.lease import StoreBusy
 
     try:
         yield
@@ -134,7 +134,7 @@ def run(
         check_store_path(store)
     except (ConfigError, StoreError) as e:
         _fail(str(e))
-    from gkin.lease import held
+    from gkin.store.lease import held
 
     try:
         with _writer_errors(store, "the run is marked failed (not complete)"), held(store, "gkin run"):
@@ -212,7 +212,7 @@ def sweep(
             t.add_row(r.run_id, r.kind, r.parent or "", *[str(r.varying.get(k, "")) for k in keys])
         console.print(t)
         return
-    from gkin.lease import held
+    from gkin.store.lease import held
     from gkin.sweep import SchedulerError, run_sweep
 
     with _writer_errors(target, "complete runs are kept, the others are redone by the next sweep", (SchedulerError,)), \
@@ -294,7 +294,7 @@ def analyze(
     ids = [r.id for r in readable if r.complete]
     skipped_runs = [r.id for r in readable if not r.complete]
     store_abs = store if "://" in store else os.path.abspath(store)
-    from gkin.lease import held
+    from gkin.store.lease import held
 
     from gkin.sweep import SchedulerError
 
@@ -393,7 +393,7 @@ def verify(
     from rich.console import Console
     from rich.table import Table
 
-    from gkin.integrity import check_run
+    from gkin.store.integrity import check_run
     from gkin.store import open_store
 
     try:

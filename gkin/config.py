@@ -408,7 +408,7 @@ def _cross_checks(cfg: RunConfig) -> None:
             f"frame_every = {c.frame_every!r} in [compression]: must be <= axial_strain = {c.axial_strain!r}"
         )
     if cfg.time.dt is not None and cfg.engine == "dem":
-        from gkin.engines.timestep import MAX_SAFETY, critical_time_step
+        from gkin.timestep import MAX_SAFETY, critical_time_step
 
         dtc = critical_time_step(cfg)
         if cfg.time.dt > MAX_SAFETY * dtc:

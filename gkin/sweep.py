@@ -17,7 +17,7 @@
   already complete whose analyses are missing, failed, left ``running`` or lost an array (a
   sweep killed between the run's completion and its analyses) gets them evaluated (status
   ``analysed``).
-- The coordinator holds the store's lease (:mod:`gkin.lease`): a second sweep, run or analyze
+- The coordinator holds the store's lease (:mod:`gkin.store.lease`): a second sweep, run or analyze
   on the same local store fails at once with one line naming the holder.
 """
 

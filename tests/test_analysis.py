@@ -251,16 +251,24 @@ def test_evaluate_on_a_stored_run_then_skip(small_store):
 
 
 def test_increment_api_and_frames_out_of_range(small_store):
+    from gkin.analysis import Increment
+    from gkin.analysis.increment import IncrementError
     from gkin.store import StoreError
 
     path, rid = small_store
     run = gkin.open(path).run(rid)
-    inc = run.increment(0, 2)
+    inc = Increment.from_run(run, 0, 2)
     np.testing.assert_array_equal(inc.displacement, run.frame(2)["position"] - run.frame(0)["position"])
+    # one frame rule for every reader: negative counts from the end, as run.frame does
+    last = Increment.from_run(run, 0, -1)
+    assert last.b == run.n_frames - 1
+    np.testing.assert_array_equal(last.displacement, run.frame(-1)["position"] - run.frame(0)["position"])
     with pytest.raises(StoreError, match="frame b = 999"):
-        run.increment(0, 999)
-    with pytest.raises(StoreError, match="need a < b"):
-        run.increment(2, 1)
+        Increment.from_run(run, 0, 999)
+    with pytest.raises(StoreError, match=r"frame = 999 of run .*: must be in \[0, "):
+        run.frame(999)
+    with pytest.raises(IncrementError, match="need a < b"):
+        Increment.from_run(run, 2, 1)
 
 
 def test_selection_errors():

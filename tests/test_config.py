@@ -11,7 +11,7 @@ import pytest
 
 from gkin import config
 from gkin.config import ConfigError
-from gkin.engines.timestep import contact_stiffness, critical_time_step
+from gkin.timestep import contact_stiffness, critical_time_step
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -128,7 +128,7 @@ def test_stiffness_convention_and_critical_step():
     assert critical_time_step(cfg) == pytest.approx(2 / np.sqrt(w2), rel=1e-9)
     assert critical_time_step(cfg) == pytest.approx(0.5 * 2 * (m / (6 * 5e7)) ** 0.5, rel=1e-12)
     # the default step is 0.4 of it (the 0.2 of the one-contact estimate PFC2D users know)
-    from gkin.engines.timestep import time_step
+    from gkin.timestep import time_step
 
     assert time_step(cfg) == pytest.approx(0.4 * critical_time_step(cfg))
 

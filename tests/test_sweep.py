@@ -348,7 +348,7 @@ def test_killed_between_completion_and_analyses_the_next_sweep_finishes_them(clu
 
 
 def test_a_second_writer_is_refused_in_one_line_and_writes_nothing(tmp_path):
-    from gkin.lease import held, lease_path
+    from gkin.store.lease import held, lease_path
 
     wfp = _wf(tmp_path, ONE_RUN)
     store = tmp_path / "s.zarr"
@@ -364,7 +364,7 @@ def test_a_second_writer_is_refused_in_one_line_and_writes_nothing(tmp_path):
 def test_a_dead_holders_lease_is_taken_over(tmp_path):
     import json
 
-    from gkin.lease import StoreBusy, acquire, lease_path, release
+    from gkin.store.lease import StoreBusy, acquire, lease_path, release
 
     store = str(tmp_path / "s.zarr")
     dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
@@ -402,7 +402,7 @@ def test_two_sweeps_at_once_one_refused_and_every_entry_whole(tmp_path):
 def test_a_lease_being_written_is_not_taken_over(tmp_path):
     """Between its maker's O_EXCL create and its write the lease file is empty: a second writer
     must not read that as stale (it would remove it and both would write)."""
-    from gkin.lease import StoreBusy, acquire, lease_path
+    from gkin.store.lease import StoreBusy, acquire, lease_path
 
     store = str(tmp_path / "s.zarr")
     open(lease_path(store), "w").close()

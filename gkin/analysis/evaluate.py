@@ -31,7 +31,9 @@ import numpy as np
 from gkin.analysis import distributions as dist_mod
 from gkin.analysis import plugins as plugins_mod
 from gkin.analysis.increment import from_run
-from gkin.store import COMPRESSORS, open_store
+from gkin.store import open_store
+from gkin.store.entries import begin_entry, complete_entry, fail_entry, is_current
+from gkin.store.integrity import check_run
 
 REFERENCE = "boundary"
 
@@ -213,42 +215,6 @@ def _stack(parts: list[dict]) -> dict:
     return out
 
 
-def _write(group, result: dict) -> None:
-    """Arrays with their dimension names; 0-d results go to the group's ``scalars`` attribute
-    (xarray needs named dimensions on every array)."""
-    scalars = {}
-    for name, (dims, arr) in result.items():
-        arr = np.asarray(arr)
-        if arr.ndim == 0:
-            scalars[name] = arr.item()
-            continue
-        a = group.create_array(name, shape=arr.shape, dtype=arr.dtype, dimension_names=tuple(dims), overwrite=True,
-                               compressors=COMPRESSORS)
-        a[...] = arr
-    if scalars:
-        group.attrs["scalars"] = json.loads(json.dumps(scalars, default=float))
-
-
-def is_current(root, path: str, want: dict) -> bool:
-    """Whether the stored entry ``path`` is complete with the wanted signature and increments and
-    still holds every array its completion recorded, with its shape (an entry that lost an
-    array — an interrupted or concurrent writer, a deleted file — is recomputed)."""
-    if path not in root:
-        return False
-    g = root[path]
-    attrs = g.attrs
-    if attrs.get("status") != "complete" or attrs.get("signature") != want["signature"] \
-            or attrs.get("increments") != want["increments"] or not isinstance(attrs.get("arrays"), dict):
-        return False
-    try:
-        for name, shape in attrs["arrays"].items():
-            if name not in g or list(g[name].shape) != list(shape):
-                return False
-    except Exception:  # unreadable metadata: not current
-        return False
-    return True
-
-
 def pending(store_path: str, run_id: str, *, plugins=None, modules=(), strain_window=None, bins: int = 36,
             pm=None) -> list[str]:
     """The entries :func:`evaluate_run` would compute on a complete run (nothing is written)."""
@@ -276,8 +242,6 @@ def evaluate_run(store_path: str, run_id: str, *, plugins=None, modules=(), stra
     run = store.run(run_id)
     if not run.complete:
         return [{"name": "*", "status": "skipped", "error": f"run is {run.status}"}]
-    from gkin.integrity import check_run
-
     damaged = [p for p in check_run(run.g, digests=False) if not p.startswith("no manifest")]
     if damaged:  # never analyse what a missing chunk would read as (zeros)
         more = f" and {len(damaged) - 3} more" if len(damaged) > 3 else ""
@@ -309,12 +273,9 @@ def evaluate_run(store_path: str, run_id: str, *, plugins=None, modules=(), stra
                     errors[e.path] = traceback.format_exc()
                     rows[e.path] = {"name": e.path, "status": "failed", "error": f"{type(exc).__name__}: {exc}"}
     for e, want in todo:
-        if e.path in root:
-            del root[e.path]
-        g = root.require_group(e.path)
-        g.attrs.update({**want, "status": "running"})
+        g = begin_entry(root, e.path, want)
         if e.path in errors:
-            g.attrs.update({"status": "failed", "error": errors[e.path]})
+            fail_entry(g, errors[e.path])
             continue
         try:
             res = {}
@@ -323,22 +284,9 @@ def evaluate_run(store_path: str, run_id: str, *, plugins=None, modules=(), stra
                 res["frames"] = (("increment", "end"), frames)
             if e.whole is not None:
                 res.update(e.whole(ctx))
-            _write(g, res)
-            # the mark comes last, with what the entry holds (checked before it is ever skipped)
-            g.attrs.update({"arrays": {name: list(np.shape(arr)) for name, (_, arr) in res.items()
-                                       if np.ndim(arr) > 0}, "status": "complete"})
+            complete_entry(g, res)
             rows[e.path] = {"name": e.path, "status": "complete"}
         except (Exception, SystemExit) as exc:
-            g.attrs.update({"status": "failed", "error": traceback.format_exc()})
+            fail_entry(g, traceback.format_exc())
             rows[e.path] = {"name": e.path, "status": "failed", "error": f"{type(exc).__name__}: {exc}"}
     return [rows[e.path] for e in entries]
-
-
-def read_entry(run, path: str) -> dict:
-    """The arrays and attrs of a stored entry (``distribution/radius(c=2.3)/centres`` …)."""
-    g = run.g[f"analysis/{path}"]
-    out = {name: a[...] for name, a in g.arrays()}
-    attrs = dict(g.attrs)
-    out.update(attrs.get("scalars", {}))
-    out["attrs"] = attrs
-    return out

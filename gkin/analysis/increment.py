@@ -47,16 +47,15 @@ class Increment:
         return self.position[pairs[:, 1]] - self.position[pairs[:, 0]]
 
 
+class IncrementError(ValueError):
+    """An increment that cannot be formed (frames out of order)."""
+
+
 def from_run(run, a: int, b: int) -> Increment:
     """The increment between frames a and b of a stored :class:`gkin.store.Run`."""
-    from gkin.store import StoreError
-
-    n = run.n_frames
-    for name, k in (("a", a), ("b", b)):
-        if not 0 <= k < n:
-            raise StoreError(f"frame {name} = {k} of run {run.id}: must be in [0, {n - 1}]")
+    a, b = run.frame_index(a, "frame a"), run.frame_index(b, "frame b")
     if not a < b:
-        raise StoreError(f"frames = ({a}, {b}) of run {run.id}: need a < b")
+        raise IncrementError(f"frames = ({a}, {b}) of run {run.id}: need a < b")
     fa, fb = run.frame(a), run.frame(b)
     return Increment(
         run_id=run.id, a=a, b=b,
@@ -67,3 +66,6 @@ def from_run(run, a: int, b: int) -> Increment:
         axial_strain=(float(fa["axial_strain"]), float(fb["axial_strain"])),
         velocity=fa["velocity"], spin=fa["spin"], duration=float(fb["time"] - fa["time"]),
     )
+
+
+Increment.from_run = staticmethod(from_run)  # Increment.from_run(run, a, b)

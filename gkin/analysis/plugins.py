@@ -101,9 +101,7 @@ def _plugin_of(pm, plugin) -> tuple[str, str]:
             return str(dist.project_name), str(dist.version)
     version = getattr(plugin, "__version__", None)
     if version is None:
-        import gkin
-
-        version = gkin.__version__
+        from gkin.version import __version__ as version
     return name, str(version)
 
 

@@ -34,7 +34,7 @@ from gkin.engines import walls as walls_mod
 from gkin.engines.broadphase import ACTIVE, BONDED, OVERFLOW, REBUILDS, SLIDING, NeighbourList
 from gkin.engines.engine import BLOCKED, FREE, EngineBase, EngineError, inverse, unbalanced_ratio
 from gkin.engines.slots import Slots
-from gkin.engines.timestep import contact_stiffness, time_step
+from gkin.timestep import contact_stiffness, time_step
 from gkin.engines.walls import PRM as WALL_PRM
 from gkin.engines.walls import Walls
 
@@ -110,7 +110,7 @@ class DEM(EngineBase):
     @classmethod
     def from_config(cls, cfg, grains, region) -> "DEM":
         """The system of a run: the configuration's contact law (stiffnesses from
-        :func:`gkin.engines.timestep.contact_stiffness`), walls, time step; the cells and pair
+        :func:`gkin.timestep.contact_stiffness`), walls, time step; the cells and pair
         list sized by the configured size range, so runs of one configuration share kernels."""
         s, c = cfg.sample, cfg.contact
         d_mean = 0.5 * (s.d_min + s.d_max)

@@ -5,7 +5,7 @@ horizontal ones; each wall's normal points into the sample. ``speed`` is the wal
 speed (positive towards the sample).
 
 Grain–wall contact: linear springs (kn_w, ks_w: contact stiffnesses, see
-:mod:`gkin.engines.timestep`), Coulomb friction μ_w (0 in the paper), the shear spring kept per
+:mod:`gkin.timestep`), Coulomb friction μ_w (0 in the paper), the shear spring kept per
 grain and wall.
 
 Servo (PFC2D): the inward speed is u = G (σ_target − σ_wall), G = α A / (k_w N_c Δt), with A

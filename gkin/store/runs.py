@@ -1,34 +1,5 @@
-"""The zarr v3 store: every frame of every run, and the analyses next to them.
-
-Layout (every array has ``dimension_names``, so xarray can open any group)::
-
-    STORE.zarr/                      attrs: schema, gkin_version
-      runs/<run_id>/                 attrs: run_id, params, status, error, parent, reference,
-                                            timings, versions, backend
-        grains/    radius (N), mass (N), inertia (N), shape (N)          [grain]
-                   vertices (N,V,2), n_vertices (N) for polygons          [grain, vertex, component]
-        frames/    time, step, axial_strain                               [frame]
-                   strain, stress, stress_love                            [frame, row, col]
-                   walls, wall_velocity, wall_force                       [frame, wall]
-                   position, velocity (F,N,2); rotation, spin (F,N)       [frame, grain(, component)]
-        contacts/  offsets (F+1)  [frame_edge]; pair (M,2), point, normal (M,2); fn, ft, sliding,
-                   slipping, bonded (M)     [contact(, end|component)]
-        wall_contacts/ offsets (F+1); grain, wall, fn, ft (M); point, normal (M,2)
-        solver/    unbalanced_ratio, kinetic_energy, n_contacts, n_sliding, rebuilds;    [frame]
-                   iterations, residual, mean_iterations, unconverged_steps (engine "cd")
-        analysis/<name>/…            written by gkin.analysis
-
-Ragged contacts are flat arrays plus an ``offsets`` array whose entry F+1 is written *last* for
-frame F: a frame exists once its offsets entry does (the commit marker). ``status`` becomes
-``complete`` only after the last frame is flushed; a run killed midway stays ``running`` and a run
-that raised is ``failed`` with its traceback in ``error`` — neither is ever taken for complete.
-The complete mark carries the run's ``manifest`` (every key, its size and CRC-32:
-:mod:`gkin.integrity`), against which ``gkin verify`` and the analyses check it.
-
-Conventions (stated once, see docs/conventions.md): SI units; tensors tension/extension
-positive; normals of grain contacts point from ``pair[:,1]`` to ``pair[:,0]``; ``ft`` is the shear
-force on ``pair[:,0]`` along ẑ × n; rotations counter-clockwise positive, cumulative (rad).
-"""
+"""Runs in a store: the writer of one run, the reader of runs, and the store that holds them
+(layout and conventions: :mod:`gkin.store`)."""
 
 from __future__ import annotations
 
@@ -39,9 +10,11 @@ from typing import Any, Iterator
 
 import numpy as np
 import zarr
-from zarr.codecs import ZstdCodec
+from gkin.store.arrays import COMPRESSORS, StoreError, new_array  # noqa: F401  (COMPRESSORS: re-exported)
+from gkin.store.entries import read_entry
+from gkin.store.integrity import _own_keys, manifest
 
-import gkin
+from gkin.version import __version__
 
 SCHEMA = 2  # 2: contacts/slipping; sliding is the Coulomb limit in both engines
 COMPLETE, RUNNING, FAILED = "complete", "running", "failed"
@@ -75,19 +48,6 @@ _WALL_CONTACT_FIELDS = {
     "ft": ("f8", (), ("contact",)),
 }
 _CONTACT_CHUNK = 1 << 16
-# zstd with its frame checksum: a chunk altered on disk fails to decode instead of reading wrong
-COMPRESSORS = (ZstdCodec(level=0, checksum=True),)
-
-
-def _new_array(group, name, shape, chunks, dtype, dims):
-    """An array of a run: named dimensions, zstd with its checksum (``COMPRESSORS``)."""
-    kw = {} if chunks is None else {"chunks": chunks}
-    return group.create_array(name, shape=shape, dtype=dtype, dimension_names=tuple(dims), overwrite=True,
-                              compressors=COMPRESSORS, **kw)
-
-
-class StoreError(ValueError):
-    pass
 
 
 def _jsonable(obj):
@@ -95,9 +55,11 @@ def _jsonable(obj):
 
 
 def versions() -> dict:
-    import taichi
+    """The versions a run was made with (the engines' Taichi by its distribution: the store never
+    imports an engine)."""
+    from importlib.metadata import version
 
-    return {"gkin": gkin.__version__, "taichi": taichi.__version__, "numpy": np.__version__,
+    return {"gkin": __version__, "taichi": version("taichi"), "numpy": np.__version__,
             "zarr": zarr.__version__, "python": platform.python_version()}
 
 
@@ -117,28 +79,28 @@ class RunWriter:
         for name, arr in grains.items():
             arr = np.asarray(arr)
             dims = ("grain", "vertex", "component")[: arr.ndim]  # vertices: (N, V_max, 2)
-            _new_array(gg, name, arr.shape, None, arr.dtype, dims)[...] = arr
+            new_array(gg, name, arr.shape, None, arr.dtype, dims)[...] = arr
         self.n = len(grains["radius"])
         n = self.n
         fr = g.require_group("frames")
         for name, (dt, _) in _FRAME_SCALARS.items():
-            _new_array(fr, name, (0,), (1024,), dt, ("frame",))
+            new_array(fr, name, (0,), (1024,), dt, ("frame",))
         for name in _FRAME_TENSORS:
-            _new_array(fr, name, (0, 2, 2), (1024, 2, 2), "f8", ("frame", "row", "col"))
+            new_array(fr, name, (0, 2, 2), (1024, 2, 2), "f8", ("frame", "row", "col"))
         for name in _FRAME_WALLS:
-            _new_array(fr, name, (0, 4), (1024, 4), "f8", ("frame", "wall"))
+            new_array(fr, name, (0, 4), (1024, 4), "f8", ("frame", "wall"))
         for name in ("position", "velocity"):
-            _new_array(fr, name, (0, n, 2), (1, n, 2), "f8", ("frame", "grain", "component"))
+            new_array(fr, name, (0, n, 2), (1, n, 2), "f8", ("frame", "grain", "component"))
         for name in ("rotation", "spin"):
-            _new_array(fr, name, (0, n), (1, n), "f8", ("frame", "grain"))
+            new_array(fr, name, (0, n), (1, n), "f8", ("frame", "grain"))
         sv = g.require_group("solver")
         for name, dt in _SOLVER.items():
-            _new_array(sv, name, (0,), (1024,), dt, ("frame",))
+            new_array(sv, name, (0,), (1024,), dt, ("frame",))
         for gname, fields in (("contacts", _CONTACT_FIELDS), ("wall_contacts", _WALL_CONTACT_FIELDS)):
             cg = g.require_group(gname)
             for name, (dt, tail, dims) in fields.items():
-                _new_array(cg, name, (0, *tail), (_CONTACT_CHUNK, *tail), dt, dims)
-            _new_array(cg, "offsets", (1,), (1024,), "i8", ("frame_edge",))[0] = 0
+                new_array(cg, name, (0, *tail), (_CONTACT_CHUNK, *tail), dt, dims)
+            new_array(cg, "offsets", (1,), (1024,), "i8", ("frame_edge",))[0] = 0
         g.attrs["reference"] = _jsonable(reference)
 
     def write_frame(self, frame: dict) -> None:
@@ -179,9 +141,7 @@ class RunWriter:
 
     def complete(self, **attrs) -> None:
         """Mark the run complete: only after the last frame is written, with the manifest of
-        what it holds (:mod:`gkin.integrity`)."""
-        from gkin.integrity import manifest
-
+        what it holds (:mod:`gkin.store.integrity`)."""
         self.g.attrs.update(_jsonable({**attrs, "n_frames": self.n_frames, "manifest": manifest(self.g),
                                        "status": COMPLETE}))
 
@@ -207,8 +167,6 @@ class Run:
         if self._missing is None:
             man = self.g.attrs.get("manifest") if self.complete else None
             if isinstance(man, dict):
-                from gkin.integrity import _own_keys
-
                 self._missing = set(man) - set(_own_keys(self.g)[1])
             else:
                 self._missing = set()
@@ -275,11 +233,16 @@ class Run:
         gg = self.g["grains"]
         return {name: gg[name][...] for name, _ in gg.arrays()}
 
-    def _check_frame(self, k: int) -> int:
+    def frame_index(self, k: int, name: str = "frame") -> int:
+        """Frame k of this run as an index in [0, n_frames): negative counts from the end (−1 the
+        last frame); the one rule of every reader (frames, contacts, increments)."""
         n = self.n_frames
+        if isinstance(k, bool) or not isinstance(k, (int, np.integer)):
+            raise StoreError(f"{name} = {k!r} of run {self.id}: must be an integer frame index")
         if not -n <= k < n:
-            raise StoreError(f"frame = {k} of run {self.id}: must be in [0, {n - 1}] ({n} frames)")
-        return k % n
+            raise StoreError(f"{name} = {k} of run {self.id}: must be in [0, {n - 1}] or [-{n}, -1] "
+                             f"({n} frames)")
+        return int(k) % n
 
     def series(self, name: str) -> np.ndarray:
         """A per-frame quantity over all committed frames: 'time', 'strain', 'solver/…', …"""
@@ -290,7 +253,7 @@ class Run:
 
     def frame(self, k: int) -> dict[str, Any]:
         """Every per-frame array of frame k (positions, velocities, walls, tensors, …)."""
-        k = self._check_frame(k)
+        k = self.frame_index(k)
         fr = self.g["frames"]
         names = [name for name, _ in fr.arrays()]
         if self._missing_keys():
@@ -300,7 +263,7 @@ class Run:
         return out
 
     def _ragged(self, gname: str, k: int) -> dict[str, np.ndarray]:
-        k = self._check_frame(k)
+        k = self.frame_index(k)
         cg = self.g[gname]
         if self._missing_keys():
             self._require(self._chunk_keys(f"{gname}/offsets", k, k + 2))
@@ -317,16 +280,8 @@ class Run:
     def wall_contacts(self, k: int) -> dict[str, np.ndarray]:
         return self._ragged("wall_contacts", k)
 
-    def increment(self, a: int, b: int):
-        """Frames a → b as an :class:`gkin.analysis.increment.Increment` (numpy arrays)."""
-        from gkin.analysis.increment import from_run
-
-        return from_run(self, a, b)
-
     def analysis(self, path: str) -> dict:
         """A stored analysis entry, e.g. ``run/rotation`` or ``distribution/contact/centres``."""
-        from gkin.analysis.evaluate import read_entry
-
         return read_entry(self, path)
 
     def to_xarray(self):
@@ -518,6 +473,6 @@ def open_store(path: str | Path, mode: str = "a") -> Store:
     store.run_ids()  # a 'runs' node that is not a readable group fails here, in one line
     if mode != "r":
         if "schema" not in root.attrs:
-            root.attrs.update({"schema": SCHEMA, "gkin_version": gkin.__version__})
+            root.attrs.update({"schema": SCHEMA, "gkin_version": __version__})
         store._runs()  # made by whoever opens the store first (the sweep's coordinator), not by racing workers
     return store
