@@ -2,12 +2,18 @@
 
 from __future__ import annotations
 
+import os
+
 import pytest
 
 from gkin import config
 from gkin.engines import backend
 
 backend.init("cpu", 1, "f64")
+# gkin's own tests see the built-in plugins only (and the modules they name): an installed plugin
+# package cannot change their results. Subprocesses and dask workers inherit this; the plugin
+# packages' own tests (plugins/*/tests) turn entry points back on.
+os.environ["GKIN_ENTRY_POINTS"] = "0"
 
 SMALL = {
     "seed": 3,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -18,6 +19,7 @@ from gkin.analysis import (bagi, best_fit, centres, contact_point, continuum_cur
 from gkin.analysis import plugins as plugins_mod
 from gkin.analysis.evaluate import evaluate_run, select
 from gkin.analysis.increment import Increment
+from gkin.analysis.items import LocalVariable, NeighbourDefinition, StrainEstimator
 from gkin.analysis.variables import contact_point_linear, contact_point_rate
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -324,3 +326,44 @@ def test_plugin_module_by_name_is_listed_and_evaluated(small_store, tmp_path):
     r = subprocess.run([sys.executable, "-m", "gkin.cli", "analyze", str(store), "--only", "nosuch"],
                        capture_output=True, text=True, cwd=ROOT, env=env)
     assert r.returncode == 2 and "plugin = 'nosuch'" in r.stderr
+
+
+def test_hooks_are_called_through_pluggy_and_traced(monkeypatch, capsys):
+    """GKIN_TRACE_PLUGINS=1: the hookcall monitor sees every hook call and what it returned."""
+    monkeypatch.setenv("GKIN_TRACE_PLUGINS", "1")
+    regs = plugins_mod.registered(plugins_mod.manager())
+    err = capsys.readouterr().err
+    for hook, _ in plugins_mod.HOOKS:
+        assert f"gkin plugins: {hook}(gkin_version=" in err
+    assert "gkin plugins: gkin_neighbour_definitions returned" in err
+    assert "gkin.analysis.neighbours" in err
+    # every registered item was announced by the tracer
+    for r in regs:
+        assert r.label in err
+    # entry points are off in gkin's own tests: only built-in plugins registered
+    assert {r.plugin for r in regs} <= set(plugins_mod.BUILTIN_MODULES)
+
+
+@pytest.mark.parametrize("make, message", [
+    (lambda: StrainEstimator("e"), "give exactly one of pairs= or frame= (got neither)"),
+    (lambda: StrainEstimator("e", pairs=lambda l, dl: l, frame=lambda inc: inc), "(got both)"),
+    (lambda: StrainEstimator("e", pairs=lambda l, dl: l, per_grain=lambda inc: inc), "per_grain= / per_triangle="),
+    (lambda: LocalVariable("", lambda inc, p: p), "name = '': must be a non-empty string"),
+    (lambda: LocalVariable("v", 3.0), "compute = 3.0 is not callable"),
+    (lambda: NeighbourDefinition("n", lambda inc: None, params=[1]), "params = [1] must be a dict"),
+], ids=["estimator-neither", "estimator-both", "per-grain-on-pairs", "empty-name", "not-callable", "params-list"])
+def test_item_contracts_are_enforced_when_made(make, message):
+    from gkin.analysis.items import ItemError
+
+    with pytest.raises(ItemError, match=re.escape(message)):
+        make()
+
+
+def test_a_plugin_whose_item_breaks_its_contract_is_named(tmp_path, monkeypatch):
+    mod = tmp_path / "bad_items_plugin.py"
+    mod.write_text("import gkin.analysis as ga\n\n@ga.hookimpl\ndef gkin_strain_estimators():\n"
+                   "    return [ga.StrainEstimator('nothing')]\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    with pytest.raises(plugins_mod.PluginError, match=r"gkin_strain_estimators of bad_items_plugin: raised "
+                                                      r"ItemError: strain estimator 'nothing': give exactly one"):
+        plugins_mod.registered(plugins_mod.manager(["bad_items_plugin"]))

@@ -40,14 +40,21 @@ REFERENCE = "boundary"
 
 @dataclass
 class Entry:
-    """One stored result. ``per_increment(ctx, k)`` returns {name: (dims after 'increment', array)}
-    for increment k (stacked along a leading 'increment' axis); ``whole(ctx)`` returns
-    {name: (dims, array)} computed once (run analyses, per-triangle fields, bin centres)."""
+    """One stored result. ``per_increment(ctx)`` returns {name: (dims after 'increment', array)}
+    for the increment ``ctx.k`` loaded in the context (``ctx.inc``), stacked along a leading
+    'increment' axis; ``whole(ctx)`` returns {name: (dims, array)} computed once (run analyses,
+    per-triangle fields, bin centres). At least one of the two is given."""
 
     path: str
     signature: dict
     per_increment: Callable | None = None
     whole: Callable | None = None
+
+    def __post_init__(self):
+        if not self.path or self.path.startswith("/"):
+            raise ValueError(f"entry path = {self.path!r}: must be a non-empty relative path")
+        if self.per_increment is None and self.whole is None:
+            raise ValueError(f"entry {self.path!r}: needs per_increment or whole")
 
 
 class _Context:

@@ -31,12 +31,14 @@ from __future__ import annotations
 
 import pluggy
 
+from gkin.analysis.items import LocalVariable, NeighbourDefinition, RunAnalysis, StrainEstimator
+
 hookspec = pluggy.HookspecMarker("gkin")
 
 
 # ---------------------------------------------------------------- increments
 @hookspec
-def gkin_neighbour_definitions() -> list:
+def gkin_neighbour_definitions(gkin_version: str) -> list[NeighbourDefinition]:
     """Neighbour definitions: which pairs of grains carry a local variable.
 
     Returns a list of :class:`~gkin.analysis.items.NeighbourDefinition`. ``pairs(inc)`` receives
@@ -47,7 +49,7 @@ def gkin_neighbour_definitions() -> list:
 
 
 @hookspec
-def gkin_local_variables() -> list:
+def gkin_local_variables(gkin_version: str) -> list[LocalVariable]:
     """Local kinematic variables δl (m) for pairs over an increment.
 
     Returns a list of :class:`~gkin.analysis.items.LocalVariable`. ``compute(inc, pairs)``
@@ -58,7 +60,7 @@ def gkin_local_variables() -> list:
 
 
 @hookspec
-def gkin_strain_estimators() -> list:
+def gkin_strain_estimators(gkin_version: str) -> list[StrainEstimator]:
     """Strain estimators: the displacement gradient δa (2×2, dimensionless) of an increment.
 
     Returns a list of :class:`~gkin.analysis.items.StrainEstimator`, each with either
@@ -70,7 +72,7 @@ def gkin_strain_estimators() -> list:
 
 # ---------------------------------------------------------------- whole runs
 @hookspec
-def gkin_run_analyses() -> list:
+def gkin_run_analyses(gkin_version: str) -> list[RunAnalysis]:
     """Analyses of a whole stored run (grain rotations, sliding contacts, volumetric strain…).
 
     Returns a list of :class:`~gkin.analysis.items.RunAnalysis`. ``compute(run)`` receives a

@@ -11,6 +11,21 @@ from dataclasses import dataclass, field
 from typing import Any, Callable, Optional
 
 
+class ItemError(ValueError):
+    """An item made against its contract (one line naming the item and what is allowed)."""
+
+
+def _check(kind: str, item, callables: tuple[str, ...]) -> None:
+    if not isinstance(item.name, str) or not item.name.strip():
+        raise ItemError(f"{kind} name = {item.name!r}: must be a non-empty string")
+    if not isinstance(item.params, dict) or not all(isinstance(k, str) for k in item.params):
+        raise ItemError(f"{kind} {item.name!r}: params = {item.params!r} must be a dict with str keys")
+    for attr in callables:
+        f = getattr(item, attr)
+        if f is not None and not callable(f):
+            raise ItemError(f"{kind} {item.name!r}: {attr} = {f!r} is not callable")
+
+
 def _label(name: str, params: dict) -> str:
     if not params:
         return name
@@ -27,6 +42,11 @@ class NeighbourDefinition:
     contacts: bool = False  # True: these are the contacts (contact-only variables may use them)
     version: str = "1"
     doc: str = ""
+
+    def __post_init__(self):
+        _check("neighbour definition", self, ("pairs",))
+        if self.pairs is None:
+            raise ItemError(f"neighbour definition {self.name!r}: pairs= is required")
 
     @property
     def label(self) -> str:
@@ -46,6 +66,11 @@ class LocalVariable:
     params: dict[str, Any] = field(default_factory=dict)
     version: str = "1"
     doc: str = ""
+
+    def __post_init__(self):
+        _check("local variable", self, ("compute",))
+        if self.compute is None:
+            raise ItemError(f"local variable {self.name!r}: compute= is required")
 
     @property
     def label(self) -> str:
@@ -74,6 +99,15 @@ class StrainEstimator:
     version: str = "1"
     doc: str = ""
 
+    def __post_init__(self):
+        _check("strain estimator", self, ("pairs", "frame", "per_triangle", "per_grain"))
+        if (self.pairs is None) == (self.frame is None):
+            got = "both" if self.pairs is not None else "neither"
+            raise ItemError(f"strain estimator {self.name!r}: give exactly one of pairs= or frame= (got {got})")
+        if self.pairs is not None and (self.per_grain is not None or self.per_triangle is not None):
+            raise ItemError(f"strain estimator {self.name!r}: per_grain= / per_triangle= fields need frame= "
+                            "(they are evaluated on the increment)")
+
     @property
     def label(self) -> str:
         return _label(self.name, self.params)
@@ -100,6 +134,11 @@ class RunAnalysis:
     version: str = "1"
     params: dict[str, Any] = field(default_factory=dict)
     doc: str = ""
+
+    def __post_init__(self):
+        _check("run analysis", self, ("compute",))
+        if self.compute is None:
+            raise ItemError(f"run analysis {self.name!r}: compute= is required")
 
     @property
     def label(self) -> str:
