@@ -60,7 +60,7 @@ def prepare(n: int) -> dict:
     bt = BiaxialTest(_config(n, 1))
     t = time.perf_counter()
     bt.prepare()  # the random gas, compacted isotropically to 100 kPa (gkin.engines.preparation)
-    state = bt.frame()
+    state = bt.frame().as_dict()
     with open(_cache(n), "wb") as f:
         pickle.dump({"grains": bt.grain_arrays(), "reference": bt.reference.as_dict(), "state": state,
                      "prep_s": time.perf_counter() - t}, f)

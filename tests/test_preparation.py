@@ -100,7 +100,7 @@ def test_frame_0_is_isotropic_and_rigid(name, base, over):
     t = BiaxialTest(cfg)
     try:
         t.prepare()
-        fr = t.frame()
+        fr = t.frame().as_dict()
         state = frame_state(fr, fr["contacts"], fr["wall_contacts"], t.grain_arrays(), cfg.physics_dict())
     finally:
         t.release()

@@ -14,6 +14,7 @@ import pytest
 import gkin
 from gkin import figures, runs
 from gkin.analysis.evaluate import evaluate_run
+from gkin.frame import Frame
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -149,7 +150,7 @@ def test_snapshot_draws_polygons_as_they_are(tmp_path):
         f["position"] = np.array([[0.0, 0.0], [3e-3, 0.0], [0.0, 3e-3]])
         f["rotation"] = np.array([np.pi / 4, 0.0, 0.0]) * k
         f["walls"] = np.array([-3e-3, 6e-3, -3e-3, 6e-3])
-        w.write_frame(f)
+        w.write_frame(Frame.from_dict(f))
     w.complete()
     fig = figures.snapshot(gkin.open(tmp_path / "poly.zarr").run("poly"), -1, "rotation")
     paths = fig.get_axes()[0].collections[0].get_paths()

@@ -14,6 +14,7 @@ import zarr
 
 import gkin
 from gkin.store import StoreError, open_store
+from gkin.frame import Frame
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -45,7 +46,7 @@ def test_round_trip(tmp_path):
     w.begin(grains, {"width": 1.0, "height": 2.0, "step": 0, "region": [0, 0, 1, 2]})
     frames = [_frame(n, m, k, rng) for k, m in enumerate((5, 0, 9))]
     for f in frames:
-        w.write_frame(f)
+        w.write_frame(Frame.from_dict(f))
     run = gkin.open(tmp_path / "s.zarr").run("abc")
     assert run.status == "running" and not run.complete  # not marked yet
     w.complete(timings={"wall_s": 1.0})
@@ -88,7 +89,7 @@ def test_frames_beyond_the_commit_marker_are_not_read(tmp_path):
     st = open_store(tmp_path / "s.zarr")
     w = st.create_run("r", {})
     w.begin({"radius": np.ones(3), "mass": np.ones(3), "inertia": np.ones(3)}, {"region": [0, 0, 1, 1]})
-    w.write_frame(_frame(3, 2, 0, rng))
+    w.write_frame(Frame.from_dict(_frame(3, 2, 0, rng)))
     # a crash between writing a frame's arrays and its offsets: only positions got through
     pos = w.g["frames/position"]
     pos.resize((2, 3, 2))
@@ -154,3 +155,29 @@ def test_interrupted_run_is_never_complete_and_is_redone(tmp_path, sig):
     # an incomplete run stays in the store as not complete: the next `gkin run` redoes it
     st = open_store(store)
     assert rid in st and not st.run(rid).complete
+
+
+def test_frame_is_typed_and_checked(tmp_path):
+    """write_frame takes a Frame, whose tables are checked when it is made: a missing field fails
+    even with no contacts, and the contact count is the one every field agrees on."""
+    from gkin.frame import FrameError
+
+    rng = np.random.default_rng(1)
+    d = _frame(4, 0, 0, rng)
+    missing = {**d, "contacts": {k: v for k, v in d["contacts"].items() if k != "bonded"}}
+    with pytest.raises(FrameError, match="bonded"):
+        Frame.from_dict(missing)
+    d3 = _frame(4, 3, 0, rng)
+    ragged = {**d3, "contacts": {**d3["contacts"], "fn": np.zeros(2)}}
+    with pytest.raises(FrameError, match=r"contacts.fn: 2 rows, the other fields have 3"):
+        Frame.from_dict(ragged)
+    with pytest.raises(FrameError, match=r"frame.position: shape \(4, 3\)"):
+        Frame.from_dict({**d3, "position": np.zeros((4, 3))})
+    st = open_store(tmp_path / "t.zarr")
+    w = st.create_run("t", {"params": {}})
+    w.begin({"radius": np.ones(4), "mass": np.ones(4), "inertia": np.ones(4), "shape": np.zeros(4, np.int8)},
+            {"region": [0, 0, 1, 1]})
+    with pytest.raises(StoreError, match="must be a gkin.frame.Frame"):
+        w.write_frame(d3)
+    w.write_frame(Frame.from_dict(d3))
+    assert len(gkin.open(tmp_path / "t.zarr").run("t").contacts(0)["pair"]) == 3

@@ -37,12 +37,13 @@ from gkin.engines import walls
 from gkin.engines.engine import Engine
 from gkin.engines.preparation import ConsolidationError  # noqa: F401  (raised by prepare)
 from gkin.engines.walls import BOTTOM, FIXED, LEFT, RIGHT, SERVO, TOP, VELOCITY
+from gkin.frame import Contacts, Frame, WallContacts
 from gkin.mechanics import at_coulomb_limit, love_weber_stress
 
 
 class FrameSink(Protocol):
     def begin(self, grains: dict, reference: dict) -> None: ...
-    def write_frame(self, frame: dict) -> None: ...
+    def write_frame(self, frame: Frame) -> None: ...
 
 
 Progress = Callable[[str, dict], None]
@@ -120,7 +121,7 @@ class BiaxialTest:
         for k in (LEFT, RIGHT):
             sys.set_wall(k, mode=SERVO, target=self.cfg.lateral_stress)
 
-    def frame(self) -> dict:
+    def frame(self, solver: dict | None = None) -> Frame:
         sys = self.sys
         st = sys.state()
         w = sys.wall_state()
@@ -135,27 +136,26 @@ class BiaxialTest:
         contacts["sliding"] = at_coulomb_limit(contacts["fn"], contacts["ft"], self.cfg.contact.friction,
                                                contacts["bonded"])
         wall_contacts = sys.wall_contacts()
-        return {
-            "time": sys.step_count * self.dt,
-            "step": sys.step_count,
-            "axial_strain": -strain[1, 1],
-            "strain": strain,
-            "stress": stress,
-            "stress_love": love_weber_stress(contacts, wall_contacts, st["position"], Wd * Hd * t),
-            "walls": p,
-            "wall_velocity": np.array(walls.SIGN) * w["speed"],
-            "wall_force": F,
-            **st,
-            "contacts": contacts,
-            "wall_contacts": wall_contacts,
-        }
+        return Frame(
+            time=sys.step_count * self.dt,
+            step=sys.step_count,
+            axial_strain=-strain[1, 1],
+            strain=strain,
+            stress=stress,
+            stress_love=love_weber_stress(contacts, wall_contacts, st["position"], Wd * Hd * t),
+            walls=p,
+            wall_velocity=np.array(walls.SIGN) * w["speed"],
+            wall_force=F,
+            position=st["position"], velocity=st["velocity"], rotation=st["rotation"], spin=st["spin"],
+            contacts=Contacts(**contacts),
+            wall_contacts=WallContacts(**wall_contacts),
+            solver=solver or {},
+        )
 
     def _run_frames(self, sink: FrameSink, n_frames: int, steps_per_frame: int, first_diag: dict) -> None:
         """Write frame 0 (current state), then n_frames more, steps_per_frame apart."""
         sys = self.sys
-        fr = self.frame()
-        fr["solver"] = first_diag
-        sink.write_frame(fr)
+        sink.write_frame(self.frame(first_diag))
         sys.force_rebuild()
         target = self.cfg.compression.axial_strain if self.cfg.branch is None else None
         t0 = _time.perf_counter()
@@ -176,9 +176,7 @@ class BiaxialTest:
                     "axial_strain": self._axial_strain(), "target": target,
                     "steps_per_s": done / el, "eta_s": (total - done) / (done / el),
                 })
-            fr = self.frame()
-            fr["solver"] = diag
-            sink.write_frame(fr)
+            sink.write_frame(self.frame(diag))
             sys.force_rebuild()
 
     def _axial_strain(self) -> float:

@@ -12,6 +12,7 @@ import numpy as np
 import zarr
 from gkin.store.arrays import COMPRESSORS, StoreError, new_array  # noqa: F401  (COMPRESSORS: re-exported)
 from gkin.store.entries import read_entry
+from gkin.frame import Frame
 from gkin.store.integrity import _own_keys, manifest
 
 from gkin.version import __version__
@@ -103,16 +104,22 @@ class RunWriter:
             new_array(cg, "offsets", (1,), (1024,), "i8", ("frame_edge",))[0] = 0
         g.attrs["reference"] = _jsonable(reference)
 
-    def write_frame(self, frame: dict) -> None:
+    def write_frame(self, frame: Frame) -> None:
+        """Append one frame (:class:`gkin.frame.Frame`, shapes checked when it was made)."""
+        if not isinstance(frame, Frame):
+            raise StoreError(f"write_frame: got {type(frame).__name__}, must be a gkin.frame.Frame "
+                             "(Frame.from_dict builds one from the nested dict form)")
+        if frame.n_grains != self.n:
+            raise StoreError(f"write_frame: {frame.n_grains} grains, the run has {self.n}")
         g = self.g
         fr = g["frames"]
         k = self.n_frames
         for name in (*_FRAME_SCALARS, *_FRAME_TENSORS, *_FRAME_WALLS, "position", "velocity", "rotation", "spin"):
             a = fr[name]
             a.resize((k + 1, *a.shape[1:]))
-            a[k] = np.asarray(frame[name])
+            a[k] = np.asarray(getattr(frame, name))
         sv = g["solver"]
-        solver = frame.get("solver", {})
+        solver = frame.solver
         for name in _SOLVER:
             a = sv[name]
             a.resize((k + 1,))
@@ -120,14 +127,14 @@ class RunWriter:
         for gname, fields, counter in (("contacts", _CONTACT_FIELDS, "_n_contacts"),
                                        ("wall_contacts", _WALL_CONTACT_FIELDS, "_n_wall_contacts")):
             cg = g[gname]
-            data = frame[gname]
+            data = getattr(frame, gname)
             m0 = getattr(self, counter)
-            m = len(next(iter(data.values())))
+            m = len(data)
             for name in fields:
                 a = cg[name]
                 a.resize((m0 + m, *a.shape[1:]))
                 if m:
-                    a[m0:m0 + m] = np.asarray(data[name])
+                    a[m0:m0 + m] = getattr(data, name)
             setattr(self, counter, m0 + m)
         # commit markers last
         for gname, counter in (("wall_contacts", "_n_wall_contacts"), ("contacts", "_n_contacts")):
