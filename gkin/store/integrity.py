@@ -95,3 +95,29 @@ def _size(store, key: str) -> int | None:
         return int(sync(getsize(key)))
     except Exception:
         return None
+
+
+CONTENT_GROUPS = ("grains", "frames", "contacts", "wall_contacts", "solver")
+CONTENT_ATTRS = ("params", "reference", "parent")
+
+
+def content_digest(run_group) -> str:
+    """SHA-256 of what a run *is*: every decoded array of its grains, frames, contacts, wall
+    contacts and solver diagnostics (name, dtype, shape, bytes) and its parameters, reference and
+    parent; not how it is encoded (compressor, chunking) nor when or where it ran (timings,
+    versions, host). Two runs of one configuration and seed have the same digest exactly when
+    they are the same trajectory bit for bit."""
+    import hashlib
+
+    import numpy as np
+
+    h = hashlib.sha256()
+    for grp in CONTENT_GROUPS:
+        g = run_group[grp]
+        for name in sorted(g.array_keys()):
+            a = np.ascontiguousarray(g[name][...])
+            h.update(f"{grp}/{name}{a.dtype}{a.shape}".encode())
+            h.update(a.tobytes())
+    attrs = dict(run_group.attrs)
+    h.update(json.dumps({k: attrs.get(k) for k in CONTENT_ATTRS}, sort_keys=True).encode())
+    return h.hexdigest()

@@ -1,0 +1,71 @@
+"""Behaviour is unchanged by refactoring: two small runs (a DEM run and a contact-dynamics run of
+polygons) have the content digest (:func:`gkin.store.integrity.content_digest`: decoded arrays and
+parameters) recorded with the code before the engines, the store and the plugins were reorganised
+(commit 27b71a5, issue 13).
+
+Floating-point results depend on the machine code Taichi's LLVM emits for this CPU (fused
+multiply-adds, vector width), so the digests are asserted on the CPU features and library
+versions they were recorded with, and the test says so and skips elsewhere.
+"""
+
+from __future__ import annotations
+
+import platform
+from importlib.metadata import version
+
+import pytest
+import zarr
+
+from gkin import config, runs
+from gkin.store.integrity import content_digest
+
+CASES = {
+    "dem": ({"seed": 5, "sample": {"n_grains": 150}, "consolidation": {"equilibrium_ratio": 5e-3},
+             "compression": {"velocity": 0.05, "axial_strain": 0.01, "frame_every": 0.005}},
+            "89e21081a3f0f983bd9b917e0d664cdce7ccc3861bc41b0116592af372fa8c1c"),
+    "cd-polygons": ({"engine": "cd", "seed": 4, "sample": {"n_grains": 120, "shape": "polygon"}, "cd": {"dt": 5e-5},
+                     "consolidation": {"check_every": 500},
+                     "compression": {"velocity": 0.05, "axial_strain": 0.006, "frame_every": 0.003}},
+                    "fbdb3a25fdaa36bf96e51974208002d3bfaacfb2dde09673ef8ad3450f97ced7"),
+}
+RECORDED_ON = {"machine": "x86_64", "cpu_flags": ("avx2", "avx512dq", "avx512f", "fma"), "taichi": "1.7.4"}
+
+
+def _platform() -> dict:
+    flags = ()
+    try:
+        with open("/proc/cpuinfo") as f:
+            line = next(ln for ln in f if ln.startswith("flags"))
+        have = set(line.split(":", 1)[1].split())
+        flags = tuple(sorted(have & {"avx2", "avx512dq", "avx512f", "fma"}))
+    except (OSError, StopIteration):
+        pass
+    return {"machine": platform.machine(), "cpu_flags": flags, "taichi": version("taichi")}
+
+
+@pytest.mark.parametrize("case", list(CASES), ids=list(CASES))
+def test_a_small_run_is_bitwise_what_it_was_before_the_reorganisation(case, tmp_path):
+    here = _platform()
+    if here != RECORDED_ON:
+        pytest.skip(f"digests recorded on {RECORDED_ON}; this machine is {here}")
+    cfg_dict, recorded = CASES[case]
+    path = str(tmp_path / "r.zarr")
+    rid = runs.execute(config.from_dict(cfg_dict), path).run_id
+    got = content_digest(zarr.open_group(path, mode="r")["runs"][rid])
+    assert got == recorded
+
+
+def test_the_digest_sees_one_changed_value(tmp_path):
+    """The digest is not blind: one rotation changed by one ulp changes it."""
+    import numpy as np
+
+    path = str(tmp_path / "r.zarr")
+    rid = runs.execute(config.from_dict(CASES["dem"][0]), path).run_id
+    g = zarr.open_group(path, mode="a")["runs"][rid]
+    before = content_digest(g)
+    rot = g["frames/rotation"]
+    v = rot[1, 0]
+    rot[1, 0] = np.nextafter(v, np.inf)
+    assert content_digest(g) != before
+    rot[1, 0] = v
+    assert content_digest(g) == before
