@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+import shutil
+from pathlib import Path
 
 import pytest
 
@@ -35,15 +37,29 @@ def small_config(**over) -> config.RunConfig:
     return config.from_dict(d)
 
 
+def _copy(master, tmp_path_factory, name: str):
+    """A module's own copy of a session store: a module may add runs or analyses to it without
+    another module ever seeing them (results never depend on test order)."""
+    path, rid = master
+    dst = tmp_path_factory.mktemp(name) / Path(path).name
+    shutil.copytree(path, dst)
+    return str(dst), rid
+
+
 @pytest.fixture(scope="session")
-def small_store(tmp_path_factory):
-    """A store with one complete few-hundred-grain biaxial test (free rotation)."""
+def _small_master(tmp_path_factory):
+    """One complete few-hundred-grain biaxial test (free rotation), computed once and only copied."""
     from gkin import runs
 
     path = str(tmp_path_factory.mktemp("store") / "small.zarr")
-    cfg = small_config()
-    res = runs.execute(cfg, path)
+    res = runs.execute(small_config(), path)
     return path, res.run_id
+
+
+@pytest.fixture(scope="module")
+def small_store(_small_master, tmp_path_factory):
+    """This module's copy of the small store: (path, run id)."""
+    return _copy(_small_master, tmp_path_factory, "small")
 
 
 # the same sample, test and loading as SMALL, with rigid grains (contact dynamics)
@@ -51,14 +67,19 @@ CD_SMALL = {"engine": "cd", "cd": {"dt": 5e-5}, "consolidation": {"check_every":
 
 
 @pytest.fixture(scope="session")
-def cd_store(tmp_path_factory):
-    """A store with one complete contact-dynamics biaxial test of the SMALL sample."""
+def _cd_master(tmp_path_factory):
     from gkin import runs
 
     path = str(tmp_path_factory.mktemp("cdstore") / "cd.zarr")
-    cfg = small_config(**CD_SMALL)
-    res = runs.execute(cfg, path)
+    res = runs.execute(small_config(**CD_SMALL), path)
     return path, res.run_id
+
+
+@pytest.fixture(scope="module")
+def cd_store(_cd_master, tmp_path_factory):
+    """This module's copy of a store with one complete contact-dynamics biaxial test of the
+    SMALL sample."""
+    return _copy(_cd_master, tmp_path_factory, "cd")
 
 
 def far_walls(sys, size: float = 1.0) -> None:

@@ -197,22 +197,24 @@ def test_orientation_bins_of_pure_shear_are_the_analytic_curves():
     assert discrepancy(d, continuum_curves(A, 3600)) < 2e-3
 
 
-@pytest.mark.parametrize("kind", ["neighbours", "variable", "estimator"])
-def test_builtins_pass_the_plugin_contract(kind):
-    regs = [g for g in plugins_mod.registered(plugins_mod.manager(entry_points=False)) if g.kind == kind]
-    for g in regs:
-        if kind == "neighbours":
-            testing.check_neighbour_definition(g.item)
-        elif kind == "variable":
-            testing.check_local_variable(g.item)
-        elif g.label == "boundary":
-            testing.check_strain_estimator(g.item, diagonal_only=True)
-        elif g.label == "isotropic":
-            with pytest.raises(AssertionError):  # exact only on isotropic fabrics
-                testing.check_strain_estimator(g.item)
-            testing.check_strain_estimator(g.item, tolerance=0.15)
-        else:
+BUILTIN_ITEMS = [g for g in plugins_mod.registered(plugins_mod.manager(entry_points=False))
+                 if g.kind in ("neighbours", "variable", "estimator")]
+
+
+@pytest.mark.parametrize("g", BUILTIN_ITEMS, ids=[f"{g.kind}:{g.label}" for g in BUILTIN_ITEMS])
+def test_builtins_pass_the_plugin_contract(g):
+    if g.kind == "neighbours":
+        testing.check_neighbour_definition(g.item)
+    elif g.kind == "variable":
+        testing.check_local_variable(g.item)
+    elif g.label == "boundary":
+        testing.check_strain_estimator(g.item, diagonal_only=True)
+    elif g.label == "isotropic":
+        with pytest.raises(AssertionError):  # exact only on isotropic fabrics
             testing.check_strain_estimator(g.item)
+        testing.check_strain_estimator(g.item, tolerance=0.15)
+    else:
+        testing.check_strain_estimator(g.item)
 
 
 def test_contract_catches_a_wrong_estimator():

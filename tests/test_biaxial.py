@@ -8,6 +8,7 @@ import pytest
 import gkin
 from gkin import runs
 from conftest import small_config
+from helpers import check_love_weber_equals_walls, love_weber_from_store
 
 
 def test_consolidated_stresses_within_one_percent(small_store):
@@ -97,30 +98,6 @@ def test_branch_bonded_loses_no_contact_and_carries_tension(small_store):
         assert not c["sliding"][c["bonded"]].any()
     # lateral extension of the sample puts some bonds in tension
     assert (child.contacts(child.n_frames - 1)["fn"] < 0).sum() > 0
-
-
-def love_weber_from_store(run, k) -> np.ndarray:
-    """σ = (1/(W H t)) Σ_grains Σ_contacts (x_c − x_p) ⊗ f_c from the stored arrays alone: the
-    grain contacts (both ends) and the wall contacts (tension positive)."""
-    fr, c, wc = run.frame(k), run.contacts(k), run.wall_contacts(k)
-    x = fr["position"]
-    n, t = c["normal"], np.column_stack([-c["normal"][:, 1], c["normal"][:, 0]])
-    f = c["fn"][:, None] * n + c["ft"][:, None] * t  # on pair[:, 0], by pair[:, 1]
-    i, j = c["pair"][:, 0], c["pair"][:, 1]
-    s = np.einsum("ka,kb->ab", c["point"] - x[i], f) + np.einsum("ka,kb->ab", c["point"] - x[j], -f)
-    nw, tw = wc["normal"], np.column_stack([-wc["normal"][:, 1], wc["normal"][:, 0]])
-    fw = wc["fn"][:, None] * nw + wc["ft"][:, None] * tw  # on the grain, by the wall
-    s += np.einsum("ka,kb->ab", wc["point"] - x[wc["grain"]], fw)
-    w = fr["walls"]
-    return s / ((w[1] - w[0]) * (w[3] - w[2]) * run.params["sample"]["thickness"])
-
-
-def check_love_weber_equals_walls(run, rtol=0.01):
-    for k in range(run.n_frames):
-        walls = run.frame(k)["stress"]
-        love = love_weber_from_store(run, k)
-        np.testing.assert_allclose(np.diag(love), np.diag(walls), rtol=rtol, err_msg=f"frame {k}")
-        np.testing.assert_allclose(love, run.frame(k)["stress_love"], rtol=1e-9, atol=1e-9 * abs(walls).max())
 
 
 def test_stress_from_stored_contacts_is_the_wall_stress(small_store):

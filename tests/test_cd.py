@@ -11,68 +11,7 @@ import math
 import numpy as np
 import pytest
 
-from gkin.engines import grains as G
-from gkin.engines.cd import ContactDynamics
-from gkin.engines.walls import BOTTOM, FIXED, LEFT, RIGHT, TOP
-
-N = 10
-R = 1e-3
-RHO = 2650.0
-GRAV = 9.81
-REGION = (-0.05, -0.01, 0.05, 0.05)
-ALERT = 2e-5
-
-
-def square(side=2 * R):
-    h = 0.5 * side
-    return np.array([[-h, -h], [h, -h], [h, h], [-h, h]])
-
-
-def rectangle(w, hgt):
-    return np.array([[-w / 2, -hgt / 2], [w / 2, -hgt / 2], [w / 2, hgt / 2], [-w / 2, hgt / 2]])
-
-
-def mixed(shapes) -> G.Grains:
-    """Grains from a list of 'disk' (radius R) or vertex arrays, padded to N with disks."""
-    shapes = list(shapes) + ["disk"] * (N - len(shapes))
-    polys = [s for s in shapes if not isinstance(s, str)]
-    pg = G.polygons(polys, RHO) if polys else None
-    radius, mass, inertia = np.zeros(N), np.zeros(N), np.zeros(N)
-    shape = np.zeros(N, np.int8)
-    verts = np.zeros((N, 8, 2))
-    nv = np.zeros(N, np.int32)
-    d = G.disks([R], RHO)
-    k = 0
-    for i, s in enumerate(shapes):
-        if isinstance(s, str):
-            radius[i], mass[i], inertia[i] = d.radius[0], d.mass[0], d.inertia[0]
-        else:
-            radius[i], mass[i], inertia[i] = pg.radius[k], pg.mass[k], pg.inertia[k]
-            shape[i] = G.POLYGON
-            nv[i] = pg.n_vertices[k]
-            verts[i, : pg.vertices.shape[1]] = pg.vertices[k]
-            k += 1
-    return G.Grains(radius, mass, inertia, shape, verts, nv)
-
-
-def system(grains, *, dt=1e-4, mu=0.3, wall_mu=0.3, tol=1e-12, maxit=2000, gravity=(0.0, -GRAV), **kw):
-    sys = ContactDynamics.create(grains, region=REGION, skin=2e-4, alert=ALERT, r_bounds=(0.4 * R, 6e-3), vmax=8)
-    sys.set_solver(dt=dt, alert=ALERT, tolerance=tol, max_iterations=maxit, check_every=1, **kw)
-    sys.set_friction(mu)
-    sys.set_walls(mass=1.0, mu=wall_mu)
-    for k, p in zip((LEFT, RIGHT, BOTTOM, TOP), (-0.045, 0.045, 0.0, 0.045)):
-        sys.set_wall(k, mode=FIXED, pos=p)
-    sys.set_gravity(gravity)
-    return sys
-
-
-def parked(n_used: int) -> np.ndarray:
-    """Positions resting on the floor, far right, for the grains a test does not use."""
-    x = np.zeros((N, 2))
-    x[n_used:, 0] = 0.02 + 3 * R * np.arange(N - n_used)
-    x[n_used:, 1] = R
-    return x
-
+from helpers import GRAV, N, R, mixed, parked, rectangle, square, system
 
 @pytest.fixture()
 def release():

@@ -14,7 +14,7 @@ from gkin import runs
 from gkin.engines.biaxial import BiaxialTest
 
 from conftest import CD_SMALL, small_config
-from test_biaxial import check_love_weber_equals_walls
+from helpers import check_love_weber_equals_walls
 
 
 def test_cd_run_is_complete_with_solver_diagnostics(cd_store):
@@ -88,7 +88,7 @@ def test_mobilised_friction_dem_and_cd_agree(small_store):
     try:
         t.restore(dem.grains(), dem.attrs["reference"], dem.state(0))
         t.sys.set_condition("free")
-        t._run_frames(frames, dem.n_frames - 1, t._steps_per_frame(cfg.compression.frame_every), {})
+        t.run_frames(frames, dem.n_frames - 1, t.steps_per_frame(cfg.compression.frame_every), {})
     finally:
         t.release()
     ea = dem.series("axial_strain")

@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from helpers import mid_run, wait_for
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -157,16 +158,14 @@ def test_a_runs_array_is_one_line(tmp_path):
 
 def test_ctrl_c_of_a_sweep_says_what_is_kept(tmp_path):
     import signal
-    import time
 
     wf = ROOT / "workflows" / "quick.toml"
     store = tmp_path / "s.zarr"
     proc = subprocess.Popen([sys.executable, "-m", "gkin.cli", "sweep", str(wf), "--store", str(store), "--quiet"],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    t0 = time.time()
-    while not (store / "runs").exists() and time.time() - t0 < 120:
-        time.sleep(0.1)
-    time.sleep(1.0)
+    # interrupt provably mid-sweep: a run is executing (running, a frame written)
+    wait_for(lambda: mid_run(store), 180, "a run of the sweep to be executing")
+    assert proc.poll() is None, "the sweep ended before it could be interrupted"
     proc.send_signal(signal.SIGINT)
     out, err = proc.communicate(timeout=120)
     lines = [l for l in err.splitlines() if l.strip() and "distributed" not in l]

@@ -10,7 +10,7 @@ import pytest
 
 from gkin.engines import grains as G
 
-from test_cd import mixed, system, parked
+from helpers import mixed, parked, system
 
 
 def regular(n, r, phase=0.0):
@@ -54,7 +54,7 @@ def test_random_polygons_follow_the_law(elongation):
     verts = G.random_polygon_vertices(d, rng, elongation=elongation, n_min=5, n_max=8, jitter=0.3)
     counts = np.array([len(v) for v in verts])
     assert counts.min() == 5 and counts.max() == 8
-    ratios = []
+    ratios, axes = [], []
     for v, di in zip(verts, d):
         e = np.roll(v, -1, axis=0) - v
         turn = e[:, 0] * np.roll(e, -1, axis=0)[:, 1] - e[:, 1] * np.roll(e, -1, axis=0)[:, 0]
@@ -65,12 +65,19 @@ def test_random_polygons_follow_the_law(elongation):
         p = (v - v.mean(axis=0)) @ vt.T
         ext = np.ptp(p, axis=0)
         ratios.append(ext.max() / ext.min())
+        axes.append(np.arctan2(vt[0, 1], vt[0, 0]) % np.pi)
     med = np.median(ratios)
     if elongation == 1.0:
         assert med < 1.35
     else:
         assert 2.5 < med < 3.3
-    # no preferential direction: orientations of the long axes spread over [0, π)
+    # no preferential direction: the long axes' orientation tensor is isotropic, |⟨e^{2iθ}⟩| of
+    # 400 random directions ~ 1/√400 = 0.05 (a fixed direction would give 1), and every
+    # quarter of [0, π) holds its share
+    axes = np.asarray(axes)
+    assert abs(np.mean(np.exp(2j * axes))) < 0.15
+    quarters = np.histogram(axes, bins=4, range=(0.0, np.pi))[0]
+    assert quarters.min() > 0.6 * len(axes) / 4
     g = G.polygons(verts, 2650.0)
     assert np.all(g.mass > 0) and np.all(g.inertia > 0)
 

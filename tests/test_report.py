@@ -117,7 +117,17 @@ def test_report_writes_index_and_only_existing_files_and_lists_failures(analysed
                  f"strain_{rid}", f"strain_{child}", f"snapshot_rotation_{rid}"):
         assert f"{stem}.png" in refs and f"{stem}.svg" in refs, stem
     assert "broken00" in index and "failed on purpose" in index
-    assert "mean |rotation|" in index and ("dilatant" in index or "contractant" in index)
+    assert "mean |rotation|" in index
+    # the dilatancy word is the sign of Δ ln(W·H) over the stated window, recomputed from the frames
+    run = gkin.open(store).run(rid)
+    vol = run.analysis("run/volumetric")
+    eps = run.series("axial_strain")
+    walls = run.series("walls")
+    area = (walls[:, 1] - walls[:, 0]) * (walls[:, 3] - walls[:, 2])
+    k0 = int(np.flatnonzero(eps >= vol["dilatancy_from_strain"] - 1e-12)[0])
+    dilatant = np.log(area[-1] / area[k0]) > 0
+    assert bool(vol["dilatant"]) == dilatant
+    assert f"<b>{'dilatant' if dilatant else 'contractant'}</b>" in index
     assert re.search(r"r ≤ [0-9.]+ D<sub>m</sub>", index)
 
 
@@ -133,7 +143,7 @@ def test_to_xarray(small_store):
 
 def test_snapshot_draws_polygons_as_they_are(tmp_path):
     from gkin.store import open_store
-    from test_store import _frame
+    from helpers import random_frame
 
     rng = np.random.default_rng(0)
     st = open_store(tmp_path / "poly.zarr")
@@ -146,7 +156,7 @@ def test_snapshot_draws_polygons_as_they_are(tmp_path):
              "shape": np.array([1, 1, 0], np.int8), "vertices": verts, "n_vertices": np.array([4, 4, 0])},
             {"region": [0, 0, 1, 1]})
     for k in range(2):
-        f = _frame(n, 0, k, rng)
+        f = random_frame(n, 0, k, rng)
         f["position"] = np.array([[0.0, 0.0], [3e-3, 0.0], [0.0, 3e-3]])
         f["rotation"] = np.array([np.pi / 4, 0.0, 0.0]) * k
         f["walls"] = np.array([-3e-3, 6e-3, -3e-3, 6e-3])

@@ -15,26 +15,9 @@ import zarr
 import gkin
 from gkin.store import StoreError, open_store
 from gkin.frame import Frame
+from helpers import random_frame
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def _frame(n, m, k, rng):
-    return {
-        "time": 0.1 * k, "step": 10 * k, "axial_strain": 0.01 * k,
-        "strain": rng.normal(size=(2, 2)), "stress": rng.normal(size=(2, 2)), "stress_love": rng.normal(size=(2, 2)),
-        "walls": rng.normal(size=4), "wall_velocity": rng.normal(size=4), "wall_force": rng.normal(size=4),
-        "position": rng.normal(size=(n, 2)), "velocity": rng.normal(size=(n, 2)),
-        "rotation": rng.normal(size=n), "spin": rng.normal(size=n),
-        "contacts": {"pair": rng.integers(0, n, (m, 2)).astype(np.int32), "point": rng.normal(size=(m, 2)),
-                     "normal": rng.normal(size=(m, 2)), "fn": rng.normal(size=m), "ft": rng.normal(size=m),
-                     "sliding": rng.random(m) < 0.5, "slipping": rng.random(m) < 0.5,
-                     "bonded": rng.random(m) < 0.5},
-        "wall_contacts": {"grain": np.arange(3, dtype=np.int32), "wall": np.array([0, 1, 3], np.int8),
-                          "point": rng.normal(size=(3, 2)), "normal": rng.normal(size=(3, 2)),
-                          "fn": rng.normal(size=3), "ft": rng.normal(size=3)},
-        "solver": {"unbalanced_ratio": 1e-3, "n_contacts": m},
-    }
 
 
 def test_round_trip(tmp_path):
@@ -44,7 +27,7 @@ def test_round_trip(tmp_path):
     n = 7
     grains = {"radius": rng.random(n), "mass": rng.random(n), "inertia": rng.random(n), "shape": np.zeros(n, np.int8)}
     w.begin(grains, {"width": 1.0, "height": 2.0, "step": 0, "region": [0, 0, 1, 2]})
-    frames = [_frame(n, m, k, rng) for k, m in enumerate((5, 0, 9))]
+    frames = [random_frame(n, m, k, rng) for k, m in enumerate((5, 0, 9))]
     for f in frames:
         w.write_frame(Frame.from_dict(f))
     run = gkin.open(tmp_path / "s.zarr").run("abc")
@@ -89,7 +72,7 @@ def test_frames_beyond_the_commit_marker_are_not_read(tmp_path):
     st = open_store(tmp_path / "s.zarr")
     w = st.create_run("r", {})
     w.begin({"radius": np.ones(3), "mass": np.ones(3), "inertia": np.ones(3)}, {"region": [0, 0, 1, 1]})
-    w.write_frame(Frame.from_dict(_frame(3, 2, 0, rng)))
+    w.write_frame(Frame.from_dict(random_frame(3, 2, 0, rng)))
     # a crash between writing a frame's arrays and its offsets: only positions got through
     pos = w.g["frames/position"]
     pos.resize((2, 3, 2))
@@ -163,11 +146,11 @@ def test_frame_is_typed_and_checked(tmp_path):
     from gkin.frame import FrameError
 
     rng = np.random.default_rng(1)
-    d = _frame(4, 0, 0, rng)
+    d = random_frame(4, 0, 0, rng)
     missing = {**d, "contacts": {k: v for k, v in d["contacts"].items() if k != "bonded"}}
     with pytest.raises(FrameError, match="bonded"):
         Frame.from_dict(missing)
-    d3 = _frame(4, 3, 0, rng)
+    d3 = random_frame(4, 3, 0, rng)
     ragged = {**d3, "contacts": {**d3["contacts"], "fn": np.zeros(2)}}
     with pytest.raises(FrameError, match=r"contacts.fn: 2 rows, the other fields have 3"):
         Frame.from_dict(ragged)

@@ -10,7 +10,6 @@ import socket
 import subprocess
 import sys
 import threading
-import time
 from pathlib import Path
 
 import pytest
@@ -18,6 +17,7 @@ import pytest
 import gkin
 from gkin import workflow
 from gkin.config import ConfigError
+from helpers import wait_for
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -103,7 +103,7 @@ def test_sweep_uses_both_workers_then_resumes_without_computing(cluster, tmp_pat
     n_events = len(_task_events(client))
     res2 = run_sweep(wf, str(store), scheduler=cl.scheduler_address, progress=False)
     assert res2.submitted == 0 and all(r["status"] == "skipped" for r in res2.rows)
-    time.sleep(0.5)
+    client.run(lambda: None)  # a round trip to every worker: any event they had sent has arrived
     assert len(_task_events(client)) == n_events
     assert _run_bytes(store, st.run_ids()) == snapshot
 
@@ -149,23 +149,20 @@ def test_worker_killed_mid_run_is_redone_elsewhere(cluster, tmp_path):
     th = threading.Thread(target=lambda: out.setdefault("res", run_sweep(
         wf, str(store), scheduler=cl.scheduler_address, progress=False)))
     th.start()
-    killed = None
-    deadline = time.time() + 300
-    while time.time() < deadline and killed is None:
-        time.sleep(0.3)
+    def executing():  # (run id, worker pid) of a run with a frame written and not complete
         events = _task_events(client)[before:]
-        try:
-            runs = list(gkin.open(store, mode="r").runs())
-        except Exception:
-            continue
-        for r in runs:
-            if r.status == "running" and r.n_frames >= 1:
-                ev = [e for e in events if e["run"] == r.id]
-                if ev:
-                    os.kill(ev[-1]["pid"], signal.SIGKILL)
-                    killed = r.id
-                    break
-    assert killed is not None, "no run was caught executing"
+        for r in gkin.open(store, mode="r").runs():
+            ev = [e for e in events if e["run"] == r.id]
+            if r.status == "running" and r.n_frames >= 1 and ev:
+                return r.id, ev[-1]["pid"], r.n_frames
+        return None
+
+    killed, pid, frames_before = wait_for(executing, 300, "a run of the sweep to be executing")
+    os.kill(pid, signal.SIGKILL)
+    # provably mid-run: right after the kill the run is still incomplete, short of its frames
+    # (its retry can only start once the scheduler has seen the worker die)
+    after = gkin.open(store, mode="r").run(killed)
+    assert not after.complete and after.n_frames < 1 + round(0.03 / 0.005), (after.status, after.n_frames)
     th.join(timeout=600)
     res = out["res"]
     assert not res.failed, res.rows
@@ -190,11 +187,17 @@ def test_existing_cluster_by_address(tmp_path):
                                "--dashboard-address", ":0", "--no-show"],
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=tmp_path)]
     try:
-        time.sleep(2)
+        wait_for(lambda: socket.create_connection(("127.0.0.1", port), timeout=1).close() or True, 60,
+                 "the scheduler to listen")
         for _ in range(2):
             procs.append(subprocess.Popen([dask, "worker", f"tcp://127.0.0.1:{port}", "--nthreads", "1",
                                            "--nworkers", "1", "--no-dashboard"],
                                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=tmp_path))
+        from distributed import Client
+
+        with Client(f"tcp://127.0.0.1:{port}", timeout=30) as c:  # both workers are up before the sweep
+            workers = wait_for(lambda: len(c.scheduler_info()["workers"]) == 2 and set(c.scheduler_info()["workers"]),
+                               120, "two workers to join the scheduler")
         text = TINY.replace("seeds = [1, 2, 3]", "seeds = [21, 22]").replace(
             '[branches]\nat_strain = [0.005]\nconditions = ["blocked"]\nincrement = 0.005\n', "")
         text += f'\n[report]\nout = "{tmp_path / "ext-report"}"\n'
@@ -206,7 +209,7 @@ def test_existing_cluster_by_address(tmp_path):
         assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
         st = gkin.open(store)
         assert len(st.run_ids()) == 2 and all(x.complete for x in st.runs())
-        assert len({x.attrs["worker"] for x in st.runs()}) >= 1
+        assert {x.attrs["worker"] for x in st.runs()} <= workers  # ran on the given cluster's workers
         assert (tmp_path / "ext-report" / "index.html").is_file()  # the sweep ends with its report
     finally:
         for p in reversed(procs):

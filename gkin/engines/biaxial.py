@@ -152,7 +152,7 @@ class BiaxialTest:
             solver=solver or {},
         )
 
-    def _run_frames(self, sink: FrameSink, n_frames: int, steps_per_frame: int, first_diag: dict) -> None:
+    def run_frames(self, sink: FrameSink, n_frames: int, steps_per_frame: int, first_diag: dict) -> None:
         """Write frame 0 (current state), then n_frames more, steps_per_frame apart."""
         sys = self.sys
         sink.write_frame(self.frame(first_diag))
@@ -183,7 +183,8 @@ class BiaxialTest:
         p = self.sys.wall_positions()
         return (self.reference.height - (p[TOP] - p[BOTTOM])) / self.reference.height
 
-    def _steps_per_frame(self, frame_every: float) -> int:
+    def steps_per_frame(self, frame_every: float) -> int:
+        """Steps of one frame interval of ``frame_every`` axial strain at the configured speed."""
         return max(1, int(round(frame_every * self.reference.height / (self.cfg.compression.velocity * self.dt))))
 
     def prepare(self) -> dict:
@@ -210,9 +211,9 @@ class BiaxialTest:
         sink.begin(self.grain_arrays(), self.reference.as_dict())
         c = self.cfg.compression
         n_frames = int(round(c.axial_strain / c.frame_every))
-        spf = self._steps_per_frame(c.frame_every)
+        spf = self.steps_per_frame(c.frame_every)
         t = _time.perf_counter()
-        self._run_frames(sink, n_frames, spf, {"unbalanced_ratio": cons["unbalanced_ratio"]})
+        self.run_frames(sink, n_frames, spf, {"unbalanced_ratio": cons["unbalanced_ratio"]})
         timings["compress_s"] = _time.perf_counter() - t
         timings["steps"] = int(self.sys.step_count)
         timings["consolidation_steps"] = int(cons["steps"])
@@ -267,7 +268,7 @@ class BiaxialTest:
         sink.begin(self.grain_arrays(), self.reference.as_dict())
         fe = b.frame_every if b.frame_every is not None else self.cfg.compression.frame_every
         n_frames = max(1, int(round(b.increment / fe)))
-        self._run_frames(sink, n_frames, self._steps_per_frame(fe), {"unbalanced_ratio": float("nan")})
+        self.run_frames(sink, n_frames, self.steps_per_frame(fe), {"unbalanced_ratio": float("nan")})
         return {"compress_s": _time.perf_counter() - t, "steps": int(self.sys.step_count)}
 
     def release(self) -> None:
