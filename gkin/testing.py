@@ -1,24 +1,40 @@
-"""The contract every neighbour definition, local variable and strain estimator must meet.
+"""The conformance kit: the contract every neighbour definition, local variable and strain
+estimator must meet, checked on closed-form cases.
 
-Plugin authors call these from their own tests, as scikit-learn's ``check_estimator``::
+Plugin authors call these from their own tests, as scikit-learn's ``check_estimator``; the
+one-liner runs every check on every item a plugin module registers::
 
-    from gkin.testing import check_strain_estimator
-    def test_my_estimator():
-        check_strain_estimator(my_plugin.MY_ESTIMATOR)
+    import my_plugin
+    from gkin.testing import parametrize_with_checks
 
-Checks (each raises ``AssertionError`` naming what failed):
+    @parametrize_with_checks(my_plugin, references={"gabriel": my_brute_force_gabriel})
+    def test_gkin_contract(item, check):
+        check(item)
 
-- estimators: an affine displacement field δu = A x (any 2×2 A, with or without a rigid rotation)
-  on a random packing → the gradient A (pair estimators from the ``centres`` variable on Delaunay
-  pairs; frame estimators from the increment), exact to ``tolerance`` (1e-10) relative — pass a
-  larger ``tolerance`` for an estimator exact only on isotropic fabrics;
-  rigid motion (translation + rotation) → zero strain; permuting the pairs → the same result;
-  output shape (2, 2) and finite.
-- local variables: shape (M, 2); a rigid translation gives δl = 0 (centres) and a uniform
-  displacement field gives δl independent of the pair order; swapping the ends of a pair
-  changes the sign.
-- neighbour definitions: (M, 2) integer pairs, n < m, unique, indices in range; independent of
-  the order of the grains (relabelled grains give the relabelled pairs).
+Checks (each raises ``AssertionError`` naming the item and what failed):
+
+- local variables: shape (M, 2); a rigid translation gives δl = 0; swapping the ends of a pair
+  flips the sign; an affine field δu = A x with grains that do not turn gives δl = A l (any
+  relative displacement of points of rigid grains does); the same field with random finite
+  rotations of every grain (up to ±0.5 rad) gives what the item declares in ``rotations``
+  (none: A l; ``contact_point``: eq. 1 with R(δθ); ``contact_point_linear``: eq. 1 to first
+  order), with contact points placed unevenly along the branch so that r_m ≠ r_n; and two
+  hand-built two-disk cases state the conventions (m relative to n; a turn of m about its own
+  centre moves the contact point as a point of m).
+- neighbour definitions: (M, 2) integer pairs, n < m, unique, in range; the same pairs after
+  relabelling the grains, translating, rotating and (``scale_invariant``) scaling the packing;
+  equal to a brute-force ``reference(positions, radii) -> pairs`` when one is given.
+- strain estimators: an affine field (diagonal, pure strain, with a rigid rotation) on a random
+  isotropic packing → the gradient A within the item's declared ``affine_error`` (1e-10 for an
+  exact one; pair estimators get the ``centres`` variable on Delaunay pairs); rigid motion →
+  zero strain; the pairs' order does not matter; (2, 2) and finite; ``per_grain`` (N,) with at
+  least 90 % finite values, ``per_triangle`` (simplices, positive areas, finite gradients; each
+  triangle's gradient A when the estimator is exact).
+
+Helpers for authors: :func:`random_packing`, :func:`affine_increment` (per-grain rotations),
+:func:`synthetic_store` (a small valid store written without an engine, for end-to-end tests of
+``gkin analyze`` in a second); ``canonical_pairs``, ``cross_e3`` and ``rotate_minus_identity``
+are in :mod:`gkin.analysis`.
 """
 
 from __future__ import annotations
@@ -26,6 +42,8 @@ from __future__ import annotations
 import numpy as np
 
 from gkin.analysis.increment import Increment
+from gkin.analysis.neighbours import canonical_pairs, delaunay_pairs
+from gkin.analysis.variables import centres, cross_e3, rotate_minus_identity
 
 def random_packing(n: int = 400, seed: int = 0, d_min: float = 1.8e-3, d_max: float = 2.2e-3):
     """n non-overlapping disks (positions, radii) with a statistically isotropic second-order
@@ -47,42 +65,70 @@ def random_packing(n: int = 400, seed: int = 0, d_min: float = 1.8e-3, d_max: fl
 
 
 def affine_increment(positions, radii, A, rotation: float = 0.0, translation=(0.0, 0.0),
-                     contacts: dict | None = None) -> Increment:
+                     contacts: dict | None = None, rotations=None) -> Increment:
     """An increment whose displacement field is δu = A x + t, every grain also turning by
-    ``rotation`` (a rigid rotation of the grains adds nothing to the centres' field), over a
-    unit duration at constant velocity δu and spin ``rotation``."""
+    ``rotation`` (or by its own ``rotations[i]``; a rotation of the grains adds nothing to the
+    centres' field), over a unit duration at constant velocity δu and spin δθ."""
     x = np.asarray(positions, dtype=float)
     A = np.asarray(A, dtype=float)
     u = x @ A.T + np.asarray(translation)
+    theta = np.full(len(x), float(rotation)) if rotations is None else np.asarray(rotations, dtype=float)
+    if theta.shape != (len(x),):
+        raise ValueError(f"rotations: shape {theta.shape}, must be ({len(x)},)")
     lo, hi = x.min(axis=0), x.max(axis=0)
     walls_a = np.array([lo[0], hi[0], lo[1], hi[1]])
     corners = np.array([[lo[0], lo[1]], [hi[0], hi[1]]])
     moved = corners + corners @ A.T
     walls_b = np.array([moved[0, 0], moved[1, 0], moved[0, 1], moved[1, 1]])
-    # over a unit duration, at constant velocity and spin
-    return Increment(run_id="synthetic", a=0, b=1, position=x, displacement=u,
-                     rotation=np.full(len(x), rotation), radius=np.asarray(radii, dtype=float),
-                     contacts=contacts or {}, walls_a=walls_a, walls_b=walls_b,
-                     velocity=u.copy(), spin=np.full(len(x), rotation), duration=1.0)
+    return Increment(run_id="synthetic", a=0, b=1, position=x, displacement=u, rotation=theta,
+                     radius=np.asarray(radii, dtype=float), contacts=contacts or {}, walls_a=walls_a,
+                     walls_b=walls_b, velocity=u.copy(), spin=theta.copy(), duration=1.0)
+
+
+def branch_contacts(positions, radii, pairs) -> dict:
+    """Contacts on ``pairs`` with their point on the branch at R_n/(R_n + R_m) from n (so that
+    the lever arms r_n and r_m differ), normal from m to n."""
+    x, r = np.asarray(positions, float), np.asarray(radii, float)
+    p = canonical_pairs(pairs)
+    l = x[p[:, 1]] - x[p[:, 0]]
+    f = (r[p[:, 0]] / (r[p[:, 0]] + r[p[:, 1]]))[:, None]
+    return {"pair": p.astype(np.int32), "point": x[p[:, 0]] + f * l,
+            "normal": -l / np.linalg.norm(l, axis=1)[:, None]}
+
+
+def expected_local(inc, pairs, rotations: str) -> np.ndarray:
+    """What a variable declaring ``rotations`` must give on ``pairs`` of ``inc`` (module docstring)."""
+    p = np.asarray(pairs, dtype=np.int64)
+    n, m = p[:, 0], p[:, 1]
+    out = centres(inc, p)
+    if rotations == "none":
+        return out
+    index = {(min(a, b), max(a, b)): i for i, (a, b) in enumerate(np.asarray(inc.contacts["pair"]).tolist())}
+    pt = np.asarray(inc.contacts["point"], dtype=float)[[index[(min(a, b), max(a, b))] for a, b in p.tolist()]]
+    r_m, r_n = pt - inc.position[m], pt - inc.position[n]
+    th = inc.rotation
+    moved = rotate_minus_identity if rotations == "contact_point" else cross_e3
+    return out + moved(th[m], r_m) - moved(th[n], r_n)
 
 
 def _estimate(est, inc, pairs=None):
-    from gkin.analysis.neighbours import delaunay_pairs
-    from gkin.analysis.variables import centres
-
     if est.pairs is None:
         return np.asarray(est.from_frame(inc), dtype=float)
     p = delaunay_pairs(inc.position) if pairs is None else pairs
     return np.asarray(est.from_pairs(inc.branches(p), centres(inc, p)), dtype=float)
 
 
-def check_strain_estimator(est, *, tolerance: float = 1e-10, diagonal_only: bool = False,
+def check_strain_estimator(est, *, tolerance: float | None = None, diagonal_only: bool | None = None,
                            seed: int = 0) -> None:
     """The estimator contract (pair estimators are fed Delaunay pairs and the ``centres``
     variable). An estimator that returns a symmetric gradient is compared on the strain, one
-    that reports a rotation on the full gradient. ``diagonal_only``: the estimator only sees
-    normal strains (e.g. from axis-aligned walls); ``tolerance``: relative, for estimators that
-    are exact only on isotropic fabrics."""
+    that reports a rotation on the full gradient. By default the item's own declarations hold:
+    ``affine_error`` (relative; 0 = exact, checked to 1e-10) and ``diagonal_only`` (it sees
+    normal strains only, e.g. from axis-aligned walls); the arguments override them."""
+    if tolerance is None:
+        tolerance = max(float(getattr(est, "affine_error", 0.0)), 1e-10)
+    if diagonal_only is None:
+        diagonal_only = bool(getattr(est, "diagonal_only", False))
     x, r = random_packing(300, seed)
     rng = np.random.default_rng(seed + 1)
     D = np.diag(rng.normal(scale=1e-3, size=2))
@@ -102,12 +148,11 @@ def check_strain_estimator(est, *, tolerance: float = 1e-10, diagonal_only: bool
         err = np.abs(got - target).max() / np.abs(A).max()
         assert err <= tolerance, f"{est.name}: affine field ({label}) recovered with relative error {err:.2e} > {tolerance:g}"
         if est.pairs is not None:
-            from gkin.analysis.neighbours import delaunay_pairs
-
             p = delaunay_pairs(x)
             perm = rng.permutation(len(p))
             g2 = _estimate(est, inc, p[perm])
             assert np.allclose(g, g2, rtol=1e-10, atol=1e-18), f"{est.name}: depends on the order of the pairs"
+        _check_fields(est, inc, A, exact=tolerance <= 1e-10)
     # rigid motion → zero strain
     M = np.zeros((2, 2)) if diagonal_only else W
     inc = affine_increment(x, r, M, rotation=M[1, 0], translation=(3e-4, -2e-4))
@@ -118,51 +163,168 @@ def check_strain_estimator(est, *, tolerance: float = 1e-10, diagonal_only: bool
         f"{est.name}: rigid motion gives strain {strain.tolist()}"
 
 
-def check_local_variable(var, *, seed: int = 0) -> None:
-    """Shapes; rigid translation → δl = 0; swapping the ends of each pair flips the sign."""
-    from gkin.analysis.neighbours import delaunay_pairs
+def _check_fields(est, inc, A, exact: bool) -> None:
+    n = inc.n
+    if est.per_grain is not None:
+        f = np.asarray(est.grain_field(inc))
+        assert f.shape == (n,), f"{est.name}: per_grain of shape {f.shape}, expected ({n},)"
+        assert np.issubdtype(f.dtype, np.floating), f"{est.name}: per_grain must be floats (NaN where undefined)"
+        assert np.mean(np.isfinite(f)) >= 0.9, f"{est.name}: per_grain undefined for {np.mean(~np.isfinite(f)):.0%} of grains"
+    if est.per_triangle is not None:
+        out = est.triangle_field(inc)
+        assert isinstance(out, tuple) and len(out) == 3, f"{est.name}: per_triangle must return (simplices, areas, gradients)"
+        simp, area, grad = (np.asarray(a) for a in out)
+        t = len(simp)
+        assert simp.shape == (t, 3) and np.issubdtype(simp.dtype, np.integer), \
+            f"{est.name}: per_triangle simplices of shape {simp.shape}, expected (T, 3) integers"
+        assert t > 0 and simp.min() >= 0 and simp.max() < n, f"{est.name}: per_triangle simplices out of range"
+        assert area.shape == (t,) and np.all(np.isfinite(area)) and np.all(area > 0), \
+            f"{est.name}: per_triangle areas must be (T,) positive"
+        assert grad.shape == (t, 2, 2) and np.all(np.isfinite(grad)), \
+            f"{est.name}: per_triangle gradients of shape {grad.shape}, expected (T, 2, 2) finite"
+        if exact:
+            err = np.abs(grad - A).max() / np.abs(A).max()
+            assert err <= 1e-8, f"{est.name}: a triangle of an affine field has gradient off by {err:.2e}"
 
+
+def check_local_variable(var, *, seed: int = 0) -> None:
+    """The local-variable contract (module docstring), against the item's ``rotations``."""
+    kind = getattr(var, "rotations", "none")
     x, r = random_packing(200, seed)
     p = delaunay_pairs(x)
-    contacts = None
-    if var.contacts_only:
-        # make every Delaunay pair a "contact" with its point at the middle of the branch
-        l = x[p[:, 1]] - x[p[:, 0]]
-        contacts = {"pair": p.astype(np.int32), "point": x[p[:, 0]] + 0.5 * l,
-                    "normal": -l / np.linalg.norm(l, axis=1)[:, None]}
+    contacts = branch_contacts(x, r, p)  # every Delaunay pair a contact (only contact variables use them)
+    name = var.name
     inc = affine_increment(x, r, np.zeros((2, 2)), translation=(1e-4, 2e-4), contacts=contacts)
     dl = np.asarray(var.evaluate(inc, p))
-    assert dl.shape == (len(p), 2), f"{var.name}: output of shape {dl.shape}, expected {(len(p), 2)}"
-    assert np.abs(dl).max() <= 1e-15, f"{var.name}: a rigid translation gives δl ≠ 0"
+    assert dl.shape == (len(p), 2), f"{name}: output of shape {dl.shape}, expected {(len(p), 2)}"
+    assert np.all(np.isfinite(dl)), f"{name}: output not finite"
+    assert np.abs(dl).max() <= 1e-15, f"{name}: a rigid translation gives δl ≠ 0"
     rng = np.random.default_rng(seed)
-    inc = affine_increment(x, r, rng.normal(scale=1e-3, size=(2, 2)), rotation=0.0, contacts=contacts)
+    A = rng.normal(scale=1e-3, size=(2, 2))
+    inc = affine_increment(x, r, A, contacts=contacts)
     dl = np.asarray(var.evaluate(inc, p))
+    l = inc.branches(p)
+    err = np.abs(dl - l @ A.T).max() / np.abs(l @ A.T).max()
+    assert err <= 1e-9, f"{name}: grains moving affinely without turning must give δl = A·l (relative error {err:.2e})"
     flipped = np.asarray(var.evaluate(inc, p[:, ::-1]))
-    assert np.allclose(flipped, -dl, rtol=1e-12, atol=1e-18), f"{var.name}: swapping n and m must flip δl"
+    assert np.allclose(flipped, -dl, rtol=1e-12, atol=1e-18), f"{name}: swapping n and m must flip δl"
+    # finite rotations, different for every grain
+    theta = rng.uniform(-0.5, 0.5, size=len(x))
+    inc = affine_increment(x, r, A, rotations=theta, contacts=contacts)
+    dl = np.asarray(var.evaluate(inc, p))
+    want = expected_local(inc, p, kind)
+    err = np.abs(dl - want).max() / np.abs(want).max()
+    assert err <= 1e-9, (f"{name}: with turning grains δl is not what rotations = {kind!r} means "
+                         f"(relative error {err:.2e}; see gkin.testing.expected_local)")
+    # two disks in contact, radius R: n at the origin, m at (2R, 0), the contact point at (R, 0)
+    R = 1e-3
+    x2, r2 = np.array([[0.0, 0.0], [2 * R, 0.0]]), np.array([R, R])
+    c2 = branch_contacts(x2, r2, np.array([[0, 1]]))
+    pair = np.array([[0, 1]])
+    u = np.array([[0.0, 0.0], [0.0, 1e-4]])  # m moves up, nothing turns: m relative to n is +y
+    inc2 = Increment(run_id="two-disks", a=0, b=1, position=x2, displacement=u, rotation=np.zeros(2),
+                     radius=r2, contacts=c2, velocity=u.copy(), spin=np.zeros(2), duration=1.0)
+    got = np.asarray(var.evaluate(inc2, pair))[0]
+    assert np.allclose(got, [0.0, 1e-4], rtol=1e-12, atol=1e-18), \
+        f"{name}: m = 1 moving by (0, 1e-4) relative to n = 0 must give δl = (0, 1e-4), got {got.tolist()}"
+    th = np.array([0.0, np.pi / 2])  # m turns a quarter counter-clockwise about its own centre
+    inc2 = Increment(run_id="two-disks", a=0, b=1, position=x2, displacement=np.zeros((2, 2)), rotation=th,
+                     radius=r2, contacts=c2, velocity=np.zeros((2, 2)), spin=th.copy(), duration=1.0)
+    got = np.asarray(var.evaluate(inc2, pair))[0]
+    want = {"none": [0.0, 0.0], "contact_point": [R, -R], "contact_point_linear": [0.0, -R * np.pi / 2]}[kind]
+    assert np.allclose(got, want, rtol=1e-9, atol=1e-15), \
+        (f"{name}: m turning by +90° about its centre moves the contact point (R, 0), as a point of m, "
+         f"to (2R, −R): rotations = {kind!r} gives {want}, got {got.tolist()}")
 
 
-def check_neighbour_definition(nd, *, seed: int = 0) -> None:
-    """(M, 2) unique pairs n < m within range; relabelling grains relabels the pairs."""
+def _same_pairs(name: str, what: str, a, b) -> None:
+    sa = {tuple(q) for q in np.asarray(a).tolist()}
+    sb = {tuple(q) for q in np.asarray(b).tolist()}
+    assert sa == sb, f"{name}: {what} ({len(sa ^ sb)} of {len(sa | sb)} pairs differ)"
+
+
+def check_neighbour_definition(nd, *, reference=None, scale_invariant: bool = True, seed: int = 0) -> None:
+    """The neighbour-definition contract (module docstring). ``reference(positions, radii)``:
+    a brute-force statement of the definition (it is compared pair for pair);
+    ``scale_invariant``: the definition is stated relative to the grains' sizes (scaling
+    positions and radii together keeps the pairs)."""
     x, r = random_packing(300, seed)
     contacts = None
     if nd.contacts:
         from gkin.analysis.neighbours import distance_pairs
 
-        p = distance_pairs(x, r, 0.4)
-        contacts = {"pair": p.astype(np.int32)}
+        contacts = {"pair": distance_pairs(x, r, 0.4)[:, ::-1].astype(np.int32)}  # stored in either orientation
     inc = affine_increment(x, r, np.zeros((2, 2)), contacts=contacts)
     p = np.asarray(nd.find(inc))
-    assert p.ndim == 2 and p.shape[1] == 2, f"{nd.name}: pairs of shape {p.shape}, expected (M, 2)"
-    assert np.issubdtype(p.dtype, np.integer), f"{nd.name}: pairs must be integers"
-    assert np.all(p[:, 0] < p[:, 1]), f"{nd.name}: pairs must have n < m"
-    assert len(np.unique(p, axis=0)) == len(p), f"{nd.name}: a pair is listed twice"
-    assert p.min() >= 0 and p.max() < len(x), f"{nd.name}: index out of range"
+    name = nd.name
+    assert p.ndim == 2 and p.shape[1] == 2, f"{name}: pairs of shape {p.shape}, expected (M, 2)"
+    assert np.issubdtype(p.dtype, np.integer), f"{name}: pairs must be integers"
+    assert len(p) > 0, f"{name}: no pairs in a dense packing of {len(x)} grains"
+    assert np.all(p[:, 0] < p[:, 1]), f"{name}: pairs must have n < m"
+    assert len(np.unique(p, axis=0)) == len(p), f"{name}: a pair is listed twice"
+    assert p.min() >= 0 and p.max() < len(x), f"{name}: index out of range"
     if nd.contacts:
+        _same_pairs(name, "not the stored contacts of frame a", p, canonical_pairs(contacts["pair"]))
         return
-    perm = np.random.default_rng(seed).permutation(len(x))  # grain k of the relabelled set is perm[k]
-    inc2 = affine_increment(x[perm], r[perm], np.zeros((2, 2)))
-    p2 = np.asarray(nd.find(inc2))
-    back = np.sort(perm[p2], axis=1)
-    a = {tuple(q) for q in p.tolist()}
-    b = {tuple(q) for q in back.tolist()}
-    assert a == b, f"{nd.name}: depends on the order of the grains ({len(a ^ b)} pairs differ)"
+    if reference is not None:
+        _same_pairs(name, "differs from the reference", p, canonical_pairs(reference(x, r)))
+    rng = np.random.default_rng(seed)
+    perm = rng.permutation(len(x))  # grain k of the relabelled set is perm[k]
+    p2 = np.asarray(nd.find(affine_increment(x[perm], r[perm], np.zeros((2, 2)))))
+    _same_pairs(name, "depends on the order of the grains", p, np.sort(perm[p2], axis=1))
+    t = rng.uniform(-1.0, 1.0, 2)
+    _same_pairs(name, "changes when the packing is translated", p,
+                nd.find(affine_increment(x + t, r, np.zeros((2, 2)))))
+    a = rng.uniform(0, 2 * np.pi)
+    rot = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+    _same_pairs(name, "changes when the packing is rotated", p, nd.find(affine_increment(x @ rot.T, r, np.zeros((2, 2)))))
+    if scale_invariant:
+        _same_pairs(name, "changes when positions and radii are scaled together (pass scale_invariant=False "
+                    "for a definition in absolute lengths)", p, nd.find(affine_increment(3.7 * x, 3.7 * r, np.zeros((2, 2)))))
+
+
+def _items_of(plugin) -> list:
+    """The items a plugin module (or a list of items) registers, by calling its hook functions."""
+    from gkin.analysis.items import LocalVariable, NeighbourDefinition, RunAnalysis, StrainEstimator
+    from gkin.version import __version__
+
+    if isinstance(plugin, (list, tuple)):
+        return list(plugin)
+    out = []
+    for hook in ("gkin_neighbour_definitions", "gkin_local_variables", "gkin_strain_estimators", "gkin_run_analyses"):
+        f = getattr(plugin, hook, None)
+        if f is None:
+            continue
+        import inspect
+
+        got = f(gkin_version=__version__) if "gkin_version" in inspect.signature(f).parameters else f()
+        out.extend(got or [])
+    return [i for i in out if isinstance(i, (LocalVariable, NeighbourDefinition, StrainEstimator, RunAnalysis))]
+
+
+def checks_for(item, references: dict | None = None, scale_invariant: dict | None = None):
+    """The check that applies to ``item`` (a callable of the item), or None for a run analysis."""
+    from functools import partial
+
+    from gkin.analysis.items import LocalVariable, NeighbourDefinition, StrainEstimator
+
+    if isinstance(item, NeighbourDefinition):
+        return partial(check_neighbour_definition, reference=(references or {}).get(item.name),
+                       scale_invariant=(scale_invariant or {}).get(item.name, True))
+    if isinstance(item, LocalVariable):
+        return check_local_variable
+    if isinstance(item, StrainEstimator):
+        return check_strain_estimator
+    return None
+
+
+def parametrize_with_checks(plugin, *, references: dict | None = None, scale_invariant: dict | None = None):
+    """``pytest.mark.parametrize("item, check", …)`` over every item of ``plugin`` (a module with
+    hook functions, or a list of items) that the kit checks, one test id per item
+    (``kind:label``); ``references`` maps a neighbour definition's name to its brute-force
+    reference, ``scale_invariant`` a name to False for definitions in absolute lengths."""
+    import pytest
+
+    cases = [(it, chk) for it in _items_of(plugin) if (chk := checks_for(it, references, scale_invariant)) is not None]
+    ids = [f"{type(it).__name__}:{it.label}" for it, _ in cases]
+    return pytest.mark.parametrize("item, check", cases, ids=ids)

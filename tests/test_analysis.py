@@ -203,18 +203,10 @@ BUILTIN_ITEMS = [g for g in plugins_mod.registered(plugins_mod.manager(entry_poi
 
 @pytest.mark.parametrize("g", BUILTIN_ITEMS, ids=[f"{g.kind}:{g.label}" for g in BUILTIN_ITEMS])
 def test_builtins_pass_the_plugin_contract(g):
-    if g.kind == "neighbours":
-        testing.check_neighbour_definition(g.item)
-    elif g.kind == "variable":
-        testing.check_local_variable(g.item)
-    elif g.label == "boundary":
-        testing.check_strain_estimator(g.item, diagonal_only=True)
-    elif g.label == "isotropic":
-        with pytest.raises(AssertionError):  # exact only on isotropic fabrics
-            testing.check_strain_estimator(g.item)
-        testing.check_strain_estimator(g.item, tolerance=0.15)
-    else:
-        testing.check_strain_estimator(g.item)
+    testing.checks_for(g.item)(g.item)
+    if g.kind == "estimator" and g.item.affine_error > 0:  # a declared error is a real one
+        with pytest.raises(AssertionError, match="affine field"):
+            testing.check_strain_estimator(g.item, tolerance=1e-10)
 
 
 def test_contract_catches_a_wrong_estimator():

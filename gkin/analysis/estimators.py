@@ -134,8 +134,9 @@ def bagi(positions, displacements, radii=None) -> np.ndarray:
 def gkin_strain_estimators():
     return [
         StrainEstimator("best_fit", pairs=best_fit, doc="eqs. 2–6: least-squares fit of δa to δl"),
-        StrainEstimator("isotropic", pairs=isotropic, doc="eq. 7, l₀² = mean squared branch length"),
-        StrainEstimator("boundary", frame=boundary, doc="from the walls (continuum reference)"),
+        StrainEstimator("isotropic", pairs=isotropic, affine_error=0.1,
+                        doc="eq. 7, l₀² = mean squared branch length: exact on isotropic fabrics only"),
+        StrainEstimator("boundary", frame=boundary, diagonal_only=True, doc="from the walls (continuum reference)"),
         StrainEstimator("bagi", frame=lambda inc: bagi(inc.position, inc.displacement, inc.radius), version="2",
                         doc="Bagi 1996: area average over the local arrays (Delaunay, slivers out)"),
         StrainEstimator("local_array", frame=lambda inc: bagi(inc.position, inc.displacement, inc.radius),

@@ -155,7 +155,7 @@ def entries_for(regs, bins: int = 36) -> list[Entry]:
     out = []
     for nd in nds:
         for var in vars_:
-            if var.item.contacts_only and not nd.item.contacts:
+            if not nd.item.pairs_with(var.item):
                 continue
 
             def distribution(ctx, nd=nd, var=var):
@@ -178,7 +178,7 @@ def entries_for(regs, bins: int = 36) -> list[Entry]:
             sig["bins"] = bins
             out.append(Entry(f"distribution/{nd.label}/{var.label}", sig, per_increment=distribution,
                              whole=lambda ctx: {"orientation_deg": (("bin",), centres_deg)}))
-            for est in pair_ests:
+            for est in (e for e in pair_ests if e.item.takes(nd.item, var.item)):
                 def estimate(ctx, nd=nd, var=var, est=est):
                     p = ctx.pairs(nd)
                     return _gradient_result(est.item.from_pairs(ctx.inc.branches(p), ctx.dl(nd, var)))

@@ -26,6 +26,16 @@ def _check(kind: str, item, callables: tuple[str, ...]) -> None:
             raise ItemError(f"{kind} {item.name!r}: {attr} = {f!r} is not callable")
 
 
+ROTATION_KINDS = ("none", "contact_point", "contact_point_linear")
+
+
+def _names(kind: str, item, attr: str) -> None:
+    v = getattr(item, attr)
+    if isinstance(v, str) or not all(isinstance(x, str) for x in v):
+        raise ItemError(f"{kind} {item.name!r}: {attr} = {v!r} must be a tuple of item names")
+    object.__setattr__(item, attr, tuple(v))
+
+
 def _label(name: str, params: dict) -> str:
     if not params:
         return name
@@ -48,6 +58,12 @@ class NeighbourDefinition:
         if self.pairs is None:
             raise ItemError(f"neighbour definition {self.name!r}: pairs= is required")
 
+    def pairs_with(self, var) -> bool:
+        """Whether local variable ``var`` is evaluated on this definition's pairs."""
+        if var.contacts_only and not self.contacts:
+            return False
+        return not var.neighbours or self.name in var.neighbours
+
     @property
     def label(self) -> str:
         return _label(self.name, self.params)
@@ -66,11 +82,20 @@ class LocalVariable:
     params: dict[str, Any] = field(default_factory=dict)
     version: str = "1"
     doc: str = ""
+    # how δl depends on the grains' rotations (what gkin.testing checks it against): "none"
+    # (the centres' δu_m − δu_n), "contact_point" (eq. 1, exact finite rotations) or
+    # "contact_point_linear" (eq. 1 to first order)
+    rotations: str = "none"
+    neighbours: tuple[str, ...] = ()  # names of the neighbour definitions it pairs with (empty: all)
 
     def __post_init__(self):
         _check("local variable", self, ("compute",))
         if self.compute is None:
             raise ItemError(f"local variable {self.name!r}: compute= is required")
+        if self.rotations not in ROTATION_KINDS:
+            raise ItemError(f"local variable {self.name!r}: rotations = {self.rotations!r}, must be one of "
+                            f"{', '.join(ROTATION_KINDS)}")
+        _names("local variable", self, "neighbours")
 
     @property
     def label(self) -> str:
@@ -98,6 +123,12 @@ class StrainEstimator:
     params: dict[str, Any] = field(default_factory=dict)
     version: str = "1"
     doc: str = ""
+    # the relative error it makes on an affine field of an isotropic random packing (what
+    # gkin.testing holds it to): 0 for an estimator exact on affine fields
+    affine_error: float = 0.0
+    diagonal_only: bool = False  # sees normal strains only (e.g. from axis-aligned walls)
+    neighbours: tuple[str, ...] = ()  # pairs estimators: the neighbour definitions it takes (empty: all)
+    variables: tuple[str, ...] = ()  # pairs estimators: the local variables it takes (empty: all)
 
     def __post_init__(self):
         _check("strain estimator", self, ("pairs", "frame", "per_triangle", "per_grain"))
@@ -107,10 +138,20 @@ class StrainEstimator:
         if self.pairs is not None and (self.per_grain is not None or self.per_triangle is not None):
             raise ItemError(f"strain estimator {self.name!r}: per_grain= / per_triangle= fields need frame= "
                             "(they are evaluated on the increment)")
+        if not (isinstance(self.affine_error, (int, float)) and 0.0 <= self.affine_error < 1.0):
+            raise ItemError(f"strain estimator {self.name!r}: affine_error = {self.affine_error!r}, must be in [0, 1)")
+        _names("strain estimator", self, "neighbours")
+        _names("strain estimator", self, "variables")
+        if self.frame is not None and (self.neighbours or self.variables):
+            raise ItemError(f"strain estimator {self.name!r}: neighbours= / variables= apply to pairs estimators only")
 
     @property
     def label(self) -> str:
         return _label(self.name, self.params)
+
+    def takes(self, nd, var) -> bool:
+        """Whether this pairs estimator is evaluated on neighbour definition ``nd`` and variable ``var``."""
+        return (not self.neighbours or nd.name in self.neighbours) and (not self.variables or var.name in self.variables)
 
     def from_pairs(self, l, dl):
         return self.pairs(l, dl, **self.params)

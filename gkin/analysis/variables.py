@@ -31,12 +31,12 @@ def centres(inc, pairs) -> np.ndarray:
     return u[pairs[:, 1]] - u[pairs[:, 0]]
 
 
-def _cross_e3(w, r):
+def cross_e3(w, r):
     """e₃ × (w r) for scalars w (M,) and vectors r (M,2)."""
     return w[:, None] * np.column_stack([-r[:, 1], r[:, 0]])
 
 
-def _rotate_minus_identity(theta, r):
+def rotate_minus_identity(theta, r):
     """(R(θ) − I) r for angles θ (M,) and vectors r (M,2)."""
     c, s = np.cos(theta), np.sin(theta)
     return np.column_stack([(c - 1.0) * r[:, 0] - s * r[:, 1], s * r[:, 0] + (c - 1.0) * r[:, 1]])
@@ -93,12 +93,12 @@ def _eq1(inc, pairs, name, moved):
 
 def contact_point(inc, pairs=None) -> np.ndarray:
     """Eq. 1, exact for rigid grains at finite rotation (default pairs: every contact of frame a)."""
-    return _eq1(inc, pairs, "contact_point", _rotate_minus_identity)
+    return _eq1(inc, pairs, "contact_point", rotate_minus_identity)
 
 
 def contact_point_linear(inc, pairs=None) -> np.ndarray:
     """Eq. 1 as printed (first order in the rotation increments)."""
-    return _eq1(inc, pairs, "contact_point_linear", _cross_e3)
+    return _eq1(inc, pairs, "contact_point_linear", cross_e3)
 
 
 def contact_point_rate(inc, pairs=None) -> np.ndarray:
@@ -110,17 +110,17 @@ def contact_point_rate(inc, pairs=None) -> np.ndarray:
         return np.zeros((0, 2))
     n, m = pairs[:, 0], pairs[:, 1]
     v, w = inc.velocity, inc.spin
-    return inc.duration * (v[m] - v[n] + _cross_e3(w[m], r_m) - _cross_e3(w[n], r_n))
+    return inc.duration * (v[m] - v[n] + cross_e3(w[m], r_m) - cross_e3(w[n], r_n))
 
 
 @hookimpl
 def gkin_local_variables():
     return [
         LocalVariable("centres", centres, doc="δu_m − δu_n"),
-        LocalVariable("contact_point", contact_point, contacts_only=True, version="2",
+        LocalVariable("contact_point", contact_point, contacts_only=True, version="2", rotations="contact_point",
                       doc="eq. 1, exact rotations: δu_m − δu_n + (R(δθ_m) − I) r_m − (R(δθ_n) − I) r_n"),
-        LocalVariable("contact_point_linear", contact_point_linear, contacts_only=True,
+        LocalVariable("contact_point_linear", contact_point_linear, contacts_only=True, rotations="contact_point_linear",
                       doc="eq. 1 as printed: δu_m − δu_n + e₃ × (δθ_m r_m − δθ_n r_n) (first order)"),
-        LocalVariable("contact_point_rate", contact_point_rate, contacts_only=True,
+        LocalVariable("contact_point_rate", contact_point_rate, contacts_only=True, rotations="contact_point_linear",
                       doc="eq. 1 from the velocities and spins of frame a, × the increment's duration"),
     ]

@@ -1,0 +1,175 @@
+"""The conformance kit fails wrong physics: each planted bug, in a throw-away item, is caught;
+the correct item passes. (The built-ins pass it too: tests/test_analysis.py.)"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial import Delaunay
+
+from gkin import testing
+from gkin.analysis import best_fit, canonical_pairs, contact_point, cross_e3, rotate_minus_identity
+from gkin.analysis.items import LocalVariable, NeighbourDefinition, StrainEstimator
+from gkin.analysis.variables import _contact_arms
+
+
+# --------------------------------------------------------------------------- estimators
+ESTIMATOR_BUGS = {
+    "negated": lambda l, dl: -best_fit(l, dl),
+    "transposed": lambda l, dl: best_fit(l, dl).T,
+    "halved": lambda l, dl: 0.5 * best_fit(l, dl),
+    "skew sign": lambda l, dl: (lambda g: 0.5 * (g + g.T) - 0.5 * (g - g.T))(best_fit(l, dl)),
+    "order-dependent": lambda l, dl: best_fit(l, dl) * (1 + 1e-3 * np.sign(l[0, 0])),
+}
+
+
+@pytest.mark.parametrize("bug", list(ESTIMATOR_BUGS), ids=list(ESTIMATOR_BUGS))
+def test_planted_estimator_bugs_are_caught(bug):
+    with pytest.raises(AssertionError):
+        testing.check_strain_estimator(StrainEstimator(f"bad-{bug}", pairs=ESTIMATOR_BUGS[bug]))
+
+
+def test_field_outputs_of_the_wrong_shape_are_caught():
+    from gkin.analysis.estimators import boundary
+
+    ok = StrainEstimator("walls+field", frame=boundary, diagonal_only=True,
+                         per_grain=lambda inc: np.zeros(inc.n))
+    testing.check_strain_estimator(ok)
+    for bad in (lambda inc: np.zeros(inc.n - 1), lambda inc: None, lambda inc: np.full(inc.n, np.nan)):
+        with pytest.raises(AssertionError, match="per_grain"):
+            testing.check_strain_estimator(StrainEstimator("bad-field", frame=boundary, diagonal_only=True,
+                                                           per_grain=bad))
+
+
+def test_an_undeclared_inexact_estimator_fails_and_passes_when_declared():
+    from gkin.analysis.estimators import isotropic
+
+    with pytest.raises(AssertionError, match="affine field"):
+        testing.check_strain_estimator(StrainEstimator("iso", pairs=isotropic))
+    testing.check_strain_estimator(StrainEstimator("iso", pairs=isotropic, affine_error=0.1))
+
+
+# --------------------------------------------------------------------------- local variables
+def _eq1(moved_m, moved_n, sign=1.0):
+    """A contact-point variable built from the parts of eq. 1, each term replaceable."""
+    def compute(inc, pairs):
+        pairs, r_m, r_n = _contact_arms(inc, pairs, "planted")
+        n, m = pairs[:, 0], pairs[:, 1]
+        u, w = inc.displacement, inc.rotation
+        return sign * (u[m] - u[n] + moved_m(w, m, n, r_m, r_n) - moved_n(w, m, n, r_m, r_n))
+    return compute
+
+
+EXACT_M = lambda w, m, n, r_m, r_n: rotate_minus_identity(w[m], r_m)  # noqa: E731
+EXACT_N = lambda w, m, n, r_m, r_n: rotate_minus_identity(w[n], r_n)  # noqa: E731
+VARIABLE_BUGS = {
+    "negated": _eq1(EXACT_M, EXACT_N, sign=-1.0),
+    "rotation sign": _eq1(lambda w, m, n, r_m, r_n: rotate_minus_identity(-w[m], r_m),
+                          lambda w, m, n, r_m, r_n: rotate_minus_identity(-w[n], r_n)),
+    "rotation missing": _eq1(lambda *a: 0.0, lambda *a: 0.0),
+    "R_m for n's arm": _eq1(EXACT_M, lambda w, m, n, r_m, r_n: rotate_minus_identity(w[n], r_m)),
+    "θ_m for n's turn": _eq1(EXACT_M, lambda w, m, n, r_m, r_n: rotate_minus_identity(w[m], r_n)),
+    "first order declared exact": _eq1(lambda w, m, n, r_m, r_n: cross_e3(w[m], r_m),
+                                       lambda w, m, n, r_m, r_n: cross_e3(w[n], r_n)),
+}
+
+
+def test_the_correct_contact_point_variable_passes():
+    testing.check_local_variable(LocalVariable("planted-correct", _eq1(EXACT_M, EXACT_N), contacts_only=True,
+                                               rotations="contact_point"))
+
+
+@pytest.mark.parametrize("bug", list(VARIABLE_BUGS), ids=list(VARIABLE_BUGS))
+def test_planted_local_variable_bugs_are_caught(bug):
+    var = LocalVariable(f"bad-{bug}", VARIABLE_BUGS[bug], contacts_only=True, rotations="contact_point")
+    with pytest.raises(AssertionError):
+        testing.check_local_variable(var)
+
+
+def test_a_variable_that_declares_the_wrong_rotation_kind_is_caught():
+    with pytest.raises(AssertionError, match="rotations = 'none'"):
+        testing.check_local_variable(LocalVariable("undeclared", contact_point, contacts_only=True))
+
+
+# --------------------------------------------------------------------------- neighbour definitions
+def gabriel_brute_force(x, r=None):
+    """Pairs whose diametral circle holds no other centre (O(N²) per pair, N small)."""
+    x = np.asarray(x)
+    i, j = np.triu_indices(len(x), 1)
+    mid = 0.5 * (x[i] + x[j])
+    rad2 = 0.25 * np.sum((x[i] - x[j]) ** 2, axis=1)
+    keep = np.ones(len(i), bool)
+    for k in range(len(x)):
+        inside = np.sum((x[k] - mid) ** 2, axis=1) < rad2 * (1 - 1e-12)
+        inside &= (i != k) & (j != k)
+        keep &= ~inside
+    return np.column_stack([i[keep], j[keep]])
+
+
+def _gabriel(positions, mode: str = "correct"):
+    """Gabriel graph from the Delaunay triangulation: an edge stays if the vertex opposite it in
+    each of its (one or two) triangles sees it at an acute angle."""
+    x = np.asarray(positions)
+    s = Delaunay(x).simplices
+    edges, opposite = [], []
+    for a, b, c in ((0, 1, 2), (1, 2, 0), (2, 0, 1)):
+        edges.append(np.sort(s[:, [a, b]], axis=1))
+        opposite.append(s[:, c])
+    e, o = np.concatenate(edges), np.concatenate(opposite)
+    acute = np.einsum("ka,ka->k", x[e[:, 0]] - x[o], x[e[:, 1]] - x[o]) > 0
+    key = e[:, 0] * len(x) + e[:, 1]
+    uniq, inv = np.unique(key, return_inverse=True)
+    if mode == "not applied":
+        ok = np.ones(len(uniq), bool)
+    elif mode == "one triangle of two":  # only the first triangle seen for each edge
+        first = np.full(len(uniq), -1)
+        first[inv[::-1]] = np.arange(len(inv))[::-1]
+        ok = acute[first]
+    else:
+        ok = np.ones(len(uniq), bool)
+        np.logical_and.at(ok, inv, acute)
+        if mode == "inverted":
+            ok = ~ok
+    return canonical_pairs(np.column_stack([uniq[ok] // len(x), uniq[ok] % len(x)]))
+
+
+def test_the_correct_gabriel_graph_passes():
+    testing.check_neighbour_definition(NeighbourDefinition("gabriel", lambda inc: _gabriel(inc.position)),
+                                       reference=gabriel_brute_force)
+
+
+@pytest.mark.parametrize("mode", ["inverted", "not applied", "one triangle of two"])
+def test_planted_neighbour_bugs_are_caught(mode):
+    nd = NeighbourDefinition(f"gabriel-{mode}", lambda inc: _gabriel(inc.position, mode))
+    with pytest.raises(AssertionError, match="differs from the reference"):
+        testing.check_neighbour_definition(nd, reference=gabriel_brute_force)
+
+
+def test_a_definition_in_absolute_lengths_fails_the_scale_check_unless_declared():
+    from scipy.spatial import cKDTree
+
+    absolute = NeighbourDefinition("within-3mm", lambda inc: canonical_pairs(
+        cKDTree(inc.position).query_pairs(3e-3, output_type="ndarray")))
+    with pytest.raises(AssertionError, match="scaled together"):
+        testing.check_neighbour_definition(absolute)
+    testing.check_neighbour_definition(absolute, scale_invariant=False)
+
+
+def test_an_unsorted_or_order_dependent_definition_is_caught():
+    from gkin.analysis.neighbours import delaunay_pairs
+
+    with pytest.raises(AssertionError, match="n < m"):
+        testing.check_neighbour_definition(NeighbourDefinition("flipped", lambda inc: delaunay_pairs(inc.position)[:, ::-1]))
+    with pytest.raises(AssertionError, match="order of the grains"):
+        testing.check_neighbour_definition(NeighbourDefinition("first-half", lambda inc: (lambda p: p[p[:, 1] < inc.n // 2])(
+            delaunay_pairs(inc.position))))
+
+
+# --------------------------------------------------------------------------- the one-liner
+PLUGIN_ITEMS = [NeighbourDefinition("gabriel", lambda inc: _gabriel(inc.position)),
+                LocalVariable("planted-correct", _eq1(EXACT_M, EXACT_N), contacts_only=True, rotations="contact_point")]
+
+
+@testing.parametrize_with_checks(PLUGIN_ITEMS, references={"gabriel": gabriel_brute_force})
+def test_parametrize_with_checks(item, check):
+    check(item)
