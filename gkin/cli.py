@@ -429,11 +429,38 @@ def verify(
         raise typer.Exit(1)
 
 
-@app.command()
-def show(store: str = typer.Argument(..., help="zarr store")):
-    """The runs in STORE: status, parent, frames, wall time; the sample's state at frame 0 (solid
-    fraction, coordination, H/W, anisotropies, inertial number, gaps); the parameters that vary."""
+def _show_entries(store: str, run_id: str | None, entries: bool) -> None:
     from rich.table import Table
+
+    from gkin.store import open_store
+
+    if run_id is None or not entries:
+        _fail("--run ID and --entries go together: gkin show STORE --run ID --entries")
+    try:
+        run = open_store(store, mode="r").run(run_id)
+    except StoreError as e:
+        _fail(str(e))
+    rows = run.entries()
+    t = Table(title=f"{store} · run {run_id}: {len(rows)} analysis entries")
+    for col in ("entry", "status", "arrays"):
+        t.add_column(col)
+    for e in rows:
+        t.add_row(e["path"], str(e["status"]), ", ".join(f"{n}{tuple(sh)}" for n, sh in e["arrays"].items()))
+    _console().print(t)
+
+
+@app.command()
+def show(store: str = typer.Argument(..., help="zarr store"),
+         run: Optional[str] = typer.Option(None, "--run", help="one run of the store (with --entries)"),
+         entries: bool = typer.Option(False, "--entries", help="list the run's stored analysis entries")):
+    """The runs in STORE: status, parent, frames, wall time; the sample's state at frame 0 (solid
+    fraction, coordination, H/W, anisotropies, inertial number, gaps); the parameters that vary.
+    With --run ID --entries: the analysis entries stored for that run."""
+    from rich.table import Table
+
+    if entries or run is not None:
+        _show_entries(store, run, entries)
+        return
 
     from gkin.analysis.state import SUMMARY, state_at, summary_cells
     from gkin.figures import _label

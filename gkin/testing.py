@@ -328,3 +328,58 @@ def parametrize_with_checks(plugin, *, references: dict | None = None, scale_inv
     cases = [(it, chk) for it in _items_of(plugin) if (chk := checks_for(it, references, scale_invariant)) is not None]
     ids = [f"{type(it).__name__}:{it.label}" for it, _ in cases]
     return pytest.mark.parametrize("item, check", cases, ids=ids)
+
+
+def synthetic_store(path, *, n_grains: int = 120, n_frames: int = 3, A=None, rotation: float = 0.02,
+                    seed: int = 0) -> tuple[str, str]:
+    """Write a small valid store without running an engine; returns (path, run id).
+
+    One complete run (``synthetic``-marked parameters of a Tab. I-like configuration with
+    ``n_grains``): a :func:`random_packing` whose grains follow the affine field δu = A x per frame
+    (default: 0.1 % axial compression, 0.05 % lateral extension), each also turning by its own
+    random multiple of ``rotation`` rad per frame; contacts on the Delaunay pairs closer than
+    1.1 (R_n + R_m), their points as :func:`branch_contacts`, unit normal forces; walls on the
+    packing's bounding box. Every array a real run has is there, with its manifest, so
+    ``gkin analyze``, ``gkin verify`` and ``gkin report`` run on it in about a second."""
+    from gkin import config as config_mod
+    from gkin.frame import Contacts, Frame, WallContacts
+    from gkin.store import open_store
+
+    cfg = config_mod.from_dict({"seed": seed, "sample": {"n_grains": n_grains}})
+    x0, r = random_packing(n_grains, seed)
+    rng = np.random.default_rng(seed)
+    A = np.array([[5e-4, 0.0], [0.0, -1e-3]]) if A is None else np.asarray(A, dtype=float)
+    spin = rotation * rng.uniform(-1.0, 1.0, n_grains)
+    s = cfg.sample
+    mass = s.density * np.pi * r**2 * s.thickness
+    grains = {"radius": r, "mass": mass, "inertia": 0.5 * mass * r**2, "shape": np.zeros(n_grains, np.int8)}
+    lo, hi = (x0 - r[:, None]).min(axis=0), (x0 + r[:, None]).max(axis=0)
+    W0, H0 = hi - lo
+    store = open_store(str(path))
+    run_id = "synthetic" + f"{seed:03d}"[-3:]
+    w = store.create_run(run_id, {"params": {**cfg.physics_dict(), "synthetic": True}, "engine": "dem",
+                                  "parent": None, "error": None})
+    w.begin(grains, {"width": float(W0), "height": float(H0), "step": 0,
+                     "region": [float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])]})
+    pairs = delaunay_pairs(x0)
+    pairs = pairs[np.linalg.norm(x0[pairs[:, 1]] - x0[pairs[:, 0]], axis=1) <= 1.1 * (r[pairs[:, 0]] + r[pairs[:, 1]])]
+    for k in range(n_frames):
+        F = np.eye(2) + k * A
+        x = lo + (x0 - lo) @ F.T
+        walls = np.array([lo[0], lo[0] + F[0, 0] * W0, lo[1], lo[1] + F[1, 1] * H0])
+        c = branch_contacts(x, r, pairs)
+        m = len(c["pair"])
+        strain = np.diag([F[0, 0] - 1.0, F[1, 1] - 1.0])
+        frame = Frame(time=float(k), step=k, axial_strain=-float(strain[1, 1]), strain=strain, stress=np.zeros((2, 2)),
+                      stress_love=np.zeros((2, 2)), walls=walls, wall_velocity=np.zeros(4), wall_force=np.zeros(4),
+                      position=x, velocity=(x0 - lo) @ A.T, rotation=k * spin, spin=spin.copy(),
+                      contacts=Contacts(pair=c["pair"], point=c["point"], normal=c["normal"], fn=np.ones(m),
+                                        ft=np.zeros(m), sliding=np.zeros(m, bool), slipping=np.zeros(m, bool),
+                                        bonded=np.zeros(m, bool)),
+                      wall_contacts=WallContacts(grain=np.zeros(0, np.int32), wall=np.zeros(0, np.int8),
+                                                 point=np.zeros((0, 2)), normal=np.zeros((0, 2)), fn=np.zeros(0),
+                                                 ft=np.zeros(0)),
+                      solver={"unbalanced_ratio": 0.0, "n_contacts": m})
+        w.write_frame(frame)
+    w.complete(timings={"synthetic": True})
+    return str(path), run_id

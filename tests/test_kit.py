@@ -173,3 +173,34 @@ PLUGIN_ITEMS = [NeighbourDefinition("gabriel", lambda inc: _gabriel(inc.position
 @testing.parametrize_with_checks(PLUGIN_ITEMS, references={"gabriel": gabriel_brute_force})
 def test_parametrize_with_checks(item, check):
     check(item)
+
+
+# --------------------------------------------------------------------------- a store without an engine
+def test_synthetic_store_is_analysed_end_to_end_in_seconds(tmp_path):
+    """gkin.testing.synthetic_store: a valid store without an engine; `gkin analyze` computes every
+    entry, the best fit of the first increment is the imposed gradient, entries are listed, and a
+    wrong path names the nearest stored ones."""
+    import subprocess
+    import sys
+
+    import gkin
+    from gkin.store import StoreError
+
+    A = np.array([[4e-4, 1e-4], [-2e-4, -9e-4]])
+    path, rid = testing.synthetic_store(tmp_path / "syn.zarr", n_grains=100, A=A)
+    r = subprocess.run([sys.executable, "-m", "gkin.cli", "verify", path], capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout + r.stderr
+    r = subprocess.run([sys.executable, "-m", "gkin.cli", "analyze", path], capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout + r.stderr
+    run = gkin.open(path).run(rid)
+    rows = run.entries()
+    assert rows and all(e["status"] == "complete" for e in rows)
+    g = run.analysis("estimate/radius(c=2.3)/centres/best_fit")["gradient"][0]
+    np.testing.assert_allclose(g, A, rtol=1e-9, atol=1e-15)
+    with pytest.raises(StoreError, match=r"entry = 'estimate/radius\(c=2.3\)/centre/best_fit' of run .*: not stored; "
+                                         r"nearest stored: estimate/radius\(c=2.3\)/centres/best_fit"):
+        run.analysis("estimate/radius(c=2.3)/centre/best_fit")
+    r = subprocess.run([sys.executable, "-m", "gkin.cli", "show", path, "--run", rid, "--entries"],
+                       capture_output=True, text=True, env={**__import__("os").environ, "COLUMNS": "200"})
+    assert r.returncode == 0 and "estimate/radius(c=2.3)/centres/best_fit" in r.stdout, r.stdout + r.stderr
+    assert f"{len(rows)} analysis entries" in r.stdout

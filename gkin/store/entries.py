@@ -74,8 +74,40 @@ def is_current(root, path: str, want: dict) -> bool:
     return True
 
 
+def list_entries(run) -> list[dict]:
+    """Every stored entry of a run: path, status, its arrays' names and shapes (what
+    ``gkin show STORE --run ID --entries`` prints)."""
+    if "analysis" not in run.g:
+        return []
+    out = []
+
+    def walk(group, prefix):
+        attrs = group.attrs
+        if "status" in attrs:
+            out.append({"path": prefix, "status": attrs.get("status"),
+                        "arrays": {n: list(a.shape) for n, a in group.arrays()}})
+            return
+        for name, sub in sorted(group.groups()):
+            walk(sub, f"{prefix}/{name}" if prefix else name)
+
+    walk(run.g["analysis"], "")
+    return out
+
+
 def read_entry(run, path: str) -> dict:
-    """The arrays and attrs of a stored entry (``distribution/radius(c=2.3)/centres`` …)."""
+    """The arrays and attrs of a stored entry (``distribution/radius(c=2.3)/centres`` …); a path
+    that is not stored names the nearest stored ones."""
+    if "analysis" not in run.g or path not in run.g["analysis"] or "status" not in run.g["analysis"][path].attrs:
+        import difflib
+
+        from gkin.store.arrays import StoreError
+
+        stored = [e["path"] for e in list_entries(run)]
+        near = difflib.get_close_matches(path, stored, n=3, cutoff=0.4)
+        hint = f"nearest stored: {', '.join(near)}" if near else (
+            f"{len(stored)} entries stored (gkin show STORE --run {run.id} --entries)" if stored else
+            "no analysis is stored (gkin analyze STORE)")
+        raise StoreError(f"entry = {path!r} of run {run.id}: not stored; {hint}")
     g = run.g[f"analysis/{path}"]
     out = {name: a[...] for name, a in g.arrays()}
     attrs = dict(g.attrs)

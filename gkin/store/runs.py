@@ -11,7 +11,7 @@ from typing import Any, Iterator
 import numpy as np
 import zarr
 from gkin.store.arrays import COMPRESSORS, StoreError, new_array  # noqa: F401  (COMPRESSORS: re-exported)
-from gkin.store.entries import read_entry
+from gkin.store.entries import list_entries, read_entry
 from gkin.frame import Frame
 from gkin.store.integrity import _own_keys, manifest
 
@@ -290,6 +290,10 @@ class Run:
     def analysis(self, path: str) -> dict:
         """A stored analysis entry, e.g. ``run/rotation`` or ``distribution/contact/centres``."""
         return read_entry(self, path)
+
+    def entries(self) -> list[dict]:
+        """Every stored analysis entry: path, status, arrays (name → shape)."""
+        return list_entries(self)
 
     def to_xarray(self):
         """The run's frames as an xarray Dataset (dims frame, grain, component, wall, row, col),
