@@ -22,3 +22,50 @@ def test_readme_quick_start():
     lines = [l for l in block.strip().splitlines() if l.strip()]
     assert len(lines) == 3
     assert "pip install" in lines[0] and lines[1].startswith("gkin sweep workflows/rotation.toml") and "pytest" in lines[2]
+
+
+def test_the_plugin_guide_works_from_an_empty_folder(tmp_path):
+    """docs/plugins.md, "From an empty folder": its pyproject, module and tests written as given,
+    installed (into a folder of its own, not this environment), its tests run, then listed by
+    `gkin plugins`, evaluated by `gkin analyze` on a store, read back and shown in the report."""
+    import os
+    import re
+    import subprocess
+    import sys
+
+    import gkin
+    from gkin import testing
+
+    text = (ROOT / "docs" / "plugins.md").read_text()
+    sec = text.split("## From an empty folder to an evaluated plugin", 1)[1].split("\n## ", 1)[0]
+    blocks = re.findall(r"```(\w*)\n(.*?)```", sec, re.S)
+    langs = [b[0] for b in blocks]
+    assert langs[:4] == ["", "toml", "python", "python"], langs
+    pkg = tmp_path / "my-plugin"
+    (pkg / "my_plugin").mkdir(parents=True)
+    (pkg / "tests").mkdir()
+    (pkg / "pyproject.toml").write_text(blocks[1][1])
+    (pkg / "my_plugin" / "__init__.py").write_text(blocks[2][1])
+    (pkg / "tests" / "test_my_plugin.py").write_text(blocks[3][1])
+    site = tmp_path / "site"
+    r = subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "--no-deps", "--target", str(site), str(pkg)],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stdout + r.stderr
+    env = {**os.environ, "PYTHONPATH": str(site), "GKIN_ENTRY_POINTS": "1", "COLUMNS": "200"}
+    r = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", str(pkg / "tests")],
+                       capture_output=True, text=True, env=env, cwd=tmp_path, timeout=600)
+    assert r.returncode == 0 and "2 passed" in r.stdout, r.stdout[-3000:] + r.stderr[-3000:]
+    r = subprocess.run([sys.executable, "-m", "gkin.cli", "plugins"], capture_output=True, text=True, env=env)
+    assert r.returncode == 0 and "trimmed_fit" in r.stdout and "my-plugin" in r.stdout, r.stdout + r.stderr
+    path, rid = testing.synthetic_store(tmp_path / "s.zarr", n_grains=100)
+    r = subprocess.run([sys.executable, "-m", "gkin.cli", "analyze", path], capture_output=True, text=True, env=env)
+    assert r.returncode == 0, r.stdout + r.stderr
+    run = gkin.open(path).run(rid)
+    stored = [e["path"] for e in run.entries()]
+    assert "estimate/radius(c=2.3)/centres/trimmed_fit" in stored
+    sig = run.analysis("estimate/radius(c=2.3)/centres/trimmed_fit")["attrs"]["signature"]
+    assert any(s.get("plugin") == "my-plugin" for s in sig.values() if isinstance(s, dict)), sig
+    # without the entry points the plugin's entries are not recomputed, nothing else changes
+    r = subprocess.run([sys.executable, "-m", "gkin.cli", "analyze", path], capture_output=True, text=True,
+                       env={**env, "GKIN_ENTRY_POINTS": "0"})
+    assert r.returncode == 0, r.stdout + r.stderr
