@@ -231,7 +231,7 @@ def sweep(
     if wf.report_out:
         from gkin.report import build
 
-        index = build(target, wf.report_out, progress=not quiet, console=console)
+        index = build(target, wf.report_out, progress=not quiet, console=console, items=wf.report_items)
         console.print(f"report: {index}")
     if res.failed:
         raise typer.Exit(1)
@@ -360,6 +360,8 @@ def report(
     store: str = typer.Argument(..., help="zarr store"),
     out: Path = typer.Option(..., "--out", help="directory for the figures and index.html"),
     quiet: bool = typer.Option(False, "--quiet", help="no progress bar"),
+    items: Optional[str] = typer.Option(None, "--items", help="comma-separated item labels or plugin names "
+                                        "given a section (default: every plugin's items)"),
 ):
     """Every figure the runs of STORE allow, and a static DIR/index.html summarising the study."""
     from gkin.report import build
@@ -371,7 +373,8 @@ def report(
             _fail(f"out = {str(out)!r}: is a file, not a directory")
     except StoreError as e:
         _fail(str(e))
-    index = build(store, out, progress=not quiet, console=_console())
+    chosen = None if items is None else tuple(x.strip() for x in items.split(",") if x.strip())
+    index = build(store, out, progress=not quiet, console=_console(), items=chosen)
     typer.echo(f"report: {index}")
 
 

@@ -148,6 +148,30 @@ def strain_vs_orientation(run, combos=None, increments=None, polar: bool = False
     return fig
 
 
+def estimates(run, paths, reference: str = "estimator/boundary") -> Figure:
+    """Strain estimates (stored ``estimate/…`` or ``estimator/…`` entries) per unit axial strain
+    of each increment, δε_xx and δε_yy versus ε_a, with the ``reference`` estimator's in black."""
+    ea = run.series("axial_strain")
+    with house_style():
+        fig = _figure(6.0, 4.5)
+        axes = [fig.add_subplot(2, 1, 1), fig.add_subplot(2, 1, 2)]
+        for path in [*paths, reference]:
+            d = _entry(run, path)
+            if d is None or "strain" not in d:
+                continue
+            fr = np.asarray(d["frames"])
+            dea = ea[fr[:, 1]] - ea[fr[:, 0]]
+            mid = 0.5 * (ea[fr[:, 0]] + ea[fr[:, 1]])
+            style = CONTINUUM if path == reference else {"marker": "."}
+            for ax, (i, name) in zip(axes, ((0, "δε_xx"), (1, "δε_yy"))):
+                ax.plot(mid, np.asarray(d["strain"])[:, i, i] / dea, label=path, **style)
+                ax.set_ylabel(f"{name} / Δε_a")
+        axes[1].set_xlabel("axial strain ε_a")
+        axes[0].legend(loc="best", fontsize=7)
+        fig.suptitle(f"strain estimates — run {_label(run)}", fontsize=10)
+    return fig
+
+
 def increment_convergence(run) -> Figure:
     """Contact-point curves (eq. 1) per unit axial strain at the increment sizes of
     ``run/increment_convergence``: exact rotations at each size, the first-order form at the
@@ -375,9 +399,15 @@ def polygons(grains: dict, position, rotation) -> list[np.ndarray]:
     return [lab[i, : nv[i]] if shape[i] != 0 else position[i] + r[i] * circle for i in range(len(r))]
 
 
-def snapshot(run, frame: int = -1, color: str = "rotation", reference: int = 0) -> Figure:
-    """The grains of a frame coloured by rotation since ``reference`` (°) or by the norm of their
-    non-affine displacement (displacement minus the walls' affine field), with force chains."""
+def snapshot(run, frame: int = -1, color: str = "rotation", reference: int = 0, entry: str | None = None) -> Figure:
+    """The grains of a frame coloured by rotation since ``reference`` (°), by the norm of their
+    non-affine displacement (displacement minus the walls' affine field), or (``color="entry"``)
+    by the per-grain field of a stored estimator ``entry`` (e.g. ``estimator/d2min``) over its
+    last increment, drawn on that increment's first frame; with force chains."""
+    if color == "entry":
+        d = run.analysis(entry)
+        a, _ = np.asarray(d["frames"])[-1]
+        frame, reference = int(a), int(a)
     fr = run.frame(frame)
     f0 = run.frame(reference)
     x = fr["position"]
@@ -400,8 +430,14 @@ def snapshot(run, frame: int = -1, color: str = "rotation", reference: int = 0) 
         clabel = "non-affine displacement / D_m"
         cmap = "viridis"
         vmin, vmax = 0, max(np.percentile(val, 98), 1e-12)
+    elif color == "entry":
+        val = np.asarray(d["per_grain"], dtype=float)[-1]
+        clabel = f"{entry} (last increment)"
+        cmap = "magma"
+        fin = val[np.isfinite(val)]
+        vmin, vmax = 0.0, max(float(np.percentile(fin, 98)) if len(fin) else 1.0, 1e-30)
     else:
-        raise ValueError(f"color = {color!r}: must be 'rotation' or 'nonaffine'")
+        raise ValueError(f"color = {color!r}: must be 'rotation', 'nonaffine' or 'entry'")
     c = run.contacts(frame)
     with house_style():
         W = fr["walls"][1] - fr["walls"][0]

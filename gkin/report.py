@@ -57,11 +57,75 @@ def smallest_matching_distance(run, tolerance: float = TOLERANCE, components=("n
             "contact": figures.discrepancy_by_neighbours(run, components).get("contact")}
 
 
-def plan(store) -> list[tuple[str, str, callable]]:
-    """(file stem, caption, () -> Figure) for every figure the store's runs allow."""
+def _plugin_items(run) -> dict[str, dict[str, set]]:
+    """{plugin: {entry kind: {entry path}}} of the run's complete entries made with items of
+    plugins that are not gkin's built-ins (from the entries' signatures)."""
+    from gkin.analysis.plugins import BUILTIN_MODULES
+
+    out: dict[str, dict[str, set]] = {}
+    for e in run.entries():
+        if e["status"] != "complete":
+            continue
+        sig = run.g[f"analysis/{e['path']}"].attrs.get("signature", {})
+        for key, s in sig.items():
+            if not isinstance(s, dict) or s.get("plugin") in BUILTIN_MODULES or ":" not in key:
+                continue
+            kind, label = key.split(":", 1)
+            out.setdefault(s["plugin"], {}).setdefault(kind, set()).add((label, e["path"]))
+    return out
+
+
+def plugin_sections(runs, items=None) -> list[tuple[str, str, callable]]:
+    """A section per plugin (or only the ``items``: labels or plugin names): its strain-versus-
+    orientation curves with their discrepancy, and its per-grain fields on the last increment's
+    grains."""
+    out = []
+    for r in runs:
+        for plugin, kinds in sorted(_plugin_items(r).items()):
+            def wanted(label):
+                return items is None or plugin in items or label in items
+
+            combos = sorted({path.split("/", 1)[1] for kind, got in kinds.items() for label, path in got
+                             if path.startswith("distribution/") and wanted(label)})
+            if combos:
+                disc = []
+                for c in combos:
+                    d = r.analysis(f"distribution/{c}")
+                    if "discrepancy" in d:
+                        disc.append(f"{c}: {float(np.nanmean(np.atleast_1d(d['discrepancy']))):.2f}")
+                out.append((f"plugin_{_slug(plugin)}_strain_{r.id}",
+                            f"Plugin {plugin} — local strain versus orientation, run {figures._label(r)} "
+                            f"(discrepancy from the continuum: {'; '.join(disc) or 'n/a'})",
+                            lambda r=r, combos=combos: figures.strain_vs_orientation(r, combos=combos)))
+            estimates = sorted({path for label, path in kinds.get("estimator", set())
+                                if wanted(label) and path.startswith("estimate/")})
+            if estimates:
+                out.append((f"plugin_{_slug(plugin)}_estimates_{r.id}",
+                            f"Plugin {plugin} — its strain estimates per unit Δε_a against the boundary's, "
+                            f"run {figures._label(r)}",
+                            lambda r=r, paths=estimates: figures.estimates(r, paths)))
+            fields = sorted({path for label, path in kinds.get("estimator", set())
+                             if wanted(label) and "per_grain" in r.g[f"analysis/{path}"]})
+            for path in fields:
+                out.append((f"plugin_{_slug(plugin)}_{_slug(path)}_{r.id}",
+                            f"Plugin {plugin} — {path} per grain, last increment of {figures._label(r)}",
+                            lambda r=r, path=path: figures.snapshot(r, -1, "entry", entry=path)))
+    return out
+
+
+def _slug(text: str) -> str:
+    import re
+
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", text).strip("_")
+
+
+def plan(store, items=None) -> list[tuple[str, str, callable]]:
+    """(file stem, caption, () -> Figure) for every figure the store's runs allow; ``items``
+    (labels or plugin names) chooses which plugins' items get a section (default: all)."""
     runs = [r for r in store.runs() if r.complete and r.n_frames >= 2]
     main = [r for r in runs if not r.parent]
     with_analysis = [r for r in runs if "analysis" in r.g]
+    chosen = items
     items = []
     if runs:
         items.append(("macro", "Stress ratio and volumetric strain versus axial strain (dilatancy at a glance)",
@@ -94,6 +158,7 @@ def plan(store) -> list[tuple[str, str, callable]]:
     for r in (r for r in with_analysis if _complete_entry(r, "run/increment_convergence")):
         items.append((f"convergence_{r.id}", f"Contact-point curves (eq. 1) versus increment size, run "
                       f"{figures._label(r)}", lambda r=r: figures.increment_convergence(r)))
+    items.extend(plugin_sections(with_analysis, chosen))
     for r in main:
         items.append((f"snapshot_rotation_{r.id}", f"Last frame of {figures._label(r)}: rotations and force chains",
                       lambda r=r: figures.snapshot(r, -1, "rotation")))
@@ -102,12 +167,13 @@ def plan(store) -> list[tuple[str, str, callable]]:
     return items
 
 
-def build(store_path: str, out: str | Path, *, progress: bool = True, console=None) -> Path:
-    """Write every figure and ``index.html`` into ``out``; returns the index path."""
+def build(store_path: str, out: str | Path, *, progress: bool = True, console=None, items=None) -> Path:
+    """Write every figure and ``index.html`` into ``out``; returns the index path. ``items``:
+    the item labels or plugin names given a section (default: every plugin's)."""
     store = open_store(store_path, mode="r")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    items = plan(store)
+    items = plan(store, items)
     made, errors = [], []
     bar = None
     if progress:

@@ -64,7 +64,7 @@ _BRANCH_KEYS = {"at_strain": list, "conditions": list, "increment": float, "fram
                 "of": list}
 _ANALYSIS_KEYS = {"plugins": list, "modules": list, "strain_window": float}
 _CLUSTER_KEYS = {"address": str, "workers": int, "threads_per_worker": int}
-_REPORT_KEYS = {"out": str}
+_REPORT_KEYS = {"out": str, "items": list}
 _TOP = {"sweep", "simulation", "grid", "zip", "branches", "analysis", "cluster", "report"}
 
 
@@ -104,6 +104,7 @@ class Workflow:
     cluster: Cluster = field(default_factory=Cluster)
     analysis: Analysis = field(default_factory=Analysis)
     report_out: str | None = None
+    report_items: tuple | None = None  # [report] items: labels or plugin names with a section (None: every plugin)
     text: str = ""
 
     def main_runs(self) -> list[RunSpec]:
@@ -318,6 +319,8 @@ def from_dict(data: dict, *, where: Path | None = None, text: str = "", threads:
     if sw is not None and not (math.isfinite(sw) and 0 < sw < 1):
         raise ConfigError(f"strain_window = {sw!r} in [analysis]: must be a number in (0, 1)")
     rep = _check_table("report", data.get("report", {}), _REPORT_KEYS)
+    if "items" in rep and not all(isinstance(x, str) for x in rep["items"]):
+        raise ConfigError(f"items = {rep['items']!r} in [report]: must be a list of item labels or plugin names")
     if rep.get("out") is not None and Path(rep["out"]).exists() and not Path(rep["out"]).is_dir():
         raise ConfigError(f"out = {rep['out']!r} in [report]: is a file, not a directory")
     return Workflow(
@@ -325,7 +328,7 @@ def from_dict(data: dict, *, where: Path | None = None, text: str = "", threads:
         cluster=Cluster(address=cl.get("address"), workers=cl.get("workers"), threads_per_worker=tpw),
         analysis=Analysis(plugins=tuple(an.get("plugins", ())), modules=tuple(an.get("modules", ())),
                           strain_window=an.get("strain_window")),
-        report_out=rep.get("out"), text=text,
+        report_out=rep.get("out"), report_items=tuple(rep["items"]) if "items" in rep else None, text=text,
     )
 
 

@@ -65,6 +65,13 @@ def test_the_plugin_guide_works_from_an_empty_folder(tmp_path):
     assert "estimate/radius(c=2.3)/centres/trimmed_fit" in stored
     sig = run.analysis("estimate/radius(c=2.3)/centres/trimmed_fit")["attrs"]["signature"]
     assert any(s.get("plugin") == "my-plugin" for s in sig.values() if isinstance(s, dict)), sig
+    # the report gives the plugin a section of its own
+    out = tmp_path / "report"
+    r = subprocess.run([sys.executable, "-m", "gkin.cli", "report", path, "--out", str(out), "--quiet"],
+                       capture_output=True, text=True, env=env)
+    assert r.returncode == 0, r.stdout + r.stderr
+    index = (out / "index.html").read_text()
+    assert "Plugin my-plugin" in index and (out / f"plugin_my-plugin_estimates_{rid}.png").is_file()
     # without the entry points the plugin's entries are not recomputed, nothing else changes
     r = subprocess.run([sys.executable, "-m", "gkin.cli", "analyze", path], capture_output=True, text=True,
                        env={**env, "GKIN_ENTRY_POINTS": "0"})
