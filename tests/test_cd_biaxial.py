@@ -92,7 +92,7 @@ def test_mobilised_friction_dem_and_cd_agree(small_store):
     finally:
         t.release()
     ea = dem.series("axial_strain")
-    phi_cd = mobilised_angle([f["stress"] for f in frames[1:]], ea[1:])  # frame 0: no CD step yet
+    phi_cd = mobilised_angle([f.stress for f in frames[1:]], ea[1:])  # frame 0: no CD step yet
     phi_dem = mobilised_angle(dem.series("stress")[1:], ea[1:])
     print(f"mobilised friction angle over 3–8 %: DEM {phi_dem:.2f}°, CD {phi_cd:.2f}°")
     assert 10 < phi_dem < 40
