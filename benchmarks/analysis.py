@@ -19,6 +19,10 @@ import time
 
 
 def main() -> None:
+    import argparse
+
+    argparse.ArgumentParser(description="All built-in analysis combinations on one increment of a 2500-grain "
+                            "run (one JSON line); the run is made once and cached under ~/.cache/gkin-bench.").parse_args()
     from gkin import config, runs
     from gkin.analysis import plugins as plugins_mod
     from gkin.analysis.evaluate import _Context, entries_for, evaluate_run, increments_of

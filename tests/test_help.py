@@ -1,0 +1,36 @@
+"""Every command's and every benchmark's --help renders cleanly: exit 0, a usage line, no
+traceback, no unformatted argparse/typer template, and nothing run."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+COMMANDS = ["run", "sweep", "analyze", "report", "plugins", "show", "verify"]
+BENCHMARKS = sorted(p.name for p in (ROOT / "benchmarks").glob("*.py"))
+
+
+def _check(out: subprocess.CompletedProcess) -> str:
+    text = out.stdout + out.stderr
+    assert out.returncode == 0, text
+    assert "usage" in text.lower(), text
+    assert "Traceback" not in text and "%(" not in text and "{'" not in text, text
+    assert '"benchmark"' not in text, "--help ran the benchmark"
+    return text
+
+
+@pytest.mark.parametrize("cmd", [None, *COMMANDS], ids=["gkin", *COMMANDS])
+def test_command_help(cmd):
+    args = [sys.executable, "-m", "gkin.cli", *([cmd] if cmd else []), "--help"]
+    text = _check(subprocess.run(args, capture_output=True, text=True, cwd=ROOT, timeout=120,
+                                 env={"COLUMNS": "100", "PATH": str(Path(sys.executable).parent)}))
+    if cmd:
+        assert cmd in text
+
+
+@pytest.mark.parametrize("script", BENCHMARKS, ids=BENCHMARKS)
+def test_benchmark_help(script):
+    _check(subprocess.run([sys.executable, str(ROOT / "benchmarks" / script), "--help"], capture_output=True,
+                          text=True, cwd=ROOT, timeout=120))
