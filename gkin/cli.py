@@ -10,6 +10,8 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Optional
 
+import numpy as np
+
 import typer
 
 from gkin.config import ConfigError
@@ -382,8 +384,12 @@ def _console():
     """A console; when the output is not a terminal (a pipe, a file), wide enough for tables."""
     from rich.console import Console
 
+    import os
+
     c = Console()
-    return c if c.is_terminal else Console(width=200)
+    if c.is_terminal or os.environ.get("COLUMNS"):  # a terminal, or a width asked for
+        return c
+    return Console(width=200)
 
 
 @app.command()
@@ -452,13 +458,42 @@ def _show_entries(store: str, run_id: str | None, entries: bool) -> None:
     _console().print(t)
 
 
+def _material(r) -> str:
+    p = r.params
+    shape = p.get("sample", {}).get("shape", "disk")
+    mat = {"disk": "disks", "polygon": "polygons", "elongated": "elongated"}.get(shape, shape)
+    return f"{str(r.attrs.get('engine', p.get('engine', 'dem'))).upper()} {mat}"
+
+
+def _differs(runs, flat) -> dict[str, str]:
+    """Per run, the parameters that tell it apart from the other runs of its simulation (same
+    engine and grain shape): 'key=value' joined, keys shortened to their last part."""
+    from collections import defaultdict
+
+    groups = defaultdict(list)
+    for r in runs:
+        groups[_material(r)].append(r)
+    out = {}
+    for group in groups.values():
+        keys = sorted({k for r in group for k in flat[r.id]})
+        vary = [k for k in keys if len({repr(flat[r.id].get(k)) for r in group}) > 1 and k != "branch.parent"]
+        for r in group:
+            out[r.id] = ", ".join(f"{k.rsplit('.', 1)[-1]}={flat[r.id].get(k)}" for k in vary
+                                  if flat[r.id].get(k) is not None)
+    return out
+
+
 @app.command()
 def show(store: str = typer.Argument(..., help="zarr store"),
          run: Optional[str] = typer.Option(None, "--run", help="one run of the store (with --entries)"),
-         entries: bool = typer.Option(False, "--entries", help="list the run's stored analysis entries")):
-    """The runs in STORE: status, parent, frames, wall time; the sample's state at frame 0 (solid
-    fraction, coordination, H/W, anisotropies, inertial number, gaps); the parameters that vary.
-    With --run ID --entries: the analysis entries stored for that run."""
+         entries: bool = typer.Option(False, "--entries", help="list the run's stored analysis entries"),
+         params: bool = typer.Option(False, "--params", help="also every parameter that varies, run by run"),
+         as_json: bool = typer.Option(False, "--json", help="everything as one JSON document (for scripts)")):
+    """The runs in STORE: id, kind, engine and grains, status, frames, wall time and what tells a
+    run apart from the others of its simulation; the sample's state at frame 0 of the main runs
+    (solid fraction, coordination, H/W, anisotropies, inertial number, gaps). --params: every
+    parameter that varies; --json: all of it for scripts; --run ID --entries: the analysis
+    entries stored for one run."""
     from rich.table import Table
 
     if entries or run is not None:
@@ -466,7 +501,7 @@ def show(store: str = typer.Argument(..., help="zarr store"),
         return
 
     from gkin.analysis.state import SUMMARY, state_at, summary_cells
-    from gkin.figures import _label
+    from gkin.config import flatten
     from gkin.store import open_store
 
     try:
@@ -475,39 +510,64 @@ def show(store: str = typer.Argument(..., help="zarr store"),
         _fail(str(e))
     runs = list(st.runs())
     _warn_broken(st)
-    from gkin.config import flatten
+    flat = {r.id: flatten(r.params) for r in runs}
+    differs = _differs(runs, flat)
+    states = {r.id: state_at(r, 0) for r in runs if r.n_frames and not r.parent}
+    if as_json:
+        import json as json_mod
 
+        doc = {"store": store, "runs": [{
+            "run_id": r.id, "kind": "branch" if r.parent else "main", "material": _material(r), "status": r.status,
+            "parent": r.parent, "frames": r.n_frames, "wall_s": r.attrs.get("timings", {}).get("wall_s"),
+            "differs": differs[r.id], "params": r.params,
+            "state_frame0": {q: (float(states[r.id][q]) if np.isfinite(states[r.id][q]) else None)
+                             for q, _, _ in SUMMARY} if r.id in states else None} for r in runs]}
+        typer.echo(json_mod.dumps(doc, indent=1, default=str))
+        return
     console = _console()
     t = Table(title=f"{store}: {len(runs)} runs")
-    for col in ("run", "material", "status", "parent", "frames", "wall s"):
-        t.add_column(col)
+    t.add_column("run", no_wrap=True)
+    t.add_column("kind", no_wrap=True)
+    t.add_column("grains", no_wrap=True)
+    t.add_column("status", no_wrap=True)
+    t.add_column("frames", justify="right", no_wrap=True)
+    t.add_column("wall s", justify="right", no_wrap=True)
+    t.add_column("differs by", overflow="fold", ratio=1)
     for r in runs:
         par = r.parent
-        t.add_row(r.id, _label(r).rsplit(" (", 1)[0], r.status, f"{par['run_id']}:{par['frame']}" if par else "",
-                  str(r.n_frames), f"{r.attrs.get('timings', {}).get('wall_s', float('nan')):.1f}")
+        kind = f"branch of {par['run_id'][:6]}:{par['frame']}" if par else "main"
+        t.add_row(r.id, kind if console.width >= 100 else ("branch" if par else "main"), _material(r), r.status,
+                  str(r.n_frames), f"{r.attrs.get('timings', {}).get('wall_s', float('nan')):.0f}", differs[r.id])
     console.print(t)
-    s = Table(title="the sample at frame 0")
-    s.add_column("run")
-    for _, head, _ in SUMMARY:
-        s.add_column(head, justify="right")
-    for r in runs:
-        if r.n_frames:
-            s.add_row(r.id, *summary_cells(state_at(r, 0)))
-    console.print(s)
-    console.print("φ solid fraction; Z, Z* coordination (Z* without rattlers); a = 2|⟨e²ⁱᶿ⟩| over the "
-                  "contact normals; |⟨e²ⁱᵠ⟩| over polygons' long axes; |ψ₆| hexatic order; I inertial "
-                  "number; mean and worst gap over the mean diameter (gkin.analysis.state)")
-    flat = {r.id: flatten(r.params) for r in runs}
+    if states:  # one row per quantity, one column per main run, as many tables as the width needs
+        ids = list(states)
+        k = next(k for k in range(6, 65) if len({rid[:k] for rid in ids}) == len(ids) or k >= max(map(len, ids)))
+        per = max(1, (console.width - 12) // (max(k, 9) + 3))
+        cells = {rid: summary_cells(states[rid]) for rid in ids}
+        for c0 in range(0, len(ids), per):
+            part = ids[c0:c0 + per]
+            s = Table(title="the sample at frame 0 (main runs)" + (f", {c0 + 1}–{c0 + len(part)} of {len(ids)}"
+                                                                    if len(ids) > per else ""))
+            s.add_column("", no_wrap=True)
+            for rid in part:  # the shortest unique prefix (≥ 6 characters) names a column
+                s.add_column(rid[:k], justify="right", no_wrap=True)
+            for i, (_, head, _) in enumerate(SUMMARY):
+                s.add_row(head, *[cells[rid][i] for rid in part])
+            console.print(s)
+        console.print("φ solid fraction; Z, Z* coordination (Z* without rattlers); a = 2|⟨e²ⁱᶿ⟩| over the "
+                      "contact normals; |⟨e²ⁱᵠ⟩| over polygons' long axes; |ψ₆| hexatic order; I inertial "
+                      "number; gaps over the mean diameter (gkin.analysis.state)")
     keys = sorted({k for d in flat.values() for k in d})
     varying = [k for k in keys if len({repr(d.get(k)) for d in flat.values()}) > 1]
-    if varying:  # one row per parameter: as many columns as runs, not as parameters
+    if params and varying:  # one row per run, one line per parameter: no column per run
         p = Table(title="parameters that vary")
-        p.add_column("parameter")
+        p.add_column("run", no_wrap=True)
+        p.add_column("parameters", overflow="fold", ratio=1)
         for r in runs:
-            p.add_column(r.id[:6])
-        for k in varying:
-            p.add_row(k, *["" if flat[r.id].get(k) is None else str(flat[r.id][k]) for r in runs])
+            p.add_row(r.id, "; ".join(f"{k}={flat[r.id].get(k)}" for k in varying if flat[r.id].get(k) is not None))
         console.print(p)
+    elif varying:
+        console.print(f"{len(varying)} parameters vary across the store: gkin show {store} --params")
 
 
 def main() -> None:

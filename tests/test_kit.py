@@ -204,3 +204,35 @@ def test_synthetic_store_is_analysed_end_to_end_in_seconds(tmp_path):
                        capture_output=True, text=True, env={**__import__("os").environ, "COLUMNS": "200"})
     assert r.returncode == 0 and "estimate/radius(c=2.3)/centres/best_fit" in r.stdout, r.stdout + r.stderr
     assert f"{len(rows)} analysis entries" in r.stdout
+
+
+@pytest.mark.parametrize("columns", [80, 160])
+def test_show_fits_a_terminal(tmp_path, columns):
+    """gkin show at 80 and 160 columns: every run id whole, no cell cut to '…', the sample's state
+    of every main run; --params and --json for the rest."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    path = tmp_path / "s.zarr"
+    ids = [testing.synthetic_store(path, n_grains=60, n_frames=2, seed=s)[1] for s in range(5)]
+    env = {**os.environ, "COLUMNS": str(columns)}
+    r = subprocess.run([sys.executable, "-m", "gkin.cli", "show", str(path)], capture_output=True, text=True, env=env)
+    assert r.returncode == 0, r.stderr
+    lines = r.stdout.splitlines()
+    assert max(len(ln) for ln in lines) <= columns, max(lines, key=len)
+    assert "…" not in r.stdout, r.stdout
+    for rid in ids:
+        assert any(rid in ln for ln in lines), rid
+        assert any(f"seed={ids.index(rid)}" in ln for ln in lines if rid in ln)  # what tells it apart
+    assert "φ" in r.stdout and "--params" in r.stdout
+    state_header = [ln for ln in lines if ln.startswith("┃ ") and "synthetic00" in ln]
+    assert all(any(rid in h for h in state_header) for rid in ids)  # every state column named whole
+    r = subprocess.run([sys.executable, "-m", "gkin.cli", "show", str(path), "--params"], capture_output=True,
+                       text=True, env=env)
+    assert r.returncode == 0 and "parameters that vary" in r.stdout and "…" not in r.stdout
+    r = subprocess.run([sys.executable, "-m", "gkin.cli", "show", str(path), "--json"], capture_output=True, text=True, env=env)
+    doc = json.loads(r.stdout)
+    assert [x["run_id"] for x in doc["runs"]] == sorted(ids) or {x["run_id"] for x in doc["runs"]} == set(ids)
+    assert all(x["kind"] == "main" and x["state_frame0"]["solid_fraction"] > 0 for x in doc["runs"])

@@ -133,11 +133,13 @@ def test_show_prints_the_state_at_frame_0(small_store):
     r = subprocess.run([sys.executable, "-m", "gkin.cli", "show", path], capture_output=True, text=True,
                        cwd=ROOT, env={"COLUMNS": "250", "PATH": ""})
     assert r.returncode == 0, r.stderr
-    # the rows whose first cell is this run (branches made by other tests name it as their parent)
-    rows = [line for line in r.stdout.splitlines() if line.split("│")[1:2] == [f" {rid} "]]
+    lines = r.stdout.splitlines()
+    assert [ln for ln in lines if ln.split("│")[1:2] == [f" {rid} "]]  # the run's row, its id whole
     st = gkin.open(path).run(rid)
     from gkin.analysis.state import state_at
 
     phi = state_at(st, 0)["solid_fraction"]
-    assert len(rows) == 2 and f"{phi:.3f}" in rows[1]  # the runs, then the sample at frame 0
-    assert "φ" in r.stdout and "H/W" in r.stdout and "worst/d" in r.stdout
+    # the sample at frame 0: one row per quantity, one column per main run (this store has one)
+    phi_row = next(ln for ln in lines if ln.startswith("│ φ "))
+    assert phi_row.split("│")[2].strip() == f"{phi:.3f}"
+    assert "H/W" in r.stdout and "worst/d" in r.stdout
