@@ -105,7 +105,7 @@ def plugin_sections(runs, items=None) -> list[tuple[str, str, callable]]:
                             f"run {figures._label(r)}",
                             lambda r=r, paths=estimates: figures.estimates(r, paths)))
             fields = sorted({path for label, path in kinds.get("estimator", set())
-                             if wanted(label) and "per_grain" in r.g[f"analysis/{path}"]})
+                             if wanted(label) and "per_grain" in r.g[f"analysis/{path}"].attrs.get("arrays", {})})
             for path in fields:
                 out.append((f"plugin_{_slug(plugin)}_{_slug(path)}_{r.id}",
                             f"Plugin {plugin} — {path} per grain, last increment of {figures._label(r)}",

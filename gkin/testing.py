@@ -338,7 +338,8 @@ def synthetic_store(path, *, n_grains: int = 120, n_frames: int = 3, A=None, rot
     ``n_grains``): a :func:`random_packing` whose grains follow the affine field δu = A x per frame
     (default: 0.1 % axial compression, 0.05 % lateral extension), each also turning by its own
     random multiple of ``rotation`` rad per frame; contacts on the Delaunay pairs closer than
-    1.1 (R_n + R_m), their points as :func:`branch_contacts`, unit normal forces; walls on the
+    1.35 (R_n + R_m) (declared: the jittered lattice's grains do not touch), their points as
+    :func:`branch_contacts`, unit normal forces; walls on the
     packing's bounding box. Every array a real run has is there, with its manifest, so
     ``gkin analyze``, ``gkin verify`` and ``gkin report`` run on it in about a second."""
     from gkin import config as config_mod
@@ -362,7 +363,7 @@ def synthetic_store(path, *, n_grains: int = 120, n_frames: int = 3, A=None, rot
     w.begin(grains, {"width": float(W0), "height": float(H0), "step": 0,
                      "region": [float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])]})
     pairs = delaunay_pairs(x0)
-    pairs = pairs[np.linalg.norm(x0[pairs[:, 1]] - x0[pairs[:, 0]], axis=1) <= 1.1 * (r[pairs[:, 0]] + r[pairs[:, 1]])]
+    pairs = pairs[np.linalg.norm(x0[pairs[:, 1]] - x0[pairs[:, 0]], axis=1) <= 1.35 * (r[pairs[:, 0]] + r[pairs[:, 1]])]
     for k in range(n_frames):
         F = np.eye(2) + k * A
         x = lo + (x0 - lo) @ F.T

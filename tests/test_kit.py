@@ -236,3 +236,24 @@ def test_show_fits_a_terminal(tmp_path, columns):
     doc = json.loads(r.stdout)
     assert [x["run_id"] for x in doc["runs"]] == sorted(ids) or {x["run_id"] for x in doc["runs"]} == set(ids)
     assert all(x["kind"] == "main" and x["state_frame0"]["solid_fraction"] > 0 for x in doc["runs"])
+
+
+def test_an_entry_is_a_few_files_and_reads_back_the_same(tmp_path):
+    """Arrays of one shape, dtype and dimensions are packed into one stored array: an entry holds
+    a few files, and run.analysis returns every array it promised, with its shape."""
+    import pathlib
+
+    import gkin
+    from gkin.analysis.evaluate import evaluate_run
+
+    path, rid = testing.synthetic_store(tmp_path / "s.zarr", n_grains=100, n_frames=3)
+    evaluate_run(path, rid)
+    run = gkin.open(path).run(rid)
+    e = run.g["analysis/distribution/radius(c=2.3)/centres"]
+    files = [f for f in pathlib.Path(path, "runs", rid, "analysis", "distribution", "radius(c=2.3)", "centres").rglob("*")
+             if f.is_file()]
+    promised = dict(e.attrs["arrays"])
+    assert len(promised) >= 8 and len(files) <= len(promised), (len(promised), len(files))  # was 2 per array + 1
+    d = run.analysis("distribution/radius(c=2.3)/centres")
+    assert {k: list(np.shape(d[k])) for k in promised} == promised
+    assert all(r["status"] == "skipped" for r in evaluate_run(path, rid) if r["name"].startswith("distribution/"))

@@ -28,18 +28,49 @@ def begin_entry(root, path: str, want: dict):
 
 
 def write_arrays(group, result: dict) -> None:
-    """``{name: (dimension names, array)}`` into ``group`` (module docstring)."""
-    scalars = {}
+    """``{name: (dimension names, array)}`` into ``group`` (module docstring). Arrays of one
+    shape, dtype and dimension names are packed into one array ``packed<i>`` with a leading
+    ``quantity`` dimension (the group's ``packed`` attribute lists their names in order): an entry
+    is a few files, not one or two per array (object stores and parallel file systems hold
+    many small files badly). :func:`read_entry` unpacks them."""
+    scalars, buckets = {}, {}
     for name, (dims, arr) in result.items():
         arr = np.asarray(arr)
         if arr.ndim == 0:
             scalars[name] = arr.item()
             continue
-        a = group.create_array(name, shape=arr.shape, dtype=arr.dtype, dimension_names=tuple(dims), overwrite=True,
-                               compressors=COMPRESSORS)
-        a[...] = arr
+        buckets.setdefault((tuple(dims), arr.dtype.str, arr.shape), []).append((name, arr))
+    packed = {}
+    for (dims, _, shape), members in buckets.items():
+        if len(members) == 1:
+            name, arr = members[0]
+            _array(group, name, arr, dims)
+            continue
+        key = f"packed{len(packed)}"
+        _array(group, key, np.stack([a for _, a in members]), ("quantity", *dims))
+        packed[key] = [name for name, _ in members]
     if scalars:
         group.attrs["scalars"] = json.loads(json.dumps(scalars, default=float))
+    if packed:
+        group.attrs["packed"] = packed
+
+
+def _array(group, name, arr, dims) -> None:
+    a = group.create_array(name, shape=arr.shape, dtype=arr.dtype, dimension_names=tuple(dims), overwrite=True,
+                           compressors=COMPRESSORS)
+    a[...] = arr
+
+
+def _stored_shapes(group) -> dict:
+    """name → shape of every array an entry holds, packed ones unpacked."""
+    packed = dict(group.attrs.get("packed", {}))
+    out = {}
+    for name, a in group.arrays():
+        if name in packed:
+            out.update({q: list(a.shape[1:]) for q in packed[name]} if a.shape[0] == len(packed[name]) else {})
+        else:
+            out[name] = list(a.shape)
+    return out
 
 
 def complete_entry(group, result: dict) -> None:
@@ -66,8 +97,9 @@ def is_current(root, path: str, want: dict) -> bool:
             or attrs.get("increments") != want["increments"] or not isinstance(attrs.get("arrays"), dict):
         return False
     try:
+        held = _stored_shapes(g)
         for name, shape in attrs["arrays"].items():
-            if name not in g or list(g[name].shape) != list(shape):
+            if held.get(name) != list(shape):
                 return False
     except Exception:  # unreadable metadata: not current
         return False
@@ -84,8 +116,7 @@ def list_entries(run) -> list[dict]:
     def walk(group, prefix):
         attrs = group.attrs
         if "status" in attrs:
-            out.append({"path": prefix, "status": attrs.get("status"),
-                        "arrays": {n: list(a.shape) for n, a in group.arrays()}})
+            out.append({"path": prefix, "status": attrs.get("status"), "arrays": _stored_shapes(group)})
             return
         for name, sub in sorted(group.groups()):
             walk(sub, f"{prefix}/{name}" if prefix else name)
@@ -109,7 +140,14 @@ def read_entry(run, path: str) -> dict:
             "no analysis is stored (gkin analyze STORE)")
         raise StoreError(f"entry = {path!r} of run {run.id}: not stored; {hint}")
     g = run.g[f"analysis/{path}"]
-    out = {name: a[...] for name, a in g.arrays()}
+    packed = dict(g.attrs.get("packed", {}))
+    out = {}
+    for name, a in g.arrays():
+        if name in packed:
+            block = a[...]
+            out.update({q: block[i] for i, q in enumerate(packed[name])})
+        else:
+            out[name] = a[...]
     attrs = dict(g.attrs)
     out.update(attrs.get("scalars", {}))
     out["attrs"] = attrs
