@@ -71,6 +71,14 @@ def test_gkin_analyze_evaluates_it_and_only_it(tmp_path):
     assert np.nanmax(d["per_grain"]) > 0
     bf = run.analysis("estimator/boundary")["strain"]
     assert np.all(np.abs(d["strain"][:, 1, 1] - bf[:, 1, 1]) < 0.3 * np.abs(bf[:, 1, 1]))
+    # the report draws the plugin's per-grain field in a section of its own
+    out = tmp_path / "report"
+    r = subprocess.run([sys.executable, "-m", "gkin.cli", "report", store, "--out", str(out), "--quiet"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout + r.stderr
+    index = (out / "index.html").read_text()
+    assert "Plugin gkin-d2min" in index
+    assert (out / f"plugin_gkin-d2min_estimator_d2min_cutoff_2.5_{rid}.png").is_file(), sorted(p.name for p in out.iterdir())
 
 
 def test_a_grain_with_collinear_neighbours_gets_nan_and_the_frame_survives():
@@ -85,11 +93,3 @@ def test_a_grain_with_collinear_neighbours_gets_nan_and_the_frame_survives():
     assert np.all(np.isnan(d2[-5:])) and np.all(np.isnan(J[-5:]))  # ... all collinear: no fit
     ok = count[:-5] >= 3
     assert np.all(np.isfinite(d2[:-5][ok])) and ok.mean() > 0.95
-    # the report draws the plugin's per-grain field in a section of its own
-    out = tmp_path / "report"
-    r = subprocess.run([sys.executable, "-m", "gkin.cli", "report", store, "--out", str(out), "--quiet"],
-                       capture_output=True, text=True)
-    assert r.returncode == 0, r.stdout + r.stderr
-    index = (out / "index.html").read_text()
-    assert "Plugin gkin-d2min" in index
-    assert (out / f"plugin_gkin-d2min_estimator_d2min_cutoff_2.5_{rid}.png").is_file(), sorted(p.name for p in out.iterdir())
