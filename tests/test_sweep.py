@@ -340,7 +340,7 @@ def test_killed_between_completion_and_analyses_the_next_sweep_finishes_them(clu
     a, b = (r.run_id for r in wf.runs)
     shutil.rmtree(store / "runs" / a / "analysis")  # killed before its analyses
     entry = store / "runs" / b / "analysis" / "distribution" / "delaunay" / "centres"
-    shutil.rmtree(entry / "local_count")  # an entry that lost an array
+    shutil.rmtree(next(p for p in sorted(entry.iterdir()) if p.is_dir()))  # an entry that lost an array
     assert pending(str(store), a) and pending(str(store), b) == ["distribution/delaunay/centres"]
     res = run_sweep(wf, str(store), scheduler=cl.scheduler_address, progress=False)
     assert res.submitted == 0 and res.analysed == 2 and {r["status"] for r in res.rows} == {"analysed"}
