@@ -393,6 +393,37 @@ def _console():
 
 
 @app.command()
+def export(
+    store: str = typer.Argument(..., help="zarr store"),
+    out: Path = typer.Option(..., "--out", help="directory for the files (one sub-directory per run)"),
+    fmt: str = typer.Option(..., "--format", help="extxyz (ase) | lammps-dump (+ dump local of the contacts) | vtk (meshio .vtu)"),
+    run: Optional[str] = typer.Option(None, "--run", help="one run (default: every complete run)"),
+    frames: Optional[str] = typer.Option(None, "--frames", help="frames as an index or start:stop:step (default: all)"),
+):
+    """Grains (position, radius, rotation, velocity, spin, non-affine displacement, stored
+    per-grain fields such as D²min) and contacts (pair, point, fn, ft, sliding) for OVITO or
+    ParaView."""
+    from gkin.export import FORMATS, ExportError, export_run, frame_selection
+    from gkin.store import open_store
+
+    if fmt not in FORMATS:
+        _fail(f"format = {fmt!r}: must be one of {', '.join(FORMATS)}")
+    if out.exists() and not out.is_dir():
+        _fail(f"out = {str(out)!r}: is a file, not a directory")
+    try:
+        st = open_store(store, mode="r")
+        runs = [st.run(run)] if run is not None else [r for r in st.runs() if r.complete]
+        if not runs:
+            _fail(f"store = {store!r}: no complete run to export")
+        plans = [(r, frame_selection(frames, r.n_frames)) for r in runs]
+    except (StoreError, ExportError) as e:
+        _fail(str(e))
+    for r, sel in plans:
+        files = export_run(r, out / r.id, fmt, sel)
+        typer.echo(f"{r.id}: {len(sel)} frames, {len(files)} files in {out / r.id}")
+
+
+@app.command()
 def verify(
     store: str = typer.Argument(..., help="zarr store"),
     quick: bool = typer.Option(False, "--quick", help="presence and sizes only (no CRC-32 of every chunk)"),

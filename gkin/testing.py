@@ -331,7 +331,7 @@ def parametrize_with_checks(plugin, *, references: dict | None = None, scale_inv
 
 
 def synthetic_store(path, *, n_grains: int = 120, n_frames: int = 3, A=None, rotation: float = 0.02,
-                    seed: int = 0) -> tuple[str, str]:
+                    seed: int = 0, shape: str = "disk") -> tuple[str, str]:
     """Write a small valid store without running an engine; returns (path, run id).
 
     One complete run (``synthetic``-marked parameters of a Tab. I-like configuration with
@@ -341,7 +341,8 @@ def synthetic_store(path, *, n_grains: int = 120, n_frames: int = 3, A=None, rot
     1.35 (R_n + R_m) (declared: the jittered lattice's grains do not touch), their points as
     :func:`branch_contacts`, unit normal forces; walls on the
     packing's bounding box. Every array a real run has is there, with its manifest, so
-    ``gkin analyze``, ``gkin verify`` and ``gkin report`` run on it in about a second."""
+    ``gkin analyze``, ``gkin verify`` and ``gkin report`` run on it in about a second.
+    ``shape="polygon"``: the grains are regular hexagons inscribed in their radius."""
     from gkin import config as config_mod
     from gkin.frame import Contacts, Frame, WallContacts
     from gkin.store import open_store
@@ -354,6 +355,12 @@ def synthetic_store(path, *, n_grains: int = 120, n_frames: int = 3, A=None, rot
     s = cfg.sample
     mass = s.density * np.pi * r**2 * s.thickness
     grains = {"radius": r, "mass": mass, "inertia": 0.5 * mass * r**2, "shape": np.zeros(n_grains, np.int8)}
+    if shape == "polygon":
+        t = rng.uniform(0, np.pi / 3, n_grains)[:, None] + np.arange(6)[None, :] * np.pi / 3
+        grains.update(shape=np.ones(n_grains, np.int8), n_vertices=np.full(n_grains, 6),
+                      vertices=np.stack([r[:, None] * np.cos(t), r[:, None] * np.sin(t)], axis=-1))
+    elif shape != "disk":
+        raise ValueError(f"shape = {shape!r}: must be 'disk' or 'polygon'")
     lo, hi = (x0 - r[:, None]).min(axis=0), (x0 + r[:, None]).max(axis=0)
     W0, H0 = hi - lo
     store = open_store(str(path))

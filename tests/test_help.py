@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-COMMANDS = ["run", "sweep", "analyze", "report", "plugins", "show", "verify"]
+COMMANDS = ["run", "sweep", "analyze", "report", "export", "plugins", "show", "verify"]
 BENCHMARKS = sorted(p.name for p in (ROOT / "benchmarks").glob("*.py"))
 
 
