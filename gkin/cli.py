@@ -177,10 +177,13 @@ def sweep(
     scheduler: Optional[str] = typer.Option(None, "--scheduler", help="address of an existing dask scheduler"),
     workers: Optional[int] = typer.Option(None, "--workers", help="local workers (default: one per core)"),
     retries: int = typer.Option(0, "--retries", help="re-submit a failed run this many times"),
-    dry_run: bool = typer.Option(False, "--dry-run", help="print the expanded run table and exit"),
+    cluster: Optional[str] = typer.Option(None, "--cluster", help="local | slurm | pbs | subprocess (overrides "
+                                          "[cluster] kind; batch kinds need cores and memory in [cluster])"),
+    dry_run: bool = typer.Option(False, "--dry-run", help="print the expanded run table (and a batch job's script) and exit"),
     quiet: bool = typer.Option(False, "--quiet", help="no progress display"),
 ):
-    """Run every run of WORKFLOW not yet complete in its store, on a dask cluster."""
+    """Run every run of WORKFLOW not yet complete in its store, on a dask cluster: a local one,
+    an existing scheduler (--scheduler), or SLURM / PBS jobs through dask-jobqueue ([cluster])."""
     from rich.console import Console
     from rich.table import Table
 
@@ -193,6 +196,19 @@ def sweep(
             _fail(f"workers = {workers}: must be >= 1")
         if retries < 0:
             _fail(f"retries = {retries}: must be >= 0")
+        if cluster is not None:
+            import dataclasses
+
+            if cluster not in workflow_mod.CLUSTER_KINDS:
+                _fail(f"cluster = {cluster!r}: must be one of {', '.join(workflow_mod.CLUSTER_KINDS)}")
+            spec = {k: v for k, v in dataclasses.asdict(wf.cluster).items() if v not in (None, ())
+                    and k not in ("threads_per_worker", "workers") and (k != "kind")}
+            if cluster == "local":
+                spec = {k: v for k, v in spec.items() if k == "address"}
+            workflow_mod.check_cluster({**spec, "kind": cluster})
+            wf = dataclasses.replace(wf, cluster=dataclasses.replace(wf.cluster, kind=cluster))
+        if scheduler is not None and wf.cluster.batch:
+            _fail(f"scheduler = {scheduler!r}: not with a batch cluster (kind = {wf.cluster.kind!r} starts its own)")
         target = store or wf.store
         check_store_path(target)
         from gkin.analysis import plugins as plugins_mod
@@ -213,6 +229,14 @@ def sweep(
         for r in wf.runs:
             t.add_row(r.run_id, r.kind, r.parent or "", *[str(r.varying.get(k, "")) for k in keys])
         console.print(t)
+        if wf.cluster.batch:
+            from gkin import clusters
+
+            c = wf.cluster
+            scaling = (f"adaptive, {c.min_jobs}–{c.max_jobs} jobs" if c.min_jobs is not None else f"{c.jobs or 1} jobs")
+            console.print(f"{c.kind} cluster: {scaling} of {c.cores} cores, {c.processes or c.cores} workers each; "
+                          "one job's script:")
+            typer.echo(clusters.job_script(c))
         return
     from gkin.store.lease import held
     from gkin.sweep import SchedulerError, run_sweep

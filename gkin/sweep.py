@@ -172,13 +172,24 @@ def run_sweep(wf: Workflow, store: str | None = None, *, scheduler: str | None =
     t0 = time.perf_counter()
     store = _store_path(store or wf.store)
     check_store_path(store)
+    batch = None
+    if scheduler is None and wf.cluster.batch:  # SLURM / PBS / subprocess jobs (gkin.clusters)
+        from gkin import clusters
+
+        batch = clusters.make(wf.cluster)
+        scheduler = batch.scheduler_address  # from here, the same path as --scheduler
     address = scheduler or wf.cluster.address
-    early = client_for(address) if address else None  # an unreachable scheduler writes nothing
     try:
-        return _run_sweep(wf, store, early, t0, workers=workers, retries=retries, progress=progress, console=console)
+        early = client_for(address) if address else None  # an unreachable scheduler writes nothing
+        try:
+            return _run_sweep(wf, store, early, t0, workers=workers, retries=retries, progress=progress,
+                              console=console)
+        finally:
+            if early is not None:
+                early[0].close()
     finally:
-        if early is not None:
-            early[0].close()
+        if batch is not None:
+            batch.close()
 
 
 def _run_sweep(wf, store, early, t0, *, workers, retries, progress, console) -> SweepResult:

@@ -63,7 +63,10 @@ _SWEEP_KEYS = {"name": str, "store": str, "seeds": list, "replicas": int}
 _BRANCH_KEYS = {"at_strain": list, "conditions": list, "increment": float, "frame_every": float,
                 "of": list}
 _ANALYSIS_KEYS = {"plugins": list, "modules": list, "strain_window": float}
-_CLUSTER_KEYS = {"address": str, "workers": int, "threads_per_worker": int}
+_CLUSTER_KEYS = {"address": str, "workers": int, "threads_per_worker": int, "kind": str, "cores": int,
+                 "processes": int, "memory": str, "walltime": str, "queue": str, "account": str, "jobs": int,
+                 "min_jobs": int, "max_jobs": int, "prologue": list, "interface": str, "local_directory": str}
+CLUSTER_KINDS = ("local", "slurm", "pbs", "subprocess")
 _REPORT_KEYS = {"out": str, "items": list}
 _TOP = {"sweep", "simulation", "grid", "zip", "branches", "analysis", "cluster", "report"}
 
@@ -84,9 +87,33 @@ class RunSpec:
 
 @dataclass(frozen=True)
 class Cluster:
+    """Where a sweep runs. ``kind``: "local" (a LocalCluster on this machine, or ``address``: an
+    existing scheduler), "slurm" / "pbs" (dask-jobqueue: ``jobs`` batch jobs, or adaptive
+    between ``min_jobs`` and ``max_jobs``, each of ``cores`` cores running ``processes``
+    single-threaded workers, with ``memory``, ``walltime``, ``queue``, ``account``, ``prologue``
+    lines before the worker starts), "subprocess" (the same jobqueue machinery with jobs started
+    as local processes: what tests and laptops use)."""
+
     address: str | None = None
     workers: int | None = None
     threads_per_worker: int = 1
+    kind: str = "local"
+    cores: int | None = None
+    processes: int | None = None
+    memory: str | None = None
+    walltime: str | None = None
+    queue: str | None = None
+    account: str | None = None
+    jobs: int | None = None
+    min_jobs: int | None = None
+    max_jobs: int | None = None
+    prologue: tuple[str, ...] = ()
+    interface: str | None = None
+    local_directory: str | None = None
+
+    @property
+    def batch(self) -> bool:
+        return self.kind != "local"
 
 
 @dataclass(frozen=True)
@@ -112,6 +139,43 @@ class Workflow:
 
     def branch_runs(self) -> list[RunSpec]:
         return [r for r in self.runs if r.parent is not None]
+
+
+def check_cluster(cl: dict) -> None:
+    """The [cluster] table's batch keys (one-line errors naming key, value and what is allowed)."""
+    kind = cl.get("kind", "local")
+    if kind not in CLUSTER_KINDS:
+        raise ConfigError(f"kind = {kind!r} in [cluster]: must be one of {', '.join(CLUSTER_KINDS)}")
+    batch_keys = [k for k in ("cores", "processes", "memory", "walltime", "queue", "account", "jobs", "min_jobs",
+                              "max_jobs", "prologue", "interface", "local_directory") if k in cl]
+    if kind == "local":
+        if batch_keys:
+            raise ConfigError(f"{batch_keys[0]} = {cl[batch_keys[0]]!r} in [cluster]: only for kind = slurm, pbs "
+                              "or subprocess (kind is 'local')")
+        return
+    if "address" in cl:
+        raise ConfigError(f"address = {cl['address']!r} in [cluster]: kind = {kind!r} starts its own scheduler")
+    for key in ("cores", "memory"):
+        if key not in cl:
+            raise ConfigError(f"{key} in [cluster]: required for kind = {kind!r} (cores and memory of one job)")
+    for key in ("cores", "processes", "jobs", "min_jobs", "max_jobs"):
+        if key in cl and cl[key] < (0 if key == "min_jobs" else 1):
+            raise ConfigError(f"{key} = {cl[key]!r} in [cluster]: must be >= {0 if key == 'min_jobs' else 1}")
+    if cl.get("processes", 1) > cl["cores"]:
+        raise ConfigError(f"processes = {cl['processes']!r} in [cluster]: must be <= cores = {cl['cores']!r}")
+    if "jobs" in cl and ("min_jobs" in cl or "max_jobs" in cl):
+        raise ConfigError(f"jobs = {cl['jobs']!r} in [cluster]: a fixed number of jobs, or min_jobs/max_jobs "
+                          "(adaptive), not both")
+    if ("min_jobs" in cl) != ("max_jobs" in cl):
+        raise ConfigError("min_jobs / max_jobs in [cluster]: give both (adaptive scaling between them)")
+    if "min_jobs" in cl and cl["min_jobs"] > cl["max_jobs"]:
+        raise ConfigError(f"min_jobs = {cl['min_jobs']!r} in [cluster]: must be <= max_jobs = {cl['max_jobs']!r}")
+    if not all(isinstance(x, str) for x in cl.get("prologue", [])):
+        raise ConfigError(f"prologue = {cl['prologue']!r} in [cluster]: must be a list of shell lines")
+    if kind == "subprocess":
+        for key in ("walltime", "queue", "account"):
+            if key in cl:
+                raise ConfigError(f"{key} = {cl[key]!r} in [cluster]: only for kind = slurm or pbs")
 
 
 def _check_table(section: str, data, allowed: dict) -> dict:
@@ -208,6 +272,7 @@ def from_dict(data: dict, *, where: Path | None = None, text: str = "", threads:
     cl = _check_table("cluster", data.get("cluster", {}), _CLUSTER_KEYS)
     if cl.get("workers") is not None and cl["workers"] < 1:
         raise ConfigError(f"workers = {cl['workers']!r} in [cluster]: must be >= 1")
+    check_cluster(cl)
     bases: list[tuple[str | None, RunConfig]] = []
     tpw = None
     names: set[str] = set()
@@ -325,7 +390,9 @@ def from_dict(data: dict, *, where: Path | None = None, text: str = "", threads:
         raise ConfigError(f"out = {rep['out']!r} in [report]: is a file, not a directory")
     return Workflow(
         name=name, store=store, runs=tuple(runs),
-        cluster=Cluster(address=cl.get("address"), workers=cl.get("workers"), threads_per_worker=tpw),
+        cluster=Cluster(address=cl.get("address"), workers=cl.get("workers"), threads_per_worker=tpw,
+                        **{k: (tuple(v) if k == "prologue" else v) for k, v in cl.items()
+                           if k not in ("address", "workers", "threads_per_worker")}),
         analysis=Analysis(plugins=tuple(an.get("plugins", ())), modules=tuple(an.get("modules", ())),
                           strain_window=an.get("strain_window")),
         report_out=rep.get("out"), report_items=tuple(rep["items"]) if "items" in rep else None, text=text,
