@@ -1,0 +1,93 @@
+"""A store on object storage: sweep (two workers writing concurrently), resume, analyze, verify and
+report at an s3:// URL, against a local S3-compatible server (moto's server mode, as the zarr and
+fsspec projects test), credentials from the usual environment variables and none in the store."""
+
+import os
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+SECRET = "gkin-test-secret-0123456789"
+WF = """
+[sweep]
+name = "s3"
+seeds = [51, 52]
+
+[simulation]
+[simulation.sample]
+n_grains = 150
+[simulation.consolidation]
+equilibrium_ratio = 5e-3
+[simulation.compression]
+velocity = 0.05
+axial_strain = 0.01
+frame_every = 0.005
+"""
+
+
+@pytest.fixture(scope="module")
+def s3():
+    pytest.importorskip("s3fs")
+    moto_server = pytest.importorskip("moto.server")
+    import boto3
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    server = moto_server.ThreadedMotoServer(ip_address="127.0.0.1", port=port, verbose=False)
+    server.start()
+    env = {**os.environ, "AWS_ACCESS_KEY_ID": "gkin-test-key", "AWS_SECRET_ACCESS_KEY": SECRET,
+           "AWS_DEFAULT_REGION": "us-east-1", "AWS_ENDPOINT_URL": f"http://127.0.0.1:{port}", "COLUMNS": "200"}
+    client = boto3.client("s3", endpoint_url=env["AWS_ENDPOINT_URL"], aws_access_key_id="gkin-test-key",
+                          aws_secret_access_key=SECRET, region_name="us-east-1")
+    client.create_bucket(Bucket="gkin")
+    yield env, client
+    server.stop()
+
+
+def _gkin(env, *args, timeout=600):
+    return subprocess.run([sys.executable, "-m", "gkin.cli", *args], capture_output=True, text=True, env=env,
+                          cwd=ROOT, timeout=timeout)
+
+
+def test_sweep_resume_analyze_verify_report_on_s3(s3, tmp_path):
+    env, client = s3
+    wf = tmp_path / "s3.toml"
+    wf.write_text(WF)
+    url = "s3://gkin/study.zarr"
+    r = _gkin(env, "sweep", str(wf), "--store", url, "--workers", "2", "--quiet")
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    env_py = {k: v for k, v in env.items()}
+    code = ("import gkin, json; st = gkin.open('s3://gkin/study.zarr', mode='r'); "
+            "print(json.dumps([[r.id, r.status, r.attrs.get('worker'), r.n_frames] for r in st.runs()]))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env_py)
+    rows = __import__("json").loads(out.stdout.strip().splitlines()[-1])
+    assert len(rows) == 2 and all(s == "complete" and n == 3 for _, s, _, n in rows), rows
+    assert len({w for _, _, w, _ in rows}) == 2  # the two runs were written by two workers
+    keys = [o["Key"] for page in client.get_paginator("list_objects_v2").paginate(Bucket="gkin") for o in page.get("Contents", [])]
+    before = {k: client.get_object(Bucket="gkin", Key=k)["ETag"] for k in keys if "/analysis/" not in k}
+    # resume: nothing is recomputed, no stored run object changes
+    r = _gkin(env, "sweep", str(wf), "--store", url, "--workers", "2", "--quiet")
+    assert r.returncode == 0 and "skipped" in r.stdout, r.stdout + r.stderr
+    after = {k: client.get_object(Bucket="gkin", Key=k)["ETag"] for k in before}
+    assert after == before
+    r = _gkin(env, "analyze", url)
+    import re
+
+    computed = re.findall(r"│ (\w{12}) +│ (\d+) +│ (\d+) +│ (\d+) +│", r.stdout)
+    assert r.returncode == 0 and len(computed) == 2, r.stdout + r.stderr
+    assert all(c == "0" and int(sk) > 0 for _, c, sk, _ in computed)  # analysed by the sweep: all skipped
+    r = _gkin(env, "verify", url)
+    assert r.returncode == 0, r.stdout + r.stderr
+    out_dir = tmp_path / "report"
+    r = _gkin(env, "report", url, "--out", str(out_dir), "--quiet")
+    assert r.returncode == 0 and (out_dir / "index.html").is_file(), r.stdout + r.stderr
+    # nothing secret in the store
+    for k in keys:
+        if k.endswith("zarr.json"):
+            body = client.get_object(Bucket="gkin", Key=k)["Body"].read()
+            assert SECRET.encode() not in body and b"gkin-test-key" not in body, k
