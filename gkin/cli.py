@@ -388,6 +388,7 @@ def report(
     quiet: bool = typer.Option(False, "--quiet", help="no progress bar"),
     items: Optional[str] = typer.Option(None, "--items", help="comma-separated item labels or plugin names "
                                         "given a section (default: every plugin's items)"),
+    movie: bool = typer.Option(False, "--movie", help="also an animated GIF of every main run, shown in the page"),
 ):
     """Every figure the runs of STORE allow, and a static DIR/index.html summarising the study."""
     from gkin.report import build
@@ -400,7 +401,7 @@ def report(
     except StoreError as e:
         _fail(str(e))
     chosen = None if items is None else tuple(x.strip() for x in items.split(",") if x.strip())
-    index = build(store, out, progress=not quiet, console=_console(), items=chosen)
+    index = build(store, out, progress=not quiet, console=_console(), items=chosen, movie=movie)
     typer.echo(f"report: {index}")
 
 
@@ -513,31 +514,6 @@ def _show_entries(store: str, run_id: str | None, entries: bool) -> None:
     _console().print(t)
 
 
-def _material(r) -> str:
-    p = r.params
-    shape = p.get("sample", {}).get("shape", "disk")
-    mat = {"disk": "disks", "polygon": "polygons", "elongated": "elongated"}.get(shape, shape)
-    return f"{str(r.attrs.get('engine', p.get('engine', 'dem'))).upper()} {mat}"
-
-
-def _differs(runs, flat) -> dict[str, str]:
-    """Per run, the parameters that tell it apart from the other runs of its simulation (same
-    engine and grain shape): 'key=value' joined, keys shortened to their last part."""
-    from collections import defaultdict
-
-    groups = defaultdict(list)
-    for r in runs:
-        groups[_material(r)].append(r)
-    out = {}
-    for group in groups.values():
-        keys = sorted({k for r in group for k in flat[r.id]})
-        vary = [k for k in keys if len({repr(flat[r.id].get(k)) for r in group}) > 1 and k != "branch.parent"]
-        for r in group:
-            out[r.id] = ", ".join(f"{k.rsplit('.', 1)[-1]}={flat[r.id].get(k)}" for k in vary
-                                  if flat[r.id].get(k) is not None)
-    return out
-
-
 @app.command()
 def show(store: str = typer.Argument(..., help="zarr store"),
          run: Optional[str] = typer.Option(None, "--run", help="one run of the store (with --entries)"),
@@ -557,6 +533,8 @@ def show(store: str = typer.Argument(..., help="zarr store"),
 
     from gkin.analysis.state import SUMMARY, state_at, summary_cells
     from gkin.config import flatten
+    from gkin.report import distinguishing as _differs
+    from gkin.report import material as _material
     from gkin.store import open_store
 
     try:

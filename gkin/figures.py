@@ -399,7 +399,8 @@ def polygons(grains: dict, position, rotation) -> list[np.ndarray]:
     return [lab[i, : nv[i]] if shape[i] != 0 else position[i] + r[i] * circle for i in range(len(r))]
 
 
-def snapshot(run, frame: int = -1, color: str = "rotation", reference: int = 0, entry: str | None = None) -> Figure:
+def snapshot(run, frame: int = -1, color: str = "rotation", reference: int = 0, entry: str | None = None,
+             clim=None) -> Figure:
     """The grains of a frame coloured by rotation since ``reference`` (°), by the norm of their
     non-affine displacement (displacement minus the walls' affine field), or (``color="entry"``)
     by the per-grain field of a stored estimator ``entry`` (e.g. ``estimator/d2min``) over its
@@ -451,6 +452,8 @@ def snapshot(run, frame: int = -1, color: str = "rotation", reference: int = 0, 
             coll = EllipseCollection(2 * r, 2 * r, np.zeros_like(r), offsets=x, units="xy",
                                      offset_transform=ax.transData, cmap=cmap, edgecolors="none")
         coll.set_array(val)
+        if clim is not None:  # fixed limits (a movie's frames share one colour scale)
+            vmin, vmax = clim
         coll.set_clim(vmin, vmax)
         ax.add_collection(coll)
         fn = np.clip(c["fn"], 0, None)
@@ -467,3 +470,29 @@ def snapshot(run, frame: int = -1, color: str = "rotation", reference: int = 0, 
         fig.colorbar(coll, ax=ax, label=clabel, shrink=0.8)
         ax.set_title(f"{_label(run)}\nframe {frame % run.n_frames}, ε_a = {fr['axial_strain']:.1%}")
     return fig
+
+
+def movie(run, path, frames=None, color: str = "rotation", fps: float = 4.0, dpi: int = 80):
+    """An animated GIF of the run's frames (``frames``: indices, default all), each drawn by
+    :func:`snapshot` with one colour scale for the whole movie (rotation: ±the 98th percentile
+    of the last frame's |rotation|); written with Pillow. Returns the path."""
+    from PIL import Image
+
+    frames = list(range(run.n_frames)) if frames is None else list(frames)
+    clim = None
+    if color == "rotation":
+        last = np.degrees(run.frame(frames[-1])["rotation"] - run.frame(0)["rotation"])
+        lim = max(float(np.percentile(np.abs(last), 98)), 1e-9)
+        clim = (-lim, lim)
+    images = []
+    for k in frames:
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+        fig = snapshot(run, k, color, clim=clim)
+        fig.set_dpi(dpi)
+        canvas = FigureCanvasAgg(fig)
+        canvas.draw()
+        img = Image.fromarray(np.asarray(canvas.buffer_rgba())).convert("RGB")
+        images.append(img if not images else img.resize(images[0].size))
+    images[0].save(path, save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0)
+    return path

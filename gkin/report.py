@@ -57,6 +57,30 @@ def smallest_matching_distance(run, tolerance: float = TOLERANCE, components=("n
             "contact": figures.discrepancy_by_neighbours(run, components).get("contact")}
 
 
+def material(r) -> str:
+    """'DEM disks', 'CD polygons', …: the engine and the grains of a run."""
+    p = r.params
+    shape = p.get("sample", {}).get("shape", "disk")
+    mat = {"disk": "disks", "polygon": "polygons", "elongated": "elongated"}.get(shape, shape)
+    return f"{str(r.attrs.get('engine', p.get('engine', 'dem'))).upper()} {mat}"
+
+
+def distinguishing(runs, flat: dict) -> dict[str, str]:
+    """Per run, the parameters that tell it apart from the other runs of its simulation (same
+    engine and grains), as 'key=value' with keys shortened to their last part."""
+    groups: dict[str, list] = {}
+    for r in runs:
+        groups.setdefault(material(r), []).append(r)
+    out = {}
+    for group in groups.values():
+        keys = sorted({k for r in group for k in flat[r.id]})
+        vary = [k for k in keys if len({repr(flat[r.id].get(k)) for r in group}) > 1 and k != "branch.parent"]
+        for r in group:
+            out[r.id] = ", ".join(f"{k.rsplit('.', 1)[-1]}={flat[r.id].get(k)}" for k in vary
+                                  if flat[r.id].get(k) is not None)
+    return out
+
+
 def _plugin_items(run) -> dict[str, dict[str, set]]:
     """{plugin: {entry kind: {entry path}}} of the run's complete entries made with items of
     plugins that are not gkin's built-ins (from the entries' signatures)."""
@@ -167,9 +191,11 @@ def plan(store, items=None) -> list[tuple[str, str, callable]]:
     return items
 
 
-def build(store_path: str, out: str | Path, *, progress: bool = True, console=None, items=None) -> Path:
+def build(store_path: str, out: str | Path, *, progress: bool = True, console=None, items=None,
+          movie: bool = False) -> Path:
     """Write every figure and ``index.html`` into ``out``; returns the index path. ``items``:
-    the item labels or plugin names given a section (default: every plugin's)."""
+    the item labels or plugin names given a section (default: every plugin's); ``movie``: an
+    animated GIF of every main run's frames, coloured by rotation, shown in the page."""
     store = open_store(store_path, mode="r")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -194,31 +220,44 @@ def build(store_path: str, out: str | Path, *, progress: bool = True, console=No
     finally:
         if bar:
             bar.stop()
+    movies = []
+    if movie:
+        for r in (r for r in store.runs() if r.complete and not r.parent and r.n_frames >= 2):
+            name = f"movie_rotation_{r.id}.gif"
+            try:
+                figures.movie(r, out / name)
+                movies.append((name, f"{figures._label(r)}: the {r.n_frames} frames, coloured by rotation"))
+            except Exception:
+                errors.append((name, traceback.format_exc().splitlines()[-1]))
     index = out / "index.html"
-    index.write_text(_html(store, made, errors))
+    index.write_text(_html(store, made, errors, movies))
     if console is not None:
         for msg in store.broken.values():
             console.print(f"warning: {msg}; not in the report")
     return index
 
 
-def _html(store, made, errors) -> str:
+def _html(store, made, errors, movies=()) -> str:
     runs = list(store.runs())
     flat = {r.id: flatten(r.params) for r in runs}
-    keys = sorted({k for d in flat.values() for k in d})
-    varying = [k for k in keys if len({repr(d.get(k)) for d in flat.values()}) > 1]
     e = html.escape
     rows = []
+    differs = distinguishing(runs, flat)
     for r in runs:
         par = r.parent
         note = ""
         if r.status == "failed":
             note = (r.attrs.get("error") or "").strip().splitlines()[-1:] or [""]
             note = note[0]
-        rows.append("<tr>" + "".join(f"<td>{e(str(v))}</td>" for v in (
-            r.id, r.status, f"{par['run_id']}:{par['frame']}" if par else "", r.n_frames,
-            *[flat[r.id].get(k, "") for k in varying], note)) + "</tr>")
-    head = "".join(f"<th>{e(h)}</th>" for h in ("run", "status", "parent", "frames", *varying, "note"))
+        params = "\n".join(f"{k} = {v}" for k, v in sorted(flat[r.id].items()))
+        cells = [r.id, "branch" if par else "main", material(r), r.status,
+                 f"{par['run_id']}:{par['frame']}" if par else "", r.n_frames,
+                 f"{r.attrs.get('timings', {}).get('wall_s', float('nan')):.0f}", differs.get(r.id, "")]
+        rows.append("<tr>" + "".join(f"<td>{e(str(v))}</td>" for v in cells)
+                    + f"<td><details><summary>all</summary><pre>{e(params)}</pre></details></td>"
+                    + f"<td>{e(note)}</td></tr>")
+    head = "".join(f"<th>{e(h)}</th>" for h in ("run", "kind", "grains", "status", "parent", "frames", "wall s",
+                                                 "differs by (within its simulation)", "parameters", "note"))
     # headline numbers
     lines = []
     for r in (r for r in runs if r.complete and not r.parent and "analysis/run/rotation" in r.g):
@@ -311,6 +350,7 @@ axial strain and averaged over the increments, over the orientation bins, divide
 <h2>Runs</h2><table><tr>{head}</tr>{''.join(rows)}</table>
 {f'<h2>Not complete</h2><ul>{bad}</ul>' if bad else ''}
 <h2>Figures</h2>{figs or '<p>none</p>'}
+{('<h2>Movies</h2>' + ''.join(f"<figure><img src='{e(n)}' alt='{e(n)}'><figcaption>{e(c)}</figcaption></figure>" for n, c in movies)) if movies else ''}
 {f'<h2>Figures that failed</h2><ul>{errs}</ul>' if errs else ''}
 </body></html>
 """

@@ -257,3 +257,30 @@ def test_an_entry_is_a_few_files_and_reads_back_the_same(tmp_path):
     d = run.analysis("distribution/radius(c=2.3)/centres")
     assert {k: list(np.shape(d[k])) for k in promised} == promised
     assert all(r["status"] == "skipped" for r in evaluate_run(path, rid) if r["name"].startswith("distribution/"))
+
+
+def test_report_leads_with_what_a_reader_wants_and_shows_a_movie(tmp_path):
+    """The run table holds only what tells runs apart (the full parameters one click away, per
+    run); --movie writes an animated GIF of every main run, one image per frame, in the page."""
+    import re
+    import subprocess
+    import sys
+
+    from PIL import Image
+
+    path = tmp_path / "s.zarr"
+    ids = [testing.synthetic_store(path, n_grains=60, n_frames=3, seed=s)[1] for s in range(2)]
+    out = tmp_path / "report"
+    r = subprocess.run([sys.executable, "-m", "gkin.cli", "report", str(path), "--out", str(out), "--quiet", "--movie"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    index = (out / "index.html").read_text()
+    head = re.search(r"<h2>Runs</h2><table><tr>(.*?)</tr>", index).group(1)
+    assert head.count("<th>") == 10  # a fixed set of columns, not one per parameter
+    for rid, seed in zip(ids, range(2)):
+        assert f"seed={seed}" in index and "<details><summary>all</summary>" in index
+        gif = out / f"movie_rotation_{rid}.gif"
+        assert f"src='{gif.name}'" in index
+        with Image.open(gif) as im:
+            assert im.n_frames == 3
+    assert index.index("Headline numbers") < index.index("<h2>Samples</h2>") < index.index("<h2>Runs</h2>")
