@@ -352,5 +352,13 @@ axial strain and averaged over the increments, over the orientation bins, divide
 <h2>Figures</h2>{figs or '<p>none</p>'}
 {('<h2>Movies</h2>' + ''.join(f"<figure><img src='{e(n)}' alt='{e(n)}'><figcaption>{e(c)}</figcaption></figure>" for n, c in movies)) if movies else ''}
 {f'<h2>Figures that failed</h2><ul>{errs}</ul>' if errs else ''}
+<script>
+// a self-check a reader's browser (and the tests' headless Chromium) runs: images that loaded
+window.addEventListener("load", function () {{
+  var imgs = Array.prototype.slice.call(document.images);
+  document.body.setAttribute("data-images-loaded", imgs.filter(function (i) {{ return i.naturalWidth > 0; }}).length
+                             + "/" + imgs.length);
+}});
+</script>
 </body></html>
 """
