@@ -2,9 +2,13 @@
 
 Per frame, every grain: position (z = 0), radius (of the disk, or of the polygon's
 circumscribed circle), rotation (rad, cumulative), velocity, spin, the non-affine displacement
-(displacement since frame 0 minus the walls' affine field, as :func:`gkin.figures.snapshot`) and
-the per-grain fields of the stored estimator entries (e.g. D²min), on the first frame of their
-increment (NaN on the frames no increment starts from). Every contact: its two grains, point,
+(displacement since frame 0 minus the walls' affine field, as :func:`gkin.figures.snapshot`), the
+local strain of the increment to the next frame (strain_xx, strain_yy, strain_xy: the
+area-weighted mean of the symmetric gradients of the grain's local arrays — Delaunay triangles,
+slivers out, :func:`gkin.analysis.estimators.triangle_gradients` — recomputed from the frames;
+extension positive) and the per-grain fields of the stored estimator entries (e.g. D²min), on the
+first frame of their increment (NaN on the frames no increment starts from, and for grains in no
+local array). Every contact: its two grains, point,
 f_n, f_t and whether it is at the Coulomb limit (sliding).
 
 Formats (written with the field's libraries, read back by them in the tests):
@@ -85,11 +89,37 @@ def grain_fields(run) -> dict[str, np.ndarray]:
     return out
 
 
+def local_strain(positions, displacement, radii) -> np.ndarray:
+    """(N, 3) strain_xx, strain_yy, strain_xy per grain: the area-weighted mean over the local
+    arrays it is a vertex of (NaN for a grain in none)."""
+    from gkin.analysis.estimators import triangle_gradients
+
+    n = len(positions)
+    try:
+        simp, area, grad = triangle_gradients(positions, displacement, radii)
+    except ValueError:  # no local array
+        return np.full((n, 3), np.nan)
+    eps = 0.5 * (grad + grad.transpose(0, 2, 1))
+    comp = np.column_stack([eps[:, 0, 0], eps[:, 1, 1], eps[:, 0, 1]])
+    w = np.zeros(n)
+    acc = np.zeros((n, 3))
+    for v in range(3):
+        np.add.at(w, simp[:, v], area)
+        np.add.at(acc, simp[:, v], area[:, None] * comp)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(w[:, None] > 0, acc / w[:, None], np.nan)
+
+
 def _frame_data(run, k, f0, fields):
     fr = run.frame(k)
     c = run.contacts(k)
     na = _nonaffine(f0, fr)
+    if k + 1 < run.n_frames:
+        eps = local_strain(fr["position"], run.frame(k + 1)["position"] - fr["position"], run.grains()["radius"])
+    else:
+        eps = np.full((len(fr["position"]), 3), np.nan)
     per_grain = {"rotation": fr["rotation"], "spin": fr["spin"], "nonaffine_x": na[:, 0], "nonaffine_y": na[:, 1],
+                 "strain_xx": eps[:, 0], "strain_yy": eps[:, 1], "strain_xy": eps[:, 2],
                  **{name: f[k] for name, f in fields.items()}}
     return fr, c, per_grain
 

@@ -123,3 +123,21 @@ def test_bad_export_requests_are_one_line_errors(tmp_path, args, message):
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert r.returncode == 2 and len(lines) == 1 and message in lines[0], r.stderr
     assert not (tmp_path / "out").exists()
+
+
+def test_local_strain_per_grain_is_the_affine_field(tmp_path):
+    """On the synthetic store's affine field every grain in a local array gets the imposed strain."""
+    from gkin.export import export_run
+    from ase.io import read
+
+    A = np.array([[4e-4, 1e-4], [3e-4, -9e-4]])
+    path, rid = testing.synthetic_store(tmp_path / "a.zarr", n_grains=80, n_frames=2, A=A)
+    run = gkin.open(path).run(rid)
+    export_run(run, tmp_path / "x", "extxyz", [0, 1])
+    a0, a1 = read(tmp_path / "x" / "grains.extxyz", index=":")
+    ok = np.isfinite(a0.arrays["strain_xx"])
+    assert ok.mean() > 0.9
+    np.testing.assert_allclose(a0.arrays["strain_xx"][ok], A[0, 0], rtol=0, atol=1e-8)
+    np.testing.assert_allclose(a0.arrays["strain_yy"][ok], A[1, 1], rtol=0, atol=1e-8)
+    np.testing.assert_allclose(a0.arrays["strain_xy"][ok], 0.5 * (A[0, 1] + A[1, 0]), rtol=0, atol=1e-8)
+    assert np.all(np.isnan(a1.arrays["strain_xx"]))  # the last frame starts no increment
