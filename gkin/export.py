@@ -158,7 +158,7 @@ def _extxyz(run, out, frames, r, f0, fields):
         for name, v in pg.items():
             atoms.new_array(name, (mm if name.startswith("nonaffine") else 1.0) * np.asarray(v, float))
         atoms.info.update(frame=int(k), time=float(fr["time"]), axial_strain=float(fr["axial_strain"]),
-                          run_id=run.id, length_unit="mm", origin_mm=f"{mm * w[0]} {mm * w[2]}")
+                          run_id=run.id, length_unit="mm", Origin=f"{mm * w[0]} {mm * w[2]} 0")
         images.append(atoms)
         m = len(c["pair"])
         ca = Atoms(numbers=np.ones(m, int), positions=mm * _z(c["point"]) if m else np.zeros((0, 3)), pbc=False)

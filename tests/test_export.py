@@ -141,3 +141,44 @@ def test_local_strain_per_grain_is_the_affine_field(tmp_path):
     np.testing.assert_allclose(a0.arrays["strain_yy"][ok], A[1, 1], rtol=0, atol=1e-8)
     np.testing.assert_allclose(a0.arrays["strain_xy"][ok], 0.5 * (A[0, 1] + A[1, 0]), rtol=0, atol=1e-8)
     assert np.all(np.isnan(a1.arrays["strain_xx"]))  # the last frame starts no increment
+
+
+OVITO_READ = """
+import json, sys
+from ovito.io import import_file
+out = {}
+for name, path in (("dump", sys.argv[1]), ("extxyz", sys.argv[2])):
+    p = import_file(path)
+    d = p.compute(p.num_frames - 1)
+    out[name] = {"frames": p.num_frames, "position": d.particles.positions[:, :2].tolist(),
+                 "radius": list(map(float, d.particles["Radius"])), "rotation": list(map(float, d.particles["rotation"]))}
+print(json.dumps(out))
+"""
+
+
+def _ovito_python():
+    """This interpreter if it has OVITO's module, else GKIN_OVITO_PYTHON (a Python with ovito)."""
+    import importlib.util
+    import os
+
+    if importlib.util.find_spec("ovito") is not None:
+        return sys.executable
+    return os.environ.get("GKIN_OVITO_PYTHON")
+
+
+@pytest.mark.skipif(_ovito_python() is None, reason="OVITO's Python module is not installed (pip install ovito; "
+                                                     "or point GKIN_OVITO_PYTHON at a Python that has it)")
+def test_ovito_reads_the_dump_and_the_extxyz(exported):
+    import json
+
+    base, run = exported
+    r = subprocess.run([_ovito_python(), "-c", OVITO_READ, str(base / "lammps-dump" / run.id / "grains.dump"),
+                        str(base / "extxyz" / run.id / "grains.extxyz")], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    got = json.loads(r.stdout.strip().splitlines()[-1])
+    fr = run.frame(-1)
+    assert got["dump"]["frames"] == got["extxyz"]["frames"] == run.n_frames
+    np.testing.assert_allclose(got["dump"]["position"], fr["position"], rtol=1e-12)
+    np.testing.assert_allclose(got["dump"]["radius"], run.grains()["radius"], rtol=1e-6)  # OVITO keeps radii in float32
+    np.testing.assert_allclose(got["extxyz"]["position"], 1e3 * fr["position"], rtol=0, atol=1e-8)  # mm
+    np.testing.assert_allclose(got["extxyz"]["rotation"], fr["rotation"], rtol=0, atol=1e-8)
