@@ -62,17 +62,6 @@ def frame_selection(spec: str | None, n_frames: int) -> list[int]:
     return sel
 
 
-def _nonaffine(f0, fr) -> np.ndarray:
-    u = fr["position"] - f0["position"]
-    w0, w1 = f0["walls"], fr["walls"]
-    Fx = (w1[1] - w1[0]) / (w0[1] - w0[0])
-    Fy = (w1[3] - w1[2]) / (w0[3] - w0[2])
-    x0 = f0["position"]
-    affine = np.column_stack([(Fx - 1) * (x0[:, 0] - w0[0]) + (w1[0] - w0[0]),
-                              (Fy - 1) * (x0[:, 1] - w0[2]) + (w1[2] - w0[2])])
-    return u - affine
-
-
 def grain_fields(run) -> dict[str, np.ndarray]:
     """{name: (n_frames, N)} of the stored per-grain estimator fields, on each increment's first
     frame (NaN elsewhere)."""
@@ -113,7 +102,9 @@ def local_strain(positions, displacement, radii) -> np.ndarray:
 def _frame_data(run, k, f0, fields):
     fr = run.frame(k)
     c = run.contacts(k)
-    na = _nonaffine(f0, fr)
+    from gkin.figures import nonaffine_displacement
+
+    na = nonaffine_displacement(f0, fr)
     if k + 1 < run.n_frames:
         eps = local_strain(fr["position"], run.frame(k + 1)["position"] - fr["position"], run.grains()["radius"])
     else:

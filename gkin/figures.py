@@ -399,6 +399,19 @@ def polygons(grains: dict, position, rotation) -> list[np.ndarray]:
     return [lab[i, : nv[i]] if shape[i] != 0 else position[i] + r[i] * circle for i in range(len(r))]
 
 
+def nonaffine_displacement(f0, fr) -> np.ndarray:
+    """(N, 2) displacement from frame ``f0`` to ``fr`` minus the walls' affine field (each axis
+    stretched as the box between its walls, its first wall's motion added)."""
+    u = fr["position"] - f0["position"]
+    w0, w1 = f0["walls"], fr["walls"]
+    Fx = (w1[1] - w1[0]) / (w0[1] - w0[0])
+    Fy = (w1[3] - w1[2]) / (w0[3] - w0[2])
+    x0 = f0["position"]
+    affine = np.column_stack([(Fx - 1) * (x0[:, 0] - w0[0]) + (w1[0] - w0[0]),
+                              (Fy - 1) * (x0[:, 1] - w0[2]) + (w1[2] - w0[2])])
+    return u - affine
+
+
 def snapshot(run, frame: int = -1, color: str = "rotation", reference: int = 0, entry: str | None = None,
              clim=None) -> Figure:
     """The grains of a frame coloured by rotation since ``reference`` (°), by the norm of their
@@ -420,14 +433,7 @@ def snapshot(run, frame: int = -1, color: str = "rotation", reference: int = 0, 
         lim = max(np.percentile(np.abs(val), 98), 1e-9)
         vmin, vmax = -lim, lim
     elif color == "nonaffine":
-        u = fr["position"] - f0["position"]
-        w0, w1 = f0["walls"], fr["walls"]
-        Fx = (w1[1] - w1[0]) / (w0[1] - w0[0])
-        Fy = (w1[3] - w1[2]) / (w0[3] - w0[2])
-        x0 = f0["position"]
-        affine = np.column_stack([(Fx - 1) * (x0[:, 0] - w0[0]) + (w1[0] - w0[0]),
-                                  (Fy - 1) * (x0[:, 1] - w0[2]) + (w1[2] - w0[2])])
-        val = np.linalg.norm(u - affine, axis=1) / (2 * r.mean())
+        val = np.linalg.norm(nonaffine_displacement(f0, fr), axis=1) / (2 * r.mean())
         clabel = "non-affine displacement / D_m"
         cmap = "viridis"
         vmin, vmax = 0, max(np.percentile(val, 98), 1e-12)
