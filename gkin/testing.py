@@ -285,6 +285,8 @@ def check_neighbour_definition(nd, *, reference=None, scale_invariant: bool = Tr
 
 def _items_of(plugin) -> list:
     """The items a plugin module (or a list of items) registers, by calling its hook functions."""
+    import inspect
+
     from gkin.analysis.items import LocalVariable, NeighbourDefinition, RunAnalysis, StrainEstimator
     from gkin.version import __version__
 
@@ -295,8 +297,6 @@ def _items_of(plugin) -> list:
         f = getattr(plugin, hook, None)
         if f is None:
             continue
-        import inspect
-
         got = f(gkin_version=__version__) if "gkin_version" in inspect.signature(f).parameters else f()
         out.extend(got or [])
     return [i for i in out if isinstance(i, (LocalVariable, NeighbourDefinition, StrainEstimator, RunAnalysis))]

@@ -157,7 +157,7 @@ def test_worker_killed_mid_run_is_redone_elsewhere(cluster, tmp_path):
                 return r.id, ev[-1]["pid"], r.n_frames
         return None
 
-    killed, pid, frames_before = wait_for(executing, 300, "a run of the sweep to be executing")
+    killed, pid, _ = wait_for(executing, 300, "a run of the sweep to be executing")
     os.kill(pid, signal.SIGKILL)
     # provably mid-run: right after the kill the run is still incomplete, short of its frames
     # (its retry can only start once the scheduler has seen the worker die)

@@ -417,7 +417,7 @@ class DEM(EngineBase):
         else:
             self._rebuild_kernel()
         self.ist[IST.REBUILD] = 0
-        if self.nl.state[OVERFLOW]:
+        if self._list_overflowed():
             self.ist[IST.ERROR] = ERR_OVERFLOW
         self._check()
 
