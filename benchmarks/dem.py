@@ -2,19 +2,30 @@
 
 Problem (the LAMMPS harness's): N disks, diameters U[1.8, 2.2] mm, density 2650, unit thickness,
 contact stiffnesses kn = kt = 1e8 N/m (LAMMPS' convention, i.e. ``stiffness_convention =
-"contact"``), μ = 0.3, local damping 0.7, dt = 1e-6 s, packed at 100 kPa (φ ≈ 0.8), then timed
+"contact"``), μ = 0.3, local damping 0.7, dt = 1e-6 s, packed at 100 kPa (φ ≈ 0.81), then timed
 steps of biaxial compression (top platen 0.01 m/s, lateral stress 100 kPa). gkin uses its four
 walls where LAMMPS uses a periodic cell (walls touch O(√N) grains: the pair loop dominates both).
 
-Only the stepping loop is timed: kernels are compiled and the packing made before the clock
-starts. Usage::
+Packings: N = 2500 is generated and compacted by gkin (``gkin.engines.preparation``) once and
+cached under ~/.cache/gkin-bench; a larger N (a multiple of 2500) tiles that packing on a grid
+inside one box of four walls (the seams are contacts at zero overlap): a dense sample of the same
+φ and coordination without an hour of preparation at 1e5 grains.
 
-    python benchmarks/dem.py                 # N = 2500 and 20000, 1 thread and all threads
+Only the stepping loop is timed: kernels are compiled and the packing restored before the clock
+starts. Each figure is the best of ``--reps`` timed advances (default 3) in one process, with the
+spread; each (N, threads, kernel) runs in its own process (one ``ti.init`` per process). The
+peer (LAMMPS, 1 thread, ``../shared/peers/lammps_bench/run.sh``) runs in the same sitting, from
+this process tree, ``--reps`` times, for N ≤ ``--peer-max-n``. Usage::
+
+    python benchmarks/dem.py                       # N = 2500, 20000, 100000; 1 and all threads
     python benchmarks/dem.py --n 2500 --threads 1 --steps 20000
-    python benchmarks/dem.py --tab1          # also the wall time of the Tab. I test to 20 %
+    python benchmarks/dem.py --no-peer             # gkin only
+    python benchmarks/dem.py --tab1                # also the wall time of the Tab. I test to 20 %
 
-Each (N, threads) pair runs in its own process (one ``ti.init`` per process), from a packing
-generated and consolidated once on one thread and cached under ~/.cache/gkin-bench.
+Kernels: ``serial`` is one serialized many-step launch (the engine's choice on one thread, and
+below ``DEM.PARALLEL_MIN_GRAINS`` grains); ``parallel`` is one launch per step of four offloaded
+tasks (the choice from that size with several threads, and always on a GPU). With several threads
+both are measured, and the last lines give each N's speed-up over one thread and the crossover.
 """
 
 from __future__ import annotations
@@ -22,12 +33,17 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import subprocess
 import sys
 import time
 
+TILE = 2500
+HERE = os.path.dirname(os.path.abspath(__file__))
+PEER = os.path.join(HERE, "..", "..", "shared", "peers", "lammps_bench", "run.sh")
 
-def _config(n: int, threads: int):
+
+def _config(n: int, threads: int, arch: str = "cpu"):
     from gkin import config
 
     return config.from_dict({
@@ -38,7 +54,7 @@ def _config(n: int, threads: int):
         "time": {"dt": 1e-6, "skin": 0.1},
         "consolidation": {"stress": 1e5, "equilibrium_ratio": 1e-2, "check_every": 5000},
         "compression": {"velocity": 0.01, "lateral_stress": 1e5},
-        "backend": {"threads": threads},
+        "backend": {"threads": threads, "arch": arch},
     })
 
 
@@ -68,47 +84,121 @@ def prepare(n: int) -> dict:
     return {"prepared": n}
 
 
-def measure(n: int, threads: int, steps: int) -> dict:
+def tiled(pk: dict, m: int) -> dict:
+    """``m`` copies of the packing ``pk`` on an nx × ny grid in one box (ids tile by tile)."""
+    import numpy as np
+
+    if m == 1:
+        return pk
+    nx = max(1, int(round((2.0 * m) ** 0.5)))
+    while m % nx:
+        nx -= 1
+    ny = m // nx
+    st = pk["state"]
+    L, R, B, T = (float(v) for v in st["walls"])
+    W, H = R - L, T - B
+    n = len(st["position"])
+    shift = np.array([[W * (k % nx), H * (k // nx)] for k in range(m)])
+    grains = {k: np.tile(np.asarray(v), m) for k, v in pk["grains"].items()}
+    c = st["contacts"]
+    off = np.repeat(np.arange(m) * n, len(c["pair"]))[:, None]
+    contacts = {k: np.tile(np.asarray(v), (m, 1) if np.ndim(v) == 2 else m) for k, v in c.items()}
+    contacts["pair"] = contacts["pair"] + off
+    contacts["point"] = contacts["point"] + np.repeat(shift, len(c["pair"]), axis=0)
+    wc = {k: np.asarray(v)[:0] for k, v in st["wall_contacts"].items()}
+    walls = np.array([L, L + nx * W, B, B + ny * H])
+    state = dict(st, walls=walls, wall_force=np.zeros(4), wall_velocity=np.zeros(4), contacts=contacts,
+                 wall_contacts=wc,
+                 position=(np.asarray(st["position"])[None] + shift[:, None]).reshape(-1, 2),
+                 velocity=np.tile(np.asarray(st["velocity"]), (m, 1)),
+                 rotation=np.tile(np.asarray(st["rotation"]), m), spin=np.tile(np.asarray(st["spin"]), m))
+    Wt, Ht = nx * W, ny * H
+    region = [L - 0.05 * Wt, B - 0.05 * Ht, L + 1.05 * Wt, B + 1.05 * Ht]
+    ref = dict(pk["reference"], width=Wt, height=Ht, region=region)
+    return {"grains": grains, "reference": ref, "state": state, "prep_s": pk["prep_s"]}
+
+
+def packing(n: int) -> dict:
     import pickle
 
+    if n % TILE:
+        raise SystemExit(f"--n {n}: must be a multiple of {TILE} (larger packings tile the {TILE}-grain one)")
+    with open(_cache(TILE), "rb") as f:
+        return tiled(pickle.load(f), n // TILE)
+
+
+def measure(n: int, threads: int, steps: int, kernel: str, reps: int, arch: str) -> dict:
     from gkin.engines import backend
 
-    backend.init("cpu", threads, "f64")
+    backend.init(arch, threads, "f64")
     from gkin.engines.biaxial import BiaxialTest
+    from gkin.engines.dem import DEM
 
-    with open(_cache(n), "rb") as f:
-        pk = pickle.load(f)
-    bt = BiaxialTest(_config(n, threads))
+    auto = DEM.kernel_for(n, threads)
+    DEM.FORCE_KERNEL = kernel
+    pk = packing(n)
+    bt = BiaxialTest(_config(n, threads, arch))
     bt.restore(pk["grains"], pk["reference"], pk["state"])
     w = bt.sys.wall_state()["pos"]
     area = (w[1] - w[0]) * (w[3] - w[2])
     phi = float((3.141592653589793 * bt.grains.radius**2).sum() / area)
     sys_ = bt.sys
-    sys_.advance(10, diagnostics=False)  # compile the stepping kernel before the clock starts
+    assert sys_.kernel == kernel
+    sys_.advance(20, diagnostics=False)  # compile the stepping kernels before the clock starts
+    rates = []
     r0 = sys_.diagnostics()["rebuilds"]
-    t = time.perf_counter()
-    sys_.advance(steps, diagnostics=True)
-    el = time.perf_counter() - t
+    for _ in range(reps):
+        t = time.perf_counter()
+        sys_.advance(steps, diagnostics=True)
+        rates.append(n * steps / (time.perf_counter() - t))
     d = sys_.diagnostics()
     pairs = sys_.n_pairs()
     bt.release()
-    ns = 1e9 * el / (n * steps)
-    limit = ("one serialized kernel for all steps: no launch cost; bound by the pair loop (a square "
-             f"root and a division per contact: {ns:.0f} ns per grain-step)" if threads == 1 else
-             "one parallel kernel launch per step (5 offloaded tasks, each a thread-pool dispatch of "
-             "~100 µs here) plus float atomics on forces: launch-bound below ~1e5 grains on the CPU")
-    return {"engine": "dem", "n": n, "threads": threads, "steps": steps, "dt": 1e-6,
-            "particle_steps_per_s": n * steps / el, "loop_s": round(el, 3),
+    best = max(rates)
+    ns = 1e9 / best
+    if kernel == "serial":
+        limit = ("one serialized launch for all steps (no launch cost); the pair loop: a square root and "
+                 f"a division per contact, {ns:.0f} ns a grain-step, memory traffic growing with N "
+                 "(grains re-ordered along the cells at every list rebuild)")
+    else:
+        per_step_us = 1e6 * n / best
+        if kernel == "slabs":
+            limit = (f"one launch a step: one parallel loop (a slab of cells a thread, the serial pass within) "
+                     f"and a serial task for the slabs' boundary grains and the walls ({per_step_us:.0f} µs a "
+                     "step, of which a thread-pool dispatch is ~85 µs on this CPU): dispatch-bound at small N")
+        else:
+            limit = (f"one launch a step of two parallel loops, forces then gather-and-move ({per_step_us:.0f} µs a "
+                     "step, ~85 µs a dispatch on this CPU): built for a GPU; on a CPU the reactions' buffer and "
+                     "the gather cost memory traffic the serial pass does not have")
+    return {"engine": "dem", "n": n, "threads": threads, "arch": arch, "kernel": kernel,
+            "engine_default_kernel": auto, "steps": steps, "reps": reps,
+            "particle_steps_per_s": best, "spread": [min(rates), max(rates)],
             "contacts": d["n_contacts"], "verlet_pairs": pairs, "rebuilds": d["rebuilds"] - r0,
-            "packing_fraction": round(phi, 4), "prep_s": round(pk["prep_s"], 1), "limited_by": limit}
+            "packing_fraction": round(phi, 4), "limited_by": limit}
+
+
+def peer(n: int, steps: int, reps: int) -> dict:
+    """LAMMPS gran/hooke/history on one thread, ``reps`` runs (its packing cached, untimed)."""
+    rates, err = [], None
+    for _ in range(reps):
+        env = dict(os.environ, N=str(n), NSTEPS=str(steps), OMP_NUM_THREADS="1")
+        out = subprocess.run(["bash", PEER], capture_output=True, text=True, env=env)
+        m = re.search(r"particle_steps_per_s=([0-9.eE+-]+)", out.stdout)
+        if out.returncode != 0 or not m:
+            err = (out.stderr.strip().splitlines() or ["no output"])[-1]
+            break
+        rates.append(float(m.group(1)))
+    if not rates:
+        return {"peer": "lammps", "n": n, "error": err}
+    return {"peer": "lammps gran/hooke/history, 1 thread", "n": n, "steps": steps, "reps": len(rates),
+            "particle_steps_per_s": max(rates), "spread": [min(rates), max(rates)]}
 
 
 def tab1_wall_time() -> dict:
     from gkin import config, runs
     import tempfile
 
-    here = os.path.dirname(os.path.abspath(__file__))
-    cfg = config.load(os.path.join(here, "..", "configs", "pfc2d_tab1.toml"))
+    cfg = config.load(os.path.join(HERE, "..", "configs", "pfc2d_tab1.toml"))
     with tempfile.TemporaryDirectory() as d:
         t = time.perf_counter()
         res = runs.execute(cfg, os.path.join(d, "tab1.zarr"))
@@ -119,41 +209,83 @@ def tab1_wall_time() -> dict:
             "steps": tm["steps"], "particle_steps_per_s": 2500 * tm["steps"] / el}
 
 
+def _min_grains() -> int:
+    from gkin.engines.dem import DEM
+
+    return DEM.PARALLEL_MIN_GRAINS
+
+
+def _child(args: list[str]) -> dict:
+    out = subprocess.run([sys.executable, __file__, "--child", *args], capture_output=True, text=True)
+    lines = [ln for ln in out.stdout.splitlines() if ln.startswith("{")]
+    if out.returncode != 0 or not lines:
+        return {"args": args, "error": (out.stderr.strip().splitlines() or ["no output"])[-1]}
+    return json.loads(lines[-1])
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--n", type=int, nargs="*", default=[2500, 20000])
-    ap.add_argument("--threads", type=int, nargs="*", default=None)
-    ap.add_argument("--steps", type=int, default=20000)
+    ap.add_argument("--n", type=int, nargs="*", default=[2500, 20000, 100000], help="grain counts (multiples of 2500)")
+    ap.add_argument("--threads", type=int, nargs="*", default=None, help="thread counts (default: 1 and all cores)")
+    ap.add_argument("--steps", type=int, default=None, help="timed steps a repetition (default: 5e7 / N)")
+    ap.add_argument("--reps", type=int, default=3, help="timed repetitions a figure (the best is reported)")
+    ap.add_argument("--arch", default="cpu", choices=("cpu", "gpu"))
+    ap.add_argument("--no-peer", action="store_true", help="do not run the LAMMPS peer")
+    ap.add_argument("--peer-max-n", type=int, default=20000, help="largest N the peer runs at")
     ap.add_argument("--tab1", action="store_true", help="also time the Tab. I test to 20 %% strain")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--prepare", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--kernel", default="serial", help=argparse.SUPPRESS)
     a = ap.parse_args()
     if a.child:
         if a.prepare:
-            print(json.dumps(prepare(a.n[0])), flush=True)
+            res = prepare(a.n[0])
         elif a.n == [0]:
-            print(json.dumps(tab1_wall_time()), flush=True)
+            res = tab1_wall_time()
         else:
-            print(json.dumps(measure(a.n[0], a.threads[0], a.steps)), flush=True)
+            res = measure(a.n[0], a.threads[0], a.steps, a.kernel, a.reps, a.arch)
+        print(json.dumps(res), flush=True)
         return
-    threads = a.threads or sorted({1, os.cpu_count() or 1})
+    threads = a.threads or ([1] if a.arch == "gpu" else sorted({1, os.cpu_count() or 1}))
+    if not os.path.exists(_cache(TILE)):
+        subprocess.run([sys.executable, __file__, "--child", "--prepare", "--n", str(TILE)], check=True,
+                       capture_output=True)
+    rates = {}
     for n in a.n:
-        if not os.path.exists(_cache(n)):
-            subprocess.run([sys.executable, __file__, "--child", "--prepare", "--n", str(n)], check=True,
-                           capture_output=True)
-    jobs = [(n, t) for n in a.n for t in threads]
+        steps = a.steps or max(100, int(round(5e7 / n)))
+        pr = None
+        if not a.no_peer and a.arch == "cpu" and n <= a.peer_max_n:
+            pr = peer(n, steps, a.reps)
+        for t in threads:
+            kernels = ["parallel"] if a.arch == "gpu" else (["serial"] if t == 1 else ["serial", "slabs", "parallel"])
+            for k in kernels:
+                r = _child(["--n", str(n), "--threads", str(t), "--steps", str(steps), "--kernel", k,
+                            "--reps", str(a.reps), "--arch", a.arch])
+                if pr is not None and "particle_steps_per_s" in pr and "particle_steps_per_s" in r:
+                    r["peer"] = pr["peer"]
+                    r["peer_particle_steps_per_s"] = pr["particle_steps_per_s"]
+                    r["peer_spread"] = pr["spread"]
+                    r["ratio_to_peer"] = round(r["particle_steps_per_s"] / pr["particle_steps_per_s"], 2)
+                elif pr is not None:
+                    r["peer_error"] = pr.get("error")
+                print(json.dumps(r), flush=True)
+                if "particle_steps_per_s" in r:
+                    rates[(n, t, k)] = r["particle_steps_per_s"]
+    if a.arch == "cpu" and max(threads) > 1:
+        tmax = max(threads)
+        for n in a.n:
+            one = rates.get((n, 1, "serial"))
+            if one:
+                print(json.dumps({"scaling": "dem", "n": n, "threads": tmax, **{
+                    f"{k}_over_one_thread": round(rates[(n, tmax, k)] / one, 2)
+                    for k in ("serial", "slabs", "parallel") if (n, tmax, k) in rates}}), flush=True)
+        pays = [n for n in sorted(a.n) if (n, tmax, "slabs") in rates and (n, 1, "serial") in rates
+                and rates[(n, tmax, "slabs")] > rates[(n, 1, "serial")]]
+        print(json.dumps({"crossover": "dem", "threads": tmax, "kernel": "slabs",
+                          "pays_from_n": pays[0] if pays else None, "measured_n": sorted(a.n),
+                          "engine_switches_at_n": _min_grains()}), flush=True)
     if a.tab1:
-        jobs.append((0, 1))
-    for n, t in jobs:
-        cmd = [sys.executable, __file__, "--child", "--n", str(n), "--threads", str(t), "--steps", str(a.steps)]
-        out = subprocess.run(cmd, capture_output=True, text=True)
-        lines = [l for l in out.stdout.splitlines() if l.startswith("{")]
-        if out.returncode != 0 or not lines:
-            print(json.dumps({"n": n, "threads": t, "error": out.stderr.strip().splitlines()[-1:]}), flush=True)
-        else:
-            print(lines[-1], flush=True)
-    print(json.dumps({"peer": "LAMMPS gran/hooke/history, 1 thread, this machine (../shared/peers/lammps_bench/RESULTS.md)",
-                      "n2500_particle_steps_per_s": 1.11e7, "n20000_particle_steps_per_s": 8.67e6}))
+        print(json.dumps(_child(["--n", "0"])), flush=True)
 
 
 if __name__ == "__main__":

@@ -29,14 +29,16 @@ def test_gpu_requested_without_gpu_exits_2(tmp_path):
 
 
 PARALLEL = r"""
-import math, numpy as np
+import math, sys, numpy as np
 from gkin.engines import backend
 backend.init("cpu", 2, "f64")
 from gkin.engines.dem import DEM
+DEM.FORCE_KERNEL = sys.argv[1]
 from gkin.engines.grains import disks
 r = 1e-3
 g = disks([r, r], 2650.0)
 s = DEM.create(g.radius, g.mass, g.inertia, region=(-0.01, -0.01, 0.01, 0.01), skin=0.2 * r, threads=2)
+assert s.kernel == sys.argv[1]
 s.dt = 1e-8
 s.set_contact(kn=1e8, ks=1e8, mu=0.0)
 s.set_walls(kn=1e8, ks=1e8, mu=0.0)
@@ -55,10 +57,75 @@ print("DURATION", n_in * 1e-8 / (math.pi * math.sqrt(g.mass[0] / 2 / 1e8)), "E",
 """
 
 
-def test_parallel_kernels_reproduce_the_collision():
-    r = subprocess.run([sys.executable, "-c", PARALLEL], capture_output=True, text=True, cwd=ROOT, timeout=600)
+@pytest.mark.parametrize("kernel", ["slabs", "parallel"])
+def test_parallel_kernels_reproduce_the_collision(kernel):
+    """Two grains in two slabs: grain 1 is the slab kernel's boundary grain (it gathers)."""
+    r = subprocess.run([sys.executable, "-c", PARALLEL, kernel], capture_output=True, text=True, cwd=ROOT, timeout=600)
     line = [l for l in r.stdout.splitlines() if l.startswith("DURATION")]
     assert line, r.stderr[-2000:]
     _, ratio, _, e = line[0].split()
     assert float(ratio) == pytest.approx(1.0, rel=0.01)
     assert float(e) == pytest.approx(1.0, abs=1e-3)
+
+
+KERNELS = r"""
+import json, sys
+import numpy as np
+from gkin.engines import backend
+backend.init("cpu", 2, "f64")
+from gkin import config
+from gkin.engines.biaxial import BiaxialTest
+from gkin.engines.dem import DEM
+
+class Frames:
+    def __init__(self):
+        self.q = []
+    def begin(self, grains, reference):
+        pass
+    def write_frame(self, frame):
+        self.q.append(float(frame.stress[1, 1] - frame.stress[0, 0]))
+        self.x = frame.position
+
+cfg = config.from_dict({"seed": 5, "sample": {"n_grains": 150}, "backend": {"threads": 2},
+                        "consolidation": {"equilibrium_ratio": 5e-3},
+                        "compression": {"velocity": 0.05, "axial_strain": 0.01, "frame_every": 0.0025}})
+bt = BiaxialTest(cfg)
+bt.prepare()
+start = bt.frame().as_dict()
+grains, reference = bt.grain_arrays(), bt.reference.as_dict()
+bt.release()
+out = {}
+for kernel in ("serial", "slabs", "parallel"):
+    DEM.FORCE_KERNEL = kernel
+    t = BiaxialTest(cfg)
+    t.restore(grains, reference, start)
+    assert t.sys.kernel == kernel
+    sink = Frames()
+    t.run_frames(sink, 4, t.steps_per_frame(0.0025), {})
+    out[kernel] = {"q": sink.q, "x": sink.x.tolist()}
+    t.release()
+print("KERNELS " + json.dumps(out))
+"""
+
+
+def test_parallel_kernels_give_the_serial_kernels_test():
+    """A parallel run differs from the serial one only in summation order (the walls' forces,
+    summed by slab): from one consolidated sample (150 grains, two threads), 1 % of compression
+    with each kernel; the deviator curves of both parallel kernels within 0.5 % of the serial
+    kernel's."""
+    r = subprocess.run([sys.executable, "-c", KERNELS], capture_output=True, text=True, cwd=ROOT, timeout=900)
+    line = [ln for ln in r.stdout.splitlines() if ln.startswith("KERNELS ")]
+    assert line, r.stderr[-3000:]
+    import json
+
+    import numpy as np
+
+    res = json.loads(line[0][len("KERNELS "):])
+    q0 = np.array(res["serial"]["q"])
+    assert len(q0) == 5 and np.ptp(q0) > 0.1 * np.max(np.abs(q0))  # the sample was loaded
+    for k in ("slabs", "parallel"):
+        q = np.array(res[k]["q"])
+        assert q.shape == q0.shape
+        assert np.max(np.abs(q - q0)) <= 0.005 * np.max(np.abs(q0)), (k, q, q0)
+        print(k, "largest position difference from the serial kernel's:",
+              np.max(np.abs(np.array(res[k]["x"]) - np.array(res["serial"]["x"]))), "m")

@@ -3,6 +3,13 @@ polygons) have the content digest (:func:`gkin.store.integrity.content_digest`: 
 parameters) recorded with the code before the engines, the store and the plugins were reorganised
 (commit 27b71a5, issue 13).
 
+The DEM digest was re-recorded once since, on purpose (issue 15, speed): its grains are now
+re-ordered along the cells at every list rebuild (so forces sum in another order) and the local
+damping is computed branch-free (one rounding more than the fused multiply-add of the branches).
+The evidence that only the summation order changed: every closed-form DEM test (contact duration,
+restitution, Coulomb sliding, bonds, static equilibrium) and the bitwise restart pass unchanged,
+and the Tab. I test's frame-0 state and curves agree to their scatter (closing note of issue 15).
+
 Floating-point results depend on the machine code Taichi's LLVM emits for this CPU (fused
 multiply-adds, vector width), so the digests are asserted on the CPU features and library
 versions they were recorded with, and the test says so and skips elsewhere.
@@ -22,7 +29,7 @@ from gkin.store.integrity import content_digest
 CASES = {
     "dem": ({"seed": 5, "sample": {"n_grains": 150}, "consolidation": {"equilibrium_ratio": 5e-3},
              "compression": {"velocity": 0.05, "axial_strain": 0.01, "frame_every": 0.005}},
-            "89e21081a3f0f983bd9b917e0d664cdce7ccc3861bc41b0116592af372fa8c1c"),
+            "991e1f004476e5796fe9ba6c08ee23d1bcde757937d601855f260ba4db55953c"),
     "cd-polygons": ({"engine": "cd", "seed": 4, "sample": {"n_grains": 120, "shape": "polygon"}, "cd": {"dt": 5e-5},
                      "consolidation": {"check_every": 500},
                      "compression": {"velocity": 0.05, "axial_strain": 0.006, "frame_every": 0.003}},

@@ -15,8 +15,14 @@ Assumptions
 - Cells have a side of at least 2 R_max + skin and cover a fixed region; grains outside it are
   clamped to the border cells, which stays correct (clamping never separates neighbours), only
   slower.
-- Every loop works both inside a serialized many-step kernel (deterministic order) and at the top
-  level of a kernel (parallel; the cell fill order, hence force summation order, then varies).
+- Sorted lists (``sort=True``, the DEM): at every rebuild the grains are re-ordered along the
+  cells (row-major cells, and within a cell by grain id), so a grain's neighbours sit near it in
+  memory. The order is a function of the positions alone, so a restart from a frame rebuilds
+  exactly the run's order. The owner moves its per-grain fields (``order``: new slot → old slot)
+  and maps ids at its interface (``gid``: slot → id, ``slot``: id → slot).
+- Every loop works both inside a serialized many-step kernel and at the top level of a kernel
+  (parallel); the order is the same in both (the cell fill is one serial loop), so the list, and
+  the forces summed over it, do not depend on the number of threads.
 """
 
 
@@ -42,9 +48,12 @@ def pair_capacity_per_grain(r_min: float, r_max: float, skin: float) -> int:
 @ti.data_oriented
 class NeighbourList:
     def __init__(self, n: int, r_min: float, r_max: float, skin: float, region, fb: ti.FieldsBuilder,
-                 history: int = 0):
-        """``region`` = (x0, y0, x1, y1): the part of the plane the cells cover."""
+                 history: int = 0, sort: bool = False, reverse: bool = False):
+        """``region`` = (x0, y0, x1, y1): the part of the plane the cells cover. ``sort``: the
+        owner's grains are re-ordered along the cells at every rebuild (module docstring)."""
         self.n = n
+        self.sort = bool(sort)
+        self.reverse = bool(reverse)
         self.history = int(history)
         self.skin = float(skin)
         self.h = 2.0 * r_max + skin
@@ -82,6 +91,18 @@ class NeighbourList:
             fb.dense(ti.i, self.cap).place(self.old_hist)
         self.state = ti.field(ti.i32)
         fb.dense(ti.i, 4).place(self.state)
+        if self.sort:
+            self.gid = ti.field(ti.i32)  # slot → grain id
+            self.slot = ti.field(ti.i32)  # grain id → slot
+            self.order = ti.field(ti.i32)  # at the last rebuild: new slot → old slot
+            self.rank = ti.field(ti.i32)  # at the last rebuild: old slot → new slot
+            self.scratch_i = ti.field(ti.i32)
+            fb.dense(ti.i, n).place(self.gid, self.slot, self.order, self.rank, self.scratch_i)
+        if self.reverse:
+            self.rev_start = ti.field(ti.i32)  # pairs (i, j) by j: rev_k[rev_start[j] .. rev_start[j+1]]
+            fb.dense(ti.i, n + 1).place(self.rev_start)
+            self.rev_k = ti.field(ti.i32)
+            fb.dense(ti.i, self.cap).place(self.rev_k)
 
     # ------------------------------------------------------------------ helpers
     @ti.func
@@ -99,24 +120,27 @@ class NeighbourList:
                 found = k
         return found
 
-    @ti.func
-    def _old_bonded_beyond(self, x, radius, i, k):
-        """Old entry k of grain i is a bond that the distance search will not find."""
-        out = 0
-        if self.old_flags[k] & BONDED:
-            jj = self.old_j[k]
-            d = x[i] - x[jj]
-            cut = radius[i] + radius[jj] + self.skin
-            if d.dot(d) >= cut * cut:
-                out = 1
-        return out
-
     # ------------------------------------------------------------------ rebuild
     @ti.func
-    def rebuild(self, x, radius):
-        n = self.n
-        # 1. keep the old list for the history transfer
-        for i in range(n + 1):
+    def old_slot(self, i):
+        """The slot grain i (a slot of the new order) had when the old list was built."""
+        out = i
+        if ti.static(self.sort):
+            out = self.order[i]
+        return out
+
+    @ti.func
+    def new_slot(self, o):
+        """The slot now of the grain that was in slot o when the old list was built."""
+        out = o
+        if ti.static(self.sort):
+            out = self.rank[o]
+        return out
+
+    @ti.func
+    def keep_old(self):
+        """Keep the current list for the history transfer."""
+        for i in range(self.n + 1):
             self.old_start[i] = self.start[i]
         for k in range(self.state[N_PAIRS]):
             self.old_j[k] = self.j[k]
@@ -124,10 +148,15 @@ class NeighbourList:
             self.old_fs[k] = self.fs[k]
             if ti.static(self.history > 0):
                 self.old_hist[k] = self.hist[k]
-        # 2. cell list (counting sort)
+
+    @ti.func
+    def bin(self, x):
+        """Cell list by counting sort: cell-major, and within a cell in the order of the grains'
+        ids (``gid``), so the order is a function of the positions alone, whatever the slots'
+        order before (the fill is one serial loop: deterministic on any number of threads)."""
         for c in range(self.ncell + 1):
             self.cell_cursor[c] = 0
-        for i in range(n):
+        for i in range(self.n):
             cx, cy = self.cell_xy(x[i])
             c = cy * self.ncx + cx
             self.grain_cell[i] = c
@@ -140,29 +169,75 @@ class NeighbourList:
                 self.cell_cursor[c] = acc
                 acc += cnt
             self.cell_start[self.ncell] = acc
+            for g in range(self.n):
+                i = g
+                if ti.static(self.sort):
+                    i = self.slot[g]
+                c = self.grain_cell[i]
+                self.cell_items[self.cell_cursor[c]] = i
+                self.cell_cursor[c] += 1
+
+    @ti.func
+    def take_order(self):
+        """Sorted lists (``sort``): the cell order becomes the grains' slot order. The owner
+        permutes its per-grain fields by ``order`` (new slot → old slot) right after."""
+        for s in range(self.n):
+            o = self.cell_items[s]
+            self.order[s] = o
+            self.rank[o] = s
+            self.scratch_i[s] = self.gid[o]
+        for s in range(self.n):
+            self.gid[s] = self.scratch_i[s]
+            self.slot[self.scratch_i[s]] = s
+            self.scratch_i[s] = self.grain_cell[self.order[s]]
+        for s in range(self.n):
+            self.grain_cell[s] = self.scratch_i[s]
+            self.cell_items[s] = s
+
+    @ti.func
+    def _bonded_beyond(self, x, radius, o, q):
+        """Old entry q (of old slot o) is a bond that the distance search will not find."""
+        out = 0
+        if self.old_flags[q] & BONDED:
+            a, b = self.new_slot(o), self.new_slot(self.old_j[q])
+            d = x[a] - x[b]
+            cut = radius[a] + radius[b] + self.skin
+            if d.dot(d) >= cut * cut:
+                out = 1
+        return out
+
+    @ti.func
+    def _count_near(self, x, radius, i):
+        cnt = 0
+        cx, cy = self.cell_xy(x[i])
+        for dy in ti.static(range(-1, 2)):
+            for dx in ti.static(range(-1, 2)):
+                ax, ay = cx + dx, cy + dy
+                if 0 <= ax < self.ncx and 0 <= ay < self.ncy:
+                    c = ay * self.ncx + ax
+                    for s in range(self.cell_start[c], self.cell_start[c + 1]):
+                        jj = self.cell_items[s]
+                        if jj > i:
+                            d = x[i] - x[jj]
+                            cut = radius[i] + radius[jj] + self.skin
+                            if d.dot(d) < cut * cut:
+                                cnt += 1
+        return cnt
+
+    @ti.func
+    def build(self, x, radius):
+        """Pairs from the cell list, each new pair taking its history from the old list (looked
+        up in the old segment of whichever of the two had the lower old slot: the shear spring
+        of a pair does not depend on which grain is first); bonds beyond the cut carried over."""
+        n = self.n
+        # 1. count the pairs of each grain (bonds beyond the cut: a serial pass, they are rare)
         for i in range(n):
-            slot = ti.atomic_add(self.cell_cursor[self.grain_cell[i]], 1)
-            self.cell_items[slot] = i
-        # 3. count the pairs of each grain
-        for i in range(n):
-            cnt = 0
-            cx, cy = self.cell_xy(x[i])
-            for dy in ti.static(range(-1, 2)):
-                for dx in ti.static(range(-1, 2)):
-                    ax, ay = cx + dx, cy + dy
-                    if 0 <= ax < self.ncx and 0 <= ay < self.ncy:
-                        c = ay * self.ncx + ax
-                        for s in range(self.cell_start[c], self.cell_start[c + 1]):
-                            jj = self.cell_items[s]
-                            if jj > i:
-                                d = x[i] - x[jj]
-                                cut = radius[i] + radius[jj] + self.skin
-                                if d.dot(d) < cut * cut:
-                                    cnt += 1
-            for k in range(self.old_start[i], self.old_start[i + 1]):
-                cnt += self._old_bonded_beyond(x, radius, i, k)
-            self.count[i] = cnt
+            self.count[i] = self._count_near(x, radius, i)
         for _ in range(1):
+            for o in range(n):
+                for q in range(self.old_start[o], self.old_start[o + 1]):
+                    if self._bonded_beyond(x, radius, o, q):
+                        self.count[ti.min(self.new_slot(o), self.new_slot(self.old_j[q]))] += 1
             acc = 0
             for i in range(n):
                 self.start[i] = acc
@@ -175,10 +250,11 @@ class NeighbourList:
                     self.start[i] = 0
             self.state[N_PAIRS] = acc
             self.state[REBUILDS] += 1
-        # 4. fill, carrying the history over
+        # 2. fill, carrying the history over
         for i in range(n):
             if self.state[OVERFLOW] == 0:
                 k = self.start[i]
+                oi = self.old_slot(i)
                 cx, cy = self.cell_xy(x[i])
                 for dy in ti.static(range(-1, 2)):
                     for dx in ti.static(range(-1, 2)):
@@ -196,20 +272,71 @@ class NeighbourList:
                                         self.flags[k] = 0
                                         if ti.static(self.history > 0):
                                             self.hist[k] = ti.Vector.zero(float, self.history)
-                                        for q in range(self.old_start[i], self.old_start[i + 1]):
-                                            if self.old_j[q] == jj:
+                                        oj = self.old_slot(jj)
+                                        lo, hi = ti.min(oi, oj), ti.max(oi, oj)
+                                        for q in range(self.old_start[lo], self.old_start[lo + 1]):
+                                            if self.old_j[q] == hi:
                                                 self.fs[k] = self.old_fs[q]
                                                 if ti.static(self.history > 0):
                                                     self.hist[k] = self.old_hist[q]
                                                 # invariant used by the step: fs != 0 ⇒ flags != 0
                                                 self.flags[k] = self.old_flags[q] & (BONDED | ACTIVE)
                                         k += 1
-                for q in range(self.old_start[i], self.old_start[i + 1]):
-                    if self._old_bonded_beyond(x, radius, i, q):
-                        self.j[k] = self.old_j[q]
-                        self.fs[k] = self.old_fs[q]
-                        self.flags[k] = BONDED
-                        if ti.static(self.history > 0):
-                            self.hist[k] = self.old_hist[q]
-                        k += 1
+                self.count[i] = k  # where the bonds beyond the cut go
             self.x_ref[i] = x[i]
+        for _ in range(1):
+            if self.state[OVERFLOW] == 0:
+                for o in range(n):
+                    for q in range(self.old_start[o], self.old_start[o + 1]):
+                        if self._bonded_beyond(x, radius, o, q):
+                            a, b = self.new_slot(o), self.new_slot(self.old_j[q])
+                            lo = ti.min(a, b)
+                            k = self.count[lo]
+                            self.j[k] = ti.max(a, b)
+                            self.fs[k] = self.old_fs[q]
+                            self.flags[k] = BONDED
+                            if ti.static(self.history > 0):
+                                self.hist[k] = self.old_hist[q]
+                            self.count[lo] = k + 1
+        if ti.static(self.reverse):
+            self.build_reverse()
+
+    @ti.func
+    def build_reverse(self):
+        """The list by second grain (``reverse``): for grain j, the indices k of its pairs (i, j),
+        i < j, in increasing k (so in increasing i), whatever the threads' interleaving: a gather
+        over them sums in the serial kernel's order."""
+        n = self.n
+        for i in range(n):
+            self.count[i] = 0
+        for i in range(n):
+            for k in range(self.start[i], self.start[i + 1]):
+                ti.atomic_add(self.count[self.j[k]], 1)
+        for _ in range(1):
+            acc = 0
+            for i in range(n):
+                self.rev_start[i] = acc
+                acc += self.count[i]
+                self.count[i] = self.rev_start[i]
+            self.rev_start[n] = acc
+        for i in range(n):
+            for k in range(self.start[i], self.start[i + 1]):
+                self.rev_k[ti.atomic_add(self.count[self.j[k]], 1)] = k
+        for j in range(n):  # insertion sort of each (short) segment
+            for a in range(self.rev_start[j] + 1, self.rev_start[j + 1]):
+                key = self.rev_k[a]
+                b = a - 1
+                while b >= self.rev_start[j]:
+                    if self.rev_k[b] > key:
+                        self.rev_k[b + 1] = self.rev_k[b]
+                        b -= 1
+                    else:
+                        break
+                self.rev_k[b + 1] = key
+
+    @ti.func
+    def rebuild(self, x, radius):
+        """The whole rebuild of an unsorted list (the owner's slots never move)."""
+        self.keep_old()
+        self.bin(x)
+        self.build(x, radius)

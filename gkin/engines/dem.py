@@ -20,10 +20,21 @@ Assumptions
   their full-size values meanwhile (the preparation's dynamics is not measured, and the time
   step stays valid), and the neighbour list is built with the full radii.
 
-Speed: with one thread, :meth:`DEM.advance` runs many steps inside one serialized kernel (one
-launch per chunk; the Verlet list is rebuilt in-kernel when a grain has moved skin/2). With more
-threads, each step is one parallel kernel launch (a launch costs ~100 µs here, so this only pays
-for large N or on a GPU).
+Kernels (:meth:`DEM.kernel_for`; all give the same trajectory but for the order the walls'
+forces are summed in, and on one machine usually bit for bit):
+- ``serial`` (one thread, and any run below ``PARALLEL_MIN_GRAINS`` grains on a CPU):
+  :meth:`DEM.advance` runs many steps inside one serialized kernel (one launch per chunk; the
+  Verlet list is rebuilt in-kernel when a grain has moved skin/2). One pass a step: pairs are a
+  half list, so grain i's force is complete once its own segment is done and it moves at once.
+- ``slabs`` (a CPU's threads, from ``PARALLEL_MIN_GRAINS``): each thread runs that serial pass
+  over a slab of grains (a band of cells: grains are sorted along the cells at every rebuild);
+  a grain with a pair from another slab (a *boundary* grain) takes its reactions from the
+  pairs' buffer after the pass, in the serial order. One parallel loop and one serial task a step.
+- ``parallel`` (a GPU): per-grain parallel loops, forces then gather-and-move, no float atomics
+  on the grains (only the four walls' force sums are atomic).
+Precision: everything is f64. Positions must be (a step moves a grain by ~1e-8 m at 0.1 m from
+the origin, below f32's resolution there), and so must the overlap δ = R_i + R_j − |x_i − x_j|
+(1e-6 m out of 2e-3 m) and the shear spring, an accumulated sum of small increments.
 """
 
 
@@ -41,11 +52,12 @@ from gkin.engines.walls import Walls
 # float parameters
 PRM = Slots("DT", "KN", "KS", "MU", "ALPHA", "BETA_N", "BETA_S", "GX", "GY", "SCALE", "GROW")
 # int state
-IST = Slots("CONDITION", "REBUILD", "ERROR", "STEP")
+IST = Slots("CONDITION", "REBUILD", "ERROR", "STEP", "N_BOUNDARY")
 # diagnostics (accumulated on the last step of a chunk)
 DIAG = Slots("UNBAL", "SUMFN", "NCONTACT", "KE", "SLIDING")
 
 ERR_OVERFLOW = 1
+SLAB_CHUNKS = 512  # iterations a slab in the slab kernel's parallel loop (see _step_slabs)
 
 
 @ti.data_oriented
@@ -64,6 +76,10 @@ class DEM(EngineBase):
         r_lo, r_hi = self._bounds(r, r_bounds)
         self.n = n
         self.threads = threads
+        self.kernel = self.kernel_for(n, threads)
+        if self.kernel not in ("serial", "slabs", "parallel"):
+            raise ValueError(f"DEM kernel {self.kernel!r}: must be 'serial', 'slabs' or 'parallel'")
+        self.parts = threads if self.kernel == "slabs" else 1  # slabs of grains, one per thread
         fb = ti.FieldsBuilder()
         self.x = ti.Vector.field(2, float)
         self.v = ti.Vector.field(2, float)
@@ -81,11 +97,44 @@ class DEM(EngineBase):
         self.prm = PRM.field(float, fb)
         self.ist = IST.field(ti.i64, fb)
         self.diag = DIAG.field(float, fb)
-        self.nl = NeighbourList(n, r_lo, r_hi, skin, region, fb)
-        self.walls = Walls(n, fb)
+        buffered = self.kernel != "serial"
+        self.nl = NeighbourList(n, r_lo, r_hi, skin, region, fb, sort=True, reverse=buffered)
+        if buffered:  # a pair's force on its first grain, gathered by the second
+            self.pair_f = ti.Vector.field(2, float)
+            self.pair_fs = ti.field(float)
+            fb.dense(ti.i, self.nl.cap).place(self.pair_f, self.pair_fs)
+        if self.kernel == "slabs":
+            self.boundary = ti.field(ti.i32)  # 1: some pair (i, j) has i in another slab than j
+            self.boundary_list = ti.field(ti.i32)
+            fb.dense(ti.i, n).place(self.boundary, self.boundary_list)
+            self.diag_part = ti.field(float)
+            fb.dense(ti.ij, (self.parts, DIAG.size)).place(self.diag_part)
+        self._tmp2 = ti.Vector.field(2, float)  # the re-ordering's scratch
+        self._tmp1 = ti.field(float)
+        fb.dense(ti.i, n).place(self._tmp2, self._tmp1)
+        self.walls = Walls(n, fb, parts=self.parts)
         self._tree = fb.finalize()
         self._key = self.shape_key(r, region, skin, threads, r_bounds)
         self._load(radius, mass, inertia)
+
+    # Kernels (module docstring): "serial" (one serialized launch for many steps), "slabs" (a
+    # CPU's threads each run the serial algorithm on a band of grains, one launch a step),
+    # "parallel" (per-grain parallel loops: the GPU's). On a multi-core CPU the slab kernel pays
+    # from this many grains (benchmarks/dem.py measures the crossover); below it a multi-threaded
+    # run uses the serialized kernel.
+    PARALLEL_MIN_GRAINS = 30000
+    FORCE_KERNEL: str | None = None  # benchmarks and tests may pin one
+
+    @classmethod
+    def kernel_for(cls, n: int, threads: int) -> str:
+        """The kernel a system of ``n`` grains runs with ``threads`` CPU threads (or a GPU)."""
+        from gkin.engines import backend
+
+        if cls.FORCE_KERNEL is not None:
+            return cls.FORCE_KERNEL
+        if (backend.current() or {}).get("arch") == "gpu":
+            return "parallel"
+        return "slabs" if threads > 1 and n >= cls.PARALLEL_MIN_GRAINS else "serial"
 
     # Taichi compiles kernels per instance (a few seconds each): a released system is kept and
     # handed out again for the same compile-time shape, so a worker running many runs of one
@@ -95,7 +144,8 @@ class DEM(EngineBase):
     @classmethod
     def shape_key(cls, radius, region, skin, threads, r_bounds=None) -> tuple:
         r = np.asarray(radius, dtype=np.float64)
-        return (len(r), *cls._bounds(r, r_bounds), float(skin), tuple(map(float, region)), int(threads))
+        return (len(r), *cls._bounds(r, r_bounds), float(skin), tuple(map(float, region)), int(threads),
+                cls.kernel_for(len(r), int(threads)))
 
     @classmethod
     def create(cls, radius, mass, inertia, *, region, skin: float, threads: int = 1, r_bounds=None) -> "DEM":
@@ -136,6 +186,9 @@ class DEM(EngineBase):
         self.prm[PRM.SCALE] = 1.0
         self.inv_mass.from_numpy(inverse(mass))
         self.inv_inertia.from_numpy(inverse(inertia))
+        ids = np.arange(self.n, dtype=np.int32)
+        self.nl.gid.from_numpy(ids)
+        self.nl.slot.from_numpy(ids)
         self.ist[IST.REBUILD] = 1
         self._dt = 0.0
         self._released = False
@@ -228,127 +281,168 @@ class DEM(EngineBase):
 
     # ------------------------------------------------------------------ the step
     @ti.func
-    def forces(self, diag: ti.i32):
+    def grain_forces(self, i, part):
+        """Forces of the walls and of grain i's half-list pairs (j > i) on i; the reactions go to
+        the j's (straight into f[j], or into the pair's buffer for j to gather: always in the
+        parallel kernel, for a slab's boundary grains in the slab kernel). Returns (force,
+        moment, contacts, Σ|f_n|, sliding contacts) of these pairs; ``part`` is i's slab."""
         dt = self.prm[PRM.DT]
         kn, ks, mu = self.prm[PRM.KN], self.prm[PRM.KS], self.prm[PRM.MU]
         bn, bs = self.prm[PRM.BETA_N], self.prm[PRM.BETA_S]
         nl = self.nl
-        for i in range(self.n):
-            xi, vi, wi, ri = self.x[i], self.v[i], self.w[i], self.radius[i]
-            mi_inv = self.inv_mass[i]
-            mass_i = 0.0
-            if mi_inv > 0.0:
-                mass_i = 1.0 / mi_inv
-            fw, mw, ncw, sfnw = self.walls.contact(i, xi, vi, wi, ri, mass_i, bn, bs, dt)
-            fi = fw
-            mom_i = mw
-            nc = ncw
-            sfn = sfnw
-            nsl = 0
-            for k in range(nl.start[i], nl.start[i + 1]):
-                j = nl.j[k]
-                d = xi - self.x[j]
-                rsum = ri + self.radius[j]
-                dist2 = d.dot(d)
-                bonded = nl.flags[k] & BONDED
-                if dist2 < rsum * rsum or bonded:
-                    dist = ti.sqrt(dist2)
-                    nrm = d / dist
-                    tng = ti.Vector([-nrm[1], nrm[0]])
-                    rj = self.radius[j]
-                    dv = vi - self.v[j]
-                    us = dv.dot(tng) - (ri * wi + rj * self.w[j])
-                    fn = kn * (rsum - dist)
-                    meff = 0.0
-                    if bn > 0.0 or bs > 0.0:
-                        isum = mi_inv + self.inv_mass[j]
-                        if isum > 0.0:
-                            meff = 1.0 / isum
-                    if bn > 0.0:
-                        fn -= 2.0 * bn * ti.sqrt(meff * kn) * dv.dot(nrm)
-                    fs = nl.fs[k] - ks * us * dt
-                    flag = ACTIVE | bonded
-                    if not bonded:
-                        limit = mu * ti.max(fn, 0.0)
-                        if ti.abs(fs) >= limit:
-                            fs = ti.math.sign(fs) * limit
-                            flag |= SLIDING
-                            nsl += 1
-                    nl.fs[k] = fs
-                    nl.flags[k] = flag
-                    if bs > 0.0 and not (flag & SLIDING):
-                        fs -= 2.0 * bs * ti.sqrt(meff * ks) * us
-                    fc = fn * nrm + fs * tng
-                    fi += fc
-                    mom_i += -ri * fs
-                    if ti.static(self.threads == 1):
-                        # serialized kernel: no race, so no atomic (a float CAS loop on the CPU)
+        xi, vi, wi, ri = self.x[i], self.v[i], self.w[i], self.radius[i]
+        mi_inv = self.inv_mass[i]
+        mass_i = 0.0
+        if mi_inv > 0.0:
+            mass_i = 1.0 / mi_inv
+        fi, mom_i, nc, sfn = self.walls.contact(i, xi, vi, wi, ri, mass_i, bn, bs, dt, part)
+        nsl = 0
+        for k in range(nl.start[i], nl.start[i + 1]):
+            j = nl.j[k]
+            d = xi - self.x[j]
+            rsum = ri + self.radius[j]
+            dist2 = d.dot(d)
+            bonded = nl.flags[k] & BONDED
+            if dist2 < rsum * rsum or bonded:
+                dist = ti.sqrt(dist2)
+                nrm = d / dist
+                tng = ti.Vector([-nrm[1], nrm[0]])
+                rj = self.radius[j]
+                dv = vi - self.v[j]
+                us = dv.dot(tng) - (ri * wi + rj * self.w[j])
+                fn = kn * (rsum - dist)
+                meff = 0.0
+                if bn > 0.0 or bs > 0.0:
+                    isum = mi_inv + self.inv_mass[j]
+                    if isum > 0.0:
+                        meff = 1.0 / isum
+                if bn > 0.0:
+                    fn -= 2.0 * bn * ti.sqrt(meff * kn) * dv.dot(nrm)
+                fs = nl.fs[k] - ks * us * dt
+                flag = ACTIVE | bonded
+                if not bonded:
+                    limit = mu * ti.max(fn, 0.0)
+                    if ti.abs(fs) >= limit:
+                        fs = ti.math.sign(fs) * limit
+                        flag |= SLIDING
+                        nsl += 1
+                nl.fs[k] = fs
+                nl.flags[k] = flag
+                if bs > 0.0 and not (flag & SLIDING):
+                    fs -= 2.0 * bs * ti.sqrt(meff * ks) * us
+                fc = fn * nrm + fs * tng
+                fi += fc
+                mom_i += -ri * fs
+                if ti.static(self.kernel == "serial"):
+                    # the reaction goes straight to j (no race, no atomic)
+                    self.f[j] = self.f[j] - fc
+                    self.tq[j] = self.tq[j] - rj * fs
+                elif ti.static(self.kernel == "parallel"):
+                    # j gathers it after this loop (no float atomics)
+                    self.pair_f[k] = fc
+                    self.pair_fs[k] = fs
+                else:
+                    if self.boundary[j]:
+                        self.pair_f[k] = fc
+                        self.pair_fs[k] = fs
+                    else:  # j is in i's slab, and only i's thread touches it
                         self.f[j] = self.f[j] - fc
                         self.tq[j] = self.tq[j] - rj * fs
-                    else:
-                        self.f[j] -= fc
-                        self.tq[j] += -rj * fs
-                    nc += 1
-                    sfn += ti.abs(fn)
-                elif nl.flags[k] != 0:
-                    nl.fs[k] = 0.0
-                    nl.flags[k] = 0
-            if ti.static(self.threads == 1):
-                self.f[i] = self.f[i] + fi
-                self.tq[i] = self.tq[i] + mom_i
-            else:
-                self.f[i] += fi
-                self.tq[i] += mom_i
-            if diag:
-                self.diag[DIAG.SUMFN] += sfn
-                self.diag[DIAG.NCONTACT] += nc
-                self.diag[DIAG.SLIDING] += nsl
+                nc += 1
+                sfn += ti.abs(fn)
+            elif nl.flags[k] != 0:
+                nl.fs[k] = 0.0
+                nl.flags[k] = 0
+        return fi, mom_i, nc, sfn, nsl
 
     @ti.func
-    def integrate(self, diag: ti.i32):
+    def move(self, i, force, moment, diag: ti.i32, part):
+        """Central differences for grain i under its total force and moment (local damping,
+        gravity, fixed grains, blocked rotations); flags a rebuild when it has moved skin/2."""
         dt = self.prm[PRM.DT]
         alpha = self.prm[PRM.ALPHA]
         g = ti.Vector([self.prm[PRM.GX], self.prm[PRM.GY]])
-        blocked = self.ist[IST.CONDITION] == BLOCKED
-        half_skin2 = (0.5 * self.nl.skin) ** 2
-        for i in range(self.n):
-            im = self.inv_mass[i]
-            v = self.v[i]
-            if im > 0.0:
-                fnet = self.f[i] + g / im
+        im = self.inv_mass[i]
+        v = self.v[i]
+        if im > 0.0:
+            fnet = force
+            if g[0] != 0.0 or g[1] != 0.0:  # (two divisions a grain-step saved without gravity)
+                fnet += g / im
+            if diag:
+                self.add_diag(part, DIAG.UNBAL, fnet.norm())
+                self.add_diag(part, DIAG.KE, 0.5 * v.dot(v) / im)
+            # local damping, branch-free: F_c − α |F_c| sign(v_c) (the same bits as the branches)
+            fnet -= alpha * ti.abs(fnet) * ti.math.sign(v)
+            v += fnet * im * dt
+            self.v[i] = v
+        x = self.x[i] + v * dt
+        self.x[i] = x
+        if self.ist[IST.CONDITION] == BLOCKED:
+            self.w[i] = 0.0
+        else:
+            ii = self.inv_inertia[i]
+            w = self.w[i]
+            if ii > 0.0:
+                m = moment
                 if diag:
-                    self.diag[DIAG.UNBAL] += fnet.norm()
-                    self.diag[DIAG.KE] += 0.5 * v.dot(v) / im
-                for c in ti.static(range(2)):
-                    if v[c] > 0.0:
-                        fnet[c] -= alpha * ti.abs(fnet[c])
-                    elif v[c] < 0.0:
-                        fnet[c] += alpha * ti.abs(fnet[c])
-                v += fnet * im * dt
-                self.v[i] = v
-            x = self.x[i] + v * dt
-            self.x[i] = x
-            if blocked:
-                self.w[i] = 0.0
-            else:
-                ii = self.inv_inertia[i]
-                w = self.w[i]
-                if ii > 0.0:
-                    m = self.tq[i]
-                    if diag:
-                        self.diag[DIAG.KE] += 0.5 * w * w / ii
-                    if w > 0.0:
-                        m -= alpha * ti.abs(m)
-                    elif w < 0.0:
-                        m += alpha * ti.abs(m)
-                    w += m * ii * dt
-                    self.w[i] = w
-                self.theta[i] += w * dt
+                    self.add_diag(part, DIAG.KE, 0.5 * w * w / ii)
+                m -= alpha * ti.abs(m) * ti.math.sign(w)
+                w += m * ii * dt
+                self.w[i] = w
+            self.theta[i] += w * dt
+        dx = x - self.nl.x_ref[i]
+        if dx.dot(dx) > 0.25 * self.nl.skin * self.nl.skin:
+            self.ist[IST.REBUILD] = 1
+
+    @ti.func
+    def add_diag(self, part, slot: ti.template(), value):
+        """Diagnostics: the slab kernel sums each slab apart (added in order at the step's end)."""
+        if ti.static(self.kernel == "slabs"):
+            self.diag_part[part, slot] += value
+        else:
+            self.diag[slot] += value
+
+    @ti.func
+    def grain_step(self, i, diag: ti.i32, part):
+        """Grain i's forces, then its move, unless it gathers forces from another slab."""
+        fi, mom_i, nc, sfn, nsl = self.grain_forces(i, part)
+        defer = False
+        if ti.static(self.kernel == "slabs"):
+            defer = self.boundary[i] != 0
+        if defer:
+            self.f[i] = fi
+            self.tq[i] = mom_i
+        else:
+            self.move(i, self.f[i] + fi, self.tq[i] + mom_i, diag, part)
             self.f[i] = ti.Vector([0.0, 0.0])
             self.tq[i] = 0.0
-            dx = x - self.nl.x_ref[i]
-            if dx.dot(dx) > half_skin2:
-                self.ist[IST.REBUILD] = 1
+        if diag:
+            self.add_diag(part, DIAG.SUMFN, sfn)
+            self.add_diag(part, DIAG.NCONTACT, nc)
+            self.add_diag(part, DIAG.SLIDING, nsl)
+
+    @ti.func
+    def gather(self, j):
+        """Force and moment on grain j from its buffered pairs (i, j), in increasing i (the
+        serialized kernel's order), plus its own (in f[j], tq[j])."""
+        nl = self.nl
+        acc = ti.Vector([0.0, 0.0])
+        acc_t = 0.0
+        rj = self.radius[j]
+        for r in range(nl.rev_start[j], nl.rev_start[j + 1]):
+            k = nl.rev_k[r]
+            if nl.flags[k] != 0:  # in contact at this step
+                acc = acc - self.pair_f[k]
+                acc_t = acc_t - rj * self.pair_fs[k]
+        return acc + self.f[j], acc_t + self.tq[j]
+
+    @ti.func
+    def slab_of(self, i):
+        out = 0
+        for q in ti.static(range(1, self.parts)):
+            if i >= q * self.n // self.parts:
+                out = q
+        return out
 
     @ti.func
     def grow(self):
@@ -363,17 +457,71 @@ class DEM(EngineBase):
 
     @ti.func
     def step(self, diag: ti.i32):
+        """One step of the serialized kernel: one pass, since grain i's force is complete once
+        its own segment is done (every pair with a lower grain was in that grain's segment), so
+        it moves at once; no later pair reads it this step."""
         self.grow()
         self.walls.begin_step()
-        self.forces(diag)
-        self.walls.update(self.prm[PRM.DT])
-        self.integrate(diag)
+        for i in range(self.n):
+            self.grain_step(i, diag, 0)
+        self.walls.update(self.prm[PRM.DT])  # from this step's wall forces; grains do not read it
         self.ist[IST.STEP] += 1
+
+    @ti.func
+    def permute(self):
+        """Move every per-grain field to the list's new order (``nl.order``: new slot → old
+        slot). Forces and moments are zero between steps and are not moved."""
+        for f2 in ti.static((self.x, self.v)):
+            for s in range(self.n):
+                self._tmp2[s] = f2[self.nl.order[s]]
+            for s in range(self.n):
+                f2[s] = self._tmp2[s]
+        for f1 in ti.static((self.w, self.theta, self.radius, self.radius0, self.inv_mass, self.inv_inertia)):
+            for s in range(self.n):
+                self._tmp1[s] = f1[self.nl.order[s]]
+            for s in range(self.n):
+                f1[s] = self._tmp1[s]
+        for k in ti.static(range(4)):
+            for s in range(self.n):
+                self._tmp1[s] = self.walls.fs[self.nl.order[s], k]
+            for s in range(self.n):
+                self.walls.fs[s, k] = self._tmp1[s]
+
+    @ti.func
+    def mark_boundaries(self):
+        """Slab kernel: flag (and list) the grains with a pair from another slab."""
+        nl = self.nl
+        for i in range(self.n):
+            self.boundary[i] = 0
+        for i in range(self.n):
+            si = self.slab_of(i)
+            for k in range(nl.start[i], nl.start[i + 1]):
+                j = nl.j[k]
+                if self.slab_of(j) != si:
+                    self.boundary[j] = 1
+        for _ in range(1):
+            m = 0
+            for i in range(self.n):
+                if self.boundary[i]:
+                    self.boundary_list[m] = i
+                    m += 1
+            self.ist[IST.N_BOUNDARY] = m
+
+    @ti.func
+    def rebuild(self):
+        """Re-order the grains along the cells, then rebuild the list (its history carried)."""
+        self.nl.keep_old()
+        self.nl.bin(self.x)
+        self.nl.take_order()
+        self.permute()
+        self.nl.build(self.x, self.radius0)
+        if ti.static(self.kernel == "slabs"):
+            self.mark_boundaries()
 
     @ti.func
     def rebuild_if_needed(self):
         if self.ist[IST.REBUILD] != 0:
-            self.nl.rebuild(self.x, self.radius0)
+            self.rebuild()
             self.ist[IST.REBUILD] = 0
             if self.nl.state[OVERFLOW] != 0:
                 self.ist[IST.ERROR] = ERR_OVERFLOW
@@ -390,20 +538,84 @@ class DEM(EngineBase):
                         d = 1
                     self.step(d)
 
+    @ti.func
+    def grow_parallel(self, growing: ti.template()):
+        if ti.static(growing):
+            g = self.prm[PRM.GROW]
+            sc = ti.min(self.prm[PRM.SCALE] * (1.0 + g), 1.0)
+            self.prm[PRM.SCALE] = sc
+            if sc >= 1.0:
+                self.prm[PRM.GROW] = 0.0
+            for i in range(self.n):
+                self.radius[i] = self.prm[PRM.SCALE] * self.radius0[i]
+
     @ti.kernel
-    def _step_parallel(self, diag: ti.i32) -> ti.i64:
-        self.step(diag)
+    def _step_slabs(self, diag: ti.i32, growing: ti.template()) -> ti.i64:
+        """One step, one parallel loop: each thread runs the serial pass over its slab (a band
+        of cells), moving the grains whose every pair is in the slab; the slabs' boundary grains
+        then gather and move in a serial task, and the walls' servo runs (serial)."""
+        self.grow_parallel(growing)
+        self.walls.begin_step()
+        # Taichi's CPU range-for gives each thread a contiguous block of at least 512 iterations
+        # (transforms/make_cpu_multithreaded_range_for.cpp): 512 chunks a slab, so that a thread
+        # runs its slab's chunks, in order
+        for c in range(self.parts * SLAB_CHUNKS):
+            part = c // SLAB_CHUNKS
+            sub = ti.cast(c % SLAB_CHUNKS, ti.i64)
+            lo = ti.cast(part * self.n // self.parts, ti.i64)
+            size = ti.cast((part + 1) * self.n // self.parts, ti.i64) - lo
+            for i in range(ti.cast(lo + size * sub // SLAB_CHUNKS, ti.i32),
+                           ti.cast(lo + size * (sub + 1) // SLAB_CHUNKS, ti.i32)):
+                self.grain_step(i, diag, part)
+        ti.loop_config(serialize=True)
+        for _ in range(1):
+            for q in range(ti.cast(self.ist[IST.N_BOUNDARY], ti.i32)):
+                j = self.boundary_list[q]
+                fj, mj = self.gather(j)
+                self.move(j, fj, mj, diag, self.slab_of(j))
+                self.f[j] = ti.Vector([0.0, 0.0])
+                self.tq[j] = 0.0
+            if diag:
+                for k in ti.static(range(DIAG.size)):
+                    tot = 0.0
+                    for p in ti.static(range(self.parts)):
+                        tot += self.diag_part[p, k]
+                        self.diag_part[p, k] = 0.0
+                    self.diag[k] += tot
+        self.walls.update(self.prm[PRM.DT])
+        self.ist[IST.STEP] += 1
+        return self.ist[IST.REBUILD]
+
+    @ti.kernel
+    def _step_parallel(self, diag: ti.i32, growing: ti.template()) -> ti.i64:
+        """One step of per-grain parallel loops (the GPU's): walls reset (serial), forces
+        (parallel), gather and move (parallel), walls' servo and move (serial)."""
+        self.grow_parallel(growing)
+        self.walls.begin_step()
+        for i in range(self.n):
+            fi, mom_i, nc, sfn, nsl = self.grain_forces(i, 0)
+            self.f[i] = fi
+            self.tq[i] = mom_i
+            if diag:
+                self.diag[DIAG.SUMFN] += sfn
+                self.diag[DIAG.NCONTACT] += nc
+                self.diag[DIAG.SLIDING] += nsl
+        for j in range(self.n):
+            fj, mj = self.gather(j)
+            self.move(j, fj, mj, diag, 0)
+        self.walls.update(self.prm[PRM.DT])
+        self.ist[IST.STEP] += 1
         return self.ist[IST.REBUILD]
 
     @ti.kernel
     def _rebuild_kernel(self):
-        self.nl.rebuild(self.x, self.radius0)
+        self.rebuild()
 
     @ti.kernel
     def _rebuild_serial(self):
         ti.loop_config(serialize=True)
         for _ in range(1):
-            self.nl.rebuild(self.x, self.radius0)
+            self.rebuild()
 
     @ti.kernel
     def _zero_diag(self):
@@ -412,7 +624,7 @@ class DEM(EngineBase):
 
     def _refresh_list(self) -> None:
         """Rebuild the neighbour list now (from the current positions)."""
-        if self.threads == 1:
+        if self.kernel == "serial":
             self._rebuild_serial()
         else:
             self._rebuild_kernel()
@@ -434,14 +646,15 @@ class DEM(EngineBase):
         self._zero_diag()
         if nsteps <= 0:
             return self.diagnostics(False)
-        if self.threads == 1:
+        if self.kernel == "serial":
             self._advance_serial(nsteps, int(diagnostics))
         else:
+            step = self._step_slabs if self.kernel == "slabs" else self._step_parallel
             rebuild = self.ist[IST.REBUILD]
             for s in range(nsteps):
                 if rebuild:
                     self._refresh_list()
-                rebuild = self._step_parallel(int(diagnostics and s == nsteps - 1))
+                rebuild = step(int(diagnostics and s == nsteps - 1), bool(self.prm[PRM.GROW] > 0.0))
         self._check()
         return self.diagnostics(diagnostics)
 
@@ -458,18 +671,29 @@ class DEM(EngineBase):
         }
 
     # ------------------------------------------------------------------ state in and out
+    def _gid(self) -> np.ndarray:
+        """Grain id of each slot (the kernels' grain order changes at every list rebuild)."""
+        return self.nl.gid.to_numpy()
+
+    def _to_ids(self, a: np.ndarray) -> np.ndarray:
+        """Per-slot array → per-grain-id array."""
+        out = np.empty_like(a)
+        out[self._gid()] = a
+        return out
+
     def set_state(self, position, velocity=None, spin=None, rotation=None) -> None:
-        self.x.from_numpy(np.ascontiguousarray(position, dtype=np.float64))
+        """Positions, velocities, spins and rotations by grain id."""
+        gid = self._gid()
         z2 = np.zeros((self.n, 2))
         z1 = np.zeros(self.n)
-        self.v.from_numpy(np.ascontiguousarray(z2 if velocity is None else velocity, dtype=np.float64))
-        self.w.from_numpy(np.ascontiguousarray(z1 if spin is None else spin, dtype=np.float64))
-        self.theta.from_numpy(np.ascontiguousarray(z1 if rotation is None else rotation, dtype=np.float64))
+        for field, a in ((self.x, position), (self.v, z2 if velocity is None else velocity),
+                         (self.w, z1 if spin is None else spin), (self.theta, z1 if rotation is None else rotation)):
+            field.from_numpy(np.ascontiguousarray(np.asarray(a, dtype=np.float64)[gid]))
         self.ist[IST.REBUILD] = 1
 
     def set_fixed(self, mask) -> None:
-        """Make grains in ``mask`` fixed (infinite mass and inertia, prescribed velocity)."""
-        mask = np.asarray(mask, bool)
+        """Make grains in ``mask`` (by id) fixed (infinite mass and inertia, prescribed velocity)."""
+        mask = np.asarray(mask, bool)[self._gid()]
         im = self.inv_mass.to_numpy()
         ii = self.inv_inertia.to_numpy()
         im[mask] = 0.0
@@ -478,11 +702,12 @@ class DEM(EngineBase):
         self.inv_inertia.from_numpy(ii)
 
     def state(self) -> dict:
+        """Positions, velocities, spins and rotations by grain id."""
         return {
-            "position": self.x.to_numpy(),
-            "velocity": self.v.to_numpy(),
-            "spin": self.w.to_numpy(),
-            "rotation": self.theta.to_numpy(),
+            "position": self._to_ids(self.x.to_numpy()),
+            "velocity": self._to_ids(self.v.to_numpy()),
+            "spin": self._to_ids(self.w.to_numpy()),
+            "rotation": self._to_ids(self.theta.to_numpy()),
         }
 
     def wall_state(self) -> dict:
@@ -550,6 +775,12 @@ class DEM(EngineBase):
         flags = np.zeros(m, np.int32)
         if m:
             self._extract_contacts(pair, point, normal, fn, ft, flags)
+            # slots → ids; the first of a pair is the lower id: the normal turns (j → i), the
+            # shear force along ẑ × n and the contact point do not change with the order
+            pair = self._gid()[pair].astype(np.int32)
+            swap = pair[:, 0] > pair[:, 1]
+            pair[swap] = pair[swap][:, ::-1]
+            normal[swap] = -normal[swap]
             # canonical order (by i, then j): independent of the neighbour list's history
             order = np.lexsort((pair[:, 1], pair[:, 0]))
             pair, point, normal, fn, ft, flags = (a[order] for a in (pair, point, normal, fn, ft, flags))
@@ -559,9 +790,9 @@ class DEM(EngineBase):
     def wall_contacts(self) -> dict:
         """Grain–wall contacts now: grain, wall, contact point, normal (into the sample), f_n, f_t."""
         st = self.state()
-        x, r = st["position"], self.radius.to_numpy()
+        x, r = st["position"], self._to_ids(self.radius.to_numpy())
         wp = self.walls.pos.to_numpy()
-        fsw = self.walls.fs.to_numpy()
+        fsw = self._to_ids(self.walls.fs.to_numpy())
         kn = float(self.walls.prm[WALL_PRM.KN])
         pen = r[:, None] - walls_mod.gaps(x, wp)
         gi, wk = np.nonzero(pen > 0)
@@ -595,7 +826,8 @@ class DEM(EngineBase):
         """Restore the shear springs and bonds (keyed by grain pair) and the wall shear springs
         (the sliding flags only for the record: the next step recomputes them)."""
         self._refresh_list()
-        pair = np.ascontiguousarray(pair, dtype=np.int32).reshape(-1, 2)
+        slot = self.nl.slot.to_numpy()
+        pair = np.ascontiguousarray(slot[np.asarray(pair, dtype=np.int64).reshape(-1, 2)], dtype=np.int32)
         m = len(pair)
         if m:
             sl = np.zeros(m, np.int32) if sliding is None else np.ascontiguousarray(sliding, dtype=np.int32)
@@ -605,7 +837,7 @@ class DEM(EngineBase):
                 raise EngineError(f"{missing} stored contacts are not neighbours in this configuration")
         fsw = np.zeros((self.n, 4))
         if wall_grain is not None and len(wall_grain):
-            fsw[np.asarray(wall_grain), np.asarray(wall)] = wall_ft
+            fsw[slot[np.asarray(wall_grain)], np.asarray(wall)] = wall_ft
         self.walls.fs.from_numpy(fsw)
 
     def restore_contacts(self, contacts: dict, wall_contacts: dict, bonded) -> None:

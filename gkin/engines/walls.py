@@ -101,8 +101,12 @@ class Walls:
     """The DEM's walls: positions, speeds and forces, the servo and the grain–wall springs.
     (Contact dynamics makes the walls bodies of its own: :mod:`gkin.engines.cd.bodies`.)"""
 
-    def __init__(self, n: int, fb: ti.FieldsBuilder):
+    def __init__(self, n: int, fb: ti.FieldsBuilder, parts: int = 1):
+        """``parts``: how many slabs of grains sum their wall forces apart (one per thread of the
+        DEM's slab kernel); the parts are added in slab order, so the sums do not depend on how
+        the threads interleave."""
         self.n = n
+        self.parts = int(parts)
         self.pos = ti.field(float)
         self.speed = ti.field(float)  # inward speed, m/s
         self.force = ti.field(float)  # normal force the grains exert on the wall, N (≥ 0)
@@ -114,13 +118,29 @@ class Walls:
                                 self.mode, self.n_contacts)
         self.fs = ti.field(float)  # shear spring per grain and wall
         fb.dense(ti.ij, (n, 4)).place(self.fs)
+        self.force_part = ti.field(float)
+        self.nc_part = ti.field(ti.i32)
+        fb.dense(ti.ij, (self.parts, 4)).place(self.force_part, self.nc_part)
         self.prm = PRM.field(float, fb)
 
     @ti.func
     def begin_step(self):
+        for p in ti.static(range(self.parts)):  # unrolled: a serial task, not a parallel loop
+            for k in ti.static(range(4)):
+                self.force_part[p, k] = 0.0
+                self.nc_part[p, k] = 0
+
+    @ti.func
+    def sum_parts(self):
+        """The walls' forces and contact counts of this step: the parts added in order."""
         for k in ti.static(range(4)):
-            self.force[k] = 0.0
-            self.n_contacts[k] = 0
+            f = 0.0
+            nc = 0
+            for p in ti.static(range(self.parts)):
+                f += self.force_part[p, k]
+                nc += self.nc_part[p, k]
+            self.force[k] = f
+            self.n_contacts[k] = nc
 
     @ti.func
     def gap(self, k: ti.template(), p):
@@ -133,8 +153,9 @@ class Walls:
         return g
 
     @ti.func
-    def contact(self, i, p, v, w, radius, mass, beta_n, beta_s, dt):
-        """Force and moment of the four walls on grain i; accumulates the walls' reactions.
+    def contact(self, i, p, v, w, radius, mass, beta_n, beta_s, dt, part):
+        """Force and moment of the four walls on grain i; accumulates the walls' reactions in
+        ``part`` (the grain's slab).
         Returns (force, moment, number of contacts, sum of normal forces)."""
         f = ti.Vector([0.0, 0.0])
         mom = 0.0
@@ -164,8 +185,8 @@ class Walls:
                 fw = fn * nrm + fs * t
                 f += fw
                 mom += -radius * fs
-                self.force[k] += fn
-                self.n_contacts[k] += 1
+                self.force_part[part, k] += fn
+                self.nc_part[part, k] += 1
                 nc += 1
                 sfn += ti.abs(fn)
             elif mu > 0.0:
@@ -210,6 +231,7 @@ class Walls:
     @ti.func
     def update(self, dt):
         """Servo / drive the walls for one step, then move them."""
+        self.sum_parts()
         e = 0.0
         if self.mode[0] == ISOTROPIC:
             e = self.isotropic_rate(dt)
