@@ -9,6 +9,10 @@ damping is computed branch-free (one rounding more than the fused multiply-add o
 The evidence that only the summation order changed: every closed-form DEM test (contact duration,
 restitution, Coulomb sliding, bonds, static equilibrium) and the bitwise restart pass unchanged,
 and the Tab. I test's frame-0 state and curves agree to their scatter (closing note of issue 15).
+The contact-dynamics digest too: the solver's sweeps between two full ones visit only the contacts
+carrying an impulse (the same convergence criterion, over every candidate, on the full sweeps)
+and multiply by a stored 1/det; every contact-dynamics test (Signorini, Coulomb, restitution,
+static equilibrium, the cross-engine friction angle) passes unchanged.
 
 Floating-point results depend on the machine code Taichi's LLVM emits for this CPU (fused
 multiply-adds, vector width), so the digests are asserted on the CPU features and library
@@ -33,7 +37,7 @@ CASES = {
     "cd-polygons": ({"engine": "cd", "seed": 4, "sample": {"n_grains": 120, "shape": "polygon"}, "cd": {"dt": 5e-5},
                      "consolidation": {"check_every": 500},
                      "compression": {"velocity": 0.05, "axial_strain": 0.006, "frame_every": 0.003}},
-                    "fbdb3a25fdaa36bf96e51974208002d3bfaacfb2dde09673ef8ad3450f97ced7"),
+                    "f19800fd4a6a4245acbc7c8b3e672f96fadedb3d04063581142df7203b3f8d06"),
 }
 RECORDED_ON = {"machine": "x86_64", "cpu_flags": ("avx2", "avx512dq", "avx512f", "fma"), "taichi": "1.7.4"}
 

@@ -55,18 +55,18 @@ def disk_disk(xi, ri, xj, rj):
 
 
 @ti.func
-def polygon_disk(wv: ti.template(), p, nvp, c, r):
+def polygon_disk(wv: ti.template(), wn: ti.template(), p, nvp, c, r):
     """Polygon p against a disk of centre c, radius r: (normal from the polygon to the disk,
-    contact point, gap)."""
+    contact point, gap). ``wn[p, k]``: the outward unit normal of edge k (``edge_normal``)."""
     smax = -BIG
     kmax = 0
     for k in range(nvp):
         a = wv[p, k]
-        s = (c - a).dot(edge_normal(a, wv[p, (k + 1) % nvp]))
+        s = (c - a).dot(wn[p, k])
         if s > smax:
             smax = s
             kmax = k
-    n = edge_normal(wv[p, kmax], wv[p, (kmax + 1) % nvp])
+    n = wn[p, kmax]
     q = c - smax * n
     g = smax - r
     if smax > 0.0:  # centre outside: the closest boundary point
@@ -87,19 +87,23 @@ def polygon_disk(wv: ti.template(), p, nvp, c, r):
 
 
 @ti.func
-def max_separation(wv: ti.template(), a, nva, b, nvb):
-    """Largest separation of polygon b from an edge of polygon a: (separation, edge)."""
+def max_separation(wv: ti.template(), wn: ti.template(), a, nva, b, nvb, cutoff):
+    """Largest separation of polygon b from an edge of polygon a: (separation, edge). Stops at
+    the first edge that separates them by more than ``cutoff`` (the pair is then apart, whatever
+    the other edges give)."""
     best = -BIG
     kbest = 0
     for k in range(nva):
         p = wv[a, k]
-        nk = edge_normal(p, wv[a, (k + 1) % nva])
+        nk = wn[a, k]
         s = BIG
         for m in range(nvb):
             s = ti.min(s, (wv[b, m] - p).dot(nk))
         if s > best:
             best = s
             kbest = k
+        if best > cutoff:
+            break
     return best, kbest
 
 
@@ -142,7 +146,7 @@ def _closest_on_edges(wv: ti.template(), p, nvp, q, nvq):
 
 
 @ti.func
-def polygon_polygon(wv: ti.template(), i, nvi, j, nvj, scale):
+def polygon_polygon(wv: ti.template(), wn: ti.template(), i, nvi, j, nvj, scale, cutoff):
     """Polygons i and j: (number of points 0–2, normal from j to i, point 0, point 1, gap 0,
     gap 1). ``scale`` (a length of the pair, R_i + R_j) sets the tolerances.
 
@@ -154,60 +158,71 @@ def polygon_polygon(wv: ti.template(), i, nvi, j, nvj, scale):
       closer than ``MERGE_TOL`` × scale are one point (the deeper one): a vertex at an edge's end.
     - An empty clipping (corner facing corner) falls back to the closest features: one point,
       the exact distance, the normal along the closest-point direction.
+    - A pair an edge separates by more than ``cutoff`` has no point (cnt 0), found without the
+      rest (their distance is at least that separation); below it, the answer does not depend on
+      ``cutoff``.
     """
-    sa, ka = max_separation(wv, i, nvi, j, nvj)
-    sb, kb = max_separation(wv, j, nvj, i, nvi)
-    rp, nvr, kr, iq, nvq = i, nvi, ka, j, nvj
-    flip = -1.0  # normal from j to i = flip · reference normal (outward of the reference)
-    if sb > sa + REFERENCE_TOL * scale:
-        rp, nvr, kr, iq, nvq = j, nvj, kb, i, nvi
-        flip = 1.0
-    p1 = wv[rp, kr]
-    p2 = wv[rp, (kr + 1) % nvr]
-    length = (p2 - p1).norm()
-    tr = (p2 - p1) / length
-    nr = ti.Vector([tr[1], -tr[0]])
-    dmin = BIG
-    ki = 0
-    for k in range(nvq):
-        d = edge_normal(wv[iq, k], wv[iq, (k + 1) % nvq]).dot(nr)
-        if d < dmin:
-            dmin = d
-            ki = k
-    q1 = wv[iq, ki]
-    q2 = wv[iq, (ki + 1) % nvq]
-    e1, e2, ok1 = _clip(q1, q2, (q1 - p1).dot(tr), (q2 - p1).dot(tr))
-    c1, c2, ok2 = _clip(e1, e2, length - (e1 - p1).dot(tr), length - (e2 - p1).dot(tr))
-    g1 = (c1 - p1).dot(nr)
-    g2 = (c2 - p1).dot(nr)
-    nrm = flip * nr
-    cnt = 2 * ok1 * ok2
-    if cnt == 0 and ti.max(sa, sb) > 0.0:  # corner facing corner, apart: the closest features
-        da, pa, qa = _closest_on_edges(wv, i, nvi, j, nvj)  # pa on i, qa on j
-        db, pb, qb = _closest_on_edges(wv, j, nvj, i, nvi)  # pb on j, qb on i
-        pi, pj = pa, qa
-        if db < da:
-            pi, pj = qb, pb
-        d = pi - pj
-        dist = d.norm()
-        if dist > 0.0:
-            nrm = d / dist
-            cnt = 1
-            g1 = dist
-            c1 = pj + 0.5 * d
-            g2 = BIG
-            c2 = c1
-    else:
-        c1 = c1 - 0.5 * g1 * nr
-        c2 = c2 - 0.5 * g2 * nr
-        if (c2 - c1).norm() < MERGE_TOL * scale:
-            cnt = 1
-            if g2 < g1:
-                c1, g1 = c2, g2
-            g2 = BIG
+    sa, ka = max_separation(wv, wn, i, nvi, j, nvj, cutoff)
+    sb, kb = -BIG, 0
+    if sa <= cutoff:
+        sb, kb = max_separation(wv, wn, j, nvj, i, nvi, cutoff)
+    cnt = 0
+    nrm = ti.Vector([1.0, 0.0])
+    c1 = wv[i, 0]
+    c2 = c1
+    g1, g2 = BIG, BIG
+    if ti.max(sa, sb) <= cutoff:
+        rp, nvr, kr, iq, nvq = i, nvi, ka, j, nvj
+        flip = -1.0  # normal from j to i = flip · reference normal (outward of the reference)
+        if sb > sa + REFERENCE_TOL * scale:
+            rp, nvr, kr, iq, nvq = j, nvj, kb, i, nvi
+            flip = 1.0
+        p1 = wv[rp, kr]
+        p2 = wv[rp, (kr + 1) % nvr]
+        length = (p2 - p1).norm()
+        tr = (p2 - p1) / length
+        nr = ti.Vector([tr[1], -tr[0]])
+        dmin = BIG
+        ki = 0
+        for k in range(nvq):
+            d = wn[iq, k].dot(nr)
+            if d < dmin:
+                dmin = d
+                ki = k
+        q1 = wv[iq, ki]
+        q2 = wv[iq, (ki + 1) % nvq]
+        e1, e2, ok1 = _clip(q1, q2, (q1 - p1).dot(tr), (q2 - p1).dot(tr))
+        c1, c2, ok2 = _clip(e1, e2, length - (e1 - p1).dot(tr), length - (e2 - p1).dot(tr))
+        g1 = (c1 - p1).dot(nr)
+        g2 = (c2 - p1).dot(nr)
+        nrm = flip * nr
+        cnt = 2 * ok1 * ok2
+        if cnt == 0 and ti.max(sa, sb) > 0.0:  # corner facing corner, apart: the closest features
+            da, pa, qa = _closest_on_edges(wv, i, nvi, j, nvj)  # pa on i, qa on j
+            db, pb, qb = _closest_on_edges(wv, j, nvj, i, nvi)  # pb on j, qb on i
+            pi, pj = pa, qa
+            if db < da:
+                pi, pj = qb, pb
+            d = pi - pj
+            dist = d.norm()
+            if dist > 0.0:
+                nrm = d / dist
+                cnt = 1
+                g1 = dist
+                c1 = pj + 0.5 * d
+                g2 = BIG
+                c2 = c1
         else:
-            tng = ti.Vector([-nrm[1], nrm[0]])
-            if (c2 - c1).dot(tng) < 0.0:  # slot order along the tangent
-                c1, c2 = c2, c1
-                g1, g2 = g2, g1
+            c1 = c1 - 0.5 * g1 * nr
+            c2 = c2 - 0.5 * g2 * nr
+            if (c2 - c1).norm() < MERGE_TOL * scale:
+                cnt = 1
+                if g2 < g1:
+                    c1, g1 = c2, g2
+                g2 = BIG
+            else:
+                tng = ti.Vector([-nrm[1], nrm[0]])
+                if (c2 - c1).dot(tng) < 0.0:  # slot order along the tangent
+                    c1, c2 = c2, c1
+                    g1, g2 = g2, g1
     return cnt, nrm, c1, c2, g1, g2

@@ -12,6 +12,7 @@ import taichi as ti
 from gkin.engines import walls
 from gkin.engines.cd.parameters import IST, PRM
 from gkin.engines.engine import BLOCKED, FREE, inverse
+from gkin.engines.narrowphase import edge_normal
 from gkin.engines.walls import BOTTOM, FIXED, LEFT, RIGHT, SERVO, TOP, VELOCITY
 
 
@@ -151,14 +152,18 @@ class Bodies:
 
     @ti.func
     def place_vertices(self):
-        """Lab-frame vertices of the polygons at the current positions and rotations."""
+        """Lab-frame vertices of the polygons at the current positions and rotations, and their
+        edges' outward normals."""
         for i in range(self.n):
             if self.nv[i] > 0:
                 sc = self.prm[PRM.SCALE]
                 c, s = sc * ti.cos(self.ang[i]), sc * ti.sin(self.ang[i])
-                for k in range(self.nv[i]):
+                nv = self.nv[i]
+                for k in range(nv):
                     p = self.vb[i, k]
                     self.wv[i, k] = self.x[i] + ti.Vector([c * p[0] - s * p[1], s * p[0] + c * p[1]])
+                for k in range(nv):  # once a polygon, not once a pair
+                    self.wn[i, k] = edge_normal(self.wv[i, k], self.wv[i, (k + 1) % nv])
 
     @ti.kernel
     def _vertices_now(self):

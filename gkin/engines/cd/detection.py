@@ -38,6 +38,7 @@ class Detection:
             self.c_wnn[c] = nrm.dot((ima + imb) * nrm) + iia * an * an + iib * bn * bn
             self.c_wnt[c] = nrm.dot((ima + imb) * tng) + iia * an * at + iib * bn * bt
             self.c_wtt[c] = tng.dot((ima + imb) * tng) + iia * at * at + iib * bt * bt
+            self.c_idet[c] = 1.0 / (self.c_wnn[c] * self.c_wtt[c] - self.c_wnt[c] * self.c_wnt[c])
             un0 = (self.v0[a] - self.v0[b]).dot(nrm) + self.w0[a] * an - self.w0[b] * bn
             umin = 0.0
             if not bonded:
@@ -50,7 +51,7 @@ class Detection:
                                   -(g + self.prm[PRM.MAX_PEN]) / h)
             self.c_a[c], self.c_b[c], self.c_src[c] = a, b, src
             self.c_flag[c] = bonded
-            self.c_n[c], self.c_ra[c], self.c_rb[c], self.c_p[c] = nrm, ra, rb, p
+            self.c_n[c], self.c_ca[c], self.c_cb[c], self.c_p[c] = nrm, ti.Vector([an, at]), ti.Vector([bn, bt]), p
             self.c_g[c], self.c_umin[c], self.c_mu[c] = g, umin, mu
             r_n, r_t = rn, rt
             if not bonded and rn < 0.0:
@@ -63,9 +64,10 @@ class Detection:
             self.w[b] -= iib * cross2(rb, imp)
 
     @ti.func
-    def narrow_phase(self, i, j):
+    def narrow_phase(self, i, j, cutoff):
         """Narrow phase of grains i, j: (number of points 0–2, normal j → i, points, gaps)
-        (:mod:`gkin.engines.narrowphase`)."""
+        (:mod:`gkin.engines.narrowphase`); two polygons farther apart than ``cutoff`` may come
+        back with no point."""
         xi, ri, nvi = self.x[i], self.radius[i], self.nv[i]
         xj, rj, nvj = self.x[j], self.radius[j], self.nv[j]
         cnt = 1
@@ -79,10 +81,10 @@ class Detection:
             pg, dk, sgn = j, i, 1.0
             if nvi != 0:
                 pg, dk, sgn = i, j, -1.0
-            m, p0, g0 = polygon_disk(self.wv, pg, self.nv[pg], self.x[dk], self.radius[dk])
+            m, p0, g0 = polygon_disk(self.wv, self.wn, pg, self.nv[pg], self.x[dk], self.radius[dk])
             nrm = sgn * m
         else:
-            cnt, nrm, p0, p1, g0, g1 = polygon_polygon(self.wv, i, nvi, j, nvj, ri + rj)
+            cnt, nrm, p0, p1, g0, g1 = polygon_polygon(self.wv, self.wn, i, nvi, j, nvj, ri + rj, cutoff)
         return cnt, nrm, p0, p1, g0, g1
 
     @ti.func
@@ -137,7 +139,7 @@ class Detection:
                     lim = alert
                     if bonded:
                         lim = 1e300
-                    cnt, nrm, p0, p1, g0, g1 = self.narrow_phase(i, j)
+                    cnt, nrm, p0, p1, g0, g1 = self.narrow_phase(i, j, lim)
                     for s in range(cnt):
                         p, g, rn, rt = p0, g0, old[0], old[1]
                         if s == 1:
@@ -192,7 +194,7 @@ class Detection:
     def _probe(self, i: ti.i32, j: ti.i32, out: ti.types.ndarray()):
         ti.loop_config(serialize=True)
         for _ in range(1):
-            cnt, nrm, p0, p1, g0, g1 = self.narrow_phase(i, j)
+            cnt, nrm, p0, p1, g0, g1 = self.narrow_phase(i, j, 1e300)
             out[0], out[1], out[2], out[3], out[4] = cnt, nrm[0], nrm[1], g0, g1
             out[5], out[6], out[7], out[8] = p0[0], p0[1], p1[0], p1[1]
 

@@ -4,12 +4,19 @@ Each local problem (Signorini–Coulomb on one contact, the others frozen) is so
 the body velocities take each impulse change at once, so W_αβ (α ≠ β) is never assembled.
 Convergence: LMGC90's "Quad" norm, ‖Δr‖/‖r‖ over a sweep below the tolerance, checked every
 ``check_every`` sweeps; sweep order by name (``SWEEP_ORDERS``). :mod:`gkin.engines.cd`, step 4.
+
+Active set: the first sweep of a step and every checked sweep visit every candidate (every pair
+within the alert distance); the sweeps between visit only the contacts that carried an impulse
+(or are bonded) after the last full sweep. A candidate left out keeps r = 0 for those sweeps; a
+contact closing meanwhile is caught by the next full sweep, and convergence is only ever declared
+on a full sweep, so the answer meets the same criterion over every candidate. (On the Tab. II
+samples a third to a half of the candidates carry no force; over-relaxation of the local
+solutions, ω = 1.2 and 1.4, was measured to need more sweeps, not fewer, and is not offered.)
 """
 
 import taichi as ti
 
 from gkin.engines.cd.parameters import ALTERNATING, BACKWARD, DIAG, IST, PRM, SHUFFLED, SWEEP_ORDERS
-from gkin.engines.narrowphase import cross2
 
 
 class NLGS:
@@ -42,23 +49,24 @@ class NLGS:
         a, b = self.c_a[c], self.c_b[c]
         nrm = self.c_n[c]
         tng = ti.Vector([-nrm[1], nrm[0]])
-        ra, rb = self.c_ra[c], self.c_rb[c]
+        ca, cb = self.c_ca[c], self.c_cb[c]  # (r × n, r × t) of each body, fixed over the step
         dv = self.v[a] - self.v[b]
-        un = dv.dot(nrm) + self.w[a] * cross2(ra, nrm) - self.w[b] * cross2(rb, nrm)
-        ut = dv.dot(tng) + self.w[a] * cross2(ra, tng) - self.w[b] * cross2(rb, tng)
+        wa, wb = self.w[a], self.w[b]
+        un = dv.dot(nrm) + wa * ca[0] - wb * cb[0]
+        ut = dv.dot(tng) + wa * ca[1] - wb * cb[1]
         wnn, wnt, wtt = self.c_wnn[c], self.c_wnt[c], self.c_wtt[c]
+        idet = self.c_idet[c]
         rn0, rt0 = self.c_rn[c], self.c_rt[c]
         fn = un - (wnn * rn0 + wnt * rt0) - self.c_umin[c]  # free local velocity, shifted
         ft = ut - (wnt * rn0 + wtt * rt0)
-        det = wnn * wtt - wnt * wnt
         rn, rt = 0.0, 0.0
         if self.c_flag[c] != 0:  # bonded: bilateral
-            rn = -(wtt * fn - wnt * ft) / det
-            rt = -(wnn * ft - wnt * fn) / det
+            rn = -(wtt * fn - wnt * ft) * idet
+            rt = -(wnn * ft - wnt * fn) * idet
         elif fn < 0.0:
             mu = self.c_mu[c]
-            sn = -(wtt * fn - wnt * ft) / det  # sticking
-            st = -(wnn * ft - wnt * fn) / det
+            sn = -(wtt * fn - wnt * ft) * idet  # sticking
+            st = -(wnn * ft - wnt * fn) * idet
             if sn >= 0.0 and ti.abs(st) <= mu * sn:
                 rn, rt = sn, st
             else:
@@ -72,9 +80,9 @@ class NLGS:
         drn, drt = rn - rn0, rt - rt0
         imp = drn * nrm + drt * tng
         self.v[a] += self.im[a] * imp
-        self.w[a] += self.ii[a] * cross2(ra, imp)
+        self.w[a] += self.ii[a] * (drn * ca[0] + drt * ca[1])  # r_a × (Δr_n n + Δr_t t)
         self.v[b] -= self.im[b] * imp
-        self.w[b] -= self.ii[b] * cross2(rb, imp)
+        self.w[b] -= self.ii[b] * (drn * cb[0] + drt * cb[1])
         self.c_rn[c], self.c_rt[c] = rn, rt
         return drn * drn + drt * drt, rn * rn + rt * rt
 
@@ -83,8 +91,22 @@ class NLGS:
         """Tangential relative velocity u_t at contact c, from the current velocities."""
         a, b = self.c_a[c], self.c_b[c]
         tng = ti.Vector([-self.c_n[c][1], self.c_n[c][0]])
-        return (self.v[a] - self.v[b]).dot(tng) + self.w[a] * cross2(self.c_ra[c], tng) \
-            - self.w[b] * cross2(self.c_rb[c], tng)
+        return (self.v[a] - self.v[b]).dot(tng) + self.w[a] * self.c_ca[c][1] - self.w[b] * self.c_cb[c][1]
+
+    @ti.func
+    def coprime_stride(self, m):
+        """A stride coprime with m (a permutation of 0..m−1 by s ↦ s·stride mod m)."""
+        stride = 1
+        if m > 2:
+            stride = ti.cast(0.618 * m, ti.i32) + 1
+            while True:
+                a, bb = stride, m
+                while bb != 0:
+                    a, bb = bb, a % bb
+                if a == 1:
+                    break
+                stride += 1
+        return stride
 
     @ti.func
     def solve(self):
@@ -94,32 +116,39 @@ class NLGS:
         check = ti.cast(self.ist[IST.CHECK], ti.i32)
         order = self.ist[IST.ORDER]
         tol = self.prm[PRM.TOL]
-        stride = 1
-        if order == SHUFFLED and m > 2:  # a stride coprime with m: a permutation of the contacts
-            stride = ti.cast(0.618 * m, ti.i32) + 1
-            while True:
-                a, bb = stride, m
-                while bb != 0:
-                    a, bb = bb, a % bb
-                if a == 1:
-                    break
-                stride += 1
         it = 0
         res = 0.0
         done = m == 0
         while not done:
+            full = it == 0 or (it + 1) % check == 0 or it + 1 >= maxit
+            na = m
+            if not full:
+                na = ti.cast(self.ist[IST.N_ACTIVE], ti.i32)
+            stride = 1
+            if order == SHUFFLED:
+                stride = self.coprime_stride(na)
             sd, sr = 0.0, 0.0
             backward = order == BACKWARD or (order == ALTERNATING and it % 2 == 1)
-            for s in range(m):
-                c = s
+            for s in range(na):
+                q = s
                 if backward:
-                    c = m - 1 - s
+                    q = na - 1 - s
                 elif order == SHUFFLED:
-                    c = ti.cast((ti.cast(s, ti.i64) * stride) % m, ti.i32)
+                    q = ti.cast((ti.cast(s, ti.i64) * stride) % na, ti.i32)
+                c = q
+                if not full:
+                    c = self.c_active[q]
                 d2, r2 = self.local_solve(c)
                 sd += d2
                 sr += r2
             it += 1
+            if full:  # the contacts carrying an impulse, in sweep order
+                k = 0
+                for c in range(m):
+                    if self.c_rn[c] != 0.0 or self.c_flag[c] != 0:
+                        self.c_active[k] = c
+                        k += 1
+                self.ist[IST.N_ACTIVE] = k
             if it % check == 0 or it >= maxit:
                 res = 0.0
                 if sr > 0.0:

@@ -17,7 +17,8 @@ FORWARD, BACKWARD, ALTERNATING, SHUFFLED = (SWEEP_ORDERS.index(o) for o in SWEEP
 PRM = Slots("DT", "THETA", "GX", "GY", "MU", "MU_W", "RESTITUTION", "ALERT", "TOL", "THICK", "UMAX",
             "SCALE", "GROW", "CORRECTION", "ERATE", "OUTWARD", "P_ISO", "MAX_PEN")
 # integer state
-IST = Slots("CONDITION", "REBUILD", "ERROR", "STEP", "NC", "ITER", "ORDER", "MAXIT", "CHECK", "AVG_COUNT")
+IST = Slots("CONDITION", "REBUILD", "ERROR", "STEP", "NC", "ITER", "ORDER", "MAXIT", "CHECK", "AVG_COUNT",
+            "N_ACTIVE")
 # diagnostics: last step (residual, iterations) and sums over the steps of a chunk
 DIAG = Slots("UNBAL", "SUMFN", "NCONTACT", "KE", "SLIDING", "RES", "ITSUM", "STEPS", "UNCONV")
 

@@ -55,7 +55,8 @@ class ContactDynamics(Bodies, Detection, NLGS, ContactRecord, EngineBase):
         fb.dense(ti.i, n).place(self.ang, self.radius, self.radius0, self.nv)
         self.vb = ti.Vector.field(2, float)  # body-frame vertices
         self.wv = ti.Vector.field(2, float)  # lab-frame vertices at the middle configuration
-        fb.dense(ti.ij, (n, self.vmax)).place(self.vb, self.wv)
+        self.wn = ti.Vector.field(2, float)  # and the outward unit normal of each edge (k → k+1)
+        fb.dense(ti.ij, (n, self.vmax)).place(self.vb, self.wv, self.wn)
         # wall impulses per point slot: (r_n, r_t) × 2 for the warm start, then their sums over the
         # averaging window
         self.whist = ti.Vector.field(4 * WALL_SLOTS, float)
@@ -80,22 +81,25 @@ class ContactDynamics(Bodies, Detection, NLGS, ContactRecord, EngineBase):
         self.c_a = ti.field(ti.i32)
         self.c_b = ti.field(ti.i32)
         self.c_n = ti.Vector.field(2, float)
-        self.c_ra = ti.Vector.field(2, float)
-        self.c_rb = ti.Vector.field(2, float)
+        self.c_ca = ti.Vector.field(2, float)  # (r_a × n, r_a × t): body a's lever arms on n and t
+        self.c_cb = ti.Vector.field(2, float)
         self.c_umin = ti.field(float)
         self.c_mu = ti.field(float)
         self.c_wnn = ti.field(float)
         self.c_wnt = ti.field(float)
         self.c_wtt = ti.field(float)
+        self.c_idet = ti.field(float)  # 1 / (W_nn W_tt − W_nt²)
         self.c_rn = ti.field(float)
         self.c_rt = ti.field(float)
         self.c_flag = ti.field(ti.i32)
-        fb.dense(ti.i, cap).place(self.c_a, self.c_b, self.c_n, self.c_ra, self.c_rb, self.c_umin, self.c_mu,
-                                  self.c_wnn, self.c_wnt, self.c_wtt, self.c_rn, self.c_rt, self.c_flag)
+        fb.dense(ti.i, cap).place(self.c_a, self.c_b, self.c_n, self.c_ca, self.c_cb, self.c_umin, self.c_mu,
+                                  self.c_wnn, self.c_wnt, self.c_wtt, self.c_idet, self.c_rn, self.c_rt, self.c_flag)
         self.c_src = ti.field(ti.i32)
         self.c_p = ti.Vector.field(2, float)
         self.c_g = ti.field(float)
         fb.dense(ti.i, cap).place(self.c_src, self.c_p, self.c_g)
+        self.c_active = ti.field(ti.i32)  # the sweeps between two full ones visit these (nlgs.py)
+        fb.dense(ti.i, cap).place(self.c_active)
         self.prm = PRM.field(float, fb)
         self.ist = IST.field(ti.i64, fb)
         self.diag = DIAG.field(float, fb)
