@@ -99,9 +99,9 @@ def test_mobilised_friction_dem_and_cd_agree(small_store):
     assert abs(phi_dem - phi_cd) <= 3.0, (phi_dem, phi_cd)
 
 
-def _one_step(run, frame, order, tol, friction):
+def _one_step(run, frame, order, tol, friction, check_every=1):
     cfg = small_config(**{**CD_SMALL, "cd": {**CD_SMALL["cd"], "sweep_order": order, "tolerance": tol,
-                                             "max_iterations": 20000, "check_every": 1},
+                                             "max_iterations": 20000, "check_every": check_every},
                           "contact": {"friction": friction}})
     t = BiaxialTest(cfg)
     try:
@@ -151,6 +151,20 @@ def test_solver_converges_and_ordering_does_not_matter(cd_store, friction):
             t.release()
     for order in ("backward", "shuffled"):
         np.testing.assert_allclose(forces[order], forces["forward"], rtol=0.03)
+
+
+def test_active_set_sweeps_give_the_full_sweeps_solution(cd_store):
+    """The sweeps between two full ones visit only the contacts carrying an impulse
+    (gkin.engines.cd.nlgs): frictionless, one step so solved (a full sweep every 10) and one
+    where every sweep is full give the same velocities, to what the tolerance leaves (the bound
+    the sweep orders are held to above), and the same walls' forces."""
+    path, rid = cd_store
+    run = gkin.open(path).run(rid)
+    tol = 1e-6
+    v_full, f_full = _one_step(run, 2, "forward", tol, 0.0, check_every=1)
+    v_act, f_act = _one_step(run, 2, "forward", tol, 0.0, check_every=10)
+    assert np.abs(v_act - v_full).max() <= 200 * tol * np.abs(v_full).max()
+    np.testing.assert_allclose(f_act, f_full, rtol=50 * tol)
 
 
 @pytest.mark.parametrize("condition", ["blocked", "bonded"])

@@ -160,10 +160,17 @@ class RunWriter:
 class Run:
     """A stored run, read as numpy arrays."""
 
+    # A complete run's frames never change: each of its arrays up to this size is read whole once
+    # and kept (one zarr read instead of one per frame: the analyses read every frame of every
+    # increment). Bigger arrays, a running run's, and a damaged run's are read slice by slice.
+    WHOLE_BYTES = 64 << 20
+
     def __init__(self, group: zarr.Group, run_id: str):
         self.g = group
         self.id = run_id
         self._missing: set[str] | None = None
+        self._whole_arrays: dict[str, np.ndarray | None] = {}
+        self._names: dict[str, list] = {}
 
     def __repr__(self) -> str:
         return f"Run({self.id!r}, status={self.status!r}, frames={self.n_frames})"
@@ -195,6 +202,27 @@ class Run:
         except RuntimeError as e:
             raise StoreError(f"run {self.id}: {path} cannot be decoded ({str(e).splitlines()[0]}): the store is "
                              f"damaged; gkin verify lists what") from None
+
+    def _whole(self, path: str) -> np.ndarray | None:
+        """The whole array ``path`` of a complete, undamaged run, decoded once; None otherwise."""
+        if path in self._whole_arrays:
+            return self._whole_arrays[path]
+        out = None
+        if self.complete and not self._missing_keys():
+            a = self.g[path]
+            if int(np.prod(a.shape)) * a.dtype.itemsize <= self.WHOLE_BYTES:
+                try:
+                    out = self._decoded(path, lambda: a[...])
+                except StoreError:  # a damaged chunk: read slice by slice, so the others still read
+                    out = None
+        self._whole_arrays[path] = out
+        return out
+
+    def _arrays_of(self, gname: str) -> list:
+        """(name, array) of group ``gname`` (listed once per Run)."""
+        if gname not in self._names:
+            self._names[gname] = list(self.g[gname].arrays())
+        return self._names[gname]
 
     def _chunk_keys(self, path: str, lo: int, hi: int) -> list[str]:
         """The chunk keys of array ``path`` holding rows lo..hi-1 (chunked along its first axis only)."""
@@ -261,24 +289,36 @@ class Run:
     def frame(self, k: int) -> dict[str, Any]:
         """Every per-frame array of frame k (positions, velocities, walls, tensors, …)."""
         k = self.frame_index(k)
-        fr = self.g["frames"]
-        names = [name for name, _ in fr.arrays()]
+        arrays = self._arrays_of("frames")
+        names = [name for name, _ in arrays]
         if self._missing_keys():
             self._require([key for name in names for key in self._chunk_keys(f"frames/{name}", k, k + 1)])
-        out = {name: self._decoded(f"frames/{name}", lambda name=name: fr[name][k]) for name in names}
+        out = {}
+        for name, a in arrays:
+            whole = self._whole(f"frames/{name}")
+            out[name] = whole[k].copy() if whole is not None else self._decoded(f"frames/{name}", lambda a=a: a[k])
         out["step"] = int(out["step"])
         return out
 
     def _ragged(self, gname: str, k: int) -> dict[str, np.ndarray]:
         k = self.frame_index(k)
-        cg = self.g[gname]
         if self._missing_keys():
             self._require(self._chunk_keys(f"{gname}/offsets", k, k + 2))
-        lo, hi = (int(v) for v in cg["offsets"][k:k + 2])
-        arrays = [(name, a) for name, a in cg.arrays() if name != "offsets"]
+        offsets = self._whole(f"{gname}/offsets")
+        if offsets is None:
+            offsets = self.g[gname]["offsets"][k:k + 2]
+            lo, hi = (int(v) for v in offsets)
+        else:
+            lo, hi = int(offsets[k]), int(offsets[k + 1])
+        arrays = [(name, a) for name, a in self._arrays_of(gname) if name != "offsets"]
         if self._missing_keys():
             self._require([key for name, _ in arrays for key in self._chunk_keys(f"{gname}/{name}", lo, hi)])
-        return {name: self._decoded(f"{gname}/{name}", lambda a=a: a[lo:hi]) for name, a in arrays}
+        out = {}
+        for name, a in arrays:
+            whole = self._whole(f"{gname}/{name}")
+            out[name] = whole[lo:hi].copy() if whole is not None else self._decoded(f"{gname}/{name}",
+                                                                                    lambda a=a: a[lo:hi])
+        return out
 
     def contacts(self, k: int) -> dict[str, np.ndarray]:
         """Grain–grain contacts of frame k: pair, point, normal, fn, ft, sliding, slipping, bonded."""
