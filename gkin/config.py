@@ -217,7 +217,8 @@ class Backend:
     """Where the kernels run. Not part of the run id: it changes speed, not physics."""
 
     arch: str = _spec("cpu", "Taichi backend", choices=("cpu", "gpu"))
-    threads: int = _spec(1, "CPU threads (1: one serialized kernel for many steps)", ge=1)
+    threads: int = _spec(1, "CPU threads (1: one serialized kernel for many steps; the DEM uses several from "
+                               "DEM.PARALLEL_MIN_GRAINS grains, its slab kernel)", ge=1)
     precision: str = _spec("f64", "floating-point precision", choices=("f64", "f32"))
 
 

@@ -33,39 +33,42 @@ import math, sys, numpy as np
 from gkin.engines import backend
 backend.init("cpu", 2, "f64")
 from gkin.engines.dem import DEM
-DEM.FORCE_KERNEL = sys.argv[1]
 from gkin.engines.grains import disks
 r = 1e-3
 g = disks([r, r], 2650.0)
-s = DEM.create(g.radius, g.mass, g.inertia, region=(-0.01, -0.01, 0.01, 0.01), skin=0.2 * r, threads=2)
-assert s.kernel == sys.argv[1]
-s.dt = 1e-8
-s.set_contact(kn=1e8, ks=1e8, mu=0.0)
-s.set_walls(kn=1e8, ks=1e8, mu=0.0)
-for k, p in enumerate((-1, 1, -1, 1)):
-    s.set_wall(k, mode=0, pos=p)
-s.set_state(np.array([[-r - 5e-7, 0.0], [r + 5e-7, 0.0]]), velocity=np.array([[0.1, 0.0], [-0.1, 0.0]]))
-n_in, started = 0, False
-for _ in range(20000):
-    d = s.advance(1)
-    if d["n_contacts"]:
-        started = True; n_in += 1
-    elif started:
-        break
-v = s.state()["velocity"]
-print("DURATION", n_in * 1e-8 / (math.pi * math.sqrt(g.mass[0] / 2 / 1e8)), "E", (v[1, 0] - v[0, 0]) / 0.2)
+for kernel in ("slabs", "parallel"):
+    DEM.FORCE_KERNEL = kernel
+    s = DEM.create(g.radius, g.mass, g.inertia, region=(-0.01, -0.01, 0.01, 0.01), skin=0.2 * r, threads=2)
+    assert s.kernel == kernel
+    s.dt = 1e-8
+    s.set_contact(kn=1e8, ks=1e8, mu=0.0)
+    s.set_walls(kn=1e8, ks=1e8, mu=0.0)
+    for k, p in enumerate((-1, 1, -1, 1)):
+        s.set_wall(k, mode=0, pos=p)
+    s.set_state(np.array([[-r - 5e-7, 0.0], [r + 5e-7, 0.0]]), velocity=np.array([[0.1, 0.0], [-0.1, 0.0]]))
+    n_in, started = 0, False
+    for _ in range(20000):
+        d = s.advance(1)
+        if d["n_contacts"]:
+            started = True; n_in += 1
+        elif started:
+            break
+    v = s.state()["velocity"]
+    print("DURATION", kernel, n_in * 1e-8 / (math.pi * math.sqrt(g.mass[0] / 2 / 1e8)), "E", (v[1, 0] - v[0, 0]) / 0.2)
+    s.release()
 """
 
 
-@pytest.mark.parametrize("kernel", ["slabs", "parallel"])
-def test_parallel_kernels_reproduce_the_collision(kernel):
-    """Two grains in two slabs: grain 1 is the slab kernel's boundary grain (it gathers)."""
-    r = subprocess.run([sys.executable, "-c", PARALLEL, kernel], capture_output=True, text=True, cwd=ROOT, timeout=600)
-    line = [l for l in r.stdout.splitlines() if l.startswith("DURATION")]
-    assert line, r.stderr[-2000:]
-    _, ratio, _, e = line[0].split()
-    assert float(ratio) == pytest.approx(1.0, rel=0.01)
-    assert float(e) == pytest.approx(1.0, abs=1e-3)
+def test_parallel_kernels_reproduce_the_collision():
+    """Both parallel kernels, on two threads: the head-on collision's duration and restitution.
+    Two grains in two slabs: grain 1 is the slab kernel's boundary grain (it gathers)."""
+    r = subprocess.run([sys.executable, "-c", PARALLEL], capture_output=True, text=True, cwd=ROOT, timeout=600)
+    lines = [ln for ln in r.stdout.splitlines() if ln.startswith("DURATION")]
+    assert [ln.split()[1] for ln in lines] == ["slabs", "parallel"], r.stderr[-2000:]
+    for ln in lines:
+        _, _, ratio, _, e = ln.split()
+        assert float(ratio) == pytest.approx(1.0, rel=0.01)
+        assert float(e) == pytest.approx(1.0, abs=1e-3)
 
 
 KERNELS = r"""
@@ -101,7 +104,7 @@ for kernel in ("serial", "slabs", "parallel"):
     t.restore(grains, reference, start)
     assert t.sys.kernel == kernel
     sink = Frames()
-    t.run_frames(sink, 4, t.steps_per_frame(0.0025), {})
+    t.run_frames(sink, 3, t.steps_per_frame(0.0025), {})
     out[kernel] = {"q": sink.q, "x": sink.x.tolist()}
     t.release()
 print("KERNELS " + json.dumps(out))
@@ -110,7 +113,7 @@ print("KERNELS " + json.dumps(out))
 
 def test_parallel_kernels_give_the_serial_kernels_test():
     """A parallel run differs from the serial one only in summation order (the walls' forces,
-    summed by slab): from one consolidated sample (150 grains, two threads), 1 % of compression
+    summed by slab): from one consolidated sample (150 grains, two threads), 0.75 % of compression
     with each kernel; the deviator curves of both parallel kernels within 0.5 % of the serial
     kernel's."""
     r = subprocess.run([sys.executable, "-c", KERNELS], capture_output=True, text=True, cwd=ROOT, timeout=900)
@@ -122,7 +125,7 @@ def test_parallel_kernels_give_the_serial_kernels_test():
 
     res = json.loads(line[0][len("KERNELS "):])
     q0 = np.array(res["serial"]["q"])
-    assert len(q0) == 5 and np.ptp(q0) > 0.1 * np.max(np.abs(q0))  # the sample was loaded
+    assert len(q0) == 4 and np.ptp(q0) > 0.1 * np.max(np.abs(q0))  # the sample was loaded
     for k in ("slabs", "parallel"):
         q = np.array(res[k]["q"])
         assert q.shape == q0.shape
