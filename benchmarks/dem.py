@@ -171,7 +171,7 @@ def measure(n: int, threads: int, steps: int, kernel: str, reps: int, arch: str)
                      "step, ~85 µs a dispatch on this CPU): built for a GPU; on a CPU the reactions' buffer and "
                      "the gather cost memory traffic the serial pass does not have")
     return {"engine": "dem", "n": n, "threads": threads, "arch": arch, "kernel": kernel,
-            "engine_default_kernel": auto, "steps": steps, "reps": reps,
+            "engine_default_kernel": auto, "engine_switches_at_n": DEM.PARALLEL_MIN_GRAINS, "steps": steps, "reps": reps,
             "particle_steps_per_s": best, "spread": [min(rates), max(rates)],
             "contacts": d["n_contacts"], "verlet_pairs": pairs, "rebuilds": d["rebuilds"] - r0,
             "packing_fraction": round(phi, 4), "limited_by": limit}
@@ -207,12 +207,6 @@ def tab1_wall_time() -> dict:
     return {"benchmark": "tab1_to_20pct", "n": 2500, "threads": 1, "wall_s": round(el, 1),
             "consolidate_s": round(tm["consolidate_s"], 1), "compress_s": round(tm["compress_s"], 1),
             "steps": tm["steps"], "particle_steps_per_s": 2500 * tm["steps"] / el}
-
-
-def _min_grains() -> int:
-    from gkin.engines.dem import DEM
-
-    return DEM.PARALLEL_MIN_GRAINS
 
 
 def _child(args: list[str]) -> dict:
@@ -251,6 +245,7 @@ def main() -> None:
         subprocess.run([sys.executable, __file__, "--child", "--prepare", "--n", str(TILE)], check=True,
                        capture_output=True)
     rates = {}
+    switch = None
     for n in a.n:
         steps = a.steps or max(100, int(round(5e7 / n)))
         pr = None
@@ -271,6 +266,7 @@ def main() -> None:
                 print(json.dumps(r), flush=True)
                 if "particle_steps_per_s" in r:
                     rates[(n, t, k)] = r["particle_steps_per_s"]
+                    switch = r["engine_switches_at_n"]
     if a.arch == "cpu" and max(threads) > 1:
         tmax = max(threads)
         for n in a.n:
@@ -283,7 +279,7 @@ def main() -> None:
                 and rates[(n, tmax, "slabs")] > rates[(n, 1, "serial")]]
         print(json.dumps({"crossover": "dem", "threads": tmax, "kernel": "slabs",
                           "pays_from_n": pays[0] if pays else None, "measured_n": sorted(a.n),
-                          "engine_switches_at_n": _min_grains()}), flush=True)
+                          "engine_switches_at_n": switch}), flush=True)
     if a.tab1:
         print(json.dumps(_child(["--n", "0"])), flush=True)
 
