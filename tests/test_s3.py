@@ -26,6 +26,11 @@ equilibrium_ratio = 5e-3
 velocity = 0.05
 axial_strain = 0.01
 frame_every = 0.005
+
+# two plugins' analyses, not every one: each stored array is a few objects on the server, and
+# the whole set makes this test minutes long against moto without testing more of the S3 path
+[analysis]
+plugins = ["gkin.analysis.state", "gkin.analysis.statistics"]
 """
 
 
@@ -75,7 +80,7 @@ def test_sweep_resume_analyze_verify_report_on_s3(s3, tmp_path):
     assert r.returncode == 0 and "skipped" in r.stdout, r.stdout + r.stderr
     after = {k: client.get_object(Bucket="gkin", Key=k)["ETag"] for k in before}
     assert after == before
-    r = _gkin(env, "analyze", url)
+    r = _gkin(env, "analyze", url, "--only", "gkin.analysis.state", "--only", "gkin.analysis.statistics")
     import re
 
     computed = re.findall(r"│ (\w{12}) +│ (\d+) +│ (\d+) +│ (\d+) +│", r.stdout)
