@@ -207,8 +207,27 @@ class NeighbourList:
         return out
 
     @ti.func
-    def _count_near(self, x, radius, i):
+    def _take_history(self, k, oi, oj):
+        """New pair k (old slots oi, oj) takes its history from the old list, if it was there."""
+        self.fs[k] = 0.0
+        self.flags[k] = 0
+        if ti.static(self.history > 0):
+            self.hist[k] = ti.Vector.zero(float, self.history)
+        lo, hi = ti.min(oi, oj), ti.max(oi, oj)
+        for q in range(self.old_start[lo], self.old_start[lo + 1]):
+            if self.old_j[q] == hi:
+                self.fs[k] = self.old_fs[q]
+                if ti.static(self.history > 0):
+                    self.hist[k] = self.old_hist[q]
+                # invariant used by the step: fs != 0 ⇒ flags != 0
+                self.flags[k] = self.old_flags[q] & (BONDED | ACTIVE)
+
+    @ti.func
+    def _scan(self, x, radius, i, fill: ti.template()):
+        """Grain i's pairs (j > i, within the cut) from the cell list: counted, or (``fill``)
+        written from ``start[i]`` with their history. Returns how many."""
         cnt = 0
+        oi = self.old_slot(i)
         cx, cy = self.cell_xy(x[i])
         for dy in ti.static(range(-1, 2)):
             for dx in ti.static(range(-1, 2)):
@@ -221,6 +240,10 @@ class NeighbourList:
                             d = x[i] - x[jj]
                             cut = radius[i] + radius[jj] + self.skin
                             if d.dot(d) < cut * cut:
+                                if ti.static(fill):
+                                    k = self.start[i] + cnt
+                                    self.j[k] = jj
+                                    self._take_history(k, oi, self.old_slot(jj))
                                 cnt += 1
         return cnt
 
@@ -232,7 +255,7 @@ class NeighbourList:
         n = self.n
         # 1. count the pairs of each grain (bonds beyond the cut: a serial pass, they are rare)
         for i in range(n):
-            self.count[i] = self._count_near(x, radius, i)
+            self.count[i] = self._scan(x, radius, i, False)
         for _ in range(1):
             for o in range(n):
                 for q in range(self.old_start[o], self.old_start[o + 1]):
@@ -253,36 +276,7 @@ class NeighbourList:
         # 2. fill, carrying the history over
         for i in range(n):
             if self.state[OVERFLOW] == 0:
-                k = self.start[i]
-                oi = self.old_slot(i)
-                cx, cy = self.cell_xy(x[i])
-                for dy in ti.static(range(-1, 2)):
-                    for dx in ti.static(range(-1, 2)):
-                        ax, ay = cx + dx, cy + dy
-                        if 0 <= ax < self.ncx and 0 <= ay < self.ncy:
-                            c = ay * self.ncx + ax
-                            for s in range(self.cell_start[c], self.cell_start[c + 1]):
-                                jj = self.cell_items[s]
-                                if jj > i:
-                                    d = x[i] - x[jj]
-                                    cut = radius[i] + radius[jj] + self.skin
-                                    if d.dot(d) < cut * cut:
-                                        self.j[k] = jj
-                                        self.fs[k] = 0.0
-                                        self.flags[k] = 0
-                                        if ti.static(self.history > 0):
-                                            self.hist[k] = ti.Vector.zero(float, self.history)
-                                        oj = self.old_slot(jj)
-                                        lo, hi = ti.min(oi, oj), ti.max(oi, oj)
-                                        for q in range(self.old_start[lo], self.old_start[lo + 1]):
-                                            if self.old_j[q] == hi:
-                                                self.fs[k] = self.old_fs[q]
-                                                if ti.static(self.history > 0):
-                                                    self.hist[k] = self.old_hist[q]
-                                                # invariant used by the step: fs != 0 ⇒ flags != 0
-                                                self.flags[k] = self.old_flags[q] & (BONDED | ACTIVE)
-                                        k += 1
-                self.count[i] = k  # where the bonds beyond the cut go
+                self.count[i] = self.start[i] + self._scan(x, radius, i, True)  # where the bonds beyond the cut go
             self.x_ref[i] = x[i]
         for _ in range(1):
             if self.state[OVERFLOW] == 0:
