@@ -99,7 +99,7 @@ def tiled(pk: dict, m: int) -> dict:
     W, H = R - L, T - B
     n = len(st["position"])
     shift = np.array([[W * (k % nx), H * (k // nx)] for k in range(m)])
-    grains = {k: np.tile(np.asarray(v), m) for k, v in pk["grains"].items()}
+    grains = {k: np.tile(np.asarray(v), (m,) + (1,) * (np.ndim(v) - 1)) for k, v in pk["grains"].items()}
     c = st["contacts"]
     off = np.repeat(np.arange(m) * n, len(c["pair"]))[:, None]
     contacts = {k: np.tile(np.asarray(v), (m, 1) if np.ndim(v) == 2 else m) for k, v in c.items()}

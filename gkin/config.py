@@ -217,8 +217,9 @@ class Backend:
     """Where the kernels run. Not part of the run id: it changes speed, not physics."""
 
     arch: str = _spec("cpu", "Taichi backend", choices=("cpu", "gpu"))
-    threads: int = _spec(1, "CPU threads (1: one serialized kernel for many steps; the DEM uses several from "
-                               "DEM.PARALLEL_MIN_GRAINS grains, its slab kernel)", ge=1)
+    threads: int = _spec(1, "CPU threads (1: one serialized kernel for many steps; from DEM.PARALLEL_MIN_GRAINS "
+                               "grains the DEM's slab kernel, from ContactDynamics.PARALLEL_MIN_GRAINS the "
+                               "contact dynamics' threaded solver)", ge=1)
     precision: str = _spec("f64", "floating-point precision", choices=("f64", "f32"))
 
 
@@ -393,16 +394,6 @@ def _cross_checks(cfg: RunConfig) -> None:
         raise ConfigError(
             f"shape = {s.shape!r} in [sample]: engine 'dem' takes only 'disk' (polygons need engine = 'cd')"
         )
-    if cfg.engine == "cd":
-        if cfg.backend.threads != 1:
-            raise ConfigError(
-                f"threads = {cfg.backend.threads} in [backend]: engine 'cd' runs one serialized kernel "
-                "(Gauss–Seidel sweeps are sequential); must be 1"
-            )
-        if cfg.backend.arch != "cpu":
-            raise ConfigError(
-                f"arch = {cfg.backend.arch!r} in [backend]: engine 'cd' has no GPU variant; must be 'cpu'"
-            )
     c = cfg.compression
     if c.frame_every > c.axial_strain:
         raise ConfigError(

@@ -13,6 +13,11 @@ The contact-dynamics digest too: the solver's sweeps between two full ones visit
 carrying an impulse (the same convergence criterion, over every candidate, on the full sweeps)
 and multiply by a stored 1/det; every contact-dynamics test (Signorini, Coulomb, restitution,
 static equilibrium, the cross-engine friction angle) passes unchanged.
+Both were re-recorded a second time (issue 15, the parallel contact-dynamics solver): the gas's
+grains are numbered along the box's longer side (the same placed grains, other labels), so both
+engines visit them in another order. The refactoring of that change (the detection's warm start
+and the update split into per-contact and per-body parts) was checked first to give both old
+digests with the old numbering.
 
 Floating-point results depend on the machine code Taichi's LLVM emits for this CPU (fused
 multiply-adds, vector width), so the digests are asserted on the CPU features and library
@@ -33,11 +38,11 @@ from gkin.store.integrity import content_digest
 CASES = {
     "dem": ({"seed": 5, "sample": {"n_grains": 150}, "consolidation": {"equilibrium_ratio": 5e-3},
              "compression": {"velocity": 0.05, "axial_strain": 0.01, "frame_every": 0.005}},
-            "991e1f004476e5796fe9ba6c08ee23d1bcde757937d601855f260ba4db55953c"),
+            "b5560a0ae398e6dd6bf0b38a96fe44ec3960ff54dbf142015c76cec389fbb804"),
     "cd-polygons": ({"engine": "cd", "seed": 4, "sample": {"n_grains": 120, "shape": "polygon"}, "cd": {"dt": 5e-5},
                      "consolidation": {"check_every": 500},
                      "compression": {"velocity": 0.05, "axial_strain": 0.006, "frame_every": 0.003}},
-                    "f19800fd4a6a4245acbc7c8b3e672f96fadedb3d04063581142df7203b3f8d06"),
+                    "fa25ad186130ab62ea0784eaf0a6d573d4d4bebb1a6dcc8e96528a60286d1640"),
 }
 RECORDED_ON = {"machine": "x86_64", "cpu_flags": ("avx2", "avx512dq", "avx512f", "fma"), "taichi": "1.7.4"}
 

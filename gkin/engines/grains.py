@@ -54,6 +54,12 @@ class Grains:
             out["n_vertices"] = self.n_vertices.astype(np.int32)
         return out
 
+    def take(self, order) -> "Grains":
+        """The grains in the order ``order`` (an index array): grain k is grain ``order[k]``."""
+        t = (lambda a: None if a is None else np.asarray(a)[order])
+        return Grains(radius=t(self.radius), mass=t(self.mass), inertia=t(self.inertia), shape=t(self.shape),
+                      vertices=t(self.vertices), n_vertices=t(self.n_vertices))
+
     @classmethod
     def from_arrays(cls, a: dict) -> "Grains":
         """The inverse of :meth:`arrays` (a stored run's grains)."""

@@ -2,7 +2,8 @@
 
 1. *Gas* (:func:`gas`): N grains (diameters uniform on [d_min, d_max]; disks, or polygons with
    their random orientation) placed at random without overlap (:func:`grains.random_gas`), no
-   lattice. The box has the configured aspect ratio H/W and is sized from the grains' true areas:
+   lattice, numbered along the box's longer side. The box has the configured aspect ratio H/W
+   and is sized from the grains' true areas:
    - ``method = "walls"``: full-size grains at solid fraction φ₀ = ``initial_fraction`` (or in
      the box of the configured ``width``);
    - ``method = "radius_growth"`` (PFC's radius expansion): the box is the one the full-size
@@ -78,7 +79,11 @@ def gas(cfg, rng: np.random.Generator) -> Gas:
         from gkin.config import ConfigError
 
         raise ConfigError(f"initial_fraction = {p.initial_fraction!r} in [preparation]: {e}") from None
-    return Gas(grains=g, position=pos, box=box, scale=scale)
+    # grain ids along the box's longer side: neighbours get nearby ids, so a thread's band of the
+    # sample is a contiguous range of the engines' arrays (gkin.engines.cd.parallel; the gas
+    # itself, a set of placed grains, is the same whatever their labels)
+    order = np.argsort(pos[:, 1] if box[1] >= box[0] else pos[:, 0], kind="stable")
+    return Gas(grains=g.take(order), position=pos[order], box=box, scale=scale)
 
 
 def compact(sys, cfg, wall_stresses, progress=lambda phase, info: None) -> dict:

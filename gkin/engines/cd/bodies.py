@@ -151,10 +151,10 @@ class Bodies:
         return e
 
     @ti.func
-    def place_vertices(self):
-        """Lab-frame vertices of the polygons at the current positions and rotations, and their
-        edges' outward normals."""
-        for i in range(self.n):
+    def place_vertices(self, lo, hi):
+        """Lab-frame vertices of polygons lo … hi − 1 at their current positions and rotations,
+        and their edges' outward normals."""
+        for i in range(lo, hi):
             if self.nv[i] > 0:
                 sc = self.prm[PRM.SCALE]
                 c, s = sc * ti.cos(self.ang[i]), sc * ti.sin(self.ang[i])
@@ -169,7 +169,7 @@ class Bodies:
     def _vertices_now(self):
         ti.loop_config(serialize=True)
         for _ in range(1):
-            self.place_vertices()
+            self.place_vertices(0, self.n)
 
     def set_state(self, position, velocity=None, spin=None, rotation=None) -> None:
         n = self.n

@@ -21,47 +21,73 @@ class Detection:
     """Mixin of :class:`gkin.engines.cd.ContactDynamics`: broad-phase upkeep and narrow phase."""
 
     @ti.func
-    def add_contact(self, a, b, nrm, p, g, src, rn, rt, mu, bonded):
-        """Append contact (a, b) to this step's list, warm-started with (rn, rt)."""
-        c = ti.cast(self.ist[IST.NC], ti.i32)
-        if c >= self.cap:
-            self.ist[IST.ERROR] = ERR_CONTACTS
+    def add_contact(self, a, b, nrm, p, g, src, rn, rt, mu, bonded, threaded: ti.template(), part):
+        """Append contact (a, b) to this step's list, warm-started with (rn, rt): at once on the
+        bodies (serial), or, for the threads kernel, in thread ``part``'s region of the list
+        (:mod:`gkin.engines.cd.parallel` moves it into place and applies the warm start)."""
+        if ti.static(threaded):
+            k = self.region_count[part]
+            if k >= self.region_cap:
+                self.ist[IST.ERROR] = ERR_CONTACTS
+            else:
+                self.region_count[part] = k + 1
+                self.put_contact(part * self.region_cap + k, a, b, nrm, p, g, src, rn, rt, mu, bonded)
         else:
-            self.ist[IST.NC] += 1
-            tng = ti.Vector([-nrm[1], nrm[0]])
-            ra = p - self.x[a]
-            rb = p - self.x[b]
-            ima, imb = self.im[a], self.im[b]
-            iia, iib = self.ii[a], self.ii[b]
-            an, at = cross2(ra, nrm), cross2(ra, tng)
-            bn, bt = cross2(rb, nrm), cross2(rb, tng)
-            self.c_wnn[c] = nrm.dot((ima + imb) * nrm) + iia * an * an + iib * bn * bn
-            self.c_wnt[c] = nrm.dot((ima + imb) * tng) + iia * an * at + iib * bn * bt
-            self.c_wtt[c] = tng.dot((ima + imb) * tng) + iia * at * at + iib * bt * bt
-            self.c_idet[c] = 1.0 / (self.c_wnn[c] * self.c_wtt[c] - self.c_wnt[c] * self.c_wnt[c])
-            un0 = (self.v0[a] - self.v0[b]).dot(nrm) + self.w0[a] * an - self.w0[b] * bn
-            umin = 0.0
-            if not bonded:
-                h = self.prm[PRM.DT]
-                if g > 0.0:  # the gap at the next detection, g + h u_n⁺, may close but not go below 0
-                    umin = -g / h
-                else:
-                    # restitution; a fraction β of the interpenetration removed; never deeper than MAX_PEN
-                    umin = ti.max(self.prm[PRM.RESTITUTION] * ti.max(-un0, 0.0), -self.prm[PRM.CORRECTION] * g / h,
-                                  -(g + self.prm[PRM.MAX_PEN]) / h)
-            self.c_a[c], self.c_b[c], self.c_src[c] = a, b, src
-            self.c_flag[c] = bonded
-            self.c_n[c], self.c_ca[c], self.c_cb[c], self.c_p[c] = nrm, ti.Vector([an, at]), ti.Vector([bn, bt]), p
-            self.c_g[c], self.c_umin[c], self.c_mu[c] = g, umin, mu
-            r_n, r_t = rn, rt
-            if not bonded and rn < 0.0:
-                r_n, r_t = 0.0, 0.0
-            self.c_rn[c], self.c_rt[c] = r_n, r_t
-            imp = r_n * nrm + r_t * tng
-            self.v[a] += ima * imp
-            self.w[a] += iia * cross2(ra, imp)
-            self.v[b] -= imb * imp
-            self.w[b] -= iib * cross2(rb, imp)
+            c = ti.cast(self.ist[IST.NC], ti.i32)
+            if c >= self.cap:
+                self.ist[IST.ERROR] = ERR_CONTACTS
+            else:
+                self.ist[IST.NC] = self.ist[IST.NC] + 1
+                self.put_contact(c, a, b, nrm, p, g, src, rn, rt, mu, bonded)
+                self.warm_start(c)
+
+    @ti.func
+    def put_contact(self, c, a, b, nrm, p, g, src, rn, rt, mu, bonded):
+        """Contact c: its geometry, Delassus block W_αα, Signorini bound and warm-start impulses."""
+        tng = ti.Vector([-nrm[1], nrm[0]])
+        ra = p - self.x[a]
+        rb = p - self.x[b]
+        ima, imb = self.im[a], self.im[b]
+        iia, iib = self.ii[a], self.ii[b]
+        an, at = cross2(ra, nrm), cross2(ra, tng)
+        bn, bt = cross2(rb, nrm), cross2(rb, tng)
+        self.c_wnn[c] = nrm.dot((ima + imb) * nrm) + iia * an * an + iib * bn * bn
+        self.c_wnt[c] = nrm.dot((ima + imb) * tng) + iia * an * at + iib * bn * bt
+        self.c_wtt[c] = tng.dot((ima + imb) * tng) + iia * at * at + iib * bt * bt
+        self.c_idet[c] = 1.0 / (self.c_wnn[c] * self.c_wtt[c] - self.c_wnt[c] * self.c_wnt[c])
+        un0 = (self.v0[a] - self.v0[b]).dot(nrm) + self.w0[a] * an - self.w0[b] * bn
+        umin = 0.0
+        if not bonded:
+            h = self.prm[PRM.DT]
+            if g > 0.0:  # the gap at the next detection, g + h u_n⁺, may close but not go below 0
+                umin = -g / h
+            else:
+                # restitution; a fraction β of the interpenetration removed; never deeper than MAX_PEN
+                umin = ti.max(self.prm[PRM.RESTITUTION] * ti.max(-un0, 0.0), -self.prm[PRM.CORRECTION] * g / h,
+                              -(g + self.prm[PRM.MAX_PEN]) / h)
+        self.c_a[c], self.c_b[c], self.c_src[c] = a, b, src
+        self.c_flag[c] = bonded
+        self.c_n[c], self.c_ca[c], self.c_cb[c], self.c_p[c] = nrm, ti.Vector([an, at]), ti.Vector([bn, bt]), p
+        self.c_g[c], self.c_umin[c], self.c_mu[c] = g, umin, mu
+        r_n, r_t = rn, rt
+        if not bonded and rn < 0.0:
+            r_n, r_t = 0.0, 0.0
+        self.c_rn[c], self.c_rt[c] = r_n, r_t
+
+    @ti.func
+    def warm_start(self, c):
+        """Contact c's warm-start impulses onto its two bodies."""
+        a, b = self.c_a[c], self.c_b[c]
+        nrm = self.c_n[c]
+        tng = ti.Vector([-nrm[1], nrm[0]])
+        p = self.c_p[c]
+        ra = p - self.x[a]
+        rb = p - self.x[b]
+        imp = self.c_rn[c] * nrm + self.c_rt[c] * tng
+        self.v[a] = self.v[a] + (self.im[a] * imp)
+        self.w[a] = self.w[a] + (self.ii[a] * cross2(ra, imp))
+        self.v[b] = self.v[b] - (self.im[b] * imp)
+        self.w[b] = self.w[b] - (self.ii[b] * cross2(rb, imp))
 
     @ti.func
     def narrow_phase(self, i, j, cutoff):
@@ -119,13 +145,19 @@ class Detection:
 
     @ti.func
     def detect(self):
+        self.ist[IST.NC] = 0
+        self.detect_grains(0, self.n, False, 0)
+
+    @ti.func
+    def detect_grains(self, lo, hi, threaded: ti.template(), part):
+        """The contacts of grains lo … hi − 1: their pairs of the (half) neighbour list, then
+        their walls (:meth:`add_contact`)."""
         n = self.n
         alert = self.prm[PRM.ALERT]
         mu = self.prm[PRM.MU]
         mu_w = self.prm[PRM.MU_W]
-        self.ist[IST.NC] = 0
         nl = self.nl
-        for i in range(n):
+        for i in range(lo, hi):
             for k in range(nl.start[i], nl.start[i + 1]):
                 j = nl.j[k]
                 old = nl.hist[k]
@@ -145,8 +177,8 @@ class Detection:
                         if s == 1:
                             p, g, rn, rt = p1, g1, old[2], old[3]
                         if g <= lim:
-                            self.add_contact(i, j, nrm, p, g, encode_slot(k, s), rn, rt, mu, bonded)
-        for q in range(4 * n):
+                            self.add_contact(i, j, nrm, p, g, encode_slot(k, s), rn, rt, mu, bonded, threaded, part)
+        for q in range(4 * lo, 4 * hi):
             i = q // 4
             kw = q % 4
             old = self.whist[i, kw]
@@ -160,7 +192,8 @@ class Detection:
                     if s == 1:
                         p, g, rn, rt = p1, g1, old[2], old[3]
                     if g <= alert:
-                        self.add_contact(i, n + kw, nrm, p, g, encode_wall_slot(i, kw, s), rn, rt, mu_w, 0)
+                        self.add_contact(i, n + kw, nrm, p, g, encode_wall_slot(i, kw, s), rn, rt, mu_w, 0,
+                                         threaded, part)
 
     @ti.func
     def needs_rebuild(self):

@@ -31,6 +31,7 @@ class NLGS:
         self.average_steps = max(1, int(average_steps))
         self.prm[PRM.THETA], self.prm[PRM.RESTITUTION], self.prm[PRM.ALERT] = theta, restitution, alert
         self.prm[PRM.TOL] = tolerance
+        self.prm[PRM.REACH] = 2.0 * self.r_hi + alert  # the farthest centres of a contact (parallel.py)
         self.ist[IST.MAXIT], self.ist[IST.CHECK] = int(max_iterations), int(check_every)
         if order not in SWEEP_ORDERS:
             raise ValueError(f"sweep order {order!r}: must be one of {', '.join(SWEEP_ORDERS)}")
@@ -79,10 +80,12 @@ class NLGS:
                     rt = -sig * mu * rn
         drn, drt = rn - rn0, rt - rt0
         imp = drn * nrm + drt * tng
-        self.v[a] += self.im[a] * imp
-        self.w[a] += self.ii[a] * (drn * ca[0] + drt * ca[1])  # r_a × (Δr_n n + Δr_t t)
-        self.v[b] -= self.im[b] * imp
-        self.w[b] -= self.ii[b] * (drn * cb[0] + drt * cb[1])
+        # plain stores, not +=: in the parallel kernels Taichi would make a += on a field atomic,
+        # and no two threads ever share these bodies (gkin.engines.cd.parallel)
+        self.v[a] = self.v[a] + self.im[a] * imp
+        self.w[a] = self.w[a] + self.ii[a] * (drn * ca[0] + drt * ca[1])  # r_a × (Δr_n n + Δr_t t)
+        self.v[b] = self.v[b] - self.im[b] * imp
+        self.w[b] = self.w[b] - self.ii[b] * (drn * cb[0] + drt * cb[1])
         self.c_rn[c], self.c_rt[c] = rn, rt
         return drn * drn + drt * drt, rn * rn + rt * rt
 
@@ -157,7 +160,7 @@ class NLGS:
                     done = True
         self.ist[IST.ITER] = it
         self.diag[DIAG.RES] = res
-        self.diag[DIAG.ITSUM] += it
-        self.diag[DIAG.STEPS] += 1
+        self.diag[DIAG.ITSUM] = self.diag[DIAG.ITSUM] + it
+        self.diag[DIAG.STEPS] = self.diag[DIAG.STEPS] + 1
         if it >= maxit and res >= tol:
-            self.diag[DIAG.UNCONV] += 1
+            self.diag[DIAG.UNCONV] = self.diag[DIAG.UNCONV] + 1

@@ -15,14 +15,14 @@ FORWARD, BACKWARD, ALTERNATING, SHUFFLED = (SWEEP_ORDERS.index(o) for o in SWEEP
 
 # float parameters
 PRM = Slots("DT", "THETA", "GX", "GY", "MU", "MU_W", "RESTITUTION", "ALERT", "TOL", "THICK", "UMAX",
-            "SCALE", "GROW", "CORRECTION", "ERATE", "OUTWARD", "P_ISO", "MAX_PEN")
+            "SCALE", "GROW", "CORRECTION", "ERATE", "OUTWARD", "P_ISO", "MAX_PEN", "REACH")
 # integer state
 IST = Slots("CONDITION", "REBUILD", "ERROR", "STEP", "NC", "ITER", "ORDER", "MAXIT", "CHECK", "AVG_COUNT",
-            "N_ACTIVE")
+            "N_ACTIVE", "GO", "NX", "NY", "DONE")
 # diagnostics: last step (residual, iterations) and sums over the steps of a chunk
 DIAG = Slots("UNBAL", "SUMFN", "NCONTACT", "KE", "SLIDING", "RES", "ITSUM", "STEPS", "UNCONV")
 
-ERR_OVERFLOW, ERR_CONTACTS = 1, 2
+ERR_OVERFLOW, ERR_CONTACTS, ERR_THREADS = 1, 2, 3
 PAIR_SLOTS = 2  # contact points per grain pair (two polygons' parallel faces)
 WALL_SLOTS = 2  # contact points per grain and wall (a polygon's flat face: two)
 

@@ -13,26 +13,33 @@ from gkin.engines.cd.bodies import Bodies
 from gkin.engines.cd.contacts import ContactRecord
 from gkin.engines.cd.detection import Detection
 from gkin.engines.cd.nlgs import NLGS
-from gkin.engines.cd.parameters import (DIAG, ERR_CONTACTS, ERR_OVERFLOW, IST, PRM, WALL_SLOTS,
+from gkin.engines.cd.parallel import ParallelNLGS
+from gkin.engines.cd.parameters import (DIAG, ERR_CONTACTS, ERR_OVERFLOW, ERR_THREADS, IST, PRM, WALL_SLOTS,
                                         decode_slot)
 from gkin.engines.engine import EngineBase, EngineError, unbalanced_ratio
 from gkin.engines.walls import FIXED, ISOTROPIC, SERVO, VELOCITY, wall_normal
 
 
 @ti.data_oriented
-class ContactDynamics(Bodies, Detection, NLGS, ContactRecord, EngineBase):
+class ContactDynamics(Bodies, Detection, NLGS, ParallelNLGS, ContactRecord, EngineBase):
     """One contact-dynamics system: grains, walls as bodies, neighbour list, contacts."""
 
     PRM, IST = PRM, IST
     CHUNK_STEPS = 500  # steps between two progress reports
 
-    def __init__(self, grains, *, region, skin: float, alert: float, r_bounds=None, vmax=None):
+    def __init__(self, grains, *, region, skin: float, alert: float, r_bounds=None, vmax=None, threads: int = 1):
         """Prefer :meth:`create`, which reuses a released system of the same shape."""
         n = grains.n
         self.n = n
+        self.threads = int(threads)
+        self.kernel = self.kernel_for(n, self.threads)
+        if self.kernel not in ("serial", "threads", "colours"):
+            raise ValueError(f"CD kernel {self.kernel!r}: must be 'serial', 'threads' or 'colours'")
+        self.parts = self.threads if self.kernel == "threads" else 1
         self.nb = n + 4
         self.vmax = self._vmax(grains, vmax)
         r_lo, r_hi = self._bounds(grains.radius, r_bounds)
+        self.r_hi = r_hi
         fb = ti.FieldsBuilder()
         nb = self.nb
         # what a Gauss–Seidel sweep touches, interleaved per body (one cache line)
@@ -76,6 +83,9 @@ class ContactDynamics(Bodies, Detection, NLGS, ContactRecord, EngineBase):
         self.skin = float(skin)
         # contacts of the current step
         self.cap = 6 * n + 8 * 4 + 64
+        if self.kernel == "threads":  # a region of the list for each thread's detection (parallel.py)
+            self.region_cap = 8 * (-(-n // self.parts)) + 64
+            self.cap = self.parts * self.region_cap
         cap = self.cap
         # what the local solver reads and writes, interleaved per contact
         self.c_a = ti.field(ti.i32)
@@ -100,16 +110,34 @@ class ContactDynamics(Bodies, Detection, NLGS, ContactRecord, EngineBase):
         fb.dense(ti.i, cap).place(self.c_src, self.c_p, self.c_g)
         self.c_active = ti.field(ti.i32)  # the sweeps between two full ones visit these (nlgs.py)
         fb.dense(ti.i, cap).place(self.c_active)
+        if self.kernel != "serial":
+            self._lane_fields(fb)
         self.prm = PRM.field(float, fb)
         self.ist = IST.field(ti.i64, fb)
         self.diag = DIAG.field(float, fb)
         self._tree = fb.finalize()
-        self._key = self.shape_key(grains, region, skin, alert, r_bounds, vmax)
+        self._key = self.shape_key(grains, region, skin, alert, r_bounds, vmax, self.threads)
         self._load(grains)
 
     _POOL: dict = {}  # see gkin.engines.pool
 
-    _POOL: dict = {}  # see gkin.engines.pool
+    # Kernels (gkin.engines.cd.parallel): "serial" (one serialized launch for many steps),
+    # "threads" (a CPU's threads: lanes of bands, persistent threads), "colours" (a GPU). The
+    # threads kernel pays from this many grains on 2 threads (benchmarks/cd.py --threads 2
+    # measures it); below, a multi-threaded run uses the serial kernel.
+    PARALLEL_MIN_GRAINS = 5000
+    FORCE_KERNEL: str | None = None  # benchmarks and tests may pin one
+
+    @classmethod
+    def kernel_for(cls, n: int, threads: int) -> str:
+        """The kernel a system of ``n`` grains runs with ``threads`` CPU threads (or a GPU)."""
+        from gkin.engines import backend
+
+        if cls.FORCE_KERNEL is not None:
+            return cls.FORCE_KERNEL
+        if (backend.current() or {}).get("arch") == "gpu":
+            return "colours"
+        return "threads" if threads > 1 and n >= cls.PARALLEL_MIN_GRAINS else "serial"
 
     @staticmethod
     def _vmax(grains, vmax=None) -> int:
@@ -119,21 +147,23 @@ class ContactDynamics(Bodies, Detection, NLGS, ContactRecord, EngineBase):
         return max(3, nv if vmax is None else int(vmax))
 
     @classmethod
-    def shape_key(cls, grains, region, skin, alert, r_bounds=None, vmax=None) -> tuple:
+    def shape_key(cls, grains, region, skin, alert, r_bounds=None, vmax=None, threads: int = 1) -> tuple:
         return (grains.n, cls._vmax(grains, vmax), *cls._bounds(grains.radius, r_bounds), float(skin),
-                float(alert), tuple(map(float, region)))
+                float(alert), tuple(map(float, region)), int(threads), cls.kernel_for(grains.n, int(threads)))
 
     @classmethod
-    def create(cls, grains, *, region, skin: float, alert: float, r_bounds=None, vmax=None) -> "ContactDynamics":
+    def create(cls, grains, *, region, skin: float, alert: float, r_bounds=None, vmax=None,
+               threads: int = 1) -> "ContactDynamics":
         """A system for these grains; ``r_bounds`` (radius range) and ``vmax`` (most vertices)
-        fix the compile-time shape, so systems of other grains with the same bounds share it."""
-        key = cls.shape_key(grains, region, skin, alert, r_bounds, vmax)
+        fix the compile-time shape, so systems of other grains with the same bounds share it;
+        ``threads``: the CPU threads Taichi was given (the kernel, :meth:`kernel_for`)."""
+        key = cls.shape_key(grains, region, skin, alert, r_bounds, vmax, threads)
         sys = cls._idle(key)
         if sys is not None:
             sys._reset()
             sys._load(grains)
             return sys
-        return cls(grains, region=region, skin=skin, alert=alert, r_bounds=r_bounds, vmax=vmax)
+        return cls(grains, region=region, skin=skin, alert=alert, r_bounds=r_bounds, vmax=vmax, threads=threads)
 
     @classmethod
     def from_config(cls, cfg, grains, region) -> "ContactDynamics":
@@ -144,7 +174,7 @@ class ContactDynamics(Bodies, Detection, NLGS, ContactRecord, EngineBase):
         alert = c.alert * d_mean
         vmax = 1 if s.shape == "disk" else s.max_vertices
         sys = cls.create(grains, region=region, skin=cfg.time.skin * d_mean, alert=alert,
-                         r_bounds=(0.25 * s.d_min, 0.75 * s.d_max), vmax=vmax)
+                         r_bounds=(0.25 * s.d_min, 0.75 * s.d_max), vmax=vmax, threads=cfg.backend.threads)
         sys.set_solver(dt=c.dt, theta=c.theta, restitution=c.restitution, alert=alert,
                        tolerance=c.tolerance, max_iterations=c.max_iterations, check_every=c.check_every,
                        order=c.sweep_order, average_steps=c.average_steps)
@@ -235,9 +265,14 @@ class ContactDynamics(Bodies, Detection, NLGS, ContactRecord, EngineBase):
     @ti.func
     def predict(self):
         """Middle configuration and free velocities."""
-        h = self.prm[PRM.DT]
-        a = (1.0 - self.prm[PRM.THETA]) * h
-        g = ti.Vector([self.prm[PRM.GX], self.prm[PRM.GY]])
+        self.predict_walls()
+        self.predict_bodies(0, self.nb)
+        self.predict_servo()
+        self.place_vertices(0, self.n)
+
+    @ti.func
+    def predict_walls(self):
+        """The step's growth of the radii and the walls' prescribed velocities."""
         n = self.n
         if self.prm[PRM.GROW] > 0.0:
             sc = ti.min(self.prm[PRM.SCALE] * (1.0 + self.prm[PRM.GROW]), 1.0)
@@ -259,14 +294,28 @@ class ContactDynamics(Bodies, Detection, NLGS, ContactRecord, EngineBase):
                 self.v[n + k] = 0.5 * e * self.shortened(k) * nrm
             self.force[k] = 0.0
             self.n_wall_contacts[k] = 0
-        for b in range(self.nb):
+
+    @ti.func
+    def predict_bodies(self, lo, hi):
+        """Bodies lo … hi − 1 (grains, then the walls): the step's start velocities kept, the
+        middle configuration, gravity."""
+        h = self.prm[PRM.DT]
+        a = (1.0 - self.prm[PRM.THETA]) * h
+        g = ti.Vector([self.prm[PRM.GX], self.prm[PRM.GY]])
+        for b in range(lo, hi):
             self.v0[b] = self.v[b]
             self.w0[b] = self.w[b]
-            self.x[b] += a * self.v[b]
-        for i in range(n):
-            self.ang[i] += a * self.w[i]
-            if self.im[i][0] > 0.0:
-                self.v[i] += h * g
+            self.x[b] = self.x[b] + (a * self.v[b])
+            if b < self.n:
+                self.ang[b] = self.ang[b] + (a * self.w[b])
+                if self.im[b][0] > 0.0:
+                    self.v[b] = self.v[b] + (h * g)
+
+    @ti.func
+    def predict_servo(self):
+        """The pressure-controlled walls' free velocities."""
+        h = self.prm[PRM.DT]
+        n = self.n
         for k in ti.static(range(4)):
             if self.mode[k] == SERVO:
                 nrm = wall_normal(k)
@@ -275,55 +324,73 @@ class ContactDynamics(Bodies, Detection, NLGS, ContactRecord, EngineBase):
                 # push of this step, which the contacts must balance in full
                 u = ti.min(self.v[n + k].dot(nrm), self.prm[PRM.UMAX])
                 self.v[n + k] = u * nrm + h * self.im[n + k] * (f * nrm)
-        self.place_vertices()
 
     @ti.func
-    def finish(self, diag: ti.i32, window: ti.i32):
-        """Keep the impulses for the next step's warm start (and, in the averaging window, add
-        them to their sums); walls' forces; q⁺ = q_m + θ h v⁺."""
+    def add_diag(self, k: ti.template(), val, threaded: ti.template(), p):
+        """Add to diagnostic k (the threads kernel: to thread p's part, summed after the step)."""
+        if ti.static(threaded):
+            self.dpart[p, k] = self.dpart[p, k] + val
+        else:
+            self.diag[k] = self.diag[k] + val
+
+    @ti.func
+    def finish_contact(self, c, diag, window, threaded: ti.template(), p):
+        """Contact c after the solve: its impulses kept for the next step's warm start (and, in
+        the averaging window, added to their sums); its wall's force; slipping or not."""
+        h = self.prm[PRM.DT]
+        nl = self.nl
+        slip_min = 1e-6 * self.prm[PRM.ALERT] / h
+        src = self.c_src[c]
+        rn, rt = self.c_rn[c], self.c_rt[c]
+        wall, owner, slot = decode_slot(src)
+        if wall < 0:
+            k = owner
+            sl = 2 * slot
+            nl.hist[k][sl] = rn
+            nl.hist[k][sl + 1] = rt
+            if window:
+                nl.hist[k][4 + sl] = nl.hist[k][4 + sl] + rn
+                nl.hist[k][5 + sl] = nl.hist[k][5 + sl] + rt
+            if rn > 0.0 or self.c_flag[c] != 0:
+                nl.flags[k] = nl.flags[k] | ACTIVE
+        else:
+            i, kw = owner, wall
+            sl = 2 * slot
+            self.whist[i, kw][sl] = rn
+            self.whist[i, kw][sl + 1] = rt
+            fs, cnt = 0.0, 0
+            if window:
+                self.whist[i, kw][2 * WALL_SLOTS + sl] = self.whist[i, kw][2 * WALL_SLOTS + sl] + rn
+                self.whist[i, kw][2 * WALL_SLOTS + sl + 1] = self.whist[i, kw][2 * WALL_SLOTS + sl + 1] + rt
+                fs = rn / h
+            if rn > 0.0:
+                cnt = 1
+            if ti.static(threaded):
+                self.fpart[p, kw] = self.fpart[p, kw] + ti.Vector([rn / h, fs, cnt])
+            else:
+                if window:
+                    self.force_sum[kw] = self.force_sum[kw] + fs
+                self.force[kw] = self.force[kw] + (rn / h)
+                self.n_wall_contacts[kw] = self.n_wall_contacts[kw] + cnt
+        if self.c_flag[c] != BONDED:
+            self.c_flag[c] = 0
+            if rn > 0.0 and ti.abs(rt) >= self.c_mu[c] * rn * (1.0 - 1e-9) and \
+                    ti.abs(self.slip(c)) > slip_min:
+                self.c_flag[c] = SLIDING
+        if diag and rn > 0.0:
+            self.add_diag(DIAG.SUMFN, rn / h, threaded, p)
+            self.add_diag(DIAG.NCONTACT, 1.0, threaded, p)
+            if self.c_flag[c] == SLIDING:
+                self.add_diag(DIAG.SLIDING, 1.0, threaded, p)
+
+    @ti.func
+    def finish_bodies(self, lo, hi, diag, window, threaded: ti.template(), p):
+        """Bodies lo … hi − 1 after the solve: q⁺ = q_m + θ h v⁺; their net force and kinetic
+        energy for the diagnostics."""
         h = self.prm[PRM.DT]
         n = self.n
-        nl = self.nl
-        m = ti.cast(self.ist[IST.NC], ti.i32)
-        slip_min = 1e-6 * self.prm[PRM.ALERT] / h
-        for c in range(m):
-            src = self.c_src[c]
-            rn, rt = self.c_rn[c], self.c_rt[c]
-            wall, owner, slot = decode_slot(src)
-            if wall < 0:
-                k = owner
-                sl = 2 * slot
-                nl.hist[k][sl] = rn
-                nl.hist[k][sl + 1] = rt
-                if window:
-                    nl.hist[k][4 + sl] += rn
-                    nl.hist[k][5 + sl] += rt
-                if rn > 0.0 or self.c_flag[c] != 0:
-                    nl.flags[k] |= ACTIVE
-            else:
-                i, kw = owner, wall
-                sl = 2 * slot
-                self.whist[i, kw][sl] = rn
-                self.whist[i, kw][sl + 1] = rt
-                if window:
-                    self.whist[i, kw][2 * WALL_SLOTS + sl] += rn
-                    self.whist[i, kw][2 * WALL_SLOTS + sl + 1] += rt
-                    self.force_sum[kw] += rn / h
-                self.force[kw] += rn / h
-                if rn > 0.0:
-                    self.n_wall_contacts[kw] += 1
-            if self.c_flag[c] != BONDED:
-                self.c_flag[c] = 0
-                if rn > 0.0 and ti.abs(rt) >= self.c_mu[c] * rn * (1.0 - 1e-9) and \
-                        ti.abs(self.slip(c)) > slip_min:
-                    self.c_flag[c] = SLIDING
-            if diag and rn > 0.0:
-                self.diag[DIAG.SUMFN] += rn / h
-                self.diag[DIAG.NCONTACT] += 1
-                if self.c_flag[c] == SLIDING:
-                    self.diag[DIAG.SLIDING] += 1
         a = self.prm[PRM.THETA] * h
-        for b in range(self.nb):
+        for b in range(lo, hi):
             v = self.v[b]
             if diag and b < n and self.im[b][0] > 0.0:
                 # the net force on the grain, mean over the averaging window: m Δv / (K h)
@@ -332,13 +399,22 @@ class ContactDynamics(Bodies, Detection, NLGS, ContactRecord, EngineBase):
                 if window:
                     dv = v - self.v_win[b]
                     k_steps = ti.cast(self.ist[IST.AVG_COUNT], float)
-                self.diag[DIAG.UNBAL] += dv.norm() / (k_steps * h * self.im[b][0])
-                self.diag[DIAG.KE] += 0.5 * v.dot(v) / self.im[b][0]
+                self.add_diag(DIAG.UNBAL, dv.norm() / (k_steps * h * self.im[b][0]), threaded, p)
+                self.add_diag(DIAG.KE, 0.5 * v.dot(v) / self.im[b][0], threaded, p)
                 if self.ii[b] > 0.0:
-                    self.diag[DIAG.KE] += 0.5 * self.w[b] * self.w[b] / self.ii[b]
-            self.x[b] += a * v
-        for i in range(n):
-            self.ang[i] += a * self.w[i]
+                    self.add_diag(DIAG.KE, 0.5 * self.w[b] * self.w[b] / self.ii[b], threaded, p)
+            self.x[b] = self.x[b] + (a * v)
+            if b < n:
+                self.ang[b] = self.ang[b] + (a * self.w[b])
+
+    @ti.func
+    def finish(self, diag: ti.i32, window: ti.i32):
+        """Keep the impulses for the next step's warm start (and, in the averaging window, add
+        them to their sums); walls' forces; q⁺ = q_m + θ h v⁺."""
+        m = ti.cast(self.ist[IST.NC], ti.i32)
+        for c in range(m):
+            self.finish_contact(c, diag, window, False, 0)
+        self.finish_bodies(0, self.nb, diag, window, False, 0)
 
     @ti.func
     def step(self, diag: ti.i32, window: ti.i32):
@@ -347,9 +423,9 @@ class ContactDynamics(Bodies, Detection, NLGS, ContactRecord, EngineBase):
         if self.ist[IST.ERROR] == 0:
             self.solve()
             if window:
-                self.ist[IST.AVG_COUNT] += 1
+                self.ist[IST.AVG_COUNT] = self.ist[IST.AVG_COUNT] + 1
             self.finish(diag, window)
-            self.ist[IST.STEP] += 1
+            self.ist[IST.STEP] = self.ist[IST.STEP] + 1
 
     @ti.kernel
     def _advance_serial(self, nsteps: ti.i32, diag_last: ti.i32, window: ti.i32) -> ti.i32:
@@ -381,6 +457,9 @@ class ContactDynamics(Bodies, Detection, NLGS, ContactRecord, EngineBase):
             raise EngineError(f"neighbour list overflow: more than {self.nl.cap} pairs")
         if e == ERR_CONTACTS:
             raise EngineError(f"more than {self.cap} contacts in one step")
+        if e == ERR_THREADS:
+            raise EngineError(f"the {self.parts} solver threads did not meet at a barrier (Taichi ran fewer "
+                              "workers than backend.threads?)")
 
     def advance(self, nsteps: int, diagnostics: bool = True) -> dict:
         """Run ``nsteps`` steps; contact statistics from the last one, solver sums over all."""
@@ -389,8 +468,10 @@ class ContactDynamics(Bodies, Detection, NLGS, ContactRecord, EngineBase):
         left = nsteps
         window = min(self.average_steps, nsteps)
         self.ist[IST.AVG_COUNT] = 0
+        advance = {"serial": self._advance_serial, "threads": self._advance_threads,
+                   "colours": self._advance_colours}[self.kernel]
         while left > 0:
-            left -= int(self._advance_serial(left, int(diagnostics), window))
+            left -= int(advance(left, int(diagnostics), window))
             self._check()
             if left > 0:
                 self._rebuild()
