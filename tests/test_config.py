@@ -26,7 +26,7 @@ BAD = [
     ("[sample]\nn_grains = 5000\nwidth = 0.05\n", r"n_grains = 5000 in \[sample\]: the grains fill up to 3.\d+ of"),
     ("[compression]\ncondition = 'glued'\n", r"condition = 'glued' in \[compression\]: must be one of"),
     ("[backend]\narch = 'tpu'\n", r"arch = 'tpu' in \[backend\]: must be one of"),
-    ("engine = 'cd'\n[backend]\nthreads = 2\n", r"threads = 2 in \[backend\]: engine 'cd' runs one serialized kernel"),
+    ("engine = 'cd'\n[backend]\nthreads = 0\n", r"threads = 0 in \[backend\]: must be >= 1"),
     ("[sample]\nshape = 'elongated'\n", r"shape = 'elongated' in \[sample\]: engine 'dem' takes only 'disk'"),
     ("engine = 'cd'\n[sample]\nshape = 'polygon'\nmin_vertices = 9\n", r"min_vertices = 9 in \[sample\]: must be <= max_vertices = 8"),
     ("engine = 'cd'\n[cd]\ntheta = 0.3\n", r"theta = 0.3 in \[cd\]: must be >= 0.5"),
