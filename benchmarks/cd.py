@@ -18,6 +18,13 @@ complete, its wall time to 20 % axial strain and their sum.
 
     python benchmarks/cd.py --store out/rotation.zarr
     python benchmarks/cd.py --steps 200 --shapes disks --no-peer
+    python benchmarks/cd.py --threads 2 --shapes disks polygons         # the parallel solver's scaling
+    python benchmarks/cd.py --threads 2 --compare-kernels --shapes disks  # its friction angles
+
+``--threads T`` measures the threads kernel (gkin.engines.cd.parallel) against the serial one on
+T threads, on the Tab. II sample tiled 1, 4 and 10 times (2000 to 20000 grains; the tiles' seams
+are not in equilibrium, so the first steps need more sweeps than a consolidated sample: the rate
+per contact iteration is the measure, as for the peer), and prints where it starts to pay.
 
 What limits it: the Gauss–Seidel sweeps, sequential by nature and bound by the latency of the
 two bodies' velocities each contact reads and writes (the next contact often shares one); the
@@ -62,7 +69,16 @@ def main(argv=None) -> int:
     ap.add_argument("--reps", type=int, default=3, help="timed repetitions a figure (the best is reported)")
     ap.add_argument("--shapes", nargs="*", default=list(SHAPES), choices=SHAPES)
     ap.add_argument("--no-peer", action="store_true", help="do not run the pymunk peer")
+    ap.add_argument("--threads", type=int, default=1,
+                    help="> 1: the parallel solver's scaling instead (threads kernel against the serial one)")
+    ap.add_argument("--tiles", type=int, nargs="*", default=[1, 4, 10],
+                    help="with --threads: sample sizes, in copies of the 2000-grain sample")
+    ap.add_argument("--compare-kernels", action="store_true",
+                    help="with --threads: each Tab. II test of the store run again from its frame 0 with the threads "
+                         "kernel, its friction angles against the stored (serial) run's")
     args = ap.parse_args(argv)
+    if args.threads > 1:
+        return compare_kernels(args) if args.compare_kernels else scaling(args)
 
     from gkin import config
     from gkin.engines import backend
@@ -130,6 +146,153 @@ def main(argv=None) -> int:
     if len(walls) == len(SHAPES):
         print(json.dumps({"tab2_runs_total_wall_s": round(sum(walls), 1),
                           "note": "sum of the three runs' own wall times; a sweep on 2 workers overlaps them"}))
+    return 0
+
+
+def sample(shape: str, store_path: str) -> tuple:
+    """(configuration, grains, reference, state) of the Tab. II sample: frame 0 of its run in the
+    store, or prepared here (untimed)."""
+    from gkin import config
+    from gkin.engines.biaxial import BiaxialTest
+    from gkin.store import open_store
+
+    cfg = config.load(ROOT / "configs" / f"cd_tab2_{shape}.toml")
+    if Path(store_path).exists():
+        store = open_store(store_path, mode="r")
+        if cfg.run_id() in store and store.run(cfg.run_id()).n_frames > 0:
+            run = store.run(cfg.run_id())
+            return cfg, run.grains(), run.attrs["reference"], run.state(0)
+    bt = BiaxialTest(cfg)
+    bt.prepare()
+    out = cfg, bt.grain_arrays(), bt.reference.as_dict(), bt.frame().as_dict()
+    bt.release()
+    return out
+
+
+def scaling(args) -> int:
+    """The threads kernel against the serial kernel on ``args.threads`` threads, per shape and
+    size (the Tab. II sample tiled on a grid: ``benchmarks/dem.py``'s ``tiled``, ids tile by
+    tile, each tile numbered along its height as the preparation numbers grains). One JSON line a
+    figure, then the crossover per shape."""
+    import importlib.util
+
+    from gkin import config
+    from gkin.engines import backend
+    from gkin.engines.biaxial import BiaxialTest
+    from gkin.engines.cd import ContactDynamics
+
+    backend.init("cpu", args.threads, "f64")
+    spec = importlib.util.spec_from_file_location("bench_dem", ROOT / "benchmarks" / "dem.py")
+    bench_dem = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench_dem)
+    for shape in args.shapes:
+        cfg0, grains, reference, state = sample(shape, args.store)
+        ratios = {}
+        for m in args.tiles:
+            pk = bench_dem.tiled({"grains": grains, "reference": reference, "state": state, "prep_s": 0.0}, m)
+            raw = config.to_dict(cfg0)
+            raw["sample"]["n_grains"] = n = len(pk["state"]["position"])
+            raw["backend"] = {"threads": args.threads}
+            steps = max(5, min(args.steps, 200000 // n))
+            res = {}
+            for kernel in ("serial", "threads"):
+                ContactDynamics.FORCE_KERNEL = kernel
+                t = BiaxialTest(config.from_dict(raw))
+                t.restore(pk["grains"], pk["reference"], pk["state"])
+                t.sys.set_condition(cfg0.compression.condition)
+                t.sys.advance(3)  # compile, warm start
+                rates, cand, sweeps = [], [], []
+                for _ in range(args.reps):
+                    t0 = time.perf_counter()
+                    d = t.sys.advance(steps)
+                    el = time.perf_counter() - t0
+                    rates.append(d["mean_iterations"] * d["n_contacts"] * steps / el)
+                    cand.append(d["mean_iterations"] * d["candidates"] * steps / el)
+                    sweeps.append(d["mean_iterations"])
+                k = max(range(args.reps), key=lambda q: rates[q])
+                res[kernel] = rates[k]
+                line = {"engine": "cd", "shape": cfg0.sample.shape, "n": n, "threads": args.threads, "arch": "cpu",
+                        "kernel": kernel, "engine_default_kernel": ContactDynamics.kernel_for(n, args.threads),
+                        "engine_switches_at_n": ContactDynamics.PARALLEL_MIN_GRAINS, "steps": steps,
+                        "reps": args.reps, "contact_iterations_per_s": float(f"{rates[k]:.3g}"),
+                        "spread": [float(f"{min(rates):.3g}"), float(f"{max(rates):.3g}")],
+                        "candidate_iterations_per_s": float(f"{cand[k]:.3g}"), "sweeps_per_step": round(sweeps[k], 1),
+                        "candidates": d["candidates"]}
+                if kernel == "threads":
+                    line["ratio_to_serial"] = round(rates[k] / res["serial"], 2)
+                    line["limited_by"] = ("per sweep: the four colours' lanes then the walls' serial lane, a spin barrier "
+                                          "after each (~0.2 us); the lanes' imbalance and the serial lane (walls) wait at "
+                                          "the barriers; thread 0 alone: the rebuild check and the walls' motion")
+                else:
+                    line["limited_by"] = "sequential Gauss-Seidel sweeps (one thread)"
+                print(json.dumps(line), flush=True)
+                t.release()
+            ratios[n] = res["threads"] / res["serial"]
+        pays = [n for n, r in sorted(ratios.items()) if r > 1.0]
+        print(json.dumps({"engine": "cd", "shape": shape, "threads": args.threads,
+                          "scaling": {str(n): round(r, 2) for n, r in sorted(ratios.items())},
+                          "threads_kernel_pays_from_n": pays[0] if pays else None,
+                          "engine_switches_at_n": ContactDynamics.PARALLEL_MIN_GRAINS}), flush=True)
+    return 0
+
+
+def compare_kernels(args) -> int:
+    """The frictional response of the parallel solver: each complete Tab. II run of the store
+    (the serial kernel's) run again from its frame 0 with the threads kernel, frame for frame;
+    the peak friction angle asin(max (σ1−σ3)/(σ1+σ3)) and the mean over the last half of the
+    strain, for both."""
+    import math
+
+    import numpy as np
+
+    from gkin import config
+    from gkin.engines import backend
+    from gkin.engines.biaxial import BiaxialTest
+    from gkin.engines.cd import ContactDynamics
+    from gkin.store import open_store
+
+    backend.init("cpu", args.threads, "f64")
+    store = open_store(args.store, mode="r")
+
+    class Frames(list):
+        def begin(self, grains, reference):
+            pass
+
+        def write_frame(self, frame):
+            self.append(frame)
+
+    def angles(stress, ea):
+        s = -np.asarray(stress)
+        q = (s[:, 1, 1] - s[:, 0, 0]) / (s[:, 1, 1] + s[:, 0, 0])
+        late = np.asarray(ea) >= 0.5 * float(np.max(ea))
+        return math.degrees(math.asin(float(q.max()))), math.degrees(math.asin(float(q[late].mean())))
+
+    for shape in args.shapes:
+        cfg = config.load(ROOT / "configs" / f"cd_tab2_{shape}.toml")
+        run = store.run(cfg.run_id()) if cfg.run_id() in store else None
+        if run is None or not run.complete:
+            print(json.dumps({"shape": shape, "skipped": "no complete run in the store"}))
+            continue
+        raw = config.to_dict(cfg)
+        raw["backend"] = {"threads": args.threads}
+        ContactDynamics.FORCE_KERNEL = "threads"
+        t = BiaxialTest(config.from_dict(raw))
+        t.restore(run.grains(), run.attrs["reference"], run.state(0))
+        t.sys.set_condition(cfg.compression.condition)
+        frames = Frames()
+        t0 = time.perf_counter()
+        t.run_frames(frames, run.n_frames - 1, t.steps_per_frame(cfg.compression.frame_every), {})
+        el = time.perf_counter() - t0
+        t.release()
+        ea = run.series("axial_strain")
+        ser = angles(run.series("stress")[1:], ea[1:])
+        par = angles([f.stress for f in frames[1:]], ea[1:])
+        print(json.dumps({"engine": "cd", "shape": cfg.sample.shape, "n": cfg.sample.n_grains, "threads": args.threads,
+                          "axial_strain": round(float(ea[-1]), 4), "frames": run.n_frames,
+                          "serial_peak_deg": round(ser[0], 2), "threads_peak_deg": round(par[0], 2),
+                          "peak_difference_deg": round(par[0] - ser[0], 2),
+                          "serial_late_mean_deg": round(ser[1], 2), "threads_late_mean_deg": round(par[1], 2),
+                          "threads_wall_s": round(el, 1)}), flush=True)
     return 0
 
 

@@ -57,9 +57,15 @@ Code: :mod:`~gkin.engines.cd.system` (the step), :mod:`~gkin.engines.cd.bodies`,
 :mod:`~gkin.engines.cd.detection`, :mod:`~gkin.engines.cd.nlgs`, :mod:`~gkin.engines.cd.contacts`,
 :mod:`~gkin.engines.cd.parameters` (named slots).
 
-Speed: one serialized kernel runs many steps (detection, NLGS and update): NLGS sweeps are
-sequential by nature, and on a CPU a worker runs one run on one thread. There is no parallel
-variant (no colouring, no Jacobi): ``threads`` > 1 or a GPU are refused for this engine.
+Speed (:meth:`ContactDynamics.kernel_for`): one thread, or fewer than ``PARALLEL_MIN_GRAINS``
+grains: one serialized kernel runs many steps (detection, NLGS and update), the sweeps
+sequential. On a CPU's threads from ``PARALLEL_MIN_GRAINS`` grains, and on a GPU, the parallel
+solver of :mod:`~gkin.engines.cd.parallel`: contacts coloured by blocks so that no two of a colour
+share a grain, Gauss–Seidel across the colours and parallel within (the ``threads`` and
+``colours`` kernels). It is the same method (non-linear Gauss–Seidel, the same local solutions
+and convergence criterion) in another sweep order: a frictionless step's velocities agree with
+the serial kernel's within the tolerance; a frictional run's response as closely as another sweep
+order's (tests/test_cd_parallel.py).
 """
 
 from gkin.engines.cd.parameters import SWEEP_ORDERS  # noqa: F401

@@ -11,7 +11,8 @@ W_αα and its Signorini bound u_min computed once (:mod:`gkin.engines.cd`, step
 import numpy as np
 import taichi as ti
 
-from gkin.engines.cd.parameters import ERR_CONTACTS, ERR_OVERFLOW, IST, PRM, WALL_SLOTS, encode_slot, encode_wall_slot
+from gkin.engines.cd.parameters import (ATOMIC, ERR_CONTACTS, ERR_OVERFLOW, IST, PER_THREAD, PRM, SERIAL, WALL_SLOTS,
+                                        encode_slot, encode_wall_slot)
 from gkin.engines.broadphase import BONDED
 from gkin.engines.narrowphase import cross2, disk_disk, polygon_disk, polygon_polygon
 from gkin.engines.walls import wall_normal
@@ -21,17 +22,24 @@ class Detection:
     """Mixin of :class:`gkin.engines.cd.ContactDynamics`: broad-phase upkeep and narrow phase."""
 
     @ti.func
-    def add_contact(self, a, b, nrm, p, g, src, rn, rt, mu, bonded, threaded: ti.template(), part):
+    def add_contact(self, a, b, nrm, p, g, src, rn, rt, mu, bonded, mode: ti.template(), part):
         """Append contact (a, b) to this step's list, warm-started with (rn, rt): at once on the
-        bodies (serial), or, for the threads kernel, in thread ``part``'s region of the list
-        (:mod:`gkin.engines.cd.parallel` moves it into place and applies the warm start)."""
-        if ti.static(threaded):
+        bodies (``mode`` SERIAL); or the warm start left to the lanes (gkin.engines.cd.parallel),
+        the contact put in thread ``part``'s region of the list (PER_THREAD: the threads kernel,
+        which then moves the regions together) or at an atomically counted place (ATOMIC)."""
+        if ti.static(mode == PER_THREAD):
             k = self.region_count[part]
             if k >= self.region_cap:
                 self.ist[IST.ERROR] = ERR_CONTACTS
             else:
                 self.region_count[part] = k + 1
                 self.put_contact(part * self.region_cap + k, a, b, nrm, p, g, src, rn, rt, mu, bonded)
+        elif ti.static(mode == ATOMIC):
+            c = ti.cast(ti.atomic_add(self.ist[IST.NC], 1), ti.i32)
+            if c >= self.cap:
+                self.ist[IST.ERROR] = ERR_CONTACTS
+            else:
+                self.put_contact(c, a, b, nrm, p, g, src, rn, rt, mu, bonded)
         else:
             c = ti.cast(self.ist[IST.NC], ti.i32)
             if c >= self.cap:
@@ -146,10 +154,10 @@ class Detection:
     @ti.func
     def detect(self):
         self.ist[IST.NC] = 0
-        self.detect_grains(0, self.n, False, 0)
+        self.detect_grains(0, self.n, SERIAL, 0)
 
     @ti.func
-    def detect_grains(self, lo, hi, threaded: ti.template(), part):
+    def detect_grains(self, lo, hi, mode: ti.template(), part):
         """The contacts of grains lo … hi − 1: their pairs of the (half) neighbour list, then
         their walls (:meth:`add_contact`)."""
         n = self.n
@@ -177,7 +185,7 @@ class Detection:
                         if s == 1:
                             p, g, rn, rt = p1, g1, old[2], old[3]
                         if g <= lim:
-                            self.add_contact(i, j, nrm, p, g, encode_slot(k, s), rn, rt, mu, bonded, threaded, part)
+                            self.add_contact(i, j, nrm, p, g, encode_slot(k, s), rn, rt, mu, bonded, mode, part)
         for q in range(4 * lo, 4 * hi):
             i = q // 4
             kw = q % 4
@@ -193,7 +201,7 @@ class Detection:
                         p, g, rn, rt = p1, g1, old[2], old[3]
                     if g <= alert:
                         self.add_contact(i, n + kw, nrm, p, g, encode_wall_slot(i, kw, s), rn, rt, mu_w, 0,
-                                         threaded, part)
+                                         mode, part)
 
     @ti.func
     def needs_rebuild(self):

@@ -1,6 +1,6 @@
 """Contact dynamics' parallel solver: Gauss–Seidel across colours, parallel within a colour.
 
-Partition (every step, after detection; O(N + contacts), on one thread):
+Partition (every step, after detection; O(N + contacts)):
 
 - The grains' bounding box at the middle configuration is cut into nx × ny *blocks*; a grain's
   block is (bx, by). A grain–grain contact whose two grains' blocks differ by at most one in each
@@ -21,24 +21,36 @@ Partition (every step, after detection; O(N + contacts), on one thread):
 
 Kernels (:meth:`gkin.engines.cd.ContactDynamics.kernel_for`):
 
-- ``threads`` (P CPU threads): 2P blocks, bands across the sample's longer side, so each colour
-  holds P lanes, one a thread. One launch runs many steps: P *persistent* threads (one parallel
-  loop of P × 512 iterations, of which the first of each 512 works: Taichi's CPU range-for gives
-  each thread at least 512 contiguous iterations) meet at spin barriers (a shared counter, ~0.2 µs
-  a barrier here, where one parallel loop's dispatch costs ~85 µs, and a sweep of 2e4 grains
-  ~0.5 ms); thread 0 alone runs the step's other phases (prediction, detection, partition,
-  update) while the others wait. A barrier that waits more than ~a minute (threads that never
-  met: fewer workers than ``threads``) is an engine error, not a hang.
+- ``threads`` (P CPU threads): bands across the sample's longer side, 2 × 4 × P of them (fewer
+  where a band would be thinner than a contact's reach), so each colour holds four lanes a
+  thread. One launch runs many steps: P *persistent* threads (one parallel loop of P × 512
+  iterations, of which the first of each 512 works: Taichi's CPU range-for gives each thread at
+  least 512 contiguous iterations) meet at spin barriers (a shared counter: ~0.2 µs a barrier
+  here, where one parallel loop's dispatch costs ~85 µs and a sweep of 2e4 grains ~0.5 ms).
+  Thread 0 alone checks the list and moves the walls; the rest is shared out: the bodies'
+  prediction and update by ranges of bodies; the detection by ranges of grains, each thread into
+  its own region of the contact list, the regions then moved together in thread order (so the
+  list, and the run, do not depend on the threads' timing); the partition's counting sort by
+  ranges of contacts; the warm start and the sweeps by lanes; the walls' forces and the
+  diagnostics as per-thread parts added in thread order. The grains' ids must follow space for a
+  band to be a contiguous range of the arrays (the preparation numbers them so): with ids at
+  random the threads write to the same cache lines and two threads ran slower than one
+  (measured: 0.83× at 2e4 disks, against 1.67× with the preparation's numbering). A barrier
+  that waits more than ~a minute (threads that never met) is an engine error, not a hang.
 - ``colours`` (a GPU): blocks about one contact reach across (2 r_max + alert), so thousands of
-  lanes a colour; a sweep is one launch of four parallel loops over the lanes (one a colour) and
-  a serial loop over the serial lane, the sweeps launched from the host, which reads the
-  residual every ``check_every`` sweeps. Prediction, detection and the update are serialized
-  kernels there (not yet parallel: their cost is stated by the benchmark).
+  lanes a colour; every phase is a launch of parallel loops: the rebuild check, the prediction
+  (the walls' motion on one thread), the detection (each contact at an atomically counted place
+  of the list), the partition (lanes counted and filled with atomics, their starts a serial
+  prefix over the lanes), the warm start and each sweep (a parallel loop a colour over its lanes,
+  the serial lane one lane of its own), the update (the walls' forces and the diagnostics summed
+  with atomics); the host launches the sweeps and reads the residual every ``check_every``.
+  The contacts' order, and so the iterates, then depend on the threads' timing.
 """
 
 import taichi as ti
 
-from gkin.engines.cd.parameters import ALTERNATING, BACKWARD, DIAG, ERR_THREADS, IST, PRM, SHUFFLED
+from gkin.engines.cd.parameters import (ALTERNATING, ATOMIC, BACKWARD, DIAG, ERR_THREADS, IST, PER_THREAD, PRM,
+                                        SHUFFLED)
 
 BANDS_A_THREAD = 4  # the threads kernel's bands: 2 colours × this × threads (thinner: fewer)
 PERSISTENT_CHUNKS = 512  # iterations a thread in the persistent loop (see the module docstring)
@@ -70,6 +82,8 @@ class ParallelNLGS:
         fb.dense(ti.ij, (2, max(self.parts, 1))).place(self.part)
         self.sweep_sums = ti.field(float)  # the colours kernel's sums of a sweep
         fb.dense(ti.i, 2).place(self.sweep_sums)
+        self.bbox = ti.Vector.field(4, float)  # the colours kernel's bounding box of the grains
+        fb.dense(ti.i, 1).place(self.bbox)
         if self.kernel == "threads":
             P, L = self.parts, self.max_lanes + 1
             self.region_count = ti.field(ti.i32)  # contacts each thread detected (in its region)
@@ -83,47 +97,6 @@ class ParallelNLGS:
             fb.dense(ti.ij, (P, DIAG.size)).place(self.dpart)
 
     # ------------------------------------------------------------------ partition
-    @ti.func
-    def partition(self):
-        """The colours kernel's partition (serial): blocks about one contact reach across,
-        lanes, the contacts' order lane by lane (a counting sort, stable)."""
-        n = self.n
-        m = ti.cast(self.ist[IST.NC], ti.i32)
-        lo = self.x[0]
-        hi = self.x[0]
-        for i in range(n):
-            lo = ti.min(lo, self.x[i])
-            hi = ti.max(hi, self.x[i])
-        ext = ti.max(hi - lo, 1e-300)
-        reach = self.prm[PRM.REACH]
-        nx = ti.max(1, ti.cast(ext[0] / reach, ti.i32))
-        ny = ti.max(1, ti.cast(ext[1] / reach, ti.i32))
-        while nx * ny > self.max_lanes - 1:
-            nx = ti.max(1, nx // 2)
-            ny = ti.max(1, ny // 2)
-        self.ist[IST.NX], self.ist[IST.NY] = nx, ny
-        sx, sy = nx / ext[0], ny / ext[1]
-        for i in range(n):
-            self.g_bx[i] = ti.min(ti.cast((self.x[i][0] - lo[0]) * sx, ti.i32), nx - 1)
-            self.g_by[i] = ti.min(ti.cast((self.x[i][1] - lo[1]) * sy, ti.i32), ny - 1)
-        serial = nx * ny
-        for q in range(serial + 1):
-            self.lane_fill[q] = 0
-        for c in range(m):
-            lane = self.contact_lane(c, nx, serial)
-            self.c_lane[c] = lane
-            self.lane_fill[lane] = self.lane_fill[lane] + 1
-        acc = 0
-        for q in range(serial + 1):
-            self.lane_start[q] = acc
-            acc += self.lane_fill[q]
-            self.lane_fill[q] = self.lane_start[q]
-        self.lane_start[serial + 1] = acc
-        for c in range(m):
-            q = self.c_lane[c]
-            self.c_order[self.lane_fill[q]] = c
-            self.lane_fill[q] = self.lane_fill[q] + 1
-
     @ti.func
     def colour_lanes(self, g):
         """Phase g of a sweep: colour g = (g mod 2, g // 2) of the blocks for g < 4, the serial
@@ -318,7 +291,7 @@ class ParallelNLGS:
         n = self.n
         glo, ghi = self.share(p, n)
         self.region_count[p] = 0
-        self.detect_grains(glo, ghi, True, p)
+        self.detect_grains(glo, ghi, PER_THREAD, p)
         lo = self.x[ti.min(glo, n - 1)]
         hi = lo
         for i in range(glo, ghi):
@@ -399,9 +372,9 @@ class ParallelNLGS:
             self.dpart[p, k] = 0.0
         clo, chi = self.contact_share(p, m)
         for c in range(clo, chi):
-            self.finish_contact(c, d, win, True, p)
+            self.finish_contact(c, d, win, PER_THREAD, p)
         blo, bhi = self.share(p, self.nb)
-        self.finish_bodies(blo, bhi, d, win, True, p)
+        self.finish_bodies(blo, bhi, d, win, PER_THREAD, p)
         gen = self.barrier(gen)
         if p == 0:
             for kw in ti.static(range(4)):
@@ -469,20 +442,94 @@ class ParallelNLGS:
 
     # ------------------------------------------------------------------ colours (GPU)
     @ti.kernel
-    def _prepare_colours(self, s: ti.i32, nsteps: ti.i32, window: ti.i32) -> ti.i32:
-        """Step s of an advance up to its sweeps (serialized); 0 when it cannot start."""
+    def _begin_colours(self) -> ti.i32:
+        """1 when the step can start: no error, no grain moved skin/2 (a parallel check)."""
+        half_skin2 = (0.5 * self.skin) ** 2
+        a = (1.0 - self.prm[PRM.THETA]) * self.prm[PRM.DT]
+        for i in range(self.n):
+            dx = self.x[i] + a * self.v[i] - self.nl.x_ref[i]
+            if dx.dot(dx) > half_skin2:
+                self.ist[IST.REBUILD] = 1
         go = 0
+        if self.ist[IST.ERROR] == 0 and self.ist[IST.REBUILD] == 0:
+            go = 1
+        return go
+
+    @ti.kernel
+    def _predict_colours(self, zero_window: ti.i32):
+        """The prediction in parallel loops (the walls' motion on one thread)."""
         ti.loop_config(serialize=True)
         for _ in range(1):
-            if self.ist[IST.ERROR] == 0 and self.needs_rebuild() == 0:
-                if nsteps - s == window:
-                    self.zero_window()
-                self.predict()
-                self.detect()
-                if self.ist[IST.ERROR] == 0:
-                    self.partition()
-                    go = 1
-        return go
+            if zero_window:
+                self.zero_window()
+            self.predict_walls()
+        for b in range(self.nb):
+            self.predict_bodies(b, b + 1)
+        ti.loop_config(serialize=True)
+        for _ in range(1):
+            self.predict_servo()
+        for i in range(self.n):
+            self.place_vertices(i, i + 1)
+
+    @ti.kernel
+    def _detect_colours(self):
+        """Detection in a parallel loop over the grains, each contact at an atomically counted
+        place (the list's order then depends on the threads' timing)."""
+        self.ist[IST.NC] = 0
+        for i in range(self.n):
+            self.detect_grains(i, i + 1, ATOMIC, 0)
+        if self.ist[IST.NC] > self.cap:
+            self.ist[IST.NC] = self.cap
+        self.bbox[0] = ti.Vector([1e300, 1e300, -1e300, -1e300])
+        for i in range(self.n):
+            ti.atomic_min(self.bbox[0][0], self.x[i][0])
+            ti.atomic_min(self.bbox[0][1], self.x[i][1])
+            ti.atomic_max(self.bbox[0][2], self.x[i][0])
+            ti.atomic_max(self.bbox[0][3], self.x[i][1])
+
+    @ti.kernel
+    def _partition_colours(self):
+        """Blocks about one contact reach across; lanes counted, started (a serial prefix over the
+        lanes) and filled in parallel (the order within a lane then depends on the timing); the
+        warm start lane by lane, colour by colour."""
+        bb = self.bbox[0]
+        ext = ti.max(ti.Vector([bb[2] - bb[0], bb[3] - bb[1]]), 1e-300)
+        reach = self.prm[PRM.REACH]
+        nx = ti.max(1, ti.cast(ext[0] / reach, ti.i32))
+        ny = ti.max(1, ti.cast(ext[1] / reach, ti.i32))
+        while nx * ny > self.max_lanes - 1:
+            nx = ti.max(1, nx // 2)
+            ny = ti.max(1, ny // 2)
+        self.ist[IST.NX], self.ist[IST.NY] = nx, ny
+        for i in range(self.n):
+            ex = ti.max(ti.Vector([self.bbox[0][2] - self.bbox[0][0], self.bbox[0][3] - self.bbox[0][1]]), 1e-300)
+            mx, my = ti.cast(self.ist[IST.NX], ti.i32), ti.cast(self.ist[IST.NY], ti.i32)
+            self.g_bx[i] = ti.min(ti.cast((self.x[i][0] - self.bbox[0][0]) * mx / ex[0], ti.i32), mx - 1)
+            self.g_by[i] = ti.min(ti.cast((self.x[i][1] - self.bbox[0][1]) * my / ex[1], ti.i32), my - 1)
+        for q in range(self.max_lanes + 1):
+            self.lane_fill[q] = 0
+        for c in range(ti.cast(self.ist[IST.NC], ti.i32)):
+            lane = self.contact_lane(c, ti.cast(self.ist[IST.NX], ti.i32),
+                                     ti.cast(self.ist[IST.NX] * self.ist[IST.NY], ti.i32))
+            self.c_lane[c] = lane
+            ti.atomic_add(self.lane_fill[lane], 1)
+        ti.loop_config(serialize=True)
+        for _ in range(1):
+            serial = ti.cast(self.ist[IST.NX] * self.ist[IST.NY], ti.i32)
+            acc = 0
+            for q in range(serial + 1):
+                self.lane_start[q] = acc
+                acc += self.lane_fill[q]
+                self.lane_fill[q] = self.lane_start[q]
+            self.lane_start[serial + 1] = acc
+        for c in range(ti.cast(self.ist[IST.NC], ti.i32)):
+            self.c_order[ti.atomic_add(self.lane_fill[self.c_lane[c]], 1)] = c
+        for g in ti.static(range(5)):
+            cx, cnt = self.colour_lanes(g)
+            for k in range(cnt):
+                lane = self.lane_of(g, k, cx)
+                for q in range(self.lane_start[lane], self.lane_start[lane + 1]):
+                    self.warm_start(self.c_order[q])
 
     @ti.kernel
     def _sweep_colours(self, it: ti.i32):
@@ -511,19 +558,27 @@ class ParallelNLGS:
 
     @ti.kernel
     def _finish_colours(self, d: ti.i32, win: ti.i32):
-        ti.loop_config(serialize=True)
-        for _ in range(1):
-            if win:
-                self.ist[IST.AVG_COUNT] = self.ist[IST.AVG_COUNT] + 1
-            self.finish(d, win)
-            self.ist[IST.STEP] = self.ist[IST.STEP] + 1
+        """The update in parallel loops over the contacts and the bodies (atomic sums)."""
+        if win:
+            self.ist[IST.AVG_COUNT] += 1
+        for c in range(ti.cast(self.ist[IST.NC], ti.i32)):
+            self.finish_contact(c, d, win, ATOMIC, 0)
+        for b in range(self.nb):
+            self.finish_bodies(b, b + 1, d, win, ATOMIC, 0)
+        self.ist[IST.STEP] += 1
 
     def _advance_colours(self, nsteps: int, diag_last: int, window: int) -> int:
-        """Up to ``nsteps`` steps of the colours kernel (the sweeps launched from here)."""
+        """Up to ``nsteps`` steps of the colours kernel: each phase one launch (parallel loops),
+        the sweeps launched from here, the residual read every ``check_every`` sweeps."""
         maxit, check = int(self.ist[IST.MAXIT]), int(self.ist[IST.CHECK])
         for s in range(nsteps):
-            if not self._prepare_colours(s, nsteps, window):
+            if not self._begin_colours():
                 return s
+            self._predict_colours(int(nsteps - s == window))
+            self._detect_colours()
+            if int(self.ist[IST.ERROR]) != 0:
+                return s
+            self._partition_colours()
             it = 0
             if int(self.ist[IST.NC]) == 0:
                 self._converged_colours(0)

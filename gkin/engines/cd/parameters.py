@@ -23,6 +23,10 @@ IST = Slots("CONDITION", "REBUILD", "ERROR", "STEP", "NC", "ITER", "ORDER", "MAX
 DIAG = Slots("UNBAL", "SUMFN", "NCONTACT", "KE", "SLIDING", "RES", "ITSUM", "STEPS", "UNCONV")
 
 ERR_OVERFLOW, ERR_CONTACTS, ERR_THREADS = 1, 2, 3
+# how a phase shared between kernels adds up what several contacts or bodies share (a wall's
+# force, the diagnostics, the contact list's length): one thread in order; each of the threads
+# kernel's threads its own part, added in thread order after the phase; atomics (the GPU's)
+SERIAL, PER_THREAD, ATOMIC = 0, 1, 2
 PAIR_SLOTS = 2  # contact points per grain pair (two polygons' parallel faces)
 WALL_SLOTS = 2  # contact points per grain and wall (a polygon's flat face: two)
 

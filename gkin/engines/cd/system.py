@@ -14,8 +14,8 @@ from gkin.engines.cd.contacts import ContactRecord
 from gkin.engines.cd.detection import Detection
 from gkin.engines.cd.nlgs import NLGS
 from gkin.engines.cd.parallel import ParallelNLGS
-from gkin.engines.cd.parameters import (DIAG, ERR_CONTACTS, ERR_OVERFLOW, ERR_THREADS, IST, PRM, WALL_SLOTS,
-                                        decode_slot)
+from gkin.engines.cd.parameters import (ATOMIC, DIAG, ERR_CONTACTS, ERR_OVERFLOW, ERR_THREADS, IST, PER_THREAD, PRM,
+                                        SERIAL, WALL_SLOTS, decode_slot)
 from gkin.engines.engine import EngineBase, EngineError, unbalanced_ratio
 from gkin.engines.walls import FIXED, ISOTROPIC, SERVO, VELOCITY, wall_normal
 
@@ -326,15 +326,17 @@ class ContactDynamics(Bodies, Detection, NLGS, ParallelNLGS, ContactRecord, Engi
                 self.v[n + k] = u * nrm + h * self.im[n + k] * (f * nrm)
 
     @ti.func
-    def add_diag(self, k: ti.template(), val, threaded: ti.template(), p):
-        """Add to diagnostic k (the threads kernel: to thread p's part, summed after the step)."""
-        if ti.static(threaded):
+    def add_diag(self, k: ti.template(), val, mode: ti.template(), p):
+        """Add to diagnostic k (PER_THREAD: to thread p's part, summed after the step)."""
+        if ti.static(mode == PER_THREAD):
             self.dpart[p, k] = self.dpart[p, k] + val
+        elif ti.static(mode == ATOMIC):
+            ti.atomic_add(self.diag[k], val)
         else:
             self.diag[k] = self.diag[k] + val
 
     @ti.func
-    def finish_contact(self, c, diag, window, threaded: ti.template(), p):
+    def finish_contact(self, c, diag, window, mode: ti.template(), p):
         """Contact c after the solve: its impulses kept for the next step's warm start (and, in
         the averaging window, added to their sums); its wall's force; slipping or not."""
         h = self.prm[PRM.DT]
@@ -352,7 +354,10 @@ class ContactDynamics(Bodies, Detection, NLGS, ParallelNLGS, ContactRecord, Engi
                 nl.hist[k][4 + sl] = nl.hist[k][4 + sl] + rn
                 nl.hist[k][5 + sl] = nl.hist[k][5 + sl] + rt
             if rn > 0.0 or self.c_flag[c] != 0:
-                nl.flags[k] = nl.flags[k] | ACTIVE
+                if ti.static(mode == ATOMIC):  # the pair's other point may be another thread's
+                    ti.atomic_or(nl.flags[k], ACTIVE)
+                else:
+                    nl.flags[k] = nl.flags[k] | ACTIVE
         else:
             i, kw = owner, wall
             sl = 2 * slot
@@ -365,8 +370,12 @@ class ContactDynamics(Bodies, Detection, NLGS, ParallelNLGS, ContactRecord, Engi
                 fs = rn / h
             if rn > 0.0:
                 cnt = 1
-            if ti.static(threaded):
+            if ti.static(mode == PER_THREAD):
                 self.fpart[p, kw] = self.fpart[p, kw] + ti.Vector([rn / h, fs, cnt])
+            elif ti.static(mode == ATOMIC):
+                ti.atomic_add(self.force_sum[kw], fs)
+                ti.atomic_add(self.force[kw], rn / h)
+                ti.atomic_add(self.n_wall_contacts[kw], cnt)
             else:
                 if window:
                     self.force_sum[kw] = self.force_sum[kw] + fs
@@ -378,13 +387,13 @@ class ContactDynamics(Bodies, Detection, NLGS, ParallelNLGS, ContactRecord, Engi
                     ti.abs(self.slip(c)) > slip_min:
                 self.c_flag[c] = SLIDING
         if diag and rn > 0.0:
-            self.add_diag(DIAG.SUMFN, rn / h, threaded, p)
-            self.add_diag(DIAG.NCONTACT, 1.0, threaded, p)
+            self.add_diag(DIAG.SUMFN, rn / h, mode, p)
+            self.add_diag(DIAG.NCONTACT, 1.0, mode, p)
             if self.c_flag[c] == SLIDING:
-                self.add_diag(DIAG.SLIDING, 1.0, threaded, p)
+                self.add_diag(DIAG.SLIDING, 1.0, mode, p)
 
     @ti.func
-    def finish_bodies(self, lo, hi, diag, window, threaded: ti.template(), p):
+    def finish_bodies(self, lo, hi, diag, window, mode: ti.template(), p):
         """Bodies lo … hi − 1 after the solve: q⁺ = q_m + θ h v⁺; their net force and kinetic
         energy for the diagnostics."""
         h = self.prm[PRM.DT]
@@ -399,10 +408,10 @@ class ContactDynamics(Bodies, Detection, NLGS, ParallelNLGS, ContactRecord, Engi
                 if window:
                     dv = v - self.v_win[b]
                     k_steps = ti.cast(self.ist[IST.AVG_COUNT], float)
-                self.add_diag(DIAG.UNBAL, dv.norm() / (k_steps * h * self.im[b][0]), threaded, p)
-                self.add_diag(DIAG.KE, 0.5 * v.dot(v) / self.im[b][0], threaded, p)
+                self.add_diag(DIAG.UNBAL, dv.norm() / (k_steps * h * self.im[b][0]), mode, p)
+                self.add_diag(DIAG.KE, 0.5 * v.dot(v) / self.im[b][0], mode, p)
                 if self.ii[b] > 0.0:
-                    self.add_diag(DIAG.KE, 0.5 * self.w[b] * self.w[b] / self.ii[b], threaded, p)
+                    self.add_diag(DIAG.KE, 0.5 * self.w[b] * self.w[b] / self.ii[b], mode, p)
             self.x[b] = self.x[b] + (a * v)
             if b < n:
                 self.ang[b] = self.ang[b] + (a * self.w[b])
@@ -413,8 +422,8 @@ class ContactDynamics(Bodies, Detection, NLGS, ParallelNLGS, ContactRecord, Engi
         them to their sums); walls' forces; q⁺ = q_m + θ h v⁺."""
         m = ti.cast(self.ist[IST.NC], ti.i32)
         for c in range(m):
-            self.finish_contact(c, diag, window, False, 0)
-        self.finish_bodies(0, self.nb, diag, window, False, 0)
+            self.finish_contact(c, diag, window, SERIAL, 0)
+        self.finish_bodies(0, self.nb, diag, window, SERIAL, 0)
 
     @ti.func
     def step(self, diag: ti.i32, window: ti.i32):
