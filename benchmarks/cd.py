@@ -19,7 +19,8 @@ complete, its wall time to 20 % axial strain and their sum.
     python benchmarks/cd.py --store out/rotation.zarr
     python benchmarks/cd.py --steps 200 --shapes disks --no-peer
     python benchmarks/cd.py --threads 2 --shapes disks polygons         # the parallel solver's scaling
-    python benchmarks/cd.py --threads 2 --compare-kernels --shapes disks  # its friction angles
+    python benchmarks/cd.py --threads 2 --compare-kernels --reference-order  # its friction angles
+    python benchmarks/cd.py --arch gpu --tiles 50 500 --shapes disks       # the colours kernel, 1e5 and 1e6
 
 ``--threads T`` measures the threads kernel (gkin.engines.cd.parallel) against the serial one on
 T threads, on the Tab. II sample tiled 1, 4 and 10 times (2000 to 20000 grains; the tiles' seams
@@ -73,11 +74,15 @@ def main(argv=None) -> int:
                     help="> 1: the parallel solver's scaling instead (threads kernel against the serial one)")
     ap.add_argument("--tiles", type=int, nargs="*", default=[1, 4, 10],
                     help="with --threads: sample sizes, in copies of the 2000-grain sample")
+    ap.add_argument("--arch", default="cpu", choices=("cpu", "gpu"),
+                    help="with --threads: gpu measures the colours kernel (the engine's on a GPU) alone")
+    ap.add_argument("--reference-order", action="store_true",
+                    help="with --compare-kernels: also the serial kernel sweeping backward (what an order alone changes)")
     ap.add_argument("--compare-kernels", action="store_true",
                     help="with --threads: each Tab. II test of the store run again from its frame 0 with the threads "
                          "kernel, its friction angles against the stored (serial) run's")
     args = ap.parse_args(argv)
-    if args.threads > 1:
+    if args.threads > 1 or args.arch == "gpu":
         return compare_kernels(args) if args.compare_kernels else scaling(args)
 
     from gkin import config
@@ -181,7 +186,8 @@ def scaling(args) -> int:
     from gkin.engines.biaxial import BiaxialTest
     from gkin.engines.cd import ContactDynamics
 
-    backend.init("cpu", args.threads, "f64")
+    backend.init(args.arch, args.threads, "f64")
+    kernels = ("serial", "threads") if args.arch == "cpu" else ("colours",)
     spec = importlib.util.spec_from_file_location("bench_dem", ROOT / "benchmarks" / "dem.py")
     bench_dem = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(bench_dem)
@@ -195,7 +201,9 @@ def scaling(args) -> int:
             raw["backend"] = {"threads": args.threads}
             steps = max(5, min(args.steps, 200000 // n))
             res = {}
-            for kernel in ("serial", "threads"):
+            ContactDynamics.FORCE_KERNEL = None
+            auto = ContactDynamics.kernel_for(n, args.threads)
+            for kernel in kernels:
                 ContactDynamics.FORCE_KERNEL = kernel
                 t = BiaxialTest(config.from_dict(raw))
                 t.restore(pk["grains"], pk["reference"], pk["state"])
@@ -211,14 +219,17 @@ def scaling(args) -> int:
                     sweeps.append(d["mean_iterations"])
                 k = max(range(args.reps), key=lambda q: rates[q])
                 res[kernel] = rates[k]
-                line = {"engine": "cd", "shape": cfg0.sample.shape, "n": n, "threads": args.threads, "arch": "cpu",
-                        "kernel": kernel, "engine_default_kernel": ContactDynamics.kernel_for(n, args.threads),
+                line = {"engine": "cd", "shape": cfg0.sample.shape, "n": n, "threads": args.threads, "arch": args.arch,
+                        "kernel": kernel, "engine_default_kernel": auto,
                         "engine_switches_at_n": ContactDynamics.PARALLEL_MIN_GRAINS, "steps": steps,
                         "reps": args.reps, "contact_iterations_per_s": float(f"{rates[k]:.3g}"),
                         "spread": [float(f"{min(rates):.3g}"), float(f"{max(rates):.3g}")],
                         "candidate_iterations_per_s": float(f"{cand[k]:.3g}"), "sweeps_per_step": round(sweeps[k], 1),
                         "candidates": d["candidates"]}
-                if kernel == "threads":
+                if kernel == "colours":
+                    line["limited_by"] = ("per sweep one launch of five parallel loops (four colours, the serial lane's "
+                                          "walls on one thread); the partition's prefix over the lanes is serial")
+                elif kernel == "threads":
                     line["ratio_to_serial"] = round(rates[k] / res["serial"], 2)
                     line["limited_by"] = ("per sweep: the four colours' lanes then the walls' serial lane, a spin barrier "
                                           "after each (~0.2 us); the lanes' imbalance and the serial lane (walls) wait at "
@@ -227,7 +238,10 @@ def scaling(args) -> int:
                     line["limited_by"] = "sequential Gauss-Seidel sweeps (one thread)"
                 print(json.dumps(line), flush=True)
                 t.release()
-            ratios[n] = res["threads"] / res["serial"]
+            if "threads" in res:
+                ratios[n] = res["threads"] / res["serial"]
+        if not ratios:
+            continue
         pays = [n for n, r in sorted(ratios.items()) if r > 1.0]
         print(json.dumps({"engine": "cd", "shape": shape, "threads": args.threads,
                           "scaling": {str(n): round(r, 2) for n, r in sorted(ratios.items())},
@@ -275,24 +289,29 @@ def compare_kernels(args) -> int:
             continue
         raw = config.to_dict(cfg)
         raw["backend"] = {"threads": args.threads}
-        ContactDynamics.FORCE_KERNEL = "threads"
-        t = BiaxialTest(config.from_dict(raw))
-        t.restore(run.grains(), run.attrs["reference"], run.state(0))
-        t.sys.set_condition(cfg.compression.condition)
-        frames = Frames()
-        t0 = time.perf_counter()
-        t.run_frames(frames, run.n_frames - 1, t.steps_per_frame(cfg.compression.frame_every), {})
-        el = time.perf_counter() - t0
-        t.release()
         ea = run.series("axial_strain")
         ser = angles(run.series("stress")[1:], ea[1:])
-        par = angles([f.stress for f in frames[1:]], ea[1:])
-        print(json.dumps({"engine": "cd", "shape": cfg.sample.shape, "n": cfg.sample.n_grains, "threads": args.threads,
-                          "axial_strain": round(float(ea[-1]), 4), "frames": run.n_frames,
-                          "serial_peak_deg": round(ser[0], 2), "threads_peak_deg": round(par[0], 2),
-                          "peak_difference_deg": round(par[0] - ser[0], 2),
-                          "serial_late_mean_deg": round(ser[1], 2), "threads_late_mean_deg": round(par[1], 2),
-                          "threads_wall_s": round(el, 1)}), flush=True)
+        out = {"engine": "cd", "shape": cfg.sample.shape, "n": cfg.sample.n_grains, "threads": args.threads,
+               "axial_strain": round(float(ea[-1]), 4), "frames": run.n_frames,
+               "serial_peak_deg": round(ser[0], 2), "serial_late_mean_deg": round(ser[1], 2)}
+        # the threads kernel; and, the scale of what a sweep order alone changes, the serial
+        # kernel sweeping backward
+        for name, kernel, order in (("threads", "threads", cfg.cd.sweep_order), ("serial_backward", "serial", "backward")):
+            if name == "serial_backward" and not args.reference_order:
+                continue
+            ContactDynamics.FORCE_KERNEL = kernel
+            t = BiaxialTest(config.from_dict({**raw, "cd": {**raw["cd"], "sweep_order": order}}))
+            t.restore(run.grains(), run.attrs["reference"], run.state(0))
+            t.sys.set_condition(cfg.compression.condition)
+            frames = Frames()
+            t0 = time.perf_counter()
+            t.run_frames(frames, run.n_frames - 1, t.steps_per_frame(cfg.compression.frame_every), {})
+            el = time.perf_counter() - t0
+            t.release()
+            par = angles([f.stress for f in frames[1:]], ea[1:])
+            out.update({f"{name}_peak_deg": round(par[0], 2), f"{name}_peak_difference_deg": round(par[0] - ser[0], 2),
+                        f"{name}_late_mean_deg": round(par[1], 2), f"{name}_wall_s": round(el, 1)})
+        print(json.dumps(out), flush=True)
     return 0
 
 

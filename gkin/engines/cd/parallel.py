@@ -415,8 +415,7 @@ class ParallelNLGS:
                         break
                     blo, bhi = self.share(p, self.nb)
                     self.predict_bodies(blo, bhi)
-                    glo, ghi = self.share(p, self.n)
-                    self.place_vertices(glo, ghi)
+                    self.place_vertices(blo, ti.min(bhi, self.n))  # the grains it just moved
                     gen = self.barrier(gen)
                     if p == 0:
                         self.predict_servo()

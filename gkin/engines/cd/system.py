@@ -123,9 +123,10 @@ class ContactDynamics(Bodies, Detection, NLGS, ParallelNLGS, ContactRecord, Engi
 
     # Kernels (gkin.engines.cd.parallel): "serial" (one serialized launch for many steps),
     # "threads" (a CPU's threads: lanes of bands, persistent threads), "colours" (a GPU). The
-    # threads kernel pays from this many grains on 2 threads (benchmarks/cd.py --threads 2
-    # measures it); below, a multi-threaded run uses the serial kernel.
-    PARALLEL_MIN_GRAINS = 5000
+    # threads kernel pays from the smallest Tab. II sample measured, 2000 grains, on 2 threads
+    # (benchmarks/cd.py --threads 2: 1.17x disks, 1.30x polygons); below, a multi-threaded run
+    # uses the serial kernel.
+    PARALLEL_MIN_GRAINS = 2000
     FORCE_KERNEL: str | None = None  # benchmarks and tests may pin one
 
     @classmethod
