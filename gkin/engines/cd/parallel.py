@@ -35,7 +35,8 @@ Kernels (:meth:`gkin.engines.cd.ContactDynamics.kernel_for`):
   diagnostics as per-thread parts added in thread order. The grains' ids must follow space for a
   band to be a contiguous range of the arrays (the preparation numbers them so): with ids at
   random the threads write to the same cache lines and two threads ran slower than one
-  (measured: 0.83× at 2e4 disks, against 1.67× with the preparation's numbering). A barrier
+  (measured: 0.83× of one thread at 2e4 disks, 100 sweeps a step; 1.67× with the preparation's
+  numbering; benchmarks/RESULTS.md). A barrier
   that waits more than ~a minute (threads that never met) is an engine error, not a hang.
 - ``colours`` (a GPU): blocks about one contact reach across (2 r_max + alert), so thousands of
   lanes a colour; every phase is a launch of parallel loops: the rebuild check, the prediction
