@@ -123,18 +123,7 @@ class DEM(EngineBase):
     # from this many grains (benchmarks/dem.py measures the crossover); below it a multi-threaded
     # run uses the serialized kernel.
     PARALLEL_MIN_GRAINS = 30000
-    FORCE_KERNEL: str | None = None  # benchmarks and tests may pin one
-
-    @classmethod
-    def kernel_for(cls, n: int, threads: int) -> str:
-        """The kernel a system of ``n`` grains runs with ``threads`` CPU threads (or a GPU)."""
-        from gkin.engines import backend
-
-        if cls.FORCE_KERNEL is not None:
-            return cls.FORCE_KERNEL
-        if (backend.current() or {}).get("arch") == "gpu":
-            return "parallel"
-        return "slabs" if threads > 1 and n >= cls.PARALLEL_MIN_GRAINS else "serial"
+    THREADS_KERNEL, GPU_KERNEL = "slabs", "parallel"
 
     # Taichi compiles kernels per instance (a few seconds each): a released system is kept and
     # handed out again for the same compile-time shape, so a worker running many runs of one

@@ -94,6 +94,26 @@ class EngineBase(PooledSystem):
     CHUNK_STEPS = 1000
     average_steps = 1
 
+    # ------------------------------------------------------------------ which kernel
+    # Each engine has a serialized kernel ("serial"), a kernel for a CPU's threads and one for a
+    # GPU; the CPU threads' kernel runs from PARALLEL_MIN_GRAINS grains (below it, several threads
+    # are slower than one: the engines' benchmarks measure the crossover).
+    THREADS_KERNEL: str
+    GPU_KERNEL: str
+    PARALLEL_MIN_GRAINS: int
+    FORCE_KERNEL: str | None = None  # benchmarks and tests may pin one
+
+    @classmethod
+    def kernel_for(cls, n: int, threads: int) -> str:
+        """The kernel a system of ``n`` grains runs with ``threads`` CPU threads (or a GPU)."""
+        from gkin.engines import backend
+
+        if cls.FORCE_KERNEL is not None:
+            return cls.FORCE_KERNEL
+        if (backend.current() or {}).get("arch") == "gpu":
+            return cls.GPU_KERNEL
+        return cls.THREADS_KERNEL if threads > 1 and n >= cls.PARALLEL_MIN_GRAINS else "serial"
+
     # ------------------------------------------------------------------ time
     @property
     def dt(self) -> float:

@@ -112,6 +112,16 @@ class NLGS:
         return stride
 
     @ti.func
+    def sweep_position(self, s, na, stride, backward, shuffled):
+        """Where in a list of na contacts the s-th local solve of a sweep is (the sweep order)."""
+        q = s
+        if backward:
+            q = na - 1 - s
+        elif shuffled:
+            q = ti.cast((ti.cast(s, ti.i64) * stride) % na, ti.i32)
+        return q
+
+    @ti.func
     def solve(self):
         """Non-linear Gauss–Seidel to the tolerance (or max_iterations sweeps)."""
         m = ti.cast(self.ist[IST.NC], ti.i32)
@@ -133,11 +143,7 @@ class NLGS:
             sd, sr = 0.0, 0.0
             backward = order == BACKWARD or (order == ALTERNATING and it % 2 == 1)
             for s in range(na):
-                q = s
-                if backward:
-                    q = na - 1 - s
-                elif order == SHUFFLED:
-                    q = ti.cast((ti.cast(s, ti.i64) * stride) % na, ti.i32)
+                q = self.sweep_position(s, na, stride, backward, order == SHUFFLED)
                 c = q
                 if not full:
                     c = self.c_active[q]

@@ -137,11 +137,7 @@ class ParallelNLGS:
         backward = order == BACKWARD or (order == ALTERNATING and it % 2 == 1)
         sd, sr = 0.0, 0.0
         for s in range(na):
-            q = s
-            if backward:
-                q = na - 1 - s
-            elif order == SHUFFLED:
-                q = ti.cast((ti.cast(s, ti.i64) * stride) % na, ti.i32)
+            q = self.sweep_position(s, na, stride, backward, order == SHUFFLED)
             c = 0
             if full:
                 c = self.c_order[base + q]

@@ -127,18 +127,7 @@ class ContactDynamics(Bodies, Detection, NLGS, ParallelNLGS, ContactRecord, Engi
     # (benchmarks/cd.py --threads 2: 1.17x disks, 1.30x polygons); below, a multi-threaded run
     # uses the serial kernel.
     PARALLEL_MIN_GRAINS = 2000
-    FORCE_KERNEL: str | None = None  # benchmarks and tests may pin one
-
-    @classmethod
-    def kernel_for(cls, n: int, threads: int) -> str:
-        """The kernel a system of ``n`` grains runs with ``threads`` CPU threads (or a GPU)."""
-        from gkin.engines import backend
-
-        if cls.FORCE_KERNEL is not None:
-            return cls.FORCE_KERNEL
-        if (backend.current() or {}).get("arch") == "gpu":
-            return "colours"
-        return "threads" if threads > 1 and n >= cls.PARALLEL_MIN_GRAINS else "serial"
+    THREADS_KERNEL, GPU_KERNEL = "threads", "colours"
 
     @staticmethod
     def _vmax(grains, vmax=None) -> int:
