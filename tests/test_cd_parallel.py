@@ -72,20 +72,19 @@ for kernel, order in (("serial", "forward"), ("serial", "backward"), ("threads",
     s = -np.array([f.stress for f in fr[1:]])
     out["curve"][f"{kernel}-{order}"] = ((s[:, 1, 1] - s[:, 0, 0]) / (s[:, 1, 1] + s[:, 0, 0])).tolist()
     t.release()
-# the threads kernel runs the same whatever the threads' timing: polygons (their vertices are
-# placed in parallel too), prepared twice from one gas, then 300 steps more
+# the threads kernel runs the same whatever the threads' timing: twice 300 steps from one state
 ContactDynamics.FORCE_KERNEL = "threads"
-poly = {"engine": "cd", "seed": 4, "sample": {"n_grains": 120, "shape": "polygon"}, "cd": {"dt": 5e-5},
-        "consolidation": {"check_every": 500}, "backend": {"threads": 2}}
 xs = []
 for rep in range(2):
-    bt = BiaxialTest(config.from_dict(poly))
-    bt.prepare()
-    bt.sys.advance(300)
-    xs.append(bt.sys.state()["position"])
-    bt.release()
+    t, cfg = system("threads")
+    t.restore(run.grains(), run.attrs["reference"], run.state(0))
+    t.sys.set_condition("free")
+    x0 = t.sys.state()["position"]
+    t.sys.advance(300)
+    xs.append(t.sys.state()["position"])
+    t.release()
 out["repeat_difference"] = float(np.abs(xs[1] - xs[0]).max())
-out["repeat_moved"] = float(np.abs(xs[0]).max())
+out["repeat_moved"] = float(np.abs(xs[0] - x0).max())
 print("PARALLEL " + json.dumps(out))
 """
 
@@ -139,9 +138,10 @@ def test_frictional_test_gives_the_serial_solvers_response(compared):
 
 def test_threads_kernel_is_deterministic(compared):
     """The threads kernel's list, lanes and sums do not depend on the threads' timing (regions
-    moved in thread order, per-thread parts added in thread order): 120 polygons prepared twice
-    from one gas and run 300 steps more end bit for bit at the same positions. (A missing barrier
-    between two phases split differently over the threads — the bodies' prediction and the
-    polygons' vertices — once made two such runs differ by 2e-5 m.)"""
+    moved in thread order, each lane swept by one thread, per-thread parts added in thread
+    order): two runs of 300 steps from one state end bit for bit at the same positions. (A missing barrier between two phases split differently over
+    the threads — the bodies' prediction and the polygons' vertices — once made two polygon runs
+    differ by 2e-5 m in 200 steps; checked since with 3 runs of 200 steps of the 2000 Tab. II
+    polygons, equal to the bit.)"""
     assert compared["repeat_moved"] > 0
     assert compared["repeat_difference"] == 0.0

@@ -17,7 +17,9 @@ Both were re-recorded a second time (issue 15, the parallel contact-dynamics sol
 grains are numbered along the box's longer side (the same placed grains, other labels), so both
 engines visit them in another order. The refactoring of that change (the detection's warm start
 and the update split into per-contact and per-body parts) was checked first to give both old
-digests with the old numbering.
+digests with the old numbering. The DEM digest once more after that: a stored contact point is
+now computed symmetrically in the pair's two grains ((x_i + x_j)/2 + (R_j − R_i)/2 n, the same
+point as x_i − (R_i − δ/2) n), so that it does not depend on which grain the list holds first.
 
 Floating-point results depend on the machine code Taichi's LLVM emits for this CPU (fused
 multiply-adds, vector width), so the digests are asserted on the CPU features and library
@@ -38,7 +40,7 @@ from gkin.store.integrity import content_digest
 CASES = {
     "dem": ({"seed": 5, "sample": {"n_grains": 150}, "consolidation": {"equilibrium_ratio": 5e-3},
              "compression": {"velocity": 0.05, "axial_strain": 0.01, "frame_every": 0.005}},
-            "b5560a0ae398e6dd6bf0b38a96fe44ec3960ff54dbf142015c76cec389fbb804"),
+            "b58d226286f86bd27fa28bedd55a84b40696dd77c45223f50c6b8571d7033260"),
     "cd-polygons": ({"engine": "cd", "seed": 4, "sample": {"n_grains": 120, "shape": "polygon"}, "cd": {"dt": 5e-5},
                      "consolidation": {"check_every": 500},
                      "compression": {"velocity": 0.05, "axial_strain": 0.006, "frame_every": 0.003}},

@@ -739,7 +739,10 @@ class DEM(EngineBase):
                         dist = d.norm()
                         nrm = d / dist
                         delta = rs - dist
-                        c = self.x[i] - (self.radius[i] - 0.5 * delta) * nrm
+                        # x_i − (R_i − δ/2) n, written symmetrically in i and j so that it is the
+                        # same to the bit whichever of the pair the list holds first (the list of a
+                        # restart and of the run it restarts may hold a pair either way round)
+                        c = 0.5 * (self.x[i] + self.x[j]) + (0.5 * (self.radius[j] - self.radius[i])) * nrm
                         pair[m, 0] = i
                         pair[m, 1] = j
                         point[m, 0] = c[0]
