@@ -164,9 +164,14 @@ class NLGS:
                     res = ti.sqrt(sd / sr)
                 if res < tol or it >= maxit:
                     done = True
+        self.record_solve(it, res)
+
+    @ti.func
+    def record_solve(self, it, res):
+        """The step's sweeps and residual, and the sums over the advance's steps."""
         self.ist[IST.ITER] = it
         self.diag[DIAG.RES] = res
         self.diag[DIAG.ITSUM] = self.diag[DIAG.ITSUM] + it
         self.diag[DIAG.STEPS] = self.diag[DIAG.STEPS] + 1
-        if it >= maxit and res >= tol:
+        if it >= ti.cast(self.ist[IST.MAXIT], ti.i32) and res >= self.prm[PRM.TOL]:
             self.diag[DIAG.UNCONV] = self.diag[DIAG.UNCONV] + 1

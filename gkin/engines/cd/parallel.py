@@ -161,15 +161,6 @@ class ParallelNLGS:
         check = ti.cast(self.ist[IST.CHECK], ti.i32)
         return it == 0 or (it + 1) % check == 0 or it + 1 >= ti.cast(self.ist[IST.MAXIT], ti.i32)
 
-    @ti.func
-    def record_solve(self, it, res):
-        self.ist[IST.ITER] = it
-        self.diag[DIAG.RES] = res
-        self.diag[DIAG.ITSUM] = self.diag[DIAG.ITSUM] + it
-        self.diag[DIAG.STEPS] = self.diag[DIAG.STEPS] + 1
-        if it >= ti.cast(self.ist[IST.MAXIT], ti.i32) and res >= self.prm[PRM.TOL]:
-            self.diag[DIAG.UNCONV] = self.diag[DIAG.UNCONV] + 1
-
     # ------------------------------------------------------------------ persistent threads
     @ti.func
     def barrier(self, gen):
