@@ -430,13 +430,9 @@ class ParallelNLGS:
     # ------------------------------------------------------------------ colours (GPU)
     @ti.kernel
     def _begin_colours(self) -> ti.i32:
-        """1 when the step can start: no error, no grain moved skin/2 (a parallel check)."""
-        half_skin2 = (0.5 * self.skin) ** 2
-        a = (1.0 - self.prm[PRM.THETA]) * self.prm[PRM.DT]
-        for i in range(self.n):
-            dx = self.x[i] + a * self.v[i] - self.nl.x_ref[i]
-            if dx.dot(dx) > half_skin2:
-                self.ist[IST.REBUILD] = 1
+        """1 when the step can start: no error, no grain moved skin/2 (the check's loop is a
+        parallel one here, at the kernel's top level)."""
+        self.needs_rebuild()
         go = 0
         if self.ist[IST.ERROR] == 0 and self.ist[IST.REBUILD] == 0:
             go = 1
