@@ -20,9 +20,14 @@ and the update split into per-contact and per-body parts) was checked first to g
 digests with the old numbering. The DEM digest once more after that: a stored contact point is
 now computed symmetrically in the pair's two grains ((x_i + x_j)/2 + (R_j − R_i)/2 n, the same
 point as x_i − (R_i − δ/2) n), so that it does not depend on which grain the list holds first.
+Both once more (issue 15): Taichi now compiles with IEEE arithmetic (``fast_math`` off,
+:mod:`gkin.engines.backend`), so LLVM no longer reassociates sums and products; the same
+formulas, rounded as written. The DEM change committed with it (the local damping by selects,
+the walls' mass division only where a damped contact needs it) was checked to give this new
+DEM digest with the code before it, under IEEE arithmetic: it changed no bit.
 
-Floating-point results depend on the machine code Taichi's LLVM emits for this CPU (fused
-multiply-adds, vector width), so the digests are asserted on the CPU features and library
+Floating-point results may still depend on the machine code Taichi's LLVM emits for this CPU
+(the libm it calls, vector width), so the digests are asserted on the CPU features and library
 versions they were recorded with, and the test says so and skips elsewhere.
 """
 
@@ -40,11 +45,11 @@ from gkin.store.integrity import content_digest
 CASES = {
     "dem": ({"seed": 5, "sample": {"n_grains": 150}, "consolidation": {"equilibrium_ratio": 5e-3},
              "compression": {"velocity": 0.05, "axial_strain": 0.01, "frame_every": 0.005}},
-            "b58d226286f86bd27fa28bedd55a84b40696dd77c45223f50c6b8571d7033260"),
+            "b7a963bab018b215ebd139a763dff0b92f19b355ef61012f87070f7e727b4627"),
     "cd-polygons": ({"engine": "cd", "seed": 4, "sample": {"n_grains": 120, "shape": "polygon"}, "cd": {"dt": 5e-5},
                      "consolidation": {"check_every": 500},
                      "compression": {"velocity": 0.05, "axial_strain": 0.006, "frame_every": 0.003}},
-                    "fa25ad186130ab62ea0784eaf0a6d573d4d4bebb1a6dcc8e96528a60286d1640"),
+                    "e24ae278a22ca247cc3d98a93817a0ec7f7526f303452eeb962df2cac615f0d6"),
 }
 RECORDED_ON = {"machine": "x86_64", "cpu_flags": ("avx2", "avx512dq", "avx512f", "fma"), "taichi": "1.7.4"}
 

@@ -29,13 +29,18 @@ def init(arch: str = "cpu", threads: int = 1, precision: str = "f64") -> dict:
     import taichi as ti
 
     fp = {"f64": ti.f64, "f32": ti.f32}[precision]
+    # IEEE arithmetic (fast_math off): Taichi's default lets LLVM reassociate sums and products,
+    # so the bits of a trajectory changed with any edit of a kernel that kept its formulas (and
+    # with the compiler's whims); without it they change only when a formula or an order of
+    # summation does. Measured free here: the DEM's and contact dynamics' rates are the same
+    # either way (benchmarks/RESULTS.md).
     if arch == "gpu":
         found = gpu_arch()
         if found is None:
             raise BackendError("arch = 'gpu' in [backend]: no GPU backend is available on this machine (use 'cpu')")
-        ti.init(arch=getattr(ti, found), default_fp=fp, log_level=ti.WARN)
+        ti.init(arch=getattr(ti, found), default_fp=fp, log_level=ti.WARN, fast_math=False)
     elif arch == "cpu":
-        ti.init(arch=ti.cpu, cpu_max_num_threads=int(threads), default_fp=fp, log_level=ti.WARN)
+        ti.init(arch=ti.cpu, cpu_max_num_threads=int(threads), default_fp=fp, log_level=ti.WARN, fast_math=False)
     else:
         raise BackendError(f"arch = {arch!r} in [backend]: must be one of 'cpu', 'gpu'")
     _STATE = want

@@ -34,7 +34,9 @@ forces are summed in, and on one machine usually bit for bit):
   on the grains (only the four walls' force sums are atomic).
 Precision: everything is f64. Positions must be (a step moves a grain by ~1e-8 m at 0.1 m from
 the origin, below f32's resolution there), and so must the overlap δ = R_i + R_j − |x_i − x_j|
-(1e-6 m out of 2e-3 m) and the shear spring, an accumulated sum of small increments.
+(1e-6 m out of 2e-3 m) and the shear spring, an accumulated sum of small increments. The
+arithmetic is IEEE (:mod:`gkin.engines.backend` turns Taichi's fast math off): every sum and
+product is rounded as written, in the order written.
 """
 
 
@@ -58,6 +60,14 @@ DIAG = Slots("UNBAL", "SUMFN", "NCONTACT", "KE", "SLIDING")
 
 ERR_OVERFLOW = 1
 SLAB_CHUNKS = 512  # iterations a slab in the slab kernel's parallel loop (see _step_slabs)
+
+
+@ti.func
+def local_damping(force, velocity, alpha):
+    """PFC's local damping F − α |F| sign(v), per component, by selects (the bits of the product
+    with sign(v) ∈ {−1, 0, 1}, in fewer instructions than the sign's comparisons and conversions)."""
+    a = alpha * ti.abs(force)
+    return force - ti.select(velocity > 0.0, a, ti.select(velocity < 0.0, -a, 0.0 * a))
 
 
 @ti.data_oriented
@@ -281,10 +291,7 @@ class DEM(EngineBase):
         nl = self.nl
         xi, vi, wi, ri = self.x[i], self.v[i], self.w[i], self.radius[i]
         mi_inv = self.inv_mass[i]
-        mass_i = 0.0
-        if mi_inv > 0.0:
-            mass_i = 1.0 / mi_inv
-        fi, mom_i, nc, sfn = self.walls.contact(i, xi, vi, wi, ri, mass_i, bn, bs, dt, part)
+        fi, mom_i, nc, sfn = self.walls.contact(i, xi, vi, wi, ri, mi_inv, bn, bs, dt, part)
         nsl = 0
         for k in range(nl.start[i], nl.start[i + 1]):
             j = nl.j[k]
@@ -360,8 +367,8 @@ class DEM(EngineBase):
             if diag:
                 self.add_diag(part, DIAG.UNBAL, fnet.norm())
                 self.add_diag(part, DIAG.KE, 0.5 * v.dot(v) / im)
-            # local damping, branch-free: F_c − α |F_c| sign(v_c) (the same bits as the branches)
-            fnet -= alpha * ti.abs(fnet) * ti.math.sign(v)
+            # local damping, branch-free: F_c − α |F_c| sign(v_c)
+            fnet = local_damping(fnet, v, alpha)
             v += fnet * im * dt
             self.v[i] = v
         x = self.x[i] + v * dt
@@ -375,7 +382,7 @@ class DEM(EngineBase):
                 m = moment
                 if diag:
                     self.add_diag(part, DIAG.KE, 0.5 * w * w / ii)
-                m -= alpha * ti.abs(m) * ti.math.sign(w)
+                m = local_damping(m, w, alpha)
                 w += m * ii * dt
                 self.w[i] = w
             self.theta[i] += w * dt

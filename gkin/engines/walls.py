@@ -153,7 +153,7 @@ class Walls:
         return g
 
     @ti.func
-    def contact(self, i, p, v, w, radius, mass, beta_n, beta_s, dt, part):
+    def contact(self, i, p, v, w, radius, inv_mass, beta_n, beta_s, dt, part):
         """Force and moment of the four walls on grain i; accumulates the walls' reactions in
         ``part`` (the grain's slab).
         Returns (force, moment, number of contacts, sum of normal forces)."""
@@ -165,6 +165,9 @@ class Walls:
         for k in ti.static(range(4)):
             pen = radius - self.gap(k, p)
             if pen > 0.0:
+                mass = 0.0  # (a division only where a damped contact needs it, not every grain-step)
+                if (beta_n > 0.0 or beta_s > 0.0) and inv_mass > 0.0:
+                    mass = 1.0 / inv_mass
                 nrm = wall_normal(k)
                 t = ti.Vector([-nrm[1], nrm[0]])
                 vw = self.speed[k] * nrm
