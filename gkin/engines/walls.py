@@ -101,12 +101,14 @@ class Walls:
     """The DEM's walls: positions, speeds and forces, the servo and the grain–wall springs.
     (Contact dynamics makes the walls bodies of its own: :mod:`gkin.engines.cd.bodies`.)"""
 
-    def __init__(self, n: int, fb: ti.FieldsBuilder, parts: int = 1):
+    def __init__(self, n: int, fb: ti.FieldsBuilder, parts: int = 1, exclusive_parts: bool = False):
         """``parts``: how many slabs of grains sum their wall forces apart (one per thread of the
         DEM's slab kernel); the parts are added in slab order, so the sums do not depend on how
-        the threads interleave."""
+        the threads interleave. ``exclusive_parts``: each part is summed by one thread only, so
+        its sums are plain stores (otherwise, in a parallel loop, atomic adds)."""
         self.n = n
         self.parts = int(parts)
+        self.exclusive_parts = bool(exclusive_parts)
         self.pos = ti.field(float)
         self.speed = ti.field(float)  # inward speed, m/s
         self.force = ti.field(float)  # normal force the grains exert on the wall, N (≥ 0)
@@ -120,7 +122,10 @@ class Walls:
         fb.dense(ti.ij, (n, 4)).place(self.fs)
         self.force_part = ti.field(float)
         self.nc_part = ti.field(ti.i32)
-        fb.dense(ti.ij, (self.parts, 4)).place(self.force_part, self.nc_part)
+        # a row of 128 B (resp. 64 B) a part, of which the four walls use the first entries: two
+        # threads' parts never share a cache line
+        fb.dense(ti.ij, (self.parts, 16)).place(self.force_part)
+        fb.dense(ti.ij, (self.parts, 16)).place(self.nc_part)
         self.prm = PRM.field(float, fb)
 
     @ti.func
@@ -188,8 +193,12 @@ class Walls:
                 fw = fn * nrm + fs * t
                 f += fw
                 mom += -radius * fs
-                self.force_part[part, k] += fn
-                self.nc_part[part, k] += 1
+                if ti.static(self.exclusive_parts):
+                    self.force_part[part, k] = self.force_part[part, k] + fn
+                    self.nc_part[part, k] = self.nc_part[part, k] + 1
+                else:  # atomic in a parallel loop
+                    self.force_part[part, k] += fn
+                    self.nc_part[part, k] += 1
                 nc += 1
                 sfn += ti.abs(fn)
             elif mu > 0.0:
