@@ -23,9 +23,10 @@ this process tree, ``--reps`` times, for N ≤ ``--peer-max-n``. Usage::
     python benchmarks/dem.py --tab1                # also the wall time of the Tab. I test to 20 %
 
 Kernels: ``serial`` is one serialized many-step launch (the engine's choice on one thread, and
-below ``DEM.PARALLEL_MIN_GRAINS`` grains); ``parallel`` is one launch per step of four offloaded
-tasks (the choice from that size with several threads, and always on a GPU). With several threads
-both are measured, and the last lines give each N's speed-up over one thread and the crossover.
+below ``DEM.PARALLEL_MIN_GRAINS`` grains); ``slabs`` runs persistent threads, one a band of cells,
+many steps a launch (the choice from that size with several threads); ``parallel`` is one launch
+per step of per-grain parallel loops (always on a GPU). With several threads all three are
+measured, and the last lines give each N's speed-up over one thread and the crossover.
 """
 
 from __future__ import annotations
@@ -163,9 +164,10 @@ def measure(n: int, threads: int, steps: int, kernel: str, reps: int, arch: str)
     else:
         per_step_us = 1e6 * n / best
         if kernel == "slabs":
-            limit = (f"one launch a step: one parallel loop (a slab of cells a thread, the serial pass within) "
-                     f"and a serial task for the slabs' boundary grains and the walls ({per_step_us:.0f} µs a "
-                     "step, of which a thread-pool dispatch is ~85 µs on this CPU): dispatch-bound at small N")
+            limit = (f"persistent threads, one launch for the steps between two list rebuilds: a slab of cells a "
+                     f"thread (the serial pass within), two spin barriers a step, thread 0 alone moving the slabs' "
+                     f"boundary grains and the walls ({per_step_us:.0f} µs a step); the list rebuild is one "
+                     "thread's")
         else:
             limit = (f"one launch a step of two parallel loops, forces then gather-and-move ({per_step_us:.0f} µs a "
                      "step, ~85 µs a dispatch on this CPU): built for a GPU; on a CPU the reactions' buffer and "

@@ -29,7 +29,10 @@ forces are summed in, and on one machine usually bit for bit):
 - ``slabs`` (a CPU's threads, from ``PARALLEL_MIN_GRAINS``): each thread runs that serial pass
   over a slab of grains (a band of cells: grains are sorted along the cells at every rebuild);
   a grain with a pair from another slab (a *boundary* grain) takes its reactions from the
-  pairs' buffer after the pass, in the serial order. One parallel loop and one serial task a step.
+  pairs' buffer after the pass, in the serial order. Persistent threads (:mod:`gkin.engines.spin`):
+  one launch runs steps until the neighbour list must be rebuilt, the threads meeting at two
+  spin barriers a step (after the pass; after thread 0 has moved the boundary grains and the
+  walls).
 - ``parallel`` (a GPU): per-grain parallel loops, forces then gather-and-move, no float atomics
   on the grains (only the four walls' force sums are atomic).
 Precision: everything is f64. Positions must be (a step moves a grain by ~1e-8 m at 0.1 m from
@@ -47,6 +50,7 @@ from gkin.engines import walls as walls_mod
 from gkin.engines.broadphase import ACTIVE, BONDED, OVERFLOW, REBUILDS, SLIDING, NeighbourList
 from gkin.engines.engine import BLOCKED, FREE, EngineBase, EngineError, inverse, unbalanced_ratio
 from gkin.engines.slots import Slots
+from gkin.engines.spin import PERSISTENT_CHUNKS, spin_barrier
 from gkin.timestep import contact_stiffness, time_step
 from gkin.engines.walls import PRM as WALL_PRM
 from gkin.engines.walls import Walls
@@ -54,12 +58,12 @@ from gkin.engines.walls import Walls
 # float parameters
 PRM = Slots("DT", "KN", "KS", "MU", "ALPHA", "BETA_N", "BETA_S", "GX", "GY", "SCALE", "GROW")
 # int state
-IST = Slots("CONDITION", "REBUILD", "ERROR", "STEP", "N_BOUNDARY")
+IST = Slots("CONDITION", "REBUILD", "ERROR", "STEP", "N_BOUNDARY", "GO", "DONE")
 # diagnostics (accumulated on the last step of a chunk)
 DIAG = Slots("UNBAL", "SUMFN", "NCONTACT", "KE", "SLIDING")
 
 ERR_OVERFLOW = 1
-SLAB_CHUNKS = 512  # iterations a slab in the slab kernel's parallel loop (see _step_slabs)
+ERR_THREADS = 2  # the slab kernel's threads did not meet at a barrier
 
 
 @ti.func
@@ -119,6 +123,8 @@ class DEM(EngineBase):
             fb.dense(ti.i, n).place(self.boundary, self.boundary_list)
             self.diag_part = ti.field(float)  # a row of 128 B a slab: no cache line shared by two threads
             fb.dense(ti.ij, (self.parts, 16)).place(self.diag_part)
+            self.bar = ti.field(ti.i64)  # the persistent threads' barrier counter
+            fb.dense(ti.i, 1).place(self.bar)
         self._tmp2 = ti.Vector.field(2, float)  # the re-ordering's scratch
         self._tmp1 = ti.field(float)
         fb.dense(ti.i, n).place(self._tmp2, self._tmp1)
@@ -128,11 +134,11 @@ class DEM(EngineBase):
         self._load(radius, mass, inertia)
 
     # Kernels (module docstring): "serial" (one serialized launch for many steps), "slabs" (a
-    # CPU's threads each run the serial algorithm on a band of grains, one launch a step),
-    # "parallel" (per-grain parallel loops: the GPU's). On a multi-core CPU the slab kernel pays
-    # from this many grains (benchmarks/dem.py measures the crossover); below it a multi-threaded
-    # run uses the serialized kernel.
-    PARALLEL_MIN_GRAINS = 30000
+    # CPU's persistent threads each run the serial algorithm on a band of grains, many steps a
+    # launch), "parallel" (per-grain parallel loops: the GPU's). On 2 threads here the slab kernel
+    # pays from the smallest size benchmarks/dem.py measures (1.8x one thread at 2500 grains);
+    # below this many grains a multi-threaded run uses the serialized kernel (not measured).
+    PARALLEL_MIN_GRAINS = 2500
     THREADS_KERNEL, GPU_KERNEL = "slabs", "parallel"
 
     # Taichi compiles kernels per instance (a few seconds each): a released system is kept and
@@ -548,42 +554,67 @@ class DEM(EngineBase):
             for i in range(self.n):
                 self.radius[i] = self.prm[PRM.SCALE] * self.radius0[i]
 
-    @ti.kernel
-    def _step_slabs(self, diag: ti.i32, growing: ti.template()) -> ti.i64:
-        """One step, one parallel loop: each thread runs the serial pass over its slab (a band
-        of cells), moving the grains whose every pair is in the slab; the slabs' boundary grains
-        then gather and move in a serial task, and the walls' servo runs (serial)."""
-        self.grow_parallel(growing)
-        self.walls.begin_step()
-        # Taichi's CPU range-for gives each thread a contiguous block of at least 512 iterations
-        # (transforms/make_cpu_multithreaded_range_for.cpp): 512 chunks a slab, so that a thread
-        # runs its slab's chunks, in order
-        for c in range(self.parts * SLAB_CHUNKS):
-            part = c // SLAB_CHUNKS
-            sub = ti.cast(c % SLAB_CHUNKS, ti.i64)
-            lo = ti.cast(part * self.n // self.parts, ti.i64)
-            size = ti.cast((part + 1) * self.n // self.parts, ti.i64) - lo
-            for i in range(ti.cast(lo + size * sub // SLAB_CHUNKS, ti.i32),
-                           ti.cast(lo + size * (sub + 1) // SLAB_CHUNKS, ti.i32)):
-                self.grain_step(i, diag, part)
-        ti.loop_config(serialize=True)
-        for _ in range(1):
-            for q in range(ti.cast(self.ist[IST.N_BOUNDARY], ti.i32)):
-                j = self.boundary_list[q]
-                fj, mj = self.gather(j)
-                self.move(j, fj, mj, diag, self.slab_of(j))
-                self.f[j] = ti.Vector([0.0, 0.0])
-                self.tq[j] = 0.0
-            if diag:
-                for k in ti.static(range(DIAG.size)):
-                    tot = 0.0
-                    for p in ti.static(range(self.parts)):
-                        tot += self.diag_part[p, k]
-                        self.diag_part[p, k] = 0.0
-                    self.diag[k] += tot
+    @ti.func
+    def barrier(self, gen):
+        """Wait until every thread has arrived here (the gen-th barrier of this launch)."""
+        return spin_barrier(self.bar, self.parts, gen, self.ist, IST.ERROR, ERR_THREADS)
+
+    @ti.func
+    def finish_slabs(self, diag):
+        """Thread 0, after every slab's pass: the boundary grains gather their reactions (in the
+        serial order) and move; the slabs' diagnostics are added in slab order; the walls move."""
+        for q in range(ti.cast(self.ist[IST.N_BOUNDARY], ti.i32)):
+            j = self.boundary_list[q]
+            fj, mj = self.gather(j)
+            self.move(j, fj, mj, diag, self.slab_of(j))
+            self.f[j] = ti.Vector([0.0, 0.0])
+            self.tq[j] = 0.0
+        if diag:
+            for k in ti.static(range(DIAG.size)):
+                tot = 0.0
+                for p in ti.static(range(self.parts)):
+                    tot += self.diag_part[p, k]
+                    self.diag_part[p, k] = 0.0
+                self.diag[k] = self.diag[k] + tot
         self.walls.update(self.prm[PRM.DT])
-        self.ist[IST.STEP] += 1
-        return self.ist[IST.REBUILD]
+        self.ist[IST.STEP] = self.ist[IST.STEP] + 1
+
+    @ti.kernel
+    def _advance_slabs(self, nsteps: ti.i32, diag_last: ti.i32, growing: ti.template()) -> ti.i64:
+        """Up to ``nsteps`` steps on persistent threads, one a slab (the serial pass over its band
+        of cells, :meth:`step`'s), thread 0 alone growing the radii, resetting the walls' sums and
+        then :meth:`finish_slabs`. Stops, like the serial kernel, when the neighbour list must be
+        rebuilt first (or on an error); returns the steps done."""
+        self.bar[0] = 0
+        self.ist[IST.DONE] = 0
+        for chunk in range(self.parts * PERSISTENT_CHUNKS):
+            if chunk % PERSISTENT_CHUNKS == 0:
+                p = chunk // PERSISTENT_CHUNKS
+                lo, hi = p * self.n // self.parts, (p + 1) * self.n // self.parts
+                gen = 0
+                for s in range(nsteps):
+                    if p == 0:
+                        go = 0
+                        if self.ist[IST.ERROR] == 0 and self.ist[IST.REBUILD] == 0:
+                            self.grow_parallel(growing)  # (its loop a serial one here, on thread 0)
+                            self.walls.begin_step()
+                            go = 1
+                        self.ist[IST.GO] = go
+                    gen = self.barrier(gen)
+                    if self.ist[IST.GO] == 0 or self.ist[IST.ERROR] != 0:
+                        break
+                    d = 0
+                    if diag_last != 0 and s == nsteps - 1:
+                        d = 1
+                    for i in range(lo, hi):
+                        self.grain_step(i, d, p)
+                    gen = self.barrier(gen)
+                    if self.ist[IST.ERROR] != 0:
+                        break
+                    if p == 0:
+                        self.finish_slabs(d)
+                        self.ist[IST.DONE] = self.ist[IST.DONE] + 1
+        return self.ist[IST.DONE]
 
     @ti.kernel
     def _step_parallel(self, diag: ti.i32, growing: ti.template()) -> ti.i64:
@@ -633,6 +664,10 @@ class DEM(EngineBase):
         self._check()
 
     def _check(self) -> None:
+        if self.ist[IST.ERROR] == ERR_THREADS:
+            raise EngineError(
+                f"the slab kernel's {self.parts} threads did not meet at a barrier within about a minute: "
+                "[backend] threads must not exceed the cores free for this run")
         if self.ist[IST.ERROR] == ERR_OVERFLOW:
             raise EngineError(
                 f"neighbour list overflow: more than {self.nl.cap} pairs; grains overlap far more "
@@ -645,15 +680,25 @@ class DEM(EngineBase):
         self._zero_diag()
         if nsteps <= 0:
             return self.diagnostics(False)
+        growing = bool(self.prm[PRM.GROW] > 0.0)  # (once it stops, a grown step changes nothing)
         if self.kernel == "serial":
             self._advance_serial(nsteps, int(diagnostics))
+        elif self.kernel == "slabs":
+            left = nsteps
+            while left > 0:
+                if self.ist[IST.REBUILD]:
+                    self._refresh_list()
+                done = int(self._advance_slabs(left, int(diagnostics), growing))
+                self._check()
+                if done == 0 and not self.ist[IST.REBUILD]:
+                    raise EngineError("the slab kernel made no step and asked for no rebuild")
+                left -= done
         else:
-            step = self._step_slabs if self.kernel == "slabs" else self._step_parallel
             rebuild = self.ist[IST.REBUILD]
             for s in range(nsteps):
                 if rebuild:
                     self._refresh_list()
-                rebuild = step(int(diagnostics and s == nsteps - 1), bool(self.prm[PRM.GROW] > 0.0))
+                rebuild = self._step_parallel(int(diagnostics and s == nsteps - 1), growing)
         self._check()
         return self.diagnostics(diagnostics)
 

@@ -53,9 +53,9 @@ import taichi as ti
 from gkin.engines.cd.parameters import (ALTERNATING, ATOMIC, BACKWARD, DIAG, ERR_THREADS, IST, PER_THREAD, PRM,
                                         SHUFFLED)
 
+from gkin.engines.spin import PERSISTENT_CHUNKS, spin_barrier
+
 BANDS_A_THREAD = 4  # the threads kernel's bands: 2 colours × this × threads (thinner: fewer)
-PERSISTENT_CHUNKS = 512  # iterations a thread in the persistent loop (see the module docstring)
-SPIN_LIMIT = 4_000_000_000  # spins of one barrier before it is declared an error (~a minute)
 
 
 class ParallelNLGS:
@@ -165,15 +165,7 @@ class ParallelNLGS:
     @ti.func
     def barrier(self, gen):
         """Wait until every thread has arrived here (the gen-th barrier of this launch)."""
-        ti.atomic_add(self.bar[0], 1)
-        target = (gen + 1) * self.parts
-        spins = ti.cast(0, ti.i64)
-        while ti.atomic_add(self.bar[0], 0) < target:
-            spins += 1
-            if spins > ti.i64(SPIN_LIMIT):
-                self.ist[IST.ERROR] = ERR_THREADS
-                break
-        return gen + 1
+        return spin_barrier(self.bar, self.parts, gen, self.ist, IST.ERROR, ERR_THREADS)
 
     @ti.func
     def solve_threads(self, p, gen):
