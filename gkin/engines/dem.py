@@ -24,8 +24,11 @@ Kernels (:meth:`DEM.kernel_for`; all give the same trajectory but for the order 
 forces are summed in, and on one machine usually bit for bit):
 - ``serial`` (one thread, and any run below ``PARALLEL_MIN_GRAINS`` grains on a CPU):
   :meth:`DEM.advance` runs many steps inside one serialized kernel (one launch per chunk; the
-  Verlet list is rebuilt in-kernel when a grain has moved skin/2). One pass a step: pairs are a
-  half list, so grain i's force is complete once its own segment is done and it moves at once.
+  Verlet list is rebuilt in-kernel when a grain has moved skin/2). Two passes a step, block by
+  block of grains: the forces (pairs are a half list: each pair once, its reaction straight to
+  the second grain), then the moves; the same arithmetic as moving each grain once its own
+  segment is done (no later pair reads a moved grain), but each pass's grains are independent
+  of one another, so the CPU overlaps them (measured 1.2× the one fused pass at 2500 grains).
 - ``slabs`` (a CPU's threads, from ``PARALLEL_MIN_GRAINS``): each thread runs that serial pass
   over a slab of grains (a band of cells: grains are sorted along the cells at every rebuild);
   a grain with a pair from another slab (a *boundary* grain) takes its reactions from the
@@ -64,6 +67,7 @@ DIAG = Slots("UNBAL", "SUMFN", "NCONTACT", "KE", "SLIDING")
 
 ERR_OVERFLOW = 1
 ERR_THREADS = 2  # the slab kernel's threads did not meet at a barrier
+PASS_BLOCK = 256  # grains a block of the two passes (forces, then moves): ~40 kB, cache-resident
 
 
 @ti.func
@@ -408,23 +412,46 @@ class DEM(EngineBase):
             self.diag[slot] += value  # atomic in the parallel kernel
 
     @ti.func
-    def grain_step(self, i, diag: ti.i32, part):
-        """Grain i's forces, then its move, unless it gathers forces from another slab."""
-        fi, mom_i, nc, sfn, nsl = self.grain_forces(i, part)
-        defer = False
-        if ti.static(self.kernel == "slabs"):
-            defer = self.boundary[i] != 0
-        if defer:
-            self.f[i] = fi
-            self.tq[i] = mom_i
-        else:
-            self.move(i, self.f[i] + fi, self.tq[i] + mom_i, diag, part)
-            self.f[i] = ti.Vector([0.0, 0.0])
-            self.tq[i] = 0.0
-        if diag:
-            self.add_diag(part, DIAG.SUMFN, sfn)
-            self.add_diag(part, DIAG.NCONTACT, nc)
-            self.add_diag(part, DIAG.SLIDING, nsl)
+    def passes(self, lo, hi, diag: ti.i32, part):
+        """Grains lo … hi − 1, block by block of ``PASS_BLOCK``: the block's forces, then its
+        moves. A grain's force is complete once its own segment is done (every pair with a lower
+        grain was in that grain's segment) and no pair reads a grain after its own segment, so
+        this is bit for bit one fused pass that moves each grain as soon as its segment is done;
+        apart, the grains of each pass do not wait on one another's square roots and moves, and
+        the block stays in cache between the two."""
+        b = lo
+        while b < hi:
+            e = ti.min(b + PASS_BLOCK, hi)
+            self.forces_pass(b, e, diag, part)
+            self.moves_pass(b, e, diag, part)
+            b = e
+
+    @ti.func
+    def forces_pass(self, lo, hi, diag: ti.i32, part):
+        """Grains lo … hi − 1 (of slab ``part``): the forces of their walls and half-list pairs,
+        added to what the lower grains' pairs gave them (``f``, ``tq``); the reactions go to the
+        pairs' second grains (:meth:`grain_forces`)."""
+        for i in range(lo, hi):
+            fi, mom_i, nc, sfn, nsl = self.grain_forces(i, part)
+            self.f[i] = self.f[i] + fi
+            self.tq[i] = self.tq[i] + mom_i
+            if diag:
+                self.add_diag(part, DIAG.SUMFN, sfn)
+                self.add_diag(part, DIAG.NCONTACT, nc)
+                self.add_diag(part, DIAG.SLIDING, nsl)
+
+    @ti.func
+    def moves_pass(self, lo, hi, diag: ti.i32, part):
+        """Grains lo … hi − 1 move under their complete forces, which are then zeroed; in the slab
+        kernel a boundary grain waits for its reactions from the other slabs (:meth:`finish_slabs`)."""
+        for i in range(lo, hi):
+            defer = False
+            if ti.static(self.kernel == "slabs"):
+                defer = self.boundary[i] != 0
+            if not defer:
+                self.move(i, self.f[i], self.tq[i], diag, part)
+                self.f[i] = ti.Vector([0.0, 0.0])
+                self.tq[i] = 0.0
 
     @ti.func
     def gather(self, j):
@@ -462,13 +489,10 @@ class DEM(EngineBase):
 
     @ti.func
     def step(self, diag: ti.i32):
-        """One step of the serialized kernel: one pass, since grain i's force is complete once
-        its own segment is done (every pair with a lower grain was in that grain's segment), so
-        it moves at once; no later pair reads it this step."""
+        """One step of the serialized kernel: :meth:`passes` over every grain."""
         self.grow()
         self.walls.begin_step()
-        for i in range(self.n):
-            self.grain_step(i, diag, 0)
+        self.passes(0, self.n, diag, 0)
         self.walls.update(self.prm[PRM.DT])  # from this step's wall forces; grains do not read it
         self.ist[IST.STEP] += 1
 
@@ -606,8 +630,7 @@ class DEM(EngineBase):
                     d = 0
                     if diag_last != 0 and s == nsteps - 1:
                         d = 1
-                    for i in range(lo, hi):
-                        self.grain_step(i, d, p)
+                    self.passes(lo, hi, d, p)
                     gen = self.barrier(gen)
                     if self.ist[IST.ERROR] != 0:
                         break
