@@ -27,10 +27,14 @@ T threads, on the Tab. II sample tiled 1, 4 and 10 times (2000 to 20000 grains; 
 are not in equilibrium, so the first steps need more sweeps than a consolidated sample: the rate
 per contact iteration is the measure, as for the peer), and prints where it starts to pay.
 
-What limits it: the Gauss–Seidel sweeps, sequential by nature and bound by the latency of the
-two bodies' velocities each contact reads and writes (the next contact often shares one); the
-sweeps between two full ones visit only the contacts carrying an impulse. For polygons the
-detection (separating axes, 5–8 × 5–8 vertices per pair, every step) costs about a third.
+What limits it: the Gauss–Seidel sweeps, sequential by nature: each local solve reads and
+writes its two bodies' velocities, which the next often shares; the sweeps between two full ones
+visit only the contacts carrying an impulse. A perf profile of the polygons' steps puts ~80 % of
+the time in the local solves and under 15 % in the detection (separating axes, every step).
+Neither consecutive solves on disjoint bodies (a sweep of two interleaved halves) nor local
+solves without branches (every case computed, the answer selected) were faster
+(``benchmarks/RESULTS.md``): the local solve's own arithmetic and loads, not a chain between
+solves nor mispredicted branches, set the rate.
 """
 
 from __future__ import annotations
@@ -136,9 +140,10 @@ def main(argv=None) -> int:
         if p is not None:
             out.update(peer="pymunk 7.3.1 (Chipmunk2D), 100 iterations a step", peer_contact_iterations_per_s=p["rate"],
                        peer_spread=p["spread"], ratio_to_peer=round(per_contact[k] / p["rate"], 2))
-        out["limited_by"] = ("Gauss-Seidel sweeps: each contact reads and writes its two bodies' velocities, "
-                             "which the next contact often shares (latency-bound, sequential)"
-                             + ("; the polygons' detection about a third of a step" if shape != "disks" else ""))
+        out["limited_by"] = ("sequential Gauss-Seidel sweeps: each local solve's arithmetic and loads (its two "
+                             "bodies' velocities, which the next solve often shares); neither solves on disjoint "
+                             "bodies in turn nor branch-free solves were faster"
+                             + ("; the polygons' detection under 15 % of a step (perf)" if shape != "disks" else ""))
         print(json.dumps(out), flush=True)
         test.release()
         if run is not None and run.complete:
