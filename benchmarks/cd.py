@@ -256,10 +256,12 @@ def scaling(args) -> int:
 
 
 def compare_kernels(args) -> int:
-    """The frictional response of the parallel solver: each complete Tab. II run of the store
-    (the serial kernel's) run again from its frame 0 with the threads kernel, frame for frame;
-    the peak friction angle asin(max (σ1−σ3)/(σ1+σ3)) and the mean over the last half of the
-    strain, for both."""
+    """The frictional response of the parallel solver: every complete Tab. II run of the store
+    (the serial kernel's; every seed of each material: ``workflows/tab2_ensemble.toml`` writes
+    five) run again from its frame 0 with the threads kernel, frame for frame; the peak friction
+    angle asin(max (σ1−σ3)/(σ1+σ3)) and the mean over the last half of the strain, for both. Where
+    the store holds several seeds of a material, a last line per material gives the ensemble: the
+    mean of the paired differences, its standard error, and the seeds' own scatter of the peak."""
     import math
 
     import numpy as np
@@ -286,37 +288,72 @@ def compare_kernels(args) -> int:
         late = np.asarray(ea) >= 0.5 * float(np.max(ea))
         return math.degrees(math.asin(float(q.max()))), math.degrees(math.asin(float(q[late].mean())))
 
+    def runs_of(shape):
+        """(seed, configuration, run) of every complete main run of this material in the store."""
+        base = config.to_dict(config.load(ROOT / "configs" / f"cd_tab2_{shape}.toml"))
+        found = []
+        for run in store.runs():
+            seed = run.params.get("seed")
+            if run.parent is not None or not run.complete or seed is None:
+                continue
+            cfg = config.from_dict({**base, "seed": seed})
+            if cfg.run_id() == run.id:
+                found.append((int(seed), cfg, run))
+        return sorted(found, key=lambda t: t[0])
+
+    def summary(values):
+        v = np.asarray(values, float)
+        sd = float(v.std(ddof=1)) if len(v) > 1 else float("nan")
+        return round(float(v.mean()), 2), round(sd, 2), round(sd / math.sqrt(len(v)), 2)
+
+    names = ["threads"] + (["serial_backward"] if args.reference_order else [])
     for shape in args.shapes:
-        cfg = config.load(ROOT / "configs" / f"cd_tab2_{shape}.toml")
-        run = store.run(cfg.run_id()) if cfg.run_id() in store else None
-        if run is None or not run.complete:
+        found = runs_of(shape)
+        if not found:
             print(json.dumps({"shape": shape, "skipped": "no complete run in the store"}))
             continue
-        raw = config.to_dict(cfg)
-        raw["backend"] = {"threads": args.threads}
-        ea = run.series("axial_strain")
-        ser = angles(run.series("stress")[1:], ea[1:])
-        out = {"engine": "cd", "shape": cfg.sample.shape, "n": cfg.sample.n_grains, "threads": args.threads,
-               "axial_strain": round(float(ea[-1]), 4), "frames": run.n_frames,
-               "serial_peak_deg": round(ser[0], 2), "serial_late_mean_deg": round(ser[1], 2)}
-        # the threads kernel; and, the scale of what a sweep order alone changes, the serial
-        # kernel sweeping backward
-        for name, kernel, order in (("threads", "threads", cfg.cd.sweep_order), ("serial_backward", "serial", "backward")):
-            if name == "serial_backward" and not args.reference_order:
-                continue
-            ContactDynamics.FORCE_KERNEL = kernel
-            t = BiaxialTest(config.from_dict({**raw, "cd": {**raw["cd"], "sweep_order": order}}))
-            t.restore(run.grains(), run.attrs["reference"], run.state(0))
-            t.sys.set_condition(cfg.compression.condition)
-            frames = Frames()
-            t0 = time.perf_counter()
-            t.run_frames(frames, run.n_frames - 1, t.steps_per_frame(cfg.compression.frame_every), {})
-            el = time.perf_counter() - t0
-            t.release()
-            par = angles([f.stress for f in frames[1:]], ea[1:])
-            out.update({f"{name}_peak_deg": round(par[0], 2), f"{name}_peak_difference_deg": round(par[0] - ser[0], 2),
-                        f"{name}_late_mean_deg": round(par[1], 2), f"{name}_wall_s": round(el, 1)})
-        print(json.dumps(out), flush=True)
+        rows = []
+        for seed, cfg, run in found:
+            raw = config.to_dict(cfg)
+            raw["backend"] = {"threads": args.threads}
+            ea = run.series("axial_strain")
+            ser = angles(run.series("stress")[1:], ea[1:])
+            out = {"engine": "cd", "shape": cfg.sample.shape, "material": shape, "seed": seed, "run_id": run.id,
+                   "n": cfg.sample.n_grains, "threads": args.threads, "axial_strain": round(float(ea[-1]), 4),
+                   "frames": run.n_frames, "serial_peak_deg": round(ser[0], 2), "serial_late_mean_deg": round(ser[1], 2)}
+            # the threads kernel; and, the scale of what a sweep order alone changes, the serial
+            # kernel sweeping backward
+            for name, kernel, order in (("threads", "threads", cfg.cd.sweep_order), ("serial_backward", "serial", "backward")):
+                if name not in names:
+                    continue
+                ContactDynamics.FORCE_KERNEL = kernel
+                t = BiaxialTest(config.from_dict({**raw, "cd": {**raw["cd"], "sweep_order": order}}))
+                t.restore(run.grains(), run.attrs["reference"], run.state(0))
+                t.sys.set_condition(cfg.compression.condition)
+                frames = Frames()
+                t0 = time.perf_counter()
+                t.run_frames(frames, run.n_frames - 1, t.steps_per_frame(cfg.compression.frame_every), {})
+                el = time.perf_counter() - t0
+                t.release()
+                par = angles([f.stress for f in frames[1:]], ea[1:])
+                out.update({f"{name}_peak_deg": round(par[0], 2), f"{name}_peak_difference_deg": round(par[0] - ser[0], 2),
+                            f"{name}_late_mean_deg": round(par[1], 2), f"{name}_wall_s": round(el, 1)})
+            rows.append(out)
+            print(json.dumps(out), flush=True)
+        if len(rows) > 1:
+            ens = {"ensemble": shape, "seeds": [r["seed"] for r in rows], "n_tests": len(rows)}
+            for key in ("serial_peak_deg", "serial_late_mean_deg"):
+                m, sd, _ = summary([r[key] for r in rows])
+                ens[f"{key}_mean"], ens[f"{key}_sd"] = m, sd
+            for name in names:
+                for key in ("peak", "late_mean"):
+                    d = [r[f"{name}_{key}_deg"] - r[f"serial_{key}_deg"] for r in rows]
+                    m, sd, se = summary(d)
+                    ens.update({f"{name}_{key}_difference_mean_deg": m, f"{name}_{key}_difference_sd_deg": sd,
+                                f"{name}_{key}_difference_se_deg": se})
+            ens["note"] = ("paired differences (same sample, same frames) over the seeds: mean, sd, standard error "
+                           "sd/sqrt(n); *_sd of the serial peak is the scatter between realisations")
+            print(json.dumps(ens), flush=True)
     return 0
 
 
