@@ -20,6 +20,8 @@ Assumptions
   memory. The order is a function of the positions alone, so a restart from a frame rebuilds
   exactly the run's order. The owner moves its per-grain fields (``order``: new slot → old slot)
   and maps ids at its interface (``gid``: slot → id, ``slot``: id → slot).
+- ``owners=True`` (the DEM's serial pass): each listed pair also stores its first grain
+  (``owner``), for a flat loop over the pairs of a block of grains.
 - Every loop works both inside a serialized many-step kernel and at the top level of a kernel
   (parallel); the order is the same in both (the cell fill is one serial loop), so the list, and
   the forces summed over it, do not depend on the number of threads.
@@ -48,12 +50,13 @@ def pair_capacity_per_grain(r_min: float, r_max: float, skin: float) -> int:
 @ti.data_oriented
 class NeighbourList:
     def __init__(self, n: int, r_min: float, r_max: float, skin: float, region, fb: ti.FieldsBuilder,
-                 history: int = 0, sort: bool = False, reverse: bool = False):
+                 history: int = 0, sort: bool = False, reverse: bool = False, owners: bool = False):
         """``region`` = (x0, y0, x1, y1): the part of the plane the cells cover. ``sort``: the
         owner's grains are re-ordered along the cells at every rebuild (module docstring)."""
         self.n = n
         self.sort = bool(sort)
         self.reverse = bool(reverse)
+        self.owners = bool(owners)
         self.history = int(history)
         self.skin = float(skin)
         self.h = 2.0 * r_max + skin
@@ -84,6 +87,9 @@ class NeighbourList:
         self.old_fs = ti.field(float)
         fb.dense(ti.i, self.cap).place(self.j, self.flags, self.fs)  # read every step
         fb.dense(ti.i, self.cap).place(self.old_j, self.old_flags, self.old_fs)  # only at rebuilds
+        if self.owners:  # each pair's first grain (for a flat loop over pairs)
+            self.owner = ti.field(ti.i32)
+            fb.dense(ti.i, self.cap).place(self.owner)
         if self.history:
             self.hist = ti.Vector.field(self.history, float)
             self.old_hist = ti.Vector.field(self.history, float)
@@ -243,6 +249,8 @@ class NeighbourList:
                                 if ti.static(fill):
                                     k = self.start[i] + cnt
                                     self.j[k] = jj
+                                    if ti.static(self.owners):
+                                        self.owner[k] = i
                                     self._take_history(k, oi, self.old_slot(jj))
                                 cnt += 1
         return cnt
@@ -287,6 +295,8 @@ class NeighbourList:
                             lo = ti.min(a, b)
                             k = self.count[lo]
                             self.j[k] = ti.max(a, b)
+                            if ti.static(self.owners):
+                                self.owner[k] = lo
                             self.fs[k] = self.old_fs[q]
                             self.flags[k] = BONDED
                             if ti.static(self.history > 0):

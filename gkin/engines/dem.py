@@ -29,6 +29,10 @@ forces are summed in, and on one machine usually bit for bit):
   the second grain), then the moves; the same arithmetic as moving each grain once its own
   segment is done (no later pair reads a moved grain), but each pass's grains are independent
   of one another, so the CPU overlaps them (measured 1.2× the one fused pass at 2500 grains).
+  The force pass is one flat loop over a block's pairs (each pair's first grain stored in the
+  list, the block's grains' sums in buffers), not a loop over each grain's segment: the same
+  bits, without a loop exit per grain, whose pattern the CPU learns at a few thousand grains and
+  not at tens of thousands (1.07–1.11× at 20000 grains, 1.0–1.04× at 2500 and 1e5: RESULTS.md).
 - ``slabs`` (a CPU's threads, from ``PARALLEL_MIN_GRAINS``): each thread runs that serial pass
   over a slab of grains (a band of cells: grains are sorted along the cells at every rebuild);
   a grain with a pair from another slab (a *boundary* grain) takes its reactions from the
@@ -116,11 +120,18 @@ class DEM(EngineBase):
         self.ist = IST.field(ti.i64, fb)
         self.diag = DIAG.field(float, fb)
         buffered = self.kernel != "serial"
-        self.nl = NeighbourList(n, r_lo, r_hi, skin, region, fb, sort=True, reverse=buffered)
+        self.nl = NeighbourList(n, r_lo, r_hi, skin, region, fb, sort=True, reverse=buffered,
+                                owners=self.kernel != "parallel")
         if buffered:  # a pair's force on its first grain, gathered by the second
             self.pair_f = ti.Vector.field(2, float)
             self.pair_fs = ti.field(float)
             fb.dense(ti.i, self.nl.cap).place(self.pair_f, self.pair_fs)
+        if self.kernel != "parallel":  # the force pass's block sums (forces_pass), one row a slab
+            self.blk_f = ti.Vector.field(2, float)  # a block's grains' force, moment, Σ|f_n|, counts
+            self.blk_m, self.blk_sfn = ti.field(float), ti.field(float)
+            self.blk_nc, self.blk_nsl = ti.field(ti.i32), ti.field(ti.i32)
+            fb.dense(ti.ij, (self.parts, PASS_BLOCK)).place(self.blk_f, self.blk_m, self.blk_sfn, self.blk_nc,
+                                                            self.blk_nsl)
         if self.kernel == "slabs":
             self.boundary = ti.field(ti.i32)  # 1: some pair (i, j) has i in another slab than j
             self.boundary_list = ti.field(ti.i32)
@@ -290,14 +301,67 @@ class DEM(EngineBase):
 
     # ------------------------------------------------------------------ the step
     @ti.func
-    def grain_forces(self, i, part):
-        """Forces of the walls and of grain i's half-list pairs (j > i) on i; the reactions go to
-        the j's (straight into f[j], or into the pair's buffer for j to gather: always in the
-        parallel kernel, for a slab's boundary grains in the slab kernel). Returns (force,
-        moment, contacts, Σ|f_n|, sliding contacts) of these pairs; ``part`` is i's slab."""
+    def pair_force(self, k, i, j, d, dist2, rsum, bonded, xi_v, wi, ri, mi_inv):
+        """The contact force of listed pair k = (i, j), j > i, in contact (or bonded): updates its
+        shear spring and flags, sends the reaction to j (straight into f[j], or into the pair's
+        buffer for j to gather: always in the parallel kernel, for a slab's boundary grains in
+        the slab kernel). ``d`` = x_i − x_j, ``dist2`` = |d|², ``rsum`` = R_i + R_j.
+        Returns (force on i, moment on i, |F_n|, 1 if sliding)."""
         dt = self.prm[PRM.DT]
         kn, ks, mu = self.prm[PRM.KN], self.prm[PRM.KS], self.prm[PRM.MU]
         bn, bs = self.prm[PRM.BETA_N], self.prm[PRM.BETA_S]
+        nl = self.nl
+        dist = ti.sqrt(dist2)
+        nrm = d / dist
+        tng = ti.Vector([-nrm[1], nrm[0]])
+        rj = self.radius[j]
+        dv = xi_v - self.v[j]
+        us = dv.dot(tng) - (ri * wi + rj * self.w[j])
+        fn = kn * (rsum - dist)
+        meff = 0.0
+        if bn > 0.0 or bs > 0.0:
+            isum = mi_inv + self.inv_mass[j]
+            if isum > 0.0:
+                meff = 1.0 / isum
+        if bn > 0.0:
+            fn -= 2.0 * bn * ti.sqrt(meff * kn) * dv.dot(nrm)
+        fs = nl.fs[k] - ks * us * dt
+        flag = ACTIVE | bonded
+        sliding = 0
+        if not bonded:
+            limit = mu * ti.max(fn, 0.0)
+            if ti.abs(fs) >= limit:
+                fs = ti.math.sign(fs) * limit
+                flag |= SLIDING
+                sliding = 1
+        nl.fs[k] = fs
+        nl.flags[k] = flag
+        if bs > 0.0 and sliding == 0:
+            fs -= 2.0 * bs * ti.sqrt(meff * ks) * us
+        fc = fn * nrm + fs * tng
+        if ti.static(self.kernel == "serial"):
+            # the reaction goes straight to j (no race, no atomic)
+            self.f[j] = self.f[j] - fc
+            self.tq[j] = self.tq[j] - rj * fs
+        elif ti.static(self.kernel == "parallel"):
+            # j gathers it after the pass (no float atomics)
+            self.pair_f[k] = fc
+            self.pair_fs[k] = fs
+        else:
+            if self.boundary[j]:
+                self.pair_f[k] = fc
+                self.pair_fs[k] = fs
+            else:  # j is in i's slab, and only i's thread touches it
+                self.f[j] = self.f[j] - fc
+                self.tq[j] = self.tq[j] - rj * fs
+        return fc, -ri * fs, ti.abs(fn), sliding
+
+    @ti.func
+    def grain_forces(self, i, part):
+        """The parallel kernel's: forces of the walls and of grain i's half-list pairs (j > i) on
+        i (:meth:`pair_force`). Returns (force, moment, contacts, Σ|f_n|, sliding contacts)."""
+        bn, bs = self.prm[PRM.BETA_N], self.prm[PRM.BETA_S]
+        dt = self.prm[PRM.DT]
         nl = self.nl
         xi, vi, wi, ri = self.x[i], self.v[i], self.w[i], self.radius[i]
         mi_inv = self.inv_mass[i]
@@ -310,52 +374,12 @@ class DEM(EngineBase):
             dist2 = d.dot(d)
             bonded = nl.flags[k] & BONDED
             if dist2 < rsum * rsum or bonded:
-                dist = ti.sqrt(dist2)
-                nrm = d / dist
-                tng = ti.Vector([-nrm[1], nrm[0]])
-                rj = self.radius[j]
-                dv = vi - self.v[j]
-                us = dv.dot(tng) - (ri * wi + rj * self.w[j])
-                fn = kn * (rsum - dist)
-                meff = 0.0
-                if bn > 0.0 or bs > 0.0:
-                    isum = mi_inv + self.inv_mass[j]
-                    if isum > 0.0:
-                        meff = 1.0 / isum
-                if bn > 0.0:
-                    fn -= 2.0 * bn * ti.sqrt(meff * kn) * dv.dot(nrm)
-                fs = nl.fs[k] - ks * us * dt
-                flag = ACTIVE | bonded
-                if not bonded:
-                    limit = mu * ti.max(fn, 0.0)
-                    if ti.abs(fs) >= limit:
-                        fs = ti.math.sign(fs) * limit
-                        flag |= SLIDING
-                        nsl += 1
-                nl.fs[k] = fs
-                nl.flags[k] = flag
-                if bs > 0.0 and not (flag & SLIDING):
-                    fs -= 2.0 * bs * ti.sqrt(meff * ks) * us
-                fc = fn * nrm + fs * tng
+                fc, mc, afn, sl = self.pair_force(k, i, j, d, dist2, rsum, bonded, vi, wi, ri, mi_inv)
                 fi += fc
-                mom_i += -ri * fs
-                if ti.static(self.kernel == "serial"):
-                    # the reaction goes straight to j (no race, no atomic)
-                    self.f[j] = self.f[j] - fc
-                    self.tq[j] = self.tq[j] - rj * fs
-                elif ti.static(self.kernel == "parallel"):
-                    # j gathers it after this loop (no float atomics)
-                    self.pair_f[k] = fc
-                    self.pair_fs[k] = fs
-                else:
-                    if self.boundary[j]:
-                        self.pair_f[k] = fc
-                        self.pair_fs[k] = fs
-                    else:  # j is in i's slab, and only i's thread touches it
-                        self.f[j] = self.f[j] - fc
-                        self.tq[j] = self.tq[j] - rj * fs
+                mom_i += mc
+                nsl += sl
                 nc += 1
-                sfn += ti.abs(fn)
+                sfn += afn
             elif nl.flags[k] != 0:
                 nl.fs[k] = 0.0
                 nl.flags[k] = 0
@@ -428,17 +452,53 @@ class DEM(EngineBase):
 
     @ti.func
     def forces_pass(self, lo, hi, diag: ti.i32, part):
-        """Grains lo … hi − 1 (of slab ``part``): the forces of their walls and half-list pairs,
-        added to what the lower grains' pairs gave them (``f``, ``tq``); the reactions go to the
-        pairs' second grains (:meth:`grain_forces`)."""
+        """Grains lo … hi − 1 (a block of slab ``part``): the forces of their walls and half-list
+        pairs, added to what the lower grains' pairs gave them (``f``, ``tq``); the reactions go to
+        the pairs' second grains (:meth:`pair_force`). Three flat loops: the walls grain by grain
+        (the block's sums start from them), the block's listed pairs (each pair's first grain is
+        stored in the list; the sums in the block's buffers), the sums added to the grains. The
+        same arithmetic in the same order as a loop over each grain's segment, bit for bit, but
+        without a loop exit per grain (module docstring)."""
+        bn, bs = self.prm[PRM.BETA_N], self.prm[PRM.BETA_S]
+        dt = self.prm[PRM.DT]
+        nl = self.nl
         for i in range(lo, hi):
-            fi, mom_i, nc, sfn, nsl = self.grain_forces(i, part)
-            self.f[i] = self.f[i] + fi
-            self.tq[i] = self.tq[i] + mom_i
+            fw, mw, ncw, sfw = self.walls.contact(i, self.x[i], self.v[i], self.w[i], self.radius[i],
+                                                  self.inv_mass[i], bn, bs, dt, part)
+            b = i - lo
+            self.blk_f[part, b] = fw
+            self.blk_m[part, b] = mw
+            self.blk_sfn[part, b] = sfw
+            self.blk_nc[part, b] = ncw
+            self.blk_nsl[part, b] = 0
+        for k in range(nl.start[lo], nl.start[hi]):
+            i, j = nl.owner[k], nl.j[k]
+            xi, ri = self.x[i], self.radius[i]
+            d = xi - self.x[j]
+            rsum = ri + self.radius[j]
+            dist2 = d.dot(d)
+            bonded = nl.flags[k] & BONDED
+            if dist2 < rsum * rsum or bonded:
+                fc, mc, afn, sl = self.pair_force(k, i, j, d, dist2, rsum, bonded, self.v[i], self.w[i], ri,
+                                                  self.inv_mass[i])
+                b = i - lo
+                self.blk_f[part, b] = self.blk_f[part, b] + fc
+                self.blk_m[part, b] = self.blk_m[part, b] + mc
+                if diag:
+                    self.blk_sfn[part, b] = self.blk_sfn[part, b] + afn
+                    self.blk_nc[part, b] = self.blk_nc[part, b] + 1
+                    self.blk_nsl[part, b] = self.blk_nsl[part, b] + sl
+            elif nl.flags[k] != 0:
+                nl.fs[k] = 0.0
+                nl.flags[k] = 0
+        for i in range(lo, hi):
+            b = i - lo
+            self.f[i] = self.f[i] + self.blk_f[part, b]
+            self.tq[i] = self.tq[i] + self.blk_m[part, b]
             if diag:
-                self.add_diag(part, DIAG.SUMFN, sfn)
-                self.add_diag(part, DIAG.NCONTACT, nc)
-                self.add_diag(part, DIAG.SLIDING, nsl)
+                self.add_diag(part, DIAG.SUMFN, self.blk_sfn[part, b])
+                self.add_diag(part, DIAG.NCONTACT, self.blk_nc[part, b])
+                self.add_diag(part, DIAG.SLIDING, self.blk_nsl[part, b])
 
     @ti.func
     def moves_pass(self, lo, hi, diag: ti.i32, part):
