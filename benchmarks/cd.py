@@ -20,6 +20,7 @@ complete, its wall time to 20 % axial strain and their sum.
     python benchmarks/cd.py --steps 200 --shapes disks --no-peer
     python benchmarks/cd.py --threads 2 --shapes disks polygons         # the parallel solver's scaling
     python benchmarks/cd.py --threads 2 --compare-kernels --reference-order  # its friction angles
+    python benchmarks/cd.py --threads 2 --compare-kernels --store out/tab2-ensemble.zarr  # on five seeds
     python benchmarks/cd.py --arch gpu --tiles 50 500 --shapes disks       # the colours kernel, 1e5 and 1e6
 
 ``--threads T`` measures the threads kernel (gkin.engines.cd.parallel) against the serial one on
@@ -82,6 +83,8 @@ def main(argv=None) -> int:
                     help="with --threads: gpu measures the colours kernel (the engine's on a GPU) alone")
     ap.add_argument("--reference-order", action="store_true",
                     help="with --compare-kernels: also the serial kernel sweeping backward (what an order alone changes)")
+    ap.add_argument("--reference-only", action="store_true",
+                    help="with --compare-kernels: only the serial kernel sweeping backward (not the threads kernel)")
     ap.add_argument("--compare-kernels", action="store_true",
                     help="with --threads: each Tab. II test of the store run again from its frame 0 with the threads "
                          "kernel, its friction angles against the stored (serial) run's")
@@ -306,7 +309,7 @@ def compare_kernels(args) -> int:
         sd = float(v.std(ddof=1)) if len(v) > 1 else float("nan")
         return round(float(v.mean()), 2), round(sd, 2), round(sd / math.sqrt(len(v)), 2)
 
-    names = ["threads"] + (["serial_backward"] if args.reference_order else [])
+    names = ([] if args.reference_only else ["threads"]) + (["serial_backward"] if args.reference_order or args.reference_only else [])
     for shape in args.shapes:
         found = runs_of(shape)
         if not found:
