@@ -159,10 +159,12 @@ def measure(n: int, threads: int, steps: int, kernel: str, reps: int, arch: str)
     ns = 1e9 / best
     if kernel == "serial":
         limit = ("one serialized launch for all steps (no launch cost); the pair loop: a square root and "
-                 f"a division per contact, {ns:.0f} ns a grain-step (23 ns at 2500 grains, 38 ns at 20000 in "
+                 f"a division per contact, {ns:.0f} ns a grain-step (22 ns at 2500 grains, 34 ns at 20000 in "
                  "RESULTS.md's sitting); what grows with N is not the data's size (96 B more a grain at 2500 "
-                 "cost 4 %) nor the rows' length: likeliest the branches on each grain's segment length and "
-                 "contacts, whose pattern repeats every step and is learnt at small N (no PMU here to confirm)")
+                 "cost 4 %) nor the rows' length: likeliest the branches on each pair's contact, whose pattern "
+                 "repeats every step and is learnt at small N (the force pass is one flat loop over a block's "
+                 "pairs, without the per-grain loop exit: 1.07-1.12x from 10000 to 40000 grains; no PMU here "
+                 "to count mispredictions)")
     else:
         per_step_us = 1e6 * n / best
         if kernel == "slabs":

@@ -294,7 +294,7 @@ def test_grid_zip_and_seeds_expand():
 
 
 def test_shipped_workflows_expand():
-    for name in ("quick", "neighbours", "rotation"):
+    for name in ("quick", "neighbours", "rotation", "tab2_ensemble"):
         wf = workflow.load(ROOT / "workflows" / f"{name}.toml")
         assert wf.runs
     rot = workflow.load(ROOT / "workflows" / "rotation.toml")
@@ -310,6 +310,12 @@ def test_shipped_workflows_expand():
         assert (c.contact.friction, c.contact.wall_friction, c.cd.restitution) == (0.3, 0.0, 0.0)
         assert c.lateral_stress == 1e4 and c.compression.axial_strain == 0.2
     assert {r.parent for r in rot.branch_runs()} == {r.run_id for r in rot.main_runs() if r.cfg.engine == "dem"}
+    # the ensemble: seeds 1-5 of the disk and polygon tests, its seed 1 the main job's very runs
+    ens = workflow.load(ROOT / "workflows" / "tab2_ensemble.toml")
+    assert sorted((r.cfg.sample.shape, r.cfg.seed) for r in ens.main_runs()) == \
+        [(shape, seed) for shape in ("disk", "polygon") for seed in range(1, 6)]
+    ens_ids = {r.run_id for r in ens.main_runs()}
+    assert {main[n].run_id() for n in ("tab2-cd-disks", "tab2-cd-polygons")} <= ens_ids
 
 
 ONE_RUN = TINY.replace("seeds = [1, 2, 3]", "seeds = [1]").replace(
