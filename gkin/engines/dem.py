@@ -301,11 +301,12 @@ class DEM(EngineBase):
 
     # ------------------------------------------------------------------ the step
     @ti.func
-    def pair_force(self, k, i, j, d, dist2, rsum, bonded, xi_v, wi, ri, mi_inv):
+    def pair_force(self, k, i, j, d, dist2, rsum, bonded, vi, wi, ri, mi_inv):
         """The contact force of listed pair k = (i, j), j > i, in contact (or bonded): updates its
         shear spring and flags, sends the reaction to j (straight into f[j], or into the pair's
         buffer for j to gather: always in the parallel kernel, for a slab's boundary grains in
-        the slab kernel). ``d`` = x_i − x_j, ``dist2`` = |d|², ``rsum`` = R_i + R_j.
+        the slab kernel). ``d`` = x_i − x_j, ``dist2`` = |d|², ``rsum`` = R_i + R_j; ``vi``, ``wi``,
+        ``ri``, ``mi_inv``: grain i's velocity, spin, radius, inverse mass.
         Returns (force on i, moment on i, |F_n|, 1 if sliding)."""
         dt = self.prm[PRM.DT]
         kn, ks, mu = self.prm[PRM.KN], self.prm[PRM.KS], self.prm[PRM.MU]
@@ -315,7 +316,7 @@ class DEM(EngineBase):
         nrm = d / dist
         tng = ti.Vector([-nrm[1], nrm[0]])
         rj = self.radius[j]
-        dv = xi_v - self.v[j]
+        dv = vi - self.v[j]
         us = dv.dot(tng) - (ri * wi + rj * self.w[j])
         fn = kn * (rsum - dist)
         meff = 0.0
