@@ -163,7 +163,7 @@ def measure(n: int, threads: int, steps: int, kernel: str, reps: int, arch: str)
                  "RESULTS.md's sitting); what grows with N is not the data's size (96 B more a grain at 2500 "
                  "cost 4 %) nor the rows' length: likeliest the branches on each pair's contact, whose pattern "
                  "repeats every step and is learnt at small N (the force pass is one flat loop over a block's "
-                 "pairs, without the per-grain loop exit: 1.07-1.12x from 10000 to 40000 grains; no PMU here "
+                 "pairs, without the per-grain loop exit: 1.04-1.12x from 10000 to 40000 grains; no PMU here "
                  "to count mispredictions)")
     else:
         per_step_us = 1e6 * n / best
