@@ -3,8 +3,9 @@
 Conventions (those of the store): for a pair (i, j) the normal n points from j to i, the gap g
 is the distance between the two surfaces along n (negative: interpenetration), and the contact
 point is the middle of the two surface points. Polygons are convex, counter-clockwise, given by
-their lab-frame vertices ``wv[grain, k]`` (k < nv[grain]); the outward normal of edge
-a → b is (b − a)ᵀ turned clockwise, ((b − a)_y, −(b − a)_x)/|b − a|.
+their lab-frame vertices ``wv[grain, k]`` (k < nv[grain]; the slots from nv[grain] to ``vmax``
+repeat vertex 0); the outward normal of edge a → b is (b − a)ᵀ turned clockwise,
+((b − a)_y, −(b − a)_x)/|b − a|.
 
 - disk–disk: g = |x_i − x_j| − R_i − R_j, n = (x_i − x_j)/|x_i − x_j|; one point.
 - polygon–disk: signed distance of the disk's centre to the polygon (closest point on the
@@ -87,17 +88,20 @@ def polygon_disk(wv: ti.template(), wn: ti.template(), p, nvp, c, r):
 
 
 @ti.func
-def max_separation(wv: ti.template(), wn: ti.template(), a, nva, b, nvb, cutoff):
+def max_separation(wv: ti.template(), wn: ti.template(), a, nva, b, cutoff, vmax: ti.template()):
     """Largest separation of polygon b from an edge of polygon a: (separation, edge). Stops at
     the first edge that separates them by more than ``cutoff`` (the pair is then apart, whatever
-    the other edges give)."""
+    the other edges give). The least distance of b's vertices runs over all ``vmax`` slots,
+    unrolled: the slots past b's last vertex hold copies of vertex 0 (``place_vertices``), which
+    leave the minimum as it is (measured: the narrow phase of the Tab. II polygons 0.85× the
+    time of a loop over b's own vertices)."""
     best = -BIG
     kbest = 0
     for k in range(nva):
         p = wv[a, k]
         nk = wn[a, k]
         s = BIG
-        for m in range(nvb):
+        for m in ti.static(range(vmax)):
             s = ti.min(s, (wv[b, m] - p).dot(nk))
         if s > best:
             best = s
@@ -146,7 +150,7 @@ def _closest_on_edges(wv: ti.template(), p, nvp, q, nvq):
 
 
 @ti.func
-def polygon_polygon(wv: ti.template(), wn: ti.template(), i, nvi, j, nvj, scale, cutoff):
+def polygon_polygon(wv: ti.template(), wn: ti.template(), i, nvi, j, nvj, scale, cutoff, vmax: ti.template()):
     """Polygons i and j: (number of points 0–2, normal from j to i, point 0, point 1, gap 0,
     gap 1). ``scale`` (a length of the pair, R_i + R_j) sets the tolerances.
 
@@ -162,10 +166,10 @@ def polygon_polygon(wv: ti.template(), wn: ti.template(), i, nvi, j, nvj, scale,
       rest (their distance is at least that separation); below it, the answer does not depend on
       ``cutoff``.
     """
-    sa, ka = max_separation(wv, wn, i, nvi, j, nvj, cutoff)
+    sa, ka = max_separation(wv, wn, i, nvi, j, cutoff, vmax)
     sb, kb = -BIG, 0
     if sa <= cutoff:
-        sb, kb = max_separation(wv, wn, j, nvj, i, nvi, cutoff)
+        sb, kb = max_separation(wv, wn, j, nvj, i, cutoff, vmax)
     cnt = 0
     nrm = ti.Vector([1.0, 0.0])
     c1 = wv[i, 0]

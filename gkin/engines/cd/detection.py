@@ -118,7 +118,7 @@ class Detection:
             m, p0, g0 = polygon_disk(self.wv, self.wn, pg, self.nv[pg], self.x[dk], self.radius[dk])
             nrm = sgn * m
         else:
-            cnt, nrm, p0, p1, g0, g1 = polygon_polygon(self.wv, self.wn, i, nvi, j, nvj, ri + rj, cutoff)
+            cnt, nrm, p0, p1, g0, g1 = polygon_polygon(self.wv, self.wn, i, nvi, j, nvj, ri + rj, cutoff, self.vmax)
         return cnt, nrm, p0, p1, g0, g1
 
     @ti.func

@@ -9,7 +9,9 @@ Active set: the first sweep of a step and every checked sweep visit every candid
 within the alert distance); the sweeps between visit only the contacts that carried an impulse
 (or are bonded) after the last full sweep. A candidate left out keeps r = 0 for those sweeps; a
 contact closing meanwhile is caught by the next full sweep, and convergence is only ever declared
-on a full sweep, so the answer meets the same criterion over every candidate. (On the Tab. II
+on a full sweep, so the answer meets the same criterion over every candidate. Only the full
+sweeps sum |Δr|² and |r|² (the sweeps between are never checked): the same answer, bit for bit,
+1.09–1.12× the contact iterations a second of summing on every sweep (benchmarks/RESULTS.md). (On the Tab. II
 samples a third to a half of the candidates carry no force; over-relaxation of the local
 solutions, ω = 1.2 and 1.4, was measured to need more sweeps, not fewer, and is not offered.)
 """
@@ -142,14 +144,17 @@ class NLGS:
                 stride = self.coprime_stride(na)
             sd, sr = 0.0, 0.0
             backward = order == BACKWARD or (order == ALTERNATING and it % 2 == 1)
-            for s in range(na):
-                q = self.sweep_position(s, na, stride, backward, order == SHUFFLED)
-                c = q
-                if not full:
-                    c = self.c_active[q]
-                d2, r2 = self.local_solve(c)
-                sd += d2
-                sr += r2
+            if full:  # the first sweep and the checked ones: every candidate, |Δr|² and |r|² summed
+                for s in range(na):
+                    d2, r2 = self.local_solve(self.sweep_position(s, na, stride, backward, order == SHUFFLED))
+                    sd += d2
+                    sr += r2
+            elif not backward and order != SHUFFLED:  # the sweeps between: no sums (never checked)
+                for s in range(na):
+                    self.local_solve(self.c_active[s])
+            else:
+                for s in range(na):
+                    self.local_solve(self.c_active[self.sweep_position(s, na, stride, backward, order == SHUFFLED)])
             it += 1
             if full:  # the contacts carrying an impulse, in sweep order
                 k = 0
