@@ -124,7 +124,7 @@ class ParallelNLGS:
     def sweep_lane(self, lane, full, it):
         """One Gauss–Seidel sweep of a lane (every contact on a full sweep, else its active
         ones), in the configured order; after a full sweep the lane's active set is renewed.
-        Returns the lane's Σ|Δr|², Σ|r|²."""
+        Returns the lane's Σ|Δr|², Σ|r|² on a full sweep (0, 0 on the others, never checked)."""
         base = self.lane_start[lane]
         size = self.lane_start[lane + 1] - base
         na = size
@@ -136,16 +136,15 @@ class ParallelNLGS:
             stride = self.coprime_stride(na)
         backward = order == BACKWARD or (order == ALTERNATING and it % 2 == 1)
         sd, sr = 0.0, 0.0
-        for s in range(na):
-            q = self.sweep_position(s, na, stride, backward, order == SHUFFLED)
-            c = 0
-            if full:
-                c = self.c_order[base + q]
-            else:
-                c = self.c_active[base + q]
-            d2, r2 = self.local_solve(c)
-            sd += d2
-            sr += r2
+        if full:  # only full sweeps are checked: the sweeps between do not sum (as in nlgs.py)
+            for s in range(na):
+                d2, r2 = self.local_solve(self.c_order[base + self.sweep_position(s, na, stride, backward,
+                                                                                   order == SHUFFLED)])
+                sd += d2
+                sr += r2
+        else:
+            for s in range(na):
+                self.local_solve(self.c_active[base + self.sweep_position(s, na, stride, backward, order == SHUFFLED)])
         if full:
             k = 0
             for s in range(size):
