@@ -30,8 +30,9 @@ per contact iteration is the measure, as for the peer), and prints where it star
 
 What limits it: the Gauss–Seidel sweeps, sequential by nature: each local solve reads and
 writes its two bodies' velocities, which the next often shares; the sweeps between two full ones
-visit only the contacts carrying an impulse. A perf profile of the polygons' steps puts ~80 % of
-the time in the local solves and under 15 % in the detection (separating axes, every step).
+visit only the contacts carrying an impulse, and do not sum |Δr|², |r|² (only full sweeps are
+checked). On the polygons the sweeps take ~85 % of a step, the detection 13 % (separating axes
+over every vertex slot, unrolled; benchmarks/RESULTS.md).
 Neither consecutive solves on disjoint bodies (a sweep of two interleaved halves) nor local
 solves without branches (every case computed, the answer selected) were faster
 (``benchmarks/RESULTS.md``): the local solve's own arithmetic and loads, not a chain between

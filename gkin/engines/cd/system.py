@@ -124,8 +124,8 @@ class ContactDynamics(Bodies, Detection, NLGS, ParallelNLGS, ContactRecord, Engi
     # Kernels (gkin.engines.cd.parallel): "serial" (one serialized launch for many steps),
     # "threads" (a CPU's threads: lanes of bands, persistent threads), "colours" (a GPU). The
     # threads kernel pays from the smallest Tab. II sample measured, 2000 grains, on 2 threads
-    # (benchmarks/cd.py --threads 2: 1.17x disks, 1.30x polygons); below, a multi-threaded run
-    # uses the serial kernel.
+    # (benchmarks/cd.py --threads 2: 1.13–1.17x disks, 1.22–1.30x polygons); below, a
+    # multi-threaded run uses the serial kernel.
     PARALLEL_MIN_GRAINS = 2000
     THREADS_KERNEL, GPU_KERNEL = "threads", "colours"
 
