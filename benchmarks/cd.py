@@ -21,6 +21,8 @@ complete, its wall time to 20 % axial strain and their sum.
     python benchmarks/cd.py --threads 2 --shapes disks polygons         # the parallel solver's scaling
     python benchmarks/cd.py --threads 2 --compare-kernels --reference-order  # its friction angles
     python benchmarks/cd.py --threads 2 --compare-kernels --store out/tab2-ensemble.zarr  # on five seeds
+    python benchmarks/cd.py --threads 2 --compare-kernels --shapes polygons --seeds 6 7 8 9 10 \
+        --store out/tab2-ensemble.zarr                                   # five more (tab2_ensemble_polygons.toml)
     python benchmarks/cd.py --arch gpu --tiles 50 500 --shapes disks       # the colours kernel, 1e5 and 1e6
 
 ``--threads T`` measures the threads kernel (gkin.engines.cd.parallel) against the serial one on
@@ -86,6 +88,8 @@ def main(argv=None) -> int:
                     help="with --compare-kernels: also the serial kernel sweeping backward (what an order alone changes)")
     ap.add_argument("--reference-only", action="store_true",
                     help="with --compare-kernels: only the serial kernel sweeping backward (not the threads kernel)")
+    ap.add_argument("--seeds", type=int, nargs="*", default=None,
+                    help="with --compare-kernels: only these seeds of the store (the ensemble line then covers them)")
     ap.add_argument("--compare-kernels", action="store_true",
                     help="with --threads: each Tab. II test of the store run again from its frame 0 with the threads "
                          "kernel, its friction angles against the stored (serial) run's")
@@ -301,7 +305,7 @@ def compare_kernels(args) -> int:
             if run.parent is not None or not run.complete or seed is None:
                 continue
             cfg = config.from_dict({**base, "seed": seed})
-            if cfg.run_id() == run.id:
+            if cfg.run_id() == run.id and (args.seeds is None or int(seed) in args.seeds):
                 found.append((int(seed), cfg, run))
         return sorted(found, key=lambda t: t[0])
 
