@@ -164,9 +164,8 @@ class Bodies:
                     self.wv[i, k] = self.x[i] + ti.Vector([c * p[0] - s * p[1], s * p[0] + c * p[1]])
                 for k in range(nv):  # once a polygon, not once a pair
                     self.wn[i, k] = edge_normal(self.wv[i, k], self.wv[i, (k + 1) % nv])
-                for k in range(nv, self.vmax):  # the slots past the last: vertex and edge 0 (narrowphase)
+                for k in range(nv, self.vmax):  # the slots past the last: vertex 0 (narrowphase)
                     self.wv[i, k] = self.wv[i, 0]
-                    self.wn[i, k] = self.wn[i, 0]
 
     @ti.kernel
     def _vertices_now(self):

@@ -11,9 +11,10 @@ within the alert distance); the sweeps between visit only the contacts that carr
 contact closing meanwhile is caught by the next full sweep, and convergence is only ever declared
 on a full sweep, so the answer meets the same criterion over every candidate. Only the full
 sweeps sum |Δr|² and |r|² (the sweeps between are never checked): the same answer, bit for bit,
-1.09–1.12× the contact iterations a second of summing on every sweep (benchmarks/RESULTS.md). (On the Tab. II
-samples a third to a half of the candidates carry no force; over-relaxation of the local
-solutions, ω = 1.2 and 1.4, was measured to need more sweeps, not fewer, and is not offered.)
+at 1.09–1.12× the contact iterations a second of summing on every sweep (benchmarks/RESULTS.md).
+(On the Tab. II samples a third to a half of the candidates carry no force; over-relaxation of
+the local solutions, ω = 1.2 and 1.4, was measured to need more sweeps, not fewer, and is not
+offered.)
 """
 
 import taichi as ti
@@ -149,8 +150,8 @@ class NLGS:
                     d2, r2 = self.local_solve(self.sweep_position(s, na, stride, backward, order == SHUFFLED))
                     sd += d2
                     sr += r2
-            elif not backward and order != SHUFFLED:  # the sweeps between: no sums (never checked)
-                for s in range(na):
+            elif not backward and order != SHUFFLED:  # the sweeps between: no sums (never checked);
+                for s in range(na):  # forward written out: through sweep_position, 0.90x (polygons)
                     self.local_solve(self.c_active[s])
             else:
                 for s in range(na):
