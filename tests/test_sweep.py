@@ -316,9 +316,9 @@ def test_shipped_workflows_expand():
         [(shape, seed) for shape in ("disk", "polygon") for seed in range(1, 6)]
     ens_ids = {r.run_id for r in ens.main_runs()}
     assert {main[n].run_id() for n in ("tab2-cd-disks", "tab2-cd-polygons")} <= ens_ids
-    # five more polygon tests, seeds 6-10, into the same store
+    # more polygon tests, seeds 6-25, into the same store
     more = workflow.load(ROOT / "workflows" / "tab2_ensemble_polygons.toml")
-    assert sorted((r.cfg.sample.shape, r.cfg.seed) for r in more.main_runs()) == [("polygon", s) for s in range(6, 11)]
+    assert sorted((r.cfg.sample.shape, r.cfg.seed) for r in more.main_runs()) == [("polygon", s) for s in range(6, 26)]
     assert more.store == ens.store and not ({r.run_id for r in more.main_runs()} & ens_ids)
 
 
