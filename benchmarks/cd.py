@@ -314,6 +314,21 @@ def compare_kernels(args) -> int:
         sd = float(v.std(ddof=1)) if len(v) > 1 else float("nan")
         return round(float(v.mean()), 2), round(sd, 2), round(sd / math.sqrt(len(v)), 2)
 
+    def equivalence(values, margin=0.5):
+        """Student-t intervals of the mean paired difference: the two-sided 95 % one, and the 90 %
+        one of the two one-sided tests (TOST, 5 % each side) that decides equivalence within
+        ±margin: 'equivalent' when the 90 % interval lies inside it, 'different' when the 95 %
+        interval lies outside, else 'undecided'."""
+        from scipy import stats
+
+        v = np.asarray(values, float)
+        m, se, dof = float(v.mean()), float(v.std(ddof=1)) / math.sqrt(len(v)), len(v) - 1
+        ci95 = (m - stats.t.ppf(0.975, dof) * se, m + stats.t.ppf(0.975, dof) * se)
+        ci90 = (m - stats.t.ppf(0.95, dof) * se, m + stats.t.ppf(0.95, dof) * se)
+        verdict = ("equivalent" if -margin < ci90[0] and ci90[1] < margin
+                   else "different" if ci95[0] > margin or ci95[1] < -margin else "undecided")
+        return [round(float(x), 2) for x in ci95], [round(float(x), 2) for x in ci90], verdict
+
     names = ([] if args.reference_only else ["threads"]) + (["serial_backward"] if args.reference_order or args.reference_only else [])
     for shape in args.shapes:
         found = runs_of(shape)
@@ -359,8 +374,13 @@ def compare_kernels(args) -> int:
                     m, sd, se = summary(d)
                     ens.update({f"{name}_{key}_difference_mean_deg": m, f"{name}_{key}_difference_sd_deg": sd,
                                 f"{name}_{key}_difference_se_deg": se})
+                    if key == "peak":
+                        ci95, ci90, verdict = equivalence(d)
+                        ens.update({f"{name}_peak_difference_ci95_deg": ci95, f"{name}_peak_difference_ci90_deg": ci90,
+                                    f"{name}_peak_within_0.5deg": verdict})
             ens["note"] = ("paired differences (same sample, same frames) over the seeds: mean, sd, standard error "
-                           "sd/sqrt(n); *_sd of the serial peak is the scatter between realisations")
+                           "sd/sqrt(n); *_sd of the serial peak is the scatter between realisations; within_0.5deg: "
+                           "TOST at 5 % (equivalent: the 90 % t interval inside +-0.5 deg; different: the 95 % one outside)")
             print(json.dumps(ens), flush=True)
     return 0
 
