@@ -93,7 +93,11 @@ def main(argv=None) -> int:
     ap.add_argument("--compare-kernels", action="store_true",
                     help="with --threads: each Tab. II test of the store run again from its frame 0 with the threads "
                          "kernel, its friction angles against the stored (serial) run's")
+    ap.add_argument("--ensemble-of", nargs="+", metavar="JSONL",
+                    help="the ensemble lines of saved --compare-kernels output (files of its JSON lines), nothing run")
     args = ap.parse_args(argv)
+    if args.ensemble_of:
+        return ensemble_of(args.ensemble_of)
     if args.threads > 1 or args.arch == "gpu":
         return compare_kernels(args) if args.compare_kernels else scaling(args)
 
@@ -263,6 +267,87 @@ def scaling(args) -> int:
     return 0
 
 
+def summary(values):
+    """Mean, standard deviation and standard error of the mean (°, rounded)."""
+    import math
+
+    import numpy as np
+
+    v = np.asarray(values, float)
+    sd = float(v.std(ddof=1)) if len(v) > 1 else float("nan")
+    return round(float(v.mean()), 2), round(sd, 2), round(sd / math.sqrt(len(v)), 2)
+
+
+def equivalence(values, margin=0.5):
+    """Student-t intervals of the mean paired difference: the two-sided 95 % one, and the 90 %
+    one of the two one-sided tests (TOST, 5 % each side) that decides equivalence within
+    ±margin: 'equivalent' when the 90 % interval lies inside it, 'different' when the 95 %
+    interval lies outside, else 'undecided'."""
+    import math
+
+    import numpy as np
+    from scipy import stats
+
+    v = np.asarray(values, float)
+    m, se, dof = float(v.mean()), float(v.std(ddof=1)) / math.sqrt(len(v)), len(v) - 1
+    ci95 = (m - stats.t.ppf(0.975, dof) * se, m + stats.t.ppf(0.975, dof) * se)
+    ci90 = (m - stats.t.ppf(0.95, dof) * se, m + stats.t.ppf(0.95, dof) * se)
+    verdict = ("equivalent" if -margin < ci90[0] and ci90[1] < margin
+               else "different" if ci95[0] > margin or ci95[1] < -margin else "undecided")
+    return [round(float(x), 2) for x in ci95], [round(float(x), 2) for x in ci90], verdict
+
+
+def ensemble(shape: str, rows: list[dict], names: list[str]) -> dict:
+    """The ensemble line of one material: over its tests (``rows``, one a seed, as
+    :func:`compare_kernels` prints them), the serial peaks' mean and scatter, and for each other
+    solver in ``names`` the paired differences of its peak and late mean from the serial run's:
+    mean, sd, standard error, and the peak's t intervals and verdict on the 0.5° criterion."""
+    ens = {"ensemble": shape, "seeds": [r["seed"] for r in rows], "n_tests": len(rows)}
+    for key in ("serial_peak_deg", "serial_late_mean_deg"):
+        m, sd, _ = summary([r[key] for r in rows])
+        ens[f"{key}_mean"], ens[f"{key}_sd"] = m, sd
+    for name in names:
+        for key in ("peak", "late_mean"):
+            d = [r[f"{name}_{key}_deg"] - r[f"serial_{key}_deg"] for r in rows]
+            m, sd, se = summary(d)
+            ens.update({f"{name}_{key}_difference_mean_deg": m, f"{name}_{key}_difference_sd_deg": sd,
+                        f"{name}_{key}_difference_se_deg": se})
+            if key == "peak":
+                ci95, ci90, verdict = equivalence(d)
+                ens.update({f"{name}_peak_difference_ci95_deg": ci95, f"{name}_peak_difference_ci90_deg": ci90,
+                            f"{name}_peak_within_0.5deg": verdict})
+    ens["note"] = ("paired differences (same sample, same frames) over the seeds: mean, sd, standard error "
+                   "sd/sqrt(n); *_sd of the serial peak is the scatter between realisations; within_0.5deg: "
+                   "TOST at 5 % (equivalent: the 90 % t interval inside +-0.5 deg; different: the 95 % one outside)")
+    return ens
+
+
+def ensemble_of(paths: list[str]) -> int:
+    """The ensemble lines from saved per-test lines of :func:`compare_kernels` (JSON lines, in
+    any number of files: the threads kernel's and the backward order's of one test, from
+    different sittings, merge by material and seed; a test and solver measured twice is an
+    error). Prints one line per material, for the solvers every one of its tests has."""
+    tests: dict = {}
+    for path in paths:
+        for line in Path(path).read_text().splitlines():
+            if not line.startswith("{"):
+                continue
+            d = json.loads(line)
+            if "seed" not in d or "serial_peak_deg" not in d:
+                continue
+            row = tests.setdefault((d["material"], d["seed"]), {})
+            for k, v in d.items():
+                if k in row and row[k] != v and not k.endswith("_wall_s"):
+                    raise SystemExit(f"{path}: {d['material']} seed {d['seed']}: {k} = {v}, earlier {row[k]}")
+                row[k] = v
+    for shape in sorted({m for m, _ in tests}):
+        rows = [tests[k] for k in sorted(tests) if k[0] == shape]
+        names = [n for n in ("threads", "serial_backward") if all(f"{n}_peak_deg" in r for r in rows)]
+        if len(rows) > 1:
+            print(json.dumps(ensemble(shape, rows, names)), flush=True)
+    return 0
+
+
 def compare_kernels(args) -> int:
     """The frictional response of the parallel solver: every complete Tab. II run of the store
     (the serial kernel's; every seed of each material: ``workflows/tab2_ensemble.toml`` writes
@@ -309,26 +394,6 @@ def compare_kernels(args) -> int:
                 found.append((int(seed), cfg, run))
         return sorted(found, key=lambda t: t[0])
 
-    def summary(values):
-        v = np.asarray(values, float)
-        sd = float(v.std(ddof=1)) if len(v) > 1 else float("nan")
-        return round(float(v.mean()), 2), round(sd, 2), round(sd / math.sqrt(len(v)), 2)
-
-    def equivalence(values, margin=0.5):
-        """Student-t intervals of the mean paired difference: the two-sided 95 % one, and the 90 %
-        one of the two one-sided tests (TOST, 5 % each side) that decides equivalence within
-        ±margin: 'equivalent' when the 90 % interval lies inside it, 'different' when the 95 %
-        interval lies outside, else 'undecided'."""
-        from scipy import stats
-
-        v = np.asarray(values, float)
-        m, se, dof = float(v.mean()), float(v.std(ddof=1)) / math.sqrt(len(v)), len(v) - 1
-        ci95 = (m - stats.t.ppf(0.975, dof) * se, m + stats.t.ppf(0.975, dof) * se)
-        ci90 = (m - stats.t.ppf(0.95, dof) * se, m + stats.t.ppf(0.95, dof) * se)
-        verdict = ("equivalent" if -margin < ci90[0] and ci90[1] < margin
-                   else "different" if ci95[0] > margin or ci95[1] < -margin else "undecided")
-        return [round(float(x), 2) for x in ci95], [round(float(x), 2) for x in ci90], verdict
-
     names = ([] if args.reference_only else ["threads"]) + (["serial_backward"] if args.reference_order or args.reference_only else [])
     for shape in args.shapes:
         found = runs_of(shape)
@@ -364,24 +429,7 @@ def compare_kernels(args) -> int:
             rows.append(out)
             print(json.dumps(out), flush=True)
         if len(rows) > 1:
-            ens = {"ensemble": shape, "seeds": [r["seed"] for r in rows], "n_tests": len(rows)}
-            for key in ("serial_peak_deg", "serial_late_mean_deg"):
-                m, sd, _ = summary([r[key] for r in rows])
-                ens[f"{key}_mean"], ens[f"{key}_sd"] = m, sd
-            for name in names:
-                for key in ("peak", "late_mean"):
-                    d = [r[f"{name}_{key}_deg"] - r[f"serial_{key}_deg"] for r in rows]
-                    m, sd, se = summary(d)
-                    ens.update({f"{name}_{key}_difference_mean_deg": m, f"{name}_{key}_difference_sd_deg": sd,
-                                f"{name}_{key}_difference_se_deg": se})
-                    if key == "peak":
-                        ci95, ci90, verdict = equivalence(d)
-                        ens.update({f"{name}_peak_difference_ci95_deg": ci95, f"{name}_peak_difference_ci90_deg": ci90,
-                                    f"{name}_peak_within_0.5deg": verdict})
-            ens["note"] = ("paired differences (same sample, same frames) over the seeds: mean, sd, standard error "
-                           "sd/sqrt(n); *_sd of the serial peak is the scatter between realisations; within_0.5deg: "
-                           "TOST at 5 % (equivalent: the 90 % t interval inside +-0.5 deg; different: the 95 % one outside)")
-            print(json.dumps(ens), flush=True)
+            print(json.dumps(ensemble(shape, rows, names)), flush=True)
     return 0
 
 

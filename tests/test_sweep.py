@@ -294,7 +294,7 @@ def test_grid_zip_and_seeds_expand():
 
 
 def test_shipped_workflows_expand():
-    for name in ("quick", "neighbours", "rotation", "tab2_ensemble", "tab2_ensemble_polygons"):
+    for name in ("quick", "neighbours", "rotation", "tab2_ensemble", "tab2_ensemble_polygons", "tab2_ensemble_disks"):
         wf = workflow.load(ROOT / "workflows" / f"{name}.toml")
         assert wf.runs
     rot = workflow.load(ROOT / "workflows" / "rotation.toml")
@@ -320,6 +320,10 @@ def test_shipped_workflows_expand():
     more = workflow.load(ROOT / "workflows" / "tab2_ensemble_polygons.toml")
     assert sorted((r.cfg.sample.shape, r.cfg.seed) for r in more.main_runs()) == [("polygon", s) for s in range(6, 26)]
     assert more.store == ens.store and not ({r.run_id for r in more.main_runs()} & ens_ids)
+    # and five more disk tests, seeds 6-10
+    disks = workflow.load(ROOT / "workflows" / "tab2_ensemble_disks.toml")
+    assert sorted((r.cfg.sample.shape, r.cfg.seed) for r in disks.main_runs()) == [("disk", s) for s in range(6, 11)]
+    assert disks.store == ens.store and not ({r.run_id for r in disks.main_runs()} & (ens_ids | {r.run_id for r in more.main_runs()}))
 
 
 ONE_RUN = TINY.replace("seeds = [1, 2, 3]", "seeds = [1]").replace(
