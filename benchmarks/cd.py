@@ -301,7 +301,8 @@ def ensemble(shape: str, rows: list[dict], names: list[str]) -> dict:
     """The ensemble line of one material: over its tests (``rows``, one a seed, as
     :func:`compare_kernels` prints them), the serial peaks' mean and scatter, and for each other
     solver in ``names`` the paired differences of its peak and late mean from the serial run's:
-    mean, sd, standard error, and the peak's t intervals and verdict on the 0.5° criterion."""
+    mean, sd, standard error, t intervals and the verdict on the 0.5° criterion (the issue's is on
+    the peak; the late mean's is the same test of the plateau)."""
     ens = {"ensemble": shape, "seeds": [r["seed"] for r in rows], "n_tests": len(rows)}
     for key in ("serial_peak_deg", "serial_late_mean_deg"):
         m, sd, _ = summary([r[key] for r in rows])
@@ -312,10 +313,9 @@ def ensemble(shape: str, rows: list[dict], names: list[str]) -> dict:
             m, sd, se = summary(d)
             ens.update({f"{name}_{key}_difference_mean_deg": m, f"{name}_{key}_difference_sd_deg": sd,
                         f"{name}_{key}_difference_se_deg": se})
-            if key == "peak":
-                ci95, ci90, verdict = equivalence(d)
-                ens.update({f"{name}_peak_difference_ci95_deg": ci95, f"{name}_peak_difference_ci90_deg": ci90,
-                            f"{name}_peak_within_0.5deg": verdict})
+            ci95, ci90, verdict = equivalence(d)
+            ens.update({f"{name}_{key}_difference_ci95_deg": ci95, f"{name}_{key}_difference_ci90_deg": ci90,
+                        f"{name}_{key}_within_0.5deg": verdict})
     ens["note"] = ("paired differences (same sample, same frames) over the seeds: mean, sd, standard error "
                    "sd/sqrt(n); *_sd of the serial peak is the scatter between realisations; within_0.5deg: "
                    "TOST at 5 % (equivalent: the 90 % t interval inside +-0.5 deg; different: the 95 % one outside)")
