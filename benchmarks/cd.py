@@ -22,7 +22,8 @@ complete, its wall time to 20 % axial strain and their sum.
     python benchmarks/cd.py --threads 2 --compare-kernels --reference-order  # its friction angles
     python benchmarks/cd.py --threads 2 --compare-kernels --store out/tab2-ensemble.zarr  # on five seeds
     python benchmarks/cd.py --threads 2 --compare-kernels --shapes polygons --seeds 6 7 8 9 10 \
-        --store out/tab2-ensemble.zarr                                   # five more (tab2_ensemble_polygons.toml)
+        --store out/tab2-ensemble.zarr                                   # more (tab2_ensemble_polygons.toml)
+    python benchmarks/cd.py --ensemble-of benchmarks/results/tab2_compare_kernels.jsonl  # every sitting's tests
     python benchmarks/cd.py --arch gpu --tiles 50 500 --shapes disks       # the colours kernel, 1e5 and 1e6
 
 ``--threads T`` measures the threads kernel (gkin.engines.cd.parallel) against the serial one on
