@@ -326,8 +326,9 @@ def ensemble(shape: str, rows: list[dict], names: list[str]) -> dict:
 def ensemble_of(paths: list[str]) -> int:
     """The ensemble lines from saved per-test lines of :func:`compare_kernels` (JSON lines, in
     any number of files: the threads kernel's and the backward order's of one test, from
-    different sittings, merge by material and seed; a test and solver measured twice is an
-    error). Prints one line per material, for the solvers every one of its tests has."""
+    different sittings, merge by material and seed; a test and solver measured twice with
+    different figures is an error). Prints one line per material, for the solvers every one of
+    its tests has."""
     tests: dict = {}
     for path in paths:
         for line in Path(path).read_text().splitlines():
