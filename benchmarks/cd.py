@@ -172,23 +172,47 @@ def main(argv=None) -> int:
     return 0
 
 
+def _sample_cache(run_id: str) -> Path:
+    """Where a Tab. II sample is kept between sittings (beside benchmarks/dem.py's packings)."""
+    import os
+
+    base = Path(os.environ.get("XDG_CACHE_HOME", os.path.expanduser("~/.cache"))) / "gkin-bench"
+    base.mkdir(parents=True, exist_ok=True)
+    return base / f"cd_sample_{run_id}.pkl"
+
+
 def sample(shape: str, store_path: str) -> tuple:
     """(configuration, grains, reference, state) of the Tab. II sample: frame 0 of its run in the
-    store, or prepared here (untimed)."""
+    store; where the store does not hold it, the copy last kept in the benchmarks' cache (keyed by
+    the run's id, i.e. its configuration); else prepared here (untimed). The one used is kept in
+    that cache, so that a machine without the store (or zarr: benchmarks/gpu/) has it."""
+    import pickle
+
     from gkin import config
     from gkin.engines.biaxial import BiaxialTest
-    from gkin.store import open_store
 
     cfg = config.load(ROOT / "configs" / f"cd_tab2_{shape}.toml")
+    cache = _sample_cache(cfg.run_id())
+    out = None
     if Path(store_path).exists():
+        from gkin.store import open_store
+
         store = open_store(store_path, mode="r")
         if cfg.run_id() in store and store.run(cfg.run_id()).n_frames > 0:
             run = store.run(cfg.run_id())
-            return cfg, run.grains(), run.attrs["reference"], run.state(0)
-    bt = BiaxialTest(cfg)
-    bt.prepare()
-    out = cfg, bt.grain_arrays(), bt.reference.as_dict(), bt.frame().as_dict()
-    bt.release()
+            out = cfg, run.grains(), run.attrs["reference"], run.state(0)
+    if out is None and cache.exists():
+        with open(cache, "rb") as f:
+            return (cfg, *pickle.load(f))
+    if out is None:
+        bt = BiaxialTest(cfg)
+        bt.prepare()
+        out = cfg, bt.grain_arrays(), bt.reference.as_dict(), bt.frame().as_dict()
+        bt.release()
+    tmp = cache.with_suffix(".tmp")
+    with open(tmp, "wb") as f:
+        pickle.dump(out[1:], f)
+    tmp.replace(cache)
     return out
 
 

@@ -41,3 +41,39 @@ def test_the_contract_catches_a_function_level_upward_import(tmp_path):
         pytest.fail(out.stderr)
     assert out.returncode != 0
     assert "gkin.store.arrays -> gkin.analysis" in out.stdout
+
+
+BLOCKED = ("zarr", "numcodecs", "dask", "distributed", "pluggy", "matplotlib", "typer")
+
+_ENGINES_ALONE = r"""
+import importlib.abc, sys
+BLOCKED = set(sys.argv[1].split(","))
+
+class Block(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path=None, target=None):
+        if name.split(".")[0] in BLOCKED:
+            raise ImportError(f"{name} is not installed on this machine")
+
+sys.meta_path.insert(0, Block())
+import gkin, gkin.config
+from gkin.engines import backend
+from gkin.engines.biaxial import BiaxialTest
+from gkin.engines.cd import ContactDynamics
+from gkin.engines.dem import DEM
+print("LOADED", ",".join(sorted({m.split(".")[0] for m in sys.modules} & BLOCKED)))
+try:
+    gkin.open
+except ImportError as e:
+    print("OPEN", e)
+"""
+
+
+def test_the_engines_import_without_the_store_or_the_scheduler():
+    """A machine that only steps grains (the GPU kit, benchmarks/gpu/: taichi, numpy, scipy and
+    nothing else) imports gkin, its configuration and both engines: none of them pulls in zarr,
+    dask, pluggy, matplotlib or typer; only ``gkin.open`` (the store) asks for zarr, when used."""
+    out = subprocess.run([sys.executable, "-c", _ENGINES_ALONE, ",".join(BLOCKED)], capture_output=True,
+                         text=True, timeout=300, cwd=ROOT)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert "LOADED \n" in out.stdout, out.stdout
+    assert "OPEN zarr" in out.stdout and "not installed" in out.stdout, out.stdout
