@@ -252,6 +252,7 @@ def scaling(args) -> int:
                 t.sys.set_condition(cfg0.compression.condition)
                 t.sys.advance(3)  # compile, warm start
                 rates, cand, sweeps = [], [], []
+                r0 = t.sys.diagnostics()["rebuilds"]
                 for _ in range(args.reps):
                     t0 = time.perf_counter()
                     d = t.sys.advance(steps)
@@ -267,7 +268,7 @@ def scaling(args) -> int:
                         "reps": args.reps, "contact_iterations_per_s": float(f"{rates[k]:.3g}"),
                         "spread": [float(f"{min(rates):.3g}"), float(f"{max(rates):.3g}")],
                         "candidate_iterations_per_s": float(f"{cand[k]:.3g}"), "sweeps_per_step": round(sweeps[k], 1),
-                        "candidates": d["candidates"]}
+                        "candidates": d["candidates"], "rebuilds": d["rebuilds"] - r0}
                 if kernel == "colours":
                     line["limited_by"] = ("per sweep one launch of five parallel loops (four colours, the serial lane's "
                                           "walls on one thread); the partition's prefix over the lanes is serial")

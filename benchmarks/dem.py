@@ -227,7 +227,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--n", type=int, nargs="*", default=[2500, 20000, 100000], help="grain counts (multiples of 2500)")
     ap.add_argument("--threads", type=int, nargs="*", default=None, help="thread counts (default: 1 and all cores)")
-    ap.add_argument("--steps", type=int, default=None, help="timed steps a repetition (default: 5e7 / N)")
+    ap.add_argument("--steps", type=int, default=None,
+                    help="timed steps a repetition (default: 5e7 / N, at least 100; 2000 on a GPU)")
     ap.add_argument("--reps", type=int, default=3, help="timed repetitions a figure (the best is reported)")
     ap.add_argument("--arch", default="cpu", choices=("cpu", "gpu"))
     ap.add_argument("--no-peer", action="store_true", help="do not run the LAMMPS peer")
@@ -253,7 +254,8 @@ def main() -> None:
     rates = {}
     switch = None
     for n in a.n:
-        steps = a.steps or max(100, int(round(5e7 / n)))
+        # on a GPU enough steps for the neighbour list's rebuilds to count (one every ~1000 steps here)
+        steps = a.steps or (2000 if a.arch == "gpu" else max(100, int(round(5e7 / n))))
         pr = None
         if not a.no_peer and a.arch == "cpu" and n <= a.peer_max_n:
             pr = peer(n, steps, a.reps)

@@ -9,7 +9,7 @@
 #           Tab. II disks' and polygons' frame 0 (benchmarks/cd.py), made or copied here
 # Usage (repo root, the venv active):  bash benchmarks/gpu/kit.sh
 # then one call of the device tool:  run(command="bash benchmarks/gpu/run.sh", carry=[".gpu"],
-#   timeout_s=420)   — see run.sh for what it measures and writes.
+#   timeout_s=360)   — see run.sh for what it measures and writes.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 KIT=.gpu

@@ -25,6 +25,13 @@ Assumptions
 - Every loop works both inside a serialized many-step kernel and at the top level of a kernel
   (parallel); the order is the same in both (the cell fill is one serial loop), so the list, and
   the forces summed over it, do not depend on the number of threads.
+- ``parallel=True`` (a GPU's kernels): no loop over the grains or the cells runs on one thread.
+  The cell fill places each grain at an atomically counted place, then sorts each cell by grain
+  id (a short insertion sort a cell, in parallel); the prefix sums are blocked (the blocks' sums
+  in parallel, their prefix serial over n / SCAN_BLOCK entries); the serial pass that carries
+  bonds beyond the cut runs only when a parallel search found one. The list is the serial
+  build's, entry for entry (tests/test_broadphase.py), at about n / SCAN_BLOCK serial steps a
+  rebuild instead of ~6 n + 2 pairs (on a GPU one thread is ~100× slower than a CPU core).
 """
 
 
@@ -37,7 +44,8 @@ SLIDING = 2  # at the Coulomb limit at the last force evaluation
 BONDED = 4  # an unbreakable normal + shear bond
 
 # integer state slots
-N_PAIRS, OVERFLOW, REBUILDS = 0, 1, 2
+N_PAIRS, OVERFLOW, REBUILDS, BONDS_BEYOND = 0, 1, 2, 3
+SCAN_BLOCK = 512  # entries a block of the parallel prefix sums
 
 
 def pair_capacity_per_grain(r_min: float, r_max: float, skin: float) -> int:
@@ -50,10 +58,13 @@ def pair_capacity_per_grain(r_min: float, r_max: float, skin: float) -> int:
 @ti.data_oriented
 class NeighbourList:
     def __init__(self, n: int, r_min: float, r_max: float, skin: float, region, fb: ti.FieldsBuilder,
-                 history: int = 0, sort: bool = False, reverse: bool = False, owners: bool = False):
+                 history: int = 0, sort: bool = False, reverse: bool = False, owners: bool = False,
+                 parallel: bool = False):
         """``region`` = (x0, y0, x1, y1): the part of the plane the cells cover. ``sort``: the
-        owner's grains are re-ordered along the cells at every rebuild (module docstring)."""
+        owner's grains are re-ordered along the cells at every rebuild; ``parallel``: the rebuild
+        for kernels whose top-level loops run on a GPU (module docstring)."""
         self.n = n
+        self.parallel = bool(parallel)
         self.sort = bool(sort)
         self.reverse = bool(reverse)
         self.owners = bool(owners)
@@ -97,6 +108,9 @@ class NeighbourList:
             fb.dense(ti.i, self.cap).place(self.old_hist)
         self.state = ti.field(ti.i32)
         fb.dense(ti.i, 4).place(self.state)
+        if self.parallel:
+            self.block_sum = ti.field(ti.i32)
+            fb.dense(ti.i, max(self.ncell, n) // SCAN_BLOCK + 2).place(self.block_sum)
         if self.sort:
             self.gid = ti.field(ti.i32)  # slot → grain id
             self.slot = ti.field(ti.i32)  # grain id → slot
@@ -167,21 +181,72 @@ class NeighbourList:
             c = cy * self.ncx + cx
             self.grain_cell[i] = c
             ti.atomic_add(self.cell_cursor[c], 1)
+        if ti.static(not self.parallel):
+            for _ in range(1):
+                acc = 0
+                for c in range(self.ncell):
+                    cnt = self.cell_cursor[c]
+                    self.cell_start[c] = acc
+                    self.cell_cursor[c] = acc
+                    acc += cnt
+                self.cell_start[self.ncell] = acc
+                for g in range(self.n):
+                    i = g
+                    if ti.static(self.sort):
+                        i = self.slot[g]
+                    c = self.grain_cell[i]
+                    self.cell_items[self.cell_cursor[c]] = i
+                    self.cell_cursor[c] += 1
+        else:
+            self.prefix_sum(self.cell_cursor, self.cell_start, self.ncell)
+            for c in range(self.ncell):
+                self.cell_cursor[c] = self.cell_start[c]
+            for i in range(self.n):
+                self.cell_items[ti.atomic_add(self.cell_cursor[self.grain_cell[i]], 1)] = i
+            for c in range(self.ncell):  # the serial fill's order: by grain id within a cell
+                for a in range(self.cell_start[c] + 1, self.cell_start[c + 1]):
+                    item = self.cell_items[a]
+                    key = self.grain_key(item)
+                    b = a - 1
+                    while b >= self.cell_start[c]:
+                        if self.grain_key(self.cell_items[b]) > key:
+                            self.cell_items[b + 1] = self.cell_items[b]
+                            b -= 1
+                        else:
+                            break
+                    self.cell_items[b + 1] = item
+
+    @ti.func
+    def grain_key(self, i):
+        """The order of the serial cell fill within a cell: the grain's id (slot i's)."""
+        out = i
+        if ti.static(self.sort):
+            out = self.gid[i]
+        return out
+
+    @ti.func
+    def prefix_sum(self, src: ti.template(), dst: ti.template(), m):
+        """dst[i] = src[0] + … + src[i − 1] for i ≤ m (dst[m]: the total), at the top level of a
+        kernel: the blocks' sums in parallel, their prefix on one thread (m / SCAN_BLOCK entries),
+        each block's entries in parallel. Integers: the same sums as one serial loop's."""
+        nb = (m + SCAN_BLOCK - 1) // SCAN_BLOCK
+        for b in range(nb):
+            t = 0
+            for i in range(b * SCAN_BLOCK, ti.min((b + 1) * SCAN_BLOCK, m)):
+                t += src[i]
+            self.block_sum[b] = t
         for _ in range(1):
             acc = 0
-            for c in range(self.ncell):
-                cnt = self.cell_cursor[c]
-                self.cell_start[c] = acc
-                self.cell_cursor[c] = acc
-                acc += cnt
-            self.cell_start[self.ncell] = acc
-            for g in range(self.n):
-                i = g
-                if ti.static(self.sort):
-                    i = self.slot[g]
-                c = self.grain_cell[i]
-                self.cell_items[self.cell_cursor[c]] = i
-                self.cell_cursor[c] += 1
+            for b in range(nb):
+                t = self.block_sum[b]
+                self.block_sum[b] = acc
+                acc += t
+            dst[m] = acc
+        for b in range(nb):
+            acc = self.block_sum[b]
+            for i in range(b * SCAN_BLOCK, ti.min((b + 1) * SCAN_BLOCK, m)):
+                dst[i] = acc
+                acc += src[i]
 
     @ti.func
     def take_order(self):
@@ -264,16 +329,31 @@ class NeighbourList:
         # 1. count the pairs of each grain (bonds beyond the cut: a serial pass, they are rare)
         for i in range(n):
             self.count[i] = self._scan(x, radius, i, False)
-        for _ in range(1):
+        if ti.static(not self.parallel):
+            for _ in range(1):
+                self.state[BONDS_BEYOND] = 1  # (the serial passes look at every old entry)
+        else:  # the serial passes run only where a parallel search found a bond beyond the cut
+            self.state[BONDS_BEYOND] = 0
             for o in range(n):
                 for q in range(self.old_start[o], self.old_start[o + 1]):
                     if self._bonded_beyond(x, radius, o, q):
-                        self.count[ti.min(self.new_slot(o), self.new_slot(self.old_j[q]))] += 1
-            acc = 0
-            for i in range(n):
-                self.start[i] = acc
-                acc += self.count[i]
-            self.start[n] = acc
+                        self.state[BONDS_BEYOND] = 1
+        for _ in range(1):
+            if self.state[BONDS_BEYOND] != 0:
+                for o in range(n):
+                    for q in range(self.old_start[o], self.old_start[o + 1]):
+                        if self._bonded_beyond(x, radius, o, q):
+                            self.count[ti.min(self.new_slot(o), self.new_slot(self.old_j[q]))] += 1
+            if ti.static(not self.parallel):
+                acc = 0
+                for i in range(n):
+                    self.start[i] = acc
+                    acc += self.count[i]
+                self.start[n] = acc
+        if ti.static(self.parallel):
+            self.prefix_sum(self.count, self.start, n)
+        for _ in range(1):
+            acc = self.start[n]
             if acc > self.cap:
                 self.state[OVERFLOW] = 1
                 acc = 0
@@ -287,7 +367,7 @@ class NeighbourList:
                 self.count[i] = self.start[i] + self._scan(x, radius, i, True)  # where the bonds beyond the cut go
             self.x_ref[i] = x[i]
         for _ in range(1):
-            if self.state[OVERFLOW] == 0:
+            if self.state[OVERFLOW] == 0 and self.state[BONDS_BEYOND] != 0:
                 for o in range(n):
                     for q in range(self.old_start[o], self.old_start[o + 1]):
                         if self._bonded_beyond(x, radius, o, q):
@@ -316,13 +396,18 @@ class NeighbourList:
         for i in range(n):
             for k in range(self.start[i], self.start[i + 1]):
                 ti.atomic_add(self.count[self.j[k]], 1)
-        for _ in range(1):
-            acc = 0
+        if ti.static(not self.parallel):
+            for _ in range(1):
+                acc = 0
+                for i in range(n):
+                    self.rev_start[i] = acc
+                    acc += self.count[i]
+                    self.count[i] = self.rev_start[i]
+                self.rev_start[n] = acc
+        else:
+            self.prefix_sum(self.count, self.rev_start, n)
             for i in range(n):
-                self.rev_start[i] = acc
-                acc += self.count[i]
                 self.count[i] = self.rev_start[i]
-            self.rev_start[n] = acc
         for i in range(n):
             for k in range(self.start[i], self.start[i + 1]):
                 self.rev_k[ti.atomic_add(self.count[self.j[k]], 1)] = k

@@ -121,7 +121,7 @@ class DEM(EngineBase):
         self.diag = DIAG.field(float, fb)
         buffered = self.kernel != "serial"
         self.nl = NeighbourList(n, r_lo, r_hi, skin, region, fb, sort=True, reverse=buffered,
-                                owners=self.kernel != "parallel")
+                                owners=self.kernel != "parallel", parallel=self.kernel == "parallel")
         if buffered:  # a pair's force on its first grain, gathered by the second
             self.pair_f = ti.Vector.field(2, float)
             self.pair_fs = ti.field(float)

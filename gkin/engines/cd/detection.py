@@ -224,8 +224,20 @@ class Detection:
                 self.x_next[i] = self.x[i] + a * self.v[i]
             self.nl.rebuild(self.x_next, self.radius0)
 
+    @ti.kernel
+    def _rebuild_parallel(self):
+        """The same in the top-level (parallel) loops of the colours kernel (the GPU's): the
+        list's parallel build (``NeighbourList(parallel=True)``), entry for entry the serial one."""
+        a = (1.0 - self.prm[PRM.THETA]) * self.prm[PRM.DT]
+        for i in range(self.n):
+            self.x_next[i] = self.x[i] + a * self.v[i]
+        self.nl.rebuild(self.x_next, self.radius0)
+
     def _rebuild(self) -> None:
-        self._rebuild_serial()
+        if self.nl.parallel:
+            self._rebuild_parallel()
+        else:
+            self._rebuild_serial()
         self.ist[IST.REBUILD] = 0
         if self._list_overflowed():
             self.ist[IST.ERROR] = ERR_OVERFLOW

@@ -79,7 +79,8 @@ class ContactDynamics(Bodies, Detection, NLGS, ParallelNLGS, ContactRecord, Engi
                                 self.n_wall_contacts)
         # neighbour list: pairs whose circumscribed circles are within alert + skin
         # per pair: (r_n, r_t) of point slots 0 and 1 (warm start), then their sums over the window
-        self.nl = NeighbourList(n, r_lo, r_hi, alert + skin, region, fb, history=8)
+        self.nl = NeighbourList(n, r_lo, r_hi, alert + skin, region, fb, history=8,
+                                parallel=self.kernel == "colours")
         self.skin = float(skin)
         # contacts of the current step
         self.cap = 6 * n + 8 * 4 + 64
