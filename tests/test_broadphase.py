@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -97,11 +98,40 @@ for parallel in (False, True):
     o.x.from_numpy(o.x.to_numpy() + move)
     o.rebuild()
     res[str(parallel)] = {"first": first, "second": dump(o)}
+from gkin.engines.scan import blocks, prefix_sum
+
+M = 3 * 512 + 1
+src, dst, bs = ti.field(ti.i32, M), ti.field(ti.i32, M + 1), ti.field(ti.i32, blocks(M))
+
+
+@ti.kernel
+def scan(m: ti.i32):
+    prefix_sum(src, dst, m, bs)
+
+
+src.from_numpy(rng.integers(0, 9, M).astype(np.int32))
+scans = {}
+for m in (0, 1, 511, 512, 513, 1024, M):
+    dst.fill(-1)
+    scan(m)
+    scans[m] = dst.to_numpy()[:m + 1].tolist()
+res["scan"] = {"src": src.to_numpy().tolist(), "dst": scans}
 print("LISTS " + json.dumps(res))
 '''
 
 
-def test_the_parallel_build_is_the_serial_build_entry_for_entry(tmp_path):
+@pytest.fixture(scope="module")
+def harness(tmp_path_factory):
+    """The harness's output (one process: one ``ti.init``; its kernels in an importable file)."""
+    script = tmp_path_factory.mktemp("broadphase") / "broadphase_harness.py"
+    script.write_text(HARNESS)
+    r = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, cwd=ROOT, timeout=600)
+    line = [ln for ln in r.stdout.splitlines() if ln.startswith("LISTS ")]
+    assert line, r.stderr[-3000:]
+    return json.loads(line[0][len("LISTS "):])
+
+
+def test_the_parallel_build_is_the_serial_build_entry_for_entry(harness):
     """3000 grains in 360 cells (several blocks of the prefix sums), sorted along the cells,
     with the list by second grain, built twice: after the second build (every other grain moved
     by up to 1.5 mm, some bonded pairs beyond the cut) the cells' contents, the pairs in their
@@ -110,13 +140,7 @@ def test_the_parallel_build_is_the_serial_build_entry_for_entry(tmp_path):
     aside."""
     from scipy.spatial import cKDTree
 
-    script = tmp_path / "broadphase_harness.py"
-    script.write_text(HARNESS)
-    r = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, cwd=ROOT, timeout=600)
-    line = [ln for ln in r.stdout.splitlines() if ln.startswith("LISTS ")]
-    assert line, r.stderr[-3000:]
-    res = json.loads(line[0][len("LISTS "):])
-    ser, par = res["False"], res["True"]
+    ser, par = harness["False"], harness["True"]
     for build in ("first", "second"):
         for key in ser[build]:
             if key == "state":  # [3]: whether the bonds' serial passes ran (serial: always)
@@ -143,3 +167,14 @@ def test_the_parallel_build_is_the_serial_build_entry_for_entry(tmp_path):
     assert expected - listed == set()
     assert unbonded - expected == set()
     assert len(expected) > 5000
+
+
+def test_the_blocked_prefix_sum_is_the_serial_one(harness):
+    """gkin.engines.scan's prefix sum over 0, 1, a block less one, one block, one more, two
+    blocks and 3 blocks + 1 entries (512 a block): numpy's cumulative sum, the total last."""
+    res = harness["scan"]
+    src = np.array(res["src"])
+    assert len(res["dst"]) == 7
+    for m, dst in res["dst"].items():
+        m = int(m)
+        assert dst == np.concatenate([[0], np.cumsum(src[:m])]).tolist(), m

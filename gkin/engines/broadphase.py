@@ -27,10 +27,10 @@ Assumptions
   the forces summed over it, do not depend on the number of threads.
 - ``parallel=True`` (a GPU's kernels): no loop over the grains or the cells runs on one thread.
   The cell fill places each grain at an atomically counted place, then sorts each cell by grain
-  id (a short insertion sort a cell, in parallel); the prefix sums are blocked (the blocks' sums
-  in parallel, their prefix serial over n / SCAN_BLOCK entries); the serial pass that carries
-  bonds beyond the cut runs only when a parallel search found one. The list is the serial
-  build's, entry for entry (tests/test_broadphase.py), at about n / SCAN_BLOCK serial steps a
+  id (a short insertion sort a cell, in parallel); the prefix sums are blocked
+  (gkin.engines.scan: the blocks' sums in parallel, their prefix serial over n / 512 entries);
+  the serial pass that carries bonds beyond the cut runs only when a parallel search found one. The list is the serial
+  build's, entry for entry (tests/test_broadphase.py), at about n / 512 serial steps a
   rebuild instead of ~6 n + 2 pairs (on a GPU one thread is ~100× slower than a CPU core).
 """
 
@@ -39,13 +39,14 @@ import math
 
 import taichi as ti
 
+from gkin.engines.scan import blocks, prefix_sum
+
 ACTIVE = 1  # touching (or bonded) at the last force evaluation
 SLIDING = 2  # at the Coulomb limit at the last force evaluation
 BONDED = 4  # an unbreakable normal + shear bond
 
 # integer state slots
 N_PAIRS, OVERFLOW, REBUILDS, BONDS_BEYOND = 0, 1, 2, 3
-SCAN_BLOCK = 512  # entries a block of the parallel prefix sums
 
 
 def pair_capacity_per_grain(r_min: float, r_max: float, skin: float) -> int:
@@ -110,7 +111,7 @@ class NeighbourList:
         fb.dense(ti.i, 4).place(self.state)
         if self.parallel:
             self.block_sum = ti.field(ti.i32)
-            fb.dense(ti.i, max(self.ncell, n) // SCAN_BLOCK + 2).place(self.block_sum)
+            fb.dense(ti.i, blocks(max(self.ncell, n) + 1)).place(self.block_sum)
         if self.sort:
             self.gid = ti.field(ti.i32)  # slot → grain id
             self.slot = ti.field(ti.i32)  # grain id → slot
@@ -198,7 +199,7 @@ class NeighbourList:
                     self.cell_items[self.cell_cursor[c]] = i
                     self.cell_cursor[c] += 1
         else:
-            self.prefix_sum(self.cell_cursor, self.cell_start, self.ncell)
+            prefix_sum(self.cell_cursor, self.cell_start, self.ncell, self.block_sum)
             for c in range(self.ncell):
                 self.cell_cursor[c] = self.cell_start[c]
             for i in range(self.n):
@@ -223,30 +224,6 @@ class NeighbourList:
         if ti.static(self.sort):
             out = self.gid[i]
         return out
-
-    @ti.func
-    def prefix_sum(self, src: ti.template(), dst: ti.template(), m):
-        """dst[i] = src[0] + … + src[i − 1] for i ≤ m (dst[m]: the total), at the top level of a
-        kernel: the blocks' sums in parallel, their prefix on one thread (m / SCAN_BLOCK entries),
-        each block's entries in parallel. Integers: the same sums as one serial loop's."""
-        nb = (m + SCAN_BLOCK - 1) // SCAN_BLOCK
-        for b in range(nb):
-            t = 0
-            for i in range(b * SCAN_BLOCK, ti.min((b + 1) * SCAN_BLOCK, m)):
-                t += src[i]
-            self.block_sum[b] = t
-        for _ in range(1):
-            acc = 0
-            for b in range(nb):
-                t = self.block_sum[b]
-                self.block_sum[b] = acc
-                acc += t
-            dst[m] = acc
-        for b in range(nb):
-            acc = self.block_sum[b]
-            for i in range(b * SCAN_BLOCK, ti.min((b + 1) * SCAN_BLOCK, m)):
-                dst[i] = acc
-                acc += src[i]
 
     @ti.func
     def take_order(self):
@@ -351,7 +328,7 @@ class NeighbourList:
                     acc += self.count[i]
                 self.start[n] = acc
         if ti.static(self.parallel):
-            self.prefix_sum(self.count, self.start, n)
+            prefix_sum(self.count, self.start, n, self.block_sum)
         for _ in range(1):
             acc = self.start[n]
             if acc > self.cap:
@@ -405,7 +382,7 @@ class NeighbourList:
                     self.count[i] = self.rev_start[i]
                 self.rev_start[n] = acc
         else:
-            self.prefix_sum(self.count, self.rev_start, n)
+            prefix_sum(self.count, self.rev_start, n, self.block_sum)
             for i in range(n):
                 self.count[i] = self.rev_start[i]
         for i in range(n):

@@ -41,8 +41,8 @@ Kernels (:meth:`gkin.engines.cd.ContactDynamics.kernel_for`):
 - ``colours`` (a GPU): blocks about one contact reach across (2 r_max + alert), so thousands of
   lanes a colour; every phase is a launch of parallel loops: the rebuild check, the prediction
   (the walls' motion on one thread), the detection (each contact at an atomically counted place
-  of the list), the partition (lanes counted and filled with atomics, their starts a serial
-  prefix over the lanes), the warm start and each sweep (a parallel loop a colour over its lanes,
+  of the list), the partition (lanes counted and filled with atomics, their starts a blocked
+  prefix sum over the lanes, gkin.engines.scan), the warm start and each sweep (a parallel loop a colour over its lanes,
   the serial lane one lane of its own), the update (the walls' forces and the diagnostics summed
   with atomics); the host launches the sweeps and reads the residual every ``check_every``.
   The contacts' order, and so the iterates, then depend on the threads' timing.
@@ -52,7 +52,7 @@ import taichi as ti
 
 from gkin.engines.cd.parameters import (ALTERNATING, ATOMIC, BACKWARD, DIAG, ERR_THREADS, IST, PER_THREAD, PRM,
                                         SHUFFLED)
-
+from gkin.engines.scan import blocks, prefix_sum
 from gkin.engines.spin import PERSISTENT_CHUNKS, spin_barrier
 
 BANDS_A_THREAD = 4  # the threads kernel's bands: 2 colours × this × threads (thinner: fewer)
@@ -77,6 +77,9 @@ class ParallelNLGS:
         self.lane_fill = ti.field(ti.i32)
         self.lane_nact = ti.field(ti.i32)  # each lane's active contacts, c_active[lane_start:]
         fb.dense(ti.i, self.max_lanes + 1).place(self.lane_fill, self.lane_nact)
+        if self.kernel == "colours":  # the lanes' prefix sum's blocks (gkin.engines.scan)
+            self.lane_block_sum = ti.field(ti.i32)
+            fb.dense(ti.i, blocks(self.max_lanes + 1)).place(self.lane_block_sum)
         self.bar = ti.field(ti.i64)  # the persistent threads' barrier counter
         fb.dense(ti.i, 1).place(self.bar)
         self.part = ti.Vector.field(2, float)  # per thread (Σ|Δr|², Σ|r|²) of a sweep, by parity
@@ -463,8 +466,8 @@ class ParallelNLGS:
 
     @ti.kernel
     def _partition_colours(self):
-        """Blocks about one contact reach across; lanes counted, started (a serial prefix over the
-        lanes) and filled in parallel (the order within a lane then depends on the timing); the
+        """Blocks about one contact reach across; lanes counted, started (a blocked prefix sum
+        over the lanes: up to one a grain at 1e6 grains) and filled in parallel (the order within a lane then depends on the timing); the
         warm start lane by lane, colour by colour."""
         bb = self.bbox[0]
         ext = ti.max(ti.Vector([bb[2] - bb[0], bb[3] - bb[1]]), 1e-300)
@@ -487,15 +490,11 @@ class ParallelNLGS:
                                      ti.cast(self.ist[IST.NX] * self.ist[IST.NY], ti.i32))
             self.c_lane[c] = lane
             ti.atomic_add(self.lane_fill[lane], 1)
-        ti.loop_config(serialize=True)
-        for _ in range(1):
-            serial = ti.cast(self.ist[IST.NX] * self.ist[IST.NY], ti.i32)
-            acc = 0
-            for q in range(serial + 1):
-                self.lane_start[q] = acc
-                acc += self.lane_fill[q]
-                self.lane_fill[q] = self.lane_start[q]
-            self.lane_start[serial + 1] = acc
+        # the lanes' starts (the serial lane's last): a blocked prefix sum, then the fill cursors
+        prefix_sum(self.lane_fill, self.lane_start, ti.cast(self.ist[IST.NX] * self.ist[IST.NY], ti.i32) + 1,
+                   self.lane_block_sum)
+        for q in range(ti.cast(self.ist[IST.NX] * self.ist[IST.NY], ti.i32) + 1):
+            self.lane_fill[q] = self.lane_start[q]
         for c in range(ti.cast(self.ist[IST.NC], ti.i32)):
             self.c_order[ti.atomic_add(self.lane_fill[self.c_lane[c]], 1)] = c
         for g in ti.static(range(5)):
