@@ -132,7 +132,7 @@ def harness(tmp_path_factory):
 
 
 def test_the_parallel_build_is_the_serial_build_entry_for_entry(harness):
-    """3000 grains in 360 cells (several blocks of the prefix sums), sorted along the cells,
+    """3000 grains in 1265 cells (several blocks of the prefix sums), sorted along the cells,
     with the list by second grain, built twice: after the second build (every other grain moved
     by up to 1.5 mm, some bonded pairs beyond the cut) the cells' contents, the pairs in their
     order, their history (springs, flags, impulses) and the reverse list are the serial build's.
