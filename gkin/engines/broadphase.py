@@ -29,9 +29,10 @@ Assumptions
   The cell fill places each grain at an atomically counted place, then sorts each cell by grain
   id (a short insertion sort a cell, in parallel); the prefix sums are blocked
   (gkin.engines.scan: the blocks' sums in parallel, their prefix serial over n / 512 entries);
-  the serial pass that carries bonds beyond the cut runs only when a parallel search found one. The list is the serial
-  build's, entry for entry (tests/test_broadphase.py), at about n / 512 serial steps a
-  rebuild instead of ~6 n + 2 pairs (on a GPU one thread is ~100× slower than a CPU core).
+  the serial passes that carry bonds beyond the cut run only when a parallel search found one.
+  The list is the serial build's, entry for entry (tests/test_broadphase.py), at about
+  (cells + 2 n) / 512 steps on one thread a rebuild instead of ~5 n + cells + 2 pairs (one
+  thread of a GPU is of the order of 100× slower than a CPU core).
 """
 
 

@@ -42,8 +42,8 @@ Kernels (:meth:`gkin.engines.cd.ContactDynamics.kernel_for`):
   lanes a colour; every phase is a launch of parallel loops: the rebuild check, the prediction
   (the walls' motion on one thread), the detection (each contact at an atomically counted place
   of the list), the partition (lanes counted and filled with atomics, their starts a blocked
-  prefix sum over the lanes, gkin.engines.scan), the warm start and each sweep (a parallel loop a colour over its lanes,
-  the serial lane one lane of its own), the update (the walls' forces and the diagnostics summed
+  prefix sum over the lanes, gkin.engines.scan), the warm start and each sweep (a parallel
+  loop a colour over its lanes, the serial lane one lane of its own), the update (the walls' forces and the diagnostics summed
   with atomics); the host launches the sweeps and reads the residual every ``check_every``.
   The contacts' order, and so the iterates, then depend on the threads' timing.
 """
@@ -467,8 +467,8 @@ class ParallelNLGS:
     @ti.kernel
     def _partition_colours(self):
         """Blocks about one contact reach across; lanes counted, started (a blocked prefix sum
-        over the lanes: up to one a grain at 1e6 grains) and filled in parallel (the order within a lane then depends on the timing); the
-        warm start lane by lane, colour by colour."""
+        over the lanes: 156 500 at 1e6 polygons) and filled in parallel (the order within a lane
+        then depends on the timing); the warm start lane by lane, colour by colour."""
         bb = self.bbox[0]
         ext = ti.max(ti.Vector([bb[2] - bb[0], bb[3] - bb[1]]), 1e-300)
         reach = self.prm[PRM.REACH]
