@@ -206,25 +206,32 @@ class NeighbourList:
             for i in range(self.n):
                 self.cell_items[ti.atomic_add(self.cell_cursor[self.grain_cell[i]], 1)] = i
             for c in range(self.ncell):  # the serial fill's order: by grain id within a cell
-                for a in range(self.cell_start[c] + 1, self.cell_start[c + 1]):
-                    item = self.cell_items[a]
-                    key = self.grain_key(item)
-                    b = a - 1
-                    while b >= self.cell_start[c]:
-                        if self.grain_key(self.cell_items[b]) > key:
-                            self.cell_items[b + 1] = self.cell_items[b]
-                            b -= 1
-                        else:
-                            break
-                    self.cell_items[b + 1] = item
+                self.sort_segment(self.cell_items, self.cell_start[c], self.cell_start[c + 1], True)
 
     @ti.func
-    def grain_key(self, i):
-        """The order of the serial cell fill within a cell: the grain's id (slot i's)."""
-        out = i
-        if ti.static(self.sort):
-            out = self.gid[i]
+    def sort_key(self, item, by_grain_id: ti.template()):
+        """An item's key in :meth:`sort_segment`: itself, or (``by_grain_id``) the id of the grain
+        in slot ``item`` (the order of the serial cell fill within a cell)."""
+        out = item
+        if ti.static(by_grain_id and self.sort):
+            out = self.gid[item]
         return out
+
+    @ti.func
+    def sort_segment(self, items: ti.template(), lo, hi, by_grain_id: ti.template()):
+        """Insertion sort of the (short) segment items[lo:hi] by :meth:`sort_key` (unique keys:
+        one order, whatever order the segment was filled in)."""
+        for a in range(lo + 1, hi):
+            item = items[a]
+            key = self.sort_key(item, by_grain_id)
+            b = a - 1
+            while b >= lo:
+                if self.sort_key(items[b], by_grain_id) > key:
+                    items[b + 1] = items[b]
+                    b -= 1
+                else:
+                    break
+            items[b + 1] = item
 
     @ti.func
     def take_order(self):
@@ -389,17 +396,8 @@ class NeighbourList:
         for i in range(n):
             for k in range(self.start[i], self.start[i + 1]):
                 self.rev_k[ti.atomic_add(self.count[self.j[k]], 1)] = k
-        for j in range(n):  # insertion sort of each (short) segment
-            for a in range(self.rev_start[j] + 1, self.rev_start[j + 1]):
-                key = self.rev_k[a]
-                b = a - 1
-                while b >= self.rev_start[j]:
-                    if self.rev_k[b] > key:
-                        self.rev_k[b + 1] = self.rev_k[b]
-                        b -= 1
-                    else:
-                        break
-                self.rev_k[b + 1] = key
+        for j in range(n):  # each (short) segment in increasing k
+            self.sort_segment(self.rev_k, self.rev_start[j], self.rev_start[j + 1], False)
 
     @ti.func
     def rebuild(self, x, radius):
