@@ -316,59 +316,77 @@ class NeighbourList:
             self.count[i] = self._scan(x, radius, i, False)
         if ti.static(not self.parallel):
             for _ in range(1):
-                self.state[BONDS_BEYOND] = 1  # (the serial passes look at every old entry)
-        else:  # the serial passes run only where a parallel search found a bond beyond the cut
-            self.state[BONDS_BEYOND] = 0
-            for o in range(n):
-                for q in range(self.old_start[o], self.old_start[o + 1]):
-                    if self._bonded_beyond(x, radius, o, q):
-                        self.state[BONDS_BEYOND] = 1
-        for _ in range(1):
-            if self.state[BONDS_BEYOND] != 0:
-                for o in range(n):
-                    for q in range(self.old_start[o], self.old_start[o + 1]):
-                        if self._bonded_beyond(x, radius, o, q):
-                            self.count[ti.min(self.new_slot(o), self.new_slot(self.old_j[q]))] += 1
-            if ti.static(not self.parallel):
+                self._count_bonds_beyond(x, radius)
                 acc = 0
                 for i in range(n):
                     self.start[i] = acc
                     acc += self.count[i]
                 self.start[n] = acc
-        if ti.static(self.parallel):
+                self._close_count(acc)
+        else:  # the bonds' serial passes only where a parallel search found a bond beyond the cut
+            self.state[BONDS_BEYOND] = 0
+            for o in range(n):
+                for q in range(self.old_start[o], self.old_start[o + 1]):
+                    if self._bonded_beyond(x, radius, o, q):
+                        self.state[BONDS_BEYOND] = 1
+            for _ in range(1):
+                if self.state[BONDS_BEYOND] != 0:
+                    self._count_bonds_beyond(x, radius)
             prefix_sum(self.count, self.start, n, self.block_sum)
-        for _ in range(1):
-            acc = self.start[n]
-            if acc > self.cap:
-                self.state[OVERFLOW] = 1
-                acc = 0
-                for i in range(n + 1):
-                    self.start[i] = 0
-            self.state[N_PAIRS] = acc
-            self.state[REBUILDS] += 1
+            for _ in range(1):
+                self._close_count(self.start[n])
         # 2. fill, carrying the history over
         for i in range(n):
             if self.state[OVERFLOW] == 0:
                 self.count[i] = self.start[i] + self._scan(x, radius, i, True)  # where the bonds beyond the cut go
             self.x_ref[i] = x[i]
-        for _ in range(1):
-            if self.state[OVERFLOW] == 0 and self.state[BONDS_BEYOND] != 0:
-                for o in range(n):
-                    for q in range(self.old_start[o], self.old_start[o + 1]):
-                        if self._bonded_beyond(x, radius, o, q):
-                            a, b = self.new_slot(o), self.new_slot(self.old_j[q])
-                            lo = ti.min(a, b)
-                            k = self.count[lo]
-                            self.j[k] = ti.max(a, b)
-                            if ti.static(self.owners):
-                                self.owner[k] = lo
-                            self.fs[k] = self.old_fs[q]
-                            self.flags[k] = BONDED
-                            if ti.static(self.history > 0):
-                                self.hist[k] = self.old_hist[q]
-                            self.count[lo] = k + 1
+        if ti.static(not self.parallel):
+            for _ in range(1):
+                if self.state[OVERFLOW] == 0:
+                    self._fill_bonds_beyond(x, radius)
+        else:
+            for _ in range(1):
+                if self.state[OVERFLOW] == 0 and self.state[BONDS_BEYOND] != 0:
+                    self._fill_bonds_beyond(x, radius)
         if ti.static(self.reverse):
             self.build_reverse()
+
+    @ti.func
+    def _count_bonds_beyond(self, x, radius):
+        """(One thread) each bond beyond the cut counted with its lower new slot."""
+        for o in range(self.n):
+            for q in range(self.old_start[o], self.old_start[o + 1]):
+                if self._bonded_beyond(x, radius, o, q):
+                    self.count[ti.min(self.new_slot(o), self.new_slot(self.old_j[q]))] += 1
+
+    @ti.func
+    def _close_count(self, acc):
+        """(One thread) the list's size from the counts' total ``acc``, or an overflow (no pairs)."""
+        if acc > self.cap:
+            self.state[OVERFLOW] = 1
+            acc = 0
+            for i in range(self.n + 1):
+                self.start[i] = 0
+        self.state[N_PAIRS] = acc
+        self.state[REBUILDS] += 1
+
+    @ti.func
+    def _fill_bonds_beyond(self, x, radius):
+        """(One thread) each bond beyond the cut appended to its lower new slot's pairs."""
+        for o in range(self.n):
+            for q in range(self.old_start[o], self.old_start[o + 1]):
+                if self._bonded_beyond(x, radius, o, q):
+                    a, b = self.new_slot(o), self.new_slot(self.old_j[q])
+                    lo = ti.min(a, b)
+                    k = self.count[lo]
+                    self.j[k] = ti.max(a, b)
+                    if ti.static(self.owners):
+                        self.owner[k] = lo
+                    self.fs[k] = self.old_fs[q]
+                    self.flags[k] = BONDED
+                    if ti.static(self.history > 0):
+                        self.hist[k] = self.old_hist[q]
+                    self.count[lo] = k + 1
 
     @ti.func
     def build_reverse(self):
