@@ -271,7 +271,9 @@ def scaling(args) -> int:
                         "candidates": d["candidates"], "rebuilds": d["rebuilds"] - r0}
                 if kernel == "colours":
                     line["limited_by"] = ("per sweep one launch of five parallel loops (four colours, the serial lane's "
-                                          "walls on one thread); the partition's prefix over the lanes is serial")
+                                          "walls on one thread), the host launching each sweep; the partition's prefix over "
+                                          "the lanes blocked (gkin.engines.scan), the grains' box and the contacts' "
+                                          "count atomics on a few addresses")
                 elif kernel == "threads":
                     line["ratio_to_serial"] = round(rates[k] / res["serial"], 2)
                     line["limited_by"] = ("per sweep: the four colours' lanes then the walls' serial lane, a spin barrier "
