@@ -143,7 +143,7 @@ def test_the_parallel_build_is_the_serial_build_entry_for_entry(harness):
     ser, par = harness["False"], harness["True"]
     for build in ("first", "second"):
         for key in ser[build]:
-            if key == "state":  # [3]: whether the bonds' serial passes ran (serial: always)
+            if key == "state":  # [3]: a bond was found beyond the cut (set by the parallel build only)
                 assert ser[build][key][:3] == par[build][key][:3], build
             else:
                 assert ser[build][key] == par[build][key], (build, key)

@@ -47,7 +47,7 @@ SLIDING = 2  # at the Coulomb limit at the last force evaluation
 BONDED = 4  # an unbreakable normal + shear bond
 
 # integer state slots
-N_PAIRS, OVERFLOW, REBUILDS, BONDS_BEYOND = 0, 1, 2, 3
+N_PAIRS, OVERFLOW, REBUILDS, BONDS_BEYOND = 0, 1, 2, 3  # BONDS_BEYOND: set by the parallel build only
 
 
 def pair_capacity_per_grain(r_min: float, r_max: float, skin: float) -> int:

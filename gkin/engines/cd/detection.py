@@ -213,25 +213,26 @@ class Detection:
                 self.ist[IST.REBUILD] = 1
         return self.ist[IST.REBUILD]
 
-    @ti.kernel
-    def _rebuild_serial(self):
+    @ti.func
+    def rebuild_at_middle(self):
         """Build the list at the next step's middle configuration, where detection happens (so
         a grain fast enough to move skin/2 in half a step cannot ask for a rebuild forever)."""
-        a = (1.0 - self.prm[PRM.THETA]) * self.prm[PRM.DT]
-        ti.loop_config(serialize=True)
-        for _ in range(1):
-            for i in range(self.n):
-                self.x_next[i] = self.x[i] + a * self.v[i]
-            self.nl.rebuild(self.x_next, self.radius0)
-
-    @ti.kernel
-    def _rebuild_parallel(self):
-        """The same in the top-level (parallel) loops of the colours kernel (the GPU's): the
-        list's parallel build (``NeighbourList(parallel=True)``), entry for entry the serial one."""
         a = (1.0 - self.prm[PRM.THETA]) * self.prm[PRM.DT]
         for i in range(self.n):
             self.x_next[i] = self.x[i] + a * self.v[i]
         self.nl.rebuild(self.x_next, self.radius0)
+
+    @ti.kernel
+    def _rebuild_serial(self):
+        ti.loop_config(serialize=True)
+        for _ in range(1):
+            self.rebuild_at_middle()
+
+    @ti.kernel
+    def _rebuild_parallel(self):
+        """In top-level (parallel) loops: the colours kernel's (the GPU's), with the list's
+        parallel build (``NeighbourList(parallel=True)``), entry for entry the serial one."""
+        self.rebuild_at_middle()
 
     def _rebuild(self) -> None:
         if self.nl.parallel:

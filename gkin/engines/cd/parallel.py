@@ -43,8 +43,8 @@ Kernels (:meth:`gkin.engines.cd.ContactDynamics.kernel_for`):
   (the walls' motion on one thread), the detection (each contact at an atomically counted place
   of the list), the partition (lanes counted and filled with atomics, their starts a blocked
   prefix sum over the lanes, gkin.engines.scan), the warm start and each sweep (a parallel
-  loop a colour over its lanes, the serial lane one lane of its own), the update (the walls' forces and the diagnostics summed
-  with atomics); the host launches the sweeps and reads the residual every ``check_every``.
+  loop a colour over its lanes, the serial lane one lane of its own), the update (the walls'
+  forces and the diagnostics summed with atomics); the host launches the sweeps and reads the residual every ``check_every``.
   The contacts' order, and so the iterates, then depend on the threads' timing.
 """
 
