@@ -27,6 +27,12 @@ SMALL = {
 }
 
 
+def pytest_xdist_auto_num_workers(config) -> int:
+    """``-n auto`` (pyproject's addopts): one worker per CPU this process may run on. xdist's own
+    count (psutil's) is the host's, which in a container limited to 2 CPUs can be 64."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
 def small_config(**over) -> config.RunConfig:
     d = {k: (dict(v) if isinstance(v, dict) else v) for k, v in SMALL.items()}
     for sec, vals in over.items():

@@ -161,8 +161,11 @@ def test_ctrl_c_of_a_sweep_says_what_is_kept(tmp_path):
 
     wf = ROOT / "workflows" / "quick.toml"
     store = tmp_path / "s.zarr"
+    # SIGINT's default disposition, as from a terminal: a pytest-xdist worker ignores SIGINT, an
+    # ignored SIGINT is inherited, and Python then installs no KeyboardInterrupt handler
     proc = subprocess.Popen([sys.executable, "-m", "gkin.cli", "sweep", str(wf), "--store", str(store), "--quiet"],
-                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     # interrupt provably mid-sweep: a run is executing (running, a frame written)
     wait_for(lambda: mid_run(store), 180, "a run of the sweep to be executing")
     assert proc.poll() is None, "the sweep ended before it could be interrupted"
