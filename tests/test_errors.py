@@ -161,7 +161,8 @@ def test_ctrl_c_of_a_sweep_says_what_is_kept(tmp_path):
 
     wf = ROOT / "workflows" / "quick.toml"
     store = tmp_path / "s.zarr"
-    # SIGINT's default disposition, as from a terminal: a pytest-xdist worker ignores SIGINT, an
+    # the child gets SIGINT's default disposition, as from a terminal: pytest started as a
+    # background job of a non-interactive shell (as a CI script may start it) ignores SIGINT, an
     # ignored SIGINT is inherited, and Python then installs no KeyboardInterrupt handler
     proc = subprocess.Popen([sys.executable, "-m", "gkin.cli", "sweep", str(wf), "--store", str(store), "--quiet"],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
