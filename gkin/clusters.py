@@ -12,20 +12,29 @@ the store (a shared file system, or an object store URL).
 from __future__ import annotations
 
 
+_CLASSES = {"slurm": ("dask_jobqueue", "SLURMCluster"), "pbs": ("dask_jobqueue", "PBSCluster"),
+            "subprocess": ("dask_jobqueue.local", "LocalCluster")}
+
+
 def _class(kind: str):
-    if kind == "slurm":
-        from dask_jobqueue import SLURMCluster
+    """dask-jobqueue's cluster class for ``kind``. Importing dask_jobqueue sets the process's
+    SIGINT handler to ``sys.exit()`` (its runner module, meant for the processes it starts): Ctrl-C
+    of ``gkin sweep`` would then exit 0 and say nothing of what is kept. The handler this process
+    had is put back."""
+    import importlib
+    import signal
+    import threading
 
-        return SLURMCluster
-    if kind == "pbs":
-        from dask_jobqueue import PBSCluster
-
-        return PBSCluster
-    if kind == "subprocess":
-        from dask_jobqueue.local import LocalCluster
-
-        return LocalCluster
-    raise ValueError(f"kind = {kind!r} in [cluster]: not a batch cluster")
+    if kind not in _CLASSES:
+        raise ValueError(f"kind = {kind!r} in [cluster]: not a batch cluster")
+    module, name = _CLASSES[kind]
+    main = threading.current_thread() is threading.main_thread()
+    before = signal.getsignal(signal.SIGINT) if main else None
+    try:
+        return getattr(importlib.import_module(module), name)
+    finally:
+        if before is not None:  # None: a handler not set from Python, which cannot be put back
+            signal.signal(signal.SIGINT, before)
 
 
 def make(spec, *, scale: bool = True):
