@@ -144,3 +144,24 @@ def mid_run(store) -> str | None:
         if r.status == "running" and r.n_frames >= 1:
             return r.id
     return None
+
+
+def ctrl_c_mid_run(args, store, cwd) -> tuple[int, str]:
+    """Start ``gkin ARGS`` writing into ``store``, press Ctrl-C (SIGINT) once one of its runs is
+    executing (running, a frame written), and return its exit status and stderr.
+
+    The child gets SIGINT's default disposition, as from a terminal: pytest started as a
+    background job of a non-interactive shell (as a CI script may start it) ignores SIGINT, an
+    ignored SIGINT is inherited, and Python then installs no KeyboardInterrupt handler."""
+    import signal
+    import subprocess
+    import sys
+
+    proc = subprocess.Popen([sys.executable, "-m", "gkin.cli", *map(str, args)], cwd=cwd, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    wait_for(lambda: mid_run(store), 180, "a run to be executing")
+    assert proc.poll() is None, "the command ended before it could be interrupted"
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    return proc.returncode, err

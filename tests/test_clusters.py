@@ -112,20 +112,11 @@ def test_ctrl_c_of_a_batch_sweep_says_what_is_kept(tmp_path):
     """Importing dask_jobqueue sets the process's SIGINT handler to ``sys.exit()`` (its runner
     module does, at import): Ctrl-C of a sweep on a batch cluster must still exit 130 and say what
     is kept, as a local sweep's does, and leave no run that looks complete."""
-    import signal
-
-    from helpers import mid_run, wait_for
+    from helpers import ctrl_c_mid_run
 
     p = _write(tmp_path, 'kind = "subprocess"\ncores = 2\nprocesses = 2\nmemory = "4GB"\njobs = 1', seeds="41")
     p.write_text(p.read_text().replace("axial_strain = 0.01", "axial_strain = 0.3"))
     store = tmp_path / "s.zarr"
-    # SIGINT's default disposition, as from a terminal (see test_errors' Ctrl-C test)
-    proc = subprocess.Popen([sys.executable, "-m", "gkin.cli", "sweep", str(p), "--store", str(store), "--quiet"],
-                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
-    wait_for(lambda: mid_run(store), 180, "the batch sweep's run to be executing")
-    assert proc.poll() is None, "the sweep ended before it could be interrupted"
-    proc.send_signal(signal.SIGINT)
-    out, err = proc.communicate(timeout=120)
-    assert proc.returncode == 130 and "gkin: interrupted; complete runs are kept" in err, (proc.returncode, err)
+    rc, err = ctrl_c_mid_run(["sweep", p, "--store", store, "--quiet"], store, ROOT)
+    assert rc == 130 and "gkin: interrupted; complete runs are kept" in err, (rc, err)
     assert not any(r.complete for r in gkin.open(store, mode="r").runs())

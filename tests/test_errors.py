@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from helpers import mid_run, wait_for
+from helpers import ctrl_c_mid_run
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -157,21 +157,8 @@ def test_a_runs_array_is_one_line(tmp_path):
 
 
 def test_ctrl_c_of_a_sweep_says_what_is_kept(tmp_path):
-    import signal
-
-    wf = ROOT / "workflows" / "quick.toml"
     store = tmp_path / "s.zarr"
-    # the child gets SIGINT's default disposition, as from a terminal: pytest started as a
-    # background job of a non-interactive shell (as a CI script may start it) ignores SIGINT, an
-    # ignored SIGINT is inherited, and Python then installs no KeyboardInterrupt handler
-    proc = subprocess.Popen([sys.executable, "-m", "gkin.cli", "sweep", str(wf), "--store", str(store), "--quiet"],
-                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
-    # interrupt provably mid-sweep: a run is executing (running, a frame written)
-    wait_for(lambda: mid_run(store), 180, "a run of the sweep to be executing")
-    assert proc.poll() is None, "the sweep ended before it could be interrupted"
-    proc.send_signal(signal.SIGINT)
-    out, err = proc.communicate(timeout=120)
+    rc, err = ctrl_c_mid_run(["sweep", ROOT / "workflows" / "quick.toml", "--store", store, "--quiet"], store, ROOT)
     lines = [l for l in err.splitlines() if l.strip() and "distributed" not in l]
-    assert proc.returncode == 130 and any("interrupted; complete runs are kept" in l for l in lines), err
+    assert rc == 130 and any("interrupted; complete runs are kept" in l for l in lines), err
     assert "/gkin/" not in err  # no gkin traceback (distributed may log its own teardown)
