@@ -56,6 +56,8 @@ for tol in (1e-6, 1e-8):  # frictionless: one step from a loaded frame
         d = t.sys.advance(1)
         rec = {"v": t.sys.state()["velocity"].tolist(), "f": t.sys.wall_state()["force"].tolist(),
                "residual": d["residual"], "iterations": d["iterations"]}
+        t.sys.advance(1)  # a second step: its averaging window must start from zero sums again
+        rec["f_second"] = t.sys.wall_state()["force"].tolist()
         if kernel != "serial":
             ls = t.sys.lane_start.to_numpy()
             nl = int(t.sys.ist[t.sys.IST.NX] * t.sys.ist[t.sys.IST.NY])
@@ -104,7 +106,8 @@ def test_frictionless_step_is_the_serial_solvers(compared):
     kernels give the serial solver's velocities to what the tolerance leaves (the bound the sweep
     orders are held to in test_cd_biaxial; measured 1e-7 and 2e-7 of the fastest grain's speed at
     1e-8), 100× closer at a 100× tighter tolerance, and its walls' forces within 50× the
-    tolerance. The partition is not trivial: several lanes, and walls in the serial lane."""
+    tolerance; a second step's walls' forces (its averaging window restarted) within 1e-3. The
+    partition is not trivial: several lanes, and walls in the serial lane."""
     st = compared["step"]
     for kernel in ("threads", "colours"):
         diff = {}
@@ -115,6 +118,8 @@ def test_frictionless_step_is_the_serial_solvers(compared):
             diff[tol] = float(np.abs(v - v0).max())
             assert diff[tol] <= 200 * tol * np.abs(v0).max(), (kernel, tol)
             np.testing.assert_allclose(got["f"], ref["f"], rtol=50 * tol)
+            # the second step starts from states that differ by the first's tolerance
+            np.testing.assert_allclose(got["f_second"], ref["f_second"], rtol=1e-3)
             assert got["lanes"] >= 2 and got["lane_sizes"][-1] > 0
         assert diff[1e-8] <= 0.05 * diff[1e-6], (kernel, diff)
 

@@ -433,12 +433,16 @@ class ParallelNLGS:
         return go
 
     @ti.kernel
-    def _predict_colours(self, zero_window: ti.i32):
+    def _zero_window_colours(self):
+        """The averaging window's start (:meth:`zero_window`), its loops parallel ones here: on one
+        GPU thread, zeroing every pair's and grain's sums would cost more than a step."""
+        self.zero_window()
+
+    @ti.kernel
+    def _predict_colours(self):
         """The prediction in parallel loops (the walls' motion on one thread)."""
         ti.loop_config(serialize=True)
         for _ in range(1):
-            if zero_window:
-                self.zero_window()
             self.predict_walls()
         for b in range(self.nb):
             self.predict_bodies(b, b + 1)
@@ -547,7 +551,9 @@ class ParallelNLGS:
         for s in range(nsteps):
             if not self._begin_colours():
                 return s
-            self._predict_colours(int(nsteps - s == window))
+            if nsteps - s == window:
+                self._zero_window_colours()
+            self._predict_colours()
             self._detect_colours()
             if int(self.ist[IST.ERROR]) != 0:
                 return s
