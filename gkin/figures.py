@@ -326,16 +326,17 @@ def macro_response(runs) -> Figure:
 
 def curve_discrepancy(run, d, components=("normal", "shear")) -> float:
     """The discrepancy (:func:`gkin.analysis.distributions.discrepancy`) between an entry's
-    local curves and its continuum curves as the figures show them: per unit axial strain,
-    averaged over the increments (single increments' fluctuations average out, as in Figs. 3,
-    6, 7)."""
+    local curves and the eq. 9 prediction binned over the same pairs, as the figures show them:
+    per unit axial strain, averaged over the increments (single increments' fluctuations
+    average out, as in Figs. 3, 6, 7)."""
     sel = np.ones(d["local_normal_mean"].shape[0], bool)
     dea = _increment_strain(run, d)
     local = {"count": d["local_count"].sum(axis=0),
              "normal_mean": _mean_over(d, "local_normal_mean", sel, dea),
              "shear_mean": _mean_over(d, "local_shear_mean", sel, dea)}
-    cont = {"normal": _mean_over(d, "continuum_normal", sel, dea), "shear": _mean_over(d, "continuum_shear", sel, dea)}
-    return discrepancy(local, cont, components)
+    pred = {"normal": _mean_over(d, "uniform_normal_mean", sel, dea),
+            "shear": _mean_over(d, "uniform_shear_mean", sel, dea)}
+    return discrepancy(local, pred, components)
 
 
 def discrepancy_by_neighbours(run, components=("normal", "shear")) -> dict[str, float]:
@@ -347,7 +348,7 @@ def discrepancy_by_neighbours(run, components=("normal", "shear")) -> dict[str, 
         if var != "centres":
             continue
         d = _entry(run, f"distribution/{combo}")
-        if "continuum_normal" in d:
+        if "uniform_normal_mean" in d:
             out[nd] = curve_discrepancy(run, d, components)
     return out
 

@@ -344,8 +344,9 @@ extension positive); local strain curves are per unit axial strain (each increme
 Δε<sub>a</sub>), contact points by eq. 1 with exact finite rotations, a pair touching at two points
 counted once at their midpoint;
 the smallest r/D<sub>m</sub> is the smallest radius(c) definition whose discrepancy is within
-{TOLERANCE:.0%} of the best one's (discrepancy: RMS difference of the local and continuum curves, per unit
-axial strain and averaged over the increments, over the orientation bins, divided by the continuum's RMS).</p>
+{TOLERANCE:.0%} of the best one's (discrepancy: RMS difference, over the orientation bins, of the local
+field's bin means and those of the uniform-strain prediction (eq. 9) over the same pairs, per unit axial
+strain and averaged over the increments, divided by the prediction's RMS).</p>
 {samples}
 <h2>Runs</h2><table><tr>{head}</tr>{''.join(rows)}</table>
 {f'<h2>Not complete</h2><ul>{bad}</ul>' if bad else ''}

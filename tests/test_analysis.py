@@ -15,7 +15,7 @@ from scipy.spatial import Delaunay
 import gkin
 from gkin import testing
 from gkin.analysis import (bagi, best_fit, centres, contact_point, continuum_curves, delaunay_pairs, discrepancy,
-                           distance_pairs, isotropic, orientation_distribution, radius_pairs)
+                           distance_pairs, isotropic, orientation_distribution, prediction_curves, radius_pairs)
 from gkin.analysis import plugins as plugins_mod
 from gkin.analysis.evaluate import evaluate_run, select
 from gkin.analysis.increment import Increment
@@ -189,12 +189,63 @@ def test_orientation_bins_of_pure_shear_are_the_analytic_curves():
     np.testing.assert_allclose(c["shear"], g * np.cos(2 * th), atol=1e-15)
     # each pair exactly on its curve; bins average over 5°, so within the bin's spread
     np.testing.assert_allclose(d["normal_mean"], g * np.sin(2 * th), atol=g * np.radians(5))
-    assert discrepancy(d, c) < 0.03
-    # exact per pair: the discrepancy of an affine field against its own per-pair curves is 0
-    A = np.array([[1e-3, 3e-4], [-2e-4, -1e-3]])
+    # the discrepancy is taken from the eq. 9 prediction binned over the same pairs: 0 for an
+    # affine field, to round-off; from the curves at the bin centres the pairs' spread of
+    # orientation within each bin alone would leave a floor (measured 2.1e-3 here)
+    assert discrepancy(d, prediction_curves(l, E, 36)) < 1e-12
+    floor = discrepancy(d, c)
+    assert 1e-3 < floor < 0.03
+    # at 3600 bins the bins' spread is gone: the curves at the centres agree too
+    A = np.array([[1e-3, 3e-4], [3e-4, -1e-3]])
     inc = testing.affine_increment(x, r, A)
     d = orientation_distribution(l, centres(inc, p), bins=3600)
     assert discrepancy(d, continuum_curves(A, 3600)) < 2e-3
+    assert discrepancy(d, prediction_curves(l, A, 3600)) < 1e-12
+
+
+def test_stored_discrepancy_of_an_affine_run_is_zero(tmp_path):
+    """Every grain following the walls' strain (gkin.testing.synthetic_store, a diagonal field):
+    each stored distribution of the centres is the eq. 9 prediction, so its discrepancy is 0 to
+    round-off at every increment and for every neighbour definition (from the curves at the bin
+    centres it was ~0.05 on this jittered lattice), and the figures' increment-averaged one too."""
+    from gkin import figures
+
+    A = np.diag([4e-4, -9e-4])
+    path, rid = testing.synthetic_store(tmp_path / "affine.zarr", n_grains=100, A=A)
+    evaluate_run(path, rid)
+    run = gkin.open(path).run(rid)
+    np.testing.assert_allclose(run.analysis("estimator/boundary")["gradient"][0], A, atol=1e-15)
+    combos = [c for c in figures.distribution_entries(run) if c.endswith("/centres")]
+    assert {"contact/centres", "radius(c=2.3)/centres", "delaunay/centres"} <= set(combos)
+    for c in combos:
+        assert np.all(run.analysis(f"distribution/{c}")["discrepancy"] < 1e-9), c
+    by_nd = figures.discrepancy_by_neighbours(run)
+    assert by_nd and max(by_nd.values()) < 1e-9, by_nd
+
+
+def test_local_arrays_are_stored_whole(tmp_path):
+    """estimator/local_array stores each triangle's grains, area, gradient and strain, per
+    increment (triangle_offsets): an affine run's every triangle has the imposed gradient, and
+    its stored area is that of its grains' triangle at the increment's first frame."""
+    A = np.array([[4e-4, 1e-4], [-2e-4, -9e-4]])
+    path, rid = testing.synthetic_store(tmp_path / "affine.zarr", n_grains=100, A=A)
+    evaluate_run(path, rid)
+    run = gkin.open(path).run(rid)
+    e = run.analysis("estimator/local_array")
+    off, tri = e["triangle_offsets"], e["triangle_grains"]
+    assert off[0] == 0 and off[-1] == len(tri) == len(e["triangle_area"]) == len(e["triangle_gradient"])
+    assert len(off) == run.n_frames and tri.shape[1] == 3 and tri.min() >= 0 and tri.max() < run.n_grains
+    for k, a in enumerate(e["frames"][:, 0]):
+        # (the field is A x of the first frame's positions: A itself over the first increment)
+        G = A if k == 0 else e["gradient"][k]
+        g = e["triangle_gradient"][off[k]:off[k + 1]]
+        np.testing.assert_allclose(g, np.broadcast_to(G, g.shape), rtol=1e-8, atol=1e-14)
+        np.testing.assert_allclose(e["triangle_strain"][off[k]:off[k + 1]], 0.5 * (g + g.transpose(0, 2, 1)))
+        x = run.frame(int(a))["position"]
+        t = tri[off[k]:off[k + 1]]
+        e1, e2 = x[t[:, 1]] - x[t[:, 0]], x[t[:, 2]] - x[t[:, 0]]
+        np.testing.assert_allclose(e["triangle_area"][off[k]:off[k + 1]],
+                                   0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]), rtol=1e-12)
 
 
 BUILTIN_ITEMS = [g for g in plugins_mod.registered(plugins_mod.manager(entry_points=False))

@@ -13,4 +13,4 @@ from gkin.analysis.neighbours import canonical_pairs, delaunay_pairs, distance_p
 from gkin.analysis.variables import centres, contact_point, cross_e3, rotate_minus_identity  # noqa: F401
 from gkin.analysis.estimators import bagi, best_fit, isotropic, triangle_gradients  # noqa: F401
 from gkin.analysis.distributions import (  # noqa: F401
-    continuum_curves, discrepancy, orientation_distribution, uniform_strain_prediction)
+    continuum_curves, discrepancy, orientation_distribution, prediction_curves, uniform_strain_prediction)

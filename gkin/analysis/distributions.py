@@ -10,10 +10,14 @@ estimator δa = δε; an estimator that sees a rotation ω adds ω to the shear 
 shear of any affine field does).
 Uniform-strain prediction, eq. 9: δl = δε l for each pair, binned the same way.
 
-Discrepancy D between the local field and the continuum, over the non-empty bins b:
-D = sqrt(Σ_b [(m_n,b − c_n,b)² + (m_t,b − c_t,b)²] / Σ_b [c_n,b² + c_t,b²]);
-0 when the local field is the continuum's, 1 when its error is as large as the continuum itself;
-D_n the same over the normal component alone.
+Discrepancy D between the local field and the continuum's, over the non-empty bins b:
+D = sqrt(Σ_b [(m_n,b − u_n,b)² + (m_t,b − u_t,b)²] / Σ_b [u_n,b² + u_t,b²]),
+m_b the bin's mean local strain and u_b the eq. 9 prediction's mean over the *same pairs* (the
+paper's comparison: both are means over the pairs of an orientation); 0 when every pair's δl is
+the continuum's, 1 when the error is as large as the continuum's field itself; D_n the same over
+the normal component alone. Not the curves at the bin centres: a bin's pairs do not sit at its
+centre, and for an exactly affine field that alone gives D ≈ 0.002–0.008 on random packings and
+0.05 on a lattice, a floor under the material's own discrepancy (tests/test_analysis.py).
 """
 
 from __future__ import annotations
@@ -79,9 +83,19 @@ def uniform_strain_prediction(l, grad) -> np.ndarray:
     return np.asarray(l, dtype=float) @ eps.T
 
 
+def prediction_curves(l, grad, bins: int = 36) -> dict[str, np.ndarray]:
+    """The eq. 9 prediction of ``grad`` for the pairs of branches ``l``, binned as
+    :func:`orientation_distribution` bins their local field: {"normal", "shear"} bin means, the
+    curves :func:`discrepancy` compares a local field with."""
+    u = orientation_distribution(l, uniform_strain_prediction(l, grad), bins)
+    return {"normal": u["normal_mean"], "shear": u["shear_mean"]}
+
+
 def discrepancy(dist: dict, curves: dict, components=("normal", "shear")) -> float:
-    """D over the given components (default both; ``("normal",)``: the compressive/extensive
-    field alone, the paper's criterion for r ≤ 2.3 D_m)."""
+    """D (module docstring) of the binned local field ``dist`` from ``curves``, the prediction
+    binned over the same pairs (:func:`prediction_curves`), over the given components (default
+    both; ``("normal",)``: the compressive/extensive field alone, the paper's criterion for
+    r ≤ 2.3 D_m)."""
     ok = dist["count"] > 0
     if not ok.any():
         return float("nan")

@@ -141,5 +141,6 @@ def gkin_strain_estimators():
                         doc="Bagi 1996: area average over the local arrays (Delaunay, slivers out)"),
         StrainEstimator("local_array", frame=lambda inc: bagi(inc.position, inc.displacement, inc.radius),
                         per_triangle=lambda inc: triangle_gradients(inc.position, inc.displacement, inc.radius),
-                        version="2", doc="Section 3.4: strain of each local array; value = their area-weighted mean"),
+                        version="3",  # 3: its triangles' grains and gradients stored too
+                        doc="Section 3.4: strain of each local array; value = their area-weighted mean"),
     ]

@@ -7,9 +7,11 @@ version, parameters) of every item it involves, and ``frames`` (I, 2) of its inc
 
 - ``distribution/<neighbours>/<variable>``: local normal and shear strain by orientation (I, bins)
   — count, mean, std —, the eq. 9 prediction of the ``reference`` estimator binned the same way,
-  the reference's continuum curves, and the discrepancy (I,).
+  the reference's continuum curves, and the discrepancy (I,) from that binned prediction.
 - ``estimate/<neighbours>/<variable>/<estimator>``: gradient (I, 2, 2) of each pair estimator.
-- ``estimator/<estimator>``: gradient (I, 2, 2) of each frame estimator (+ its fields).
+- ``estimator/<estimator>``: gradient (I, 2, 2) of each frame estimator (+ its fields: per grain
+  (I, N); per triangle, concatenated over the increments with ``triangle_offsets`` (I + 1,): the
+  triangle's grains (T, 3), area (T,), gradient and strain (T, 2, 2)).
 - ``run/<analysis>``: each whole-run analysis.
 
 A variable defined on contacts only is paired with contact neighbour definitions only. An entry
@@ -167,15 +169,16 @@ def entries_for(regs, bins: int = 36) -> list[Entry]:
                 if ref is not None:
                     g = ctx.frame_grad(ref)
                     c = dist_mod.continuum_curves(g, bins)
-                    u = dist_mod.orientation_distribution(l, dist_mod.uniform_strain_prediction(l, g), bins)
+                    u = dist_mod.prediction_curves(l, g, bins)
                     res.update({"continuum_normal": (("bin",), c["normal"]), "continuum_shear": (("bin",), c["shear"]),
-                                "uniform_normal_mean": (("bin",), u["normal_mean"]),
-                                "uniform_shear_mean": (("bin",), u["shear_mean"]),
-                                "discrepancy": ((), np.float64(dist_mod.discrepancy(d, c)))})
+                                "uniform_normal_mean": (("bin",), u["normal"]),
+                                "uniform_shear_mean": (("bin",), u["shear"]),
+                                "discrepancy": ((), np.float64(dist_mod.discrepancy(d, u)))})
                 return res
 
             sig = _sig(nd, var, *([ref] if ref else []))
             sig["bins"] = bins
+            sig["discrepancy"] = "from the eq. 9 prediction binned over the same pairs"  # (was: the curves)
             out.append(Entry(f"distribution/{nd.label}/{var.label}", sig, per_increment=distribution,
                              whole=lambda ctx: {"orientation_deg": (("bin",), centres_deg)}))
             for est in (e for e in pair_ests if e.item.takes(nd.item, var.item)):
@@ -192,10 +195,13 @@ def entries_for(regs, bins: int = 36) -> list[Entry]:
                 field = np.asarray(est.item.grain_field(ctx.inc), dtype=float)
                 res["per_grain"] = (("grain",), field)
                 res["per_grain_undefined"] = ((), np.int64(np.count_nonzero(~np.isfinite(field))))
-            if est.item.per_triangle is not None:
-                _, area, grad = est.item.triangle_field(ctx.inc)
+            if est.item.per_triangle is not None:  # every array of the field: where, how large, the gradient
+                simplices, area, grad = est.item.triangle_field(ctx.inc)
+                grad = np.asarray(grad, dtype=float)
+                res["triangle_grains"] = (("triangle", "vertex"), np.asarray(simplices, dtype=np.int64))
+                res["triangle_area"] = (("triangle",), np.asarray(area, dtype=float))
+                res["triangle_gradient"] = (("triangle", "row", "col"), grad)
                 res["triangle_strain"] = (("triangle", "row", "col"), 0.5 * (grad + grad.transpose(0, 2, 1)))
-                res["triangle_area"] = (("triangle",), area)
             return res
 
         out.append(Entry(f"estimator/{est.label}", _sig(est), per_increment=frame_estimate))
