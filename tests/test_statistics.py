@@ -159,3 +159,27 @@ def test_contact_point_curves_converge_with_increment_size(small_store, tmp_path
         fb, ff = b[key][1][[ex, li]], d[key][1][[ex, li]]
         assert np.all(fb[:, 1:] <= 0.5 * ff[:, 1:]), (key, fb, ff)
         assert np.nanmax(fb[:, 1]) < 0.1, (key, fb)
+
+
+def test_convergence_windows_tile_one_span(tmp_path):
+    """Windows that do not nest (2 and 3 frames) are measured over one span, a multiple of both,
+    or without the ones that do not fit (once: frames past the run's last asked for); a window
+    below one frame is refused."""
+    import pytest
+
+    import gkin
+    from gkin import testing
+    from gkin.analysis.convergence import covered_span, increment_convergence
+
+    assert covered_span((1, 5, 25), 60) == ([1, 5, 25], 50)
+    assert covered_span((2, 3), 3) == ([2], 2)
+    assert covered_span((2, 3), 7) == ([2, 3], 6)
+    assert covered_span((25,), 10) == ([], 0)
+    for n_frames, span, measured in ((4, 2, [True, False]), (7, 6, [True, True])):
+        path, rid = testing.synthetic_store(tmp_path / f"s{n_frames}.zarr", n_grains=60, n_frames=n_frames)
+        d = increment_convergence(gkin.open(path).run(rid), windows=(3, 2))
+        assert int(d["span_frames"][1]) == span
+        assert list(d["windows"][1]) == [2, 3]
+        assert list(np.isfinite(d["increment_strain"][1])) == measured
+    with pytest.raises(ValueError, match=r"windows = \[0, 5\]: must be"):
+        increment_convergence(gkin.open(path).run(rid), windows=(5, 0))

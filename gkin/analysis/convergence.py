@@ -5,8 +5,8 @@ grains turn tens of degrees between them. ``increment_convergence`` computes the
 and shear strain of the contact points versus branch orientation (as Figs. 3, 6, 7) **per unit
 axial strain** — each increment's bin means divided by its Δε_a, then averaged over the
 increments — from increments of ``windows`` frames (default 1, 5 and 25: 0.02 %, 0.1 % and
-0.5 % for a branch recording every 0.02 %), all over the same span of frames, for three forms of
-the variable:
+0.5 % for a branch recording every 0.02 %), all over the same span of frames (a multiple of
+every window measured: :func:`covered_span`), for three forms of the variable:
 
 - ``exact``: eq. 1 with the exact finite rotations (:func:`gkin.analysis.variables.contact_point`);
 - ``linear``: eq. 1 as printed, first order in the rotations;
@@ -23,6 +23,8 @@ rotations, which per unit strain vanish as the increment does — how fast is wh
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -81,11 +83,22 @@ def _rms_distance(a, b, scale) -> float:
     return float(np.sqrt(np.mean((a[ok] - b[ok]) ** 2)) / den) if ok.any() and den > 0 else float("nan")
 
 
+def covered_span(windows, n_inc: int) -> tuple[list[int], int]:
+    """(the windows measured, the span of frames they all tile): the smallest windows whose least
+    common multiple L fits in the run's ``n_inc`` increments, over the largest multiple of L —
+    the same frames [0, span] for every window (for nested windows, 1, 5, 25, the largest's)."""
+    fit = [w for w in sorted(windows) if w <= n_inc]
+    while fit and math.lcm(*fit) > n_inc:
+        fit.pop()
+    return fit, ((n_inc // math.lcm(*fit)) * math.lcm(*fit) if fit else 0)
+
+
 def increment_convergence(run, windows=(1, 5, 25), bins: int = 36) -> dict:
     windows = sorted(int(w) for w in windows)
+    if not windows or windows[0] < 1:
+        raise ValueError(f"windows = {windows!r}: must be one or more whole numbers of frames, each ≥ 1")
     n_inc = run.n_frames - 1
-    fit = [w for w in windows if w <= n_inc]
-    span = (n_inc // fit[-1]) * fit[-1] if fit else 0
+    fit, span = covered_span(windows, n_inc)
     ea = run.series("axial_strain")
     W = len(windows)
     normal = np.full((len(FORMS), W, bins), np.nan)
@@ -120,6 +133,6 @@ def increment_convergence(run, windows=(1, 5, 25), bins: int = 36) -> dict:
 @hookimpl
 def gkin_run_analyses():
     return [RunAnalysis("increment_convergence", increment_convergence, params={"windows": [1, 5, 25], "bins": 36},
-                        version="3",
+                        version="4",  # 4: windows that do not nest tile one span too
                         doc="contact-point curves per unit axial strain at several increment sizes; "
                             "exact, first-order and rate forms of eq. 1")]
