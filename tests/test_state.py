@@ -12,7 +12,7 @@ import pytest
 
 import gkin
 from gkin.analysis.evaluate import evaluate_run
-from gkin.analysis.state import QUANTITIES, frame_state, hexatic_order, non_rattlers
+from gkin.analysis.state import QUANTITIES, frame_state, hexatic_order, non_rattlers, wall_contact_grains
 from gkin.mechanics import at_coulomb_limit
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -33,7 +33,7 @@ def frame_of(x, r, pairs, normals, walls, stress=-1e4, wall_velocity=(0, 0, 0, 0
     contacts = {"pair": np.asarray(pairs).reshape(-1, 2), "normal": np.asarray(normals).reshape(-1, 2),
                 "fn": np.ones(m), "ft": np.zeros(m)}
     grains = {"radius": np.full(len(x), r), "shape": np.zeros(len(x), np.int8)}
-    return frame, contacts, {"grain": np.zeros(0, np.int64)}, grains
+    return frame, contacts, {"grain": np.zeros(0, np.int64), "wall": np.zeros(0, np.int64)}, grains
 
 
 def test_a_triangular_crystal():
@@ -66,7 +66,7 @@ def test_anisotropy_direction_gaps_rattlers_and_inertial_number():
     walls = (-r, x[n - 1, 0] + r, -0.1, 0.1)
     v = (0.0, 0.0, 0.0, -0.02)  # top wall down at 0.02 m/s
     fr, c, wc, g = frame_of(x, r, pairs, normals, walls, stress=-5e3, wall_velocity=v)
-    wc = {"grain": np.array([0, n - 1])}  # the row's ends touch the lateral walls
+    wc = {"grain": np.array([0, n - 1]), "wall": np.array([0, 1])}  # the row's ends touch the lateral walls
     st = frame_state(fr, c, wc, g, PARAMS)
     assert st["fabric_anisotropy"] == pytest.approx(2.0) and st["fabric_direction_deg"] == pytest.approx(0.0)
     assert st["worst_gap"] == pytest.approx(-0.01, rel=1e-9) and st["mean_gap"] == pytest.approx(-0.01, rel=1e-9)
@@ -82,6 +82,18 @@ def test_rattlers_are_removed_repeatedly():
     pairs = np.array([[0, 1], [1, 2], [2, 3]])
     keep = non_rattlers(pairs, np.array([3, 3, 3, 3]), 4)
     assert keep.tolist() == [False, False, False, True]
+
+
+def test_a_polygon_edge_on_a_wall_is_one_contact():
+    """Two rows of one (grain, wall) contact (a polygon's edge on the wall: two points) count
+    once: grain 0 has one contact (grain 1) and goes; grain 1, lying edge-on on wall 2, is then
+    left with that one wall contact and goes too; grain 2 touches two walls and stays. Counted
+    per row, grain 1 kept two contacts and stayed."""
+    wc = {"grain": np.array([1, 1, 2, 2]), "wall": np.array([2, 2, 0, 3])}
+    assert wall_contact_grains(wc).tolist() == [1, 2, 2]
+    pairs = np.array([[0, 1]])
+    assert non_rattlers(pairs, wall_contact_grains(wc), 3).tolist() == [False, False, True]
+    assert non_rattlers(pairs, wc["grain"], 3).tolist() == [False, True, True]
 
 
 def test_hexatic_order_of_a_square_lattice_is_small():

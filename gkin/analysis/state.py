@@ -45,9 +45,18 @@ def _direction(z: complex) -> float:
     return float(np.degrees(0.5 * np.angle(z)) % 180.0)
 
 
+def wall_contact_grains(wall_contacts: dict) -> np.ndarray:
+    """The grain of each (grain, wall) contact, once: a polygon lying edge-on on a wall is stored
+    as two rows (its two points) but is one contact, as a grain pair touching at two points is."""
+    g = np.asarray(wall_contacts["grain"], dtype=np.int64)
+    w = np.asarray(wall_contacts["wall"], dtype=np.int64)
+    return np.unique(g * 4 + w) // 4
+
+
 def non_rattlers(pairs: np.ndarray, wall_grains: np.ndarray, n: int, min_contacts: int = 2) -> np.ndarray:
     """Mask (N,) of the grains left when those with fewer than ``min_contacts`` contacts (grain
-    pairs and wall contacts) are removed, repeatedly."""
+    pairs, and ``wall_grains``: a grain's entry per wall it touches, :func:`wall_contact_grains`)
+    are removed, repeatedly."""
     keep = np.ones(n, bool)
     walls = np.bincount(np.asarray(wall_grains, dtype=np.int64), minlength=n)
     while True:
@@ -93,7 +102,7 @@ def frame_state(frame: dict, contacts: dict, wall_contacts: dict, grains: dict, 
     pairs = np.unique(np.sort(np.asarray(contacts["pair"], dtype=np.int64).reshape(-1, 2), axis=1), axis=0)
     out = {"solid_fraction": geometry.grain_areas(r, nv, verts).sum() / (W * H), "aspect_ratio": H / W,
            "coordination": 2 * len(pairs) / n}
-    keep = non_rattlers(pairs, wall_contacts["grain"], n)
+    keep = non_rattlers(pairs, wall_contact_grains(wall_contacts), n)
     live = keep[pairs[:, 0]] & keep[pairs[:, 1]]
     out["coordination_no_rattlers"] = 2 * live.sum() / keep.sum() if keep.any() else 0.0
     out["rattler_fraction"] = 1.0 - keep.mean()
@@ -139,7 +148,8 @@ def state_statistics(run) -> dict:
 
 @hookimpl
 def gkin_run_analyses():
-    return [RunAnalysis("state", state_statistics, doc="the sample's state per frame: solid fraction, "
+    return [RunAnalysis("state", state_statistics, version="2",  # 2: a (grain, wall) contact counted once
+                        doc="the sample's state per frame: solid fraction, "
                         "coordination (with and without rattlers), H/W, fabric and long-axis anisotropy, "
                         "hexatic order, inertial number, gaps")]
 
