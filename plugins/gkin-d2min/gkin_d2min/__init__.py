@@ -21,9 +21,14 @@ MAX_CONDITION = 1e4  # as gkin's best fit: a grain whose neighbours are nearly c
 def local_fits(positions, displacements, cutoff: float):
     """Per grain: (J (N,2,2), D²min (N,), neighbour count (N,)); vectorised over pairs.
 
-    A grain with fewer than 3 neighbours within the cutoff, or whose neighbour vectors are
-    nearly collinear (condition number of Σ d⊗d above MAX_CONDITION), has no local fit: its J
-    and D²min are NaN and the other grains are unaffected."""
+    J = I + G, G the least-squares gradient of the neighbours' relative displacements
+    du = u_j − u_i against their separations d = x_j − x_i (G = Σ du⊗d (Σ d⊗d)⁻¹), and D²min the
+    residual Σ |du − G d|² summed pair by pair: not Σ|d + du|² − tr(X Y⁻¹ Xᵀ), a difference of
+    two sums of the size of |d|² that leaves ~1e-16 |d|² of rounding, larger than the residual
+    itself over small increments. A grain with fewer than 3 neighbours within the cutoff, or
+    whose neighbour vectors are nearly collinear (condition number of Σ d⊗d above
+    MAX_CONDITION), has no local fit: its J and D²min are NaN and the other grains are
+    unaffected."""
     x = np.asarray(positions, dtype=float)
     u = np.asarray(displacements, dtype=float)
     n = len(x)
@@ -32,24 +37,22 @@ def local_fits(positions, displacements, cutoff: float):
     i = np.concatenate([p[:, 0], p[:, 1]])
     j = np.concatenate([p[:, 1], p[:, 0]])
     da = x[j] - x[i]
-    db = da + u[j] - u[i]
-    X = np.zeros((n, 2, 2))
+    du = u[j] - u[i]
+    Z = np.zeros((n, 2, 2))
     Y = np.zeros((n, 2, 2))
     for a in range(2):  # 2×2 components: four bincounts each, no loop over grains or pairs
         for b in range(2):
-            X[:, a, b] = np.bincount(i, weights=db[:, a] * da[:, b], minlength=n)
+            Z[:, a, b] = np.bincount(i, weights=du[:, a] * da[:, b], minlength=n)
             Y[:, a, b] = np.bincount(i, weights=da[:, a] * da[:, b], minlength=n)
     count = np.bincount(i, minlength=n)
-    sb = np.bincount(i, weights=np.sum(db * db, axis=1), minlength=n)
     ev = np.linalg.eigvalsh(Y)  # (N,2), ascending
     with np.errstate(divide="ignore", invalid="ignore"):
         ok = (count >= 3) & (ev[:, 0] > 0) & (ev[:, 1] <= MAX_CONDITION * ev[:, 0])
-    J = np.full((n, 2, 2), np.nan)
-    d2 = np.full(n, np.nan)
-    Yinv = np.linalg.inv(Y[ok])
-    J[ok] = X[ok] @ Yinv
-    d2[ok] = sb[ok] - np.einsum("nab,nbc,nac->n", X[ok], Yinv, X[ok])
-    return J, np.where(ok, np.maximum(d2, 0.0), np.nan), count
+    G = np.full((n, 2, 2), np.nan)
+    G[ok] = Z[ok] @ np.linalg.inv(Y[ok])
+    res = du - np.einsum("kab,kb->ka", G[i], da)  # each pair's non-affine part (NaN for no fit)
+    d2 = np.bincount(i, weights=np.sum(res * res, axis=1), minlength=n)
+    return np.eye(2) + G, np.where(ok, d2, np.nan), count
 
 
 def _cutoff(inc, c):
@@ -69,7 +72,7 @@ def global_fit(inc, cutoff: float = 2.5):
 
 
 D2MIN = StrainEstimator(
-    "d2min", frame=global_fit, per_grain=d2min_field, params={"cutoff": 2.5}, version="2",
+    "d2min", frame=global_fit, per_grain=d2min_field, params={"cutoff": 2.5}, version="3",  # 3: the residual direct
     doc="Falk & Langer D²min: best affine fit within cutoff × D_mean; per-grain D²min (m², NaN without a local fit)",
 )
 

@@ -22,7 +22,7 @@ def test_affine_field_has_zero_d2min_and_a_kink_does_not():
     J, d2, count = gkin_d2min.local_fits(inc.position, inc.displacement, 2.5 * 2 * r.mean())
     ok = count >= 3
     assert ok.mean() > 0.95
-    assert np.nanmax(d2) < 1e-12 * (2.5 * 2 * r.mean()) ** 2  # rounding of Σ|d_b|² − tr(X Y⁻¹ Xᵀ)
+    assert np.nanmax(d2) < 1e-24 * (2.5 * 2 * r.mean()) ** 2  # the residual's rounding alone
     np.testing.assert_allclose(J[ok], np.broadcast_to(np.eye(2) + A, J[ok].shape), atol=1e-12)
     # a localised slip (upper half moves right): non-affine near the slip line only
     u = np.where(x[:, 1:2] > np.median(x[:, 1]), [[1e-4, 0.0]], [[0.0, 0.0]])
@@ -30,6 +30,25 @@ def test_affine_field_has_zero_d2min_and_a_kink_does_not():
     near = np.abs(x[:, 1] - np.median(x[:, 1])) < 2 * r.mean()
     far = np.abs(x[:, 1] - np.median(x[:, 1])) > 4 * 2.5 * 2 * r.mean()
     assert np.nanmean(d2[near]) > 100 * (np.nanmean(d2[far]) + 1e-30)
+
+
+def test_d2min_of_a_small_increment_is_the_least_squares_residual():
+    """A 0.01 % strain with a non-affine part of 1e-10 m (a tenth of an ångström): D²min is each
+    grain's least-squares residual (numpy's lstsq, grain by grain) to 1e-6; a sum of squares of
+    positions minus its fit would be off by tens of per cent (measured 28 %)."""
+    x, r = testing.random_packing(400, seed=3)
+    A = np.array([[-1e-4, 2e-5], [2e-5, 5e-5]])
+    u = x @ A.T + np.random.default_rng(1).normal(0.0, 1e-10, x.shape)
+    cutoff = 2.5 * 2 * r.mean()
+    J, d2, count = gkin_d2min.local_fits(x, u, cutoff)
+    p = gkin_d2min._pairs(x, cutoff)
+    for g in np.flatnonzero(np.isfinite(d2))[::20]:
+        nb = np.concatenate([p[p[:, 0] == g, 1], p[p[:, 1] == g, 0]])
+        d, du = x[nb] - x[g], u[nb] - u[g]
+        G, res, *_ = np.linalg.lstsq(d, du, rcond=None)  # du ≈ d Gᵀ
+        np.testing.assert_allclose(J[g], np.eye(2) + G.T, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(d2[g], res.sum(), rtol=1e-6)
+        assert 1e-21 < d2[g] < 1e-17
 
 
 def test_listed_by_gkin_plugins():
