@@ -256,18 +256,32 @@ def mean_rotation(runs) -> Figure:
 def sliding_vs_orientation(runs, frames=None) -> Figure:
     """Fig. 8: the distribution of sliding contacts (at the Coulomb limit) versus contact
     orientation — their number per 5° bin, mean over the frames ≥ 1 — and, below, the fraction
-    of the contacts of each bin that slide."""
+    of the contacts of each bin that slide. A contact-dynamics run's stored forces are means over
+    its averaging window, at the limit only for a contact that slid the whole window the same
+    way: its contacts slipping at the frame's last step (the engine's status) are drawn too,
+    dashed, in the run's colour."""
     with house_style():
         fig = _figure(5.5, 5.5)
         a1, a2 = fig.add_subplot(2, 1, 1), fig.add_subplot(2, 1, 2)
+        dashed = False
         for run in runs:
             d = _entry(run, "run/sliding")
             if d is None:
                 continue
             sel = slice(1, None) if frames is None else frames
-            with np.errstate(invalid="ignore"):
-                a1.plot(d["orientation_deg"], np.mean(d["sliding"][sel], axis=0), marker=".", label=_label(run))
-                a2.plot(d["orientation_deg"], np.nanmean(d["sliding_fraction"][sel], axis=0), marker=".")
+            with np.errstate(invalid="ignore", divide="ignore"):
+                (line,) = a1.plot(d["orientation_deg"], np.mean(d["sliding"][sel], axis=0), marker=".",
+                                  label=_label(run))
+                a2.plot(d["orientation_deg"], np.nanmean(d["sliding_fraction"][sel], axis=0), marker=".",
+                        color=line.get_color())
+                slip = d["slipping"][sel]
+                if run.params.get("engine") == "cd":  # (a DEM run's forces are the frame's own)
+                    dashed = True
+                    cnt = d["contacts"][sel]
+                    a1.plot(d["orientation_deg"], np.mean(slip, axis=0), ls="--", color=line.get_color(),
+                            label=f"{_label(run)}: slipping")
+                    a2.plot(d["orientation_deg"], np.nanmean(np.where(cnt > 0, slip / cnt, np.nan), axis=0),
+                            ls="--", color=line.get_color())
         a1.set_ylabel("sliding contacts per bin")
         a2.set_ylabel("fraction sliding")
         for ax in (a1, a2):
@@ -275,7 +289,7 @@ def sliding_vs_orientation(runs, frames=None) -> Figure:
             ax.set_xticks(range(0, 181, 30))
         a2.set_xlabel("contact orientation (°)")
         a1.legend()
-        a1.set_title("sliding contacts (|f_t| ≥ μ f_n)")
+        a1.set_title("sliding contacts (|f_t| ≥ μ f_n)" + ("; dashed: slipping at the frame's step" if dashed else ""))
     return fig
 
 

@@ -163,7 +163,9 @@ def plan(store, items=None) -> list[tuple[str, str, callable]]:
     sl = [r for r in with_analysis if "analysis/run/sliding" in r.g]
     if sl:
         items.append(("sliding", "Fig. 8 — distribution of sliding contacts (|f_t| ≥ μ f_n) versus contact "
-                      "orientation; below, the fraction of each bin's contacts that slide",
+                      "orientation; below, the fraction of each bin's contacts that slide. Dashed: contact "
+                      "dynamics' contacts slipping at the frame's last step (its stored forces are means over "
+                      "the averaging window, at the limit only for a contact that slid all of it)",
                       lambda: figures.sliding_vs_orientation(sl)))
     cc = [r for r in with_analysis if "analysis/run/contact_changes" in r.g]
     if cc:

@@ -138,6 +138,16 @@ def test_state_of_stored_runs(fixture, request):
     assert n_sliding > 0
     sl = run.analysis("run/sliding")
     assert sl["sliding"].sum() == n_sliding
+    # Fig. 8 also draws contact dynamics' slipping contacts (its stored forces are window means)
+    from gkin import figures
+
+    ax = figures.sliding_vs_orientation([run]).get_axes()[0]
+    dashed = [ln for ln in ax.get_lines() if ln.get_linestyle() == "--"]
+    if run.params["engine"] == "cd":
+        assert sl["slipping"][1:].sum() > 0 and len(dashed) == 1
+        np.testing.assert_allclose(dashed[0].get_ydata(), sl["slipping"][1:].mean(axis=0))
+    else:
+        assert not dashed  # the DEM's forces are the frame's: the Coulomb test is all
 
 
 def test_show_prints_the_state_at_frame_0(small_store):
