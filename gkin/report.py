@@ -54,7 +54,19 @@ def smallest_matching_distance(run, tolerance: float = TOLERANCE, components=("n
     best = d.min()
     k = int(np.argmax(d <= (1 + tolerance) * best))
     return {"c": float(c[k]), "discrepancy": float(d[k]), "best_c": float(c[np.argmin(d)]), "best": float(best),
-            "contact": figures.discrepancy_by_neighbours(run, components).get("contact")}
+            "largest_c": float(c.max()), "contact": figures.discrepancy_by_neighbours(run, components).get("contact")}
+
+
+def _distance_phrase(m) -> str:
+    """Where the discrepancy stops improving with distance, or that it had not by the largest
+    radius stored (the best c the largest: the smallest matching c then says little)."""
+    if m["best_c"] < m["largest_c"]:
+        return (f"<b>{m['best']:.2f}</b> at best (r ≤ {m['best_c']:g} D<sub>m</sub>), within {TOLERANCE:.0%} of it "
+                f"from <b>r ≤ {m['c']:g} D<sub>m</sub></b> ({m['discrepancy']:.2f})")
+    within = (f", within {TOLERANCE:.0%} of it from r ≤ {m['c']:g} D<sub>m</sub> ({m['discrepancy']:.2f})"
+              if m["c"] < m["best_c"] else "")
+    return (f"<b>{m['best']:.2f}</b> at r ≤ {m['best_c']:g} D<sub>m</sub>, the largest radius stored, still "
+            f"decreasing there (no plateau within the radii stored){within}")
 
 
 def material(r) -> str:
@@ -303,10 +315,8 @@ def _html(store, made, errors, movies=()) -> str:
         if m and both:
             extra = f", contact neighbours {m['contact']:.2f}" if m.get("contact") is not None else ""
             lines.append(f"<li>{e(figures._label(r))}: discrepancy of the centres' compressive/extensive field from "
-                         f"the continuum <b>{m['best']:.2f}</b> at best (r ≤ {m['best_c']:g} D<sub>m</sub>), within "
-                         f"{TOLERANCE:.0%} of it from <b>r ≤ {m['c']:g} D<sub>m</sub></b> ({m['discrepancy']:.2f})"
-                         f"{extra}; normal and shear together {both['best']:.2f} at best (r ≤ {both['best_c']:g} "
-                         f"D<sub>m</sub>)</li>")
+                         f"the continuum {_distance_phrase(m)}{extra}; normal and shear together "
+                         f"{both['best']:.2f} at best (r ≤ {both['best_c']:g} D<sub>m</sub>)</li>")
     from gkin.analysis.state import SUMMARY, state_at, summary_cells
 
     srows = []

@@ -169,3 +169,19 @@ def test_snapshot_draws_polygons_as_they_are(tmp_path):
     # the square turned by 45°: a vertex on the x axis at √2 mm
     assert np.isclose(np.abs(first[:, 0]).max(), np.sqrt(2) * 1e-3) and np.isclose(np.abs(first[:, 1]).min(), 0, atol=1e-12)
     assert len(paths[2].vertices) >= 32  # the disk
+
+
+def test_headline_says_when_the_discrepancy_has_no_plateau():
+    """The smallest matching r/D_m is quoted only when the discrepancy stopped improving before
+    the largest radius stored; otherwise the headline says it was still decreasing there."""
+    from gkin.report import _distance_phrase
+
+    plateau = {"best": 0.10, "best_c": 2.6, "largest_c": 3.0, "c": 2.0, "discrepancy": 0.108}
+    text = _distance_phrase(plateau)
+    assert "at best (r ≤ 2.6 D<sub>m</sub>)" in text and "from <b>r ≤ 2 D<sub>m</sub></b>" in text
+    assert "plateau" not in text
+    still = {"best": 0.13, "best_c": 3.0, "largest_c": 3.0, "c": 3.0, "discrepancy": 0.13}
+    text = _distance_phrase(still)
+    assert "the largest radius stored, still decreasing there (no plateau" in text and "within 10%" not in text
+    near = {**still, "c": 2.6, "discrepancy": 0.14}
+    assert "within 10% of it from r ≤ 2.6 D<sub>m</sub> (0.14)" in _distance_phrase(near)
