@@ -366,6 +366,17 @@ def _dataclass_type(tp):
     return None
 
 
+def _whole_frames(value: float, every: float, key: str, section: str) -> None:
+    """A strain the run must reach in whole frames of ``every`` (frames are stored every
+    ``every``: another strain would end the run at the nearest frame, not where asked)."""
+    n = value / every
+    if abs(n - round(n)) > 1e-6 * max(1.0, n):
+        lo, hi = math.floor(n) * every, math.ceil(n) * every
+        near = f"{lo:.6g} or {hi:.6g}" if lo > 0 else f"{hi:.6g}"
+        raise ConfigError(f"{key} = {value!r} in [{section}]: must be a whole number of frames of frame_every = "
+                          f"{every!r} (the nearest: {near})")
+
+
 def _cross_checks(cfg: RunConfig) -> None:
     s = cfg.sample
     if s.d_min > s.d_max:
@@ -399,6 +410,23 @@ def _cross_checks(cfg: RunConfig) -> None:
         raise ConfigError(
             f"frame_every = {c.frame_every!r} in [compression]: must be <= axial_strain = {c.axial_strain!r}"
         )
+    _whole_frames(c.axial_strain, c.frame_every, "axial_strain", "compression")
+    b = cfg.branch
+    if b is not None:
+        fe = b.frame_every if b.frame_every is not None else c.frame_every
+        if fe > b.increment:
+            raise ConfigError(f"frame_every = {fe!r} in [branch]{'' if b.frame_every is not None else ' (the parent’s)'}: "
+                              f"must be <= increment = {b.increment!r}")
+        _whole_frames(b.increment, fe, "increment", "branch")
+        last = int(round(c.axial_strain / c.frame_every))
+        if b.frame > last:
+            raise ConfigError(f"frame = {b.frame} in [branch]: the parent stores frames 0 to {last} "
+                              f"(axial_strain / frame_every of its [compression])")
+        start = b.frame * c.frame_every
+        if start + b.increment >= 1.0:
+            raise ConfigError(f"increment = {b.increment!r} in [branch]: the parent's frame {b.frame} is at axial "
+                              f"strain {start:g}, so the branch would end at {start + b.increment:g}; it must end "
+                              f"below 1 (increment < {1.0 - start:g})")
     if cfg.time.dt is not None and cfg.engine == "dem":
         from gkin.timestep import MAX_SAFETY, critical_time_step
 

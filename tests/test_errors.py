@@ -26,6 +26,19 @@ def _gkin(*args, cwd=ROOT, env=None):
     (b"seed = 1\n[sample]\nd_min = 1e-300\nd_max = 1e-300\n", "d_min = 1e-300 in [sample]: must be >= 1e-06"),
     (b"seed = 1\n[sample]\nd_min = 1e300\nd_max = 1e300\n", "d_min = 1e+300 in [sample]: must be <= 1"),
     (b"seed = 1\n[sample]\nn_grains = 10000000\n", "n_grains = 10000000 in [sample]: needs about"),
+    # a strain the run cannot end at (it stopped at the nearest frame and called itself complete)
+    (b"[compression]\naxial_strain = 0.0124\nframe_every = 0.005\n",
+     "axial_strain = 0.0124 in [compression]: must be a whole number of frames of frame_every = 0.005 "
+     "(the nearest: 0.01 or 0.015)"),
+    (b"[compression]\naxial_strain = 0.01\nframe_every = 0.005\n[branch]\nparent = 'x'\nframe = 1\n"
+     b"increment = 0.002\n", "frame_every = 0.005 in [branch] (the parent"),
+    (b"[compression]\naxial_strain = 0.01\nframe_every = 0.005\n[branch]\nparent = 'x'\nframe = 1\n"
+     b"increment = 0.0075\nframe_every = 0.005\n", "increment = 0.0075 in [branch]: must be a whole number"),
+    (b"[compression]\naxial_strain = 0.5\nframe_every = 0.1\n[branch]\nparent = 'x'\nframe = 5\n"
+     b"increment = 0.5\n", "increment = 0.5 in [branch]: the parent's frame 5 is at axial strain 0.5, so the "
+     "branch would end at 1; it must end below 1 (increment < 0.5)"),
+    (b"[compression]\naxial_strain = 0.01\nframe_every = 0.005\n[branch]\nparent = 'x'\nframe = 3\n",
+     "frame = 3 in [branch]: the parent stores frames 0 to 2"),
 ])
 def test_bad_run_config_is_one_line_and_writes_nothing(content, message, tmp_path):
     cfg = tmp_path / "c.toml"
