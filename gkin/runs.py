@@ -54,6 +54,31 @@ def branch_config(store_path: str, parent_id: str, frame: int, condition: str,
     return branch_of(pcfg, parent_id, frame, condition, increment, frame_every)
 
 
+def _branch_parent(cfg: RunConfig, store_path: str):
+    """The stored parent of a branch, checked: complete, and with the branch's parameters (a
+    branch continues its parent's sample: a [branch] table in a run file with other parameters
+    would run the parent's grains and store the file's parameters as its own)."""
+    b = cfg.branch
+    parent = open_store(store_path, mode="r").run(b.parent)
+    if not parent.complete:
+        raise StoreError(f"parent = {b.parent!r} in [branch]: the parent run is {parent.status}, not complete")
+
+    def physics(d):
+        flat = config_mod.flatten({k: v for k, v in d.items() if k != "branch"})
+        flat.pop("compression.condition", None)  # the branch's own condition is in [branch]
+        return flat
+
+    # the parent's as branch_config reads them (defaults of keys newer than its store filled in)
+    mine, theirs = physics(cfg.physics_dict()), physics(config_mod.from_dict(dict(parent.params)).physics_dict())
+    diff = [f"{k} = {mine.get(k)!r} (the parent's: {theirs.get(k)!r})" for k in sorted(set(mine) | set(theirs))
+            if mine.get(k) != theirs.get(k)]
+    if diff:
+        raise ConfigError(f"parent = {b.parent!r} in [branch]: a branch runs its parent's sample and parameters; "
+                          f"this configuration differs in {'; '.join(diff[:4])}"
+                          + (f" and {len(diff) - 4} more" if len(diff) > 4 else ""))
+    return parent
+
+
 def memory_estimate(cfg: RunConfig) -> int:
     """Bytes a run needs by gkin's own estimate: N × (neighbour capacity × 96 B + 2 KiB) —
     the neighbour list with its contact history, plus the per-grain state and frame buffers."""
@@ -89,7 +114,7 @@ def execute(cfg: RunConfig, store_path: str, *, progress: Progress | None = None
     run_id = cfg.run_id()
     parent_state = None
     if cfg.branch is not None:
-        src = open_store(store_path, mode="r").run(cfg.branch.parent)
+        src = _branch_parent(cfg, store_path)
         parent_state = (src.grains(), src.attrs["reference"], src.state(cfg.branch.frame))
     store = open_store(store_path, mode="a")
     exists = run_id in store and store.run(run_id).complete

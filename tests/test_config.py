@@ -84,6 +84,25 @@ def test_branch_of_unknown_run_exits_2(small_store):
     assert r.returncode == 2 and "frame = 999" in r.stderr
 
 
+def test_a_branch_with_other_parameters_than_its_parent_is_refused(small_store):
+    """A [branch] table with parameters that are not its parent's (a run file's) would run the
+    parent's grains and store the file's parameters as the branch's own: refused, naming what
+    differs, before anything is written; the parent's own parameters run."""
+    import dataclasses
+
+    import gkin
+    from gkin import runs
+
+    path, rid = small_store
+    cfg = runs.branch_config(path, rid, 1, "free", increment=0.01)
+    other = dataclasses.replace(cfg, seed=cfg.seed + 2, contact=dataclasses.replace(cfg.contact, friction=0.9))
+    with pytest.raises(config.ConfigError, match=rf"parent = '{rid}' in \[branch\]: a branch runs its parent's "
+                                                 r"sample and parameters; this configuration differs in "
+                                                 r"contact.friction = 0.9 \(the parent's: 0.3\); seed = 5"):
+        runs.execute(other, path)
+    assert other.run_id() not in gkin.open(path).run_ids()
+
+
 def test_shipped_tab1_config_is_the_paper():
     cfg = config.load(ROOT / "configs/pfc2d_tab1.toml")
     s, c = cfg.sample, cfg.contact
