@@ -401,8 +401,18 @@ def report(
     except StoreError as e:
         _fail(str(e))
     chosen = None if items is None else tuple(x.strip() for x in items.split(",") if x.strip())
-    index = build(store, out, progress=not quiet, console=_console(), items=chosen, movie=movie)
+    try:
+        out.mkdir(parents=True, exist_ok=True)  # (an unwritable --out fails here, before any figure)
+        index = build(store, out, progress=not quiet, console=_console(), items=chosen, movie=movie)
+    except OSError as e:
+        _fail(_out_error(out, e), 1)
     typer.echo(f"report: {index}")
+
+
+def _out_error(out, e: OSError) -> str:
+    """One line for an output directory that cannot be written (read-only, disk full, …)."""
+    where = f" ({e.filename})" if getattr(e, "filename", None) and str(e.filename) != str(out) else ""
+    return f"out = {str(out)!r}: {e.strerror or type(e).__name__}{where}"
 
 
 def _console():
@@ -444,7 +454,10 @@ def export(
     except (StoreError, ExportError) as e:
         _fail(str(e))
     for r, sel in plans:
-        files = export_run(r, out / r.id, fmt, sel)
+        try:
+            files = export_run(r, out / r.id, fmt, sel)
+        except OSError as e:
+            _fail(_out_error(out, e), 1)
         typer.echo(f"{r.id}: {len(sel)} frames, {len(files)} files in {out / r.id}")
 
 

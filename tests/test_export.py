@@ -125,6 +125,21 @@ def test_bad_export_requests_are_one_line_errors(tmp_path, args, message):
     assert not (tmp_path / "out").exists()
 
 
+@pytest.mark.parametrize("command", ["export", "report"])
+def test_an_output_directory_that_cannot_be_made_is_one_line(tmp_path, command):
+    """--out under a file (as under a read-only mount): one line naming it, exit 1 (the
+    surroundings, not the input), no traceback."""
+    path, _ = testing.synthetic_store(tmp_path / "s.zarr", n_grains=40, n_frames=3)
+    (tmp_path / "afile").write_text("x")
+    out = tmp_path / "afile" / "out"
+    extra = ["--format", "vtk"] if command == "export" else ["--quiet"]
+    r = subprocess.run([sys.executable, "-m", "gkin.cli", command, path, "--out", str(out), *extra],
+                       capture_output=True, text=True)
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert r.returncode == 1 and len(lines) == 1 and lines[0].startswith(f"gkin: error: out = {str(out)!r}: "), r.stderr
+    assert (tmp_path / "afile").read_text() == "x"
+
+
 def test_local_strain_per_grain_is_the_affine_field(tmp_path):
     """On the synthetic store's affine field every grain in a local array gets the imposed strain."""
     from gkin.export import export_run
