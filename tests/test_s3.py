@@ -96,3 +96,24 @@ def test_sweep_resume_analyze_verify_report_on_s3(s3, tmp_path):
         if k.endswith("zarr.json"):
             body = client.get_object(Bucket="gkin", Key=k)["Body"].read()
             assert SECRET.encode() not in body and b"gkin-test-key" not in body, k
+
+
+def test_an_object_store_that_cannot_be_reached_is_one_line(tmp_path):
+    """No credentials, or no server at the endpoint: one line naming the store, exit 2, no
+    traceback (it was botocore's), for a reading and a writing command."""
+    pytest.importorskip("s3fs")
+    env = {k: v for k, v in os.environ.items() if not k.startswith("AWS_")}
+    no_credentials = {**env, "AWS_SHARED_CREDENTIALS_FILE": str(tmp_path / "none"),
+                      "AWS_CONFIG_FILE": str(tmp_path / "none"), "AWS_EC2_METADATA_DISABLED": "true"}
+    with socket.socket() as s:  # a port nobody listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    no_server = {**no_credentials, "AWS_ACCESS_KEY_ID": "k", "AWS_SECRET_ACCESS_KEY": "s",
+                 "AWS_DEFAULT_REGION": "us-east-1", "AWS_ENDPOINT_URL": f"http://127.0.0.1:{port}",
+                 "AWS_MAX_ATTEMPTS": "1"}
+    for e in (no_credentials, no_server):
+        for args in (["show", "s3://gkin-nobucket/x"], ["verify", "s3://gkin-nobucket/x"]):
+            r = _gkin(e, *args, timeout=300)
+            lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+            assert r.returncode == 2 and len(lines) == 1, r.stderr[-2000:]
+            assert lines[0].startswith("gkin: error: store = 's3://gkin-nobucket/x': cannot be reached ("), lines

@@ -517,6 +517,12 @@ def open_store(path: str | Path, mode: str = "a") -> Store:
         root = zarr.open_group(path, mode=mode, zarr_format=3)
     except ValueError as e:  # JSONDecodeError, a foreign zarr format…
         raise StoreError(f"store = {path!r}: unreadable metadata zarr.json ({type(e).__name__}: {e})") from None
+    except Exception as e:  # an object store's credentials, network, bucket, permissions
+        if "://" not in path:
+            raise
+        first = str(e).strip().splitlines()[0] if str(e).strip() else ""
+        raise StoreError(f"store = {path!r}: cannot be reached ({type(e).__name__}{': ' + first if first else ''})") \
+            from None
     store = Store(root, path)
     if "schema" not in root.attrs and (root.attrs or store._list("") != ["zarr.json"]):
         raise StoreError(f"store = {path!r}: a zarr store not made by gkin (its root has no 'schema' attribute); "
