@@ -51,6 +51,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import math
+import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -170,6 +171,19 @@ def check_cluster(cl: dict) -> None:
         raise ConfigError("min_jobs / max_jobs in [cluster]: give both (adaptive scaling between them)")
     if "min_jobs" in cl and cl["min_jobs"] > cl["max_jobs"]:
         raise ConfigError(f"min_jobs = {cl['min_jobs']!r} in [cluster]: must be <= max_jobs = {cl['max_jobs']!r}")
+    if "memory" in cl:
+        from dask.utils import parse_bytes  # the parser dask-jobqueue itself applies
+
+        try:
+            ok = parse_bytes(cl["memory"]) > 0
+        except (ValueError, TypeError):
+            ok = False
+        if not ok:
+            raise ConfigError(f"memory = {cl['memory']!r} in [cluster]: must be an amount of memory a job has, "
+                              "such as '4GB' or '16 GiB'")
+    if "walltime" in cl and not re.fullmatch(r"(\d+-)?\d+(:\d{1,2}){0,2}", cl["walltime"].strip()):
+        raise ConfigError(f"walltime = {cl['walltime']!r} in [cluster]: must be a time the batch system takes, "
+                          "such as '02:00:00' (HH:MM:SS), '90' (minutes) or '1-12:00:00' (D-HH:MM:SS)")
     if not all(isinstance(x, str) for x in cl.get("prologue", [])):
         raise ConfigError(f"prologue = {cl['prologue']!r} in [cluster]: must be a list of shell lines")
     if kind == "subprocess":
@@ -417,9 +431,18 @@ def _simulation(sim: dict, where: Path | None, cl: dict, threads: int | None, se
             sim = _deep_merge(tomllib.loads(bp.read_text()), sim)
         except tomllib.TOMLDecodeError as e:
             raise ConfigError(f"base = {base!r} in {where_s}: not valid TOML ({e})") from None
-    tpw = threads if threads is not None else cl.get("threads_per_worker", sim.get("backend", {}).get("threads", 1))
-    if tpw < 1:
-        raise ConfigError(f"threads_per_worker = {tpw!r} in [cluster]: must be >= 1")
+    backend = sim.get("backend", {})
+    if threads is not None:
+        tpw, key = threads, "--threads"
+    elif "threads_per_worker" in cl:
+        tpw, key = cl["threads_per_worker"], "threads_per_worker = {!r} in [cluster]"
+    else:
+        tpw = backend.get("threads", 1) if isinstance(backend, dict) else 1
+        key = f"threads = {{!r}} in [{where_s[1:-1]}.backend]" if not several else \
+            f"threads = {{!r}} in the [backend] of {where_s}"
+    if isinstance(tpw, bool) or not isinstance(tpw, int) or tpw < 1:
+        what = f"--threads {tpw!r}" if key == "--threads" else key.format(tpw)
+        raise ConfigError(f"{what}: must be a whole number of threads >= 1")
     sim.setdefault("backend", {})["threads"] = tpw
     try:
         cfg = config_mod.from_dict(sim)

@@ -80,7 +80,10 @@ def test_cli_cluster_option_overrides_the_kind(tmp_path):
     ('kind = "slurm"\ncores = 4\nmemory = "8GB"\njobs = 2\nmax_jobs = 4', "not both"),
     ('kind = "slurm"\ncores = 4\nmemory = "8GB"\nprocesses = 8', "processes = 8 in [cluster]: must be <= cores = 4"),
     ('kind = "slurm"\ncores = 4\nmemory = "8GB"\nmin_jobs = 3\nmax_jobs = 2', "min_jobs = 3 in [cluster]: must be <= max_jobs"),
-], ids=["kind", "memory", "local-with-cores", "jobs-and-adaptive", "processes", "min-max"])
+    ('kind = "subprocess"\ncores = 1\nmemory = "lots"', "memory = 'lots' in [cluster]: must be an amount of memory"),
+    ('kind = "slurm"\ncores = 1\nmemory = "4GB"\nwalltime = "forever"',
+     "walltime = 'forever' in [cluster]: must be a time the batch system takes"),
+], ids=["kind", "memory", "local-with-cores", "jobs-and-adaptive", "processes", "min-max", "memory-unit", "walltime"])
 def test_cluster_table_errors(tmp_path, cluster, message):
     r = _dry(_write(tmp_path, cluster))
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]

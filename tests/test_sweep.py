@@ -242,6 +242,10 @@ BAD_WORKFLOWS = [
     ("[grid]\n\"branch.parent\" = ['abc']\n", r"branch.parent = \['abc'\] in \[grid\]: \[branch\] cannot be swept"),
     ("[report]\nout = 'README.md'\n", r"out = 'README.md' in \[report\]: is a file"),
     ("[[simulation]]\nname = 'a'\n[[simulation]]\nname = 'b'\n", r"name = 'b' in \[\[simulation\]\]: the same run as simulation 'a'"),
+    # the threads named where they were given (a traceback for a string; [cluster] named for 0)
+    ("[simulation.backend]\nthreads = 'two'\n", r"threads = 'two' in \[simulation.backend\]: must be a whole number"),
+    ("[simulation.backend]\nthreads = 0\n", r"threads = 0 in \[simulation.backend\]: must be a whole number"),
+    ("[cluster]\nthreads_per_worker = 0\n", r"threads_per_worker = 0 in \[cluster\]: must be a whole number"),
 ]
 
 
