@@ -315,9 +315,17 @@ def analyze(
         _fail(str(e))
     if strain_window is not None and not 0 < strain_window < 1:
         _fail(f"strain_window = {strain_window}: must be in (0, 1)")
+    if workers is not None and workers < 1:
+        _fail(f"workers = {workers}: must be >= 1")
     readable = list(st.runs())
     _warn_broken(st)
     ids = [r.id for r in readable if r.complete]
+    from gkin.analysis.evaluate import check_strain_window
+
+    try:
+        check_strain_window(strain_window, {r.id: dict(r.params) for r in readable if r.complete})
+    except ConfigError as e:
+        _fail(str(e))
     skipped_runs = [r.id for r in readable if not r.complete]
     store_abs = store if "://" in store else os.path.abspath(store)
     from gkin.store.lease import held

@@ -397,6 +397,9 @@ def from_dict(data: dict, *, where: Path | None = None, text: str = "", threads:
     sw = an.get("strain_window")
     if sw is not None and not (math.isfinite(sw) and 0 < sw < 1):
         raise ConfigError(f"strain_window = {sw!r} in [analysis]: must be a number in (0, 1)")
+    from gkin.analysis.evaluate import check_strain_window
+
+    check_strain_window(sw, {r.run_id: r.cfg.physics_dict() for r in runs}, " in [analysis]")
     rep = _check_table("report", data.get("report", {}), _REPORT_KEYS)
     if "items" in rep and not all(isinstance(x, str) for x in rep["items"]):
         raise ConfigError(f"items = {rep['items']!r} in [report]: must be a list of item labels or plugin names")

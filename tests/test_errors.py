@@ -80,6 +80,26 @@ def test_bad_plugin_module_is_one_line(name, small_store, tmp_path):
     assert r.returncode == 2 and len(lines) == 1 and message in lines[0], r.stderr
 
 
+@pytest.mark.parametrize("args, message", [
+    (["--workers", "-1"], "workers = -1: must be >= 1"),  # (it hung)
+    (["--workers", "0"], "workers = 0: must be >= 1"),
+    (["--strain-window", "0.003"], "strain_window = 0.003: run {rid} stores a frame every 0.005 of axial strain; "
+                                   "the window must be a whole number of them"),
+    (["--strain-window", "0.5"], "strain_window = 0.5: longer than every run (the longest covers 0.08 of axial "
+                                 "strain): no increment to evaluate"),
+], ids=["workers-negative", "workers-zero", "window-not-frames", "window-too-long"])
+def test_bad_analyze_options_are_one_line_and_write_nothing(small_store, args, message):
+    import gkin
+
+    path, rid = small_store
+    before = sorted(gkin.open(path).run(rid).g["analysis"].group_keys()) if "analysis" in gkin.open(path).run(rid).g \
+        else []
+    r, lines = _gkin("analyze", path, *args)
+    assert r.returncode == 2 and len(lines) == 1 and message.format(rid=rid) in lines[0], r.stderr
+    run = gkin.open(path).run(rid)
+    assert (sorted(run.g["analysis"].group_keys()) if "analysis" in run.g else []) == before
+
+
 def test_an_estimator_returning_a_3x3_gradient_fails_its_entry_only(small_store):
     import numpy as np
 

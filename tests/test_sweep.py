@@ -246,6 +246,11 @@ BAD_WORKFLOWS = [
     ("[simulation.backend]\nthreads = 'two'\n", r"threads = 'two' in \[simulation.backend\]: must be a whole number"),
     ("[simulation.backend]\nthreads = 0\n", r"threads = 0 in \[simulation.backend\]: must be a whole number"),
     ("[cluster]\nthreads_per_worker = 0\n", r"threads_per_worker = 0 in \[cluster\]: must be a whole number"),
+    # a window the stored frames cannot make (it was rounded to 1 frame) or longer than every run
+    ("[analysis]\nstrain_window = 0.003\n", r"strain_window = 0.003 in \[analysis\]: run [0-9a-f]+ stores a frame "
+     r"every 0.005 of axial strain; the window must be a whole number of them"),
+    ("[analysis]\nstrain_window = 0.5\n", r"strain_window = 0.5 in \[analysis\]: longer than every run \(the longest "
+     r"covers 0.2 of axial strain\)"),
 ]
 
 

@@ -33,6 +33,7 @@ import numpy as np
 from gkin.analysis import distributions as dist_mod
 from gkin.analysis import plugins as plugins_mod
 from gkin.analysis.increment import from_run
+from gkin.config import ConfigError
 from gkin.store import open_store
 from gkin.store.entries import begin_entry, complete_entry, fail_entry, is_current
 from gkin.store.integrity import check_run
@@ -93,13 +94,37 @@ class _Context:
         return self._frame_grad[est.label]
 
 
+def frame_spacing(params: dict) -> tuple[float, float]:
+    """(frame_every, the strain the run covers) of a run's parameters: a branch's own (its
+    increment, its frame_every or its parent's), else the compression's."""
+    branch = params.get("branch") or {}
+    frame_every = branch.get("frame_every") or params["compression"]["frame_every"]
+    return frame_every, (branch["increment"] if branch else params["compression"]["axial_strain"])
+
+
+def check_strain_window(strain_window: float | None, runs: dict[str, dict], where: str = "") -> None:
+    """``strain_window`` for runs {id: parameters}: a whole number of frames of every run's
+    frame_every (increments are whole frames: another window would be rounded to one), and no
+    longer than every run (else there is no increment to evaluate). One-line ConfigError."""
+    if strain_window is None or not runs:
+        return
+    for rid, params in runs.items():
+        fe, _ = frame_spacing(params)
+        n = strain_window / fe
+        if abs(n - round(n)) > 1e-6 * max(1.0, n) or round(n) < 1:
+            raise ConfigError(f"strain_window = {strain_window!r}{where}: run {rid} stores a frame every {fe:g} of "
+                              f"axial strain; the window must be a whole number of them")
+    longest = max(frame_spacing(p)[1] for p in runs.values())
+    if strain_window > longest * (1 + 1e-9):
+        raise ConfigError(f"strain_window = {strain_window!r}{where}: longer than every run (the longest covers "
+                          f"{longest:g} of axial strain): no increment to evaluate")
+
+
 def increments_of(run, strain_window: float | None = None) -> list[tuple[int, int]]:
     n = run.n_frames
     w = 1
     if strain_window is not None:
-        branch = run.params.get("branch") or {}
-        frame_every = branch.get("frame_every") or run.params["compression"]["frame_every"]
-        w = max(1, int(round(strain_window / frame_every)))
+        w = max(1, int(round(strain_window / frame_spacing(run.params)[0])))
     return [(a, a + w) for a in range(0, n - w)]
 
 
