@@ -214,8 +214,13 @@ def sweep(
         from gkin.analysis import plugins as plugins_mod
         from gkin.analysis.evaluate import select
 
-        # the analyses are checked before anything is computed (--dry-run too)
-        select(plugins_mod.registered(plugins_mod.manager(wf.analysis.modules)), list(wf.analysis.plugins) or None)
+        # the analyses are checked before anything is computed (--dry-run too), and the report's items
+        regs = plugins_mod.registered(plugins_mod.manager(wf.analysis.modules))
+        select(regs, list(wf.analysis.plugins) or None)
+        from gkin.report import check_items
+
+        check_items(wf.report_items, {n for r in regs if r.plugin not in plugins_mod.BUILTIN_MODULES
+                                      for n in (r.plugin, r.label)}, " in [report]")
     except (ConfigError, StoreError) as e:
         _fail(str(e))
     except ValueError as e:  # PluginError: a plugin or module named in [analysis]
@@ -409,6 +414,14 @@ def report(
     except StoreError as e:
         _fail(str(e))
     chosen = None if items is None else tuple(x.strip() for x in items.split(",") if x.strip())
+    from gkin.report import check_items, stored_plugin_names
+
+    try:
+        st = open_store(store, mode="r")
+        check_items(chosen, stored_plugin_names(r for r in st.runs() if r.complete and "analysis" in r.g),
+                    " (--items)")
+    except (ConfigError, StoreError) as e:
+        _fail(str(e))
     try:
         out.mkdir(parents=True, exist_ok=True)  # (an unwritable --out fails here, before any figure)
         index = build(store, out, progress=not quiet, console=_console(), items=chosen, movie=movie)

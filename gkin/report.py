@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from gkin import figures
-from gkin.config import flatten
+from gkin.config import ConfigError, flatten
 from gkin.store import open_store
 
 TOLERANCE = 0.10
@@ -108,6 +108,26 @@ def _plugin_items(run) -> dict[str, dict[str, set]]:
                 continue
             kind, label = key.split(":", 1)
             out.setdefault(s["plugin"], {}).setdefault(kind, set()).add((label, e["path"]))
+    return out
+
+
+def check_items(items, known: set[str], where: str = "") -> None:
+    """Every name of ``items`` (``--items``, [report] items) must be a plugin item's label or a
+    plugin's name among ``known``: a misspelt one would silently leave every plugin's section out.
+    One-line ConfigError naming the first unknown and what is known."""
+    for name in items or ():
+        if name not in known:
+            have = ", ".join(sorted(known)) if known else "none: no analysis of a plugin beside gkin's own"
+            raise ConfigError(f"items = {name!r}{where}: not a plugin item or plugin name (known: {have})")
+
+
+def stored_plugin_names(runs) -> set[str]:
+    """The plugin names and item labels of the runs' complete plugin entries (``items`` may name)."""
+    out: set[str] = set()
+    for r in runs:
+        for plugin, kinds in _plugin_items(r).items():
+            out.add(plugin)
+            out.update(label for got in kinds.values() for label, _ in got)
     return out
 
 

@@ -304,6 +304,9 @@ def from_dict(data: dict, *, where: Path | None = None, text: str = "", threads:
             if k.split(".")[0] in ("branch", "backend"):
                 raise ConfigError(f"{k} = {axes[k]!r} in [{section}]: [{k.split('.')[0]}] cannot be swept "
                                   f"({'use [branches]' if k.startswith('branch') else 'give it in the simulation or on the command line'})")
+            if k == "seed" and seeds is not None:
+                raise ConfigError(f"seed = {axes[k]!r} in [{section}]: the seeds are given by [sweep] "
+                                  f"{'seeds' if 'seeds' in sweep else 'replicas'} already (one of the two, not both)")
     lengths = {len(v) for v in zipped.values()}
     if len(lengths) > 1:
         k = next(iter(zipped))
@@ -434,6 +437,10 @@ def _simulation(sim: dict, where: Path | None, cl: dict, threads: int | None, se
             sim = _deep_merge(tomllib.loads(bp.read_text()), sim)
         except tomllib.TOMLDecodeError as e:
             raise ConfigError(f"base = {base!r} in {where_s}: not valid TOML ({e})") from None
+    if "branch" in sim:
+        raise ConfigError(f"branch = {sim['branch']!r} in {where_s}{' (or its base)' if base else ''}: a simulation "
+                          "is a main run (a workflow's branches come from [branches], one branch from gkin run "
+                          "--branch)")
     backend = sim.get("backend", {})
     if threads is not None:
         tpw, key = threads, "--threads"

@@ -185,3 +185,16 @@ def test_headline_says_when_the_discrepancy_has_no_plateau():
     assert "the largest radius stored, still decreasing there (no plateau" in text and "within 10%" not in text
     near = {**still, "c": 2.6, "discrepancy": 0.14}
     assert "within 10% of it from r ≤ 2.6 D<sub>m</sub> (0.14)" in _distance_phrase(near)
+
+
+def test_report_items_that_name_nothing_are_one_line(analysed, tmp_path):
+    """--items with a name no plugin item of the store has (it silently left every plugin's
+    section out): one line naming it and what the store has, exit 2, nothing written."""
+    path, _, _ = analysed
+    out = tmp_path / "rep"
+    r = subprocess.run([sys.executable, "-m", "gkin.cli", "report", path, "--out", str(out), "--items", "nosuchthing"],
+                       capture_output=True, text=True)
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert r.returncode == 2 and len(lines) == 1, r.stderr
+    assert "items = 'nosuchthing' (--items): not a plugin item or plugin name (known: " in lines[0]
+    assert not out.exists()

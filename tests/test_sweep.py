@@ -246,6 +246,12 @@ BAD_WORKFLOWS = [
     ("[simulation.backend]\nthreads = 'two'\n", r"threads = 'two' in \[simulation.backend\]: must be a whole number"),
     ("[simulation.backend]\nthreads = 0\n", r"threads = 0 in \[simulation.backend\]: must be a whole number"),
     ("[cluster]\nthreads_per_worker = 0\n", r"threads_per_worker = 0 in \[cluster\]: must be a whole number"),
+    # input that was dropped without a word
+    ("[sweep]\nseeds = [1, 2]\n[grid]\nseed = [3, 4]\n", r"seed = \[3, 4\] in \[grid\]: the seeds are given by "
+     r"\[sweep\] seeds already"),
+    ("[simulation.branch]\nparent = 'abc'\n", r"branch = \{'parent': 'abc'\} in \[simulation\]: a simulation is a "
+     r"main run"),
+    ("[report]\nitems = ['nosuchitem']\n", r"items = 'nosuchitem' in \[report\]: not a plugin item or plugin name"),
     # a window the stored frames cannot make (it was rounded to 1 frame) or longer than every run
     ("[analysis]\nstrain_window = 0.003\n", r"strain_window = 0.003 in \[analysis\]: run [0-9a-f]+ stores a frame "
      r"every 0.005 of axial strain; the window must be a whole number of them"),
