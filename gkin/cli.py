@@ -102,8 +102,8 @@ def run(
     branch: Optional[str] = typer.Option(None, "--branch", help="RUN_ID:FRAME of a stored run to continue from"),
     condition: str = typer.Option("free", "--condition", help="rotation condition of the branch: free|blocked|bonded"),
     increment: float = typer.Option(0.01, "--increment", help="axial strain increment of the branch"),
-    threads: Optional[int] = typer.Option(None, "--threads", help="CPU threads (overrides [backend])"),
-    arch: Optional[str] = typer.Option(None, "--arch", help="cpu|gpu (overrides [backend])"),
+    threads: Optional[int] = typer.Option(None, "--threads", help="CPU threads (overrides \\[backend])"),
+    arch: Optional[str] = typer.Option(None, "--arch", help="cpu|gpu (overrides \\[backend])"),
     force: bool = typer.Option(False, "--force", help="recompute even if the run is complete"),
     quiet: bool = typer.Option(False, "--quiet", help="no progress bar"),
 ):
@@ -178,12 +178,12 @@ def sweep(
     workers: Optional[int] = typer.Option(None, "--workers", help="local workers (default: one per core)"),
     retries: int = typer.Option(0, "--retries", help="re-submit a failed run this many times"),
     cluster: Optional[str] = typer.Option(None, "--cluster", help="local | slurm | pbs | subprocess (overrides "
-                                          "[cluster] kind; batch kinds need cores and memory in [cluster])"),
+                                          "\\[cluster] kind; batch kinds need cores and memory in \\[cluster])"),
     dry_run: bool = typer.Option(False, "--dry-run", help="print the expanded run table (and a batch job's script) and exit"),
     quiet: bool = typer.Option(False, "--quiet", help="no progress display"),
 ):
     """Run every run of WORKFLOW not yet complete in its store, on a dask cluster: a local one,
-    an existing scheduler (--scheduler), or SLURM / PBS jobs through dask-jobqueue ([cluster])."""
+    an existing scheduler (--scheduler), or SLURM / PBS jobs through dask-jobqueue (\\[cluster])."""
     from rich.console import Console
     from rich.table import Table
 
@@ -474,6 +474,10 @@ def export(
         plans = [(r, frame_selection(frames, r.n_frames)) for r in runs]
     except (StoreError, ExportError) as e:
         _fail(str(e))
+    for r in runs:
+        if not r.complete:  # (asked for by --run: its frames are exported, and it says what they are)
+            typer.echo(f"gkin: warning: run = {r.id!r} is {r.status}, not complete: the {r.n_frames} frames it has "
+                       "so far are exported", err=True)
     for r, sel in plans:
         try:
             files = export_run(r, out / r.id, fmt, sel)

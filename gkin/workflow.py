@@ -386,7 +386,10 @@ def from_dict(data: dict, *, where: Path | None = None, text: str = "", threads:
                     raise ConfigError(f"at_strain = {s!r} in [branches]: must be a multiple of frame_every = "
                                       f"{c.frame_every!r} within [0, {c.axial_strain!r}]")
                 for cond in conds:
-                    cfg = branch_of(spec.cfg, spec.run_id, k, cond, inc, fe)
+                    try:
+                        cfg = branch_of(spec.cfg, spec.run_id, k, cond, inc, fe)
+                    except ConfigError as e:
+                        raise ConfigError(f"{e} (from [branches])") from None
                     rid = cfg.run_id()
                     if rid in seen:
                         continue

@@ -197,3 +197,18 @@ def test_ovito_reads_the_dump_and_the_extxyz(exported):
     np.testing.assert_allclose(got["dump"]["radius"], run.grains()["radius"], rtol=1e-6)  # OVITO keeps radii in float32
     np.testing.assert_allclose(got["extxyz"]["position"], 1e3 * fr["position"], rtol=0, atol=1e-8)  # mm
     np.testing.assert_allclose(got["extxyz"]["rotation"], fr["rotation"], rtol=0, atol=1e-8)
+
+
+def test_exporting_a_run_that_is_not_complete_says_so(tmp_path):
+    """--run of a run that is not complete (killed, failed): its frames are exported, with a
+    warning line that it is not complete (it was silent)."""
+    import zarr
+
+    path, rid = testing.synthetic_store(tmp_path / "s.zarr", n_grains=40, n_frames=3)
+    zarr.open_group(path, mode="a")[f"runs/{rid}"].attrs["status"] = "running"
+    r = subprocess.run([sys.executable, "-m", "gkin.cli", "export", path, "--out", str(tmp_path / "out"),
+                        "--format", "extxyz", "--run", rid], capture_output=True, text=True)
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert r.returncode == 0 and lines == [f"gkin: warning: run = {rid!r} is running, not complete: the 3 frames it "
+                                           "has so far are exported"], r.stderr
+    assert any((tmp_path / "out" / rid).iterdir())

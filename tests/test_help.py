@@ -18,6 +18,8 @@ def _check(out: subprocess.CompletedProcess) -> str:
     assert "usage" in text.lower(), text
     assert "Traceback" not in text and "%(" not in text and "{'" not in text, text
     assert '"benchmark"' not in text, "--help ran the benchmark"
+    # a config section named in a help text is shown, not taken for rich markup ("overrides ()")
+    assert "()" not in text and "overrides )" not in text, text
     return text
 
 

@@ -251,6 +251,8 @@ BAD_WORKFLOWS = [
      r"\[sweep\] seeds already"),
     ("[simulation.branch]\nparent = 'abc'\n", r"branch = \{'parent': 'abc'\} in \[simulation\]: a simulation is a "
      r"main run"),
+    ("[branches]\nat_strain = [0.01]\nconditions = ['blocked']\nframe_every = -1.0\n",
+     r"frame_every = -1.0 in \[branch\]: must be > 0 \(from \[branches\]\)"),
     ("[report]\nitems = ['nosuchitem']\n", r"items = 'nosuchitem' in \[report\]: not a plugin item or plugin name"),
     # a window the stored frames cannot make (it was rounded to 1 frame) or longer than every run
     ("[analysis]\nstrain_window = 0.003\n", r"strain_window = 0.003 in \[analysis\]: run [0-9a-f]+ stores a frame "
