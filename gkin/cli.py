@@ -32,6 +32,17 @@ def _os_error(store, e: OSError) -> str:
     return f"store = {str(store)!r}: {e.strerror or type(e).__name__}{where}"
 
 
+def _check_writable(store) -> None:
+    """Fail in one line (exit 1) when the store cannot be written, before any work or worker
+    starts (a worker meeting it would print a traceback of its own)."""
+    from gkin.store import check_writable
+
+    try:
+        check_writable(store)
+    except OSError as e:
+        _fail(_os_error(store, e), 1)
+
+
 @contextmanager
 def _writer_errors(store, interrupted: str, busy: tuple = ()):
     """The failures of a command that writes into a store, each one line: the store is busy (or
@@ -136,6 +147,7 @@ def run(
         check_store_path(store)
     except (ConfigError, StoreError) as e:
         _fail(str(e))
+    _check_writable(store)
     from gkin.store.lease import held
 
     try:
@@ -243,6 +255,7 @@ def sweep(
                           "one job's script:")
             typer.echo(clusters.job_script(c))
         return
+    _check_writable(target)
     from gkin.store.lease import held
     from gkin.sweep import SchedulerError, run_sweep
 
@@ -334,6 +347,8 @@ def analyze(
     skipped_runs = [r.id for r in readable if not r.complete]
     store_abs = store if "://" in store else os.path.abspath(store)
     from gkin.store.lease import held
+
+    _check_writable(store)
 
     from gkin.sweep import SchedulerError
 

@@ -195,3 +195,42 @@ def test_ctrl_c_of_a_sweep_says_what_is_kept(tmp_path):
     lines = [l for l in err.splitlines() if l.strip() and "distributed" not in l]
     assert rc == 130 and any("interrupted; complete runs are kept" in l for l in lines), err
     assert "/gkin/" not in err  # no gkin traceback (distributed may log its own teardown)
+
+
+def test_a_read_only_store_is_one_line_before_any_worker_starts(tmp_path):
+    """A store on a read-only file system (a bind mount here; skipped where mounting is not
+    allowed): gkin analyze, with two runs (the dask path), and gkin run fail in one line, exit
+    1, before any worker starts (analyze printed each worker's 'Compute Failed' block first)."""
+    from gkin import testing
+
+    ro = tmp_path / "ro.zarr"
+    for seed in (1, 2):
+        testing.synthetic_store(ro, n_grains=40, n_frames=2, seed=seed)
+    mounted = subprocess.run(["mount", "--bind", str(ro), str(ro)], capture_output=True).returncode == 0 and \
+        subprocess.run(["mount", "-o", "remount,bind,ro", str(ro)], capture_output=True).returncode == 0
+    try:
+        if not mounted or (ro / "zarr.json").stat() is None or _writable(ro):
+            pytest.skip("no read-only bind mount here")
+        for args in (["analyze", ro, "--workers", "2"], ["run", ROOT / "configs" / "small.toml", "--store", ro,
+                                                         "--quiet"]):
+            r, lines = _gkin(*args)
+            assert r.returncode == 1 and lines == [f"gkin: error: store = {str(ro)!r}: Read-only file system "
+                                                   f"({ro})"], r.stderr
+    finally:
+        if mounted or _is_mount(ro):
+            subprocess.run(["umount", str(ro)], capture_output=True)
+
+
+def _writable(d) -> bool:
+    try:
+        (d / ".probe").write_bytes(b"")
+        (d / ".probe").unlink()
+        return True
+    except OSError:
+        return False
+
+
+def _is_mount(p) -> bool:
+    import os
+
+    return os.path.ismount(p)

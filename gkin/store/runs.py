@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import json
+import os
 import platform
 from pathlib import Path
 from typing import Any, Iterator
@@ -505,6 +506,24 @@ def check_store_path(path: str) -> None:
         raise StoreError(f"store = {str(p)!r}: is a file, not a directory (give a directory path)")
     if p.is_dir() and any(p.iterdir()) and not (p / "zarr.json").exists():
         raise StoreError(f"store = {str(p)!r}: an existing directory that is not a zarr store")
+
+
+def check_writable(path: str | Path) -> None:
+    """Raise the OSError a write into the local store ``path`` (or, when it does not exist yet,
+    into the directory that would hold it) would meet — a read-only file system, no permission —
+    by writing and removing a probe file; before a command starts workers that would each fail
+    with a traceback of their own. Object stores are not probed."""
+    path = str(path)
+    if "://" in path:
+        return
+    p = Path(path)
+    where = p if p.is_dir() else next((q for q in p.parents if q.is_dir()), Path("."))
+    probe = where / f".gkin-write-probe-{os.getpid()}"
+    try:
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as e:  # named by the store's path, not the probe's
+        raise OSError(e.errno, e.strerror, str(where)) from None
 
 
 def open_store(path: str | Path, mode: str = "a") -> Store:
