@@ -1,7 +1,10 @@
 """The ``gkin`` command line (typer).
 
-Bad input — a config or store that cannot be used — prints one line ``gkin: error: …`` naming
-the key, the value and what is allowed, and exits with status 2 before anything is written.
+Bad input — a config, an option or a store path that cannot be used — prints one line
+``gkin: error: …`` naming the key, the value and what is allowed, and exits with status 2 before
+anything is written. Bad surroundings — a store that cannot be written (read-only, no permission),
+a busy store (its lease), an unreachable scheduler — are one line too, status 1; Ctrl-C exits 130
+with what is kept.
 """
 
 from __future__ import annotations
