@@ -17,7 +17,7 @@ def _gkin(*args, cwd=ROOT, env=None):
     import os
 
     r = subprocess.run([sys.executable, "-m", "gkin.cli", *map(str, args)], capture_output=True, text=True,
-                       cwd=cwd, env={**os.environ, **(env or {})})
+                       cwd=cwd, env={**os.environ, **(env or {})}, timeout=600)  # (a hang fails, not waits)
     return r, [l for l in r.stderr.splitlines() if l.strip()]
 
 
