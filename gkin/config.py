@@ -418,15 +418,7 @@ def _cross_checks(cfg: RunConfig) -> None:
             raise ConfigError(f"frame_every = {fe!r} in [branch]{'' if b.frame_every is not None else ' (the parent’s)'}: "
                               f"must be <= increment = {b.increment!r}")
         _whole_frames(b.increment, fe, "increment", "branch")
-        last = int(round(c.axial_strain / c.frame_every))
-        if b.frame > last:
-            raise ConfigError(f"frame = {b.frame} in [branch]: the parent stores frames 0 to {last} "
-                              f"(axial_strain / frame_every of its [compression])")
-        start = b.frame * c.frame_every
-        if start + b.increment >= 1.0:
-            raise ConfigError(f"increment = {b.increment!r} in [branch]: the parent's frame {b.frame} is at axial "
-                              f"strain {start:g}, so the branch would end at {start + b.increment:g}; it must end "
-                              f"below 1 (increment < {1.0 - start:g})")
+        # (the parent's frames and their strains are checked against the stored parent: runs.execute)
     if cfg.time.dt is not None and cfg.engine == "dem":
         from gkin.timestep import MAX_SAFETY, critical_time_step
 

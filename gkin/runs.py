@@ -62,6 +62,14 @@ def _branch_parent(cfg: RunConfig, store_path: str):
     parent = open_store(store_path, mode="r").run(b.parent)
     if not parent.complete:
         raise StoreError(f"parent = {b.parent!r} in [branch]: the parent run is {parent.status}, not complete")
+    if not 0 <= b.frame < parent.n_frames:
+        raise ConfigError(f"frame = {b.frame} in [branch]: the parent {b.parent} stores frames 0 to "
+                          f"{parent.n_frames - 1}")
+    start = float(parent.series("axial_strain")[b.frame])
+    if start + b.increment >= 1.0:
+        raise ConfigError(f"increment = {b.increment!r} in [branch]: the parent's frame {b.frame} is at axial strain "
+                          f"{start:.4g}, so the branch would end at {start + b.increment:.4g}; it must end below 1 "
+                          f"(increment < {1.0 - start:.4g})")
 
     def physics(d):
         flat = config_mod.flatten({k: v for k, v in d.items() if k != "branch"})

@@ -385,6 +385,9 @@ def from_dict(data: dict, *, where: Path | None = None, text: str = "", threads:
                 if abs(k * c.frame_every - s) > 1e-9 or not 0 <= k <= n_frames:
                     raise ConfigError(f"at_strain = {s!r} in [branches]: must be a multiple of frame_every = "
                                       f"{c.frame_every!r} within [0, {c.axial_strain!r}]")
+                if s + inc >= 1.0:
+                    raise ConfigError(f"increment = {inc!r} in [branches]: from at_strain = {s!r} a branch would end "
+                                      f"at {s + inc:g}; it must end below an axial strain of 1")
                 for cond in conds:
                     try:
                         cfg = branch_of(spec.cfg, spec.run_id, k, cond, inc, fe)

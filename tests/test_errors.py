@@ -3,6 +3,7 @@ nothing written (issue 12, items 6–8)."""
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -34,11 +35,6 @@ def _gkin(*args, cwd=ROOT, env=None):
      b"increment = 0.002\n", "frame_every = 0.005 in [branch] (the parent"),
     (b"[compression]\naxial_strain = 0.01\nframe_every = 0.005\n[branch]\nparent = 'x'\nframe = 1\n"
      b"increment = 0.0075\nframe_every = 0.005\n", "increment = 0.0075 in [branch]: must be a whole number"),
-    (b"[compression]\naxial_strain = 0.5\nframe_every = 0.1\n[branch]\nparent = 'x'\nframe = 5\n"
-     b"increment = 0.5\n", "increment = 0.5 in [branch]: the parent's frame 5 is at axial strain 0.5, so the "
-     "branch would end at 1; it must end below 1 (increment < 0.5)"),
-    (b"[compression]\naxial_strain = 0.01\nframe_every = 0.005\n[branch]\nparent = 'x'\nframe = 3\n",
-     "frame = 3 in [branch]: the parent stores frames 0 to 2"),
 ])
 def test_bad_run_config_is_one_line_and_writes_nothing(content, message, tmp_path):
     cfg = tmp_path / "c.toml"
@@ -47,6 +43,22 @@ def test_bad_run_config_is_one_line_and_writes_nothing(content, message, tmp_pat
     r, lines = _gkin("run", cfg, "--store", store, "--quiet")
     assert r.returncode == 2 and len(lines) == 1 and message in lines[0], r.stderr
     assert not store.exists()
+
+
+def test_a_branch_past_the_end_of_strain_is_one_line_and_writes_nothing(small_store):
+    """A branch that would end at an axial strain of 1 or more (the walls would cross: an increment
+    of 0.995 once ran, walls crossed, and was marked complete): one line from the stored parent's
+    frame strain, exit 2, no run added."""
+    import gkin
+
+    path, rid = small_store
+    before = gkin.open(path).run_ids()
+    last = gkin.open(path).run(rid).n_frames - 1
+    r, lines = _gkin("run", "--store", path, "--branch", f"{rid}:{last}", "--increment", "0.95", "--quiet")
+    assert r.returncode == 2 and len(lines) == 1, r.stderr
+    assert re.search(rf"increment = 0.95 in \[branch\]: the parent's frame {last} is at axial strain 0.08\d*, so "
+                     r"the branch would end at 1.03\d*; it must end below 1", lines[0]), lines
+    assert gkin.open(path).run_ids() == before
 
 
 def test_memory_store_is_refused(tmp_path):

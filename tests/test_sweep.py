@@ -251,6 +251,9 @@ BAD_WORKFLOWS = [
      r"\[sweep\] seeds already"),
     ("[simulation.branch]\nparent = 'abc'\n", r"branch = \{'parent': 'abc'\} in \[simulation\]: a simulation is a "
      r"main run"),
+    ("[simulation.compression]\naxial_strain = 0.9\nframe_every = 0.1\n[branches]\nat_strain = [0.9]\n"
+     "conditions = ['free']\nincrement = 0.2\n", r"increment = 0.2 in \[branches\]: from at_strain = 0.9 a branch "
+     r"would end at 1.1; it must end below an axial strain of 1"),
     ("[branches]\nat_strain = [0.01]\nconditions = ['blocked']\nframe_every = -1.0\n",
      r"frame_every = -1.0 in \[branch\]: must be > 0 \(from \[branches\]\)"),
     ("[report]\nitems = ['nosuchitem']\n", r"items = 'nosuchitem' in \[report\]: not a plugin item or plugin name"),
