@@ -82,10 +82,14 @@ def test_volumetric_strain_is_the_true_area_not_the_trace():
     np.testing.assert_allclose(d["area_change"][1][-1], 1.2 * 0.8 - 1.0, rtol=1e-12)
     np.testing.assert_allclose(d["volumetric_strain"][1][-1], np.log(0.96), rtol=1e-12)
     assert not d["dilatant"][1] and d["dilatancy_rate"][1] < 0
+    # the rate is a ratio of two logarithmic strains: Δ ln A / ln(H_start/H_end), not / Δε_a
+    np.testing.assert_allclose(d["dilatancy_rate"][1], np.log(0.96) / np.log(1.0 / 0.8), rtol=1e-12)
     # the window: the last 5 % of axial strain only
     d = st.volumetric_statistics(run, window=0.05)
     np.testing.assert_allclose([d["dilatancy_from_strain"][1], d["dilatancy_to_strain"][1]], [0.15, 0.2], rtol=1e-12)
     np.testing.assert_allclose(d["volumetric_change"][1], np.log(1.2 * 0.8) - np.log(1.15 * 0.85), rtol=1e-12)
+    np.testing.assert_allclose(d["dilatancy_rate"][1], (np.log(1.2 * 0.8) - np.log(1.15 * 0.85)) / np.log(0.85 / 0.8),
+                               rtol=1e-12)
 
 
 def test_sliding_counts_recomputed_from_the_forces():

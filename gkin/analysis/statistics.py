@@ -121,13 +121,15 @@ def volumetric_statistics(run, window: float = 0.05) -> dict:
     > 0; finite strain, not the trace of the engineering strains), and A/A₀ − 1, versus axial
     strain; the dilatancy rate Δε_v/Δε_a from the frame nearest ε_a,end − ``window`` to the last
     one (a branch: over its whole increment, the paper's "for the strain increment analysed"),
-    and the change of ε_v over that window."""
+    both logarithmic — Δε_a = ln(H_start/H_end), as ε_v is — so that their ratio is a finite-strain
+    one (over the engineering Δε_a of the last 5 % of a test to 20 % it was 1.2× too large), and
+    the change of ε_v over that window."""
     w = run.series("walls")
     area = (w[:, 1] - w[:, 0]) * (w[:, 3] - w[:, 2])
     ev = np.log(area / area[0])
     ea = run.series("axial_strain")
     start = 0 if run.params.get("branch") else int(np.argmin(np.abs(ea - (ea[-1] - window))))
-    span = ea[-1] - ea[start]
+    span = float(np.log((1.0 - ea[start]) / (1.0 - ea[-1])))  # ln(H_start/H_end), ε_a = (H₀ − H)/H₀
     slope = float((ev[-1] - ev[start]) / span) if span != 0 else 0.0
     return {"axial_strain": (("frame",), ea), "volumetric_strain": (("frame",), ev),
             "area_change": (("frame",), area / area[0] - 1.0),
@@ -145,6 +147,6 @@ def gkin_run_analyses():
                     doc="sliding contacts (Coulomb limit) by orientation: count (Fig. 8) and fraction"),
         RunAnalysis("contact_changes", contact_changes, params={"bins": 36}, version="2",
                     doc="grain pairs whose contact is lost or created between frames, by branch orientation"),
-        RunAnalysis("volumetric", volumetric_statistics, params={"window": 0.05}, version="4",
+        RunAnalysis("volumetric", volumetric_statistics, params={"window": 0.05}, version="5",  # 5: log Δε_a
                     doc="true-area volumetric strain vs axial strain; dilatant or contractant"),
     ]
