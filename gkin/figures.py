@@ -28,6 +28,7 @@ from matplotlib.collections import EllipseCollection, LineCollection, PolyCollec
 from matplotlib.figure import Figure
 
 from gkin.analysis.distributions import discrepancy
+from gkin.analysis.increment import increment_axial_strain  # noqa: F401  (figures.increment_axial_strain)
 from gkin.analysis.statistics import rotation_edges
 
 STYLE = {
@@ -36,6 +37,10 @@ STYLE = {
     "lines.linewidth": 1.3, "figure.dpi": 110, "savefig.bbox": "tight",
 }
 CONTINUUM = {"color": "black", "lw": 2.0, "ls": "--"}
+# the local curves of one figure, each its own (two can coincide: see strain_vs_orientation)
+CURVE_STYLES = [{"ls": "-", "marker": "."}, {"ls": (0, (5, 2)), "marker": "x", "ms": 4},
+                {"ls": "-.", "marker": "^", "ms": 3}, {"ls": ":", "marker": "s", "ms": 3},
+                {"ls": (0, (1, 1)), "marker": "d", "ms": 3}, {"ls": "-", "marker": "v", "ms": 3}]
 
 
 @contextmanager
@@ -81,15 +86,15 @@ def distribution_entries(run) -> list[str]:
 
 
 def _increment_strain(run, d) -> np.ndarray:
-    """Δε_a of each stored increment of an entry (its ``frames``)."""
-    ea = run.series("axial_strain")
+    """ΔH/H_a of each stored increment of an entry (its ``frames``):
+    :func:`gkin.analysis.increment.increment_axial_strain`."""
     fr = np.asarray(d["frames"], dtype=np.int64)
-    return ea[fr[:, 1]] - ea[fr[:, 0]]
+    return increment_axial_strain(run.series("axial_strain"), fr[:, 0], fr[:, 1])
 
 
 def _mean_over(d, key, sel, scale=None):
     """Mean over the selected increments of an entry's (increment, bin) array, each increment
-    divided by ``scale`` (its Δε_a) when given."""
+    divided by ``scale`` (its ΔH/H_a) when given."""
     v = d[key][sel]
     if scale is not None:
         v = v / scale[sel][:, None]
@@ -99,13 +104,18 @@ def _mean_over(d, key, sel, scale=None):
 
 def strain_vs_orientation(run, combos=None, increments=None, polar: bool = False) -> Figure:
     """Figs. 3, 6, 7: local strain vs orientation for the given 'neighbours/variable' combos
-    (default: contact/contact_point — eq. 1 with exact rotations —, contact/contact_point_linear
-    — eq. 1 as printed —, contact/centres, radius(c=2.3)/centres), with the continuum
-    (boundary) curve, **per unit axial strain**: each increment's bin means divided by its
-    Δε_a, then averaged over the chosen increments (default: all) — so that curves from
-    increments of different sizes are comparable (see ``run/increment_convergence``)."""
-    combos = combos or [c for c in ("contact/contact_point", "contact/contact_point_linear", "contact/centres",
-                                    "radius(c=2.3)/centres") if c in distribution_entries(run)]
+    (default: contact/contact_point — eq. 1 with exact rotations over the stored increment —,
+    contact/contact_point_linear — eq. 1 as printed —, contact/contact_point_rate — eq. 1's
+    rate form, its limit for small increments —, contact/centres, radius(c=2.3)/centres), with
+    the continuum (boundary) curve, **per unit axial strain**: each increment's bin means divided
+    by its axial strain ΔH/H_a (:func:`gkin.analysis.increment.increment_axial_strain`), then averaged over the chosen
+    increments (default: all) — so that curves from increments of different sizes are comparable
+    (see ``run/increment_convergence``: the exact form is not converged at 0.5 % increments).
+    Each curve has its own line style and marker: for disks the first-order form's normal curve
+    is the centres' exactly (ω × r is normal to n) and would otherwise hide it."""
+    combos = combos or [c for c in ("contact/contact_point", "contact/contact_point_linear",
+                                    "contact/contact_point_rate", "contact/centres", "radius(c=2.3)/centres")
+                        if c in distribution_entries(run)]
     with house_style():
         fig = _figure(6.0, 5.0)
         kw = {"projection": "polar"} if polar else {}
@@ -121,9 +131,11 @@ def strain_vs_orientation(run, combos=None, increments=None, polar: bool = False
             dea = _increment_strain(run, d)
             th = d["orientation_deg"]
             x = np.radians(np.concatenate([th, th + 180])) if polar else th
+            style = CURVE_STYLES[len(axes[0].lines) % len(CURVE_STYLES)]
             for ax, key in zip(axes, ("normal", "shear")):
                 y = _mean_over(d, f"local_{key}_mean", sel, dea)
-                ax.plot(x, np.concatenate([y, y]) if polar else y, marker="." if not polar else None, label=combo)
+                ax.plot(x, np.concatenate([y, y]) if polar else y, label=combo,
+                        **(style if not polar else {"ls": style["ls"]}))
             cont, csel, cdea = d, sel, dea
         if cont is not None:
             th = cont["orientation_deg"]
@@ -133,17 +145,24 @@ def strain_vs_orientation(run, combos=None, increments=None, polar: bool = False
                 ax.plot(x, np.concatenate([y, y]) if polar else y, label="continuum (boundary)", **CONTINUUM)
             fr = np.asarray(cont["frames"])[csel]
             ea = run.series("axial_strain")
-            span = f"increments of {np.mean(cdea[csel]):.2%} over ε_a {ea[fr[0, 0]]:.1%}–{ea[fr[-1, 1]]:.1%}"
+            span = (f"increments of {np.mean(ea[fr[:, 1]] - ea[fr[:, 0]]):.2%} over ε_a "
+                    f"{max(ea[fr[0, 0]], 0.0):.1%}–{ea[fr[-1, 1]]:.1%}")
         else:
             span = ""
-        for ax, name in zip(axes, ("compressive / extensive strain δl·n/|l| per unit Δε_a",
-                                   "shear strain δl·t/|l| per unit Δε_a")):
-            ax.set_title(name)
+        for ax, name in zip(axes, ("compressive / extensive strain δl·n/|l| per unit ΔH/H",
+                                   "shear strain δl·t/|l| per unit ΔH/H")):
+            ax.set_title(name + ("\n(radius: the value; dashed circle: 0)" if polar else ""))
+            if polar:  # the radial axis starts at the smallest value, not at 0: 0 is drawn and named
+                t = np.linspace(0, 2 * np.pi, 181)
+                ax.plot(t, np.zeros_like(t), color="0.4", ls="--", lw=0.8)
             if not polar:
                 ax.set_xlabel("branch orientation (°)")
                 ax.set_xlim(0, 180)
                 ax.set_xticks(range(0, 181, 30))
-        axes[0].legend(loc="best")
+        if polar:
+            axes[0].legend(loc="upper left", bbox_to_anchor=(1.05, 1.0), fontsize=7)
+        else:
+            axes[0].legend(loc="best")
         fig.suptitle(f"local strain vs orientation — run {_label(run)}\n{span}", fontsize=10)
     return fig
 
@@ -160,12 +179,12 @@ def estimates(run, paths, reference: str = "estimator/boundary") -> Figure:
             if d is None or "strain" not in d:
                 continue
             fr = np.asarray(d["frames"])
-            dea = ea[fr[:, 1]] - ea[fr[:, 0]]
+            dea = increment_axial_strain(ea, fr[:, 0], fr[:, 1])
             mid = 0.5 * (ea[fr[:, 0]] + ea[fr[:, 1]])
             style = CONTINUUM if path == reference else {"marker": "."}
             for ax, (i, name) in zip(axes, ((0, "δε_xx"), (1, "δε_yy"))):
                 ax.plot(mid, np.asarray(d["strain"])[:, i, i] / dea, label=path, **style)
-                ax.set_ylabel(f"{name} / Δε_a")
+                ax.set_ylabel(f"{name} / (ΔH/H)")
         axes[1].set_xlabel("axial strain ε_a")
         axes[0].legend(loc="best", fontsize=7)
         fig.suptitle(f"strain estimates — run {_label(run)}", fontsize=10)
@@ -192,8 +211,8 @@ def increment_convergence(run) -> Figure:
             ax.plot(th, d[key][forms.index("rate"), 0], ls=":", color="k", label="rate form (velocities)")
             ax.set_xlim(0, 180)
             ax.set_xticks(range(0, 181, 30))
-        axes[0].set_title("contact points: δc·n/|l| per unit Δε_a")
-        axes[1].set_title("δc·t/|l| per unit Δε_a")
+        axes[0].set_title("contact points: δc·n/|l| per unit ΔH/H")
+        axes[1].set_title("δc·t/|l| per unit ΔH/H")
         axes[1].set_xlabel("branch orientation (°)")
         axes[0].legend(fontsize=7)
         fig.suptitle(f"convergence with increment size — run {_label(run)}", fontsize=10)
@@ -255,8 +274,9 @@ def mean_rotation(runs) -> Figure:
 
 def sliding_vs_orientation(runs, frames=None) -> Figure:
     """Fig. 8: the distribution of sliding contacts (at the Coulomb limit) versus contact
-    orientation — their number per 5° bin, mean over the frames ≥ 1 — and, below, the fraction
-    of the contacts of each bin that slide. A contact-dynamics run's stored forces are means over
+    orientation — their number per 5° bin, mean over the frames ≥ 1 (the strain window in each
+    legend entry: a main run's whole test, a branch's increment) — and, below, the fraction of the
+    contacts of each bin that slide. A contact-dynamics run's stored forces are means over
     its averaging window, at the limit only for a contact that slid the whole window the same
     way: its contacts slipping at the frame's last step (the engine's status) are drawn too,
     dashed, in the run's colour."""
@@ -269,9 +289,11 @@ def sliding_vs_orientation(runs, frames=None) -> Figure:
             if d is None:
                 continue
             sel = slice(1, None) if frames is None else frames
+            ea = np.asarray(d["axial_strain"])[sel]
+            window = f" — ε_a {max(ea.min(), 0.0):.1%}–{ea.max():.1%}" if len(ea) else ""
             with np.errstate(invalid="ignore", divide="ignore"):
                 (line,) = a1.plot(d["orientation_deg"], np.mean(d["sliding"][sel], axis=0), marker=".",
-                                  label=_label(run))
+                                  label=_label(run) + window)
                 a2.plot(d["orientation_deg"], np.nanmean(d["sliding_fraction"][sel], axis=0), marker=".",
                         color=line.get_color())
                 slip = d["slipping"][sel]
@@ -295,7 +317,10 @@ def sliding_vs_orientation(runs, frames=None) -> Figure:
 
 def contact_changes(runs) -> Figure:
     """Contacts lost and created between consecutive frames, per grain pair, by the orientation
-    of the pair's branch (summed over the run's increments)."""
+    of the pair's branch, as a rate: summed over the run's increments, per contact present (the
+    bin's pairs in contact at the increments' first frames, summed alike) and per unit of the
+    run's axial strain — so that runs of other spans (a main run's 20 %, a branch's 1 %) and
+    sizes compare (the counts alone made a branch look ten times quieter than its parent)."""
     with house_style():
         fig = _figure(6.0, 4.5)
         a1, a2 = fig.add_subplot(2, 1, 1), fig.add_subplot(2, 1, 2)
@@ -303,13 +328,20 @@ def contact_changes(runs) -> Figure:
             d = _entry(run, "run/contact_changes")
             if d is None:
                 continue
-            a1.plot(d["orientation_deg"], d["lost"].sum(axis=0), label=_label(run))
-            a2.plot(d["orientation_deg"], d["created"].sum(axis=0), label=_label(run))
+            ea = run.series("axial_strain")
+            span = float(ea[-1] - ea[0])
+            present = d["contacts"].sum(axis=0)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                lost = np.where(present > 0, d["lost"].sum(axis=0) / present, np.nan) / span
+                created = np.where(present > 0, d["created"].sum(axis=0) / present, np.nan) / span
+            label = f"{_label(run)} — ε_a {max(ea[0], 0.0):.1%}–{ea[-1]:.1%}"
+            a1.plot(d["orientation_deg"], lost, label=label)
+            a2.plot(d["orientation_deg"], created, label=label)
         for ax, t in ((a1, "contacts lost (grain pairs)"), (a2, "contacts created (grain pairs)")):
             ax.set_title(t)
             ax.set_xlim(0, 180)
             ax.set_xticks(range(0, 181, 30))
-            ax.set_ylabel("count")
+            ax.set_ylabel("per contact, per unit ε_a")
         a2.set_xlabel("branch orientation (°)")
         a1.legend()
     return fig
@@ -379,22 +411,28 @@ def radius_discrepancy(run, components=("normal", "shear")) -> tuple[np.ndarray,
 
 
 def discrepancy_vs_distance(runs) -> Figure:
-    """Discrepancy between local and continuum strain fields versus neighbour distance r/D_m."""
+    """Discrepancy between local and continuum strain fields versus neighbour distance r/D_m: of
+    the normal (compressive/extensive) strain, the paper's criterion and the report headline's,
+    solid; of normal and shear together, dashed; contact neighbours' normal one, dotted."""
     with house_style():
         fig = _figure(5.5, 3.8)
         ax = fig.add_subplot()
         for run in runs:
-            c, d = radius_discrepancy(run)
-            if len(c):
-                ax.plot(c, d, marker="o", label=_label(run))
-            contact = discrepancy_by_neighbours(run).get("contact")
+            c, d = radius_discrepancy(run, ("normal",))
+            if not len(c):
+                continue
+            (line,) = ax.plot(c, d, marker="o", label=_label(run))
+            cb, db = radius_discrepancy(run)
+            ax.plot(cb, db, ls="--", lw=0.8, color=line.get_color())
+            contact = discrepancy_by_neighbours(run, ("normal",)).get("contact")
             if contact is not None:
-                ax.axhline(contact, ls=":", lw=1, color=ax.lines[-1].get_color() if ax.lines else "grey")
+                ax.axhline(contact, ls=":", lw=1, color=line.get_color())
         ax.set_xlabel("neighbour distance r / D_m (centres)")
-        ax.set_ylabel("discrepancy from the continuum")
+        ax.set_ylabel("discrepancy of the normal strain")
         ax.set_ylim(bottom=0)
-        ax.legend()
-        ax.set_title("which neighbours carry the continuum strain (dotted: contacts)")
+        ax.legend(fontsize=7)
+        ax.set_title("which neighbours carry the continuum strain\n(dashed: normal and shear together; "
+                     "dotted: contact neighbours' normal)", fontsize=9)
     return fig
 
 
@@ -443,7 +481,7 @@ def snapshot(run, frame: int = -1, color: str = "rotation", reference: int = 0, 
     r = run.grains()["radius"]
     if color == "rotation":
         val = np.degrees(fr["rotation"] - f0["rotation"])
-        clabel = "rotation (°)"
+        clabel = f"rotation since frame {reference % run.n_frames} (°)"
         cmap = "coolwarm"
         lim = max(np.percentile(np.abs(val), 98), 1e-9)
         vmin, vmax = -lim, lim
@@ -454,7 +492,7 @@ def snapshot(run, frame: int = -1, color: str = "rotation", reference: int = 0, 
         vmin, vmax = 0, max(np.percentile(val, 98), 1e-12)
     elif color == "entry":
         val = np.asarray(d["per_grain"], dtype=float)[-1]
-        clabel = f"{entry} (last increment)"
+        clabel = f"{entry} (last increment, the plugin's units)"
         cmap = "magma"
         fin = val[np.isfinite(val)]
         vmin, vmax = 0.0, max(float(np.percentile(fin, 98)) if len(fin) else 1.0, 1e-30)
@@ -481,14 +519,18 @@ def snapshot(run, frame: int = -1, color: str = "rotation", reference: int = 0, 
         if len(fn):
             seg = np.stack([x[c["pair"][:, 0]], x[c["pair"][:, 1]]], axis=1)
             lw = 3.0 * fn / max(fn.max(), 1e-30)
-            ax.add_collection(LineCollection(seg, linewidths=lw, colors="black", alpha=0.8))
+            chain = "white" if cmap == "magma" else "black"  # (black chains vanish in magma's dark end)
+            ax.add_collection(LineCollection(seg, linewidths=lw, colors=chain, alpha=0.8))
         w = fr["walls"]
         ax.plot([w[0], w[1], w[1], w[0], w[0]], [w[2], w[2], w[3], w[3], w[2]], color="grey", lw=1)
         ax.set_aspect("equal")
         ax.set_xlim(w[0] - 0.02 * W, w[1] + 0.02 * W)
         ax.set_ylim(w[2] - 0.02 * H, w[3] + 0.02 * H)
         ax.set_axis_off()
-        fig.colorbar(coll, ax=ax, label=clabel, shrink=0.8)
+        above = np.nanmax(val) > vmax if np.isfinite(val).any() else False
+        below = np.nanmin(val) < vmin if np.isfinite(val).any() else False
+        extend = "both" if above and below else "max" if above else "min" if below else "neither"
+        fig.colorbar(coll, ax=ax, label=clabel, shrink=0.8, extend=extend)  # (the limits clip at 98 %)
         ax.set_title(f"{_label(run)}\nframe {frame % run.n_frames}, ε_a = {fr['axial_strain']:.1%}")
     return fig
 

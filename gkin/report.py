@@ -157,7 +157,7 @@ def plugin_sections(runs, items=None) -> list[tuple[str, str, callable]]:
                                 if wanted(label) and path.startswith("estimate/")})
             if estimates:
                 out.append((f"plugin_{_slug(plugin)}_estimates_{r.id}",
-                            f"Plugin {plugin} — its strain estimates per unit Δε_a against the boundary's, "
+                            f"Plugin {plugin} — its strain estimates per unit ΔH/H against the boundary's, "
                             f"run {figures._label(r)}",
                             lambda r=r, paths=estimates: figures.estimates(r, paths)))
             fields = sorted({path for label, path in kinds.get("estimator", set())
@@ -324,7 +324,7 @@ def _html(store, made, errors, movies=()) -> str:
         def moves(i):
             return ", ".join(f"{size[j]:.2%}: {dn[i, j]:.2f} / {ds[i, j]:.2f}" for j in ok[1:])
 
-        lines.append(f"<li>{e(figures._label(r))}: contact-point curves per unit Δε<sub>a</sub> (normal / shear) "
+        lines.append(f"<li>{e(figures._label(r))}: contact-point curves per unit ΔH/H (normal / shear) "
                      f"move from those of {size[ok[0]]:.2%} increments by {moves(ex)} with exact rotations, "
                      f"{moves(li)} in first order; at {size[ok[0]]:.2%} the two forms differ by "
                      f"{d['form_gap_normal'][li]:.2f} / {d['form_gap_shear'][li]:.2f} (RMS over the bins / the "
@@ -372,8 +372,9 @@ figcaption{{font-size:13px}}</style></head><body>
 <p style="font-size:12px">Definitions: rotations since the start of compression; dilatant when
 Δε<sub>v</sub>/Δε<sub>a</sub> &gt; 0 over the stated window (the last 5 % of axial strain of a main run,
 the whole increment of a branch; ε<sub>v</sub> = ln(A/A₀) of the true area W·H between the walls,
-extension positive); local strain curves are per unit axial strain (each increment divided by its
-Δε<sub>a</sub>), contact points by eq. 1 with exact finite rotations, a pair touching at two points
+extension positive, and Δε<sub>a</sub> = ln(H<sub>start</sub>/H<sub>end</sub>) in the rate); local strain curves are per unit axial strain (each increment divided by its
+ΔH/H, the increment's axial strain in the configuration it starts from), contact points by eq. 1
+with exact finite rotations, a pair touching at two points
 counted once at their midpoint;
 the smallest r/D<sub>m</sub> is the smallest radius(c) definition whose discrepancy is within
 {TOLERANCE:.0%} of the best one's (discrepancy: RMS difference, over the orientation bins, of the local

@@ -42,18 +42,27 @@ def test_strain_vs_orientation(analysed):
     assert len(axes) == 2
     for ax in axes:
         labels = [l.get_label() for l in _lines(ax)]
-        assert labels == ["contact/contact_point", "contact/contact_point_linear", "contact/centres",
-                          "radius(c=2.3)/centres", "continuum (boundary)"]
+        assert labels == ["contact/contact_point", "contact/contact_point_linear", "contact/contact_point_rate",
+                          "contact/centres", "radius(c=2.3)/centres", "continuum (boundary)"]
         assert ax.get_xlabel() == "branch orientation (°)"
+        # each local curve its own style (the first-order normal curve of disks is the centres')
+        styles = {(str(l.get_linestyle()), l.get_marker()) for l in _lines(ax)[:-1]}
+        assert len(styles) == len(labels) - 1
     assert "compressive" in axes[0].get_title() and "shear" in axes[1].get_title()
-    # the continuum line is the boundary strain's n·ε·n per unit axial strain, averaged over increments
+    # the continuum line is the boundary strain's n·ε·n per unit axial strain of each increment —
+    # ΔH/H_a, the configuration the boundary's δa and the local δl/|l_a| refer to: −δa_yy exactly
     d = run.analysis("distribution/contact/centres")
     ea = run.series("axial_strain")
-    dea = ea[d["frames"][:, 1]] - ea[d["frames"][:, 0]]
+    dea = figures.increment_axial_strain(ea, d["frames"][:, 0], d["frames"][:, 1])
+    b = run.analysis("estimator/boundary")
+    np.testing.assert_allclose(dea, -b["gradient"][:, 1, 1], rtol=1e-9)
+    np.testing.assert_allclose(dea, (ea[d["frames"][:, 1]] - ea[d["frames"][:, 0]]) / (1 - ea[d["frames"][:, 0]]))
     assert np.all(dea > 0)
     np.testing.assert_allclose(_lines(axes[0])[-1].get_ydata(), np.nanmean(d["continuum_normal"] / dea[:, None], axis=0))
-    # compression along y: the continuum's normal strain at 90° is about −1 per unit Δε_a
-    assert -1.05 < _lines(axes[0])[-1].get_ydata()[17] < -0.9
+    # compression along y: per unit ΔH/H the continuum's normal strain is −1 at 90° in every
+    # increment, so at the 87.5° bin, averaged, −sin² 87.5° + cos² 87.5° × (lateral / axial) ≈ −0.99
+    # (per unit Δε_a it drifted as 1/(1 − ε_a): −1.24 at 20 %)
+    assert -1.0 < _lines(axes[0])[-1].get_ydata()[17] < -0.98
     polar = figures.strain_vs_orientation(run, polar=True)
     assert all(ax.name == "polar" for ax in polar.get_axes())
 
@@ -74,13 +83,27 @@ def test_rotation_sliding_changes_macro_discrepancy(analysed):
     assert a2.get_xlabel() == "contact orientation (°)"
     d = main.analysis("run/sliding")
     np.testing.assert_allclose(_lines(a1)[0].get_ydata(), d["sliding"][1:].mean(axis=0))
-    f = figures.contact_changes([main])
+    f = figures.contact_changes([main, br])
     assert len(f.get_axes()) == 2 and [a.get_title() for a in f.get_axes()] == ["contacts lost (grain pairs)", "contacts created (grain pairs)"]
+    # a rate: per contact present and per unit of the run's axial strain (runs of other spans compare)
+    for run, line in zip((main, br), _lines(f.get_axes()[0])):
+        c = run.analysis("run/contact_changes")
+        ea = run.series("axial_strain")
+        with np.errstate(invalid="ignore", divide="ignore"):
+            want = c["lost"].sum(axis=0) / c["contacts"].sum(axis=0) / (ea[-1] - ea[0])
+        np.testing.assert_allclose(line.get_ydata(), want)
+        assert f"ε_a {max(ea[0], 0):.1%}–{ea[-1]:.1%}" in line.get_label()
     f = figures.macro_response([main, br])
     assert len(f.get_axes()) == 2 and all(len(_lines(a)) == 2 for a in f.get_axes())
     f = figures.discrepancy_vs_distance([main])
-    line = _lines(f.get_axes()[0])[0]
+    ax = f.get_axes()[0]
+    line = _lines(ax)[0]
     assert list(line.get_xdata()) == [1.2, 1.5, 2.0, 2.3, 2.6, 3.0]
+    # solid: the normal component, the headline's (the paper's criterion); dashed: both components
+    np.testing.assert_allclose(line.get_ydata(), figures.radius_discrepancy(main, ("normal",))[1])
+    both = [l for l in ax.get_lines() if l.get_linestyle() == "--"][0]
+    np.testing.assert_allclose(both.get_ydata(), figures.radius_discrepancy(main)[1])
+    assert ax.get_ylabel() == "discrepancy of the normal strain"
 
 
 @pytest.mark.parametrize("color", ["rotation", "nonaffine"])

@@ -3,7 +3,8 @@
 Eq. 1 is a statement about an infinitesimal increment; stored frames are finite apart, and
 grains turn tens of degrees between them. ``increment_convergence`` computes the local normal
 and shear strain of the contact points versus branch orientation (as Figs. 3, 6, 7) **per unit
-axial strain** — each increment's bin means divided by its Δε_a, then averaged over the
+axial strain** — each increment's bin means divided by its axial strain ΔH/H_a
+(:func:`gkin.analysis.increment.increment_axial_strain`), then averaged over the
 increments — from increments of ``windows`` frames (default 1, 5 and 25: 0.02 %, 0.1 % and
 0.5 % for a branch recording every 0.02 %), all over the same span of frames (a multiple of
 every window measured: :func:`covered_span`), for three forms of the variable:
@@ -14,7 +15,7 @@ every window measured: :func:`covered_span`), for three forms of the variable:
 
 Per form, ``difference_normal`` and ``difference_shear`` (form, window) are the RMS distance
 over the bins of its curve at each window from its own curve at the finest window, divided by
-the RMS of the continuum's curve of that component (the boundary strain per unit Δε_a,
+the RMS of the continuum's curve of that component (the boundary strain per unit ΔH/H_a,
 ``continuum_normal``, ``continuum_shear``: a contact-point normal curve near 0 is compared with
 the scale of the strain field, not with itself) — 0 when converged; ``form_gap_normal`` and
 ``form_gap_shear`` (form,) the same distance of each form from the exact one at the finest
@@ -34,7 +35,7 @@ from gkin.analysis.distributions import (
     orientation_distribution,
 )
 from gkin.analysis.estimators import boundary
-from gkin.analysis.increment import from_run
+from gkin.analysis.increment import from_run, increment_axial_strain
 from gkin.analysis.items import RunAnalysis
 from gkin.analysis.neighbours import canonical_pairs
 from gkin.analysis.plugins import hookimpl
@@ -55,7 +56,7 @@ def curves_per_unit_strain(run, window: int, span: int, bins: int = 36) -> dict[
     acc = {f: [np.zeros(bins), np.zeros(bins), np.zeros(bins)] for f in (*FORMS, "continuum")}  # Σ normal, Σ shear, n
     for a in range(0, span, window):
         inc = from_run(run, a, a + window)
-        dea = float(ea[a + window] - ea[a])
+        dea = float(increment_axial_strain(ea, a, a + window))  # ΔH/H_a, as the figures
         p = canonical_pairs(inc.contact_pairs())
         if len(p) == 0 or dea == 0:
             continue
@@ -133,6 +134,6 @@ def increment_convergence(run, windows=(1, 5, 25), bins: int = 36) -> dict:
 @hookimpl
 def gkin_run_analyses():
     return [RunAnalysis("increment_convergence", increment_convergence, params={"windows": [1, 5, 25], "bins": 36},
-                        version="4",  # 4: windows that do not nest tile one span too
+                        version="5",  # 5: per unit ΔH/H_a; 4: windows that do not nest tile one span
                         doc="contact-point curves per unit axial strain at several increment sizes; "
                             "exact, first-order and rate forms of eq. 1")]

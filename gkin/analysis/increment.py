@@ -13,6 +13,17 @@ from dataclasses import dataclass, field
 import numpy as np
 
 
+def increment_axial_strain(ea, a, b) -> np.ndarray:
+    """The axial strain of increments (a, b) in the configuration they start from, ΔH/H_a =
+    (ε_b − ε_a)/(1 − ε_a), ε = (H₀ − H)/H₀ the stored engineering strain: what the boundary's
+    δa_yy and the local δl/|l_a| of an increment are relative to. Per unit of it the continuum's
+    normal curve is −1 at 90° in every increment; per unit Δε_a it would drift as 1/(1 − ε_a),
+    to −1.24 at 20 % (the figures' and the convergence analysis' normalisation)."""
+    ea = np.asarray(ea, dtype=float)
+    a, b = np.asarray(a, dtype=np.int64), np.asarray(b, dtype=np.int64)
+    return (ea[b] - ea[a]) / (1.0 - ea[a])
+
+
 @dataclass(frozen=True)
 class Increment:
     run_id: str
