@@ -146,7 +146,7 @@ def strain_vs_orientation(run, combos=None, increments=None, polar: bool = False
             fr = np.asarray(cont["frames"])[csel]
             ea = run.series("axial_strain")
             span = (f"increments of {np.mean(ea[fr[:, 1]] - ea[fr[:, 0]]):.2%} over ε_a "
-                    f"{max(ea[fr[0, 0]], 0.0):.1%}–{ea[fr[-1, 1]]:.1%}")
+                    f"{max(ea[fr[0, 0]], 0.0) + 0.0:.1%}–{ea[fr[-1, 1]]:.1%}")
         else:
             span = ""
         for ax, name in zip(axes, ("compressive / extensive strain δl·n/|l| per unit ΔH/H",
@@ -290,7 +290,7 @@ def sliding_vs_orientation(runs, frames=None) -> Figure:
                 continue
             sel = slice(1, None) if frames is None else frames
             ea = np.asarray(d["axial_strain"])[sel]
-            window = f" — ε_a {max(ea.min(), 0.0):.1%}–{ea.max():.1%}" if len(ea) else ""
+            window = f" — ε_a {max(ea.min(), 0.0) + 0.0:.1%}–{ea.max():.1%}" if len(ea) else ""
             with np.errstate(invalid="ignore", divide="ignore"):
                 (line,) = a1.plot(d["orientation_deg"], np.mean(d["sliding"][sel], axis=0), marker=".",
                                   label=_label(run) + window)
@@ -334,7 +334,7 @@ def contact_changes(runs) -> Figure:
             with np.errstate(invalid="ignore", divide="ignore"):
                 lost = np.where(present > 0, d["lost"].sum(axis=0) / present, np.nan) / span
                 created = np.where(present > 0, d["created"].sum(axis=0) / present, np.nan) / span
-            label = f"{_label(run)} — ε_a {max(ea[0], 0.0):.1%}–{ea[-1]:.1%}"
+            label = f"{_label(run)} — ε_a {max(ea[0], 0.0) + 0.0:.1%}–{ea[-1]:.1%}"
             a1.plot(d["orientation_deg"], lost, label=label)
             a2.plot(d["orientation_deg"], created, label=label)
         for ax, t in ((a1, "contacts lost (grain pairs)"), (a2, "contacts created (grain pairs)")):

@@ -92,7 +92,7 @@ def test_rotation_sliding_changes_macro_discrepancy(analysed):
         with np.errstate(invalid="ignore", divide="ignore"):
             want = c["lost"].sum(axis=0) / c["contacts"].sum(axis=0) / (ea[-1] - ea[0])
         np.testing.assert_allclose(line.get_ydata(), want)
-        assert f"ε_a {max(ea[0], 0):.1%}–{ea[-1]:.1%}" in line.get_label()
+        assert f"ε_a {max(ea[0], 0) + 0.0:.1%}–{ea[-1]:.1%}" in line.get_label() and "-0.0%" not in line.get_label()
     f = figures.macro_response([main, br])
     assert len(f.get_axes()) == 2 and all(len(_lines(a)) == 2 for a in f.get_axes())
     f = figures.discrepancy_vs_distance([main])
