@@ -318,8 +318,8 @@ def sliding_vs_orientation(runs, frames=None) -> Figure:
 def contact_changes(runs) -> Figure:
     """Contacts lost and created between consecutive frames, per grain pair, by the orientation
     of the pair's branch, as a rate: summed over the run's increments, per contact present (the
-    bin's pairs in contact at the increments' first frames, summed alike) and per unit of the
-    run's axial strain — so that runs of other spans (a main run's 20 %, a branch's 1 %) and
+    bin's pairs in contact at the increments' first frames, their mean over the increments) and
+    per unit of the run's axial strain — so that runs of other spans (a main run's 20 %, a branch's 1 %) and
     sizes compare (the counts alone made a branch look ten times quieter than its parent)."""
     with house_style():
         fig = _figure(6.0, 4.5)
@@ -330,7 +330,7 @@ def contact_changes(runs) -> Figure:
                 continue
             ea = run.series("axial_strain")
             span = float(ea[-1] - ea[0])
-            present = d["contacts"].sum(axis=0)
+            present = d["contacts"].mean(axis=0)  # the bin's contacts, a mean increment's
             with np.errstate(invalid="ignore", divide="ignore"):
                 lost = np.where(present > 0, d["lost"].sum(axis=0) / present, np.nan) / span
                 created = np.where(present > 0, d["created"].sum(axis=0) / present, np.nan) / span

@@ -90,7 +90,7 @@ def test_rotation_sliding_changes_macro_discrepancy(analysed):
         c = run.analysis("run/contact_changes")
         ea = run.series("axial_strain")
         with np.errstate(invalid="ignore", divide="ignore"):
-            want = c["lost"].sum(axis=0) / c["contacts"].sum(axis=0) / (ea[-1] - ea[0])
+            want = c["lost"].sum(axis=0) / c["contacts"].mean(axis=0) / (ea[-1] - ea[0])
         np.testing.assert_allclose(line.get_ydata(), want)
         assert f"ε_a {max(ea[0], 0) + 0.0:.1%}–{ea[-1]:.1%}" in line.get_label() and "-0.0%" not in line.get_label()
     f = figures.macro_response([main, br])
