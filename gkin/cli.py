@@ -422,20 +422,14 @@ def report(
     movie: bool = typer.Option(False, "--movie", help="also an animated GIF of every main run, shown in the page"),
 ):
     """Every figure the runs of STORE allow, and a static DIR/index.html summarising the study."""
-    from gkin.report import build
+    from gkin.report import build, check_items, stored_plugin_names
     from gkin.store import open_store
 
-    try:
-        open_store(store, mode="r")
-        if out.exists() and not out.is_dir():
-            _fail(f"out = {str(out)!r}: is a file, not a directory")
-    except StoreError as e:
-        _fail(str(e))
     chosen = None if items is None else tuple(x.strip() for x in items.split(",") if x.strip())
-    from gkin.report import check_items, stored_plugin_names
-
     try:
         st = open_store(store, mode="r")
+        if out.exists() and not out.is_dir():
+            _fail(f"out = {str(out)!r}: is a file, not a directory")
         check_items(chosen, stored_plugin_names(r for r in st.runs() if r.complete and "analysis" in r.g),
                     " (--items)")
     except (ConfigError, StoreError) as e:
