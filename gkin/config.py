@@ -157,6 +157,18 @@ class Consolidation:
     max_wall_speed: float = _spec(0.2, "largest wall speed while preparing, m/s", gt=0)
     max_steps: int = _spec(3_000_000, "give up consolidating after this many steps", ge=1)
     check_every: int = _spec(2000, "steps between two checks of the criterion", ge=1)
+    rest_velocity: float = _spec(
+        0.01, "at rest: the grains' mass-mean speed |Σ m v|/Σ m at most this fraction of compression.velocity "
+        "(a uniform drift, which the unbalanced force cannot see)", gt=0,
+    )
+    rest_spin: float = _spec(
+        0.05, "at rest: the grains' rms spin × radius at most this fraction of compression.velocity "
+        "(rattlers' free spins)", gt=0,
+    )
+    rest_speed: float | None = _spec(
+        None, "the speed, m/s, rest_velocity and rest_spin are fractions of (default: compression.velocity); "
+        "a study of loading rates sets its slowest, so that every rate starts from the same sample", gt=0,
+    )
 
 
 @dataclass(frozen=True)
@@ -186,7 +198,12 @@ class ContactDynamics:
     )
     compaction_tolerance: float = _spec(
         1e-2, "NLGS tolerance (and at most 200 sweeps a step) while the walls compact the initial "
-        "loose sample, until every wall stress is within 10 × consolidation.tolerance of σ₀", gt=0, lt=1,
+        "loose sample, until the mean wall stress is within consolidation.tolerance of σ₀", gt=0, lt=1,
+    )
+    rest_tolerance: float = _spec(
+        1e-6, "NLGS tolerance once a static sample's velocities are zeroed, until it is at rest (the "
+        "solver's residual impulses at the test's tolerance keep the grains moving: rms spin·R 30–80 % of "
+        "the loading speed at 1.666e-4, 3 % at 1e-5, 0.3 % at 1e-6 on 300 disks)", gt=0, lt=1,
     )
     max_iterations: int = _spec(2000, "most NLGS sweeps in one step", ge=1)
     check_every: int = _spec(10, "NLGS sweeps between two convergence checks", ge=1)

@@ -8,6 +8,10 @@
   slipping at the frame's last step (a rigid contact can sit at the limit without slipping).
 - *Love–Weber stress* (:func:`love_weber_stress`): σ_ab = (1/V) Σ_p Σ_c (x_c − x_p)_a f_b over
   the grains p and their contacts c with grains and walls, V = W H t; tension positive.
+- *Rest* (:func:`rest_measures`): the grains' mass-mean velocity |Σ m v| / Σ m (a uniform drift,
+  which no unbalanced force sees) and their rms spin times radius sqrt(⟨(ω R)²⟩) (the rattlers'
+  free spins): what a sample that starts a test at rest keeps small against the loading's wall
+  speed (the preparation's check, the ``state`` analysis at every frame).
 """
 
 from __future__ import annotations
@@ -44,3 +48,15 @@ def love_weber_stress(contacts: dict, wall_contacts: dict, position: np.ndarray,
         r = wall_contacts["point"] - position[g]
         s += np.einsum("ka,kb->ab", r, fw)
     return s / volume
+
+
+def rest_measures(velocity, spin, mass, radius) -> tuple[float, float]:
+    """(|Σ m v| / Σ m, sqrt(⟨(ω R)²⟩)) of the grains, m/s (the module docstring): in the lab frame,
+    so a sample drifting with its lateral walls is not at rest; R the (circumscribed) radius."""
+    v = np.asarray(velocity, dtype=np.float64).reshape(-1, 2)
+    m = np.asarray(mass, dtype=np.float64)
+    w = np.asarray(spin, dtype=np.float64) * np.asarray(radius, dtype=np.float64)
+    if len(m) == 0:
+        return 0.0, 0.0
+    drift = float(np.linalg.norm((m[:, None] * v).sum(axis=0)) / m.sum())
+    return drift, float(np.sqrt(np.mean(w * w)))

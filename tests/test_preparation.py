@@ -115,6 +115,73 @@ def test_frame_0_is_isotropic_and_rigid(name, base, over):
     assert state["coordination_no_rattlers"] >= 3.0
     if cfg.engine == "cd":
         assert state["worst_gap"] >= -1e-3 and state["mean_gap"] >= -1e-4
+    # at rest (issue 30): no uniform drift, no free spins left from the preparation
+    assert state["mean_velocity"] < cfg.consolidation.rest_velocity
+    assert state["rms_spin"] < cfg.consolidation.rest_spin
+
+
+class Drifting:
+    """A stand-in engine for :func:`gkin.engines.preparation.compact`: static from the first
+    check (σ₀ on every wall, no unbalanced force), its grains in a uniform drift ``drift`` (m/s)
+    and spinning at ``spin`` (rad/s), a momentum mode no force sees. ``zero_velocities`` stops
+    them, unless ``stubborn`` (the motion comes back at every advance)."""
+
+    def __init__(self, n=50, drift=(0.0, 0.0), spin=0.0, stubborn=False):
+        self.n, self.stubborn = n, stubborn
+        self.v0, self.w0 = np.asarray(drift, float), float(spin)
+        self.v, self.w = np.tile(self.v0, (n, 1)), np.full(n, self.w0)
+        self.zeroed = self.rests = 0
+        self.scale = 1.0
+
+    def __getattr__(self, name):  # the controls compaction sets: nothing to do here
+        return lambda *a, **k: None
+
+    def advance(self, nsteps, diagnostics=True):
+        if self.stubborn:
+            self.v, self.w = np.tile(self.v0, (self.n, 1)), np.full(self.n, self.w0)
+        return {"unbalanced_ratio": 1e-6}
+
+    def isotropic_reached(self, mean_err, unbalanced, cfg):
+        return True
+
+    def state(self):
+        return {"position": np.zeros((self.n, 2)), "velocity": self.v, "spin": self.w, "rotation": np.zeros(self.n)}
+
+    def zero_velocities(self):
+        self.zeroed += 1
+        self.v, self.w = np.zeros((self.n, 2)), np.zeros(self.n)
+
+    def begin_rest(self, cfg):
+        self.rests += 1
+
+
+@pytest.mark.parametrize("drift,spin,resets", [((0.0, 0.0), 0.0, 0), ((3e-3, 0.0), 0.0, 1), ((0.0, 0.0), 10.0, 1),
+                                               ((5e-5, 0.0), 0.0, 0), ((2e-4, 0.0), 0.0, 1)],
+                         ids=["at-rest", "drifting", "spinning", "drift-below-1%", "drift-above-1%"])
+def test_preparation_ends_at_rest(drift, spin, resets):
+    """A static sample that drifts as a whole (30 % of the loading speed 0.01 m/s) or spins
+    (ω R = 1e-2 m/s) is not taken as prepared: its velocities are zeroed and it re-equilibrates
+    until at rest (mean velocity < 1 %, rms spin·R < 5 % of the loading speed); one at rest, or
+    drifting below 1 %, is taken as it is."""
+    from gkin.engines import preparation
+
+    cfg = cfg_of(DEM)
+    g = G.disks(np.full(50, 1e-3), 2650.0)
+    sys = Drifting(drift=drift, spin=spin)
+    info = preparation.compact(sys, cfg, lambda: np.full(4, cfg.consolidation.stress), g)
+    assert sys.zeroed == resets == info["rest_resets"] and sys.rests == resets
+    assert info["rest_velocity"] < 0.01 and info["rest_spin"] < 0.05
+
+
+def test_a_sample_that_keeps_drifting_is_refused():
+    from gkin.engines import preparation
+
+    cfg = cfg_of(DEM)
+    g = G.disks(np.full(50, 1e-3), 2650.0)
+    sys = Drifting(drift=(3e-3, 0.0), stubborn=True)
+    with pytest.raises(preparation.ConsolidationError, match=r"rest_velocity = 0.01.*not at rest"):
+        preparation.compact(sys, cfg, lambda: np.full(4, cfg.consolidation.stress), g)
+    assert sys.zeroed == preparation.MAX_REST_RESETS
 
 
 def true_area_strain(run) -> np.ndarray:
@@ -126,9 +193,11 @@ def true_area_strain(run) -> np.ndarray:
 
 def test_dense_sample_dilates_and_loose_one_contracts(tmp_path):
     """The same 600 grains prepared frictionless (dense) or with μ = 0.5 (loose), then loaded
-    to 4 % at I ≈ 8e-5: the dense one is denser, and over the last quarter of the test its area
-    grows (dilatancy) while the loose one's shrinks. Measured: φ 0.829 and 0.803; ln(A/A₀) over
-    the last 1 %: +0.21 % and −0.22 %."""
+    to 4 % at I ≈ 8e-5: the dense one is denser; its area grows over the second half of the test
+    and ends above A₀ (dilatancy), while the loose one's shrinks and ends below it (the loose one
+    reaches its critical state near 4 %: its last 1 % is flat). Measured (samples at rest, issue
+    30): φ 0.833 and 0.800; ln(A/A₀) at 4 %: +1.29 % and −0.75 %, over the second half +1.19 %
+    and −0.29 %."""
     out = {}
     for label, mu in (("dense", 0.0), ("loose", 0.5)):
         cfg = cfg_of(DEM, preparation={"friction": mu},
@@ -138,9 +207,9 @@ def test_dense_sample_dilates_and_loose_one_contracts(tmp_path):
         f0 = run.frame(0)
         st = frame_state(f0, run.contacts(0), run.wall_contacts(0), run.grains(), run.params)
         ev = true_area_strain(run)
-        q = len(ev) // 4
-        out[label] = (st["solid_fraction"], ev[-1] - ev[-1 - q])
+        half = len(ev) // 2
+        out[label] = (st["solid_fraction"], ev[-1], ev[-1] - ev[half])
     print(out)
-    (phi_d, dv_d), (phi_l, dv_l) = out["dense"], out["loose"]
+    (phi_d, end_d, half_d), (phi_l, end_l, half_l) = out["dense"], out["loose"]
     assert phi_d > phi_l + 0.01
-    assert dv_d > 0 > dv_l
+    assert end_d > 0 > end_l and half_d > 0 > half_l

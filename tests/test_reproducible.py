@@ -26,6 +26,14 @@ formulas, rounded as written. The DEM change committed with it (the local dampin
 the walls' mass division only where a damped contact needs it) was checked to give this new
 DEM digest with the code before it, under IEEE arithmetic: it changed no bit.
 
+Both once more (issue 30, samples that start at rest): a static sample that still drifts or
+spins has its velocities zeroed and re-equilibrates (contact dynamics at the tighter
+``cd.rest_tolerance``), and contact dynamics' isotropic compaction now ends at its stated
+tolerance (it was 10 ×): the DEM case took two resets, the polygons one. The code before this
+change gave the old digests on this machine (2026-12-21, the avx2/fma one below, where they had
+been recorded on an avx512 one), so the new digests differ by the preparation alone; the
+closed-form tests of both engines pass unchanged.
+
 Floating-point results may still depend on the machine code Taichi's LLVM emits for this CPU
 (the libm it calls, vector width), so the digests are asserted on the CPU features and library
 versions they were recorded with, and the test says so and skips elsewhere.
@@ -45,13 +53,14 @@ from gkin.store.integrity import content_digest
 CASES = {
     "dem": ({"seed": 5, "sample": {"n_grains": 150}, "consolidation": {"equilibrium_ratio": 5e-3},
              "compression": {"velocity": 0.05, "axial_strain": 0.01, "frame_every": 0.005}},
-            "b7a963bab018b215ebd139a763dff0b92f19b355ef61012f87070f7e727b4627"),
+            "b73cce634e7dcafa7cceb065ecd562c6870ed4252d68a52c90928f09637a4285"),
     "cd-polygons": ({"engine": "cd", "seed": 4, "sample": {"n_grains": 120, "shape": "polygon"}, "cd": {"dt": 5e-5},
                      "consolidation": {"check_every": 500},
                      "compression": {"velocity": 0.05, "axial_strain": 0.006, "frame_every": 0.003}},
-                    "e24ae278a22ca247cc3d98a93817a0ec7f7526f303452eeb962df2cac615f0d6"),
+                    "ad68eb57bea2c600329f5bed8b976c58dd0386c159075de254f0c34b53776f1b"),
 }
-RECORDED_ON = {"machine": "x86_64", "cpu_flags": ("avx2", "avx512dq", "avx512f", "fma"), "taichi": "1.7.4"}
+# where the digests were computed (the previous ones were the same on both of these machines)
+RECORDED_ON = ({"machine": "x86_64", "cpu_flags": ("avx2", "fma"), "taichi": "1.7.4"},)
 
 
 def _platform() -> dict:
@@ -69,7 +78,7 @@ def _platform() -> dict:
 @pytest.mark.parametrize("case", list(CASES), ids=list(CASES))
 def test_a_small_run_is_bitwise_what_it_was_before_the_reorganisation(case, tmp_path):
     here = _platform()
-    if here != RECORDED_ON:
+    if here not in RECORDED_ON:
         pytest.skip(f"digests recorded on {RECORDED_ON}; this machine is {here}")
     cfg_dict, recorded = CASES[case]
     path = str(tmp_path / "r.zarr")

@@ -130,24 +130,31 @@ def test_state_of_stored_runs(fixture, request):
     if run.params["engine"] == "cd":
         assert np.all(d["worst_gap"] >= -1e-3) and np.all(d["mean_gap"] >= -1e-4)
     mu = run.params["contact"]["friction"]
-    n_sliding = 0
+    cd = run.params["engine"] == "cd"
+    n_limit = n_slipping = 0
     for k in range(run.n_frames):
         c = run.contacts(k)
         np.testing.assert_array_equal(c["sliding"], at_coulomb_limit(c["fn"], c["ft"], mu, c["bonded"]))
-        n_sliding += c["sliding"].sum()
-    assert n_sliding > 0
+        n_limit += c["sliding"].sum()
+        n_slipping += c["slipping"].sum()
+    assert n_limit > 0
     sl = run.analysis("run/sliding")
-    assert sl["sliding"].sum() == n_sliding
-    # Fig. 8 also draws contact dynamics' slipping contacts (its stored forces are window means)
+    # one definition of Fig. 8's sliding for both engines, at the frame's step: the DEM's Coulomb
+    # test on its stored (the step's) forces; contact dynamics' slipping flag (its stored forces
+    # are window means, the Coulomb test on them is kept apart as at_limit)
+    assert sl["at_limit"].sum() == n_limit
+    assert sl["sliding"].sum() == (n_slipping if cd else n_limit)
+    if cd:
+        assert n_slipping > n_limit  # the window means reach the limit for few of the slipping contacts
+    assert ("slipping" if cd else "Coulomb") in str(sl["definition"])
     from gkin import figures
 
-    ax = figures.sliding_vs_orientation([run]).get_axes()[0]
-    dashed = [ln for ln in ax.get_lines() if ln.get_linestyle() == "--"]
-    if run.params["engine"] == "cd":
-        assert sl["slipping"][1:].sum() > 0 and len(dashed) == 1
-        np.testing.assert_allclose(dashed[0].get_ydata(), sl["slipping"][1:].mean(axis=0))
-    else:
-        assert not dashed  # the DEM's forces are the frame's: the Coulomb test is all
+    fig = figures.sliding_vs_orientation([run])
+    a1, a2, a3 = fig.get_axes()[:3]
+    np.testing.assert_allclose(a1.get_lines()[0].get_ydata(), sl["sliding"][1:].mean(axis=0))
+    allc = sl["contacts"][1:].sum(axis=0)
+    np.testing.assert_allclose(a3.get_lines()[0].get_ydata(), allc / allc.mean())  # the texture panel
+    assert ("slipping at the frame's last step" if cd else "|f_t| ≥ μ f_n") in a1.get_title()
 
 
 def test_show_prints_the_state_at_frame_0(small_store):

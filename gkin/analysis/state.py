@@ -9,10 +9,17 @@ trusted):
 - ``coordination`` Z = 2 M / N, M the grain pairs in contact (a polygon pair touching edge to
   edge counts once); ``coordination_no_rattlers`` Z* = 2 M* / N* without the rattlers: grains with
   fewer than 2 contacts (grains or walls), removed repeatedly (a removal can make new ones);
-  ``rattler_fraction`` = 1 − N*/N.
+  ``rattler_fraction`` = 1 − N*/N. The pairs are the stored contacts: the DEM's overlapping
+  pairs; contact dynamics' pairs with a positive mean normal impulse over the frame's averaging
+  window, some of them up to the alert distance apart at the frame's configuration;
+  ``coordination_touching`` counts only the pairs whose gap is below ``TOUCH_GAP`` = 1e-3 d
+  (the two agree for the DEM).
 - ``fabric_anisotropy`` a = 2 |⟨e^{2iθ}⟩| over the contact normals θ of the pairs, and its
   direction ``fabric_direction_deg`` = ½ arg⟨e^{2iθ}⟩ in [0°, 180°) from the x axis (90°: the
   axial direction); for a density of normals (1/π)(1 + a cos 2(θ − θ_a)).
+- ``fabric_order_6`` |⟨e^{6iθ}⟩| over the same normals: their 6-fold texture, the trace a
+  partly crystalline packing of disks leaves in every orientation histogram (≈ 1/√M for M random
+  normals, about 0.02 for a few thousand; 1 for a perfect triangular lattice's normals).
 - ``long_axis_anisotropy`` |⟨e^{2iφ}⟩| over the grains' long axes φ (polygons; NaN for disks)
   and ``long_axis_direction_deg``.
 - ``hexatic_order`` ⟨|ψ₆|⟩ over the grains, ψ₆ = (1/n) Σ_k e^{6iθ_k} over each grain's Delaunay
@@ -20,7 +27,14 @@ trusted):
   triangular crystal, ~0.3–0.5 in a random packing (disks; NaN when the sample has polygons).
 - ``inertial_number`` I = ε̇ d √(ρ/p): ε̇ = |v_top − v_bottom| / H the axial strain rate from the
   walls' stored velocities, d the mean diameter (d_min + d_max)/2, ρ the grain density, p the
-  mean wall stress (compressive).
+  mean stress (σ₁ + σ₃)/2 of the walls (compressive): GDR MiDi's pressure, which grows with the
+  deviator. The value stored with each run (``attrs["loading"]``) is the loading's, set before
+  the test: the same with σ₃ for p (√((σ₁+σ₃)/(2σ₃)) larger: 1.4× at σ₁/σ₃ = 3).
+- ``mean_velocity``, ``rms_spin``: the grains' mass-mean velocity |Σ m v|/Σ m and rms spin × radius
+  sqrt(⟨(ω R)²⟩) (:func:`gkin.mechanics.rest_measures`, lab frame) over the loading's wall speed
+  ``compression.velocity``: at frame 0 whether the sample starts at rest (the preparation holds
+  them below 1 % and 5 %); while compressing, the affine flow adds about ½ to the first (bottom
+  wall fixed, top wall at the loading speed).
 - ``mean_gap``, ``worst_gap``: mean and least signed gap of the contact pairs at the stored
   configuration, divided by the mean diameter (:func:`gkin.geometry.pair_gaps`: exact for disks,
   separating axes for polygons; negative is overlap: the DEM's soft overlap, the contact
@@ -33,12 +47,16 @@ import numpy as np
 from scipy.spatial import Delaunay
 
 from gkin import geometry
+from gkin.mechanics import rest_measures
 from gkin.analysis.items import RunAnalysis
 from gkin.analysis.plugins import hookimpl
 
-QUANTITIES = ("solid_fraction", "aspect_ratio", "coordination", "coordination_no_rattlers", "rattler_fraction",
-              "fabric_anisotropy", "fabric_direction_deg", "long_axis_anisotropy", "long_axis_direction_deg",
-              "hexatic_order", "inertial_number", "mean_gap", "worst_gap", "mean_stress")
+TOUCH_GAP = 1e-3  # × the mean diameter: a stored contact whose grains touch
+QUANTITIES = ("solid_fraction", "aspect_ratio", "coordination", "coordination_no_rattlers", "coordination_touching",
+              "rattler_fraction",
+              "fabric_anisotropy", "fabric_direction_deg", "fabric_order_6", "long_axis_anisotropy", "long_axis_direction_deg",
+              "hexatic_order", "inertial_number", "mean_gap", "worst_gap", "mean_stress", "mean_velocity",
+              "rms_spin")
 
 
 def _direction(z: complex) -> float:
@@ -113,10 +131,14 @@ def frame_state(frame: dict, contacts: dict, wall_contacts: dict, grains: dict, 
         nrm = np.asarray(contacts["normal"])[first]
         zf = np.mean(np.exp(2j * np.arctan2(nrm[:, 1], nrm[:, 0])))
         out["fabric_anisotropy"], out["fabric_direction_deg"] = 2 * abs(zf), _direction(zf)
+        out["fabric_order_6"] = abs(np.mean(np.exp(6j * np.arctan2(nrm[:, 1], nrm[:, 0]))))
         gaps = geometry.pair_gaps(pairs, x, rot, r, nv, verts) / d_mean
         out["mean_gap"], out["worst_gap"] = float(gaps.mean()), float(gaps.min())
+        out["coordination_touching"] = 2 * int(np.count_nonzero(gaps < TOUCH_GAP)) / n
     else:
         out["fabric_anisotropy"] = out["fabric_direction_deg"] = out["mean_gap"] = out["worst_gap"] = np.nan
+        out["fabric_order_6"] = np.nan
+        out["coordination_touching"] = 0.0
     poly = nv is not None and np.any(nv > 0)
     if poly:
         sel = nv > 0
@@ -131,6 +153,12 @@ def frame_state(frame: dict, contacts: dict, wall_contacts: dict, grains: dict, 
     v = frame["wall_velocity"]  # along each wall's axis (docs/conventions.md)
     rate = abs(v[3] - v[2]) / H
     out["mean_stress"] = p
+    v_load = (params.get("compression") or {}).get("velocity")
+    if v_load and all(k in frame for k in ("velocity", "spin")) and "mass" in grains:
+        drift, spin = rest_measures(frame["velocity"], frame["spin"], grains["mass"], r)
+        out["mean_velocity"], out["rms_spin"] = drift / float(v_load), spin / float(v_load)
+    else:  # a trajectory without velocities, masses or a loading speed
+        out["mean_velocity"] = out["rms_spin"] = np.nan
     out["inertial_number"] = rate * d_mean * np.sqrt(s["density"] / p) if p > 0 else np.nan
     return {k: float(v) for k, v in out.items()}
 
@@ -148,7 +176,7 @@ def state_statistics(run) -> dict:
 
 @hookimpl
 def gkin_run_analyses():
-    return [RunAnalysis("state", state_statistics, version="2",  # 2: a (grain, wall) contact counted once
+    return [RunAnalysis("state", state_statistics, version="3",  # 3: rest; 2: a (grain, wall) contact counted once
                         doc="the sample's state per frame: solid fraction, "
                         "coordination (with and without rattlers), H/W, fabric and long-axis anisotropy, "
                         "hexatic order, inertial number, gaps")]
@@ -169,10 +197,11 @@ def state_at(run, k: int = 0) -> dict:
 
 # the columns a table of samples shows: (quantity, heading, format)
 SUMMARY = (("solid_fraction", "φ", "{:.3f}"), ("coordination", "Z", "{:.2f}"),
-           ("coordination_no_rattlers", "Z*", "{:.2f}"), ("aspect_ratio", "H/W", "{:.3f}"),
+           ("coordination_no_rattlers", "Z*", "{:.2f}"), ("coordination_touching", "Z (gap < 1e-3 d)", "{:.2f}"), ("aspect_ratio", "H/W", "{:.3f}"),
            ("fabric_anisotropy", "a", "{:.3f}"), ("long_axis_anisotropy", "|⟨e²ⁱᵠ⟩|", "{:.3f}"),
-           ("hexatic_order", "|ψ₆|", "{:.2f}"), ("inertial_number", "I", "{:.1e}"),
-           ("mean_gap", "gap/d", "{:+.1e}"), ("worst_gap", "worst/d", "{:+.1e}"))
+           ("hexatic_order", "|ψ₆|", "{:.2f}"), ("fabric_order_6", "|⟨e⁶ⁱᶿ⟩|", "{:.3f}"), ("inertial_number", "I", "{:.1e}"),
+           ("mean_gap", "gap/d", "{:+.1e}"), ("worst_gap", "worst/d", "{:+.1e}"),
+           ("mean_velocity", "drift/v", "{:.1e}"), ("rms_spin", "ωR/v", "{:.1e}"))
 
 
 def summary_cells(state: dict) -> list[str]:

@@ -103,7 +103,7 @@ class BiaxialTest:
 
     def consolidate(self) -> dict:
         """Compact the gas to σ₀ and equilibrium (:func:`gkin.engines.preparation.compact`)."""
-        return preparation.compact(self.sys, self.cfg, self.wall_stresses, self.progress)
+        return preparation.compact(self.sys, self.cfg, self.wall_stresses, self.grains, self.progress)
 
     def wall_stresses(self) -> np.ndarray:
         """Normal stress on each wall (left, right, bottom, top), Pa, compressive positive."""

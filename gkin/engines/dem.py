@@ -978,6 +978,10 @@ class DEM(EngineBase):
         c, wc = contacts, wall_contacts
         self.set_history(c["pair"], c["ft"], bonded, wc["grain"], wc["wall"], wc["ft"], sliding=c["slipping"])
 
+    def set_wall_speeds(self, speeds) -> None:
+        """Inward speeds of the four walls (the servo recomputes a servo wall's at its next step)."""
+        self.walls.speed.from_numpy(np.asarray(speeds, dtype=np.float64))
+
     def restore_walls(self, inward_speed, force) -> None:
         """The walls' last speeds and forces, for the record: the first step recomputes both."""
         self.walls.force.from_numpy(np.asarray(force, dtype=np.float64))

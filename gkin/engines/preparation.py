@@ -20,13 +20,23 @@
    removed in one step, ``docs/conventions.md``) and a looser solver (``cd.compaction_tolerance``).
 3. *Equilibrium*: once the isotropic compaction is done — DEM: the mean wall stress within
    ``consolidation.tolerance`` of σ₀ and the sample static (a fast compaction passes through σ₀
-   long before the packing is dense); contact dynamics: the mean wall stress within 10 ×
-   ``tolerance`` (driven walls cannot hold rigid grains at a stress) —, the contact friction is restored (the PFC2D user's sequence: compact with a low friction,
+   long before the packing is dense); contact dynamics: the mean wall stress, a mean over the
+   check's averaging window, within ``tolerance`` too —, the contact friction is restored (the PFC2D user's sequence: compact with a low friction,
    then set the friction of the test and cycle to equilibrium) and each wall is servo-controlled
    (DEM) or pressure-controlled (contact dynamics) to σ₀ on its own, with the run's own solver
    tolerance; the frictional packing barely changes shape in this phase. The sample is consolidated when, at a check (every
    ``check_every`` steps), every wall stress is within ``tolerance`` of σ₀ **and** the mean
    unbalanced force over the mean contact force is below ``equilibrium_ratio`` (PFC's "ratio").
+4. *Rest*: a static sample can still drift as a whole with its pressure-controlled walls, or
+   keep rattlers spinning: neither makes an unbalanced force. The preparation ends only when,
+   besides step 3, the grains' mass-mean velocity is at most ``consolidation.rest_velocity``
+   (1 %) and their rms spin × radius at most ``rest_spin`` (5 %) of the loading's wall speed
+   ``compression.velocity`` (or ``rest_speed``: a study of loading rates gives its slowest, so
+   every rate starts from the same sample; :func:`gkin.mechanics.rest_measures`). If not, every velocity (grains
+   and walls) is set to zero and step 3 goes on until both hold (at most ``MAX_REST_RESETS``
+   times); contact dynamics re-equilibrates with the tighter ``cd.rest_tolerance`` (at the
+   test's own tolerance the solver's residual impulses keep every grain moving), and the test
+   then goes on at its own. Frame 0 stores the velocities, and the ``state`` analysis reports both measures.
 
 """
 
@@ -40,6 +50,7 @@ import numpy as np
 
 from gkin.engines import grains as grains_mod
 from gkin.engines.walls import ISOTROPIC, SERVO
+from gkin.mechanics import rest_measures
 
 
 class ConsolidationError(RuntimeError):
@@ -86,10 +97,25 @@ def gas(cfg, rng: np.random.Generator) -> Gas:
     return Gas(grains=g.take(order), position=pos[order], box=box, scale=scale)
 
 
-def compact(sys, cfg, wall_stresses, progress=lambda phase, info: None) -> dict:
-    """Compact the gas in ``sys`` to σ₀ and equilibrium (module docstring, steps 2–3); returns
-    what the protocol records: steps, stress error, unbalanced ratio, wall stresses, phases."""
+MAX_REST_RESETS = 20
+
+
+def rest(sys, grains, cfg) -> tuple[float, float]:
+    """(mean velocity, rms spin·R) of the grains in ``sys`` as fractions of the loading's wall
+    speed ``compression.velocity``, or of ``consolidation.rest_speed`` when it is set
+    (:func:`gkin.mechanics.rest_measures`)."""
+    st = sys.state()
+    drift, spin = rest_measures(st["velocity"], st["spin"], grains.mass, grains.radius)
+    v = cfg.consolidation.rest_speed or cfg.compression.velocity
+    return drift / v, spin / v
+
+
+def compact(sys, cfg, wall_stresses, grains, progress=lambda phase, info: None) -> dict:
+    """Compact the gas in ``sys`` to σ₀ and equilibrium, at rest (module docstring, steps 2–4);
+    returns what the protocol records: steps, stress error, unbalanced ratio, wall stresses,
+    phases, the rest measures and the resets of the velocities it took."""
     c, p = cfg.consolidation, cfg.preparation
+    resets = 0
     mu = cfg.contact.friction if p.friction is None else p.friction
     sys.set_friction(mu)
     growing = p.method == "radius_growth"
@@ -122,6 +148,20 @@ def compact(sys, cfg, wall_stresses, progress=lambda phase, info: None) -> dict:
                 sys.set_wall(k, mode=SERVO, target=c.stress)
             sys.end_compaction(cfg)
         elif phase == "equilibrium" and err <= c.tolerance and diag["unbalanced_ratio"] <= c.equilibrium_ratio:
+            drift, spin = rest(sys, grains, cfg)
+            info.update(rest_velocity=drift, rest_spin=spin, rest_resets=resets)
+            if drift > c.rest_velocity or spin > c.rest_spin:
+                # static but not at rest: a uniform drift (no unbalanced force) or free spins.
+                # Every velocity is zeroed and the sample re-equilibrates under the same walls
+                if resets >= MAX_REST_RESETS:
+                    raise ConsolidationError(
+                        f"rest_velocity = {c.rest_velocity:g}, rest_spin = {c.rest_spin:g} in [consolidation]: "
+                        f"the sample is static but not at rest after {resets} resets of its velocities "
+                        f"(mean velocity {drift:.3g}, rms spin·R {spin:.3g} of the loading speed)")
+                sys.begin_rest(cfg)
+                sys.zero_velocities()
+                resets += 1
+                continue
             phase_steps[phase] = steps
             info.update(wall_stress=sig.tolist(), phase_steps=phase_steps, friction=mu)
             return info

@@ -24,7 +24,12 @@ Assumptions and method (Moreau 1994; Jean 1999; the scheme LMGC90 users know)
          step: 0.1 by default, 1 while preparing). Without it (β = 0) the interpenetration left by
          the solver's tolerance drifts: measured 7e-3 d in 500 steps of a loaded 600-disk sample
          at tolerance 1.666e-4; with β = 0.1 the worst stays below 5e-4 d and 5 % of compression
-         takes 2.6× the time of β = 0 and a quarter of that of β = 1 (more sweeps per step);
+         takes 2.6× the time of β = 0 and a quarter of that of β = 1 (more sweeps per step).
+         This correction is not Moreau–Jean's (which leaves an interpenetration as the solver
+         made it): it is a Baumgarte-like stabilisation, a push-out velocity β|g|/h that the
+         impulses must supply. Its size: with the Tab. II files' β = 0.1, h = 1e-4 s and an
+         interpenetration kept below ``max_interpenetration`` = 2.5e-4 d (5e-7 m for d = 2 mm),
+         at most 5e-4 m/s, 5 % of the 0.01 m/s wall speed, at the deepest contacts;
        - exact Coulomb friction: |r_t| ≤ μ r_n; |r_t| < μ r_n ⇒ u_t⁺ = 0; otherwise r_t = −μ r_n
          sign(u_t⁺) (the contact *slides*);
        - a bonded contact is bilateral: u_n⁺ = u_t⁺ = 0, r unbounded;
@@ -44,12 +49,17 @@ Assumptions and method (Moreau 1994; Jean 1999; the scheme LMGC90 users know)
 - Forces reported: f = r̄ / h with r̄ the mean impulse over the last ``average_steps`` K steps
   of an advance (a frame's, or a consolidation check's): the wall forces and the contact forces
   are time averages, as a rigid contact's impulses fluctuate from step to step; a contact is
-  stored when it is a candidate at the last step and r̄_n > 0 (or bonded). The unbalanced force
+  stored when it is a candidate at the last step and r̄_n > 0 (or bonded): a pair within the
+  alert distance that carried an impulse during the window, some of them open by up to the alert
+  distance at the stored configuration (the ``state`` analysis counts them apart: Z of the pairs
+  whose gap is below 1e-3 d). The unbalanced force
   of a grain is its momentum change over the same K steps over K h. A contact is *slipping*
   when |r_t| = μ r_n at the last step and it slips (|u_t⁺| > 1e-6 alert/h): rigid contacts can
   hold self-equilibrated tangential impulses at the Coulomb limit without slipping (a square
   resting on two corners). *Sliding* (at the Coulomb limit, the one meaning of both engines) is
-  decided by the protocol from the stored forces (:func:`gkin.mechanics.at_coulomb_limit`).
+  decided by the protocol from the stored forces (:func:`gkin.mechanics.at_coulomb_limit`); for
+  contact dynamics those are window means, so Fig. 8 (``run/sliding``) counts the contacts
+  slipping at the frame's last step instead, the per-step test the DEM's stored forces make.
 - Rotation conditions: free; blocked (ω ≡ 0: infinite inertia); bonded (bilateral contacts at
   every contact carrying force when the condition starts).
 

@@ -241,15 +241,22 @@ class ContactDynamics(Bodies, Detection, NLGS, ParallelNLGS, ContactRecord, Engi
             self.set_tolerance(cfg.cd.compaction_tolerance, min(200, cfg.cd.max_iterations))
 
     def isotropic_reached(self, mean_stress_error: float, unbalanced: float, cfg) -> bool:
-        """Rigid grains: the mean wall stress within 10 × the tolerance (one step's impulses are
-        noisy; the equilibrium phase then holds every wall at σ₀ and the sample static)."""
-        return mean_stress_error <= 10 * cfg.consolidation.tolerance
+        """Rigid grains: the mean wall stress (the mean over the check's averaging window) within
+        the stated ``consolidation.tolerance`` of σ₀; the equilibrium phase then holds every
+        wall at σ₀ and the sample static and at rest."""
+        return mean_stress_error <= cfg.consolidation.tolerance
 
     def end_compaction(self, cfg) -> None:
         self.set_tolerance(cfg.cd.tolerance, cfg.cd.max_iterations)
 
+    def begin_rest(self, cfg) -> None:
+        """The tighter ``cd.rest_tolerance`` while a zeroed sample re-equilibrates: at the test's
+        tolerance the residual impulses alone keep it moving (``gkin.config.ContactDynamics``)."""
+        self.set_tolerance(min(cfg.cd.rest_tolerance, cfg.cd.tolerance), cfg.cd.max_iterations)
+
     def begin_compression(self, cfg) -> None:
         s = cfg.sample
+        self.set_tolerance(cfg.cd.tolerance, cfg.cd.max_iterations)
         self.set_gap_correction(cfg.cd.gap_correction, cfg.cd.max_interpenetration * 0.5 * (s.d_min + s.d_max))
 
     # ------------------------------------------------------------------ the step
