@@ -31,7 +31,8 @@ Checks (each raises ``AssertionError`` naming the item and what failed):
   least 90 % finite values, ``per_triangle`` (simplices, positive areas, finite gradients; each
   triangle's gradient A when the estimator is exact).
 
-Helpers for authors: :func:`random_packing`, :func:`affine_increment` (per-grain rotations),
+Helpers for authors: :func:`random_packing`, :func:`amorphous_packing` (neighbour definitions are
+checked on it: every distance occurs), :func:`affine_increment` (per-grain rotations),
 :func:`synthetic_store` (a small valid store written without an engine, for end-to-end tests of
 ``gkin analyze`` in a second); ``canonical_pairs``, ``cross_e3`` and ``rotate_minus_identity``
 are in :mod:`gkin.analysis`.
@@ -62,6 +63,37 @@ def random_packing(n: int = 400, seed: int = 0, d_min: float = 1.8e-3, d_max: fl
     th = rng.uniform(0, np.pi)
     R = np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]])
     return pts @ R.T, rng.uniform(d_min / 2, d_max / 2, size=len(pts))
+
+
+def amorphous_packing(n: int = 300, seed: int = 0, d_min: float = 1.8e-3, d_max: float = 2.2e-3,
+                      fraction: float = 0.5):
+    """n non-overlapping disks (positions, radii) placed at random (random sequential addition
+    in a square at solid ``fraction``, in batches: a candidate is kept when it overlaps no grain
+    placed and no earlier candidate of its batch): every centre distance occurs, unlike a
+    lattice's, so a definition by distance (a shell) finds pairs at any radius."""
+    from scipy.spatial import cKDTree
+
+    rng = np.random.default_rng(seed)
+    r_all = rng.uniform(d_min / 2, d_max / 2, size=n)
+    side = np.sqrt(np.pi * np.sum(r_all**2) / fraction)
+    x, r = np.zeros((0, 2)), np.zeros(0)
+    while len(x) < n:
+        m = 2 * (n - len(x)) + 8
+        c = rng.uniform(d_max / 2, side - d_max / 2, size=(m, 2))
+        rc = rng.uniform(d_min / 2, d_max / 2, size=m)
+        ok = np.ones(m, bool)
+        if len(x):
+            k = min(8, len(x))
+            d, j = cKDTree(x).query(c, k=k)
+            d, j = d.reshape(m, k), j.reshape(m, k)
+            ok &= np.all(d > rc[:, None] + r[j], axis=1)
+        pairs = cKDTree(c).query_pairs(d_max, output_type="ndarray")
+        if len(pairs):
+            clash = np.linalg.norm(c[pairs[:, 0]] - c[pairs[:, 1]], axis=1) <= rc[pairs[:, 0]] + rc[pairs[:, 1]]
+            ok[np.max(pairs[clash], axis=1)] = False  # the later of two clashing candidates
+        keep = np.flatnonzero(ok)[: n - len(x)]
+        x, r = np.vstack([x, c[keep]]), np.concatenate([r, rc[keep]])
+    return x, r
 
 
 def affine_increment(positions, radii, A, rotation: float = 0.0, translation=(0.0, 0.0),
@@ -248,7 +280,7 @@ def check_neighbour_definition(nd, *, reference=None, scale_invariant: bool = Tr
     a brute-force statement of the definition (it is compared pair for pair);
     ``scale_invariant``: the definition is stated relative to the grains' sizes (scaling
     positions and radii together keeps the pairs)."""
-    x, r = random_packing(300, seed)
+    x, r = amorphous_packing(300, seed)  # every distance occurs (a lattice's shells can be empty)
     contacts = None
     if nd.contacts:
         from gkin.analysis.neighbours import distance_pairs

@@ -48,6 +48,8 @@ def test_best_fit_recovers_any_affine_gradient_for_every_neighbour_definition(pa
     assert len(nds) >= 4
     for nd in nds:
         p = nd.item.find(inc)
+        if nd.item.name == "shell" and len(p) == 0:  # between the jittered lattice's distances
+            continue
         g = best_fit(inc.branches(p), centres(inc, p))
         assert np.abs(g - A).max() <= 1e-10 * np.abs(A).max(), nd.label
 
@@ -218,9 +220,89 @@ def test_stored_discrepancy_of_an_affine_run_is_zero(tmp_path):
     combos = [c for c in figures.distribution_entries(run) if c.endswith("/centres")]
     assert {"contact/centres", "radius(c=2.3)/centres", "delaunay/centres"} <= set(combos)
     for c in combos:
-        assert np.all(run.analysis(f"distribution/{c}")["discrepancy"] < 1e-9), c
+        d = run.analysis(f"distribution/{c}")
+        some = d["pairs"] > 0  # (a shell between the lattice's distances holds no pair: NaN there)
+        assert some.any() or c.startswith("shell"), c
+        assert np.all(d["discrepancy"][some] < 1e-9) and np.all(np.isnan(d["discrepancy"][~some])), c
     by_nd = figures.discrepancy_by_neighbours(run)
-    assert by_nd and max(by_nd.values()) < 1e-9, by_nd
+    assert by_nd and np.nanmax(list(by_nd.values())) < 1e-9, by_nd
+
+
+def test_references_the_walls_miss_the_shear_the_sample_follows(tmp_path):
+    """An affine run with a shear component (walls on the packing's bounding box, so they see
+    its diagonal only): ``boundary`` misses ε_xy; ``sample`` (the least-squares fit of every
+    centre) and ``interior`` (the grains > 2 D_max from the walls) recover the full gradient to
+    1e-12 (over the second increment A(I + A)⁻¹: the field is A x of the first frame); every
+    centres distribution is 0 away from ``sample`` and ``interior``, not from the walls."""
+    from gkin.analysis import continuum
+
+    A = np.array([[4e-4, 3e-4], [3e-4, -9e-4]])
+    path, rid = testing.synthetic_store(tmp_path / "shear.zarr", n_grains=300, A=A)
+    evaluate_run(path, rid)
+    run = gkin.open(path).run(rid)
+    want = [A, A @ np.linalg.inv(np.eye(2) + A)]
+    for ref in ("sample", "interior"):
+        g = run.analysis(f"estimator/{ref}")["gradient"]
+        for k in range(2):
+            np.testing.assert_allclose(g[k], want[k], rtol=0, atol=1e-12 * np.abs(A).max())
+    b = run.analysis("estimator/boundary")["gradient"][0]
+    assert b[0, 1] == 0 and b[1, 0] == 0 and abs(b[1, 1] - A[1, 1]) < 1e-12
+    d = run.analysis("distribution/radius(c=2.3)/centres")
+    assert continuum.references(d) == ["boundary", "sample", "interior"]
+    assert d["discrepancy"].shape == (2, 3) and d["uniform_normal_mean"].shape == (2, 3, 36)
+    assert np.all(d["discrepancy"][:, 1:] < 1e-9) and np.all(d["discrepancy"][:, 0] > 0.1)
+    # the increment-averaged view the report reads: the sample's ε_xy/ε_a and its discrepancies
+    ratio = continuum.shear_ratio(run, "sample")
+    dea = continuum.increment_strain(run, run.analysis("estimator/sample"))
+    np.testing.assert_allclose(ratio * dea, [w[0, 1] for w in want], rtol=1e-9)
+    for kind in ("radius", "shell"):
+        _, hi, dd = continuum.versus_distance(run, ("normal",), "sample", kind)
+        assert len(hi) and np.nanmax(dd) < 1e-9
+        _, hi, db = continuum.versus_distance(run, ("normal",), "boundary", kind)
+        assert np.nanmin(db) > 0.05  # the walls' reference misses the shear's normal part
+    _, hi, _ = continuum.versus_distance(run, ("normal",), "sample", "radius")
+    assert hi.max() >= 6.0  # stored radii reach 6 D_m
+
+
+def test_shells_are_the_differences_of_the_cumulative_radii(tmp_path):
+    """shell(lo,hi) holds exactly the pairs of radius(hi) that are not in radius(lo): per
+    increment and bin, its count is the difference of the two counts and its mean the
+    difference of the sums over that count."""
+    path, rid = testing.synthetic_store(tmp_path / "s.zarr", n_grains=200)
+    evaluate_run(path, rid)
+    run = gkin.open(path).run(rid)
+    lo = run.analysis("distribution/radius(c=2.3)/centres")
+    hi = run.analysis("distribution/radius(c=2.6)/centres")
+    sh = run.analysis("distribution/shell(lo=2.3,hi=2.6)/centres")
+    n_lo, n_hi = lo["local_count"], hi["local_count"]
+    np.testing.assert_array_equal(sh["local_count"], n_hi - n_lo)
+    ok = sh["local_count"] > 0
+    s = np.nan_to_num(hi["local_normal_mean"]) * n_hi - np.nan_to_num(lo["local_normal_mean"]) * n_lo
+    np.testing.assert_allclose(sh["local_normal_mean"][ok], (s[ok] / sh["local_count"][ok]), rtol=1e-9, atol=1e-15)
+
+
+def test_shells_see_the_distance_a_cumulative_radius_mixes(packing):
+    """A hand-made local field that is the continuum's (δl = A l) beyond 3 D_m and twice it
+    nearer: every shell beyond 3 D_m has D = 0, every nearer one D = 1 (the error is the field
+    itself), while the cumulative r ≤ 6 D_m mixes them — neither 0 nor 1: a cumulative curve
+    hides where the field becomes affine."""
+    from gkin.analysis.neighbours import shell_pairs
+
+    x, r = packing
+    A = np.array([[5e-4, 2e-4], [2e-4, -1e-3]])
+    d_mean = 2 * r.mean()
+
+    def D(p):
+        l = x[p[:, 1]] - x[p[:, 0]]
+        near = np.linalg.norm(l, axis=1) <= 3 * d_mean
+        dl = (l @ A.T) * np.where(near, 2.0, 1.0)[:, None]
+        return discrepancy(orientation_distribution(l, dl), prediction_curves(l, A), ("normal",))
+
+    radii = (1.2, 2.0, 3.0, 4.0, 5.0, 6.0)
+    shells = [D(shell_pairs(x, r, a, b)) for a, b in zip(radii[:-1], radii[1:])]
+    np.testing.assert_allclose(shells[:2], 1.0, rtol=1e-9)
+    np.testing.assert_allclose(shells[2:], 0.0, atol=1e-12)
+    assert 0.1 < D(radius_pairs(x, r, 6.0)) < 0.9
 
 
 def test_local_arrays_are_stored_whole(tmp_path):
@@ -275,10 +357,10 @@ def test_evaluate_on_a_stored_run_then_skip(small_store):
     run = gkin.open(path).run(rid)
     n_inc = run.n_frames - 1
     d = run.analysis("distribution/radius(c=2.3)/centres")
-    assert d["local_normal_mean"].shape == (n_inc, 36) and d["discrepancy"].shape == (n_inc,)
+    assert d["local_normal_mean"].shape == (n_inc, 36) and d["discrepancy"].shape == (n_inc, 3)
     dc = run.analysis("distribution/contact/centres")
     # the paper's finding: contact pairs are much further from the continuum than r ≤ 2.3 D_m
-    assert np.nanmean(dc["discrepancy"]) > np.nanmean(d["discrepancy"])
+    assert np.nanmean(dc["discrepancy"][:, 0]) > np.nanmean(d["discrepancy"][:, 0])
     b = run.analysis("estimator/boundary")["strain"]
     bf = run.analysis("estimate/radius(c=2.3)/centres/best_fit")["strain"]
     # 300 grains: each increment's fit scatters around the walls' strain (localisation); on

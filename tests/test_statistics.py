@@ -4,6 +4,7 @@ record (issue 11)."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from gkin.analysis import statistics as st
 
@@ -11,10 +12,14 @@ from gkin.analysis import statistics as st
 class HandRun:
     """The reader interface a run analysis sees (gkin.store.Run), over arrays given by hand."""
 
-    def __init__(self, *, position, rotation=None, walls=None, axial_strain=None, contacts=None, params=None):
+    def __init__(self, *, position, rotation=None, walls=None, axial_strain=None, contacts=None, params=None,
+                 radius=None, wall_contacts=None):
         self.position = np.asarray(position, dtype=float)  # (F, N, 2)
         F, N = self.position.shape[:2]
         self.n_frames, self.n_grains = F, N
+        self.radius = np.full(N, 1e-3) if radius is None else np.asarray(radius, dtype=float)
+        self._wall_contacts = wall_contacts or [{"grain": np.zeros(0, np.int32), "wall": np.zeros(0, np.int8)}
+                                                for _ in range(F)]
         self._series = {
             "rotation": np.zeros((F, N)) if rotation is None else np.asarray(rotation, dtype=float),
             "walls": np.tile([0.0, 1.0, 0.0, 2.0], (F, 1)) if walls is None else np.asarray(walls, dtype=float),
@@ -27,10 +32,53 @@ class HandRun:
         return self._series[name]
 
     def frame(self, k):
-        return {"position": self.position[k]}
+        return {"position": self.position[k], "walls": self._series["walls"][k]}
 
     def contacts(self, k):
         return self._contacts[k]
+
+    def wall_contacts(self, k):
+        return self._wall_contacts[k]
+
+    def grains(self):
+        return {"radius": self.radius}
+
+
+def test_rotation_statistics_per_population():
+    """Six grains with known contacts: 0–3 a ring (two contacts each) at both frames; 4 touches 0
+    and 1 at frame 0, only 0 at frame 1 (a rattler there); 5 touches nothing (always a rattler);
+    3 moves within 2 D_max of the left wall at frame 1. At frame 1 the never-rattlers are 0–3,
+    the interior grains all but 3, and the rattlers (4, 5) carry (100 + 360)/560 of Σ|θ|; at
+    frame 0 grain 4 was not yet a rattler. Mean, median and trimmed mean against numpy/scipy."""
+    from scipy.stats import trim_mean
+
+    deg = np.array([10.0, -20.0, 30.0, 40.0, 100.0, 360.0])
+    rot = np.vstack([np.zeros(6), np.radians(deg)])
+    pos = np.zeros((2, 6, 2))
+    pos[:, :, 0] = np.arange(6) * 3e-3
+    pos[1, 3] = (-0.098, 0.0)  # 2 mm from the left wall at −0.1 (2 D_max = 4 mm)
+    walls = np.tile([-0.1, 0.1, -0.1, 0.1], (2, 1))
+    ring = [[0, 1], [1, 2], [2, 3], [3, 0]]
+    contacts = [{"pair": np.array(ring + [[0, 4], [1, 4]], np.int32)}, {"pair": np.array(ring + [[4, 0]], np.int32)}]
+    run = HandRun(position=pos, rotation=rot, walls=walls, contacts=contacts)
+    d = st.rotation_statistics(run)
+    pops = d["populations"][1].split(",")
+    assert pops == ["all", "never_rattler", "interior"]
+    i = {p: pops.index(p) for p in pops}
+    size = d["population_size"][1]
+    np.testing.assert_array_equal(size[:, 0], [6, 5, 6])
+    np.testing.assert_array_equal(size[:, 1], [6, 4, 5])
+    a = np.abs(deg)
+    for pop, members in (("all", a), ("never_rattler", a[:4]), ("interior", a[[0, 1, 2, 4, 5]])):
+        assert d["mean_abs_deg"][1][i[pop], 1] == pytest.approx(members.mean())
+        assert d["median_abs_deg"][1][i[pop], 1] == pytest.approx(np.median(members))
+        assert d["trimmed_mean_abs_deg"][1][i[pop], 1] == pytest.approx(trim_mean(members, 0.05))
+    assert d["rattler_share"][1][1] == pytest.approx(460.0 / 560.0)
+    assert d["ever_rattler_fraction"][1][0] == pytest.approx(1 / 6) and d["ever_rattler_fraction"][1][1] == pytest.approx(2 / 6)
+    # a 5 % trimmed mean of 40 values cuts two at each end
+    v = np.arange(40.0)
+    v[-1] = 1e6
+    assert st.trimmed_mean(v) == pytest.approx(np.mean(np.sort(v)[2:-2]))
 
 
 def test_rotations_in_degrees_and_histogram_covering_every_grain():

@@ -11,11 +11,24 @@ Pair estimators (take branches l and local variables δl of one neighbour defini
   symmetric gradient (the isotropic form carries no rotation).
 
 Frame estimators (need no pairs):
-- ``boundary``: from the walls, the continuum reference: δa = diag(ΔW/W_a, ΔH/H_a).
+- ``boundary``: from the walls, the paper's continuum reference: δa = diag(ΔW/W_a, ΔH/H_a).
+  Frictionless axis-aligned walls see normal strains only: a shear of the interior (ε_xy ≠ 0, a
+  shear band) is invisible to them.
+- ``sample``: the least-squares affine fit of every centre's displacement over the increment,
+  δu_i ≈ δa x_i + c: δa = (Σ δũ ⊗ x̃)(Σ x̃ ⊗ x̃)⁻¹ with x̃, δũ the deviations from the grains'
+  means (unweighted: each grain one point). The full tensor (ε_xy and the sample's rigid
+  rotation included): the continuum the sample itself follows.
+- ``interior``: the same fit over the grains farther than ``INTERIOR_MARGIN`` = 2 D_max from
+  every wall at frame a (D_max the largest grain diameter): the continuum away from the walls'
+  own disturbance. These three are the continuum *references* every distribution is compared
+  with (:mod:`gkin.analysis.evaluate`).
 - ``bagi`` (Bagi 1996): the area average over the Delaunay triangulation of the centres of the
-  gradient of the piecewise-linear interpolation of the displacements, δa = (1/A) Σ_T A_T ∇u_T
-  (= (1/A) ∮ u ⊗ n ds over the triangulated domain: exact for any affine field), over the
-  triangles that are local arrays (below).
+  gradient of the piecewise-linear interpolation of the displacements, δa = (1/A) Σ_T A_T ∇u_T,
+  over the triangles that are local arrays (below). Over the whole triangulation that is
+  (1/A) ∮ u ⊗ n ds around its convex hull, Bagi's boundary integral; with the slivers and long
+  hull triangles removed it is the same integral around the kept triangles' union, which has
+  holes where slivers were: no longer the hull's boundary integral, but still exact for any
+  affine field (every triangle's gradient is the field's).
 - ``local_array``: the gradient of each Delaunay triangle (Section 3.4), returned per triangle
   with its area; its area-weighted mean is ``bagi``.
 
@@ -42,6 +55,7 @@ DIM = 2
 MAX_CONDITION = 1e4
 MIN_TRIANGLE_QUALITY = 0.1
 MAX_EDGE_FACTOR = 2.0
+INTERIOR_MARGIN = 2.0  # × D_max from every wall
 
 
 def _branches(name, l, dl):
@@ -91,6 +105,42 @@ def boundary(inc) -> np.ndarray:
     return np.diag([(Wb - Wa) / Wa, (Hb - Ha) / Ha])
 
 
+def affine_fit(positions, displacements, mask=None) -> np.ndarray:
+    """The gradient δa of the least-squares affine fit δu ≈ δa x + c of the displacements of the
+    grains in ``mask`` (default: all): δa = (Σ δũ ⊗ x̃)(Σ x̃ ⊗ x̃)⁻¹, deviations from the means
+    (the module docstring's ``sample``)."""
+    x = np.asarray(positions, dtype=float).reshape(-1, 2)
+    u = np.asarray(displacements, dtype=float).reshape(-1, 2)
+    if mask is not None:
+        x, u = x[mask], u[mask]
+    if len(x) < 3:
+        raise ValueError(f"affine fit: needs at least 3 grains, got {len(x)}")
+    xt, ut = x - x.mean(axis=0), u - u.mean(axis=0)
+    H = xt.T @ xt
+    cond = condition_number(xt)
+    if not cond <= MAX_CONDITION:
+        raise ValueError(f"affine fit: the {len(x)} centres are nearly collinear (condition number {cond:.2g})")
+    return np.linalg.solve(H.T, (ut.T @ xt).T).T
+
+
+def sample(inc) -> np.ndarray:
+    """The continuum the whole sample follows: :func:`affine_fit` of every centre."""
+    return affine_fit(inc.position, inc.displacement)
+
+
+def interior_grains(inc, margin: float = INTERIOR_MARGIN) -> np.ndarray:
+    """Mask (N,) of the grains whose centre is farther than ``margin`` D_max from every wall at
+    frame a (D_max = 2 max R)."""
+    x, w = inc.position, inc.walls_a
+    gap = margin * 2.0 * float(np.max(inc.radius))
+    return (x[:, 0] - w[0] > gap) & (w[1] - x[:, 0] > gap) & (x[:, 1] - w[2] > gap) & (w[3] - x[:, 1] > gap)
+
+
+def interior(inc) -> np.ndarray:
+    """The continuum away from the walls: :func:`affine_fit` of the :func:`interior_grains`."""
+    return affine_fit(inc.position, inc.displacement, interior_grains(inc))
+
+
 def local_arrays(positions, radii=None):
     """The Delaunay triangles of the centres that are local arrays (see the module docstring):
     (simplices (T,3), areas (T,), quality (T,)), slivers and over-long edges removed."""
@@ -136,7 +186,12 @@ def gkin_strain_estimators():
         StrainEstimator("best_fit", pairs=best_fit, doc="eqs. 2–6: least-squares fit of δa to δl"),
         StrainEstimator("isotropic", pairs=isotropic, affine_error=0.1,
                         doc="eq. 7, l₀² = mean squared branch length: exact on isotropic fabrics only"),
-        StrainEstimator("boundary", frame=boundary, diagonal_only=True, doc="from the walls (continuum reference)"),
+        StrainEstimator("boundary", frame=boundary, diagonal_only=True,
+                        doc="from the walls: diag(ΔW/W, ΔH/H) (the paper's continuum reference)"),
+        StrainEstimator("sample", frame=sample,
+                        doc="least-squares affine fit of every centre's displacement (full tensor: a reference)"),
+        StrainEstimator("interior", frame=interior,
+                        doc="the same fit over the grains farther than 2 D_max from every wall (a reference)"),
         StrainEstimator("bagi", frame=lambda inc: bagi(inc.position, inc.displacement, inc.radius), version="2",
                         doc="Bagi 1996: area average over the local arrays (Delaunay, slivers out)"),
         StrainEstimator("local_array", frame=lambda inc: bagi(inc.position, inc.displacement, inc.radius),

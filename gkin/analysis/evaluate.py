@@ -6,8 +6,14 @@ Increments are consecutive frames (a, a+1), or (a, a+w) with w frames = ``strain
 version, parameters) of every item it involves, and ``frames`` (I, 2) of its increments:
 
 - ``distribution/<neighbours>/<variable>``: local normal and shear strain by orientation (I, bins)
-  — count, mean, std —, the eq. 9 prediction of the ``reference`` estimator binned the same way,
-  the reference's continuum curves, and the discrepancy (I,) from that binned prediction.
+  — count, mean, std —; and for each continuum *reference* (``REFERENCES``: ``boundary``, the
+  walls, the paper's; ``sample``, the affine fit of every centre; ``interior``, the same away
+  from the walls — :mod:`gkin.analysis.estimators`; their order is the scalar ``references``),
+  the affine prediction δa l of its gradient over the same pairs binned the same way
+  (``uniform_*_mean``, (I, reference, bins)), its continuum curves (``continuum_*``) and the
+  discrepancy from it (``discrepancy``, both components, and ``discrepancy_normal``, the
+  normal one alone: (I, reference)). A reference that cannot be formed on an increment (no
+  grain away from the walls) is NaN there.
 - ``estimate/<neighbours>/<variable>/<estimator>``: gradient (I, 2, 2) of each pair estimator.
 - ``estimator/<estimator>``: gradient (I, 2, 2) of each frame estimator (+ its fields: per grain
   (I, N); per triangle, concatenated over the increments with ``triangle_offsets`` (I + 1,): the
@@ -38,7 +44,8 @@ from gkin.store import open_store
 from gkin.store.entries import begin_entry, complete_entry, fail_entry, is_current
 from gkin.store.integrity import check_run
 
-REFERENCE = "boundary"
+REFERENCE = "boundary"  # the paper's continuum, the first reference
+REFERENCES = ("boundary", "sample", "interior")
 
 
 @dataclass
@@ -74,13 +81,19 @@ class _Context:
         a, b = self.increments[k]
         self.k = k
         self.inc = from_run(self.run, a, b)
-        self._pairs, self._dl, self._frame_grad = {}, {}, {}
+        self._pairs, self._dl, self._frame_grad, self._branches = {}, {}, {}, {}
         return self.inc
 
     def pairs(self, nd):
         if nd.label not in self._pairs:
             self._pairs[nd.label] = np.asarray(nd.item.find(self.inc), dtype=np.int64).reshape(-1, 2)
         return self._pairs[nd.label]
+
+    def branch_geometry(self, nd):
+        """The branches of ``nd``'s pairs binned by orientation, once per increment."""
+        if nd.label not in self._branches:
+            self._branches[nd.label] = dist_mod.Branches(self.inc.branches(self.pairs(nd)), self.bins)
+        return self._branches[nd.label]
 
     def dl(self, nd, var):
         key = (nd.label, var.label)
@@ -89,9 +102,17 @@ class _Context:
         return self._dl[key]
 
     def frame_grad(self, est):
+        """The frame estimator's gradient of the loaded increment (its refusal, a ValueError,
+        raised again at every call without recomputing)."""
         if est.label not in self._frame_grad:
-            self._frame_grad[est.label] = np.asarray(est.item.from_frame(self.inc), dtype=float)
-        return self._frame_grad[est.label]
+            try:
+                self._frame_grad[est.label] = np.asarray(est.item.from_frame(self.inc), dtype=float)
+            except ValueError as e:
+                self._frame_grad[est.label] = e
+        got = self._frame_grad[est.label]
+        if isinstance(got, ValueError):
+            raise got
+        return got
 
 
 def frame_spacing(params: dict) -> tuple[float, float]:
@@ -136,7 +157,7 @@ def select(regs, plugins=None) -> list:
     """Restrict to the named items (label, name or plugin name); errors name what is wrong.
 
     Naming only variables or estimators keeps every neighbour definition to combine them with
-    (and the reverse); the continuum reference (``boundary``) is always kept.
+    (and the reverse); the continuum references (``REFERENCES``) are always kept.
     """
     if not plugins:
         return regs
@@ -158,8 +179,9 @@ def select(regs, plugins=None) -> list:
                 raise plugins_mod.PluginError(
                     f"variable = {v.label!r}: defined on contact pairs only, but no contact neighbour "
                     f"definition is selected (add 'contact')")
-    if not any(r.label == REFERENCE for r in chosen):
-        chosen += [r for r in regs if r.label == REFERENCE]
+    for name in REFERENCES:
+        if not any(r.kind == "estimator" and r.label == name for r in chosen):
+            chosen += [r for r in regs if r.kind == "estimator" and r.label == name]
     return chosen
 
 
@@ -170,6 +192,28 @@ def _gradient_result(g) -> dict:
     return {"gradient": (("row", "col"), g), "strain": (("row", "col"), 0.5 * (g + g.T))}
 
 
+def _against_references(ctx, refs, br, d, bins) -> dict:
+    """The continuum curves, the binned affine prediction and the discrepancies of a
+    distribution ``d`` of the branches ``br`` (:class:`~gkin.analysis.distributions.Branches`)
+    against each reference (module docstring)."""
+    curves = {k: np.full((len(refs), bins), np.nan) for k in ("cn", "cs", "un", "us")}
+    disc, disc_n = np.full(len(refs), np.nan), np.full(len(refs), np.nan)
+    for i, ref in enumerate(refs):
+        try:
+            g = ctx.frame_grad(ref)
+        except ValueError:  # e.g. no grain away from the walls: this reference is undefined here
+            continue
+        c = dist_mod.continuum_curves(g, bins)
+        u = br.prediction(g)
+        curves["cn"][i], curves["cs"][i], curves["un"][i], curves["us"][i] = c["normal"], c["shear"], u["normal"], u["shear"]
+        disc[i] = dist_mod.discrepancy(d, u)
+        disc_n[i] = dist_mod.discrepancy(d, u, ("normal",))
+    dims = ("reference", "bin")
+    return {"continuum_normal": (dims, curves["cn"]), "continuum_shear": (dims, curves["cs"]),
+            "uniform_normal_mean": (dims, curves["un"]), "uniform_shear_mean": (dims, curves["us"]),
+            "discrepancy": (("reference",), disc), "discrepancy_normal": (("reference",), disc_n)}
+
+
 def entries_for(regs, bins: int = 36) -> list[Entry]:
     """Every increment entry of the registered items (see the module docstring)."""
     nds = [r for r in regs if r.kind == "neighbours"]
@@ -177,7 +221,7 @@ def entries_for(regs, bins: int = 36) -> list[Entry]:
     ests = [r for r in regs if r.kind == "estimator"]
     pair_ests = [e for e in ests if e.item.pairs is not None]
     frame_ests = [e for e in ests if e.item.frame is not None]
-    ref = next((e for e in frame_ests if e.label == REFERENCE), None)
+    refs = [e for name in REFERENCES for e in frame_ests if e.label == name]
     centres_deg = dist_mod.bin_centres(bins)
     out = []
     for nd in nds:
@@ -186,29 +230,29 @@ def entries_for(regs, bins: int = 36) -> list[Entry]:
                 continue
 
             def distribution(ctx, nd=nd, var=var):
-                l = ctx.inc.branches(ctx.pairs(nd))
-                d = dist_mod.orientation_distribution(l, ctx.dl(nd, var), bins)
+                br = ctx.branch_geometry(nd)
+                d = br.distribution(ctx.dl(nd, var))
                 res = {f"local_{k}": (("bin",), d[k]) for k in
                        ("count", "normal_mean", "normal_std", "shear_mean", "shear_std")}
-                res["pairs"] = ((), np.int64(len(l)))
-                if ref is not None:
-                    g = ctx.frame_grad(ref)
-                    c = dist_mod.continuum_curves(g, bins)
-                    u = dist_mod.prediction_curves(l, g, bins)
-                    res.update({"continuum_normal": (("bin",), c["normal"]), "continuum_shear": (("bin",), c["shear"]),
-                                "uniform_normal_mean": (("bin",), u["normal"]),
-                                "uniform_shear_mean": (("bin",), u["shear"]),
-                                "discrepancy": ((), np.float64(dist_mod.discrepancy(d, u)))})
+                res["pairs"] = ((), np.int64(len(br.length)))
+                if refs:
+                    res.update(_against_references(ctx, refs, br, d, bins))
                 return res
 
-            sig = _sig(nd, var, *([ref] if ref else []))
+            sig = _sig(nd, var, *refs)
             sig["bins"] = bins
-            sig["discrepancy"] = "from the eq. 9 prediction binned over the same pairs"  # (was: the curves)
-            out.append(Entry(f"distribution/{nd.label}/{var.label}", sig, per_increment=distribution,
-                             whole=lambda ctx: {"orientation_deg": (("bin",), centres_deg)}))
+            # (was: from the curves at the bin centres; then the boundary alone, with δε l)
+            sig["discrepancy"] = "from each reference's affine prediction δa l binned over the same pairs"
+
+            def whole(ctx, labels=",".join(r.label for r in refs)):
+                return {"orientation_deg": (("bin",), centres_deg), "references": ((), labels)}
+
+            out.append(Entry(f"distribution/{nd.label}/{var.label}", sig, per_increment=distribution, whole=whole))
             for est in (e for e in pair_ests if e.item.takes(nd.item, var.item)):
                 def estimate(ctx, nd=nd, var=var, est=est):
                     p = ctx.pairs(nd)
+                    if len(p) == 0:  # no pair at this increment (an empty shell): undefined, not an error
+                        return _gradient_result(np.full((2, 2), np.nan))
                     return _gradient_result(est.item.from_pairs(ctx.inc.branches(p), ctx.dl(nd, var)))
 
                 out.append(Entry(f"estimate/{nd.label}/{var.label}/{est.label}", _sig(nd, var, est),

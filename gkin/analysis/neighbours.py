@@ -2,17 +2,25 @@
 
 - ``contact``: the stored contacts of frame a.
 - ``distance(a)``: eq. 8, d_nm ≤ (R_n + R_m)(1 + a).
-- ``radius(c)``: d_nm ≤ c·D_mean — the paper's "r ≤ 2.3 D_m" (D_mean the mean diameter).
+- ``radius(c)``: d_nm ≤ c·D_mean — the paper's "r ≤ 2.3 D_m" (D_mean the mean diameter), for
+  c in ``RADII`` (1.2 to 6): the cumulative view, every pair closer than c.
+- ``shell(lo,hi)``: lo·D_mean < d_nm ≤ hi·D_mean, between consecutive ``RADII``: the pairs at a
+  distance, which a cumulative r ≤ c mixes with all the nearer ones (where the field stops
+  being affine with distance).
 - ``delaunay``: the edges of the Delaunay triangulation of the centres (the "local array" of
   Section 3.2) no longer than ``MAX_EDGE_FACTOR`` = 2 times the sum of their grains' radii: the
   convex hull's long boundary edges (tens of diameters across a concave boundary) are not
   neighbours (the same criterion as the local arrays of :mod:`gkin.analysis.estimators`).
 
-All use a KD-tree (scipy.spatial.cKDTree) or the triangulation: O(N log N). Pairs are returned
-as an (M, 2) int64 array with n < m, sorted, each pair once.
+All use a KD-tree (scipy.spatial.cKDTree) or the triangulation: O(N log N); the registered
+radius and shell definitions share one query per increment, at the largest radius (the pairs
+and their distances, filtered for each). Pairs are returned as an (M, 2) int64 array with n < m,
+sorted, each pair once.
 """
 
 from __future__ import annotations
+
+import threading
 
 import numpy as np
 from scipy.spatial import Delaunay, cKDTree
@@ -27,7 +35,9 @@ def canonical_pairs(pairs: np.ndarray) -> np.ndarray:
     p = np.sort(np.asarray(pairs, dtype=np.int64).reshape(-1, 2), axis=1)
     if len(p) == 0:
         return p
-    return np.unique(p, axis=0)
+    base = int(p[:, 1].max()) + 1  # one integer per pair, in the rows' lexicographic order
+    key = np.unique(p[:, 0] * base + p[:, 1])
+    return np.column_stack([key // base, key % base])
 
 
 def distance_pairs(positions, radii, a: float) -> np.ndarray:
@@ -42,11 +52,56 @@ def distance_pairs(positions, radii, a: float) -> np.ndarray:
     return canonical_pairs(cand[keep])
 
 
+RADII = (1.2, 1.5, 2.0, 2.3, 2.6, 3.0, 4.0, 5.0, 6.0)  # c = r / D_mean of radius(c); shells between
+
+
+def pairs_within(positions, cutoff: float) -> tuple[np.ndarray, np.ndarray]:
+    """(canonical pairs (M, 2), their centre distances (M,)) of the pairs with |x_n − x_m| ≤
+    ``cutoff``; the distances computed here, so that any cutoff's pairs are those of a larger
+    one's filtered by ``d ≤ cutoff``."""
+    x = np.asarray(positions, dtype=float)
+    p = canonical_pairs(cKDTree(x).query_pairs(cutoff * (1 + 1e-9), output_type="ndarray"))
+    d = np.linalg.norm(x[p[:, 1]] - x[p[:, 0]], axis=1) if len(p) else np.zeros(0)
+    keep = d <= cutoff
+    return p[keep], d[keep]
+
+
 def radius_pairs(positions, radii, c: float) -> np.ndarray:
     """Pairs with |x_n − x_m| ≤ c · D_mean (D_mean = mean diameter = 2 mean(R))."""
-    x = np.asarray(positions, dtype=float)
-    cutoff = c * 2.0 * float(np.mean(radii))
-    return canonical_pairs(cKDTree(x).query_pairs(cutoff, output_type="ndarray"))
+    return pairs_within(positions, c * 2.0 * float(np.mean(radii)))[0]
+
+
+def shell_pairs(positions, radii, lo: float, hi: float) -> np.ndarray:
+    """Pairs with lo · D_mean < |x_n − x_m| ≤ hi · D_mean."""
+    d_mean = 2.0 * float(np.mean(radii))
+    p, d = pairs_within(positions, hi * d_mean)
+    return p[d > lo * d_mean]
+
+
+_near_cache = threading.local()  # per thread: (increment, pairs, distances, D_mean) of the last one
+
+
+def _near(inc) -> tuple[np.ndarray, np.ndarray, float]:
+    """The pairs of ``inc`` within the largest registered radius and their distances, computed
+    once per increment (per thread)."""
+    got = getattr(_near_cache, "last", None)
+    if got is None or got[0] is not inc:
+        d_mean = 2.0 * float(np.mean(inc.radius))
+        p, d = pairs_within(inc.position, RADII[-1] * d_mean)
+        got = _near_cache.last = (inc, p, d, d_mean)
+    return got[1], got[2], got[3]
+
+
+def _radius(inc, c: float) -> np.ndarray:
+    p, d, d_mean = _near(inc)
+    return p[d <= c * d_mean] if c <= RADII[-1] else radius_pairs(inc.position, inc.radius, c)
+
+
+def _shell(inc, lo: float, hi: float) -> np.ndarray:
+    p, d, d_mean = _near(inc)
+    if hi > RADII[-1]:
+        return shell_pairs(inc.position, inc.radius, lo, hi)
+    return p[(d > lo * d_mean) & (d <= hi * d_mean)]
 
 
 def delaunay_pairs(positions, radii=None) -> np.ndarray:
@@ -70,9 +125,9 @@ def gkin_neighbour_definitions():
         *[NeighbourDefinition("distance", lambda inc, a: distance_pairs(inc.position, inc.radius, a),
                               params={"a": a}, doc="eq. 8: d ≤ (R_n + R_m)(1 + a)")
           for a in (0.1, 0.2)],
-        *[NeighbourDefinition("radius", lambda inc, c: radius_pairs(inc.position, inc.radius, c),
-                              params={"c": c}, doc="d ≤ c · D_mean")
-          for c in (1.2, 1.5, 2.0, 2.3, 2.6, 3.0)],
+        *[NeighbourDefinition("radius", _radius, params={"c": c}, doc="d ≤ c · D_mean") for c in RADII],
+        *[NeighbourDefinition("shell", _shell, params={"lo": lo, "hi": hi}, doc="lo · D_mean < d ≤ hi · D_mean")
+          for lo, hi in zip(RADII[:-1], RADII[1:])],
         NeighbourDefinition("delaunay", lambda inc: delaunay_pairs(inc.position, inc.radius), version="2",
                             doc="Delaunay edges of the centres no longer than 2 (R_n + R_m)"),
     ]
