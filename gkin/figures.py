@@ -6,10 +6,12 @@ evaluated) and returns a :class:`matplotlib.figure.Figure`:
 - :func:`strain_vs_orientation` — local normal (top) and shear (bottom) strain versus branch
   orientation, one curve per neighbour definition / local variable, the continuum curve overlaid
   (Figs. 3, 6, 7); ``polar=True`` draws the same as rose diagrams.
-- :func:`rotation_histogram` (Fig. 4), :func:`mean_rotation` (Fig. 5).
+- :func:`rotation_histogram` (Fig. 4), :func:`mean_rotation` (Fig. 5), :func:`rotation_populations`
+  (mean, median and trimmed mean of every grain, the never-rattlers and the interior).
 - :func:`sliding_vs_orientation` (Fig. 8), :func:`contact_changes` (lost and created).
 - :func:`macro_response` — stress ratio σ₁/σ₃ and volumetric strain versus axial strain.
-- :func:`discrepancy_vs_distance` — which r/D_m makes the local field the continuum's.
+- :func:`discrepancy_vs_distance` — which r/D_m makes the local field the continuum's, against
+  each continuum reference, cumulative and in shells.
 - :func:`snapshot` — the grains coloured by rotation or non-affine displacement, force chains
   as lines of width ∝ normal force.
 
@@ -27,9 +29,10 @@ from matplotlib import rc_context
 from matplotlib.collections import EllipseCollection, LineCollection, PolyCollection
 from matplotlib.figure import Figure
 
-from gkin.analysis.distributions import discrepancy
+from gkin.analysis import continuum as disc
+from gkin.analysis.continuum import distribution_entries  # noqa: F401  (figures.distribution_entries)
 from gkin.analysis.increment import increment_axial_strain  # noqa: F401  (figures.increment_axial_strain)
-from gkin.analysis.statistics import rotation_edges
+from gkin.analysis.statistics import POPULATIONS, rotation_edges
 
 STYLE = {
     "font.size": 9, "axes.titlesize": 9, "axes.labelsize": 9, "legend.fontsize": 7,
@@ -65,31 +68,16 @@ def _label(run) -> str:
     return f"{engine.upper()} {material}, {c} ({run.id[:6]})"
 
 
-def _entry(run, path):
-    try:
-        return run.analysis(path)
-    except KeyError:
-        return None
-
-
-def distribution_entries(run) -> list[str]:
-    """The stored distribution entries of a run: 'neighbours/variable' paths."""
-    if "analysis/distribution" not in run.g:
-        return []
-    g = run.g["analysis/distribution"]
-    out = []
-    for nd, sub in g.groups():
-        for var, e in sub.groups():
-            if e.attrs.get("status") == "complete":
-                out.append(f"{nd}/{var}")
-    return sorted(out)
+_entry = disc.entry
+REFERENCE_STYLES = {"boundary": {"color": "black", "lw": 2.0, "ls": "--"},
+                    "sample": {"color": "0.45", "lw": 2.0, "ls": "-."},
+                    "interior": {"color": "0.65", "lw": 1.5, "ls": ":"}}
+REFERENCE_NAMES = {"boundary": "walls (boundary)", "sample": "sample's affine fit", "interior": "interior's affine fit"}
 
 
 def _increment_strain(run, d) -> np.ndarray:
-    """ΔH/H_a of each stored increment of an entry (its ``frames``):
-    :func:`gkin.analysis.increment.increment_axial_strain`."""
-    fr = np.asarray(d["frames"], dtype=np.int64)
-    return increment_axial_strain(run.series("axial_strain"), fr[:, 0], fr[:, 1])
+    """ΔH/H_a of each stored increment of an entry (its ``frames``)."""
+    return disc.increment_strain(run, d)
 
 
 def _mean_over(d, key, sel, scale=None):
@@ -102,22 +90,42 @@ def _mean_over(d, key, sel, scale=None):
         return np.nanmean(v, axis=0) if np.any(sel) else np.full(d[key].shape[1], np.nan)
 
 
-def strain_vs_orientation(run, combos=None, increments=None, polar: bool = False) -> Figure:
+def _shear_note(run, sel=None) -> str:
+    """'ε_xy/ε_a = m ± s' of the sample's affine fit over the increments, for a legend."""
+    r = disc.shear_ratio(run, "sample")
+    if r is None or not len(r):
+        return ""
+    r = r if sel is None else r[sel[: len(r)]] if len(sel) == len(r) else r
+    return f", ε_xy/ε_a = {np.nanmean(r):+.2f} (±{np.nanstd(r):.2f} over increments)"
+
+
+# Figs. 3/6/7's curves, the rate form first: eq. 1 is a rate (the paper's meaning), its first
+# order next; the exact finite-rotation form follows the material points that touched, not the
+# contact, and is opened by R(δθ_m² + δθ_n²)/(2|l|) per increment (a bias that fades only as the
+# increment's rotations do)
+DEFAULT_COMBOS = ("contact/contact_point_rate", "contact/contact_point_linear", "contact/centres",
+                  "radius(c=2.3)/centres", "contact/contact_point")
+COMBO_NAMES = {"contact/contact_point_rate": "contact points, eq. 1 rate form",
+               "contact/contact_point_linear": "contact points, eq. 1 first order",
+               "contact/contact_point": "material points that touched (exact rotations; biased open)",
+               "contact/centres": "centres of grains in contact", "radius(c=2.3)/centres": "centres, r ≤ 2.3 D_m"}
+
+
+def strain_vs_orientation(run, combos=None, increments=None, polar: bool = False,
+                          references=("boundary", "sample")) -> Figure:
     """Figs. 3, 6, 7: local strain vs orientation for the given 'neighbours/variable' combos
-    (default: contact/contact_point — eq. 1 with exact rotations over the stored increment —,
-    contact/contact_point_linear — eq. 1 as printed —, contact/contact_point_rate — eq. 1's
-    rate form, its limit for small increments —, contact/centres, radius(c=2.3)/centres), with
-    the continuum (boundary) curve, **per unit axial strain**: each increment's bin means divided
-    by its axial strain ΔH/H_a (:func:`gkin.analysis.increment.increment_axial_strain`), then averaged over the chosen
-    increments (default: all) — so that curves from increments of different sizes are comparable
-    (see ``run/increment_convergence``: the exact form is not converged at 0.5 % increments).
-    Each curve has its own line style and marker: for disks the first-order form's normal curve
-    is the centres' exactly (ω × r is normal to n) and would otherwise hide it."""
-    combos = combos or [c for c in ("contact/contact_point", "contact/contact_point_linear",
-                                    "contact/contact_point_rate", "contact/centres", "radius(c=2.3)/centres")
-                        if c in distribution_entries(run)]
+    (default ``DEFAULT_COMBOS``: eq. 1's rate form first — eq. 1 is a rate —, then its first
+    order, the centres of grains in contact and of neighbours within 2.3 D_m, and last the exact
+    finite-rotation form, which follows the material points that touched and is biased open by
+    R(δθ_m² + δθ_n²)/(2|l|): ``run/increment_convergence`` measures it), with the continuum curves
+    of the ``references`` (the walls, the paper's; the sample's own affine fit, which sees the
+    shear the walls cannot, its ε_xy/ε_a in the legend), **per unit axial strain**: each
+    increment's bin means divided by its axial strain ΔH/H_a, then averaged over the chosen
+    increments (default: all). Each curve has its own line style and marker: for disks the
+    first-order form's normal curve is the centres' exactly (ω × r is normal to n)."""
+    combos = combos or [c for c in DEFAULT_COMBOS if c in distribution_entries(run)]
     with house_style():
-        fig = _figure(6.0, 5.0)
+        fig = _figure(6.0, 5.6)
         kw = {"projection": "polar"} if polar else {}
         axes = [fig.add_subplot(2, 1, 1, **kw), fig.add_subplot(2, 1, 2, **kw)]
         cont = None
@@ -128,21 +136,25 @@ def strain_vs_orientation(run, combos=None, increments=None, polar: bool = False
             n = d["local_normal_mean"].shape[0]
             sel = np.zeros(n, bool)
             sel[list(range(n)) if increments is None else increments] = True
-            dea = _increment_strain(run, d)
             th = d["orientation_deg"]
             x = np.radians(np.concatenate([th, th + 180])) if polar else th
             style = CURVE_STYLES[len(axes[0].lines) % len(CURVE_STYLES)]
             for ax, key in zip(axes, ("normal", "shear")):
-                y = _mean_over(d, f"local_{key}_mean", sel, dea)
-                ax.plot(x, np.concatenate([y, y]) if polar else y, label=combo,
+                y = disc.mean_per_strain(run, d, f"local_{key}_mean", sel=sel)
+                ax.plot(x, np.concatenate([y, y]) if polar else y, label=COMBO_NAMES.get(combo, combo),
                         **(style if not polar else {"ls": style["ls"]}))
-            cont, csel, cdea = d, sel, dea
+            cont, csel = d, sel
         if cont is not None:
             th = cont["orientation_deg"]
             x = np.radians(np.concatenate([th, th + 180])) if polar else th
-            for ax, key in zip(axes, ("normal", "shear")):
-                y = _mean_over(cont, f"continuum_{key}", csel, cdea)
-                ax.plot(x, np.concatenate([y, y]) if polar else y, label="continuum (boundary)", **CONTINUUM)
+            for ref in references:
+                note = _shear_note(run, csel) if ref == "sample" else " (normal strains only)" if ref == "boundary" else ""
+                for ax, key in zip(axes, ("normal", "shear")):
+                    y = disc.mean_per_strain(run, cont, f"continuum_{key}", ref, csel)
+                    if y is None:
+                        break
+                    ax.plot(x, np.concatenate([y, y]) if polar else y,
+                            label=f"continuum: {REFERENCE_NAMES.get(ref, ref)}{note}", **REFERENCE_STYLES.get(ref, {}))
             fr = np.asarray(cont["frames"])[csel]
             ea = run.series("axial_strain")
             span = (f"increments of {np.mean(ea[fr[:, 1]] - ea[fr[:, 0]]):.2%} over ε_a "
@@ -159,10 +171,8 @@ def strain_vs_orientation(run, combos=None, increments=None, polar: bool = False
                 ax.set_xlabel("branch orientation (°)")
                 ax.set_xlim(0, 180)
                 ax.set_xticks(range(0, 181, 30))
-        if polar:
-            axes[0].legend(loc="upper left", bbox_to_anchor=(1.05, 1.0), fontsize=7)
-        else:
-            axes[0].legend(loc="best")
+        handles, labels = axes[0].get_legend_handles_labels()
+        fig.legend(handles, labels, loc="outside lower center", ncols=2, fontsize=6.5)
         fig.suptitle(f"local strain vs orientation — run {_label(run)}\n{span}", fontsize=10)
     return fig
 
@@ -193,28 +203,31 @@ def estimates(run, paths, reference: str = "estimator/boundary") -> Figure:
 
 def increment_convergence(run) -> Figure:
     """Contact-point curves (eq. 1) per unit axial strain at the increment sizes of
-    ``run/increment_convergence``: exact rotations at each size, the first-order form at the
-    largest, the rate form at the finest."""
+    ``run/increment_convergence``: the rate form (velocities at each increment's first frame),
+    the first-order form at each size, and the exact finite-rotation form at each size — labelled
+    as what it follows, the material points that touched, opened by R(δθ_m² + δθ_n²)/(2|l|)."""
     d = run.analysis("run/increment_convergence")
     forms = str(d["forms"]).split(",")
     th = d["orientation_deg"]
     size = d["increment_strain"]
     with house_style():
-        fig = _figure(6.0, 5.0)
+        fig = _figure(6.0, 5.6)
         axes = [fig.add_subplot(2, 1, 1), fig.add_subplot(2, 1, 2)]
         for ax, key in zip(axes, ("normal_per_strain", "shear_per_strain")):
+            ax.plot(th, d[key][forms.index("rate"), 0], color="k", lw=2, label="eq. 1, rate form (velocities)")
             for j in range(len(size)):
                 if np.isfinite(size[j]):
-                    ax.plot(th, d[key][forms.index("exact"), j], marker=".", label=f"exact, Δε_a = {size[j]:.2%}")
-            big = int(np.nanargmax(size)) if np.isfinite(size).any() else 0
-            ax.plot(th, d[key][forms.index("linear"), big], ls="--", label=f"first order, Δε_a = {size[big]:.2%}")
-            ax.plot(th, d[key][forms.index("rate"), 0], ls=":", color="k", label="rate form (velocities)")
+                    ax.plot(th, d[key][forms.index("linear"), j], marker=".", label=f"eq. 1, first order, Δε_a = {size[j]:.2%}")
+            for j in range(len(size)):
+                if np.isfinite(size[j]):
+                    ax.plot(th, d[key][forms.index("exact"), j], ls=":", lw=1,
+                            label=f"material points (exact rotations), Δε_a = {size[j]:.2%}")
             ax.set_xlim(0, 180)
             ax.set_xticks(range(0, 181, 30))
         axes[0].set_title("contact points: δc·n/|l| per unit ΔH/H")
         axes[1].set_title("δc·t/|l| per unit ΔH/H")
         axes[1].set_xlabel("branch orientation (°)")
-        axes[0].legend(fontsize=7)
+        fig.legend(*axes[0].get_legend_handles_labels(), loc="outside lower center", ncols=2, fontsize=6.5)
         fig.suptitle(f"convergence with increment size — run {_label(run)}", fontsize=10)
     return fig
 
@@ -272,46 +285,78 @@ def mean_rotation(runs) -> Figure:
     return fig
 
 
-def sliding_vs_orientation(runs, frames=None) -> Figure:
-    """Fig. 8: the distribution of sliding contacts (at the Coulomb limit) versus contact
-    orientation — their number per 5° bin, mean over the frames ≥ 1 (the strain window in each
-    legend entry: a main run's whole test, a branch's increment) — and, below, the fraction of the
-    contacts of each bin that slide. A contact-dynamics run's stored forces are means over
-    its averaging window, at the limit only for a contact that slid the whole window the same
-    way: its contacts slipping at the frame's last step (the engine's status) are drawn too,
-    dashed, in the run's colour."""
+def rotation_populations(runs) -> Figure:
+    """Rotations that measure the material: mean (solid), median (dashed) and 5 % trimmed mean
+    (dotted) of |rotation| versus axial strain, one panel per population of ``run/rotation`` —
+    every grain; the grains never rattlers over the window 0…ε_a (a free grain's spin grows with
+    time, not strain); the grains away from the walls (> 2 D_max)."""
     with house_style():
-        fig = _figure(5.5, 5.5)
-        a1, a2 = fig.add_subplot(2, 1, 1), fig.add_subplot(2, 1, 2)
-        dashed = False
+        fig = _figure(9.0, 3.6)
+        axes = fig.subplots(1, len(POPULATIONS), sharey=True)
+        for run in runs:
+            d = _entry(run, "run/rotation")
+            if d is None or "mean_abs_deg" not in d:
+                continue
+            pops = str(d["populations"]).split(",")
+            ea = 100 * np.asarray(d["axial_strain"])
+            colour = None
+            for ax, pop in zip(axes, POPULATIONS):
+                if pop not in pops:
+                    continue
+                i = pops.index(pop)
+                (line,) = ax.plot(ea, d["mean_abs_deg"][i], color=colour,
+                                  label=_label(run) if pop == POPULATIONS[0] else None)
+                colour = line.get_color()
+                ax.plot(ea, d["median_abs_deg"][i], ls="--", color=colour)
+                ax.plot(ea, d["trimmed_mean_abs_deg"][i], ls=":", color=colour)
+        for ax, pop in zip(axes, POPULATIONS):
+            ax.set_title({"all": "every grain", "never_rattler": "never a rattler so far",
+                          "interior": "away from the walls (> 2 D_max)"}[pop], fontsize=8)
+            ax.set_xlabel("axial strain (%)")
+        axes[0].set_ylabel("|rotation| (°): mean —, median --, trimmed ··")
+        fig.legend(loc="outside lower center", ncols=2, fontsize=6.5)
+    return fig
+
+
+def sliding_vs_orientation(runs, frames=None) -> Figure:
+    """Fig. 8: the contacts sliding at the frame's step versus contact orientation — one
+    definition for both engines (``run/sliding``: the DEM's Coulomb test on its stored forces,
+    contact dynamics' slipping flag at its last step; the definition is in the title) — their
+    number per 5° bin, mean over the frames ≥ 1 (the strain window in each legend entry); below,
+    the fraction of each bin's contacts that slide; and, last, every contact's normal per bin
+    over the mean bin (1: isotropic): the texture a peak of the counts may only follow."""
+    with house_style():
+        fig = _figure(5.8, 7.2)
+        a1, a2, a3 = fig.add_subplot(3, 1, 1), fig.add_subplot(3, 1, 2), fig.add_subplot(3, 1, 3)
+        defs = set()
         for run in runs:
             d = _entry(run, "run/sliding")
             if d is None:
                 continue
+            defs.add("contact dynamics: slipping at the frame's last step" if run.params.get("engine") == "cd"
+                     else "DEM: |f_t| ≥ μ f_n at the frame's step")
             sel = slice(1, None) if frames is None else frames
             ea = np.asarray(d["axial_strain"])[sel]
             window = f" — ε_a {max(ea.min(), 0.0) + 0.0:.1%}–{ea.max():.1%}" if len(ea) else ""
             with np.errstate(invalid="ignore", divide="ignore"):
                 (line,) = a1.plot(d["orientation_deg"], np.mean(d["sliding"][sel], axis=0), marker=".",
                                   label=_label(run) + window)
-                a2.plot(d["orientation_deg"], np.nanmean(d["sliding_fraction"][sel], axis=0), marker=".",
-                        color=line.get_color())
-                slip = d["slipping"][sel]
-                if run.params.get("engine") == "cd":  # (a DEM run's forces are the frame's own)
-                    dashed = True
-                    cnt = d["contacts"][sel]
-                    a1.plot(d["orientation_deg"], np.mean(slip, axis=0), ls="--", color=line.get_color(),
-                            label=f"{_label(run)}: slipping")
-                    a2.plot(d["orientation_deg"], np.nanmean(np.where(cnt > 0, slip / cnt, np.nan), axis=0),
-                            ls="--", color=line.get_color())
+                cnt = d["contacts"][sel]
+                a2.plot(d["orientation_deg"], np.nansum(d["sliding"][sel], axis=0) / np.nansum(cnt, axis=0),
+                        marker=".", color=line.get_color())
+                all_c = cnt.sum(axis=0)
+                a3.plot(d["orientation_deg"], all_c / all_c.mean(), color=line.get_color())
         a1.set_ylabel("sliding contacts per bin")
-        a2.set_ylabel("fraction sliding")
-        for ax in (a1, a2):
+        a2.set_ylabel("fraction of the bin sliding")
+        a3.set_ylabel("all contacts / mean bin")
+        a3.axhline(1.0, color="0.6", lw=0.8)
+        for ax in (a1, a2, a3):
             ax.set_xlim(0, 180)
             ax.set_xticks(range(0, 181, 30))
-        a2.set_xlabel("contact orientation (°)")
-        a1.legend()
-        a1.set_title("sliding contacts (|f_t| ≥ μ f_n)" + ("; dashed: slipping at the frame's step" if dashed else ""))
+        a3.set_xlabel("contact orientation (°)")
+        fig.legend(loc="outside lower center", ncols=1, fontsize=6.5)
+        a1.set_title("sliding contacts — " + "; ".join(sorted(defs)), fontsize=8)
+        a3.set_title("every contact normal (the sample's texture)", fontsize=8)
     return fig
 
 
@@ -370,69 +415,64 @@ def macro_response(runs) -> Figure:
     return fig
 
 
-def curve_discrepancy(run, d, components=("normal", "shear")) -> float:
-    """The discrepancy (:func:`gkin.analysis.distributions.discrepancy`) between an entry's
-    local curves and the eq. 9 prediction binned over the same pairs, as the figures show them:
-    per unit axial strain, averaged over the increments (single increments' fluctuations
-    average out, as in Figs. 3, 6, 7)."""
-    sel = np.ones(d["local_normal_mean"].shape[0], bool)
-    dea = _increment_strain(run, d)
-    local = {"count": d["local_count"].sum(axis=0),
-             "normal_mean": _mean_over(d, "local_normal_mean", sel, dea),
-             "shear_mean": _mean_over(d, "local_shear_mean", sel, dea)}
-    pred = {"normal": _mean_over(d, "uniform_normal_mean", sel, dea),
-            "shear": _mean_over(d, "uniform_shear_mean", sel, dea)}
-    return discrepancy(local, pred, components)
+def curve_discrepancy(run, d, components=("normal", "shear"), reference: str = "boundary") -> float:
+    """:func:`gkin.analysis.continuum.curve_discrepancy`: D of an entry's increment-averaged
+    curves from the ``reference``'s prediction over the same pairs."""
+    return disc.curve_discrepancy(run, d, components, reference)
 
 
-def discrepancy_by_neighbours(run, components=("normal", "shear")) -> dict[str, float]:
-    """The discrepancy of the increment-averaged curves (:func:`curve_discrepancy`) for every
-    stored 'neighbours/centres' entry, over the given components."""
-    out = {}
-    for combo in distribution_entries(run):
-        nd, var = combo.split("/")
-        if var != "centres":
-            continue
-        d = _entry(run, f"distribution/{combo}")
-        if "uniform_normal_mean" in d:
-            out[nd] = curve_discrepancy(run, d, components)
-    return out
+def discrepancy_by_neighbours(run, components=("normal", "shear"), reference: str = "boundary") -> dict[str, float]:
+    """:func:`gkin.analysis.continuum.by_neighbours` for the centres."""
+    return disc.by_neighbours(run, components, reference)
 
 
-def radius_discrepancy(run, components=("normal", "shear")) -> tuple[np.ndarray, np.ndarray]:
-    """(c values, discrepancy) of the radius(c) definitions, c = r/D_m, sorted by c."""
-    pts = []
-    for nd, v in discrepancy_by_neighbours(run, components).items():
-        m = re.fullmatch(r"radius\(c=([0-9.eE+-]+)\)", nd)
-        if m:
-            pts.append((float(m.group(1)), v))
-    pts.sort()
-    return np.array([p[0] for p in pts]), np.array([p[1] for p in pts])
+def radius_discrepancy(run, components=("normal", "shear"), reference: str = "boundary",
+                       kind: str = "radius") -> tuple[np.ndarray, np.ndarray]:
+    """(c values, discrepancy) of the radius(c) definitions (``kind="shell"``: the shells' outer
+    radii), c = r/D_m, sorted by c."""
+    _, hi, d = disc.versus_distance(run, components, reference, kind)
+    return hi, d
 
 
-def discrepancy_vs_distance(runs) -> Figure:
-    """Discrepancy between local and continuum strain fields versus neighbour distance r/D_m: of
-    the normal (compressive/extensive) strain, the paper's criterion and the report headline's,
-    solid; of normal and shear together, dashed; contact neighbours' normal one, dotted."""
+def discrepancy_vs_distance(runs, references=("boundary", "sample", "interior")) -> Figure:
+    """Discrepancy of the centres' normal (compressive/extensive) strain — the paper's criterion
+    and the headline's — from the continuum versus neighbour distance r/D_m: one column per
+    continuum reference (the walls; the sample's affine fit; the interior's), cumulative
+    (r ≤ c: every neighbour within c) above and in shells (c_{k−1} < r ≤ c_k, drawn at their
+    mid-radius, the shell's span as a bar) below; the contact neighbours' value dotted; the
+    ``THRESHOLD`` the headline reads 'follows the continuum' from, grey."""
+    refs = [r for r in references if any(len(disc.versus_distance(run, ("normal",), r)[1]) for run in runs)]
+    refs = refs or ["boundary"]
     with house_style():
-        fig = _figure(5.5, 3.8)
-        ax = fig.add_subplot()
-        for run in runs:
-            c, d = radius_discrepancy(run, ("normal",))
-            if not len(c):
-                continue
-            (line,) = ax.plot(c, d, marker="o", label=_label(run))
-            cb, db = radius_discrepancy(run)
-            ax.plot(cb, db, ls="--", lw=0.8, color=line.get_color())
-            contact = discrepancy_by_neighbours(run, ("normal",)).get("contact")
-            if contact is not None:
-                ax.axhline(contact, ls=":", lw=1, color=line.get_color())
-        ax.set_xlabel("neighbour distance r / D_m (centres)")
-        ax.set_ylabel("discrepancy of the normal strain")
-        ax.set_ylim(bottom=0)
-        ax.legend(fontsize=7)
-        ax.set_title("which neighbours carry the continuum strain\n(dashed: normal and shear together; "
-                     "dotted: contact neighbours' normal)", fontsize=9)
+        fig = _figure(3.0 * len(refs) + 1.0, 5.6)
+        axes = fig.subplots(2, len(refs), squeeze=False, sharex=True, sharey="row")
+        colours = {}
+        for j, ref in enumerate(refs):
+            for run in runs:
+                _, c, d = disc.versus_distance(run, ("normal",), ref, "radius")
+                if not len(c):
+                    continue
+                col = colours.get(run.id)
+                (line,) = axes[0, j].plot(c, d, marker="o", ms=3, color=col, label=_label(run) if j == 0 else None)
+                colours[run.id] = line.get_color()
+                contact = disc.by_neighbours(run, ("normal",), ref).get("contact")
+                if contact is not None and np.isfinite(contact):
+                    axes[0, j].axhline(contact, ls=":", lw=0.8, color=line.get_color())
+                lo, hi, ds = disc.versus_distance(run, ("normal",), ref, "shell")
+                if len(hi):
+                    mid = 0.5 * (lo + hi)
+                    axes[1, j].errorbar(mid, ds, xerr=0.5 * (hi - lo), marker="s", ms=3, lw=1, elinewidth=0.6,
+                                        capsize=0, color=line.get_color())
+            axes[0, j].set_title(f"reference: {REFERENCE_NAMES.get(ref, ref)}", fontsize=8)
+            for ax in axes[:, j]:
+                ax.axhline(disc.THRESHOLD, color="0.6", lw=0.8)
+                ax.set_ylim(bottom=0)
+            axes[1, j].set_xlabel("neighbour distance r / D_m (centres)")
+        axes[0, 0].set_ylabel("D, cumulative r ≤ c")
+        axes[1, 0].set_ylabel("D, shell c_{k−1} < r ≤ c_k")
+        fig.legend(loc="outside lower center", ncols=2, fontsize=6.5)
+        fig.suptitle("which neighbours carry the continuum strain: discrepancy of the normal strain\n"
+                     f"(dotted: contact neighbours; grey: D = {disc.THRESHOLD:g})", fontsize=9)
     return fig
 
 

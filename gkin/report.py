@@ -1,19 +1,21 @@
 """``gkin report STORE --out DIR``: every figure the store's runs allow and a static index.html.
 
-Headline numbers (each stated with its definition on the page):
-- mean |rotation| at 20 % axial strain per material (main runs; at the frame nearest 20 %, or
-  the last one when the run stops earlier — the strain is printed);
+Headline numbers (each stated with its definition on the page, each from a stored analysis):
+- frame 0 at rest: the grains' mean velocity and rms spin·R over the loading speed (``run/state``);
+- |rotation| at 20 % axial strain per main run and population (every grain, never rattlers,
+  away from the walls): mean, median, 5 % trimmed mean, the rattlers' share of Σ|θ|; which of
+  these statistics are converged with the loading rate, from the store's rate families
+  (:mod:`gkin.analysis.rate`), the converged one quoted first;
 - dilatant or contractant per run/condition: the sign of Δε_v/Δε_a over the last 5 % of axial
-  strain of a main run, or over the whole increment of a branch (ε_v = ln(A/A₀) of the true area
-  between the walls, extension positive), with the window and Δε_v, from ``run/volumetric``;
+  strain of a main run, or over the whole increment of a branch, and over each half of that
+  window (ε_v = ln(A/A₀) of the true area between the walls, extension positive), from
+  ``run/volumetric``;
+- from which distance the centres' normal strain follows each continuum reference (the walls;
+  the sample's affine fit, with its ε_xy/ε_a; the interior's), cumulative and in shells
+  (:mod:`gkin.analysis.continuum`);
+- where sliding contacts, the fraction sliding and all contacts peak (Fig. 8 and the texture);
 - the convergence of the contact-point curves with increment size (``run/increment_convergence``);
 - the samples: their state at frame 0 and at the last frame (``gkin.analysis.state``).
-- the discrepancy of the centres' local field from the continuum — of its normal
-  (compressive/extensive) component, the paper's criterion, and of both components —, at best
-  and from the smallest c of the
-  ``radius(c)`` neighbour definitions (centres variable) whose discrepancy — of the curves per
-  unit axial strain averaged over the increments, as the figures show them — is within
-  ``TOLERANCE`` (10 %) of the best c's: where the discrepancy stops improving with distance.
 """
 
 from __future__ import annotations
@@ -25,6 +27,8 @@ from pathlib import Path
 import numpy as np
 
 from gkin import figures
+from gkin.analysis import continuum as cont
+from gkin.analysis import rate as rate_mod
 from gkin.config import ConfigError, flatten
 from gkin.store import open_store
 
@@ -45,8 +49,9 @@ def _complete_entry(run, path: str) -> bool:
     return key in run.g and run.g[key].attrs.get("status") == "complete"
 
 
-def smallest_matching_distance(run, tolerance: float = TOLERANCE, components=("normal", "shear")):
-    c, d = figures.radius_discrepancy(run, components)
+def smallest_matching_distance(run, tolerance: float = TOLERANCE, components=("normal", "shear"),
+                               reference: str = "boundary"):
+    c, d = figures.radius_discrepancy(run, components, reference)
     ok = np.isfinite(d)
     if not ok.any():
         return None
@@ -54,7 +59,8 @@ def smallest_matching_distance(run, tolerance: float = TOLERANCE, components=("n
     best = d.min()
     k = int(np.argmax(d <= (1 + tolerance) * best))
     return {"c": float(c[k]), "discrepancy": float(d[k]), "best_c": float(c[np.argmin(d)]), "best": float(best),
-            "largest_c": float(c.max()), "contact": figures.discrepancy_by_neighbours(run, components).get("contact")}
+            "largest_c": float(c.max()),
+            "contact": figures.discrepancy_by_neighbours(run, components, reference).get("contact")}
 
 
 def _distance_phrase(m) -> str:
@@ -192,12 +198,14 @@ def plan(store, items=None) -> list[tuple[str, str, callable]]:
                       lambda: figures.rotation_histogram(rot, at_strain=0.2)))
         items.append(("mean_rotation", "Fig. 5 — mean |rotation| versus axial strain",
                       lambda: figures.mean_rotation(rot)))
+        items.append(("rotation_populations", "|rotation| per population (every grain, never rattlers, away from "
+                      "the walls): mean, median, 5 % trimmed mean", lambda: figures.rotation_populations(rot)))
     sl = [r for r in with_analysis if "analysis/run/sliding" in r.g]
     if sl:
-        items.append(("sliding", "Fig. 8 — distribution of sliding contacts (|f_t| ≥ μ f_n) versus contact "
-                      "orientation; below, the fraction of each bin's contacts that slide. Dashed: contact "
-                      "dynamics' contacts slipping at the frame's last step (its stored forces are means over "
-                      "the averaging window, at the limit only for a contact that slid all of it)",
+        items.append(("sliding", "Fig. 8 — contacts sliding at the frame's step versus contact orientation "
+                      "(DEM: |f_t| ≥ μ f_n from its stored forces; contact dynamics: slipping at its last step, "
+                      "its stored forces being window means); the fraction of each bin's contacts that slide; "
+                      "every contact normal per bin over the mean bin (the texture the counts follow)",
                       lambda: figures.sliding_vs_orientation(sl)))
     cc = [r for r in with_analysis if "analysis/run/contact_changes" in r.g]
     if cc:
@@ -205,7 +213,8 @@ def plan(store, items=None) -> list[tuple[str, str, callable]]:
                       lambda: figures.contact_changes(cc)))
     dd = [r for r in with_analysis if len(figures.radius_discrepancy(r)[0])]
     if dd:
-        items.append(("discrepancy", "Discrepancy of the local field from the continuum versus r/D_m",
+        items.append(("discrepancy", "Discrepancy of the centres' normal strain from each continuum reference "
+                      "versus r/D_m: cumulative (r ≤ c) above, in shells below",
                       lambda: figures.discrepancy_vs_distance(dd)))
     for r in with_analysis:
         if figures.distribution_entries(r):
@@ -271,6 +280,229 @@ def build(store_path: str, out: str | Path, *, progress: bool = True, console=No
     return index
 
 
+def _fmt(x, spec=".2f") -> str:
+    return "n/a" if x is None or not np.isfinite(x) else format(x, spec)
+
+
+def discrepancy_lines(runs) -> list[str]:
+    """Per analysed run: from which distance the centres' normal strain follows each continuum
+    reference (D ≤ THRESHOLD at every larger radius stored), cumulative and in shells, with D at
+    the paper's 2.3 D_m and at the largest radius, and the sample's ε_xy/ε_a (the shear the walls
+    cannot see)."""
+    e = html.escape
+    out = []
+    for r in runs:
+        if not r.complete or "analysis" not in r.g:
+            continue
+        parts = []
+        for ref in cont.references_of_run(r):
+            lo, c, d = cont.versus_distance(r, ("normal",), ref, "radius")
+            if not len(c):
+                continue
+            slo, shi, sd = cont.versus_distance(r, ("normal",), ref, "shell")
+            frm = cont.follows_from(c, d)
+            sfrm = cont.follows_from(shi, sd) if len(shi) else None
+            shell_at = (f"{slo[list(shi).index(sfrm)]:g}–{sfrm:g}" if sfrm is not None else None)
+            note = ""
+            if ref != "boundary":
+                ratio = cont.shear_ratio(r, ref)
+                if ratio is not None and len(ratio):
+                    note = f" (ε<sub>xy</sub>/ε<sub>a</sub> = {np.nanmean(ratio):+.2f} ± {np.nanstd(ratio):.2f} per increment)"
+            contact = cont.by_neighbours(r, ("normal",), ref).get("contact")
+            parts.append(
+                f"against {e(figures.REFERENCE_NAMES.get(ref, ref))}{note}: D = {_fmt(cont.at(c, d, 2.3))} at r ≤ 2.3 "
+                f"D<sub>m</sub>, {_fmt(d[-1])} at r ≤ {c[-1]:g} D<sub>m</sub>; "
+                + (f"<b>follows from r ≤ {frm:g} D<sub>m</sub></b>" if frm is not None else
+                   f"<b>not within {cont.THRESHOLD:g} up to {c[-1]:g} D<sub>m</sub></b>")
+                + (f", shells from {shell_at} D<sub>m</sub>" if shell_at else
+                   (f", no shell within {cont.THRESHOLD:g} (best {_fmt(np.nanmin(sd))})" if len(sd) else ""))
+                + (f"; contact neighbours {_fmt(contact)}" if contact is not None else ""))
+        if parts:
+            out.append(f"<li>{e(figures._label(r))} — centres' compressive/extensive strain " + "; ".join(parts) + "</li>")
+    return out
+
+
+STAT_NAMES = {"mean_abs_deg": "mean", "median_abs_deg": "median", "trimmed_mean_abs_deg": "5 % trimmed mean",
+              "rattler_share": "rattlers' share of Σ|θ|"}
+POP_NAMES = {"all": "every grain", "never_rattler": "never rattlers", "interior": "away from the walls"}
+# which converged statistic the headline quotes first (the never-rattlers measure the contact
+# network, a rattler's spin its own free flight)
+PREFERENCE = [("median_abs_deg", "never_rattler"), ("trimmed_mean_abs_deg", "never_rattler"),
+              ("mean_abs_deg", "never_rattler"), ("median_abs_deg", "all"), ("median_abs_deg", "interior"),
+              ("trimmed_mean_abs_deg", "all"), ("mean_abs_deg", "interior"), ("mean_abs_deg", "all")]
+
+
+def converged_statistics(runs) -> tuple[list[tuple[str, str]], list[dict]]:
+    """(the (statistic, population) converged with the loading rate in every rate family of the
+    store, in ``PREFERENCE`` order; every family's comparison rows)."""
+    fams = rate_mod.families(runs)
+    rows = [dict(row, family=f) for f in fams for row in rate_mod.compare(f)]
+    ok = [key for key in PREFERENCE
+          if fams and all(row["converged"] for row in rows if (row["statistic"], row["population"]) == key)]
+    return ok, rows
+
+
+def rotation_lines(runs) -> list[str]:
+    """Per main run at 20 %: the rotation statistics of every population and the rattlers'
+    share; first, the statistics converged with the loading rate (or that the store cannot say)."""
+    e = html.escape
+    ok, rows = converged_statistics(runs)
+    out = []
+    if rows:
+        fams = {id(r["family"]): r["family"] for r in rows}
+        desc = "; ".join(f"{material_of(f['params'])} ({f['params']['sample']['n_grains']} grains, "
+                         f"{len(next(iter(f['runs'].values())))} seeds, speeds {', '.join(f'{v:g}' for v in f['velocities'])} m/s)"
+                         for f in fams.values())
+        conv = ", ".join(f"{STAT_NAMES[s]} of {POP_NAMES[p]}" for s, p in ok) or "none"
+        out.append(f"<li>Rotation statistics converged with the loading rate (within {rate_mod.TOLERANCE:.0%} between "
+                   f"the two slowest speeds of every family: {e(desc)}): <b>{e(conv)}</b>. A grain that loses its "
+                   "contacts keeps its spin (rolling dissipates nothing between rigid grains), so its rotation grows "
+                   "with time, not strain: a statistic it weighs follows the loading rate (table below).</li>")
+    else:
+        out.append("<li>Rotation statistics against the loading rate: no rate family in this store "
+                   "(<code>gkin sweep workflows/quasistatic.toml --store STORE</code> adds one), so no statistic is "
+                   "known to be converged.</li>")
+    for r in (r for r in runs if r.complete and not r.parent and "analysis/run/rotation" in r.g):
+        d = r.analysis("run/rotation")
+        k = int(np.argmin(np.abs(d["axial_strain"] - 0.2)))
+        lead = ""
+        if ok and "mean_abs_deg" in d:
+            s_, p_ = ok[0]
+            pops = str(d["populations"]).split(",")
+            lead = f"<b>{d[s_][pops.index(p_), k]:.1f}°</b> ({STAT_NAMES[s_]} of the {POP_NAMES[p_]}, converged); "
+        detail = ""
+        if "mean_abs_deg" in d:
+            pops = str(d["populations"]).split(",")
+            detail = "; ".join(
+                f"{POP_NAMES[p]} ({int(d['population_size'][i, k])}): mean {d['mean_abs_deg'][i, k]:.1f}°, median "
+                f"{d['median_abs_deg'][i, k]:.1f}°, trimmed {d['trimmed_mean_abs_deg'][i, k]:.1f}°"
+                for i, p in enumerate(pops))
+            detail += (f"; grains that were rattlers at some frame ({d['ever_rattler_fraction'][k]:.0%}) carry "
+                       f"{d['rattler_share'][k]:.0%} of Σ|θ|")
+        out.append(f"<li>|rotation| of {e(figures._label(r))} at ε<sub>a</sub> = {d['axial_strain'][k]:.1%}: {lead}"
+                   f"{detail}; {int(d['grains_beyond_360_deg'][k])} of {r.n_grains} grains past a full turn</li>")
+    return out
+
+
+def rate_table(runs) -> str:
+    """The comparison of every rotation statistic between the loading rates (HTML table)."""
+    e = html.escape
+    _, rows = converged_statistics(runs)
+    if not rows:
+        return ""
+    body = []
+    for row in rows:
+        f = row["family"]
+        vals = " / ".join(f"{m:.3g}" for m in row["mean"])
+        ch = " / ".join(f"{c:+.0%}" for c in row["change"])
+        body.append("<tr>" + "".join(f"<td>{e(str(v))}</td>" for v in (
+            f"{material_of(f['params'])}, {f['params']['sample']['n_grains']}", POP_NAMES[row["population"]],
+            STAT_NAMES[row["statistic"]], f"{row['axial_strain']:.1%}",
+            " / ".join(f"{x:g}×" for x in row["slowdown"]), vals, ch, "yes" if row["converged"] else "no")) + "</tr>")
+    head = "".join(f"<th>{e(h)}</th>" for h in ("material, grains", "population", "statistic", "at ε_a",
+                                                 "slower by", "value (mean over seeds)", "change", "converged"))
+    return (f"<h2>Rotations against the loading rate</h2><table><tr>{head}</tr>{''.join(body)}</table>"
+            f"<p style='font-size:12px'>Converged: a change below {rate_mod.TOLERANCE:.0%} between the two slowest "
+            "speeds. Rotations since the start of compression; populations over the window 0…ε<sub>a</sub>.</p>")
+
+
+def material_of(params: dict) -> str:
+    shape = params.get("sample", {}).get("shape", "disk")
+    mat = {"disk": "disks", "polygon": "polygons", "elongated": "elongated"}.get(shape, shape)
+    return f"{str(params.get('engine', 'dem')).upper()} {mat}"
+
+
+def sliding_lines(runs) -> list[str]:
+    """Per run with ``run/sliding``: where the sliding counts, the fraction sliding and all
+    contacts peak (the counts follow the texture when the two last differ)."""
+    e = html.escape
+    out = []
+    for r in (r for r in runs if r.complete and "analysis/run/sliding" in r.g):
+        d = r.analysis("run/sliding")
+        th = np.asarray(d["orientation_deg"])
+        cnt = np.asarray(d["sliding"])[1:].mean(axis=0)
+        allc = np.asarray(d["contacts"])[1:].sum(axis=0)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            frac = np.asarray(d["sliding"])[1:].sum(axis=0) / allc
+
+        def peaks(y):  # the largest bin in each half of [0°, 180°)
+            y = np.nan_to_num(np.asarray(y, dtype=float), nan=-np.inf)
+            h = len(y) // 2
+            return f"{th[int(np.argmax(y[:h]))]:g}° / {th[h + int(np.argmax(y[h:]))]:g}°"
+
+        if not np.isfinite(cnt).any() or cnt.sum() == 0:
+            continue
+        out.append(f"<li>{e(figures._label(r))}: sliding contacts ({e(str(d.get('definition', 'Coulomb limit')))}) peak "
+                   f"at {peaks(cnt)}; the fraction sliding at {peaks(frac)}; every contact at {peaks(allc)} (largest "
+                   f"bin {allc.max() / allc.mean():.2f}× the mean)</li>")
+    return out
+
+
+def volumetric_lines(runs) -> list[str]:
+    e = html.escape
+    out = []
+    for r in (r for r in runs if r.complete and "analysis/run/volumetric" in r.g):
+        d = r.analysis("run/volumetric")
+        word = "dilatant" if d["dilatant"] else "contractant"
+        to = d.get("dilatancy_to_strain", d["axial_strain"][-1])
+        dv = d.get("volumetric_change", float("nan"))
+        halves = ""
+        if "half_dilatancy_rate" in d:
+            hr, hf, ht = d["half_dilatancy_rate"], d["half_from_strain"], d["half_to_strain"]
+            hv = d["half_volumetric_change"]
+            halves = "; halves: " + ", ".join(
+                f"{hf[i]:.2%}–{ht[i]:.2%} {hr[i]:+.2f} ({'dilatant' if hr[i] > 0 else 'contractant'}, "
+                f"Δ ln A {hv[i]:+.2%})" for i in range(len(hr)))
+            if len(hr) == 2 and (hr[0] > 0) != (hr[1] > 0):
+                halves += " — <b>the verdict depends on the window</b>"
+        out.append(f"<li>{e(figures._label(r))}: <b>{word}</b> over ε<sub>a</sub> = "
+                   f"{d['dilatancy_from_strain']:.1%}–{to:.1%}: Δ ln(A/A₀) = {dv:+.2%}, "
+                   f"Δε<sub>v</sub>/Δε<sub>a</sub> = {d['dilatancy_rate']:+.2f} (true area W·H){halves}</li>")
+    return out
+
+
+def rest_lines(runs) -> list[str]:
+    """Frame 0 of every main run at rest? (mean velocity < 1 %, rms spin·R < 5 % of the loading speed)."""
+    from gkin.analysis.state import state_at
+
+    e = html.escape
+    out = []
+    for r in (r for r in runs if r.complete and not r.parent and r.n_frames):
+        st = state_at(r, 0)
+        if "mean_velocity" not in st or not np.isfinite(st["mean_velocity"]):
+            continue
+        ok = st["mean_velocity"] < 0.01 and st["rms_spin"] < 0.05
+        out.append(f"<li>{e(figures._label(r))} at frame 0: mean velocity {st['mean_velocity']:.1e}, rms spin·R "
+                   f"{st['rms_spin']:.1e} of the loading speed — {'at rest' if ok else '<b>not at rest</b>'}</li>")
+    return out
+
+
+def increment_lines(runs) -> list[str]:
+    e = html.escape
+    out = []
+    for r in (r for r in runs if r.complete and _complete_entry(r, "run/increment_convergence")):
+        d = r.analysis("run/increment_convergence")
+        forms = str(d["forms"]).split(",")
+        size = d["increment_strain"]
+        ok = np.flatnonzero(np.isfinite(size))
+        if len(ok) < 2:
+            continue
+        ex, li = forms.index("exact"), forms.index("linear")
+        dn, ds = d["difference_normal"], d["difference_shear"]
+
+        def moves(i):
+            return ", ".join(f"{size[j]:.2%}: {dn[i, j]:.2f} / {ds[i, j]:.2f}" for j in ok[1:])
+
+        rt = forms.index("rate")
+        out.append(f"<li>{e(figures._label(r))}: contact-point curves per unit ΔH/H (normal / shear) move from "
+                   f"those of {size[ok[0]]:.2%} increments by {moves(li)} in first order, {moves(ex)} with exact "
+                   f"rotations (which follow the material points that touched: opened by R(δθ<sub>m</sub>² + "
+                   f"δθ<sub>n</sub>²)/2|l|); at {size[ok[0]]:.2%} the first-order and rate forms are "
+                   f"{d['form_gap_normal'][li]:.2f} and {d['form_gap_normal'][rt]:.2f} from the exact one's normal "
+                   f"curve (RMS over the bins / the continuum's RMS)</li>")
+    return out
+
+
 def _html(store, made, errors, movies=()) -> str:
     runs = list(store.runs())
     flat = {r.id: flatten(r.params) for r in runs}
@@ -292,51 +524,9 @@ def _html(store, made, errors, movies=()) -> str:
                     + f"<td>{e(note)}</td></tr>")
     head = "".join(f"<th>{e(h)}</th>" for h in ("run", "kind", "grains", "status", "parent", "frames", "wall s",
                                                  "differs by (within its simulation)", "parameters", "note"))
-    # headline numbers
-    lines = []
-    for r in (r for r in runs if r.complete and not r.parent and "analysis/run/rotation" in r.g):
-        d = r.analysis("run/rotation")
-        k = int(np.argmin(np.abs(d["axial_strain"] - 0.2)))
-        extra = ""
-        if "median_abs_rotation_deg" in d:
-            extra = (f" (median {d['median_abs_rotation_deg'][k]:.1f}°; {int(d['grains_beyond_360_deg'][k])} of "
-                     f"{r.n_grains} grains past a full turn)")
-        lines.append(f"<li>mean |rotation| of {e(figures._label(r))}: <b>{d['mean_abs_rotation_deg'][k]:.1f}°</b> "
-                     f"at ε<sub>a</sub> = {d['axial_strain'][k]:.1%}{extra}</li>")
-    for r in (r for r in runs if r.complete and "analysis/run/volumetric" in r.g):
-        d = r.analysis("run/volumetric")
-        word = "dilatant" if d["dilatant"] else "contractant"
-        to = d.get("dilatancy_to_strain", d["axial_strain"][-1])
-        dv = d.get("volumetric_change", float("nan"))
-        lines.append(f"<li>{e(figures._label(r))}: <b>{word}</b> over ε<sub>a</sub> = "
-                     f"{d['dilatancy_from_strain']:.1%}–{to:.1%}: Δ ln(A/A₀) = {dv:+.2%}, "
-                     f"Δε<sub>v</sub>/Δε<sub>a</sub> = {d['dilatancy_rate']:+.2f} (true area W·H)</li>")
-    for r in (r for r in runs if r.complete and _complete_entry(r, "run/increment_convergence")):
-        d = r.analysis("run/increment_convergence")
-        forms = str(d["forms"]).split(",")
-        size = d["increment_strain"]
-        ok = np.flatnonzero(np.isfinite(size))
-        if len(ok) < 2:
-            continue
-        ex, li = forms.index("exact"), forms.index("linear")
-        dn, ds = d["difference_normal"], d["difference_shear"]
-
-        def moves(i):
-            return ", ".join(f"{size[j]:.2%}: {dn[i, j]:.2f} / {ds[i, j]:.2f}" for j in ok[1:])
-
-        lines.append(f"<li>{e(figures._label(r))}: contact-point curves per unit ΔH/H (normal / shear) "
-                     f"move from those of {size[ok[0]]:.2%} increments by {moves(ex)} with exact rotations, "
-                     f"{moves(li)} in first order; at {size[ok[0]]:.2%} the two forms differ by "
-                     f"{d['form_gap_normal'][li]:.2f} / {d['form_gap_shear'][li]:.2f} (RMS over the bins / the "
-                     f"continuum's RMS)</li>")
-    for r in (r for r in runs if r.complete and "analysis" in r.g):
-        m = smallest_matching_distance(r, components=("normal",))
-        both = smallest_matching_distance(r)
-        if m and both:
-            extra = f", contact neighbours {m['contact']:.2f}" if m.get("contact") is not None else ""
-            lines.append(f"<li>{e(figures._label(r))}: discrepancy of the centres' compressive/extensive field from "
-                         f"the continuum {_distance_phrase(m)}{extra}; normal and shear together "
-                         f"{both['best']:.2f} at best (r ≤ {both['best_c']:g} D<sub>m</sub>)</li>")
+    # headline numbers, each from a stored analysis
+    lines = (rest_lines(runs) + rotation_lines(runs) + volumetric_lines(runs) + discrepancy_lines(runs)
+             + sliding_lines(runs) + increment_lines(runs))
     from gkin.analysis.state import SUMMARY, state_at, summary_cells
 
     srows = []
@@ -351,8 +541,13 @@ def _html(store, made, errors, movies=()) -> str:
                "<p style='font-size:12px'>φ: solid fraction (true grain areas / box between the walls); Z, Z*: "
                "coordination number, with and without rattlers (grains with fewer than 2 contacts); H/W: "
                "aspect ratio; a = 2|⟨e<sup>2iθ</sup>⟩| over contact normals; |⟨e<sup>2iφ</sup>⟩| over polygons' "
-               "long axes; |ψ₆|: hexatic order (disks); I = ε̇ d √(ρ/p): inertial number; gap/d, worst/d: "
-               "mean and least signed gap of the contacts over the mean diameter (negative: overlap).</p>"
+               "long axes; |ψ₆|: hexatic order (disks); |⟨e<sup>6iθ</sup>⟩|: 6-fold order of the contact normals "
+               "(≈ 0.02 random; a texture every orientation histogram follows); I = ε̇ d √(ρ/p): inertial number, "
+               "p = (σ₁ + σ₃)/2 of the walls; gap/d, worst/d: mean and least signed gap of the contacts over the mean "
+               "diameter (negative: overlap); Z (gap &lt; 1e-3 d): the stored contacts whose grains touch (contact "
+               "dynamics stores those with a positive mean impulse over its averaging window, some up to the alert "
+               "distance apart); drift/v, ωR/v: the grains' mass-mean velocity and rms spin × radius over the loading's "
+               "wall speed (at frame 0: at rest when below 1 % and 5 %).</p>"
                if srows else "")
     figs = "".join(
         f"<figure><a href='{e(files[1])}'><img src='{e(files[0])}' alt='{e(stem)}'></a>"
@@ -376,11 +571,15 @@ extension positive, and Δε<sub>a</sub> = ln(H<sub>start</sub>/H<sub>end</sub>)
 ΔH/H, the increment's axial strain in the configuration it starts from), contact points by eq. 1
 with exact finite rotations, a pair touching at two points
 counted once at their midpoint;
-the smallest r/D<sub>m</sub> is the smallest radius(c) definition whose discrepancy is within
-{TOLERANCE:.0%} of the best one's (discrepancy: RMS difference, over the orientation bins, of the local
-field's bin means and those of the uniform-strain prediction (eq. 9) over the same pairs, per unit axial
-strain and averaged over the increments, divided by the prediction's RMS).</p>
+discrepancy D: RMS difference, over the orientation bins, of the local field's bin means and those of a
+continuum reference's affine prediction δa l (eq. 9, with the reference's rotation) over the same pairs,
+per unit axial strain and averaged over the increments, divided by the prediction's RMS; references: the
+walls (diag(ΔW/W, ΔH/H), the paper's, blind to shear), the sample's least-squares affine fit of every
+centre (full tensor, ε<sub>xy</sub> included) and the same fit over the grains farther than 2 D<sub>max</sub>
+from every wall; the centres <i>follow</i> a reference from the smallest r at which D ≤ {cont.THRESHOLD:g}
+at every larger radius stored, cumulative (r ≤ c) or in shells (c<sub>k−1</sub> &lt; r ≤ c<sub>k</sub>).</p>
 {samples}
+{rate_table(runs)}
 <h2>Runs</h2><table><tr>{head}</tr>{''.join(rows)}</table>
 {f'<h2>Not complete</h2><ul>{bad}</ul>' if bad else ''}
 <h2>Figures</h2>{figs or '<p>none</p>'}

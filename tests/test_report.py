@@ -13,6 +13,7 @@ import pytest
 
 import gkin
 from gkin import figures, runs
+from gkin.analysis import continuum
 from gkin.analysis.evaluate import evaluate_run
 from gkin.frame import Frame
 
@@ -40,29 +41,40 @@ def test_strain_vs_orientation(analysed):
     fig = figures.strain_vs_orientation(run)
     axes = fig.get_axes()
     assert len(axes) == 2
+    local = [figures.COMBO_NAMES[c] for c in figures.DEFAULT_COMBOS]
     for ax in axes:
         labels = [l.get_label() for l in _lines(ax)]
-        assert labels == ["contact/contact_point", "contact/contact_point_linear", "contact/contact_point_rate",
-                          "contact/centres", "radius(c=2.3)/centres", "continuum (boundary)"]
+        # eq. 1's rate form first, the exact form last, named as what it follows; then the
+        # continuum of each reference, named, the sample's with its ε_xy/ε_a
+        assert labels[:5] == local and labels[0] == "contact points, eq. 1 rate form"
+        assert labels[4].startswith("material points that touched")
+        assert labels[5] == "continuum: walls (boundary) (normal strains only)"
+        assert labels[6].startswith("continuum: sample's affine fit, ε_xy/ε_a = ")
         assert ax.get_xlabel() == "branch orientation (°)"
         # each local curve its own style (the first-order normal curve of disks is the centres')
-        styles = {(str(l.get_linestyle()), l.get_marker()) for l in _lines(ax)[:-1]}
-        assert len(styles) == len(labels) - 1
+        styles = {(str(l.get_linestyle()), l.get_marker()) for l in _lines(ax)[:5]}
+        assert len(styles) == 5
     assert "compressive" in axes[0].get_title() and "shear" in axes[1].get_title()
     # the continuum line is the boundary strain's n·ε·n per unit axial strain of each increment —
     # ΔH/H_a, the configuration the boundary's δa and the local δl/|l_a| refer to: −δa_yy exactly
-    d = run.analysis("distribution/contact/centres")
+    d = run.analysis("distribution/contact/contact_point")
     ea = run.series("axial_strain")
     dea = figures.increment_axial_strain(ea, d["frames"][:, 0], d["frames"][:, 1])
     b = run.analysis("estimator/boundary")
     np.testing.assert_allclose(dea, -b["gradient"][:, 1, 1], rtol=1e-9)
     np.testing.assert_allclose(dea, (ea[d["frames"][:, 1]] - ea[d["frames"][:, 0]]) / (1 - ea[d["frames"][:, 0]]))
     assert np.all(dea > 0)
-    np.testing.assert_allclose(_lines(axes[0])[-1].get_ydata(), np.nanmean(d["continuum_normal"] / dea[:, None], axis=0))
+    walls, sample = _lines(axes[0])[5], _lines(axes[0])[6]
+    np.testing.assert_allclose(walls.get_ydata(), np.nanmean(d["continuum_normal"][:, 0] / dea[:, None], axis=0))
+    np.testing.assert_allclose(sample.get_ydata(), np.nanmean(d["continuum_normal"][:, 1] / dea[:, None], axis=0))
+    # the sample's fit is the estimator/sample entry's gradient; its ε_xy per increment in the label
+    s = run.analysis("estimator/sample")
+    ratio = s["strain"][:, 0, 1] / dea
+    assert f"{np.nanmean(ratio):+.2f}" in sample.get_label()
     # compression along y: per unit ΔH/H the continuum's normal strain is −1 at 90° in every
     # increment, so at the 87.5° bin, averaged, −sin² 87.5° + cos² 87.5° × (lateral / axial) ≈ −0.99
     # (per unit Δε_a it drifted as 1/(1 − ε_a): −1.24 at 20 %)
-    assert -1.0 < _lines(axes[0])[-1].get_ydata()[17] < -0.98
+    assert -1.0 < walls.get_ydata()[17] < -0.98
     polar = figures.strain_vs_orientation(run, polar=True)
     assert all(ax.name == "polar" for ax in polar.get_axes())
 
@@ -77,10 +89,10 @@ def test_rotation_sliding_changes_macro_discrepancy(analysed):
     assert _lines(ax)[0].get_ydata()[0] == 0
     f = figures.rotation_histogram([main], at_strain=0.2)
     assert len(f.get_axes()[0].patches) == 1  # one stairs per run
-    f = figures.sliding_vs_orientation([main, br])  # Fig. 8: the count of sliding contacts, then the fraction
-    a1, a2 = f.get_axes()
+    f = figures.sliding_vs_orientation([main, br])  # Fig. 8: the count, the fraction, every contact
+    a1, a2, a3 = f.get_axes()
     assert len(_lines(a1)) == 2 and a1.get_ylabel() == "sliding contacts per bin"
-    assert a2.get_xlabel() == "contact orientation (°)"
+    assert a3.get_xlabel() == "contact orientation (°)" and a3.get_ylabel() == "all contacts / mean bin"
     d = main.analysis("run/sliding")
     np.testing.assert_allclose(_lines(a1)[0].get_ydata(), d["sliding"][1:].mean(axis=0))
     f = figures.contact_changes([main, br])
@@ -96,14 +108,19 @@ def test_rotation_sliding_changes_macro_discrepancy(analysed):
     f = figures.macro_response([main, br])
     assert len(f.get_axes()) == 2 and all(len(_lines(a)) == 2 for a in f.get_axes())
     f = figures.discrepancy_vs_distance([main])
-    ax = f.get_axes()[0]
-    line = _lines(ax)[0]
-    assert list(line.get_xdata()) == [1.2, 1.5, 2.0, 2.3, 2.6, 3.0]
-    # solid: the normal component, the headline's (the paper's criterion); dashed: both components
-    np.testing.assert_allclose(line.get_ydata(), figures.radius_discrepancy(main, ("normal",))[1])
-    both = [l for l in ax.get_lines() if l.get_linestyle() == "--"][0]
-    np.testing.assert_allclose(both.get_ydata(), figures.radius_discrepancy(main)[1])
-    assert ax.get_ylabel() == "discrepancy of the normal strain"
+    axes = f.get_axes()  # (cumulative, shells) × (walls, sample, interior)
+    assert len(axes) == 6 and [a.get_title() for a in axes[:3]] == [
+        "reference: walls (boundary)", "reference: sample's affine fit", "reference: interior's affine fit"]
+    for j, ref in enumerate(("boundary", "sample", "interior")):
+        line = _lines(axes[j])[0] if _lines(axes[j]) else axes[j].get_lines()[0]
+        c, want = figures.radius_discrepancy(main, ("normal",), ref)
+        assert list(line.get_xdata()) == list(c) and c[-1] == 6.0 and len(c) == 9
+        np.testing.assert_allclose(line.get_ydata(), want)
+        shells = axes[3 + j].get_lines()[0]  # the shells' points, at their mid-radius
+        lo, hi, ds = continuum.versus_distance(main, ("normal",), ref, "shell")
+        np.testing.assert_allclose(shells.get_xdata(), 0.5 * (lo + hi))
+        np.testing.assert_allclose(shells.get_ydata(), ds)
+    assert axes[0].get_ylabel() == "D, cumulative r ≤ c"
 
 
 @pytest.mark.parametrize("color", ["rotation", "nonaffine"])
