@@ -36,12 +36,15 @@ TOLERANCE = 0.10
 
 
 def _save(fig, out: Path, name: str) -> list[str]:
+    """The figure as PNG and, for line figures, SVG too ([png, the file to link]): a snapshot's
+    thousands of grains and chains make an SVG of megabytes that takes seconds to write and to
+    draw, so it links its PNG."""
     files = []
-    for ext in ("png", "svg"):
+    for ext in ("png",) if name.startswith("snapshot") else ("png", "svg"):
         p = out / f"{name}.{ext}"
         fig.savefig(p)
         files.append(p.name)
-    return files
+    return files if len(files) == 2 else files * 2
 
 
 def _complete_entry(run, path: str) -> bool:
@@ -342,9 +345,10 @@ def converged_statistics(runs) -> tuple[list[tuple[str, str]], list[dict]]:
     return ok, rows
 
 
-def rotation_lines(runs) -> list[str]:
-    """Per main run at 20 %: the rotation statistics of every population and the rattlers'
-    share; first, the statistics converged with the loading rate (or that the store cannot say)."""
+def rotation_lines(runs, study=None) -> list[str]:
+    """Per main run of ``study`` (default: ``runs``) at 20 %: the rotation statistics of every
+    population and the rattlers' share; first, the statistics converged with the loading rate in
+    the rate families of ``runs`` (or that the store cannot say)."""
     e = html.escape
     ok, rows = converged_statistics(runs)
     out = []
@@ -362,14 +366,18 @@ def rotation_lines(runs) -> list[str]:
         out.append("<li>Rotation statistics against the loading rate: no rate family in this store "
                    "(<code>gkin sweep workflows/quasistatic.toml --store STORE</code> adds one), so no statistic is "
                    "known to be converged.</li>")
-    for r in (r for r in runs if r.complete and not r.parent and "analysis/run/rotation" in r.g):
+    for r in (r for r in (study or runs) if r.complete and not r.parent and "analysis/run/rotation" in r.g):
         d = r.analysis("run/rotation")
         k = int(np.argmin(np.abs(d["axial_strain"] - 0.2)))
         lead = ""
         if ok and "mean_abs_deg" in d:
             s_, p_ = ok[0]
             pops = str(d["populations"]).split(",")
-            lead = f"<b>{d[s_][pops.index(p_), k]:.1f}°</b> ({STAT_NAMES[s_]} of the {POP_NAMES[p_]}, converged); "
+            measured = {material_of(row["family"]["params"]) for row in rows}
+            where = ("converged with the loading rate for this material" if material_of(r.params) in measured else
+                     f"converged for {', '.join(sorted(measured))}; the loading rate was not varied for "
+                     f"{material_of(r.params)}")
+            lead = f"<b>{d[s_][pops.index(p_), k]:.1f}°</b> ({STAT_NAMES[s_]} of the {POP_NAMES[p_]}, {e(where)}); "
         detail = ""
         if "mean_abs_deg" in d:
             pops = str(d["populations"]).split(",")
@@ -462,19 +470,34 @@ def volumetric_lines(runs) -> list[str]:
 
 
 def rest_lines(runs) -> list[str]:
-    """Frame 0 of every main run at rest? (mean velocity < 1 %, rms spin·R < 5 % of the loading speed)."""
+    """Whether frame 0 of every main run is at rest (mean velocity < 1 %, rms spin·R < 5 % of the
+    loading speed): one line, the largest of each, and every run that is not."""
     from gkin.analysis.state import state_at
 
     e = html.escape
-    out = []
+    rows = []
     for r in (r for r in runs if r.complete and not r.parent and r.n_frames):
         st = state_at(r, 0)
-        if "mean_velocity" not in st or not np.isfinite(st["mean_velocity"]):
-            continue
-        ok = st["mean_velocity"] < 0.01 and st["rms_spin"] < 0.05
-        out.append(f"<li>{e(figures._label(r))} at frame 0: mean velocity {st['mean_velocity']:.1e}, rms spin·R "
-                   f"{st['rms_spin']:.1e} of the loading speed — {'at rest' if ok else '<b>not at rest</b>'}</li>")
-    return out
+        if np.isfinite(st.get("mean_velocity", np.nan)):
+            rows.append((r, st["mean_velocity"], st["rms_spin"]))
+    if not rows:
+        return []
+    bad = [f"{e(figures._label(r))} ({v:.1e}, {w:.1e})" for r, v, w in rows if not (v < 0.01 and w < 0.05)]
+    worst_v = max(rows, key=lambda t: t[1])
+    worst_w = max(rows, key=lambda t: t[2])
+    head = (f"every main run ({len(rows)}) starts at rest" if not bad else
+            f"<b>{len(bad)} of {len(rows)} main runs do not start at rest</b>: {'; '.join(bad)}")
+    return [f"<li>Frame 0: {head} — the grains' mean velocity at most {worst_v[1]:.1e} "
+            f"({e(figures._label(worst_v[0]))}) and their rms spin·R at most {worst_w[2]:.1e} "
+            f"({e(figures._label(worst_w[0]))}) of the loading speed (at rest: below 1e-2 and 5e-2)</li>"]
+
+
+def study_runs(runs) -> list:
+    """The runs the per-run headline lines are about: those outside the store's rate families
+    (which the rate table shows), or every run when all are in one."""
+    members = {r.id for f in rate_mod.families(runs) for rs in f["runs"].values() for r in rs}
+    rest = [r for r in runs if r.id not in members]
+    return rest or list(runs)
 
 
 def increment_lines(runs) -> list[str]:
@@ -525,8 +548,9 @@ def _html(store, made, errors, movies=()) -> str:
     head = "".join(f"<th>{e(h)}</th>" for h in ("run", "kind", "grains", "status", "parent", "frames", "wall s",
                                                  "differs by (within its simulation)", "parameters", "note"))
     # headline numbers, each from a stored analysis
-    lines = (rest_lines(runs) + rotation_lines(runs) + volumetric_lines(runs) + discrepancy_lines(runs)
-             + sliding_lines(runs) + increment_lines(runs))
+    study = study_runs(runs)
+    lines = (rest_lines(runs) + rotation_lines(runs, study) + volumetric_lines(study) + discrepancy_lines(study)
+             + sliding_lines(study) + increment_lines(study))
     from gkin.analysis.state import SUMMARY, state_at, summary_cells
 
     srows = []

@@ -154,8 +154,10 @@ def test_report_writes_index_and_only_existing_files_and_lists_failures(analysed
     for ref in refs:
         assert (out / ref).is_file(), ref
     for stem in ("macro", "mean_rotation", "rotation_histogram", "sliding", "contact_changes", "discrepancy",
-                 f"strain_{rid}", f"strain_{child}", f"snapshot_rotation_{rid}"):
+                 f"strain_{rid}", f"strain_{child}"):
         assert f"{stem}.png" in refs and f"{stem}.svg" in refs, stem
+    # a snapshot's grains and chains as vectors would be megabytes: its PNG, linked to itself
+    assert f"snapshot_rotation_{rid}.png" in refs and not (out / f"snapshot_rotation_{rid}.svg").exists()
     assert "broken00" in index and "failed on purpose" in index
     assert "mean |rotation|" in index
     # the dilatancy word is the sign of Δ ln(W·H) over the stated window, recomputed from the frames
@@ -238,3 +240,22 @@ def test_report_items_that_name_nothing_are_one_line(analysed, tmp_path):
     assert r.returncode == 2 and len(lines) == 1, r.stderr
     assert "items = 'nosuchthing' (--items): not a plugin item or plugin name (known: " in lines[0]
     assert not out.exists()
+
+
+def test_the_headline_says_whether_frame_0_is_at_rest(tmp_path):
+    """The report's first line: every main run at rest at frame 0 (mean velocity < 1 %, rms
+    spin·R < 5 % of the loading speed), or which is not — a uniform drift of half the loading
+    speed planted in a stored frame 0 is named."""
+    import zarr
+
+    from gkin import testing
+    from gkin.report import rest_lines
+
+    path, rid = testing.synthetic_store(tmp_path / "s.zarr", n_grains=60, rotation=0.0)
+    (line,) = rest_lines(list(gkin.open(path).runs()))
+    assert "every main run (1) starts at rest" in line
+    v = zarr.open_group(path, mode="a")[f"runs/{rid}/frames/velocity"]
+    v0 = v[0]
+    v[0] = v0 + np.array([0.5 * gkin.open(path).run(rid).params["compression"]["velocity"], 0.0])
+    (line,) = rest_lines(list(gkin.open(path).runs()))
+    assert "1 of 1 main runs do not start at rest" in line and "5.0e-01" in line

@@ -45,12 +45,28 @@ def distribution_entries(run) -> list[str]:
     return sorted(out)
 
 
+def _cache(run) -> dict:
+    """What this module has read or computed of a run, kept on the run reader (a stored run's
+    entries do not change while one reads them; a new reader starts empty)."""
+    c = getattr(run, "_continuum_cache", None)
+    if c is None:
+        c = {}
+        try:
+            run._continuum_cache = c
+        except AttributeError:  # a reader that takes no attribute: no cache
+            pass
+    return c
+
+
 def entry(run, path):
-    """A stored entry (``run.analysis``), or None when it is not stored."""
-    try:
-        return run.analysis(path)
-    except KeyError:
-        return None
+    """A stored entry (``run.analysis``), or None when it is not stored; read once per reader."""
+    c = _cache(run)
+    if ("entry", path) not in c:
+        try:
+            c[("entry", path)] = run.analysis(path)
+        except KeyError:
+            c[("entry", path)] = None
+    return c[("entry", path)]
 
 
 def references(d) -> list[str]:
@@ -62,7 +78,10 @@ def references(d) -> list[str]:
 def increment_strain(run, d) -> np.ndarray:
     """ΔH/H_a of each stored increment of an entry (its ``frames``)."""
     fr = np.asarray(d["frames"], dtype=np.int64)
-    return increment_axial_strain(run.series("axial_strain"), fr[:, 0], fr[:, 1])
+    c = _cache(run)
+    if "axial_strain" not in c:
+        c["axial_strain"] = run.series("axial_strain")
+    return increment_axial_strain(c["axial_strain"], fr[:, 0], fr[:, 1])
 
 
 def _select(d, key, reference):
@@ -113,6 +132,10 @@ def curve_discrepancy(run, d, components=("normal", "shear"), reference: str = R
 def by_neighbours(run, components=("normal", "shear"), reference: str = REFERENCE,
                   variable: str = "centres") -> dict[str, float]:
     """{neighbour definition: D} of every stored 'neighbours/``variable``' entry."""
+    key = ("by_neighbours", tuple(components), reference, variable)
+    c = _cache(run)
+    if key in c:
+        return dict(c[key])
     out = {}
     for combo in distribution_entries(run):
         nd, var = combo.split("/")
@@ -121,7 +144,8 @@ def by_neighbours(run, components=("normal", "shear"), reference: str = REFERENC
         d = entry(run, f"distribution/{combo}")
         if d is not None and "uniform_normal_mean" in d:
             out[nd] = curve_discrepancy(run, d, components, reference)
-    return out
+    c[key] = out
+    return dict(out)
 
 
 def versus_distance(run, components=("normal", "shear"), reference: str = REFERENCE,
