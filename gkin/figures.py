@@ -57,14 +57,15 @@ def _figure(w=6.0, h=4.0) -> Figure:
 
 
 def _label(run) -> str:
+    """'DEM disks, free (id)' for a main run, 'DEM disks, blocked branch (id)' for a branch."""
     p = run.params
     b = p.get("branch")
-    if b:
-        return f"{b['condition']} ({run.id[:6]})"
-    c = p.get("compression", {}).get("condition", "free")
     engine = p.get("engine", "dem")
     shape = p.get("sample", {}).get("shape", "disk")
     material = {"disk": "disks", "polygon": "polygons", "elongated": "elongated polygons"}.get(shape, shape)
+    if b:
+        return f"{engine.upper()} {material}, {b['condition']} branch ({run.id[:6]})"
+    c = p.get("compression", {}).get("condition", "free")
     return f"{engine.upper()} {material}, {c} ({run.id[:6]})"
 
 
@@ -313,8 +314,47 @@ def rotation_populations(runs) -> Figure:
             ax.set_title({"all": "every grain", "never_rattler": "never a rattler so far",
                           "interior": "away from the walls (> 2 D_max)"}[pop], fontsize=8)
             ax.set_xlabel("axial strain (%)")
-        axes[0].set_ylabel("|rotation| (°): mean —, median --, trimmed ··")
+        axes[0].set_ylabel("|rotation| (°)")
+        fig.suptitle("|rotation| per population: mean (solid), median (dashed), 5 % trimmed mean (dotted)", fontsize=9)
         fig.legend(loc="outside lower center", ncols=2, fontsize=6.5)
+    return fig
+
+
+def rotation_rate(runs) -> Figure:
+    """Each rotation statistic of ``run/rotation`` (mean, median, trimmed mean of |θ|; one panel
+    per population) versus the slowdown of the loading (1× the fastest speed of its family), the
+    mean over the seeds with each seed's value as a dot, one colour per rate family
+    (:mod:`gkin.analysis.rate`); a statistic that still moves between the two slowest is not the
+    material's."""
+    from gkin.analysis import rate
+
+    styles = {"mean_abs_deg": "-", "median_abs_deg": "--", "trimmed_mean_abs_deg": ":"}
+    with house_style():
+        fig = _figure(9.0, 3.6)
+        axes = fig.subplots(1, len(POPULATIONS), sharey=True)
+        for fam in rate.families(runs):
+            rows = rate.compare(fam)
+            p = fam["params"]
+            shape = p.get("sample", {}).get("shape", "disk")
+            name = f"{str(p.get('engine', 'dem')).upper()} {shape}s, {p['sample']['n_grains']} grains"
+            colour = None
+            for ax, pop in zip(axes, POPULATIONS):
+                for row in (r for r in rows if r["population"] == pop and r["statistic"] in styles):
+                    (line,) = ax.plot(row["slowdown"], row["mean"], ls=styles[row["statistic"]], marker="o", ms=3,
+                                      color=colour, label=f"{name}: {row['statistic'].replace('_abs_deg', '')}"
+                                      if pop == POPULATIONS[0] else None)
+                    colour = line.get_color()
+                    for x, seeds in zip(row["slowdown"], row["per_seed"]):
+                        ax.plot([x] * len(seeds), seeds, ls="none", marker=".", ms=2, color=colour)
+        for ax, pop in zip(axes, POPULATIONS):
+            ax.set_xscale("log", base=2)
+            ticks = sorted({x for f in rate.families(runs) for x in (f["velocities"][0] / v for v in f["velocities"])})
+            ax.set_xticks(ticks, [f"{t:g}×" for t in ticks])
+            ax.set_xlabel("loading slower by")
+            ax.set_title({"all": "every grain", "never_rattler": "never a rattler",
+                          "interior": "away from the walls"}[pop], fontsize=8)
+        axes[0].set_ylabel("|rotation| (°) at the last common ε_a")
+        fig.legend(loc="outside lower center", ncols=3, fontsize=6.5)
     return fig
 
 
@@ -333,7 +373,7 @@ def sliding_vs_orientation(runs, frames=None) -> Figure:
             d = _entry(run, "run/sliding")
             if d is None:
                 continue
-            defs.add("contact dynamics: slipping at the frame's last step" if run.params.get("engine") == "cd"
+            defs.add("CD: slipping at the frame's last step" if run.params.get("engine") == "cd"
                      else "DEM: |f_t| ≥ μ f_n at the frame's step")
             sel = slice(1, None) if frames is None else frames
             ea = np.asarray(d["axial_strain"])[sel]
@@ -467,6 +507,11 @@ def discrepancy_vs_distance(runs, references=("boundary", "sample", "interior"))
             for ax in axes[:, j]:
                 ax.axhline(disc.THRESHOLD, color="0.6", lw=0.8)
                 ax.set_ylim(bottom=0)
+            top = max(axes[1, j].get_ylim()[1], 0.0)
+            if top > 1.2:  # a near shell with few pairs (a crystal's gap between neighbour shells)
+                axes[1, j].set_ylim(0, 1.2)
+                axes[1, j].text(0.98, 0.95, f"clipped: up to {top:.1f}", ha="right", va="top", fontsize=6.5,
+                                transform=axes[1, j].transAxes)
             axes[1, j].set_xlabel("neighbour distance r / D_m (centres)")
         axes[0, 0].set_ylabel("D, cumulative r ≤ c")
         axes[1, 0].set_ylabel("D, shell c_{k−1} < r ≤ c_k")

@@ -185,9 +185,11 @@ def _slug(text: str) -> str:
 
 
 def plan(store, items=None) -> list[tuple[str, str, callable]]:
-    """(file stem, caption, () -> Figure) for every figure the store's runs allow; ``items``
-    (labels or plugin names) chooses which plugins' items get a section (default: all)."""
-    runs = [r for r in store.runs() if r.complete and r.n_frames >= 2]
+    """(file stem, caption, () -> Figure) for every figure the store's runs allow — of the runs
+    outside its rate families (:func:`study_runs`; the rate table and figure show those);
+    ``items`` (labels or plugin names) chooses which plugins' items get a section (default: all)."""
+    every = [r for r in store.runs() if r.complete and r.n_frames >= 2]
+    runs = study_runs(every)
     main = [r for r in runs if not r.parent]
     with_analysis = [r for r in runs if "analysis" in r.g]
     chosen = items
@@ -228,6 +230,10 @@ def plan(store, items=None) -> list[tuple[str, str, callable]]:
     for r in (r for r in with_analysis if _complete_entry(r, "run/increment_convergence")):
         items.append((f"convergence_{r.id}", f"Contact-point curves (eq. 1) versus increment size, run "
                       f"{figures._label(r)}", lambda r=r: figures.increment_convergence(r)))
+    if rate_mod.families(every):
+        items.append(("rotation_rate", "Rotation statistics against the loading rate (rate families: runs that differ "
+                      "only by the loading speed), at their last common axial strain, mean over the seeds",
+                      lambda: figures.rotation_rate(every)))
     items.extend(plugin_sections(with_analysis, chosen))
     for r in main:
         items.append((f"snapshot_rotation_{r.id}", f"Last frame of {figures._label(r)}: rotations and force chains",

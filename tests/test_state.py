@@ -154,7 +154,7 @@ def test_state_of_stored_runs(fixture, request):
     np.testing.assert_allclose(a1.get_lines()[0].get_ydata(), sl["sliding"][1:].mean(axis=0))
     allc = sl["contacts"][1:].sum(axis=0)
     np.testing.assert_allclose(a3.get_lines()[0].get_ydata(), allc / allc.mean())  # the texture panel
-    assert ("slipping at the frame's last step" if cd else "|f_t| ≥ μ f_n") in a1.get_title()
+    assert ("CD: slipping at the frame's last step" if cd else "DEM: |f_t| ≥ μ f_n") in a1.get_title()
 
 
 def test_show_prints_the_state_at_frame_0(small_store):
