@@ -266,6 +266,7 @@ def sweep(
             held(target, "gkin sweep"):
         res = run_sweep(wf, target, scheduler=scheduler, workers=workers, retries=retries,
                         progress=not quiet, console=console)
+        ensembles = _ensembles(target)
     for rid, msg in res.broken.items():
         typer.echo(f"gkin: warning: {msg}; " + ("redone" if rid in {s.run_id for s in wf.runs} else "left alone"), err=True)
     t = Table(title=f"{wf.name}: {len(res.rows)} runs in {res.wall_s:.1f} s "
@@ -275,6 +276,10 @@ def sweep(
     for r in res.rows:
         t.add_row(r["run_id"], r["kind"], r["status"], r["worker"], f"{r['wall_s']:.1f}", r["error"])
     console.print(t)
+    ens_failed = [f"{k}: {r['name']}: {r.get('error', '')}" for k, rows in ensembles.items() for r in rows
+                  if r["status"] == "failed"]
+    console.print(f"ensembles: {len(ensembles)}, {sum(r['status'] == 'complete' for rows in ensembles.values() for r in rows)} "
+                  f"entries computed" + (f", failed: {'; '.join(ens_failed)}" if ens_failed else ""))
     if wf.report_out:
         from gkin.report import build
 
@@ -357,7 +362,15 @@ def analyze(
 
     with _writer_errors(store, "complete analysis entries are kept", (SchedulerError,)), held(store_abs, "gkin analyze"):
         results = _analyze_all(store_abs, ids, plugin, only, strain_window, scheduler, workers)
-    _analysis_table(store, ids, skipped_runs, results)
+        ensembles = _ensembles(store_abs)
+    _analysis_table(store, ids, skipped_runs, results, ensembles)
+
+
+def _ensembles(store: str) -> dict:
+    """Every ensemble's entries not current (gkin.analysis.ensemble), after the runs'."""
+    from gkin.analysis.ensemble import evaluate_ensembles
+
+    return evaluate_ensembles(store)
 
 
 def _analyze_all(store_abs, ids, plugin, only, strain_window, scheduler, workers) -> dict:
@@ -388,7 +401,7 @@ def _analyze_all(store_abs, ids, plugin, only, strain_window, scheduler, workers
     return results
 
 
-def _analysis_table(store, ids, skipped_runs, results) -> None:
+def _analysis_table(store, ids, skipped_runs, results, ensembles=None) -> None:
     from rich.console import Console
     from rich.table import Table
 
@@ -408,7 +421,14 @@ def _analysis_table(store, ids, skipped_runs, results) -> None:
         console.print(f"{rid}: not complete, not analysed")
     for rid, r in failed:
         console.print(f"{rid}: {r['name']} failed: {r.get('error', '')}")
-    if failed:
+    ens_failed = [(k, r) for k, rows in (ensembles or {}).items() for r in rows if r["status"] == "failed"]
+    if ensembles:
+        done = sum(r["status"] == "complete" for rows in ensembles.values() for r in rows)
+        console.print(f"ensembles: {len(ensembles)} ({sum(1 for rows in ensembles.values() if rows)} with entries), "
+                      f"{done} entries computed, {len(ens_failed)} failed")
+    for k, r in ens_failed:
+        console.print(f"ensemble {k}: {r['name']} failed: {r.get('error', '')}")
+    if failed or ens_failed:
         raise typer.Exit(1)
 
 

@@ -32,6 +32,7 @@ from matplotlib.figure import Figure
 from gkin.analysis import continuum as disc
 from gkin.analysis.continuum import distribution_entries  # noqa: F401  (figures.distribution_entries)
 from gkin.analysis.increment import increment_axial_strain  # noqa: F401  (figures.increment_axial_strain)
+from gkin.analysis.distributions import bin_centres
 from gkin.analysis.statistics import POPULATIONS, rotation_edges
 
 STYLE = {
@@ -76,6 +77,78 @@ REFERENCE_STYLES = {"boundary": {"color": "black", "lw": 2.0, "ls": "--"},
 REFERENCE_NAMES = {"boundary": "walls (boundary)", "sample": "sample's affine fit", "interior": "interior's affine fit"}
 
 
+BAND_MIN = 3  # replicas from which a figure draws an ensemble's mean and 95 % band
+ENSEMBLE_REFERENCES = ("boundary", "sample", "interior")  # the order of an ensemble summary's axis
+BAND = {"alpha": 0.22, "lw": 0}
+
+
+class Group:
+    """What one curve of a figure stands for: an ensemble of at least ``BAND_MIN`` replicas
+    with its stored entries (``summary`` and ``run/…``, :mod:`gkin.analysis.ensemble`: the
+    mean is drawn with its 95 % band), or a single run."""
+
+    def __init__(self, runs, g=None):
+        self.runs, self.g = runs, g
+        self.id = runs[0].id if g is None else g.attrs.get("key", runs[0].id)
+
+    @property
+    def n(self) -> int:
+        return len(self.runs)
+
+    @property
+    def band(self) -> bool:
+        return self.g is not None
+
+    @property
+    def label(self) -> str:
+        lab = _label(self.runs[0])
+        return lab if not self.band else re.sub(r" \([^()]*\)$", f" ({self.n} replicas, 95 % band)", lab)
+
+    def entry(self, path):
+        """The ensemble's entry ``path`` (None when not stored)."""
+        from gkin.store.entries import read_entry
+
+        try:
+            return read_entry(self, path)
+        except Exception:
+            return None
+
+
+def groups(runs) -> list[Group]:
+    """``runs`` as the curves of a figure (:class:`Group`): the replicas of one physics that
+    number at least ``BAND_MIN`` and whose ensemble entries are stored for exactly them are one
+    group; every other run is its own."""
+    from gkin.store.ensembles import ensemble_key, ensemble_of
+
+    by_key: dict[str, list] = {}
+    for r in runs:
+        by_key.setdefault(ensemble_key(r.params), []).append(r)
+    out = []
+    for members in by_key.values():
+        g = ensemble_of(members[0]) if len(members) >= BAND_MIN else None
+        ok = g is not None and sorted(g.attrs.get("members", [])) == sorted(r.id for r in members) and \
+            "analysis/summary" in g and g["analysis/summary"].attrs.get("status") == "complete"
+        out.extend([Group(members, g)] if ok else [Group([r]) for r in members])
+    return out
+
+
+def _band(ax, x, d, key, index=(), **style):
+    """Draw an ensemble entry's ``key`` mean with its ``_lo``/``_hi`` band; the line."""
+    def get(suffix):
+        return np.asarray(d[f"{key}_{suffix}"])[index] if index != () else np.asarray(d[f"{key}_{suffix}"])
+
+    (line,) = ax.plot(x, get("mean"), **style)
+    ax.fill_between(x, get("lo"), get("hi"), color=line.get_color(), **BAND)
+    return line
+
+
+def realisation_note(runs) -> str:
+    """'' when every curve is an ensemble's, else what the curves without a band are."""
+    single = [g for g in groups(runs) if not g.band]
+    return "" if not single else "one realisation per curve: no interval" if len(single) == len(groups(runs)) else \
+        "curves without a band: one realisation, no interval"
+
+
 def _increment_strain(run, d) -> np.ndarray:
     """ΔH/H_a of each stored increment of an entry (its ``frames``)."""
     return disc.increment_strain(run, d)
@@ -110,6 +183,37 @@ COMBO_NAMES = {"contact/contact_point_rate": "contact points, eq. 1 rate form",
                "contact/contact_point_linear": "contact points, eq. 1 first order",
                "contact/contact_point": "material points that touched (exact rotations; biased open)",
                "contact/centres": "centres of grains in contact", "radius(c=2.3)/centres": "centres, r ≤ 2.3 D_m"}
+
+
+def strain_vs_orientation_band(grp: Group, references=("boundary", "sample")) -> Figure:
+    """Figs. 3, 6, 7 for an ensemble (a :class:`Group` with a band): each curve of
+    :func:`strain_vs_orientation` as the mean over the replicas with its 95 % band (from the
+    ensemble's ``summary``: each replica's curves per unit ΔH/H averaged over its increments)."""
+    d = grp.entry("summary")
+    combos = str(d["combos"]).split(",")
+    th = np.asarray(d["orientation_deg"])
+    with house_style():
+        fig = _figure(6.0, 5.6)
+        axes = [fig.add_subplot(2, 1, 1), fig.add_subplot(2, 1, 2)]
+        for i, combo in enumerate(combos):
+            style = CURVE_STYLES[i % len(CURVE_STYLES)]
+            for ax, key in zip(axes, ("normal", "shear")):
+                _band(ax, th, d, f"strain_{key}", (i,), label=COMBO_NAMES.get(combo, combo), **style)
+        for ref in references:
+            j = ENSEMBLE_REFERENCES.index(ref)
+            for ax, key in zip(axes, ("normal", "shear")):
+                _band(ax, th, d, f"continuum_{key}", (j,), label=f"continuum: {REFERENCE_NAMES.get(ref, ref)}",
+                      **REFERENCE_STYLES.get(ref, {}))
+        for ax, name in zip(axes, ("compressive / extensive strain δl·n/|l| per unit ΔH/H",
+                                   "shear strain δl·t/|l| per unit ΔH/H")):
+            ax.set_title(name)
+            ax.set_xlabel("branch orientation (°)")
+            ax.set_xlim(0, 180)
+            ax.set_xticks(range(0, 181, 30))
+        handles, labels = axes[0].get_legend_handles_labels()
+        fig.legend(handles, labels, loc="outside lower center", ncols=2, fontsize=6.5)
+        fig.suptitle(f"local strain vs orientation — {grp.label}", fontsize=10)
+    return fig
 
 
 def strain_vs_orientation(run, combos=None, increments=None, polar: bool = False,
@@ -271,18 +375,24 @@ def rotation_histogram(runs, at_strain: float | None = None, coverage: float = 0
 
 
 def mean_rotation(runs) -> Figure:
-    """Fig. 5: mean |rotation| versus axial strain."""
+    """Fig. 5: mean |rotation| versus axial strain; an ensemble of ≥ ``BAND_MIN`` replicas as
+    its mean with the 95 % band."""
     with house_style():
         fig = _figure(5.5, 3.8)
         ax = fig.add_subplot()
-        for run in runs:
-            d = _entry(run, "run/rotation")
+        for grp in groups(runs):
+            if grp.band:
+                d = grp.entry("summary")
+                _band(ax, 100 * np.asarray(d["axial_strain"]), d, "mean_abs_rotation_deg", label=grp.label)
+                continue
+            d = _entry(grp.runs[0], "run/rotation")
             if d is not None:
-                ax.plot(100 * d["axial_strain"], d["mean_abs_rotation_deg"], label=_label(run))
+                ax.plot(100 * d["axial_strain"], d["mean_abs_rotation_deg"], label=grp.label)
         ax.set_xlabel("axial strain (%)")
         ax.set_ylabel("mean |rotation| (°)")
         ax.legend()
-        ax.set_title("mean absolute grain rotation")
+        note = realisation_note(runs)
+        ax.set_title("mean absolute grain rotation" + (f"\n({note})" if note else ""))
     return fig
 
 
@@ -294,7 +404,21 @@ def rotation_populations(runs) -> Figure:
     with house_style():
         fig = _figure(9.0, 3.6)
         axes = fig.subplots(1, len(POPULATIONS), sharey=True)
-        for run in runs:
+        for grp in groups(runs):
+            run = grp.runs[0]
+            if grp.band:
+                e = grp.entry("run/rotation")
+                if e is not None and "mean_abs_deg_mean" in e:
+                    pops = str(e["populations"]).split(",")
+                    ea = 100 * np.asarray(e["axial_strain"])
+                    colour = None
+                    for ax, pop in zip(axes, POPULATIONS):
+                        i = pops.index(pop)
+                        line = _band(ax, ea, e, "mean_abs_deg", (i,), color=colour,
+                                     label=grp.label if pop == POPULATIONS[0] else None)
+                        colour = line.get_color()
+                        _band(ax, ea, e, "median_abs_deg", (i,), ls="--", color=colour)
+                    continue
             d = _entry(run, "run/rotation")
             if d is None or "mean_abs_deg" not in d:
                 continue
@@ -369,7 +493,17 @@ def sliding_vs_orientation(runs, frames=None) -> Figure:
         fig = _figure(5.8, 7.2)
         a1, a2, a3 = fig.add_subplot(3, 1, 1), fig.add_subplot(3, 1, 2), fig.add_subplot(3, 1, 3)
         defs = set()
-        for run in runs:
+        for grp in groups(runs):
+            run = grp.runs[0]
+            if grp.band:
+                d = grp.entry("summary")
+                defs.add("CD: slipping at the frame's last step" if run.params.get("engine") == "cd"
+                         else "DEM: |f_t| ≥ μ f_n at the frame's step")
+                th = np.asarray(d["orientation_deg"])
+                line = _band(a1, th, d, "sliding_count", marker=".", label=grp.label)
+                _band(a2, th, d, "sliding_fraction", marker=".", color=line.get_color())
+                _band(a3, th, d, "contact_texture", color=line.get_color())
+                continue
             d = _entry(run, "run/sliding")
             if d is None:
                 continue
@@ -395,7 +529,8 @@ def sliding_vs_orientation(runs, frames=None) -> Figure:
             ax.set_xticks(range(0, 181, 30))
         a3.set_xlabel("contact orientation (°)")
         fig.legend(loc="outside lower center", ncols=1, fontsize=6.5)
-        a1.set_title("sliding contacts — " + "; ".join(sorted(defs)), fontsize=8)
+        note = realisation_note(runs)
+        a1.set_title("sliding contacts — " + "; ".join(sorted(defs)) + (f"\n({note})" if note else ""), fontsize=8)
         a3.set_title("every contact normal (the sample's texture)", fontsize=8)
     return fig
 
@@ -409,7 +544,16 @@ def contact_changes(runs) -> Figure:
     with house_style():
         fig = _figure(6.0, 4.5)
         a1, a2 = fig.add_subplot(2, 1, 1), fig.add_subplot(2, 1, 2)
-        for run in runs:
+        for grp in groups(runs):
+            run = grp.runs[0]
+            if grp.band:
+                d = grp.entry("summary")
+                th = np.asarray(d["orientation_deg"]) if "orientation_deg" in d else bin_centres(36)
+                ea = np.asarray(d["axial_strain"])
+                label = f"{grp.label} — ε_a {max(ea[0], 0.0) + 0.0:.1%}–{ea[-1]:.1%}"
+                line = _band(a1, th, d, "lost_rate", label=label)
+                _band(a2, th, d, "created_rate", color=line.get_color(), label=label)
+                continue
             d = _entry(run, "run/contact_changes")
             if d is None:
                 continue
@@ -438,7 +582,16 @@ def macro_response(runs) -> Figure:
     with house_style():
         fig = _figure(6.0, 5.0)
         a1, a2 = fig.add_subplot(2, 1, 1), fig.add_subplot(2, 1, 2, sharex=None)
-        for run in runs:
+        for grp in groups(runs):
+            if grp.band:
+                d = grp.entry("summary")
+                ea = 100 * np.asarray(d["axial_strain"])
+                line = _band(a1, ea, d, "stress_ratio", label=grp.label)
+                v = {k: 100 * np.asarray(d[f"volumetric_strain_{k}"]) for k in ("mean", "lo", "hi")}
+                a2.plot(ea, v["mean"], color=line.get_color(), label=grp.label)
+                a2.fill_between(ea, v["lo"], v["hi"], color=line.get_color(), **BAND)
+                continue
+            run = grp.runs[0]
             s = run.series("stress")
             ea = 100 * run.series("axial_strain")
             with np.errstate(divide="ignore", invalid="ignore"):
@@ -487,8 +640,20 @@ def discrepancy_vs_distance(runs, references=("boundary", "sample", "interior"))
         fig = _figure(3.0 * len(refs) + 1.0, 5.6)
         axes = fig.subplots(2, len(refs), squeeze=False, sharex=True, sharey="row")
         colours = {}
+        grps = groups(runs)
         for j, ref in enumerate(refs):
-            for run in runs:
+            for grp in (g for g in grps if g.band):
+                d = grp.entry("summary")
+                i = ENSEMBLE_REFERENCES.index(ref)
+                col = colours.get(grp.id)
+                line = _band(axes[0, j], np.asarray(d["radius_c"]), d, "discrepancy_radius", (i,), marker="o", ms=3,
+                             color=col, label=grp.label if j == 0 else None)
+                colours[grp.id] = line.get_color()
+                mid = 0.5 * (np.asarray(d["shell_lo"]) + np.asarray(d["shell_hi"]))
+                _band(axes[1, j], mid, d, "discrepancy_shell", (i,), marker="s", ms=3, color=line.get_color())
+                axes[0, j].axhline(float(np.asarray(d["discrepancy_contact_centres_mean"])[i]), ls=":", lw=0.8,
+                                   color=line.get_color())
+            for run in (g.runs[0] for g in grps if not g.band):
                 _, c, d = disc.versus_distance(run, ("normal",), ref, "radius")
                 if not len(c):
                     continue
@@ -516,8 +681,9 @@ def discrepancy_vs_distance(runs, references=("boundary", "sample", "interior"))
         axes[0, 0].set_ylabel("D, cumulative r ≤ c")
         axes[1, 0].set_ylabel("D, shell c_{k−1} < r ≤ c_k")
         fig.legend(loc="outside lower center", ncols=2, fontsize=6.5)
+        note = realisation_note(runs)
         fig.suptitle("which neighbours carry the continuum strain: discrepancy of the normal strain\n"
-                     f"(dotted: contact neighbours; grey: D = {disc.THRESHOLD:g})", fontsize=9)
+                     f"(dotted: contact neighbours; grey: D = {disc.THRESHOLD:g}{'; ' + note if note else ''})", fontsize=9)
     return fig
 
 

@@ -21,6 +21,7 @@ Headline numbers (each stated with its definition on the page, each from a store
 from __future__ import annotations
 
 import html
+import math
 import traceback
 from pathlib import Path
 
@@ -29,6 +30,7 @@ import numpy as np
 from gkin import figures
 from gkin.analysis import continuum as cont
 from gkin.analysis import rate as rate_mod
+from gkin.analysis.verdicts import judge
 from gkin.config import ConfigError, flatten
 from gkin.store import open_store
 
@@ -199,8 +201,10 @@ def plan(store, items=None) -> list[tuple[str, str, callable]]:
                       lambda: figures.macro_response(runs)))
     rot = [r for r in main if "analysis/run/rotation" in r.g]
     if rot:
-        items.append(("rotation_histogram", "Fig. 4 — distribution of grain rotations at 20 % (or the last frame)",
-                      lambda: figures.rotation_histogram(rot, at_strain=0.2)))
+        first = [g.runs[0] for g in figures.groups(rot)]
+        items.append(("rotation_histogram", "Fig. 4 — distribution of grain rotations at 20 % (or the last frame); "
+                      "of an ensemble, its first replica's",
+                      lambda: figures.rotation_histogram(first, at_strain=0.2)))
         items.append(("mean_rotation", "Fig. 5 — mean |rotation| versus axial strain",
                       lambda: figures.mean_rotation(rot)))
         items.append(("rotation_populations", "|rotation| per population (every grain, never rattlers, away from "
@@ -221,13 +225,18 @@ def plan(store, items=None) -> list[tuple[str, str, callable]]:
         items.append(("discrepancy", "Discrepancy of the centres' normal strain from each continuum reference "
                       "versus r/D_m: cumulative (r ≤ c) above, in shells below",
                       lambda: figures.discrepancy_vs_distance(dd)))
-    for r in with_analysis:
+    grps = figures.groups(with_analysis)
+    for grp in (g for g in grps if g.band):
+        items.append((f"strain_ensemble_{grp.id}", f"Figs. 3/6/7 — local strain versus orientation, {grp.label}",
+                      lambda grp=grp: figures.strain_vs_orientation_band(grp)))
+    firsts = [g.runs[0] for g in grps]  # an ensemble's per-run figures: its first replica's
+    for r in (g.runs[0] for g in grps if not g.band):
         if figures.distribution_entries(r):
             items.append((f"strain_{r.id}", f"Figs. 3/6/7 — local strain versus orientation, run {figures._label(r)}",
                           lambda r=r: figures.strain_vs_orientation(r)))
             items.append((f"strain_polar_{r.id}", f"The same as rose diagrams, run {figures._label(r)}",
                           lambda r=r: figures.strain_vs_orientation(r, polar=True)))
-    for r in (r for r in with_analysis if _complete_entry(r, "run/increment_convergence")):
+    for r in (r for r in firsts if _complete_entry(r, "run/increment_convergence")):
         items.append((f"convergence_{r.id}", f"Contact-point curves (eq. 1) versus increment size, run "
                       f"{figures._label(r)}", lambda r=r: figures.increment_convergence(r)))
     if rate_mod.families(every):
@@ -235,7 +244,7 @@ def plan(store, items=None) -> list[tuple[str, str, callable]]:
                       "only by the loading speed), at their last common axial strain, mean over the seeds",
                       lambda: figures.rotation_rate(every)))
     items.extend(plugin_sections(with_analysis, chosen))
-    for r in main:
+    for r in (r for r in firsts if not r.parent):
         items.append((f"snapshot_rotation_{r.id}", f"Last frame of {figures._label(r)}: rotations and force chains",
                       lambda r=r: figures.snapshot(r, -1, "rotation")))
         items.append((f"snapshot_nonaffine_{r.id}", f"Last frame of {figures._label(r)}: non-affine displacement",
@@ -282,7 +291,11 @@ def build(store_path: str, out: str | Path, *, progress: bool = True, console=No
             except Exception:
                 errors.append((name, traceback.format_exc().splitlines()[-1]))
     index = out / "index.html"
-    index.write_text(_html(store, made, errors, movies))
+    verdicts = judge(store)
+    import json
+
+    (out / "verdicts.json").write_text(json.dumps({"store": store.path, "verdicts": verdicts}, indent=1, default=float))
+    index.write_text(_html(store, made, errors, movies, verdicts))
     if console is not None:
         for msg in store.broken.values():
             console.print(f"warning: {msg}; not in the report")
@@ -475,6 +488,44 @@ def volumetric_lines(runs) -> list[str]:
     return out
 
 
+def ensemble_lines(grps) -> list[str]:
+    """One line per ensemble of at least figures.BAND_MIN replicas: its headline quantities as
+    mean [95 % interval] over the replicas (gkin.analysis.ensemble); the per-run lines below are
+    its first replica's."""
+    from gkin.analysis.ensemble import interval_text
+
+    e = html.escape
+    out = []
+    for g in (g for g in grps if g.band):
+        s, b = g.entry("summary"), g.entry("bootstrap")
+        if s is None:
+            continue
+        parts = []
+
+        def t(name, index=(), fmt="{:.2f}", unit=""):
+            if f"{name}_mean" not in s:
+                return None
+            get = (lambda k: float(np.asarray(s[f"{name}_{k}"])[index])) if index != () else (lambda k: float(s[f"{name}_{k}"]))
+            return interval_text(get("mean"), get("lo"), get("hi"), fmt) + unit
+
+        k23 = int(np.argmin(np.abs(np.asarray(s["radius_c"]) - 2.3))) if "radius_c" in s else 0
+        for label, name, index, fmt, unit in (
+                ("mean |θ| of every grain at 20 %", "rotation_mean_abs_deg", 0, "{:.1f}", "°"),
+                ("median |θ| of the never-rattlers", "rotation_median_abs_deg", 1, "{:.1f}", "°"),
+                ("Δε_v/Δε_a", "dilatancy_rate", (), "{:+.2f}", ""), ("peak friction", "peak_friction_angle_deg", (), "{:.1f}", "°"),
+                ("D at r ≤ 2.3 D_m against the walls", "discrepancy_radius", (0, k23), "{:.2f}", ""),
+                ("against the sample's fit", "discrepancy_radius", (1, k23), "{:.2f}", "")):
+            txt = t(name, index, fmt, unit)
+            if txt is not None:
+                parts.append(f"{label} {txt}")
+        if b is not None and "follows_radius" in b:
+            f = np.asarray(b["follows_radius"])
+            parts.append("follows the sample's fit from r ≤ " + interval_text(f[1, 0], f[1, 1], f[1, 2], "{:g}")
+                         .replace("inf", "∞") + " D_m (bootstrap)")
+        out.append(f"<li><b>{e(g.label)}</b>: {e('; '.join(parts))}</li>")
+    return out
+
+
 def rest_lines(runs) -> list[str]:
     """Whether frame 0 of every main run is at rest (mean velocity < 1 %, rms spin·R < 5 % of the
     loading speed): one line, the largest of each, and every run that is not."""
@@ -532,7 +583,48 @@ def increment_lines(runs) -> list[str]:
     return out
 
 
-def _html(store, made, errors, movies=()) -> str:
+VERDICT_COLOURS = {"reproduced": "#d4edda", "contradicted": "#f8d7da", "not decided": "#fff3cd"}
+
+
+def _fmt_value(x) -> str:
+    if x is None or (isinstance(x, float) and math.isnan(x)):
+        return "—"
+    if isinstance(x, float) and math.isinf(x):
+        return "beyond the largest radius" if x > 0 else "−∞"
+    return f"{x:.3g}"
+
+
+def verdict_table(verdicts) -> str:
+    """The verdicts on the paper's claims (:mod:`gkin.analysis.verdicts`) as an HTML table."""
+    e = html.escape
+    if not verdicts:
+        return ("<h2>Verdicts on the paper's claims</h2><p>No ensemble analysis is stored "
+                "(<code>gkin analyze STORE</code> computes them).</p>")
+    rows = []
+    for v in verdicts:
+        lo, hi = v["interval"]
+        interval = f"[{_fmt_value(lo)}, {_fmt_value(hi)}]" if not (math.isnan(lo) or math.isnan(hi)) else "—"
+        region = f"[{_fmt_value(v['paper_region'][0])}, {_fmt_value(v['paper_region'][1])}]"
+        cells = [v["statement"], v["material"] or "", v["quantity"], region, _fmt_value(v["estimate"]), interval,
+                 f"{v['replicas']} ({v['interval_kind']})"]
+        rows.append("<tr>" + "".join(f"<td>{e(str(c))}</td>" for c in cells)
+                    + f"<td style='background:{VERDICT_COLOURS.get(v['verdict'], '#fff')}'><b>{e(v['verdict'])}</b>"
+                    + (f"<br><small>{e(v['reason'])}</small>" if v["reason"] else "") + "</td></tr>")
+    head = "".join(f"<th>{e(h)}</th>" for h in ("the paper says", "material", "gkin measures", "agrees with the paper",
+                                                 "estimate", "95 % interval", "replicas", "verdict"))
+    one = all(v["replicas"] < 2 for v in verdicts)
+    return (f"<h2>Verdicts on the paper's claims</h2>"
+            + ("<p><b>One realisation of each sample: no interval, so no claim is decided</b> "
+               "(<code>gkin sweep workflows/rotation_replicas.toml</code> adds replicas).</p>" if one else "")
+            + f"<table><tr>{head}</tr>{''.join(rows)}</table>"
+            "<p style='font-size:12px'>Reproduced: the interval lies inside the values that agree with the paper "
+            "(fixed from its text: a sign, ±20 % of a value read off a figure, ±10° of an orientation, the radii "
+            "either side of 2.3 D<sub>m</sub>); contradicted: outside them; not decided: across their edge, no "
+            "interval, or a numerical choice (the loading rate) moves the estimate by more than the interval. "
+            "Also in <code>verdicts.json</code>.</p>")
+
+
+def _html(store, made, errors, movies=(), verdicts=()) -> str:
     runs = list(store.runs())
     flat = {r.id: flatten(r.params) for r in runs}
     e = html.escape
@@ -555,8 +647,10 @@ def _html(store, made, errors, movies=()) -> str:
                                                  "differs by (within its simulation)", "parameters", "note"))
     # headline numbers, each from a stored analysis
     study = study_runs(runs)
-    lines = (rest_lines(runs) + rotation_lines(runs, study) + volumetric_lines(study) + discrepancy_lines(study)
-             + sliding_lines(study) + increment_lines(study))
+    grps = figures.groups([r for r in study if r.complete])
+    firsts = [g.runs[0] for g in grps]  # an ensemble's per-run lines: its first replica's
+    lines = (rest_lines(runs) + ensemble_lines(grps) + rotation_lines(runs, firsts) + volumetric_lines(firsts)
+             + discrepancy_lines(firsts) + sliding_lines(firsts) + increment_lines(firsts))
     from gkin.analysis.state import SUMMARY, state_at, summary_cells
 
     srows = []
@@ -593,6 +687,7 @@ table{{border-collapse:collapse;font-size:13px}}td,th{{border:1px solid #ccc;pad
 figure{{display:inline-block;width:48%;margin:0.5%;vertical-align:top}}img{{width:100%}}
 figcaption{{font-size:13px}}</style></head><body>
 <h1>gkin report</h1><p>Store <code>{e(store.path)}</code>: {len(runs)} runs, {len(runs) - len(not_ok)} complete.</p>
+{verdict_table(list(verdicts))}
 <h2>Headline numbers</h2><ul>{''.join(lines) or '<li>none: no analysed run</li>'}</ul>
 <p style="font-size:12px">Definitions: rotations since the start of compression; dilatant when
 Δε<sub>v</sub>/Δε<sub>a</sub> &gt; 0 over the stated window (the last 5 % of axial strain of a main run,

@@ -15,6 +15,8 @@ axial_strain = 0.04
 # [[simulation]]
 # name = "tab1"
 # base = "../configs/pfc2d_tab1.toml"
+# replicas = 3               # this simulation's replicas: seeds seed, seed + 1, seed + 2 (its own
+#                            # configured seed; instead of [sweep] seeds / replicas): an ensemble
 # [[simulation]]
 # name = "tab2-polygons"
 # base = "../configs/cd_tab2_polygons.toml"
@@ -288,14 +290,20 @@ def from_dict(data: dict, *, where: Path | None = None, text: str = "", threads:
         raise ConfigError(f"workers = {cl['workers']!r} in [cluster]: must be >= 1")
     check_cluster(cl)
     bases: list[tuple[str | None, RunConfig]] = []
+    sim_seeds: dict[str | None, list[int] | None] = {}
     tpw = None
     names: set[str] = set()
     for sim in sims:
-        name_k, cfg_k, tpw_k = _simulation(sim, where, cl, threads, several=len(sims) > 1)
+        name_k, cfg_k, tpw_k, replicas_k = _simulation(sim, where, cl, threads, several=len(sims) > 1)
         if name_k in names:
             raise ConfigError(f"name = {name_k!r} in [[simulation]]: names must be unique")
+        if replicas_k is not None and seeds is not None:
+            raise ConfigError(f"replicas = {replicas_k!r} in [[simulation]] {name_k!r}: the seeds are given by [sweep] "
+                              f"{'seeds' if 'seeds' in sweep else 'replicas'} already (one of the two, not both)")
         names.add(name_k)
         bases.append((name_k, cfg_k))
+        # replica k of a simulation: its configured seed + k (recorded as the run's seed)
+        sim_seeds[name_k] = None if replicas_k is None else [cfg_k.seed + k for k in range(replicas_k)]
         tpw = tpw_k if tpw is None else tpw
     grid = _axes("grid", data.get("grid", {}))
     zipped = _axes("zip", data.get("zip", {}))
@@ -304,7 +312,7 @@ def from_dict(data: dict, *, where: Path | None = None, text: str = "", threads:
             if k.split(".")[0] in ("branch", "backend"):
                 raise ConfigError(f"{k} = {axes[k]!r} in [{section}]: [{k.split('.')[0]}] cannot be swept "
                                   f"({'use [branches]' if k.startswith('branch') else 'give it in the simulation or on the command line'})")
-            if k == "seed" and seeds is not None:
+            if k == "seed" and (seeds is not None or any(v is not None for v in sim_seeds.values())):
                 raise ConfigError(f"seed = {axes[k]!r} in [{section}]: the seeds are given by [sweep] "
                                   f"{'seeds' if 'seeds' in sweep else 'replicas'} already (one of the two, not both)")
     lengths = {len(v) for v in zipped.values()}
@@ -326,14 +334,15 @@ def from_dict(data: dict, *, where: Path | None = None, text: str = "", threads:
     seen: set[str] = set()
     main: list[tuple[RunSpec, dict, str | None]] = []
     for (sim_name, base_cfg), combo in itertools.product(bases, combos):
-        for seed in (seeds or [base_cfg.seed]):
+        own = sim_seeds.get(sim_name)
+        for seed in (seeds or own or [base_cfg.seed]):
             d = config_mod.to_dict(base_cfg)
             d.pop("branch", None)
             varying = dict(combo) if len(bases) == 1 else {"simulation": sim_name, **combo}
             for k, v in combo.items():
                 section = "grid" if k in grid else "zip"
                 _set_dotted(d, k, v, section)
-            if seeds is not None:
+            if seeds is not None or own is not None:
                 d["seed"] = seed
                 varying["seed"] = seed
             try:
@@ -429,9 +438,12 @@ def _simulation(sim: dict, where: Path | None, cl: dict, threads: int | None, se
     """One [simulation] table (or one of [[simulation]]): (name, base configuration, threads)."""
     sim = _copy(sim)
     name = sim.pop("name", None)
+    replicas = sim.pop("replicas", None)
     where_s = f"[[simulation]] {name!r}" if several else "[simulation]"
     if several and not isinstance(name, str):
         raise ConfigError(f"name = {name!r} in [[simulation]]: each simulation needs a name (a string)")
+    if replicas is not None and (isinstance(replicas, bool) or not isinstance(replicas, int) or replicas < 1):
+        raise ConfigError(f"replicas = {replicas!r} in {where_s}: must be a whole number of replicas >= 1")
     base = sim.pop("base", None)
     if base is not None:
         if not isinstance(base, str):
@@ -464,7 +476,7 @@ def _simulation(sim: dict, where: Path | None, cl: dict, threads: int | None, se
         cfg = config_mod.from_dict(sim)
     except ConfigError as e:
         raise ConfigError(f"{e} (in {where_s})") from None
-    return name, cfg, tpw
+    return name, cfg, tpw, replicas
 
 
 def load(path: str | Path, *, threads: int | None = None) -> Workflow:

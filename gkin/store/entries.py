@@ -125,6 +125,21 @@ def list_entries(run) -> list[dict]:
     return out
 
 
+def entry_dims(run, path: str) -> dict[str, tuple]:
+    """The dimension names of every array of a stored entry (packed ones unpacked; 0-d results,
+    kept in the ``scalars`` attribute, have ())."""
+    g = run.g[f"analysis/{path}"]
+    packed = dict(g.attrs.get("packed", {}))
+    out = {name: () for name in g.attrs.get("scalars", {})}
+    for name, a in g.arrays():
+        dims = tuple(a.metadata.dimension_names or ())
+        if name in packed:
+            out.update({q: dims[1:] for q in packed[name]})
+        else:
+            out[name] = dims
+    return out
+
+
 def read_entry(run, path: str) -> dict:
     """The arrays and attrs of a stored entry (``distribution/radius(c=2.3)/centres`` …); a path
     that is not stored names the nearest stored ones."""

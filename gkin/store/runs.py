@@ -422,6 +422,33 @@ class Store:
     def __contains__(self, run_id: str) -> bool:
         return self._has_run(run_id)
 
+    # ---- ensembles: the complete runs that differ by their seed only (gkin.store.ensembles)
+    def ensembles(self, runs=None) -> list:
+        """Every ensemble of the store's complete runs (of ``runs`` when given), each with its
+        stored group when one was written."""
+        from gkin.store.ensembles import group_runs
+
+        out = group_runs(list(self.runs()) if runs is None else runs)
+        if "ensembles" in self._list(""):
+            for e in out:
+                try:
+                    e.g = self.root[f"ensembles/{e.key}"]
+                except KeyError:
+                    pass
+        return out
+
+    def ensemble(self, key: str):
+        """The ensemble ``key`` (one of :meth:`ensembles`)."""
+        for e in self.ensembles():
+            if e.key == key:
+                return e
+        raise StoreError(f"ensemble = {key!r}: not in store {self.path} "
+                         f"(ensembles: {', '.join(e.key for e in self.ensembles()) or 'none'})")
+
+    def ensemble_group(self, key: str) -> zarr.Group:
+        """The group of ensemble ``key``, made if missing (writers)."""
+        return self.root.require_group(f"ensembles/{key}")
+
     def run(self, run_id: str) -> Run:
         if not self._has_run(run_id):
             raise StoreError(f"run = {run_id!r}: not in store {self.path} (runs: {', '.join(self.run_ids()) or 'none'})")
