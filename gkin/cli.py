@@ -624,7 +624,9 @@ def show(store: str = typer.Argument(..., help="zarr store"),
             "parent": r.parent, "frames": r.n_frames, "wall_s": r.attrs.get("timings", {}).get("wall_s"),
             "differs": differs[r.id], "params": r.params,
             "state_frame0": {q: (float(states[r.id][q]) if np.isfinite(states[r.id][q]) else None)
-                             for q, _, _ in SUMMARY} if r.id in states else None} for r in runs]}
+                             for q, _, _ in SUMMARY} if r.id in states else None} for r in runs],
+            "ensembles": [{"key": e.key, "replicas": e.n, "seeds": e.seeds, "members": [m.id for m in e.members],
+                           "analysed": e.g is not None} for e in st.ensembles(runs)]}
         typer.echo(json_mod.dumps(doc, indent=1, default=str))
         return
     console = _console()
@@ -642,6 +644,18 @@ def show(store: str = typer.Argument(..., help="zarr store"),
         t.add_row(r.id, kind if console.width >= 100 else ("branch" if par else "main"), _material(r), r.status,
                   str(r.n_frames), f"{r.attrs.get('timings', {}).get('wall_s', float('nan')):.0f}", differs[r.id])
     console.print(t)
+    groups = [e for e in st.ensembles(runs) if e.n > 1]
+    if groups:  # the replicas of one physics: one row per ensemble
+        g = Table(title=f"{len(groups)} ensembles (complete runs that differ by their seed only)")
+        for col, kw in (("ensemble", {"no_wrap": True}), ("grains", {"no_wrap": True}), ("kind", {"no_wrap": True}),
+                        ("replicas", {"justify": "right"}), ("seeds", {}), ("runs", {"overflow": "fold", "ratio": 1}),
+                        ("analysed", {})):
+            g.add_column(col, **kw)
+        for e in groups:
+            b = e.params.get("branch")
+            g.add_row(e.key, _material(e.members[0]), f"{b['condition']} branch" if b else "main", str(e.n),
+                      " ".join(map(str, sorted(e.seeds))), " ".join(m.id for m in e.members), "yes" if e.g is not None else "no")
+        console.print(g)
     if states:  # one row per quantity, one column per main run, as many tables as the width needs
         ids = list(states)
         k = next(k for k in range(6, 65) if len({rid[:k] for rid in ids}) == len(ids) or k >= max(map(len, ids)))

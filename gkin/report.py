@@ -243,7 +243,7 @@ def plan(store, items=None) -> list[tuple[str, str, callable]]:
         items.append(("rotation_rate", "Rotation statistics against the loading rate (rate families: runs that differ "
                       "only by the loading speed), at their last common axial strain, mean over the seeds",
                       lambda: figures.rotation_rate(every)))
-    items.extend(plugin_sections(with_analysis, chosen))
+    items.extend(plugin_sections([r for r in firsts if "analysis" in r.g], chosen))
     for r in (r for r in firsts if not r.parent):
         items.append((f"snapshot_rotation_{r.id}", f"Last frame of {figures._label(r)}: rotations and force chains",
                       lambda r=r: figures.snapshot(r, -1, "rotation")))
@@ -509,8 +509,9 @@ def ensemble_lines(grps) -> list[str]:
             return interval_text(get("mean"), get("lo"), get("hi"), fmt) + unit
 
         k23 = int(np.argmin(np.abs(np.asarray(s["radius_c"]) - 2.3))) if "radius_c" in s else 0
+        at = f"at ε_a = {float(s['rotation_strain_mean']):.0%}" if "rotation_strain_mean" in s else ""
         for label, name, index, fmt, unit in (
-                ("mean |θ| of every grain at 20 %", "rotation_mean_abs_deg", 0, "{:.1f}", "°"),
+                (f"mean |θ| of every grain {at}", "rotation_mean_abs_deg", 0, "{:.1f}", "°"),
                 ("median |θ| of the never-rattlers", "rotation_median_abs_deg", 1, "{:.1f}", "°"),
                 ("Δε_v/Δε_a", "dilatancy_rate", (), "{:+.2f}", ""), ("peak friction", "peak_friction_angle_deg", (), "{:.1f}", "°"),
                 ("D at r ≤ 2.3 D_m against the walls", "discrepancy_radius", (0, k23), "{:.2f}", ""),

@@ -31,7 +31,7 @@ def test_t_interval_is_scipys():
 
 
 def test_bootstrap_is_a_seeded_percentile_interval():
-    """The percentile interval of a statistic over resamples of the replicas with replacement,
+    """The (nearest-rank) percentile interval of a statistic over resamples of the replicas with replacement,
     the same with the same seed, against the resampling done by hand; undefined (NaN) in too
     many resamples: no interval."""
     v = np.array([[1.0], [2.0], [4.0], [8.0]])
@@ -39,7 +39,7 @@ def test_bootstrap_is_a_seeded_percentile_interval():
     rng = np.random.default_rng(7)
     draws = [np.mean(v[rng.integers(0, 4, 4)]) for _ in range(500)]
     assert point == pytest.approx(3.75)
-    assert (lo, hi) == pytest.approx(tuple(np.quantile(draws, [0.025, 0.975])))
+    assert (lo, hi) == pytest.approx(tuple(np.quantile(draws, [0.025, 0.975], method="nearest")))
     assert ens.bootstrap(v, lambda x: float(np.mean(x)), n=500, seed=7) == (point, lo, hi)
     nan = ens.bootstrap(v, lambda x: np.nan if x.max() == 8.0 else 1.0, n=200)
     assert np.isnan(nan[1]) and np.isnan(nan[2])

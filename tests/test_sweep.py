@@ -313,8 +313,31 @@ def test_grid_zip_and_seeds_expand():
         workflow.from_dict({"zip": {"seed": [1, 2], "contact.friction": [0.3]}})
 
 
+def test_replicas_per_simulation_and_their_branches():
+    """[[simulation]] replicas = R: seeds seed … seed + R − 1 (replica 0 is the run without
+    replicas), branches of every replica; refused beside [sweep] seeds, or not a whole number."""
+    sims = [{"name": "a", "seed": 4, "replicas": 3}, {"name": "b", "contact": {"friction": 0.5}}]
+    wf = workflow.from_dict({"simulation": sims,
+                             "branches": {"at_strain": [0.01], "conditions": ["blocked"], "increment": 0.01}})
+    a = [r for r in wf.main_runs() if r.varying["simulation"] == "a"]
+    assert [r.cfg.seed for r in a] == [4, 5, 6]
+    plain = workflow.from_dict({"simulation": [{"name": "a", "seed": 4}, sims[1]]})
+    assert a[0].run_id == plain.main_runs()[0].run_id
+    assert sorted(r.parent for r in wf.branch_runs()) == sorted([r.run_id for r in wf.main_runs()])
+    from gkin.store.ensembles import ensemble_key
+
+    assert len({ensemble_key(r.cfg.physics_dict()) for r in a}) == 1
+    assert len({ensemble_key(r.cfg.physics_dict()) for r in wf.branch_runs() if r.varying["simulation"] == "a"}) == 1
+    with pytest.raises(ConfigError, match=r"replicas = 3 in \[\[simulation\]\] 'a': the seeds are given by \[sweep\] seeds"):
+        workflow.from_dict({"sweep": {"seeds": [1, 2]}, "simulation": sims})
+    for bad in (0, 2.5, True, "3"):
+        with pytest.raises(ConfigError, match=r"replicas = .* must be a whole number of replicas >= 1"):
+            workflow.from_dict({"simulation": [{"name": "a", "replicas": bad}, sims[1]]})
+
+
 def test_shipped_workflows_expand():
-    for name in ("quick", "neighbours", "rotation", "tab2_ensemble", "tab2_ensemble_polygons", "tab2_ensemble_disks"):
+    for name in ("quick", "neighbours", "rotation", "tab2_ensemble", "tab2_ensemble_polygons", "tab2_ensemble_disks",
+                 "quasistatic", "rotation_replicas", "rotation_ensemble"):
         wf = workflow.load(ROOT / "workflows" / f"{name}.toml")
         assert wf.runs
     rot = workflow.load(ROOT / "workflows" / "rotation.toml")

@@ -37,7 +37,7 @@ import numpy as np
 from gkin.analysis import continuum
 from gkin.analysis.statistics import POPULATIONS
 
-VERSION = "1"
+VERSION = "2"  # 2: ∞ a value of the bootstrap, nearest-rank percentiles
 BOOTSTRAP = 2000
 BOOTSTRAP_SEED = 0
 LEVEL = 0.95
@@ -77,7 +77,7 @@ def bootstrap(values, statistic, *, n: int = BOOTSTRAP, seed: int = BOOTSTRAP_SE
     """(statistic on all replicas, lo, hi): the percentile interval of ``statistic`` over ``n``
     resamples of the replicas (axis 0 of ``values``) with replacement; ``statistic`` maps a
     (replica, …) array to a number (NaN allowed: a resample where it is undefined counts as
-    such, and the interval is then NaN if more than 1 − level of them are)."""
+    such, and the interval is then NaN if more than 1 − level of them are; ±∞ is a value)."""
     v = np.asarray(values, dtype=float)
     point = float(statistic(v))
     R = len(v)
@@ -85,9 +85,10 @@ def bootstrap(values, statistic, *, n: int = BOOTSTRAP, seed: int = BOOTSTRAP_SE
         return point, float("nan"), float("nan")
     rng = np.random.default_rng(seed)
     draws = np.array([statistic(v[rng.integers(0, R, R)]) for _ in range(n)], dtype=float)
-    if np.mean(~np.isfinite(draws)) > 1 - level:
+    if np.mean(np.isnan(draws)) > 1 - level:  # (∞ is a value: beyond the largest radius stored)
         return point, float("nan"), float("nan")
-    lo, hi = np.nanquantile(draws, [0.5 - level / 2, 0.5 + level / 2])
+    with np.errstate(invalid="ignore"):  # (∞ among the draws: a distance never reached)
+        lo, hi = np.nanquantile(draws, [0.5 - level / 2, 0.5 + level / 2], method="nearest")
     return point, float(lo), float(hi)
 
 
