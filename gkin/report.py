@@ -587,11 +587,13 @@ def increment_lines(runs) -> list[str]:
 VERDICT_COLOURS = {"reproduced": "#d4edda", "contradicted": "#f8d7da", "not decided": "#fff3cd"}
 
 
-def _fmt_value(x) -> str:
+def _fmt_value(x, distance: bool = False) -> str:
+    """A verdict table's number: ∞ of a distance (never within the threshold) as 'beyond the
+    largest radius stored'."""
     if x is None or (isinstance(x, float) and math.isnan(x)):
         return "—"
     if isinstance(x, float) and math.isinf(x):
-        return "beyond the largest radius" if x > 0 else "−∞"
+        return ("> largest radius" if distance else "∞") if x > 0 else "−∞"
     return f"{x:.3g}"
 
 
@@ -604,9 +606,11 @@ def verdict_table(verdicts) -> str:
     rows = []
     for v in verdicts:
         lo, hi = v["interval"]
-        interval = f"[{_fmt_value(lo)}, {_fmt_value(hi)}]" if not (math.isnan(lo) or math.isnan(hi)) else "—"
+        dist = v["claim"].startswith("centres_follow")
+        interval = (f"[{_fmt_value(lo, dist)}, {_fmt_value(hi, dist)}]" if not (math.isnan(lo) or math.isnan(hi))
+                    else "—")
         region = f"[{_fmt_value(v['paper_region'][0])}, {_fmt_value(v['paper_region'][1])}]"
-        cells = [v["statement"], v["material"] or "", v["quantity"], region, _fmt_value(v["estimate"]), interval,
+        cells = [v["statement"], v["material"] or "", v["quantity"], region, _fmt_value(v["estimate"], dist), interval,
                  f"{v['replicas']} ({v['interval_kind']})"]
         rows.append("<tr>" + "".join(f"<td>{e(str(c))}</td>" for c in cells)
                     + f"<td style='background:{VERDICT_COLOURS.get(v['verdict'], '#fff')}'><b>{e(v['verdict'])}</b>"

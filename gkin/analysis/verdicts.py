@@ -163,8 +163,8 @@ def judge(store, runs=None) -> list[dict]:
             d = _paired_difference(e, free[0], "peak_friction_angle_deg")
             if d is not None:
                 est, lo, hi, n, how = d
-                rows.append(_row(f"{cond}_stiffer", f"{'blocked rotation' if cond == 'blocked' else 'bonds'} make the "
-                                 "sample stiffer than free rotation", "Section 5", (0.0, math.inf),
+                rows.append(_row(f"{cond}_stiffer", f"{'blocked rotation makes' if cond == 'blocked' else 'bonds make'} "
+                                 "the sample stiffer than free rotation", "Section 5", (0.0, math.inf),
                                  "peak mobilised friction angle over the increment minus the free branch's (°)",
                                  est, lo, hi, n, how, e))
     # 4. disks rotate more than polygons: about 50° and 15° (mean |θ| at 20 %)
