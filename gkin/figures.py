@@ -340,13 +340,36 @@ def increment_convergence(run) -> Figure:
 def rotation_histogram(runs, at_strain: float | None = None, coverage: float = 0.99) -> Figure:
     """Fig. 4: distribution of grain rotations (since the start of compression), one per run.
     The histograms cover every grain; the view spans ±180° or, wider, the ``coverage`` fraction
-    of each run's grains, and each label counts the grains beyond the view and the extreme."""
+    of each run's grains, and each label counts the grains beyond the view and the extreme. An
+    ensemble of ≥ ``BAND_MIN`` replicas: the mean over the replicas of each 5° bin's fraction
+    (bins common to them, covering every grain of every replica) with its 95 % t band."""
+    from gkin.analysis.ensemble import t_interval
+
     with house_style():
         fig = _figure(5.5, 3.8)
         ax = fig.add_subplot()
         view = 180.0
         drawn = []  # (step patch, rotations in degrees)
-        for run in runs:
+        single = []
+        for grp in groups(runs):
+            if not grp.band:
+                single.append(grp.runs[0])
+                continue
+            rels, strains = [], []
+            for run in grp.runs:
+                ea, rot = run.series("axial_strain"), run.series("rotation")
+                k = len(ea) - 1 if at_strain is None else int(np.argmin(np.abs(ea - at_strain)))
+                rels.append(np.degrees(rot[k] - rot[0]))
+                strains.append(ea[k])
+            edges = rotation_edges(np.concatenate(rels))
+            fr = np.array([np.histogram(r, bins=edges)[0] / max(len(r), 1) for r in rels])
+            st = t_interval(fr)
+            patch = ax.stairs(st["mean"], edges, label=f"{grp.label} at ε_a = {np.mean(strains):.1%}")
+            ax.stairs(st["hi"], edges, baseline=st["lo"], fill=True, alpha=BAND["alpha"], color=patch.get_edgecolor())
+            allrel = np.concatenate(rels)
+            view = max(view, 30.0 * np.ceil(np.quantile(np.abs(allrel), coverage) / 30.0))
+            drawn.append((patch, allrel))
+        for run in single:
             d = _entry(run, "run/rotation")
             if d is None:
                 continue
@@ -369,8 +392,9 @@ def rotation_histogram(runs, at_strain: float | None = None, coverage: float = 0
         ax.set_xlim(-view, view)
         ax.set_xlabel("rotation (°)")
         ax.set_ylabel("fraction of grains")
-        ax.legend(fontsize=7)
-        ax.set_title("distribution of grain rotations")
+        fig.legend(loc="outside lower center", ncols=1, fontsize=6.5)
+        note = realisation_note(runs)
+        ax.set_title("distribution of grain rotations" + (f"\n({note})" if note else ""))
     return fig
 
 

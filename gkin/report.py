@@ -201,10 +201,9 @@ def plan(store, items=None) -> list[tuple[str, str, callable]]:
                       lambda: figures.macro_response(runs)))
     rot = [r for r in main if "analysis/run/rotation" in r.g]
     if rot:
-        first = [g.runs[0] for g in figures.groups(rot)]
         items.append(("rotation_histogram", "Fig. 4 — distribution of grain rotations at 20 % (or the last frame); "
-                      "of an ensemble, its first replica's",
-                      lambda: figures.rotation_histogram(first, at_strain=0.2)))
+                      "of an ensemble, the mean fraction per bin over its replicas with the 95 % band",
+                      lambda: figures.rotation_histogram(rot, at_strain=0.2)))
         items.append(("mean_rotation", "Fig. 5 — mean |rotation| versus axial strain",
                       lambda: figures.mean_rotation(rot)))
         items.append(("rotation_populations", "|rotation| per population (every grain, never rattlers, away from "

@@ -103,6 +103,16 @@ def test_figures_draw_a_band_from_three_replicas_and_say_one_realisation_below(r
     ax = figures.mean_rotation(runs[:2]).get_axes()[0]
     assert len(ax.collections) == 0 and len(ax.get_lines()) == 2
     assert "one realisation per curve: no interval" in ax.get_title()
+    # Fig. 4: the mean fraction per bin over the replicas (common bins) and its band
+    ax = figures.rotation_histogram(runs).get_axes()[0]
+    mean, band = ax.patches
+    assert band.get_fill() and not mean.get_fill()
+    rels = [np.degrees(r.series("rotation")[-1] - r.series("rotation")[0]) for r in runs]
+    from gkin.analysis.statistics import rotation_edges
+
+    edges = rotation_edges(np.concatenate(rels))
+    want = np.mean([np.histogram(x, bins=edges)[0] / len(x) for x in rels], axis=0)
+    np.testing.assert_allclose(mean.get_data()[0], want)
 
 
 def test_adding_a_replica_recomputes_the_ensemble_and_nothing_else(replicas, tmp_path):
@@ -150,3 +160,16 @@ def test_the_report_opens_with_computed_verdicts_stored_as_data(replicas, tmp_pa
     text = index.read_text()
     assert text.index("Verdicts on the paper's claims") < text.index("Headline numbers")
     assert "(3 replicas, 95 % band)" in text
+
+
+def test_an_ensemble_of_runs_with_only_some_analyses(tmp_path):
+    """Replicas analysed for sliding alone (no distribution entry): the ensemble's entries are
+    made from what there is, none fails."""
+    path = tmp_path / "s.zarr"
+    ids = [testing.synthetic_store(path, n_grains=60, n_frames=3, seed=s)[1] for s in range(3)]
+    for rid in ids:
+        evaluate_run(str(path), rid, plugins=["sliding"])
+    (rows,) = ens.evaluate_ensembles(str(path)).values()
+    assert rows and {r["status"] for r in rows} == {"complete"}
+    b = gkin.open(path).ensembles()[0].analysis("bootstrap")
+    assert b["sliding_count_peaks"].shape == (2, 3) and "follows_radius" not in b

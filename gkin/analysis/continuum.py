@@ -62,9 +62,11 @@ def entry(run, path):
     """A stored entry (``run.analysis``), or None when it is not stored; read once per reader."""
     c = _cache(run)
     if ("entry", path) not in c:
+        from gkin.store.arrays import StoreError
+
         try:
             c[("entry", path)] = run.analysis(path)
-        except KeyError:
+        except (KeyError, StoreError):  # not stored
             c[("entry", path)] = None
     return c[("entry", path)]
 

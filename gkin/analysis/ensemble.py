@@ -175,6 +175,7 @@ def summary(run) -> dict:
     sl = continuum.entry(run, "run/sliding")
     if sl is not None and run.n_frames > 1:
         th = np.asarray(sl["orientation_deg"])
+        out.setdefault("orientation_deg", (("bin",), th))
         cnt = np.asarray(sl["contacts"])[1:]
         sliding = np.asarray(sl["sliding"])[1:]
         with np.errstate(invalid="ignore", divide="ignore"):
@@ -187,6 +188,7 @@ def summary(run) -> dict:
         out["sliding_fraction_peaks"] = (("half",), _peaks(th, frac))
     cc = continuum.entry(run, "run/contact_changes")
     if cc is not None:
+        out.setdefault("orientation_deg", (("bin",), np.asarray(cc["orientation_deg"])))
         span = float(ea[-1] - ea[0])
         present_c = np.asarray(cc["contacts"]).mean(axis=0)
         with np.errstate(invalid="ignore", divide="ignore"):
