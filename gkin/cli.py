@@ -240,7 +240,7 @@ def sweep(
         _fail(str(e))
     except ValueError as e:  # PluginError: a plugin or module named in [analysis]
         _fail(f"{e} in [analysis] of {workflow}")
-    console = Console()
+    console = Console(markup=False)
     if dry_run:
         keys = sorted({k for r in wf.runs for k in r.varying})
         t = Table(title=f"{wf.name}: {len(wf.runs)} runs → {target}")
@@ -309,7 +309,7 @@ def plugins(
     for r in regs:
         t.add_row(r.kind, r.label, r.plugin, r.version, ", ".join(f"{k}={v}" for k, v in r.item.params.items()),
                   r.item.doc)
-    Console(width=200).print(t)
+    Console(width=200, markup=False).print(t)
 
 
 def _analyze_one(store: str, run_id: str, modules: list, only: list, strain_window) -> tuple:
@@ -415,7 +415,7 @@ def _analysis_table(store, ids, skipped_runs, results, ensembles=None) -> None:
         failed += [(rid, r) for r in bad]
         t.add_row(rid, str(sum(r["status"] == "complete" for r in rows)),
                   str(sum(r["status"] == "skipped" for r in rows)), str(len(bad)))
-    console = Console(width=200)
+    console = Console(width=200, markup=False)
     console.print(t)
     for rid in skipped_runs:
         console.print(f"{rid}: not complete, not analysed")
@@ -474,10 +474,10 @@ def _console():
 
     import os
 
-    c = Console()
+    c = Console(markup=False)
     if c.is_terminal or os.environ.get("COLUMNS"):  # a terminal, or a width asked for
         return c
-    return Console(width=200)
+    return Console(width=200, markup=False)
 
 
 @app.command()
@@ -523,12 +523,13 @@ def verify(
     store: str = typer.Argument(..., help="zarr store"),
     quick: bool = typer.Option(False, "--quick", help="presence and sizes only (no CRC-32 of every chunk)"),
 ):
-    """Check every complete run of STORE against the manifest written at its completion: missing,
-    truncated, altered or unexpected chunks and metadata, per run. Exit 1 on any problem."""
+    """Check every complete run of STORE, and every complete analysis entry, against the manifest
+    written at its completion: missing, truncated, altered or unexpected chunks and metadata.
+    Exit 1 on any problem."""
     from rich.console import Console
     from rich.table import Table
 
-    from gkin.store.integrity import check_run
+    from gkin.store.integrity import check_entries, check_run, metadata_problem
     from gkin.store import open_store
 
     try:
@@ -553,10 +554,11 @@ def verify(
         if status != "complete":
             t.add_row(rid, status, "", "not complete: not verified")
             continue
-        problems = check_run(g, digests=not quick)
+        meta = metadata_problem(g)  # a declared shape is never allocated, a foreign array never opened
+        problems = [f"bad metadata {meta}"] if meta else check_run(g, digests=not quick) + check_entries(g, digests=not quick)
         bad += [(rid, p) for p in problems]
         t.add_row(rid, status, str(len(g.attrs.get("manifest") or {})), str(len(problems)))
-    console = Console(width=200)
+    console = Console(width=200, markup=False)
     console.print(t)
     for rid, p in bad:
         console.print(f"{rid}: {p}")

@@ -16,7 +16,7 @@ from typing import Callable
 
 from gkin import config as config_mod
 from gkin.config import ConfigError, RunConfig
-from gkin.store import StoreError, check_store_path, open_store
+from gkin.store import StoreError, check_store_path, lease, open_store
 
 Progress = Callable[[str, dict], None]
 
@@ -145,9 +145,12 @@ def execute(cfg: RunConfig, store_path: str, *, progress: Progress | None = None
             timings = test.branch(writer, *parent_state)
         timings["wall_s"] = time.perf_counter() - t0
         writer.set(loading=test.loading(), **({"preparation": test.prepared} if test.prepared else {}))
+        lease.check_writer(store_path)  # never marked complete by a writer whose sweep lost the store
         writer.complete(timings=timings)
         if replacing:
             store.commit_replacement(run_id)
+    except lease.StoreBusy:
+        raise  # not this writer's store any more: nothing written
     except BaseException as e:
         msg = "interrupted" if isinstance(e, KeyboardInterrupt) else traceback.format_exc()
         writer.fail(msg)

@@ -18,7 +18,10 @@
   sweep killed between the run's completion and its analyses) gets them evaluated (status
   ``analysed``).
 - The coordinator holds the store's lease (:mod:`gkin.store.lease`): a second sweep, run or analyze
-  on the same local store fails at once with one line naming the holder.
+  on the same local store fails at once with one line naming the holder. Every task writes for
+  that lease: a worker checks that the coordinator still holds it before it marks a run or an
+  entry complete, and the workers of a cluster the sweep made for itself exit as soon as the
+  coordinator's process is gone (no orphan computes on after a SIGKILL).
 """
 
 from __future__ import annotations
@@ -61,8 +64,9 @@ class TaichiWorkerPlugin(WorkerPlugin):
     name = "gkin-taichi"
     executor = "gkin-taichi"
 
-    def __init__(self, arch: str = "cpu", threads: int = 1, precision: str = "f64"):
+    def __init__(self, arch: str = "cpu", threads: int = 1, precision: str = "f64", coordinator: tuple | None = None):
         self.arch, self.threads, self.precision = arch, threads, precision
+        self.coordinator = coordinator  # (pid, host) of the sweep that made this (local) cluster
 
     def setup(self, worker) -> None:
         from gkin.engines import backend
@@ -70,6 +74,32 @@ class TaichiWorkerPlugin(WorkerPlugin):
         pool = taichi_executor()
         worker.executors[self.executor] = pool
         pool.submit(backend.init, self.arch, self.threads, self.precision).result()
+        if self.coordinator is not None:
+            _watch_coordinator(*self.coordinator)
+
+
+def _watch_coordinator(pid: int, host: str, every_s: float = 0.5) -> None:
+    """A worker of a cluster a sweep made for itself ends with that sweep: once the coordinator's
+    process is gone (killed, however; a LocalCluster's nannies live in it), the worker exits at
+    once, whatever it was computing (an unfinished run stays incomplete, as after any kill; the lease check keeps a
+    late one from being marked complete anyway)."""
+    import socket
+    import threading
+
+    if host != socket.gethostname():
+        return
+
+    def watch():
+        while True:
+            time.sleep(every_s)
+            try:
+                os.kill(pid, 0)
+            except ProcessLookupError:
+                os._exit(3)
+            except PermissionError:
+                pass
+
+    threading.Thread(target=watch, name="gkin-coordinator-watch", daemon=True).start()
 
 
 def _publisher(run_id: str, every_s: float = 0.5):
@@ -98,6 +128,9 @@ def analysis_task(run_id: str, store: str, analysis: dict) -> dict:
 
     from gkin.analysis.evaluate import evaluate_run
 
+    from gkin.store import lease
+
+    lease.write_under(store, analysis.get("lease"))
     worker = get_worker()
     t = time.perf_counter()
     rows = evaluate_run(store, run_id, plugins=analysis.get("plugins") or None, modules=analysis.get("modules") or (),
@@ -112,6 +145,9 @@ def run_task(cfg_dict: dict, store: str, analysis: dict, *parents) -> dict:
 
     from gkin import runs
 
+    from gkin.store import lease
+
+    lease.write_under(store, analysis.get("lease"))
     cfg = config_mod.from_dict(cfg_dict)
     run_id = cfg.run_id()
     worker = get_worker()
@@ -203,8 +239,13 @@ def _run_sweep(wf, store, early, t0, *, workers, retries, progress, console) -> 
     complete = {r.id for r in st.runs() if r.complete}
     result = SweepResult(broken=dict(st.broken))
     todo = [s for s in wf.runs if s.run_id not in complete]
+    from gkin.store import lease
+
+    # the writes of every task are for the lease this coordinator holds (gkin.store.lease)
+    held_at = lease.lease_path(store)
     analysis = {"plugins": list(wf.analysis.plugins), "modules": list(wf.analysis.modules),
-                "strain_window": wf.analysis.strain_window}
+                "strain_window": wf.analysis.strain_window,
+                "lease": lease.holder_of(held_at) if lease.holds(held_at) else None}
     # complete runs whose analyses are missing, failed, interrupted or incomplete get them evaluated
     from gkin.analysis import plugins as plugins_mod
     from gkin.analysis.evaluate import pending
@@ -225,7 +266,10 @@ def _run_sweep(wf, store, early, t0, *, workers, retries, progress, console) -> 
     client, cluster = early or client_for(None, workers or wf.cluster.workers)
     try:
         be = (todo or unanalysed)[0].cfg.backend
-        client.register_plugin(TaichiWorkerPlugin(be.arch, be.threads, be.precision))
+        import socket
+
+        mine = (os.getpid(), socket.gethostname()) if cluster is not None else None  # not a user's cluster
+        client.register_plugin(TaichiWorkerPlugin(be.arch, be.threads, be.precision, coordinator=mine))
         result.startup_s = time.perf_counter() - t0
         futures = {}
         by_future = {}

@@ -261,7 +261,22 @@ def branch_of(parent: RunConfig, parent_id: str, frame: int, condition: str, inc
     return config_mod.from_dict(config_mod.to_dict(cfg))
 
 
+def _check_finite(d: dict, where: str, prefix: str = "") -> None:
+    """Every number of a table (nested tables, as dotted keys, and lists included) finite: TOML
+    allows inf and nan, no key of gkin does. ``where``: the table as the message names it."""
+    for k, v in d.items():
+        if isinstance(v, dict):
+            _check_finite(v, where, f"{prefix}{k}.")
+            continue
+        for x in (v if isinstance(v, list) else [v]):
+            if isinstance(x, float) and not math.isfinite(x):
+                raise ConfigError(f"{prefix}{k} = {v!r} in {where}: must be finite numbers (inf and nan are not allowed)")
+
+
 def from_dict(data: dict, *, where: Path | None = None, text: str = "", threads: int | None = None) -> Workflow:
+    for k, v in data.items():
+        if isinstance(v, dict):
+            _check_finite(v, f"[{k}]")
     for k in data:
         if k not in _TOP:
             raise ConfigError(f"{k} = {data[k]!r} at top level: unknown section (allowed: {', '.join(sorted(_TOP))})")
@@ -452,9 +467,12 @@ def _simulation(sim: dict, where: Path | None, cl: dict, threads: int | None, se
         if not bp.is_file():
             raise ConfigError(f"base = {base!r} in {where_s}: no such file ({bp})")
         try:
-            sim = _deep_merge(tomllib.loads(bp.read_text()), sim)
+            sim = _deep_merge(tomllib.loads(bp.read_text(encoding="utf-8")), sim)
+        except UnicodeDecodeError as e:
+            raise ConfigError(f"base = {base!r} in {where_s}: {bp} is not UTF-8 text (byte {e.start})") from None
         except tomllib.TOMLDecodeError as e:
             raise ConfigError(f"base = {base!r} in {where_s}: not valid TOML ({e})") from None
+        _check_finite(sim, where_s)
     if "branch" in sim:
         raise ConfigError(f"branch = {sim['branch']!r} in {where_s}{' (or its base)' if base else ''}: a simulation "
                           "is a main run (a workflow's branches come from [branches], one branch from gkin run "

@@ -183,3 +183,44 @@ def test_reading_a_missing_chunk_of_a_complete_run_raises_instead_of_zeros(tiny_
         run.series("position")
     with pytest.raises(StoreError, match="chunk contacts/offsets/c/0 is missing"):
         run.contacts(0)
+
+
+def test_a_damaged_analysis_entry_is_named_recomputed_and_never_served(tiny_store, tmp_path):
+    """Issue 33: an entry records its chunks' sizes and CRCs when it completes; a deleted chunk
+    is named by verify (both modes), refused when read, and recomputed by the next analysis; a
+    flipped byte is named by verify's CRCs."""
+    import numpy as np
+
+    import gkin
+    from gkin.analysis.evaluate import evaluate_run
+    from gkin.store import StoreError
+
+    path, rid = tiny_store
+    store = _copy(path, tmp_path)
+    evaluate_run(str(store), rid)
+    assert _verify(store).returncode == 0
+    good = gkin.open(str(store)).run(rid).analysis("run/rotation")
+    entry = store / "runs" / rid / "analysis" / "run" / "rotation"
+    chunks = sorted(p for p in entry.rglob("*") if p.is_file() and "c" in p.relative_to(entry).parts)
+    assert chunks
+    gone = chunks[0]
+    key = gone.relative_to(entry).as_posix()
+    gone.unlink()
+    for extra in ((), ("--quick",)):
+        r = _verify(store, *extra)
+        assert r.returncode == 1 and f"{rid}: analysis/run/rotation: missing {key}" in r.stdout, r.stdout
+    with pytest.raises(StoreError, match="run/rotation.*damaged.*missing"):
+        gkin.open(str(store)).run(rid).analysis("run/rotation")
+    rows = {r["name"]: r["status"] for r in evaluate_run(str(store), rid)}
+    assert rows["run/rotation"] == "complete" and rows["run/sliding"] == "skipped"
+    again = gkin.open(str(store)).run(rid).analysis("run/rotation")
+    for name, v in good.items():
+        if name != "attrs":
+            np.testing.assert_array_equal(again[name], v)
+    assert _verify(store).returncode == 0
+    flip = chunks[-1]
+    data = bytearray(flip.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    flip.write_bytes(bytes(data))
+    r = _verify(store)
+    assert r.returncode == 1 and f"analysis/run/rotation: altered {flip.relative_to(entry).as_posix()}" in r.stdout

@@ -237,7 +237,7 @@ BAD_WORKFLOWS = [
     # the analyses are checked before anything is computed
     ("[analysis]\nplugins = ['nonexistent']\n", r"plugin = 'nonexistent': no such plugin or analysis .* in \[analysis\]"),
     ("[analysis]\nmodules = ['no_such_module']\n", r"plugin = 'no_such_module': cannot be imported .* in \[analysis\]"),
-    ("[analysis]\nstrain_window = nan\n", r"strain_window = nan in \[analysis\]: must be a number in \(0, 1\)"),
+    ("[analysis]\nstrain_window = nan\n", r"strain_window = nan in \[analysis\]: must be finite numbers"),
     ("[analysis]\nstrain_window = -0.01\n", r"strain_window = -0.01 in \[analysis\]"),
     ("[grid]\n\"branch.parent\" = ['abc']\n", r"branch.parent = \['abc'\] in \[grid\]: \[branch\] cannot be swept"),
     ("[report]\nout = 'README.md'\n", r"out = 'README.md' in \[report\]: is a file"),
@@ -460,11 +460,16 @@ def test_two_sweeps_at_once_one_refused_and_every_entry_whole(tmp_path):
 
 
 def test_a_lease_being_written_is_not_taken_over(tmp_path):
-    """Between its maker's O_EXCL create and its write the lease file is empty: a second writer
-    must not read that as stale (it would remove it and both would write)."""
-    from gkin.store.lease import StoreBusy, acquire, lease_path
+    """Between its maker's lock and its write the lease file is empty: a second writer must not
+    read that as free; an empty lease nobody locks (its maker died before writing) is free."""
+    import fcntl
+
+    from gkin.store.lease import StoreBusy, acquire, lease_path, release
 
     store = str(tmp_path / "s.zarr")
-    open(lease_path(store), "w").close()
-    with pytest.raises(StoreBusy, match="in use by"):
+    fd = os.open(lease_path(store), os.O_RDWR | os.O_CREAT)
+    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)  # a maker that has locked but not yet written
+    with pytest.raises(StoreBusy, match="in use by another process"):
         acquire(store, "me")
+    os.close(fd)  # it dies: the system releases its lock
+    release(acquire(store, "me"))

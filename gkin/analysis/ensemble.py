@@ -290,6 +290,7 @@ def evaluate_ensemble(store_path: str, ensemble) -> list[dict]:
     """Every ensemble entry of ``ensemble`` not current (one row per entry: name, status)."""
     from gkin.store import open_store
     from gkin.store.entries import begin_entry, complete_entry, entry_dims, fail_entry, is_current
+    from gkin.store.lease import check_writer
 
     store = open_store(store_path)
     members = ensemble.members
@@ -305,6 +306,7 @@ def evaluate_ensemble(store_path: str, ensemble) -> list[dict]:
         if is_current(root, path, want):
             rows.append({"name": path, "status": "skipped"})
             continue
+        check_writer(store_path)  # a worker whose sweep lost the store's lease writes nothing more
         e = begin_entry(root, path, want)
         try:
             if path in ("summary", "bootstrap"):

@@ -73,12 +73,17 @@ def _stored_shapes(group) -> dict:
     return out
 
 
-def complete_entry(group, result: dict) -> None:
+def complete_entry(group, result: dict, wall_s: float | None = None) -> None:
     """Write the arrays, then the mark, with what the entry holds (checked before it is ever
-    skipped: :func:`is_current`)."""
+    skipped: :func:`is_current`) and, where given, the seconds its computation took (not read
+    back by anything but the profile, ``benchmarks/profile.py``)."""
+    from gkin.store.integrity import manifest
+
     write_arrays(group, result)
+    extra = {} if wall_s is None else {"wall_s": float(wall_s)}
     group.attrs.update({"arrays": {name: list(np.shape(arr)) for name, (_, arr) in result.items()
-                                   if np.ndim(arr) > 0}, "status": "complete"})
+                                   if np.ndim(arr) > 0}, "manifest": manifest(group, entry=True),
+                        "status": "complete", **extra})
 
 
 def fail_entry(group, error: str) -> None:
@@ -101,6 +106,10 @@ def is_current(root, path: str, want: dict) -> bool:
         for name, shape in attrs["arrays"].items():
             if held.get(name) != list(shape):
                 return False
+        from gkin.store.integrity import check_entry
+
+        if check_entry(g, digests=False):  # a chunk missing or of another size (or no manifest)
+            return False
     except Exception:  # unreadable metadata: not current
         return False
     return True
@@ -155,6 +164,15 @@ def read_entry(run, path: str) -> dict:
             "no analysis is stored (gkin analyze STORE)")
         raise StoreError(f"entry = {path!r} of run {run.id}: not stored; {hint}")
     g = run.g[f"analysis/{path}"]
+    if g.attrs.get("status") == "complete":
+        from gkin.store.arrays import StoreError
+        from gkin.store.integrity import check_entry
+
+        damaged = [p for p in check_entry(g, digests=False) if not p.startswith("no manifest")]
+        if damaged:  # never served: zarr would read a missing chunk as zeros
+            more = f" and {len(damaged) - 2} more" if len(damaged) > 2 else ""
+            raise StoreError(f"entry = {path!r} of run {run.id}: damaged ({'; '.join(damaged[:2])}{more}); "
+                             "gkin analyze STORE recomputes it")
     packed = dict(g.attrs.get("packed", {}))
     out = {}
     for name, a in g.arrays():

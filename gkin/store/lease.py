@@ -1,132 +1,173 @@
-"""One writer per store at a time: a lease file beside a local store.
+"""One writer per store at a time: a lease file beside a local store, locked by its holder.
 
 ``gkin sweep``, ``gkin run`` and ``gkin analyze`` hold the lease of their store while they run
 (a sweep's workers write under their coordinator's lease). The lease is the file
-``<store>.lease`` (beside the store directory, so that zarr never sees it), created atomically
-(``O_CREAT | O_EXCL``) and holding the holder's pid, host, command and start time; the holder
-touches it every ``HEARTBEAT_S``. A second writer fails at once with one line naming the holder.
-A lease is stale — and taken over — when its holder is on this host and its pid is gone, or
-when it has not been touched for ``STALE_S`` (a holder on another host that died).
+``<store>.lease`` beside the store directory (so that zarr never sees it), named after the
+store's *real* path: a store reached through a symlink, a relative path or a ``file://`` URL has
+the one lease of the directory it is. Its holder keeps an exclusive ``flock`` on it for its
+whole life and writes its pid, host, command and start time into it; a second writer fails at
+once with one line naming the holder. The operating system releases the lock when the holder
+exits, however it dies, so a dead holder's lease is free without any takeover: no two
+processes can both hold it (whatever their number, tested). The lease file is removed on
+release; a taker that locked a file just unlinked by its releasing holder sees another inode at
+the path and tries again.
 
-Stores given as URLs (``s3://…``) have no lease: object stores offer no atomic
-create; one writer at a time is then the user's to ensure (see the README).
+Object-store URLs (``s3://…``) have no lease: object stores offer no atomic create or lock;
+one writer at a time is then the user's to ensure (see the README).
 """
 
 from __future__ import annotations
 
+import fcntl
 import json
 import os
 import socket
 import sys
-import threading
 import time
 from contextlib import contextmanager
+from urllib.parse import unquote, urlparse
 
-HEARTBEAT_S = 10.0
-STALE_S = 120.0
+_HELD: dict[str, int] = {}  # lease path → the open descriptor whose lock is the lease
 
 
 class StoreBusy(RuntimeError):
     """Another gkin process writes into this store."""
 
 
-def lease_path(store: str) -> str:
-    return os.path.abspath(store).rstrip(os.sep) + ".lease"
+def local_path(store: str) -> str | None:
+    """The directory a store is on this machine (``file://`` URLs included), None for an object store."""
+    if store.startswith("file://"):
+        return unquote(urlparse(store).path)
+    if "://" in store:
+        return None
+    return store
+
+
+def lease_path(store: str) -> str | None:
+    """``<real path of the store>.lease``; None for an object store."""
+    local = local_path(store)
+    if local is None:
+        return None
+    return os.path.realpath(os.path.abspath(local)).rstrip(os.sep) + ".lease"
 
 
 def _holder(path: str) -> dict:
     try:
         with open(path, encoding="utf-8") as f:
-            return json.load(f)
+            h = json.load(f)
+            return h if isinstance(h, dict) else {}
     except (OSError, ValueError):
         return {}
 
 
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
-def _stale(path: str, holder: dict) -> bool:
-    try:
-        age = time.time() - os.path.getmtime(path)
-    except OSError:
-        return True
-    if holder.get("host") == socket.gethostname() and isinstance(holder.get("pid"), int):
-        return not _alive(holder["pid"])
-    return age > STALE_S
-
-
 def _describe(holder: dict) -> str:
+    if not holder:
+        return "another process (its lease names no holder yet)"
     since = holder.get("since")
     when = time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(since)) if isinstance(since, (int, float)) else "?"
     return f"{holder.get('command', 'gkin')} (pid {holder.get('pid', '?')} on {holder.get('host', '?')}, since {when})"
 
 
 def acquire(store: str, command: str) -> str | None:
-    """Take the lease of a local store; returns its path (None for URL stores)."""
-    if "://" in store:
-        return None
+    """Take the lease of a local store; returns its path (None for object stores)."""
     path = lease_path(store)
+    if path is None:
+        return None
     os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
     me = {"pid": os.getpid(), "host": socket.gethostname(), "command": command, "since": time.time(),
           "argv": sys.argv}
-    for _ in range(2):
+    for _ in range(20):
         try:
-            fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
-        except FileExistsError:
-            holder = _holder(path)  # {} while its maker has created it but not yet written it
-            if not _stale(path, holder):  # an unreadable lease is stale only once untouched for STALE_S
-                raise StoreBusy(f"store = {store!r}: in use by {_describe(holder)}; wait for it to finish, "
-                                f"or delete {path} if that process is gone") from None
-            try:  # stale (or unreadable and untouched): take it over
-                os.remove(path)
-            except FileNotFoundError:
-                pass
+            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as e:  # a directory, a dangling or unreadable path
+            raise StoreBusy(f"store = {store!r}: its lease {path} cannot be opened as a file ({e.strerror}); "
+                            "remove it if no gkin process uses this store") from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            raise StoreBusy(f"store = {store!r}: in use by {_describe(_holder(path))}; wait for it to finish") from None
+        try:
+            same = os.stat(path).st_ino == os.fstat(fd).st_ino
+        except FileNotFoundError:
+            same = False
+        if not same:  # locked a file its releasing holder had just unlinked: the lease is the new one
+            os.close(fd)
             continue
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            json.dump(me, f)
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, json.dumps(me).encode(), 0)
+        _HELD[path] = fd
         return path
-    raise StoreBusy(f"store = {store!r}: could not take its lease {path} (another process keeps taking it)")
+    raise StoreBusy(f"store = {store!r}: could not take its lease {path} (other processes keep taking it)")
+
+
+def holds(path: str | None) -> bool:
+    """Whether this process still holds the lease ``path`` (its locked file is still the lease)."""
+    fd = _HELD.get(path) if path is not None else None
+    if fd is None:
+        return False
+    try:
+        return os.stat(path).st_ino == os.fstat(fd).st_ino
+    except OSError:
+        return False
+
+
+_UNDER: dict[str, dict] = {}  # lease path → the holder this (worker) process writes for
+
+
+def write_under(store: str, holder: dict | None) -> None:
+    """In a sweep's worker: the writes into ``store`` are for ``holder`` (the coordinator's lease
+    content, :func:`holder_of`); :func:`check_writer` then refuses them once it no longer holds it."""
+    path = lease_path(store)
+    if path is not None and holder:
+        _UNDER[path] = {k: holder.get(k) for k in ("pid", "host", "since")}
+
+
+def holder_of(path: str | None) -> dict | None:
+    """What the lease at ``path`` says of its holder (None without a lease)."""
+    return None if path is None else _holder(path)
+
+
+def check_writer(store: str) -> None:
+    """Raise :class:`StoreBusy` unless this process may still mark things complete in ``store``:
+    it holds the store's lease, or it writes for the holder that still does. (A process that
+    neither holds nor writes for a lease — the Python API without a command — is not checked.)"""
+    path = lease_path(store)
+    if path is None:
+        return
+    if path in _HELD:
+        if not holds(path):
+            raise StoreBusy(f"store = {store!r}: this process no longer holds its lease {path}; nothing more is "
+                            "marked complete")
+        return
+    want = _UNDER.get(path)
+    if want is None:
+        return
+    h = _holder(path)
+    if {k: h.get(k) for k in want} != want:
+        raise StoreBusy(f"store = {store!r}: the sweep this worker writes for ({_describe(want)}) no longer holds "
+                        "its lease; nothing is marked complete")
 
 
 def release(path: str | None) -> None:
     if path is None:
         return
-    holder = _holder(path)
-    if holder.get("pid") == os.getpid() and holder.get("host") == socket.gethostname():
-        try:
+    fd = _HELD.pop(path, None)
+    if fd is None:
+        return
+    try:
+        if os.stat(path).st_ino == os.fstat(fd).st_ino:
             os.remove(path)
-        except FileNotFoundError:
-            pass
+    except OSError:
+        pass
+    os.close(fd)  # the lock goes with it
 
 
 @contextmanager
 def held(store: str, command: str):
-    """Hold the store's lease (with a heartbeat) for the duration of the block."""
+    """Hold the store's lease for the duration of the block."""
     path = acquire(store, command)
-    stop = threading.Event()
-
-    def beat():
-        while not stop.wait(HEARTBEAT_S):
-            try:
-                os.utime(path)
-            except OSError:
-                return
-
-    t = None
-    if path is not None:
-        t = threading.Thread(target=beat, name="gkin-lease", daemon=True)
-        t.start()
     try:
         yield path
     finally:
-        stop.set()
-        if t is not None:
-            t.join(timeout=1.0)
         release(path)

@@ -66,6 +66,26 @@ def versions() -> dict:
 
 
 # --------------------------------------------------------------------------- writing
+def _append(jobs) -> None:
+    """Resize each array and write its new rows, every array concurrently in one pass of zarr's
+    event loop (one array after the other cost ~0.5 s a frame of 2500 grains in round trips:
+    38 arrays, each a resize, a metadata write and a chunk write; benchmarks/profile.py)."""
+    import asyncio
+
+    from zarr.core.sync import sync
+
+    async def one(a, shape, rows, values):
+        aa = a.async_array
+        await aa.resize(shape)
+        if rows is not None:
+            await aa.setitem(rows, values)
+
+    async def every():
+        await asyncio.gather(*(one(*j) for j in jobs))
+
+    sync(every())
+
+
 class RunWriter:
     """Writes one run; the only writer of its group (one run, one task, one writer)."""
 
@@ -74,6 +94,14 @@ class RunWriter:
         self.n_frames = 0
         self._n_contacts = 0
         self._n_wall_contacts = 0
+        self._arrays: dict[str, zarr.Array] = {}
+
+    def _array(self, path: str) -> zarr.Array:
+        """The run's array ``path``, opened once (a lookup costs a metadata read)."""
+        a = self._arrays.get(path)
+        if a is None:
+            a = self._arrays[path] = self.g[path]
+        return a
 
     def begin(self, grains: dict, reference: dict) -> None:
         g = self.g
@@ -112,36 +140,28 @@ class RunWriter:
                              "(Frame.from_dict builds one from the nested dict form)")
         if frame.n_grains != self.n:
             raise StoreError(f"write_frame: {frame.n_grains} grains, the run has {self.n}")
-        g = self.g
-        fr = g["frames"]
         k = self.n_frames
+        jobs = []  # (array, new shape, rows written, values): every array of the frame at once
         for name in (*_FRAME_SCALARS, *_FRAME_TENSORS, *_FRAME_WALLS, "position", "velocity", "rotation", "spin"):
-            a = fr[name]
-            a.resize((k + 1, *a.shape[1:]))
-            a[k] = np.asarray(getattr(frame, name))
-        sv = g["solver"]
+            a = self._array(f"frames/{name}")
+            jobs.append((a, (k + 1, *a.shape[1:]), k, np.asarray(getattr(frame, name))))
         solver = frame.solver
         for name in _SOLVER:
-            a = sv[name]
-            a.resize((k + 1,))
-            a[k] = solver.get(name, np.nan if _SOLVER[name] == "f8" else -1)
+            jobs.append((self._array(f"solver/{name}"), (k + 1,), k,
+                         solver.get(name, np.nan if _SOLVER[name] == "f8" else -1)))
         for gname, fields, counter in (("contacts", _CONTACT_FIELDS, "_n_contacts"),
                                        ("wall_contacts", _WALL_CONTACT_FIELDS, "_n_wall_contacts")):
-            cg = g[gname]
             data = getattr(frame, gname)
             m0 = getattr(self, counter)
             m = len(data)
             for name in fields:
-                a = cg[name]
-                a.resize((m0 + m, *a.shape[1:]))
-                if m:
-                    a[m0:m0 + m] = getattr(data, name)
+                a = self._array(f"{gname}/{name}")
+                jobs.append((a, (m0 + m, *a.shape[1:]), slice(m0, m0 + m) if m else None, getattr(data, name)))
             setattr(self, counter, m0 + m)
-        # commit markers last
+        _append(jobs)
+        # commit markers last, one after the other: a frame exists once its contacts' offsets entry does
         for gname, counter in (("wall_contacts", "_n_wall_contacts"), ("contacts", "_n_contacts")):
-            off = g[gname]["offsets"]
-            off.resize((k + 2,))
-            off[k + 1] = getattr(self, counter)
+            _append([(self._array(f"{gname}/offsets"), (k + 2,), k + 1, getattr(self, counter))])
         self.n_frames = k + 1
 
     def set(self, **attrs) -> None:
@@ -255,11 +275,19 @@ class Run:
 
     @property
     def n_frames(self) -> int:
-        """Frames committed (their contacts' offsets entry exists)."""
+        """Frames committed (their contacts' offsets entry exists; never more than frames/time holds)."""
         try:
-            return int(self.g["contacts/offsets"].shape[0]) - 1
+            n = int(self.g["contacts/offsets"].shape[0]) - 1
         except KeyError:
             return 0
+        try:
+            t = int(self.g["frames/time"].shape[0])
+        except KeyError:
+            return 0
+        if n > t:
+            raise StoreError(f"run {self.id}: contacts/offsets declares {n} frames, frames/time holds {t} (not a run "
+                             "gkin wrote, or a damaged one)")
+        return max(n, 0)
 
     @property
     def n_grains(self) -> int:
@@ -366,6 +394,7 @@ class Store:
         self.root = root
         self.path = path
         self.broken: dict[str, str] = {}  # run id → why it cannot be read (filled by runs())
+        self._sound: dict[str, str] = {}  # run id → the status at which its metadata was found sound
 
     def __repr__(self) -> str:
         return f"Store({self.path!r}, runs={len(self.run_ids())})"
@@ -454,10 +483,20 @@ class Store:
             raise StoreError(f"run = {run_id!r}: not in store {self.path} (runs: {', '.join(self.run_ids()) or 'none'})")
         try:
             g = self._runs()[run_id]
-            g.attrs.get("status")
-        except ValueError as e:
+            attrs = dict(g.attrs)
+        except (ValueError, TypeError, KeyError) as e:
             raise StoreError(f"run = {run_id!r}: unreadable metadata runs/{run_id}/zarr.json in {self.path} "
                              f"({type(e).__name__}: {e})") from None
+        bad = attrs_problem(attrs)
+        if bad is None and self._sound.get(run_id) != attrs.get("status"):
+            from gkin.store.integrity import metadata_problem
+
+            bad = metadata_problem(g)
+            if bad is None:
+                self._sound[run_id] = attrs.get("status")  # checked once per status, per opened store
+        if bad:
+            raise StoreError(f"run = {run_id!r}: runs/{run_id}/zarr.json in {self.path}: {bad} (not a run gkin wrote, "
+                             "or a damaged one)")
         return Run(g, run_id)
 
     def create_run(self, run_id: str, attrs: dict) -> RunWriter:
@@ -553,12 +592,62 @@ def check_writable(path: str | Path) -> None:
         raise OSError(e.errno, e.strerror, str(where)) from None
 
 
+_SECTIONS = ("sample", "contact", "time", "preparation", "consolidation", "compression", "cd", "backend")
+
+
+def attrs_problem(attrs: dict) -> str | None:
+    """What in a run's attributes is not of the schema gkin writes (None: nothing): every value
+    read later is checked here, once, so that a foreign or damaged store is one line, never a
+    traceback deep in a command."""
+    def kind(v):
+        return f"{type(v).__name__} {json.dumps(v, default=str)[:60]}"
+
+    status = attrs.get("status", RUNNING)
+    if status not in (COMPLETE, RUNNING, FAILED):
+        return f"status is {kind(status)}, not one of {COMPLETE}, {RUNNING}, {FAILED}"
+    params = attrs.get("params", {})
+    if not isinstance(params, dict):
+        return f"params is {kind(params)}, not a table of sections"
+    for sec in _SECTIONS:
+        if sec in params and not isinstance(params[sec], dict):
+            return f"params.{sec} is {kind(params[sec])}, not a table"
+    if "branch" in params and params["branch"] is not None and not isinstance(params["branch"], dict):
+        return f"params.branch is {kind(params['branch'])}, not a table or null"
+    parent = attrs.get("parent")
+    if parent is not None and not (isinstance(parent, dict) and isinstance(parent.get("run_id"), str)
+                                   and isinstance(parent.get("frame"), int) and not isinstance(parent.get("frame"), bool)):
+        return f"parent is {kind(parent)}, not null or {{run_id: text, frame: integer}}"
+    for key in ("timings", "reference", "manifest", "loading", "versions", "preparation"):
+        if key in attrs and attrs[key] is not None and not isinstance(attrs[key], dict):
+            return f"{key} is {kind(attrs[key])}, not a table"
+    timings = attrs.get("timings") or {}
+    for k, v in timings.items():  # the seconds and steps are printed as numbers
+        if (k.endswith("_s") or k.endswith("steps")) and (not isinstance(v, (int, float)) or isinstance(v, bool)):
+            return f"timings.{k} is {kind(v)}, not a number"
+    for key in ("error", "worker"):
+        if attrs.get(key) is not None and not isinstance(attrs[key], str):
+            return f"{key} is {kind(attrs[key])}, not text"
+    return None
+
+
 def open_store(path: str | Path, mode: str = "a") -> Store:
     """Open (or, with mode 'a' or 'w', create) a store. ``gkin.open(path)`` is this function."""
     path = str(path)
     check_store_path(path)
     if mode == "r" and "://" not in path and not Path(path).exists():
         raise StoreError(f"store = {path!r}: does not exist")
+    from gkin.store.lease import local_path
+
+    local = local_path(path)
+    if local is not None and Path(local).is_dir():
+        from gkin.store.integrity import outside_links
+
+        links = outside_links(local)
+        if links:  # never read, written or deleted through: nothing outside the store is touched
+            rel, target = links[0]
+            more = f" (and {len(links) - 1} more)" if len(links) > 1 else ""
+            raise StoreError(f"store = {path!r}: {rel} is a symbolic link out of the store (to {target}){more}; "
+                             "gkin reads and writes only inside a store's own tree: replace the link by a copy")
     try:
         root = zarr.open_group(path, mode=mode, zarr_format=3)
     except ValueError as e:  # JSONDecodeError, a foreign zarr format…
