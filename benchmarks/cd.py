@@ -35,10 +35,10 @@ What limits it: the Gauss–Seidel sweeps, sequential by nature: each local solv
 writes its two bodies' velocities, which the next often shares; the sweeps between two full ones
 visit only the contacts carrying an impulse, and do not sum |Δr|², |r|² (only full sweeps are
 checked). On the polygons the sweeps take ~85 % of a step, the detection 13 % (separating axes
-over every vertex slot, unrolled; benchmarks/RESULTS.md).
+over every vertex slot, unrolled; benchmarks/log/2026-12-15_to_18.md).
 Neither consecutive solves on disjoint bodies (a sweep of two interleaved halves) nor local
 solves without branches (every case computed, the answer selected) were faster
-(``benchmarks/RESULTS.md``): the local solve's own arithmetic and loads, not a chain between
+(``benchmarks/log/2026-12-15_to_18.md``): the local solve's own arithmetic and loads, not a chain between
 solves nor mispredicted branches, set the rate.
 """
 

@@ -21,6 +21,7 @@ this process tree, ``--reps`` times, for N ≤ ``--peer-max-n``. Usage::
     python benchmarks/dem.py --n 2500 --threads 1 --steps 20000
     python benchmarks/dem.py --no-peer             # gkin only
     python benchmarks/dem.py --tab1                # also the wall time of the Tab. I test to 20 %
+    python benchmarks/dem.py --interleaved 3 --n 2500 20000 100000   # like for like, ABAB, medians
 
 Kernels: ``serial`` is one serialized many-step launch (the engine's choice on one thread, and
 below ``DEM.PARALLEL_MIN_GRAINS`` grains); ``slabs`` runs persistent threads, one a band of cells,
@@ -160,7 +161,7 @@ def measure(n: int, threads: int, steps: int, kernel: str, reps: int, arch: str)
     if kernel == "serial":
         limit = ("one serialized launch for all steps (no launch cost); the pair loop: a square root and "
                  f"a division per contact, {ns:.0f} ns a grain-step (22 ns at 2500 grains, 34 ns at 20000 in "
-                 "RESULTS.md's sitting); what grows with N is not the data's size (96 B more a grain at 2500 "
+                 "benchmarks/log/2026-12-15_to_18.md's sitting); what grows with N is not the data's size (96 B more a grain at 2500 "
                  "cost 4 %) nor the rows' length: likeliest the branches on each pair's contact, whose pattern "
                  "repeats every step and is learnt at small N (the force pass is one flat loop over a block's "
                  "pairs, without the per-grain loop exit: 1.04-1.12x from 10000 to 40000 grains; no PMU here "
@@ -183,11 +184,12 @@ def measure(n: int, threads: int, steps: int, kernel: str, reps: int, arch: str)
             "packing_fraction": round(phi, 4), "limited_by": limit}
 
 
-def peer(n: int, steps: int, reps: int) -> dict:
-    """LAMMPS gran/hooke/history on one thread, ``reps`` runs (its packing cached, untimed)."""
+def peer(n: int, steps: int, reps: int, servo: int = 0) -> dict:
+    """LAMMPS gran/hooke/history on one thread, ``reps`` runs (its packing cached, untimed);
+    ``servo`` 0: the fixed periodic cell (like for like), 1: the cell servoed every step."""
     rates, err = [], None
     for _ in range(reps):
-        env = dict(os.environ, N=str(n), NSTEPS=str(steps), OMP_NUM_THREADS="1")
+        env = dict(os.environ, N=str(n), NSTEPS=str(steps), OMP_NUM_THREADS="1", SERVO=str(servo))
         out = subprocess.run(["bash", PEER], capture_output=True, text=True, env=env)
         m = re.search(r"particle_steps_per_s=([0-9.eE+-]+)", out.stdout)
         if out.returncode != 0 or not m:
@@ -196,8 +198,47 @@ def peer(n: int, steps: int, reps: int) -> dict:
         rates.append(float(m.group(1)))
     if not rates:
         return {"peer": "lammps", "n": n, "error": err}
-    return {"peer": "lammps gran/hooke/history, 1 thread", "n": n, "steps": steps, "reps": len(rates),
-            "particle_steps_per_s": max(rates), "spread": [min(rates), max(rates)]}
+    return {"peer": "lammps gran/hooke/history, 1 thread", "servo": servo, "n": n, "steps": steps,
+            "reps": len(rates), "particle_steps_per_s": max(rates), "spread": [min(rates), max(rates)]}
+
+
+def interleaved(ns: list[int], rounds: int, threads: int) -> None:
+    """Like for like, ABAB: per round and N, gkin's serial kernel on one thread (one process, best
+    of 3 advances), LAMMPS with the fixed cell (SERVO=0) and with its servo (SERVO=1), one run
+    each; at N ≥ 1e5 instead one thread against ``threads`` (the engine's slab kernel), each in
+    its own process. Prints every round, then per comparison the median of the rounds' ratios
+    with their range, and the best of each side."""
+    import statistics
+
+    ratios: dict[tuple, list] = {}
+    best: dict[tuple, float] = {}
+    for k in range(rounds):
+        for n in ns:
+            steps = max(100, int(round(5e7 / n)))
+            if n >= 100000:
+                sides = {"one thread": ["--threads", "1", "--kernel", "serial"],
+                         f"{threads} threads": ["--threads", str(threads), "--kernel", "slabs"]}
+                got = {}
+                for name, extra in sides.items():
+                    r = _child(["--n", str(n), "--steps", str(steps), "--reps", "3", *extra])
+                    got[name] = r.get("particle_steps_per_s", float("nan"))
+                pairs = [(f"{threads} threads / one thread", got[f"{threads} threads"], got["one thread"])]
+            else:
+                r = _child(["--n", str(n), "--threads", "1", "--steps", str(steps), "--kernel", "serial", "--reps", "3"])
+                got = {"gkin": r.get("particle_steps_per_s", float("nan"))}
+                for servo in (0, 1):
+                    pr = peer(n, steps, 1, servo)
+                    got[f"lammps servo={servo}"] = pr.get("particle_steps_per_s", float("nan"))
+                pairs = [(f"gkin / lammps servo={sv}", got["gkin"], got[f"lammps servo={sv}"]) for sv in (0, 1)]
+            print(json.dumps({"round": k + 1, "n": n, "steps": steps, **got}), flush=True)
+            for name, a_, b_ in pairs:
+                ratios.setdefault((n, name), []).append(a_ / b_)
+            for name, v in got.items():
+                best[(n, name)] = max(best.get((n, name), 0.0), v)
+    for (n, name), rs in ratios.items():
+        print(json.dumps({"n": n, "ratio": name, "rounds": len(rs), "median": round(statistics.median(rs), 3),
+                          "range": [round(min(rs), 3), round(max(rs), 3)],
+                          "best": {k: v for (m, k), v in best.items() if m == n}}), flush=True)
 
 
 def tab1_wall_time() -> dict:
@@ -234,6 +275,9 @@ def main() -> None:
     ap.add_argument("--no-peer", action="store_true", help="do not run the LAMMPS peer")
     ap.add_argument("--peer-max-n", type=int, default=20000, help="largest N the peer runs at")
     ap.add_argument("--tab1", action="store_true", help="also time the Tab. I test to 20 %% strain")
+    ap.add_argument("--interleaved", type=int, default=0, metavar="ROUNDS",
+                    help="like for like, ABAB over ROUNDS rounds: gkin and LAMMPS SERVO=0 / SERVO=1 at N < 1e5, "
+                         "one thread and all threads at N >= 1e5; medians of the rounds' ratios")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--prepare", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--kernel", default="serial", help=argparse.SUPPRESS)
@@ -251,6 +295,9 @@ def main() -> None:
     if not os.path.exists(_cache(TILE)):
         subprocess.run([sys.executable, __file__, "--child", "--prepare", "--n", str(TILE)], check=True,
                        capture_output=True)
+    if a.interleaved:
+        interleaved(a.n, a.interleaved, max(threads))
+        return
     rates = {}
     switch = None
     for n in a.n:

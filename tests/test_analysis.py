@@ -379,6 +379,25 @@ def test_evaluate_on_a_stored_run_then_skip(small_store):
     assert all(r["status"] == "skipped" for r in again)
 
 
+def test_phases_and_entries_are_timed_for_the_profile(small_store):
+    """benchmarks/profile.py adds the phases a run records and its entries' own seconds: the
+    parts must lie within the whole they are parts of."""
+    path, rid = small_store
+    rows = evaluate_run(path, rid)
+    run = gkin.open(path).run(rid)
+    t = run.attrs["timings"]
+    assert 0 < t["frames_s"] < t["compress_s"]
+    phases = [t[k] for k in ("isotropic_s", "equilibrium_s")]
+    assert all(p > 0 for p in phases) and sum(phases) <= t["consolidate_s"] * (1 + 1e-9)
+    timed = [r for r in rows if r["status"] == "complete"]
+    entries = {e["path"] for e in run.entries() if e["status"] == "complete"}
+    for e in entries:  # every complete entry says what its computation took, a computed one here
+        g = run.g["analysis"][e]
+        assert g.attrs["wall_s"] >= 0
+    assert sum(r["wall_s"] for r in timed) <= t["wall_s"] * 50  # seconds, not milliseconds or ns
+    assert run.g["analysis"].attrs["frames_read_s"] > 0
+
+
 def test_increment_api_and_frames_out_of_range(small_store):
     from gkin.analysis import Increment
     from gkin.analysis.increment import IncrementError

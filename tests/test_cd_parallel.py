@@ -131,7 +131,7 @@ def test_frictional_test_gives_the_serial_solvers_response(compared):
     1.5 % of compression stays as close to the serial solver's curve as the serial solver in the
     backward order does (mean |Δ(σ1−σ3)/(σ1+σ3)| within 2× of it; measured 0.013 and 0.015 over
     2 %), and its mobilised friction angle within 1° (measured 0.4°; the issue's 0.5° on the
-    peak is measured on 2000 grains, benchmarks/RESULTS.md)."""
+    peak is measured on 2000 grains, benchmarks/log/2026-12-15_to_18.md)."""
     cv = {k: np.array(v) for k, v in compared["curve"].items()}
     ref = cv["serial-forward"]
     scatter = float(np.mean(np.abs(cv["serial-backward"] - ref)))

@@ -30,6 +30,7 @@ traceback; the others go on.
 from __future__ import annotations
 
 import json
+import time
 import traceback
 from dataclasses import dataclass
 from typing import Callable
@@ -43,6 +44,7 @@ from gkin.config import ConfigError
 from gkin.store import open_store
 from gkin.store.entries import begin_entry, complete_entry, fail_entry, is_current
 from gkin.store.integrity import check_run
+from gkin.store.lease import StoreBusy, check_writer
 
 REFERENCE = "boundary"  # the paper's continuum, the first reference
 REFERENCES = ("boundary", "sample", "interior")
@@ -343,32 +345,46 @@ def evaluate_run(store_path: str, run_id: str, *, plugins=None, modules=(), stra
     ctx = _Context(run, increments, bins)
     parts: dict[str, list] = {e.path: [] for e, _ in todo if e.per_increment is not None}
     errors: dict[str, str] = {}
+    spent = dict.fromkeys(parts, 0.0)  # seconds per entry (the frames' reading is counted apart)
+    load_s = 0.0
     if parts:
         for k in range(len(increments)):
+            t = time.perf_counter()
             ctx.load(k)
+            load_s += time.perf_counter() - t
             for e, _ in todo:
                 if e.per_increment is None or e.path in errors:
                     continue
                 try:
+                    t = time.perf_counter()
                     parts[e.path].append(e.per_increment(ctx))
+                    spent[e.path] += time.perf_counter() - t
                 except (Exception, SystemExit) as exc:  # a plugin failure (even sys.exit) fails its entry only
                     errors[e.path] = traceback.format_exc()
                     rows[e.path] = {"name": e.path, "status": "failed", "error": f"{type(exc).__name__}: {exc}"}
     for e, want in todo:
+        check_writer(store_path)  # a worker whose sweep lost the store's lease writes nothing more
         g = begin_entry(root, e.path, want)
         if e.path in errors:
             fail_entry(g, errors[e.path])
             continue
         try:
+            t = time.perf_counter()
             res = {}
             if e.per_increment is not None:
                 res.update(_stack(parts[e.path]))
                 res["frames"] = (("increment", "end"), frames)
             if e.whole is not None:
                 res.update(e.whole(ctx))
-            complete_entry(g, res)
-            rows[e.path] = {"name": e.path, "status": "complete"}
+            wall_s = spent.get(e.path, 0.0) + time.perf_counter() - t
+            check_writer(store_path)
+            complete_entry(g, res, wall_s=wall_s)
+            rows[e.path] = {"name": e.path, "status": "complete", "wall_s": wall_s}
+        except StoreBusy:
+            raise
         except (Exception, SystemExit) as exc:
             fail_entry(g, traceback.format_exc())
             rows[e.path] = {"name": e.path, "status": "failed", "error": f"{type(exc).__name__}: {exc}"}
+    if load_s:
+        root.attrs["frames_read_s"] = load_s  # the last evaluation's reading of the increments' frames
     return [rows[e.path] for e in entries]

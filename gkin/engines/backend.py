@@ -33,7 +33,7 @@ def init(arch: str = "cpu", threads: int = 1, precision: str = "f64") -> dict:
     # so the bits of a trajectory changed with any edit of a kernel that kept its formulas (and
     # with the compiler's whims); without it they change only when a formula or an order of
     # summation does. Measured free here: the DEM's and contact dynamics' rates are the same
-    # either way (benchmarks/RESULTS.md).
+    # either way (benchmarks/log/2026-12-15_to_18.md).
     if arch == "gpu":
         found = gpu_arch()
         if found is None:

@@ -153,9 +153,11 @@ class BiaxialTest:
         )
 
     def run_frames(self, sink: FrameSink, n_frames: int, steps_per_frame: int, first_diag: dict) -> None:
-        """Write frame 0 (current state), then n_frames more, steps_per_frame apart."""
+        """Write frame 0 (current state), then n_frames more, steps_per_frame apart; the time spent
+        taking and writing frames is kept apart in ``self.frames_s`` (the profile's "frames")."""
         sys = self.sys
-        sink.write_frame(self.frame(first_diag))
+        self.frames_s = 0.0
+        self._write_frame(sink, first_diag)
         sys.force_rebuild()
         target = self.cfg.compression.axial_strain if self.cfg.branch is None else None
         t0 = _time.perf_counter()
@@ -176,8 +178,13 @@ class BiaxialTest:
                     "axial_strain": self._axial_strain(), "target": target,
                     "steps_per_s": done / el, "eta_s": (total - done) / (done / el),
                 })
-            sink.write_frame(self.frame(diag))
+            self._write_frame(sink, diag)
             sys.force_rebuild()
+
+    def _write_frame(self, sink: FrameSink, diag: dict) -> None:
+        t = _time.perf_counter()
+        sink.write_frame(self.frame(diag))
+        self.frames_s += _time.perf_counter() - t
 
     def _axial_strain(self) -> float:
         p = self.sys.wall_positions()
@@ -197,6 +204,8 @@ class BiaxialTest:
         t = _time.perf_counter()
         self.prepared = self.consolidate()
         timings["consolidate_s"] = _time.perf_counter() - t
+        for phase, sec in self.prepared.get("phase_s", {}).items():  # compaction, then equilibrium at rest
+            timings[f"{phase}_s"] = sec
         w = self.sys.wall_state()["pos"]
         self.reference = Reference(width=float(w[RIGHT] - w[LEFT]), height=float(w[TOP] - w[BOTTOM]),
                                    step=self.sys.step_count, region=self.region)
@@ -215,6 +224,7 @@ class BiaxialTest:
         t = _time.perf_counter()
         self.run_frames(sink, n_frames, spf, {"unbalanced_ratio": cons["unbalanced_ratio"]})
         timings["compress_s"] = _time.perf_counter() - t
+        timings["frames_s"] = self.frames_s  # (part of compress_s)
         timings["steps"] = int(self.sys.step_count)
         timings["consolidation_steps"] = int(cons["steps"])
         return timings
@@ -269,7 +279,7 @@ class BiaxialTest:
         fe = b.frame_every if b.frame_every is not None else self.cfg.compression.frame_every
         n_frames = max(1, int(round(b.increment / fe)))
         self.run_frames(sink, n_frames, self.steps_per_frame(fe), {"unbalanced_ratio": float("nan")})
-        return {"compress_s": _time.perf_counter() - t, "steps": int(self.sys.step_count)}
+        return {"compress_s": _time.perf_counter() - t, "frames_s": self.frames_s, "steps": int(self.sys.step_count)}
 
     def release(self) -> None:
         if self.sys is not None:

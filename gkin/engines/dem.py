@@ -32,7 +32,7 @@ forces are summed in, and on one machine usually bit for bit):
   The force pass is one flat loop over a block's pairs (each pair's first grain stored in the
   list, the block's grains' sums in buffers), not a loop over each grain's segment: the same
   bits, without a loop exit per grain, whose pattern the CPU learns at a few thousand grains and
-  not at tens of thousands (1.07–1.11× at 20000 grains, 0.99–1.04× at 2500 and 1e5: RESULTS.md).
+  not at tens of thousands (1.07–1.11× at 20000 grains, 0.99–1.04× at 2500 and 1e5: benchmarks/log/2026-12-15_to_18.md).
 - ``slabs`` (a CPU's threads, from ``PARALLEL_MIN_GRAINS``): each thread runs that serial pass
   over a slab of grains (a band of cells: grains are sorted along the cells at every rebuild);
   a grain with a pair from another slab (a *boundary* grain) takes its reactions from the

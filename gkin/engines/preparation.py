@@ -126,9 +126,16 @@ def compact(sys, cfg, wall_stresses, grains, progress=lambda phase, info: None) 
         sys.set_wall(k, mode=ISOTROPIC, target=c.stress)
     sys.begin_compaction(cfg)
     phase = "grow" if growing else "isotropic"
-    phase_steps = {}
+    phase_steps, phase_s = {}, {}
     steps = 0
     t0 = time.perf_counter()
+    t_phase = t0
+
+    def lap(name):  # the seconds of the phase that ends now (the profile's compaction, equilibrium)
+        nonlocal t_phase
+        now = time.perf_counter()
+        phase_s[name], t_phase = now - t_phase, now
+
     while True:
         diag = sys.advance(c.check_every)
         steps += c.check_every
@@ -139,9 +146,11 @@ def compact(sys, cfg, wall_stresses, grains, progress=lambda phase, info: None) 
                 "steps_per_s": steps / max(time.perf_counter() - t0, 1e-9)}
         progress("consolidate", info)
         if phase == "grow" and sys.scale >= 1.0:
+            lap(phase)
             phase_steps[phase], phase = steps, "isotropic"
             sys.set_compaction(p.strain_rate, outward_only=False)
         elif phase == "isotropic" and sys.isotropic_reached(mean_err, diag["unbalanced_ratio"], cfg):
+            lap(phase)
             phase_steps[phase], phase = steps, "equilibrium"
             sys.set_friction(cfg.contact.friction)
             for k in range(4):
@@ -162,8 +171,9 @@ def compact(sys, cfg, wall_stresses, grains, progress=lambda phase, info: None) 
                 sys.zero_velocities()
                 resets += 1
                 continue
+            lap(phase)
             phase_steps[phase] = steps
-            info.update(wall_stress=sig.tolist(), phase_steps=phase_steps, friction=mu)
+            info.update(wall_stress=sig.tolist(), phase_steps=phase_steps, phase_s=phase_s, friction=mu)
             return info
         if steps >= c.max_steps:
             raise ConsolidationError(

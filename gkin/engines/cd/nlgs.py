@@ -11,7 +11,7 @@ within the alert distance); the sweeps between visit only the contacts that carr
 contact closing meanwhile is caught by the next full sweep, and convergence is only ever declared
 on a full sweep, so the answer meets the same criterion over every candidate. Only the full
 sweeps sum |Δr|² and |r|² (the sweeps between are never checked): the same answer, bit for bit,
-at 1.09–1.12× the contact iterations a second of summing on every sweep (benchmarks/RESULTS.md).
+at 1.09–1.12× the contact iterations a second of summing on every sweep (benchmarks/log/2026-12-15_to_18.md).
 (On the Tab. II samples a third to a half of the candidates carry no force; over-relaxation of
 the local solutions, ω = 1.2 and 1.4, was measured to need more sweeps, not fewer, and is not
 offered.)

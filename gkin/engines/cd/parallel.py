@@ -36,7 +36,7 @@ Kernels (:meth:`gkin.engines.cd.ContactDynamics.kernel_for`):
   band to be a contiguous range of the arrays (the preparation numbers them so): with ids at
   random the threads write to the same cache lines and two threads ran slower than one
   (measured: 0.83× of one thread at 2e4 disks, 100 sweeps a step; 1.67× with the preparation's
-  numbering; benchmarks/RESULTS.md). A barrier
+  numbering; benchmarks/log/2026-12-15_to_18.md). A barrier
   that waits more than ~a minute (threads that never met) is an engine error, not a hang.
 - ``colours`` (a GPU): blocks about one contact reach across (2 r_max + alert), so thousands of
   lanes a colour; every phase is a launch of parallel loops: the rebuild check, the prediction
