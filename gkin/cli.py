@@ -689,8 +689,52 @@ def show(store: str = typer.Argument(..., help="zarr store"),
         console.print(f"{len(varying)} parameters vary across the store: gkin show {store} --params")
 
 
+# an object store gone during a command (network, server): the exception classes of botocore,
+# aiohttp and the standard library by name, so that none of those packages is imported to know them
+_UNREACHABLE = {"EndpointConnectionError", "ConnectTimeoutError", "ReadTimeoutError", "ConnectionClosedError",
+                "ClientConnectorError", "ServerDisconnectedError", "ClientOSError", "ServerTimeoutError",
+                "ConnectionError", "ConnectionRefusedError", "ConnectionResetError", "ConnectionAbortedError"}
+
+
+def _unreachable(e: BaseException) -> str | None:
+    """One line for an exception whose cause is an unreachable endpoint (None: not one): the
+    endpoint named, from the exception or else the store URLs of the command line."""
+    import os
+    import sys
+
+    seen = set()
+    while e is not None and id(e) not in seen:
+        seen.add(id(e))
+        if any(c.__name__ in _UNREACHABLE for c in type(e).__mro__):
+            kw = getattr(e, "kwargs", None) or {}
+            where = kw.get("endpoint_url")
+            if where is None and getattr(e, "host", None):
+                where = f"{e.host}:{getattr(e, 'port', '')}".rstrip(":")
+            where = where or os.environ.get("AWS_ENDPOINT_URL") or "the object store"
+            urls = [a for a in sys.argv[1:] if "://" in a]
+            first = (str(e).strip().splitlines() or [type(e).__name__])[0][:200]
+            return (f"{where} cannot be reached any more{' (store ' + urls[0] + ')' if urls else ''}: "
+                    f"{type(e).__name__}: {first}; what was being written stays incomplete (not shown as "
+                    f"complete; the same command resumes it)")
+        e = e.__cause__ or e.__context__
+    return None
+
+
 def main() -> None:
-    app()
+    import os
+    import sys
+
+    try:
+        app()
+    except Exception as e:  # typer's own exits are SystemExit, never here
+        msg = _unreachable(e)
+        if msg is None:
+            raise
+        sys.stdout.flush()
+        print(f"gkin: error: {msg}", file=sys.stderr, flush=True)
+        # the file system's event-loop threads would print their own tracebacks of the same
+        # failure at exit: the command ends here, with its one line
+        os._exit(1)
 
 
 if __name__ == "__main__":

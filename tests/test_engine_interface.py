@@ -84,3 +84,44 @@ def test_a_released_system_raises_an_engine_error():
         sys.advance(1)
     with pytest.raises(ValueError, match="rotation condition 'frozen'"):
         DEM._check_condition("frozen")
+
+
+def test_the_pool_keeps_the_most_recently_released_systems():
+    """A new instance compiles afresh (seconds): the pool gives back a released system of the same
+    shape, keeps the most recently released ones and frees the least recently released first,
+    beyond its count and its grains (it used to free the newcomer and keep the oldest forever)."""
+    from gkin.engines.pool import PooledSystem
+
+    freed = []
+
+    class Tree:
+        def __init__(self, name):
+            self.name = name
+
+        def destroy(self):
+            freed.append(self.name)
+
+    class Fake(PooledSystem):
+        _POOL: dict = {}
+        _POOL_MAX = 3
+        _POOL_GRAINS = 1000
+
+        def __init__(self, key, n=10):
+            self._key, self.n, self._tree, self._released = key, n, Tree(key), False
+
+        def destroy(self):
+            self._tree.destroy()
+            self._tree = None
+
+    systems = [Fake(k) for k in "abcd"]
+    for s in systems:
+        s.release()
+    assert freed == ["a"]  # the oldest, not the newcomer
+    assert Fake._idle("b") is systems[1] and Fake._idle("b") is None
+    systems[1]._released = False
+    systems[1].release()  # b again: now the most recent
+    Fake("e").release()
+    assert freed == ["a", "c"]
+    big = Fake("f", n=2000)
+    big.release()  # over the grains a pool keeps: freed at once, nothing else
+    assert freed == ["a", "c", "f"] and Fake._idle("d") is systems[3]

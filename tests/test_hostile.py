@@ -182,10 +182,12 @@ FOREIGN_ATTRS = [
     ("status", ["complete"], "status is list"),
     ("parent", "abc", "parent is str"),
     ("timings", "fast", "timings is str"),
+    ("timings", {"wall_s": -1.0}, "timings.wall_s is float -1.0, not a number >= 0"),
+    ("reference", {"width": 0.05, "height": 0, "step": 0}, "reference.height is int 0, not a positive length"),
 ]
 
 
-@pytest.mark.parametrize("key,value,said", FOREIGN_ATTRS, ids=[f"{k}-{type(v).__name__}" for k, v, _ in FOREIGN_ATTRS])
+@pytest.mark.parametrize("key,value,said", FOREIGN_ATTRS, ids=[f"{k}-{type(v).__name__}-{i}" for i, (k, v, _) in enumerate(FOREIGN_ATTRS)])
 def test_a_foreign_run_attribute_is_one_line_and_the_other_runs_go_on(small_store, tmp_path, key, value, said):
     import shutil
 

@@ -117,3 +117,50 @@ def test_an_object_store_that_cannot_be_reached_is_one_line(tmp_path):
             lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
             assert r.returncode == 2 and len(lines) == 1, r.stderr[-2000:]
             assert lines[0].startswith("gkin: error: store = 's3://gkin-nobucket/x': cannot be reached ("), lines
+
+
+def test_an_object_store_killed_during_analyze_is_one_line(small_store, tmp_path):
+    """The server gone while ``gkin analyze`` writes entries (it was a 920-line
+    EndpointConnectionError with four tracebacks): one line naming the endpoint and the store,
+    exit 1, no traceback."""
+    pytest.importorskip("s3fs")
+    moto_server = pytest.importorskip("moto.server")
+    import time
+
+    import boto3
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    server = moto_server.ThreadedMotoServer(ip_address="127.0.0.1", port=port, verbose=False)
+    server.start()
+    endpoint = f"http://127.0.0.1:{port}"
+    env = {**os.environ, "AWS_ACCESS_KEY_ID": "k", "AWS_SECRET_ACCESS_KEY": "s", "AWS_DEFAULT_REGION": "us-east-1",
+           "AWS_ENDPOINT_URL": endpoint, "AWS_MAX_ATTEMPTS": "1", "COLUMNS": "200"}
+    client = boto3.client("s3", endpoint_url=endpoint, aws_access_key_id="k", aws_secret_access_key="s",
+                          region_name="us-east-1")
+    client.create_bucket(Bucket="gkin")
+    path, _ = small_store
+    for f in Path(path).rglob("*"):  # a complete run, no analyses: the local store's files as objects
+        if f.is_file() and "analysis" not in f.relative_to(path).parts:
+            client.put_object(Bucket="gkin", Key=f"killed.zarr/{f.relative_to(path).as_posix()}", Body=f.read_bytes())
+    proc = subprocess.Popen([sys.executable, "-m", "gkin.cli", "analyze", "s3://gkin/killed.zarr"], cwd=ROOT,
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 240 and proc.poll() is None:  # until entries are being written
+            page = client.list_objects_v2(Bucket="gkin", Prefix="killed.zarr/runs/")
+            if any("/analysis/" in o["Key"] for o in page.get("Contents", [])):
+                break
+            time.sleep(0.2)
+        assert proc.poll() is None, "analyze ended before the server was stopped"
+        server.stop()
+        out, err = proc.communicate(timeout=300)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert proc.returncode == 1, err[-3000:]
+    assert "Traceback" not in err and len(lines) == 1, err[-3000:]
+    assert lines[0].startswith("gkin: error: ") and f"127.0.0.1:{port}" in lines[0], lines
+    assert "s3://gkin/killed.zarr" in lines[0] and "incomplete" in lines[0], lines

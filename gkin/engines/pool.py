@@ -1,6 +1,11 @@
 """Reuse of engine systems: Taichi compiles kernels per instance (seconds each), so a released
 system is kept and handed out again for the same compile-time shape. A worker running many runs
-of one size, or a test suite, then compiles once. Each engine class keeps its own pool."""
+of one size, or a test suite, then compiles once. Each engine class keeps its own pool.
+
+A new instance compiles every kernel afresh even for a shape compiled before in the same process
+(Taichi's offline cache is keyed by the fields' tree, which a new instance does not share:
+measured 13–15 s for a new DEM system of an already compiled shape, 1.4 s from the pool), so the
+pool keeps the most recently released systems and gives up the least recently released first."""
 
 import numpy as np
 
@@ -8,8 +13,9 @@ import numpy as np
 class PooledSystem:
     """Mixin of the engine systems: ``_key`` (compile-time shape) and ``_tree`` (their fields)."""
 
-    _POOL: dict  # every subclass defines its own
-    _POOL_MAX = 4
+    _POOL: dict  # every subclass defines its own: shape key → idle systems, least recently released key first
+    _POOL_MAX = 8  # idle systems kept per engine class
+    _POOL_GRAINS = 200_000  # and grains among them (the fields of large systems are not kept idle)
 
     @staticmethod
     def _bounds(r, r_bounds) -> tuple[float, float]:
@@ -24,18 +30,32 @@ class PooledSystem:
     def _idle(cls, key):
         """A released system of this compile-time shape, or None."""
         idle = cls._POOL.get(key)
-        return idle.pop() if idle else None
+        if not idle:
+            return None
+        sys = idle.pop()
+        if not idle:
+            del cls._POOL[key]
+        return sys
 
     def release(self) -> None:
-        """Done with this system: kept for reuse (a few per process), else freed."""
+        """Done with this system: kept for reuse, the least recently released systems freed
+        beyond ``_POOL_MAX`` systems or ``_POOL_GRAINS`` grains."""
         if self._tree is None or self._released:
             return
         self._released = True
-        idle = self._POOL.setdefault(self._key, [])
-        if sum(len(v) for v in self._POOL.values()) < self._POOL_MAX:
-            idle.append(self)
-        else:
+        if getattr(self, "n", 0) > self._POOL_GRAINS:  # too large to keep idle: the others stay
             self.destroy()
+            return
+        pool = self._POOL
+        pool[self._key] = pool.pop(self._key, []) + [self]  # its key now the most recent
+        while pool:
+            idle = [s for v in pool.values() for s in v]
+            if len(idle) <= self._POOL_MAX and sum(getattr(s, "n", 0) for s in idle) <= self._POOL_GRAINS:
+                break
+            oldest = next(iter(pool))
+            pool[oldest].pop(0).destroy()
+            if not pool[oldest]:
+                del pool[oldest]
 
     def destroy(self) -> None:
         """Free the fields now."""

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import platform
 from pathlib import Path
@@ -595,6 +596,10 @@ def check_writable(path: str | Path) -> None:
 _SECTIONS = ("sample", "contact", "time", "preparation", "consolidation", "compression", "cd", "backend")
 
 
+def _number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and not math.isnan(v)
+
+
 def attrs_problem(attrs: dict) -> str | None:
     """What in a run's attributes is not of the schema gkin writes (None: nothing): every value
     read later is checked here, once, so that a foreign or damaged store is one line, never a
@@ -622,8 +627,15 @@ def attrs_problem(attrs: dict) -> str | None:
             return f"{key} is {kind(attrs[key])}, not a table"
     timings = attrs.get("timings") or {}
     for k, v in timings.items():  # the seconds and steps are printed as numbers
-        if (k.endswith("_s") or k.endswith("steps")) and (not isinstance(v, (int, float)) or isinstance(v, bool)):
-            return f"timings.{k} is {kind(v)}, not a number"
+        if (k.endswith("_s") or k.endswith("steps")) and not (_number(v) and 0 <= v < math.inf):
+            return f"timings.{k} is {kind(v)}, not a number >= 0"
+    reference = attrs.get("reference") or {}
+    for k in ("width", "height"):  # every strain is divided by them
+        if k in reference and not (_number(reference[k]) and 0 < reference[k] < math.inf):
+            return f"reference.{k} is {kind(reference[k])}, not a positive length"
+    if "step" in reference and not (isinstance(reference["step"], int) and not isinstance(reference["step"], bool)
+                                    and reference["step"] >= 0):
+        return f"reference.step is {kind(reference['step'])}, not a step number >= 0"
     for key in ("error", "worker"):
         if attrs.get(key) is not None and not isinstance(attrs[key], str):
             return f"{key} is {kind(attrs[key])}, not text"
