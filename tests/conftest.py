@@ -11,6 +11,10 @@ import pytest
 from gkin import config
 from gkin.engines import backend
 
+# kernels compiled without LLVM's optimisation passes (gkin.engines.backend): the same bits
+# (test_reproducible's digests were recorded optimized), compiled ~3x faster; subprocesses and
+# dask workers inherit it. GKIN_COMPILE=optimized runs the suite as production runs compile.
+os.environ.setdefault("GKIN_COMPILE", "fast")
 backend.init("cpu", 1, "f64")
 # gkin's own tests see the built-in plugins only (and the modules they name): an installed plugin
 # package cannot change their results. Subprocesses and dask workers inherit this; the plugin
