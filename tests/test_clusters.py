@@ -28,6 +28,10 @@ velocity = 0.05
 axial_strain = 0.01
 frame_every = 0.005
 
+# two plugins' analyses (tests of the cluster path, not of the analyses)
+[analysis]
+plugins = ["gkin.analysis.state", "gkin.analysis.statistics"]
+
 [cluster]
 {cluster}
 """

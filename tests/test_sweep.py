@@ -42,6 +42,11 @@ frame_every = 0.005
 at_strain = [0.005]
 conditions = ["blocked"]
 increment = 0.005
+
+# two plugins' analyses, not every one: these tests are of the scheduling, resume and faults
+# (every analysis doubled a sweep's time); tests/test_analysis.py has every analysis
+[analysis]
+plugins = ["gkin.analysis.state", "gkin.analysis.statistics"]
 """
 
 
@@ -374,7 +379,8 @@ ONE_RUN = TINY.replace("seeds = [1, 2, 3]", "seeds = [1]").replace(
 
 
 def test_analysis_checked_before_computing_in_dry_run_too(tmp_path):
-    wfp = _wf(tmp_path, TINY + "\n[analysis]\nplugins = ['nonexistent']\n")
+    wfp = _wf(tmp_path, TINY.replace('plugins = ["gkin.analysis.state", "gkin.analysis.statistics"]',
+                                     "plugins = ['nonexistent']"))
     r = subprocess.run([sys.executable, "-m", "gkin.cli", "sweep", str(wfp), "--store", str(tmp_path / "s.zarr"),
                         "--dry-run"], capture_output=True, text=True, cwd=ROOT)
     assert r.returncode == 2 and "nonexistent" in r.stderr and len(r.stderr.strip().splitlines()) == 1
@@ -396,14 +402,15 @@ def test_killed_between_completion_and_analyses_the_next_sweep_finishes_them(clu
     assert not run_sweep(wf, str(store), scheduler=cl.scheduler_address, progress=False).failed
     a, b = (r.run_id for r in wf.runs)
     shutil.rmtree(store / "runs" / a / "analysis")  # killed before its analyses
-    entry = store / "runs" / b / "analysis" / "distribution" / "delaunay" / "centres"
+    entry = store / "runs" / b / "analysis" / "estimator" / "sample"
     shutil.rmtree(next(p for p in sorted(entry.iterdir()) if p.is_dir()))  # an entry that lost an array
-    assert pending(str(store), a) and pending(str(store), b) == ["distribution/delaunay/centres"]
+    two = wf.analysis.plugins
+    assert pending(str(store), a, plugins=two) and pending(str(store), b, plugins=two) == ["estimator/sample"]
     res = run_sweep(wf, str(store), scheduler=cl.scheduler_address, progress=False)
     assert res.submitted == 0 and res.analysed == 2 and {r["status"] for r in res.rows} == {"analysed"}
     for rid in (a, b):
-        assert pending(str(store), rid) == []
-        assert all(x["status"] == "skipped" for x in evaluate_run(str(store), rid))
+        assert pending(str(store), rid, plugins=two) == []
+        assert all(x["status"] == "skipped" for x in evaluate_run(str(store), rid, plugins=two))
     assert run_sweep(wf, str(store), scheduler=cl.scheduler_address, progress=False).analysed == 0
 
 
@@ -453,7 +460,8 @@ def test_two_sweeps_at_once_one_refused_and_every_entry_whole(tmp_path):
     assert "in use by gkin sweep" in refused[1] and len(refused[1].strip().splitlines()) == 1
     st = gkin.open(store)
     assert all(r.complete for r in st.runs()) and len(list(st.runs())) == 1
-    assert all(pending(str(store), r.id) == [] for r in st.runs())
+    two = workflow.load(wfp).analysis.plugins
+    assert all(pending(str(store), r.id, plugins=two) == [] for r in st.runs())
     r = subprocess.run([sys.executable, "-m", "gkin.cli", "report", str(store), "--out", str(tmp_path / "rep"), "--quiet"],
                        capture_output=True, text=True, cwd=ROOT)
     assert r.returncode == 0, r.stderr
