@@ -443,6 +443,7 @@ def gkin_run_analyses():
 '''
 
 
+@pytest.mark.slow
 def test_plugin_module_by_name_is_listed_and_evaluated(small_store, tmp_path):
     import shutil
 

@@ -59,6 +59,7 @@ for kernel in ("slabs", "parallel"):
 """
 
 
+@pytest.mark.slow
 def test_parallel_kernels_reproduce_the_collision():
     """Both parallel kernels, on two threads: the head-on collision's duration and restitution.
     Two grains in two slabs: grain 1 is the slab kernel's boundary grain (it gathers)."""
@@ -111,6 +112,7 @@ print("KERNELS " + json.dumps(out))
 """
 
 
+@pytest.mark.slow
 def test_parallel_kernels_give_the_serial_kernels_test():
     """A parallel run differs from the serial one only in summation order (the walls' forces,
     summed by slab): from one consolidated sample (150 grains, two threads), 0.75 % of compression

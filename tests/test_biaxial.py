@@ -41,6 +41,7 @@ def test_lateral_stress_held_and_deviator_peaks(small_store):
     assert np.all(np.diff(ea) > 0)
 
 
+@pytest.mark.slow
 def test_same_seed_same_result(small_store, tmp_path):
     path, rid = small_store
     res = runs.execute(small_config(), str(tmp_path / "again.zarr"))

@@ -11,6 +11,8 @@ import pytest
 
 from gkin import testing
 
+pytestmark = [pytest.mark.slow, pytest.mark.browser]
+
 BROWSER = shutil.which("chromium") or shutil.which("chromium-browser") or shutil.which("google-chrome")
 
 

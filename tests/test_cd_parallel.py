@@ -14,6 +14,8 @@ import pytest
 
 from conftest import CD_SMALL, SMALL
 
+pytestmark = [pytest.mark.slow]
+
 ROOT = Path(__file__).resolve().parents[1]
 
 SCRIPT = r"""

@@ -94,6 +94,8 @@ def test_cluster_table_errors(tmp_path, cluster, message):
     assert r.returncode == 2 and len(lines) == 1 and message in lines[0], r.stderr
 
 
+@pytest.mark.cluster
+@pytest.mark.slow
 def test_a_sweep_on_jobqueue_jobs_takes_the_scheduler_path(tmp_path, monkeypatch):
     """kind = "subprocess": dask-jobqueue starts a scheduler and one job of two workers as local
     processes; the sweep connects to its address through client_for, as with --scheduler."""
@@ -115,6 +117,7 @@ def test_a_sweep_on_jobqueue_jobs_takes_the_scheduler_path(tmp_path, monkeypatch
     assert workers and all(w.startswith("tcp://") for w in workers)
 
 
+@pytest.mark.slow
 def test_ctrl_c_of_a_batch_sweep_says_what_is_kept(tmp_path):
     """Importing dask_jobqueue sets the process's SIGINT handler to ``sys.exit()`` (its runner
     module does, at import): Ctrl-C of a sweep on a batch cluster must still exit 130 and say what

@@ -2,6 +2,8 @@
 
 from pathlib import Path
 
+import pytest
+
 from gkin.analysis import hookspecs
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -24,6 +26,7 @@ def test_readme_quick_start():
     assert "pip install" in lines[0] and lines[1].startswith("gkin sweep workflows/rotation.toml") and "pytest" in lines[2]
 
 
+@pytest.mark.slow
 def test_the_plugin_guide_works_from_an_empty_folder(tmp_path):
     """docs/plugins.md, "From an empty folder": its pyproject, module and tests written as given,
     installed (into a folder of its own, not this environment), its tests run, then listed by

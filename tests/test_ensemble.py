@@ -115,6 +115,7 @@ def test_figures_draw_a_band_from_three_replicas_and_say_one_realisation_below(r
     np.testing.assert_allclose(mean.get_data()[0], want)
 
 
+@pytest.mark.slow
 def test_adding_a_replica_recomputes_the_ensemble_and_nothing_else(replicas, tmp_path):
     import shutil
 

@@ -66,6 +66,7 @@ def test_memory_store_is_refused(tmp_path):
     assert r.returncode == 2 and len(lines) == 1 and "memory://" in lines[0]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("address", ["tcp://127.0.0.1:1", "garbage", "http://127.0.0.1:1"])
 def test_unreachable_scheduler_is_one_line_and_writes_nothing(address, tmp_path):
     store = tmp_path / "s.zarr"
@@ -138,6 +139,7 @@ def test_unknown_store_protocol_is_one_line():
     assert r.returncode == 2 and len(lines) == 1 and "unknown protocol 'foo'" in lines[0], r.stderr
 
 
+@pytest.mark.slow
 def test_a_run_that_cannot_consolidate_is_one_line_and_recorded(tmp_path):
     import gkin
 
@@ -201,6 +203,7 @@ def test_a_runs_array_is_one_line(tmp_path):
     assert r.returncode == 2 and len(lines) == 1 and "'runs' is an array" in lines[0], r.stderr
 
 
+@pytest.mark.slow
 def test_ctrl_c_of_a_sweep_says_what_is_kept(tmp_path):
     store = tmp_path / "s.zarr"
     rc, err = ctrl_c_mid_run(["sweep", ROOT / "workflows" / "quick.toml", "--store", store, "--quiet"], store, ROOT)

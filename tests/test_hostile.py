@@ -46,6 +46,7 @@ def _take(store, start, attempted, results, k):
     release(path)
 
 
+@pytest.mark.slow
 def test_a_dead_holders_lease_goes_to_exactly_one_of_many_takers(tmp_path):
     """Issue 33: read, remove, create let two of three takers hold the lease at once in 2 of 12
     trials. With a lock the system releases at the holder's death, 50 trials of 4 takers."""
@@ -71,6 +72,8 @@ def test_a_dead_holders_lease_goes_to_exactly_one_of_many_takers(tmp_path):
         assert not os.path.exists(lease_path(store))
 
 
+@pytest.mark.cluster
+@pytest.mark.slow
 def test_a_worker_writes_nothing_complete_for_a_sweep_that_lost_the_lease(tmp_path):
     from gkin.store import lease
 
@@ -108,6 +111,8 @@ frame_every = 0.005
 """
 
 
+@pytest.mark.cluster
+@pytest.mark.slow
 def test_no_worker_computes_on_after_its_coordinator_is_killed(tmp_path):
     psutil = pytest.importorskip("psutil")
     wf = tmp_path / "slow.toml"

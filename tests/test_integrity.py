@@ -105,6 +105,7 @@ frame_every = 0.005
 """
 
 
+@pytest.mark.slow
 def test_force_killed_midway_leaves_the_old_run_and_its_analyses(tiny_store, tmp_path):
     import os
     import signal
@@ -141,6 +142,7 @@ def test_force_killed_midway_leaves_the_old_run_and_its_analyses(tiny_store, tmp
     assert new.complete and "analysis" not in new.g and _verify(store).returncode == 0
 
 
+@pytest.mark.slow
 def test_a_run_with_bad_metadata_is_named_and_the_others_go_on(tiny_store, tmp_path):
     path, rid = tiny_store
     store = _copy(path, tmp_path)
@@ -185,6 +187,7 @@ def test_reading_a_missing_chunk_of_a_complete_run_raises_instead_of_zeros(tiny_
         run.contacts(0)
 
 
+@pytest.mark.slow
 def test_a_damaged_analysis_entry_is_named_recomputed_and_never_served(tiny_store, tmp_path):
     """Issue 33: an entry records its chunks' sizes and CRCs when it completes; a deleted chunk
     is named by verify (both modes), refused when read, and recomputed by the next analysis; a

@@ -176,6 +176,7 @@ def test_parametrize_with_checks(item, check):
 
 
 # --------------------------------------------------------------------------- a store without an engine
+@pytest.mark.slow
 def test_synthetic_store_is_analysed_end_to_end_in_seconds(tmp_path):
     """gkin.testing.synthetic_store: a valid store without an engine; `gkin analyze` computes every
     entry, the best fit of the first increment is the imposed gradient, entries are listed, and a
@@ -206,6 +207,7 @@ def test_synthetic_store_is_analysed_end_to_end_in_seconds(tmp_path):
     assert f"{len(rows)} analysis entries" in r.stdout
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("columns", [80, 160])
 def test_show_fits_a_terminal(tmp_path, columns):
     """gkin show at 80 and 160 columns: every run id whole, no cell cut to '…', the sample's state

@@ -58,6 +58,7 @@ def test_too_dense_a_gas_is_a_one_line_error():
         G.random_gas(g, G.gas_box(G.areas(g).sum(), 0.7, 2.0), rng, max_rounds=20)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("base", [DEM, CD], ids=["dem", "cd"])
 def test_isotropic_walls_keep_the_box_shape(base):
     """The ISOTROPIC walls close at one strain rate: W and H shrink by the same factor."""
@@ -90,6 +91,7 @@ FRAME0 = [
 ]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name,base,over", FRAME0, ids=[f[0] for f in FRAME0])
 def test_frame_0_is_isotropic_and_rigid(name, base, over):
     """Frame 0 of a few hundred grains of each shape and method: H/W within 2 % of the
@@ -191,6 +193,7 @@ def true_area_strain(run) -> np.ndarray:
     return np.log(a / a[0])
 
 
+@pytest.mark.slow
 def test_dense_sample_dilates_and_loose_one_contracts(tmp_path):
     """The same 600 grains prepared frictionless (dense) or with μ = 0.5 (loose), then loaded
     to 4 % at I ≈ 8e-5: the dense one is denser; its area grows over the second half of the test

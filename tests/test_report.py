@@ -137,6 +137,7 @@ def test_snapshot(analysed, color):
         figures.snapshot(run, -1, "mass")
 
 
+@pytest.mark.slow
 def test_report_writes_index_and_only_existing_files_and_lists_failures(analysed, tmp_path):
     path, rid, child = analysed
     store = tmp_path / "s.zarr"

@@ -3,12 +3,15 @@ report at an s3:// URL, against a local S3-compatible server (moto's server mode
 fsspec projects test), credentials from the usual environment variables and none in the store."""
 
 import os
+import re
 import socket
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+
+pytestmark = [pytest.mark.slow]
 
 ROOT = Path(__file__).resolve().parents[1]
 SECRET = "gkin-test-secret-0123456789"
@@ -66,6 +69,9 @@ def test_sweep_resume_analyze_verify_report_on_s3(s3, tmp_path):
     url = "s3://gkin/study.zarr"
     r = _gkin(env, "sweep", str(wf), "--store", url, "--workers", "2", "--quiet")
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    # the two seeds are an ensemble, evaluated by this sweep (fsspec's cached listing of the
+    # coordinator hid the workers' runs from it: "ensembles: 0", then recomputed by every resume)
+    assert re.search(r"ensembles: 1, [1-9]\d* entries computed", r.stdout), r.stdout[-2000:]
     env_py = {k: v for k, v in env.items()}
     code = ("import gkin, json; st = gkin.open('s3://gkin/study.zarr', mode='r'); "
             "print(json.dumps([[r.id, r.status, r.attrs.get('worker'), r.n_frames] for r in st.runs()]))")
@@ -78,11 +84,10 @@ def test_sweep_resume_analyze_verify_report_on_s3(s3, tmp_path):
     # resume: nothing is recomputed, no stored run object changes
     r = _gkin(env, "sweep", str(wf), "--store", url, "--workers", "2", "--quiet")
     assert r.returncode == 0 and "skipped" in r.stdout, r.stdout + r.stderr
+    assert "ensembles: 1, 0 entries computed" in r.stdout, r.stdout[-2000:]
     after = {k: client.get_object(Bucket="gkin", Key=k)["ETag"] for k in before}
     assert after == before
     r = _gkin(env, "analyze", url, "--only", "gkin.analysis.state", "--only", "gkin.analysis.statistics")
-    import re
-
     computed = re.findall(r"│ (\w{12}) +│ (\d+) +│ (\d+) +│ (\d+) +│", r.stdout)
     assert r.returncode == 0 and len(computed) == 2, r.stdout + r.stderr
     assert all(c == "0" and int(sk) > 0 for _, c, sk, _ in computed)  # analysed by the sweep: all skipped

@@ -176,6 +176,7 @@ def test_an_item_computes_with_the_parameters_it_records(small_store):
     assert gkin.open(path).run(rid).analysis("run/sliding_rebinned")["sliding"].shape[1] == 18
 
 
+@pytest.mark.slow
 def test_contact_point_curves_converge_with_increment_size(small_store, tmp_path):
     """A branch recording every 0.02 %: each form's contact-point curves per unit axial strain
     from 0.1 % increments are closer to its 0.02 % curves than those of 0.5 % are; at 0.02 % the

@@ -104,6 +104,7 @@ frame_every = 0.002
 """
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGINT])
 def test_interrupted_run_is_never_complete_and_is_redone(tmp_path, sig):
     cfgp = tmp_path / "long.toml"

@@ -82,6 +82,8 @@ def _run_bytes(store: Path, run_ids) -> dict:
     return out
 
 
+@pytest.mark.cluster
+@pytest.mark.slow
 def test_sweep_uses_both_workers_then_resumes_without_computing(cluster, tmp_path):
     from gkin.sweep import run_sweep
 
@@ -113,6 +115,8 @@ def test_sweep_uses_both_workers_then_resumes_without_computing(cluster, tmp_pat
     assert _run_bytes(store, st.run_ids()) == snapshot
 
 
+@pytest.mark.cluster
+@pytest.mark.slow
 def test_incomplete_run_is_redone_and_failed_run_recorded(cluster, tmp_path):
     from gkin.sweep import run_sweep
 
@@ -140,6 +144,8 @@ def test_incomplete_run_is_redone_and_failed_run_recorded(cluster, tmp_path):
     assert sum(r.complete for r in gkin.open(store).runs()) == 2
 
 
+@pytest.mark.cluster
+@pytest.mark.slow
 def test_worker_killed_mid_run_is_redone_elsewhere(cluster, tmp_path):
     from gkin.sweep import run_sweep
 
@@ -184,6 +190,8 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+@pytest.mark.cluster
+@pytest.mark.slow
 def test_existing_cluster_by_address(tmp_path):
     port = _free_port()
     bindir = Path(sys.executable).parent
@@ -386,6 +394,8 @@ def test_analysis_checked_before_computing_in_dry_run_too(tmp_path):
     assert r.returncode == 2 and "nonexistent" in r.stderr and len(r.stderr.strip().splitlines()) == 1
 
 
+@pytest.mark.cluster
+@pytest.mark.slow
 def test_killed_between_completion_and_analyses_the_next_sweep_finishes_them(cluster, tmp_path):
     """A run complete without its analyses (the coordinator killed in between), or with an entry
     that lost an array, is not 'skipped': the next sweep evaluates what is missing, and only that."""
@@ -446,6 +456,7 @@ def test_a_dead_holders_lease_is_taken_over(tmp_path):
     assert not os.path.exists(path)
 
 
+@pytest.mark.slow
 def test_two_sweeps_at_once_one_refused_and_every_entry_whole(tmp_path):
     from gkin.analysis.evaluate import pending
 

@@ -670,6 +670,11 @@ def open_store(path: str | Path, mode: str = "a") -> Store:
         first = str(e).strip().splitlines()[0] if str(e).strip() else ""
         raise StoreError(f"store = {path!r}: cannot be reached ({type(e).__name__}{': ' + first if first else ''})") \
             from None
+    fs = getattr(root.store, "fs", None)
+    if fs is not None and hasattr(fs, "invalidate_cache"):
+        # fsspec keeps one file system per URL and caches its listings: a store opened again in
+        # a process (a sweep's coordinator after its workers wrote runs) must list what is there now
+        fs.invalidate_cache()
     store = Store(root, path)
     if "schema" not in root.attrs and (root.attrs or store._list("") != ["zarr.json"]):
         raise StoreError(f"store = {path!r}: a zarr store not made by gkin (its root has no 'schema' attribute); "

@@ -6,6 +6,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 import gkin_d2min
 from gkin import testing
@@ -57,6 +58,7 @@ def test_listed_by_gkin_plugins():
     assert r.returncode == 0 and "d2min(cutoff=2.5)" in r.stdout and "gkin-d2min" in r.stdout
 
 
+@pytest.mark.slow
 def test_gkin_analyze_evaluates_it_and_only_it(tmp_path):
     from gkin import config, runs
     from gkin.analysis import plugins as plugins_mod
