@@ -4,12 +4,13 @@ fsspec projects test), credentials from the usual environment variables and none
 
 import os
 import re
-import socket
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+
+from helpers import free_port
 
 pytestmark = [pytest.mark.slow]
 
@@ -37,22 +38,28 @@ plugins = ["gkin.analysis.state", "gkin.analysis.statistics"]
 """
 
 
-@pytest.fixture(scope="module")
-def s3():
-    pytest.importorskip("s3fs")
+def _moto(key: str, secret: str, **env_extra):
+    """A local S3 server (moto's server mode) with the bucket ``gkin``: (server, env, client);
+    ``env`` the environment a gkin command reaches it with (credentials from the usual variables)."""
     moto_server = pytest.importorskip("moto.server")
     import boto3
 
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
+    port = free_port()
+    endpoint = f"http://127.0.0.1:{port}"
     server = moto_server.ThreadedMotoServer(ip_address="127.0.0.1", port=port, verbose=False)
     server.start()
-    env = {**os.environ, "AWS_ACCESS_KEY_ID": "gkin-test-key", "AWS_SECRET_ACCESS_KEY": SECRET,
-           "AWS_DEFAULT_REGION": "us-east-1", "AWS_ENDPOINT_URL": f"http://127.0.0.1:{port}", "COLUMNS": "200"}
-    client = boto3.client("s3", endpoint_url=env["AWS_ENDPOINT_URL"], aws_access_key_id="gkin-test-key",
-                          aws_secret_access_key=SECRET, region_name="us-east-1")
+    env = {**os.environ, "AWS_ACCESS_KEY_ID": key, "AWS_SECRET_ACCESS_KEY": secret, "AWS_DEFAULT_REGION": "us-east-1",
+           "AWS_ENDPOINT_URL": endpoint, "COLUMNS": "200", **env_extra}
+    client = boto3.client("s3", endpoint_url=endpoint, aws_access_key_id=key, aws_secret_access_key=secret,
+                          region_name="us-east-1")
     client.create_bucket(Bucket="gkin")
+    return server, env, client
+
+
+@pytest.fixture(scope="module")
+def s3():
+    pytest.importorskip("s3fs")
+    server, env, client = _moto("gkin-test-key", SECRET)
     yield env, client
     server.stop()
 
@@ -110,9 +117,7 @@ def test_an_object_store_that_cannot_be_reached_is_one_line(tmp_path):
     env = {k: v for k, v in os.environ.items() if not k.startswith("AWS_")}
     no_credentials = {**env, "AWS_SHARED_CREDENTIALS_FILE": str(tmp_path / "none"),
                       "AWS_CONFIG_FILE": str(tmp_path / "none"), "AWS_EC2_METADATA_DISABLED": "true"}
-    with socket.socket() as s:  # a port nobody listens on
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
+    port = free_port()  # nobody listens on it
     no_server = {**no_credentials, "AWS_ACCESS_KEY_ID": "k", "AWS_SECRET_ACCESS_KEY": "s",
                  "AWS_DEFAULT_REGION": "us-east-1", "AWS_ENDPOINT_URL": f"http://127.0.0.1:{port}",
                  "AWS_MAX_ATTEMPTS": "1"}
@@ -129,22 +134,10 @@ def test_an_object_store_killed_during_analyze_is_one_line(small_store, tmp_path
     EndpointConnectionError with four tracebacks): one line naming the endpoint and the store,
     exit 1, no traceback."""
     pytest.importorskip("s3fs")
-    moto_server = pytest.importorskip("moto.server")
     import time
 
-    import boto3
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    server = moto_server.ThreadedMotoServer(ip_address="127.0.0.1", port=port, verbose=False)
-    server.start()
-    endpoint = f"http://127.0.0.1:{port}"
-    env = {**os.environ, "AWS_ACCESS_KEY_ID": "k", "AWS_SECRET_ACCESS_KEY": "s", "AWS_DEFAULT_REGION": "us-east-1",
-           "AWS_ENDPOINT_URL": endpoint, "AWS_MAX_ATTEMPTS": "1", "COLUMNS": "200"}
-    client = boto3.client("s3", endpoint_url=endpoint, aws_access_key_id="k", aws_secret_access_key="s",
-                          region_name="us-east-1")
-    client.create_bucket(Bucket="gkin")
+    server, env, client = _moto("k", "s", AWS_MAX_ATTEMPTS="1")
+    port = env["AWS_ENDPOINT_URL"].rsplit(":", 1)[1]
     path, _ = small_store
     for f in Path(path).rglob("*"):  # a complete run, no analyses: the local store's files as objects
         if f.is_file() and "analysis" not in f.relative_to(path).parts:

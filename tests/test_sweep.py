@@ -17,7 +17,7 @@ import pytest
 import gkin
 from gkin import workflow
 from gkin.config import ConfigError
-from helpers import wait_for
+from helpers import free_port, wait_for
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -184,16 +184,10 @@ def test_worker_killed_mid_run_is_redone_elsewhere(cluster, tmp_path):
     assert len(attempts) >= 2  # the killed run was started again
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.mark.cluster
 @pytest.mark.slow
 def test_existing_cluster_by_address(tmp_path):
-    port = _free_port()
+    port = free_port()
     bindir = Path(sys.executable).parent
     dask = str(bindir / "dask")
     procs = [subprocess.Popen([dask, "scheduler", "--host", "127.0.0.1", "--port", str(port),

@@ -11,7 +11,7 @@ import numpy as np
 
 
 class PooledSystem:
-    """Mixin of the engine systems: ``_key`` (compile-time shape) and ``_tree`` (their fields)."""
+    """Mixin of the engine systems: ``_key`` (compile-time shape), ``_tree`` (their fields), ``n`` (grains)."""
 
     _POOL: dict  # every subclass defines its own: shape key → idle systems, least recently released key first
     _POOL_MAX = 8  # idle systems kept per engine class
@@ -43,14 +43,14 @@ class PooledSystem:
         if self._tree is None or self._released:
             return
         self._released = True
-        if getattr(self, "n", 0) > self._POOL_GRAINS:  # too large to keep idle: the others stay
+        if self.n > self._POOL_GRAINS:  # too large to keep idle: the others stay
             self.destroy()
             return
         pool = self._POOL
         pool[self._key] = pool.pop(self._key, []) + [self]  # its key now the most recent
         while pool:
             idle = [s for v in pool.values() for s in v]
-            if len(idle) <= self._POOL_MAX and sum(getattr(s, "n", 0) for s in idle) <= self._POOL_GRAINS:
+            if len(idle) <= self._POOL_MAX and sum(s.n for s in idle) <= self._POOL_GRAINS:
                 break
             oldest = next(iter(pool))
             pool[oldest].pop(0).destroy()
