@@ -23,10 +23,11 @@ def main() -> None:
 
     argparse.ArgumentParser(description="All built-in analysis combinations on one increment of a 2500-grain "
                             "run (one JSON line); the run is made once and cached under ~/.cache/gkin-bench.").parse_args()
-    from gkin import config, runs
+    from gkin.core import config
+    from gkin.study import execute
     from gkin.analysis import plugins as plugins_mod
     from gkin.analysis.evaluate import _Context, entries_for, evaluate_run, increments_of
-    from gkin.engines import backend
+    from gkin.engines.shared import backend
     from gkin.store import open_store
 
     cache = os.path.join(os.environ.get("XDG_CACHE_HOME", os.path.expanduser("~/.cache")), "gkin-bench", "analysis.zarr")
@@ -34,7 +35,7 @@ def main() -> None:
                             "compression": {"axial_strain": 0.01, "frame_every": 0.005}})
     if not os.path.exists(cache):
         backend.init("cpu", 1, "f64")
-        runs.execute(cfg, cache)
+        execute.run(cfg, cache)
     run = open_store(cache, mode="r").run(cfg.run_id())
     regs = plugins_mod.registered(plugins_mod.manager())
     incs = increments_of(run)

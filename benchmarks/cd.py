@@ -102,9 +102,9 @@ def main(argv=None) -> int:
     if args.threads > 1 or args.arch == "gpu":
         return compare_kernels(args) if args.compare_kernels else scaling(args)
 
-    from gkin import config
-    from gkin.engines import backend
-    from gkin.engines.biaxial import BiaxialTest
+    from gkin.core import config
+    from gkin.engines.shared import backend
+    from gkin.engines.shared.biaxial import BiaxialTest
     from gkin.store import open_store
 
     backend.init("cpu", 1, "f64")
@@ -188,8 +188,8 @@ def sample(shape: str, store_path: str) -> tuple:
     that cache, so that a machine without the store (or zarr: benchmarks/gpu/) has it."""
     import pickle
 
-    from gkin import config
-    from gkin.engines.biaxial import BiaxialTest
+    from gkin.core import config
+    from gkin.engines.shared.biaxial import BiaxialTest
 
     cfg = config.load(ROOT / "configs" / f"cd_tab2_{shape}.toml")
     cache = _sample_cache(cfg.run_id())
@@ -223,9 +223,9 @@ def scaling(args) -> int:
     figure, then the crossover per shape."""
     import importlib.util
 
-    from gkin import config
-    from gkin.engines import backend
-    from gkin.engines.biaxial import BiaxialTest
+    from gkin.core import config
+    from gkin.engines.shared import backend
+    from gkin.engines.shared.biaxial import BiaxialTest
     from gkin.engines.cd import ContactDynamics
 
     backend.init(args.arch, args.threads, "f64")
@@ -272,7 +272,7 @@ def scaling(args) -> int:
                 if kernel == "colours":
                     line["limited_by"] = ("per sweep one launch of five parallel loops (four colours, the serial lane's "
                                           "walls on one thread), the host launching each sweep; the partition's prefix over "
-                                          "the lanes blocked (gkin.engines.scan), the grains' box and the contacts' "
+                                          "the lanes blocked (gkin.engines.shared.scan), the grains' box and the contacts' "
                                           "count atomics on a few addresses")
                 elif kernel == "threads":
                     line["ratio_to_serial"] = round(rates[k] / res["serial"], 2)
@@ -388,9 +388,9 @@ def compare_kernels(args) -> int:
 
     import numpy as np
 
-    from gkin import config
-    from gkin.engines import backend
-    from gkin.engines.biaxial import BiaxialTest
+    from gkin.core import config
+    from gkin.engines.shared import backend
+    from gkin.engines.shared.biaxial import BiaxialTest
     from gkin.engines.cd import ContactDynamics
     from gkin.store import open_store
 

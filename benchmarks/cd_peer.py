@@ -64,10 +64,10 @@ def gkin_measure(shape: str, store: str, tolerance: float, steps: int, window: i
     sys.path.insert(0, str(HERE))
     from cd import sample  # benchmarks/cd.py: the Tab. II sample
 
-    from gkin.engines import backend
+    from gkin.engines.shared import backend
 
     backend.init("cpu", 1, "f64")
-    from gkin.engines.biaxial import BiaxialTest
+    from gkin.engines.shared.biaxial import BiaxialTest
 
     import dataclasses
 

@@ -6,7 +6,7 @@ contact stiffnesses kn = kt = 1e8 N/m (LAMMPS' convention, i.e. ``stiffness_conv
 steps of biaxial compression (top platen 0.01 m/s, lateral stress 100 kPa). gkin uses its four
 walls where LAMMPS uses a periodic cell (walls touch O(√N) grains: the pair loop dominates both).
 
-Packings: N = 2500 is generated and compacted by gkin (``gkin.engines.preparation``) once and
+Packings: N = 2500 is generated and compacted by gkin (``gkin.engines.shared.preparation``) once and
 cached under ~/.cache/gkin-bench; a larger N (a multiple of 2500) tiles that packing on a grid
 inside one box of four walls (the seams are contacts at zero overlap): a dense sample of the same
 φ and coordination without an hour of preparation at 1e5 grains.
@@ -46,7 +46,7 @@ PEER = os.path.join(HERE, "..", "..", "shared", "peers", "lammps_bench", "run.sh
 
 
 def _config(n: int, threads: int, arch: str = "cpu"):
-    from gkin import config
+    from gkin.core import config
 
     return config.from_dict({
         "seed": 12345,
@@ -70,14 +70,14 @@ def prepare(n: int) -> dict:
     """Generate and consolidate (one thread), cache the consolidated state (untimed)."""
     import pickle
 
-    from gkin.engines import backend
+    from gkin.engines.shared import backend
 
     backend.init("cpu", 1, "f64")
-    from gkin.engines.biaxial import BiaxialTest
+    from gkin.engines.shared.biaxial import BiaxialTest
 
     bt = BiaxialTest(_config(n, 1))
     t = time.perf_counter()
-    bt.prepare()  # the random gas, compacted isotropically to 100 kPa (gkin.engines.preparation)
+    bt.prepare()  # the random gas, compacted isotropically to 100 kPa (gkin.engines.shared.preparation)
     state = bt.frame().as_dict()
     with open(_cache(n), "wb") as f:
         pickle.dump({"grains": bt.grain_arrays(), "reference": bt.reference.as_dict(), "state": state,
@@ -130,10 +130,10 @@ def packing(n: int) -> dict:
 
 
 def measure(n: int, threads: int, steps: int, kernel: str, reps: int, arch: str) -> dict:
-    from gkin.engines import backend
+    from gkin.engines.shared import backend
 
     backend.init(arch, threads, "f64")
-    from gkin.engines.biaxial import BiaxialTest
+    from gkin.engines.shared.biaxial import BiaxialTest
     from gkin.engines.dem import DEM
 
     auto = DEM.kernel_for(n, threads)
@@ -242,13 +242,14 @@ def interleaved(ns: list[int], rounds: int, threads: int) -> None:
 
 
 def tab1_wall_time() -> dict:
-    from gkin import config, runs
+    from gkin.core import config
+    from gkin.study import execute
     import tempfile
 
     cfg = config.load(os.path.join(HERE, "..", "configs", "pfc2d_tab1.toml"))
     with tempfile.TemporaryDirectory() as d:
         t = time.perf_counter()
-        res = runs.execute(cfg, os.path.join(d, "tab1.zarr"))
+        res = execute.run(cfg, os.path.join(d, "tab1.zarr"))
         el = time.perf_counter() - t
     tm = res.timings
     return {"benchmark": "tab1_to_20pct", "n": 2500, "threads": 1, "wall_s": round(el, 1),

@@ -44,9 +44,9 @@ VARIANTS = {
 
 
 def measure(label: str, over: dict) -> dict:
-    from gkin import config
+    from gkin.core import config
     from gkin.analysis.state import frame_state
-    from gkin.engines.biaxial import BiaxialTest
+    from gkin.engines.shared.biaxial import BiaxialTest
 
     d = config.to_dict(config.load(ROOT / "configs" / "pfc2d_tab1.toml"))
     for sec, vals in over.items():
@@ -77,7 +77,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--only", nargs="*", choices=sorted(VARIANTS), help="these variants only")
     args = ap.parse_args(argv)
-    from gkin.engines import backend
+    from gkin.engines.shared import backend
 
     backend.init("cpu", 1, "f64")
     for label in args.only or VARIANTS:

@@ -4,7 +4,7 @@ Phases (seconds of one worker): generation of the gas; compaction (isotropic, fr
 σ₀); equilibrium at rest (friction restored, cycled until static and at rest); compression (the
 steps of the test or branch, frames excluded); frames (taking a frame off the engine and writing
 it to the store); analyses (every entry's own computation, from its ``wall_s``) and the reading
-of the increments' frames they share. Then the report, timed here (``gkin.report.build`` into a
+of the increments' frames they share. Then the report, timed here (``gkin.outputs.report.build`` into a
 temporary folder). The sum of the runs' phases is CPU time on the workers; the sweep's wall time
 is about that over the workers when they are kept busy.
 
@@ -89,7 +89,7 @@ def main(argv=None) -> int:
     rows = [run_phases(r) for r in st.runs() if r.complete]
     report_s = math.nan
     if not a.no_report:
-        from gkin import report
+        from gkin.outputs import report
 
         with tempfile.TemporaryDirectory() as tmp:
             t = time.perf_counter()

@@ -51,7 +51,7 @@ def main(argv=None) -> int:
 
     import gkin
     from gkin.analysis import rate
-    from gkin.report import material_of
+    from gkin.outputs.report import material_of
 
     runs = list(gkin.open(args.store, mode="r").runs())
     for fam in rate.families(runs):

@@ -34,20 +34,20 @@ frame_every = 0.005
 
 BY_HAND = r"""
 import json, sys, time
-from gkin import workflow, runs
+from gkin.study import workflow, execute
 from gkin.analysis.evaluate import evaluate_run
-from gkin.engines import backend
+from gkin.engines.shared import backend
 backend.init("cpu", 1, "f64")
 wf = workflow.load(sys.argv[1])
 store = sys.argv[2]
 # warm-up: compile the kernels once (a sweep worker compiles once too)
 warm = workflow.load(sys.argv[3])
-runs.execute(warm.runs[0].cfg, store + ".warm")
+execute.run(warm.runs[0].cfg, store + ".warm")
 evaluate_run(store + ".warm", warm.runs[0].run_id)
 times = []
 for spec in wf.runs:  # what the sweep does for each run: the run, then its analyses
     t = time.perf_counter()
-    runs.execute(spec.cfg, store)
+    execute.run(spec.cfg, store)
     evaluate_run(store, spec.run_id)
     times.append(time.perf_counter() - t)
 print("TIMES", json.dumps(times))
@@ -76,8 +76,8 @@ def main() -> None:
         times = json.loads(line[0].split(" ", 1)[1])
         single = sum(times) / len(times)
 
-        from gkin import workflow
-        from gkin.sweep import run_sweep
+        from gkin.study import workflow
+        from gkin.study.sweep import run_sweep
 
         wf = workflow.load(wfp)
         t = time.perf_counter()

@@ -3,7 +3,7 @@
 Data flows one way: config → engines → store → analysis → figures.
 
 ``gkin.open(store)`` opens a store (→ ``gkin.store.Store``). It is imported on first use, so
-that the engines' layer (``gkin.engines``, ``gkin.config``) imports without zarr: a machine that
+that the engines' layer (``gkin.engines``, ``gkin.core.config``) imports without zarr: a machine that
 only steps grains (a GPU benchmark, benchmarks/gpu/) needs taichi, numpy and scipy alone.
 """
 

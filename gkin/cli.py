@@ -17,7 +17,7 @@ import numpy as np
 
 import typer
 
-from gkin.config import ConfigError
+from gkin.core.config import ConfigError
 from gkin.store import StoreError
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
@@ -122,8 +122,8 @@ def run(
     quiet: bool = typer.Option(False, "--quiet", help="no progress bar"),
 ):
     """Run one biaxial test (or, with --branch, a child run) into STORE."""
-    from gkin import config as config_mod
-    from gkin import runs
+    from gkin.core import config as config_mod
+    from gkin.study import execute
 
     try:
         if branch is not None:
@@ -136,7 +136,7 @@ def run(
                 _fail(f"branch = {branch!r}: FRAME must be an integer")
             if not 0 < increment < 1:
                 _fail(f"increment = {increment!r}: must be in (0, 1)")
-            cfg = runs.branch_config(store, rid, frame, condition, increment)
+            cfg = execute.branch_config(store, rid, frame, condition, increment)
         else:
             if config is None:
                 _fail("config = None: give a CONFIG.toml, or --branch RUN_ID:FRAME")
@@ -156,15 +156,15 @@ def run(
     try:
         with _writer_errors(store, "the run is marked failed (not complete)"), held(store, "gkin run"):
             if quiet:
-                res = runs.execute(cfg, store, force=force)
+                res = execute.run(cfg, store, force=force)
             else:
                 with _RunProgress() as prog:
-                    res = runs.execute(cfg, store, progress=prog, force=force)
+                    res = execute.run(cfg, store, progress=prog, force=force)
     except typer.Exit:
         raise
     except Exception as e:  # backend errors and the like
-        from gkin.engines.backend import BackendError
-        from gkin.engines.preparation import ConsolidationError
+        from gkin.engines.shared.backend import BackendError
+        from gkin.engines.shared.preparation import ConsolidationError
 
         if isinstance(e, BackendError):
             _fail(str(e))
@@ -202,7 +202,7 @@ def sweep(
     from rich.console import Console
     from rich.table import Table
 
-    from gkin import workflow as workflow_mod
+    from gkin.study import workflow as workflow_mod
     from gkin.store import check_store_path
 
     try:
@@ -232,7 +232,7 @@ def sweep(
         # the analyses are checked before anything is computed (--dry-run too), and the report's items
         regs = plugins_mod.registered(plugins_mod.manager(wf.analysis.modules))
         select(regs, list(wf.analysis.plugins) or None)
-        from gkin.report import check_items
+        from gkin.outputs.report import check_items
 
         check_items(wf.report_items, {n for r in regs if r.plugin not in plugins_mod.BUILTIN_MODULES
                                       for n in (r.plugin, r.label)}, " in [report]")
@@ -250,7 +250,7 @@ def sweep(
             t.add_row(r.run_id, r.kind, r.parent or "", *[str(r.varying.get(k, "")) for k in keys])
         console.print(t)
         if wf.cluster.batch:
-            from gkin import clusters
+            from gkin.study import clusters
 
             c = wf.cluster
             scaling = (f"adaptive, {c.min_jobs}–{c.max_jobs} jobs" if c.min_jobs is not None else f"{c.jobs or 1} jobs")
@@ -260,7 +260,7 @@ def sweep(
         return
     _check_writable(target)
     from gkin.store.lease import held
-    from gkin.sweep import SchedulerError, run_sweep
+    from gkin.study.sweep import SchedulerError, run_sweep
 
     with _writer_errors(target, "complete runs are kept, the others are redone by the next sweep", (SchedulerError,)), \
             held(target, "gkin sweep"):
@@ -281,7 +281,7 @@ def sweep(
     console.print(f"ensembles: {len(ensembles)}, {sum(r['status'] == 'complete' for rows in ensembles.values() for r in rows)} "
                   f"entries computed" + (f", failed: {'; '.join(ens_failed)}" if ens_failed else ""))
     if wf.report_out:
-        from gkin.report import build
+        from gkin.outputs.report import build
 
         index = build(target, wf.report_out, progress=not quiet, console=console, items=wf.report_items)
         console.print(f"report: {index}")
@@ -358,7 +358,7 @@ def analyze(
 
     _check_writable(store)
 
-    from gkin.sweep import SchedulerError
+    from gkin.study.sweep import SchedulerError
 
     with _writer_errors(store, "complete analysis entries are kept", (SchedulerError,)), held(store_abs, "gkin analyze"):
         results = _analyze_all(store_abs, ids, plugin, only, strain_window, scheduler, workers)
@@ -382,7 +382,7 @@ def _analyze_all(store_abs, ids, plugin, only, strain_window, scheduler, workers
         from distributed import as_completed
         from rich.progress import Progress
 
-        from gkin.sweep import client_for
+        from gkin.study.sweep import client_for
 
         client, cluster = client_for(scheduler, workers)
         try:
@@ -442,7 +442,7 @@ def report(
     movie: bool = typer.Option(False, "--movie", help="also an animated GIF of every main run, shown in the page"),
 ):
     """Every figure the runs of STORE allow, and a static DIR/index.html summarising the study."""
-    from gkin.report import build, check_items, stored_plugin_names
+    from gkin.outputs.report import build, check_items, stored_plugin_names
     from gkin.store import open_store
 
     chosen = None if items is None else tuple(x.strip() for x in items.split(",") if x.strip())
@@ -491,7 +491,7 @@ def export(
     """Grains (position, radius, rotation, velocity, spin, non-affine displacement, stored
     per-grain fields such as D²min) and contacts (pair, point, fn, ft, sliding) for OVITO or
     ParaView."""
-    from gkin.export import FORMATS, ExportError, export_run, frame_selection
+    from gkin.outputs.export import FORMATS, ExportError, export_run, frame_selection
     from gkin.store import open_store
 
     if fmt not in FORMATS:
@@ -604,9 +604,9 @@ def show(store: str = typer.Argument(..., help="zarr store"),
         return
 
     from gkin.analysis.state import SUMMARY, state_at, summary_cells
-    from gkin.config import flatten
-    from gkin.report import distinguishing as _differs
-    from gkin.report import material as _material
+    from gkin.core.config import flatten
+    from gkin.outputs.report import distinguishing as _differs
+    from gkin.outputs.report import material as _material
     from gkin.store import open_store
 
     try:

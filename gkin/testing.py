@@ -375,8 +375,8 @@ def synthetic_store(path, *, n_grains: int = 120, n_frames: int = 3, A=None, rot
     packing's bounding box. Every array a real run has is there, with its manifest, so
     ``gkin analyze``, ``gkin verify`` and ``gkin report`` run on it in about a second.
     ``shape="polygon"``: the grains are regular hexagons inscribed in their radius."""
-    from gkin import config as config_mod
-    from gkin.frame import Contacts, Frame, WallContacts
+    from gkin.core import config as config_mod
+    from gkin.core.frame import Contacts, Frame, WallContacts
     from gkin.store import open_store
 
     cfg = config_mod.from_dict({"seed": seed, "sample": {"n_grains": n_grains}})

@@ -8,10 +8,10 @@ from pathlib import Path
 
 import pytest
 
-from gkin import config
-from gkin.engines import backend
+from gkin.core import config
+from gkin.engines.shared import backend
 
-# kernels compiled without LLVM's optimisation passes (gkin.engines.backend): the same bits
+# kernels compiled without LLVM's optimisation passes (gkin.engines.shared.backend): the same bits
 # (test_reproducible's digests were recorded optimized), compiled ~3x faster; subprocesses and
 # dask workers inherit it. GKIN_COMPILE=optimized runs the suite as production runs compile.
 os.environ.setdefault("GKIN_COMPILE", "fast")
@@ -59,10 +59,10 @@ def _copy(master, tmp_path_factory, name: str):
 @pytest.fixture(scope="session")
 def _small_master(tmp_path_factory):
     """One complete few-hundred-grain biaxial test (free rotation), computed once and only copied."""
-    from gkin import runs
+    from gkin.study import execute
 
     path = str(tmp_path_factory.mktemp("store") / "small.zarr")
-    res = runs.execute(small_config(), path)
+    res = execute.run(small_config(), path)
     return path, res.run_id
 
 
@@ -78,10 +78,10 @@ CD_SMALL = {"engine": "cd", "cd": {"dt": 5e-5}, "consolidation": {"check_every":
 
 @pytest.fixture(scope="session")
 def _cd_master(tmp_path_factory):
-    from gkin import runs
+    from gkin.study import execute
 
     path = str(tmp_path_factory.mktemp("cdstore") / "cd.zarr")
-    res = runs.execute(small_config(**CD_SMALL), path)
+    res = execute.run(small_config(**CD_SMALL), path)
     return path, res.run_id
 
 
@@ -94,7 +94,7 @@ def cd_store(_cd_master, tmp_path_factory):
 
 def far_walls(sys, size: float = 1.0) -> None:
     """Put the four walls far away (unit tests of grain–grain contacts)."""
-    from gkin.engines.walls import FIXED
+    from gkin.engines.shared.walls import FIXED
 
     for k, p in enumerate((-size, size, -size, size)):
         sys.set_wall(k, mode=FIXED, pos=p)
@@ -103,7 +103,7 @@ def far_walls(sys, size: float = 1.0) -> None:
 def two_disks(r=1e-3, density=2650.0, *, kn=1e8, ks=1e8, mu=0.3, dt=1e-8, **contact):
     """Two equal disks, contact stiffnesses kn, ks (N/m), no gravity, walls far away."""
     from gkin.engines.dem import DEM
-    from gkin.engines.grains import disks
+    from gkin.engines.shared.grains import disks
 
     g = disks([r, r], density)
     sys = DEM.create(g.radius, g.mass, g.inertia, region=(-0.01, -0.01, 0.01, 0.01), skin=0.2 * r)

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from gkin.engines import grains as G
+from gkin.engines.shared import grains as G
 from gkin.engines.cd import ContactDynamics
-from gkin.engines.walls import BOTTOM, FIXED, LEFT, RIGHT, TOP
+from gkin.engines.shared.walls import BOTTOM, FIXED, LEFT, RIGHT, TOP
 
 
 # --------------------------------------------------------------------------- store frames

@@ -55,9 +55,9 @@ class Block(importlib.abc.MetaPathFinder):
             raise ImportError(f"{name} is not installed on this machine")
 
 sys.meta_path.insert(0, Block())
-import gkin, gkin.config
-from gkin.engines import backend
-from gkin.engines.biaxial import BiaxialTest
+import gkin, gkin.core.config
+from gkin.engines.shared import backend
+from gkin.engines.shared.biaxial import BiaxialTest
 from gkin.engines.cd import ContactDynamics
 from gkin.engines.dem import DEM
 print("LOADED", ",".join(sorted({m.split(".")[0] for m in sys.modules} & BLOCKED)))

@@ -21,7 +21,7 @@ digests with the old numbering. The DEM digest once more after that: a stored co
 now computed symmetrically in the pair's two grains ((x_i + x_j)/2 + (R_j − R_i)/2 n, the same
 point as x_i − (R_i − δ/2) n), so that it does not depend on which grain the list holds first.
 Both once more (issue 15): Taichi now compiles with IEEE arithmetic (``fast_math`` off,
-:mod:`gkin.engines.backend`), so LLVM no longer reassociates sums and products; the same
+:mod:`gkin.engines.shared.backend`), so LLVM no longer reassociates sums and products; the same
 formulas, rounded as written. The DEM change committed with it (the local damping by selects,
 the walls' mass division only where a damped contact needs it) was checked to give this new
 DEM digest with the code before it, under IEEE arithmetic: it changed no bit.
@@ -47,7 +47,9 @@ from importlib.metadata import version
 import pytest
 import zarr
 
-from gkin import config, runs
+from gkin.core import config
+
+from gkin.study import execute
 from gkin.store.integrity import content_digest
 
 CASES = {
@@ -82,7 +84,7 @@ def test_a_small_run_is_bitwise_what_it_was_before_the_reorganisation(case, tmp_
         pytest.skip(f"digests recorded on {RECORDED_ON}; this machine is {here}")
     cfg_dict, recorded = CASES[case]
     path = str(tmp_path / "r.zarr")
-    rid = runs.execute(config.from_dict(cfg_dict), path).run_id
+    rid = execute.run(config.from_dict(cfg_dict), path).run_id
     got = content_digest(zarr.open_group(path, mode="r")["runs"][rid])
     assert got == recorded
 
@@ -92,7 +94,7 @@ def test_the_digest_sees_one_changed_value(tmp_path):
     import numpy as np
 
     path = str(tmp_path / "r.zarr")
-    rid = runs.execute(config.from_dict(CASES["dem"][0]), path).run_id
+    rid = execute.run(config.from_dict(CASES["dem"][0]), path).run_id
     g = zarr.open_group(path, mode="a")["runs"][rid]
     before = content_digest(g)
     rot = g["frames/rotation"]

@@ -32,13 +32,13 @@ if not os.path.exists(dem._cache(dem.TILE)):
 shutil.copy2(dem._cache(dem.TILE), kit)
 spec = importlib.util.spec_from_file_location("bench_cd", "benchmarks/cd.py")
 cd = importlib.util.module_from_spec(spec); spec.loader.exec_module(cd)
-from gkin import config
+from gkin.core import config
 for shape in ("disks", "polygons"):
     cfg = config.load(Path("configs") / f"cd_tab2_{shape}.toml")
     cache = cd._sample_cache(cfg.run_id())
     if not cache.exists():
         subprocess.run([sys.executable, "-c", "import sys; sys.path.insert(0, 'benchmarks'); import cd; "
-                        "from gkin.engines import backend; backend.init('cpu', 1, 'f64'); "
+                        "from gkin.engines.shared import backend; backend.init('cpu', 1, 'f64'); "
                         f"cd.sample({shape!r}, 'out/rotation.zarr')"], check=True)
     shutil.copy2(cache, kit)
 PY

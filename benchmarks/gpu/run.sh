@@ -32,7 +32,7 @@ export PYTHONUNBUFFERED=1
 python3 -c "import sys, numpy, taichi; print('python', sys.version.split()[0], 'numpy', numpy.__version__, 'taichi', taichi.__version__)"
 if [ "$ARCH" = gpu ]; then
   nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader | tee "$OUT/card.txt"
-  python3 -c "from gkin.engines import backend; print('taichi backend for arch = gpu:', backend.gpu_arch())"
+  python3 -c "from gkin.engines.shared import backend; print('taichi backend for arch = gpu:', backend.gpu_arch())"
   DEM_ARGS=(--arch gpu --n ${DEM_N:-100000 1000000})
   CD_ARGS=(--arch gpu --tiles ${CD_TILES:-50 500})
 else

@@ -21,7 +21,7 @@ paper's comparison: both are means over the pairs of an orientation); 0 when eve
 the continuum's, 1 when the error is as large as the continuum's field itself; D_n the same over
 the normal component alone. Not the curves at the bin centres: a bin's pairs do not sit at its
 centre, and for an exactly affine field that alone gives D ≈ 0.002–0.008 on random packings and
-0.05 on a lattice, a floor under the material's own discrepancy (tests/test_analysis.py).
+0.05 on a lattice, a floor under the material's own discrepancy (tests/analysis/test_analysis.py).
 """
 
 from __future__ import annotations

@@ -40,7 +40,7 @@ import numpy as np
 from gkin.analysis import distributions as dist_mod
 from gkin.analysis import plugins as plugins_mod
 from gkin.analysis.increment import from_run
-from gkin.config import ConfigError
+from gkin.core.config import ConfigError
 from gkin.store import open_store
 from gkin.store.entries import begin_entry, complete_entry, fail_entry, is_current
 from gkin.store.integrity import check_run

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from gkin.config import flatten
+from gkin.core.config import flatten
 
 TOLERANCE = 0.10
 STATISTICS = ("mean_abs_deg", "median_abs_deg", "trimmed_mean_abs_deg")

@@ -31,12 +31,12 @@ trusted):
   deviator. The value stored with each run (``attrs["loading"]``) is the loading's, set before
   the test: the same with σ₃ for p (√((σ₁+σ₃)/(2σ₃)) larger: 1.4× at σ₁/σ₃ = 3).
 - ``mean_velocity``, ``rms_spin``: the grains' mass-mean velocity |Σ m v|/Σ m and rms spin × radius
-  sqrt(⟨(ω R)²⟩) (:func:`gkin.mechanics.rest_measures`, lab frame) over the loading's wall speed
+  sqrt(⟨(ω R)²⟩) (:func:`gkin.core.mechanics.rest_measures`, lab frame) over the loading's wall speed
   ``compression.velocity``: at frame 0 whether the sample starts at rest (the preparation holds
   them below 1 % and 5 %); while compressing, the affine flow adds about ½ to the first (bottom
   wall fixed, top wall at the loading speed).
 - ``mean_gap``, ``worst_gap``: mean and least signed gap of the contact pairs at the stored
-  configuration, divided by the mean diameter (:func:`gkin.geometry.pair_gaps`: exact for disks,
+  configuration, divided by the mean diameter (:func:`gkin.core.geometry.pair_gaps`: exact for disks,
   separating axes for polygons; negative is overlap: the DEM's soft overlap, the contact
   dynamics' interpenetration).
 """
@@ -46,8 +46,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import Delaunay
 
-from gkin import geometry
-from gkin.mechanics import rest_measures
+from gkin.core import geometry
+from gkin.core.mechanics import rest_measures
 from gkin.analysis.items import RunAnalysis
 from gkin.analysis.plugins import hookimpl
 

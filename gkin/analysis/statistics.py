@@ -17,7 +17,7 @@
 - ``sliding``: per frame and contact-normal orientation bin, the contact points sliding at the
   frame's step — one definition for both engines: the DEM's stored forces are the step's own, and
   a contact sliding is at the Coulomb limit (recomputed from them,
-  :func:`gkin.mechanics.at_coulomb_limit`); contact dynamics stores mean forces over its
+  :func:`gkin.core.mechanics.at_coulomb_limit`); contact dynamics stores mean forces over its
   averaging window, so its sliding contacts are those its solver found slipping at the frame's
   last step (the stored ``slipping``: at the limit and slipping) — their count (Fig. 8), the
   fraction of the bin's contacts, every contact per bin (the texture the counts follow), and
@@ -45,7 +45,7 @@ from gkin.analysis.items import RunAnalysis
 from gkin.analysis.plugins import hookimpl
 from gkin.analysis.state import non_rattlers, wall_contact_grains
 from gkin.analysis.variables import pair_keys
-from gkin.mechanics import at_coulomb_limit
+from gkin.core.mechanics import at_coulomb_limit
 
 
 def _bins(theta, bins):

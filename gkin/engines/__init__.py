@@ -1,7 +1,7 @@
 """Simulation engines (Taichi kernels). Nothing here imports analysis, the store, the sweep or dask.
 
-The biaxial protocol (:mod:`gkin.engines.biaxial`) drives an engine through the
-:class:`gkin.engines.engine.Engine` interface only, and picks its class by the configuration's
+The biaxial protocol (:mod:`gkin.engines.shared.biaxial`) drives an engine through the
+:class:`gkin.engines.shared.engine.Engine` interface only, and picks its class by the configuration's
 ``engine`` key here.
 """
 

@@ -24,7 +24,7 @@ IGNORED = ("seed", "branch.parent")  # what replicas of one physics may differ b
 
 def ensemble_key(params: dict) -> str:
     """The ensemble of a run of parameters ``params`` (12 hex digits)."""
-    from gkin.config import flatten
+    from gkin.core.config import flatten
 
     flat = {k: v for k, v in flatten(params).items() if k not in IGNORED}
     text = json.dumps(flat, sort_keys=True, separators=(",", ":"), default=str)

@@ -14,7 +14,7 @@ import numpy as np
 import zarr
 from gkin.store.arrays import COMPRESSORS, StoreError, new_array  # noqa: F401  (COMPRESSORS: re-exported)
 from gkin.store.entries import list_entries, read_entry
-from gkin.frame import Frame
+from gkin.core.frame import Frame
 from gkin.store.integrity import _own_keys, manifest
 
 from gkin.version import __version__
@@ -135,9 +135,9 @@ class RunWriter:
         g.attrs["reference"] = _jsonable(reference)
 
     def write_frame(self, frame: Frame) -> None:
-        """Append one frame (:class:`gkin.frame.Frame`, shapes checked when it was made)."""
+        """Append one frame (:class:`gkin.core.frame.Frame`, shapes checked when it was made)."""
         if not isinstance(frame, Frame):
-            raise StoreError(f"write_frame: got {type(frame).__name__}, must be a gkin.frame.Frame "
+            raise StoreError(f"write_frame: got {type(frame).__name__}, must be a gkin.core.frame.Frame "
                              "(Frame.from_dict builds one from the nested dict form)")
         if frame.n_grains != self.n:
             raise StoreError(f"write_frame: {frame.n_grains} grains, the run has {self.n}")

@@ -3,7 +3,7 @@
 Assumptions and method (Moreau 1994; Jean 1999; the scheme LMGC90 users know)
 - Perfectly rigid grains: no contact stiffness, no overlap law. Bodies: the N grains (2
   translations, 1 rotation; mass, centroid and inertia of their own shape, see
-  :mod:`gkin.engines.grains`) and the four walls (one translation along their normal each; a
+  :mod:`gkin.engines.shared.grains`) and the four walls (one translation along their normal each; a
   wall is *fixed*, *driven* at a prescribed velocity, or *pressure-controlled*: a body of mass
   m_w pushed by σ·L·t, the way LMGC90 and PFC users load a rigid sample). Grains with inverse
   mass 0 are fixed and move with their prescribed velocity.
@@ -57,7 +57,7 @@ Assumptions and method (Moreau 1994; Jean 1999; the scheme LMGC90 users know)
   when |r_t| = μ r_n at the last step and it slips (|u_t⁺| > 1e-6 alert/h): rigid contacts can
   hold self-equilibrated tangential impulses at the Coulomb limit without slipping (a square
   resting on two corners). *Sliding* (at the Coulomb limit, the one meaning of both engines) is
-  decided by the protocol from the stored forces (:func:`gkin.mechanics.at_coulomb_limit`); for
+  decided by the protocol from the stored forces (:func:`gkin.core.mechanics.at_coulomb_limit`); for
   contact dynamics those are window means, so Fig. 8 (``run/sliding``) counts the contacts
   slipping at the frame's last step instead, the per-step test the DEM's stored forces make.
 - Rotation conditions: free; blocked (ω ≡ 0: infinite inertia); bonded (bilateral contacts at
@@ -75,7 +75,7 @@ share a grain, Gauss–Seidel across the colours and parallel within (the ``thre
 ``colours`` kernels). It is the same method (non-linear Gauss–Seidel, the same local solutions
 and convergence criterion) in another sweep order: a frictionless step's velocities agree with
 the serial kernel's within the tolerance; a frictional run's response as closely as another sweep
-order's (tests/test_cd_parallel.py).
+order's (tests/engines/test_cd_parallel.py).
 """
 
 from gkin.engines.cd.parameters import SWEEP_ORDERS  # noqa: F401

@@ -3,17 +3,17 @@
 The N grains move in translation and rotation; each wall is a body too, moving along its
 normal only (inverse mass along its axis, 0 across): *fixed*, *driven* at a prescribed inward
 speed, *pressure-controlled* (mass m_w pushed by σ·L·t) or *isotropic* (the preparation's four
-walls closing at one strain rate). Body b = N + k is wall k (:mod:`gkin.engines.walls`).
+walls closing at one strain rate). Body b = N + k is wall k (:mod:`gkin.engines.shared.walls`).
 """
 
 import numpy as np
 import taichi as ti
 
-from gkin.engines import walls
+from gkin.engines.shared import walls
 from gkin.engines.cd.parameters import IST, PRM
-from gkin.engines.engine import BLOCKED, FREE, inverse
-from gkin.engines.narrowphase import edge_normal
-from gkin.engines.walls import BOTTOM, FIXED, LEFT, RIGHT, SERVO, TOP, VELOCITY
+from gkin.engines.shared.engine import BLOCKED, FREE, inverse
+from gkin.engines.cd.narrowphase import edge_normal
+from gkin.engines.shared.walls import BOTTOM, FIXED, LEFT, RIGHT, SERVO, TOP, VELOCITY
 
 
 class Bodies:

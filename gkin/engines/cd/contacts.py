@@ -8,9 +8,9 @@ frame touch (and are bonded), their impulses as the next step's warm start.
 import numpy as np
 import taichi as ti
 
-from gkin.engines.broadphase import ACTIVE, BONDED, N_PAIRS, SLIDING
+from gkin.engines.shared.broadphase import ACTIVE, BONDED, N_PAIRS, SLIDING
 from gkin.engines.cd.parameters import IST, WALL_SLOTS, decode_slot
-from gkin.engines.engine import EngineError
+from gkin.engines.shared.engine import EngineError
 
 
 class ContactRecord:

@@ -1,7 +1,7 @@
 """Contact dynamics' detection: the step's contacts at the middle configuration.
 
 Every neighbour-list pair whose circumscribed circles come within the alert distance goes
-through the narrow phase (:mod:`gkin.engines.narrowphase`: disk–disk, polygon–disk,
+through the narrow phase (:mod:`gkin.engines.cd.narrowphase`: disk–disk, polygon–disk,
 polygon–polygon with up to two points), every grain near a wall through the wall geometry; a
 point whose gap is below the alert distance becomes a contact, warm-started with the impulses
 its slot (:mod:`gkin.engines.cd.parameters`) kept from the previous step, its Delassus block
@@ -13,9 +13,9 @@ import taichi as ti
 
 from gkin.engines.cd.parameters import (ATOMIC, ERR_CONTACTS, ERR_OVERFLOW, IST, PER_THREAD, PRM, SERIAL, WALL_SLOTS,
                                         encode_slot, encode_wall_slot)
-from gkin.engines.broadphase import BONDED
-from gkin.engines.narrowphase import cross2, disk_disk, polygon_disk, polygon_polygon
-from gkin.engines.walls import wall_normal
+from gkin.engines.shared.broadphase import BONDED
+from gkin.engines.cd.narrowphase import cross2, disk_disk, polygon_disk, polygon_polygon
+from gkin.engines.shared.walls import wall_normal
 
 
 class Detection:
@@ -100,7 +100,7 @@ class Detection:
     @ti.func
     def narrow_phase(self, i, j, cutoff):
         """Narrow phase of grains i, j: (number of points 0–2, normal j → i, points, gaps)
-        (:mod:`gkin.engines.narrowphase`); two polygons farther apart than ``cutoff`` may come
+        (:mod:`gkin.engines.cd.narrowphase`); two polygons farther apart than ``cutoff`` may come
         back with no point."""
         xi, ri, nvi = self.x[i], self.radius[i], self.nv[i]
         xj, rj, nvj = self.x[j], self.radius[j], self.nv[j]

@@ -42,7 +42,7 @@ Kernels (:meth:`gkin.engines.cd.ContactDynamics.kernel_for`):
   lanes a colour; every phase is a launch of parallel loops: the rebuild check, the prediction
   (the walls' motion on one thread), the detection (each contact at an atomically counted place
   of the list), the partition (lanes counted and filled with atomics, their starts a blocked
-  prefix sum over the lanes, gkin.engines.scan), the warm start and each sweep (a parallel
+  prefix sum over the lanes, gkin.engines.shared.scan), the warm start and each sweep (a parallel
   loop a colour over its lanes, the serial lane one lane of its own), the update (the walls'
   forces and the diagnostics summed with atomics); the host launches the sweeps and reads the residual every ``check_every``.
   The contacts' order, and so the iterates, then depend on the threads' timing.
@@ -52,8 +52,8 @@ import taichi as ti
 
 from gkin.engines.cd.parameters import (ALTERNATING, ATOMIC, BACKWARD, DIAG, ERR_THREADS, IST, PER_THREAD, PRM,
                                         SHUFFLED)
-from gkin.engines.scan import blocks, prefix_sum
-from gkin.engines.spin import PERSISTENT_CHUNKS, spin_barrier
+from gkin.engines.shared.scan import blocks, prefix_sum
+from gkin.engines.shared.spin import PERSISTENT_CHUNKS, spin_barrier
 
 BANDS_A_THREAD = 4  # the threads kernel's bands: 2 colours × this × threads (thinner: fewer)
 
@@ -77,7 +77,7 @@ class ParallelNLGS:
         self.lane_fill = ti.field(ti.i32)
         self.lane_nact = ti.field(ti.i32)  # each lane's active contacts, c_active[lane_start:]
         fb.dense(ti.i, self.max_lanes + 1).place(self.lane_fill, self.lane_nact)
-        if self.kernel == "colours":  # the lanes' prefix sum's blocks (gkin.engines.scan)
+        if self.kernel == "colours":  # the lanes' prefix sum's blocks (gkin.engines.shared.scan)
             self.lane_block_sum = ti.field(ti.i32)
             fb.dense(ti.i, blocks(self.max_lanes + 1)).place(self.lane_block_sum)
         self.bar = ti.field(ti.i64)  # the persistent threads' barrier counter

@@ -8,7 +8,7 @@ or point s (0 … ``WALL_SLOTS`` − 1) of grain i against wall kw. :func:`encod
 
 import taichi as ti
 
-from gkin.engines.slots import Slots
+from gkin.engines.shared.slots import Slots
 
 SWEEP_ORDERS = ("forward", "backward", "alternating", "shuffled")
 FORWARD, BACKWARD, ALTERNATING, SHUFFLED = (SWEEP_ORDERS.index(o) for o in SWEEP_ORDERS)

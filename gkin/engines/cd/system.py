@@ -8,7 +8,7 @@ The method and its assumptions are stated in :mod:`gkin.engines.cd`; the rooms i
 import numpy as np
 import taichi as ti
 
-from gkin.engines.broadphase import ACTIVE, BONDED, REBUILDS, SLIDING, NeighbourList
+from gkin.engines.shared.broadphase import ACTIVE, BONDED, REBUILDS, SLIDING, NeighbourList
 from gkin.engines.cd.bodies import Bodies
 from gkin.engines.cd.contacts import ContactRecord
 from gkin.engines.cd.detection import Detection
@@ -16,8 +16,8 @@ from gkin.engines.cd.nlgs import NLGS
 from gkin.engines.cd.parallel import ParallelNLGS
 from gkin.engines.cd.parameters import (ATOMIC, DIAG, ERR_CONTACTS, ERR_OVERFLOW, ERR_THREADS, IST, PER_THREAD, PRM,
                                         SERIAL, WALL_SLOTS, decode_slot)
-from gkin.engines.engine import EngineBase, EngineError, unbalanced_ratio
-from gkin.engines.walls import FIXED, ISOTROPIC, SERVO, VELOCITY, wall_normal
+from gkin.engines.shared.engine import EngineBase, EngineError, unbalanced_ratio
+from gkin.engines.shared.walls import FIXED, ISOTROPIC, SERVO, VELOCITY, wall_normal
 
 
 @ti.data_oriented
@@ -120,7 +120,7 @@ class ContactDynamics(Bodies, Detection, NLGS, ParallelNLGS, ContactRecord, Engi
         self._key = self.shape_key(grains, region, skin, alert, r_bounds, vmax, self.threads)
         self._load(grains)
 
-    _POOL: dict = {}  # see gkin.engines.pool
+    _POOL: dict = {}  # see gkin.engines.shared.pool
 
     # Kernels (gkin.engines.cd.parallel): "serial" (one serialized launch for many steps),
     # "threads" (a CPU's threads: lanes of bands, persistent threads), "colours" (a GPU). The
@@ -251,7 +251,7 @@ class ContactDynamics(Bodies, Detection, NLGS, ParallelNLGS, ContactRecord, Engi
 
     def begin_rest(self, cfg) -> None:
         """The tighter ``cd.rest_tolerance`` while a zeroed sample re-equilibrates: at the test's
-        tolerance the residual impulses alone keep it moving (``gkin.config.ContactDynamics``)."""
+        tolerance the residual impulses alone keep it moving (``gkin.core.config.ContactDynamics``)."""
         self.set_tolerance(min(cfg.cd.rest_tolerance, cfg.cd.tolerance), cfg.cd.max_iterations)
 
     def begin_compression(self, cfg) -> None:

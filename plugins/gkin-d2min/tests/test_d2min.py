@@ -60,17 +60,18 @@ def test_listed_by_gkin_plugins():
 
 @pytest.mark.slow
 def test_gkin_analyze_evaluates_it_and_only_it(tmp_path):
-    from gkin import config, runs
+    from gkin.core import config
+    from gkin.study import execute
     from gkin.analysis import plugins as plugins_mod
     from gkin.analysis.evaluate import evaluate_run
-    from gkin.engines import backend
+    from gkin.engines.shared import backend
 
     backend.init("cpu", 1, "f64")
     cfg = config.from_dict({"seed": 4, "sample": {"n_grains": 150},
                             "consolidation": {"equilibrium_ratio": 5e-3},
                             "compression": {"velocity": 0.05, "axial_strain": 0.01, "frame_every": 0.005}})
     store = str(tmp_path / "s.zarr")
-    rid = runs.execute(cfg, store).run_id
+    rid = execute.run(cfg, store).run_id
     # the store is analysed without the plugin (entry points off) ...
     rows = evaluate_run(store, rid, pm=plugins_mod.manager(entry_points=False))
     assert rows and not any("d2min" in r["name"] for r in rows)
