@@ -21,18 +21,21 @@ import time
 def main() -> None:
     import argparse
 
-    argparse.ArgumentParser(description="All built-in analysis combinations on one increment of a 2500-grain "
-                            "run (one JSON line); the run is made once and cached under ~/.cache/gkin-bench.").parse_args()
-    from gkin.core import config
-    from gkin.study import execute
+    argparse.ArgumentParser(
+        description="All built-in analysis combinations on one increment of a 2500-grain "
+        "run (one JSON line); the run is made once and cached under ~/.cache/gkin-bench."
+    ).parse_args()
     from gkin.analysis import plugins as plugins_mod
     from gkin.analysis.evaluate import _Context, entries_for, evaluate_run, increments_of
+    from gkin.core import config
     from gkin.engines.shared import backend
     from gkin.store import open_store
+    from gkin.study import execute
 
-    cache = os.path.join(os.environ.get("XDG_CACHE_HOME", os.path.expanduser("~/.cache")), "gkin-bench", "analysis.zarr")
-    cfg = config.from_dict({"sample": {"n_grains": 2500},
-                            "compression": {"axial_strain": 0.01, "frame_every": 0.005}})
+    cache = os.path.join(
+        os.environ.get("XDG_CACHE_HOME", os.path.expanduser("~/.cache")), "gkin-bench", "analysis.zarr"
+    )
+    cfg = config.from_dict({"sample": {"n_grains": 2500}, "compression": {"axial_strain": 0.01, "frame_every": 0.005}})
     if not os.path.exists(cache):
         backend.init("cpu", 1, "f64")
         execute.run(cfg, cache)
@@ -57,10 +60,21 @@ def main() -> None:
         t = time.perf_counter()
         rows = evaluate_run(tmp, run.id)
         t_eval = time.perf_counter() - t
-    print(json.dumps({"benchmark": "analysis", "n": run.n_grains, "entries": len(entries),
-                      "increments": len(incs), "load_increment_s": round(t_load, 3),
-                      "all_combinations_one_increment_s": round(t_all, 3), "bound_s": 1.0,
-                      "evaluate_run_with_writes_s": round(t_eval, 2), "evaluated_entries": len(rows)}))
+    print(
+        json.dumps(
+            {
+                "benchmark": "analysis",
+                "n": run.n_grains,
+                "entries": len(entries),
+                "increments": len(incs),
+                "load_increment_s": round(t_load, 3),
+                "all_combinations_one_increment_s": round(t_all, 3),
+                "bound_s": 1.0,
+                "evaluate_run_with_writes_s": round(t_eval, 2),
+                "evaluated_entries": len(rows),
+            }
+        )
+    )
 
 
 if __name__ == "__main__":

@@ -67,9 +67,15 @@ def peer(reps: int) -> dict:
             if re.match(r'\{"engine": "pymunk"', line):
                 d = json.loads(line)
                 best.setdefault(d["shape"], []).append(d)
-    return {k: {"rate": max(x["contact_iterations_per_s"] for x in v),
-                "spread": [min(x["contact_iterations_per_s"] for x in v), max(x["contact_iterations_per_s"] for x in v)],
-                "reps": len(v), "contacts": v[0]["contacts"]} for k, v in best.items()}
+    return {
+        k: {
+            "rate": max(x["contact_iterations_per_s"] for x in v),
+            "spread": [min(x["contact_iterations_per_s"] for x in v), max(x["contact_iterations_per_s"] for x in v)],
+            "reps": len(v),
+            "contacts": v[0]["contacts"],
+        }
+        for k, v in best.items()
+    }
 
 
 def main(argv=None) -> int:
@@ -79,23 +85,54 @@ def main(argv=None) -> int:
     ap.add_argument("--reps", type=int, default=3, help="timed repetitions a figure (the best is reported)")
     ap.add_argument("--shapes", nargs="*", default=list(SHAPES), choices=SHAPES)
     ap.add_argument("--no-peer", action="store_true", help="do not run the pymunk peer")
-    ap.add_argument("--threads", type=int, default=1,
-                    help="> 1: the parallel solver's scaling instead (threads kernel against the serial one)")
-    ap.add_argument("--tiles", type=int, nargs="*", default=[1, 4, 10],
-                    help="with --threads: sample sizes, in copies of the 2000-grain sample")
-    ap.add_argument("--arch", default="cpu", choices=("cpu", "gpu"),
-                    help="with --threads: gpu measures the colours kernel (the engine's on a GPU) alone")
-    ap.add_argument("--reference-order", action="store_true",
-                    help="with --compare-kernels: also the serial kernel sweeping backward (what an order alone changes)")
-    ap.add_argument("--reference-only", action="store_true",
-                    help="with --compare-kernels: only the serial kernel sweeping backward (not the threads kernel)")
-    ap.add_argument("--seeds", type=int, nargs="*", default=None,
-                    help="with --compare-kernels: only these seeds of the store (the ensemble line then covers them)")
-    ap.add_argument("--compare-kernels", action="store_true",
-                    help="with --threads: each Tab. II test of the store run again from its frame 0 with the threads "
-                         "kernel, its friction angles against the stored (serial) run's")
-    ap.add_argument("--ensemble-of", nargs="+", metavar="JSONL",
-                    help="the ensemble lines of saved --compare-kernels output (files of its JSON lines), nothing run")
+    ap.add_argument(
+        "--threads",
+        type=int,
+        default=1,
+        help="> 1: the parallel solver's scaling instead (threads kernel against the serial one)",
+    )
+    ap.add_argument(
+        "--tiles",
+        type=int,
+        nargs="*",
+        default=[1, 4, 10],
+        help="with --threads: sample sizes, in copies of the 2000-grain sample",
+    )
+    ap.add_argument(
+        "--arch",
+        default="cpu",
+        choices=("cpu", "gpu"),
+        help="with --threads: gpu measures the colours kernel (the engine's on a GPU) alone",
+    )
+    ap.add_argument(
+        "--reference-order",
+        action="store_true",
+        help="with --compare-kernels: also the serial kernel sweeping backward (what an order alone changes)",
+    )
+    ap.add_argument(
+        "--reference-only",
+        action="store_true",
+        help="with --compare-kernels: only the serial kernel sweeping backward (not the threads kernel)",
+    )
+    ap.add_argument(
+        "--seeds",
+        type=int,
+        nargs="*",
+        default=None,
+        help="with --compare-kernels: only these seeds of the store (the ensemble line then covers them)",
+    )
+    ap.add_argument(
+        "--compare-kernels",
+        action="store_true",
+        help="with --threads: each Tab. II test of the store run again from its frame 0 with the threads "
+        "kernel, its friction angles against the stored (serial) run's",
+    )
+    ap.add_argument(
+        "--ensemble-of",
+        nargs="+",
+        metavar="JSONL",
+        help="the ensemble lines of saved --compare-kernels output (files of its JSON lines), nothing run",
+    )
     args = ap.parse_args(argv)
     if args.ensemble_of:
         return ensemble_of(args.ensemble_of)
@@ -126,8 +163,11 @@ def main(argv=None) -> int:
         else:
             t0 = time.perf_counter()
             test.prepare()
-            info.update(sample="prepared here", consolidate_s=round(time.perf_counter() - t0, 1),
-                        consolidation_steps=test.prepared["steps"])
+            info.update(
+                sample="prepared here",
+                consolidate_s=round(time.perf_counter() - t0, 1),
+                consolidation_steps=test.prepared["steps"],
+            )
         test.sys.advance(5)  # compile, warm start
         per_contact, per_candidate, sweeps, steps_s = [], [], [], []
         for _ in range(args.reps):
@@ -141,34 +181,65 @@ def main(argv=None) -> int:
             steps_s.append(args.steps / el)
         k = max(range(args.reps), key=lambda q: per_contact[q])
         out = {
-            "engine": "cd", "shape": cfg.sample.shape, "n": cfg.sample.n_grains, "threads": 1, "arch": "cpu",
-            "steps": args.steps, "reps": args.reps, "contacts": d["n_contacts"], "candidates": d["candidates"],
+            "engine": "cd",
+            "shape": cfg.sample.shape,
+            "n": cfg.sample.n_grains,
+            "threads": 1,
+            "arch": "cpu",
+            "steps": args.steps,
+            "reps": args.reps,
+            "contacts": d["n_contacts"],
+            "candidates": d["candidates"],
             "contact_iterations_per_s": float(f"{per_contact[k]:.3g}"),
             "spread": [float(f"{min(per_contact):.3g}"), float(f"{max(per_contact):.3g}")],
             "candidate_iterations_per_s": float(f"{per_candidate[k]:.3g}"),
-            "sweeps_per_step": round(sweeps[k], 1), "steps_per_s": round(steps_s[k], 2),
-            "unconverged_steps": d["unconverged_steps"], **info,
+            "sweeps_per_step": round(sweeps[k], 1),
+            "steps_per_s": round(steps_s[k], 2),
+            "unconverged_steps": d["unconverged_steps"],
+            **info,
         }
         p = peers.get(shape)
         if p is not None:
-            out.update(peer="pymunk 7.3.1 (Chipmunk2D), 100 iterations a step", peer_contact_iterations_per_s=p["rate"],
-                       peer_spread=p["spread"], ratio_to_peer=round(per_contact[k] / p["rate"], 2))
-        out["limited_by"] = ("sequential Gauss-Seidel sweeps: each local solve's arithmetic and loads (its two "
-                             "bodies' velocities, which the next solve often shares); neither solves on disjoint "
-                             "bodies in turn nor branch-free solves were faster"
-                             + ("; the polygons' detection under 15 % of a step (perf)" if shape != "disks" else ""))
+            out.update(
+                peer="pymunk 7.3.1 (Chipmunk2D), 100 iterations a step",
+                peer_contact_iterations_per_s=p["rate"],
+                peer_spread=p["spread"],
+                ratio_to_peer=round(per_contact[k] / p["rate"], 2),
+            )
+        out["limited_by"] = (
+            "sequential Gauss-Seidel sweeps: each local solve's arithmetic and loads (its two "
+            "bodies' velocities, which the next solve often shares); neither solves on disjoint "
+            "bodies in turn nor branch-free solves were faster"
+            + ("; the polygons' detection under 15 % of a step (perf)" if shape != "disks" else "")
+        )
         print(json.dumps(out), flush=True)
         test.release()
         if run is not None and run.complete:
             t = run.attrs.get("timings", {})
             walls.append(t.get("wall_s", float("nan")))
-            print(json.dumps({"tab2_run": shape, "run_id": rid, "wall_s": round(t.get("wall_s", float("nan")), 1),
-                              "consolidate_s": round(t.get("consolidate_s", float("nan")), 1),
-                              "compress_s": round(t.get("compress_s", float("nan")), 1),
-                              "steps": t.get("steps"), "worker": run.attrs.get("worker")}), flush=True)
+            print(
+                json.dumps(
+                    {
+                        "tab2_run": shape,
+                        "run_id": rid,
+                        "wall_s": round(t.get("wall_s", float("nan")), 1),
+                        "consolidate_s": round(t.get("consolidate_s", float("nan")), 1),
+                        "compress_s": round(t.get("compress_s", float("nan")), 1),
+                        "steps": t.get("steps"),
+                        "worker": run.attrs.get("worker"),
+                    }
+                ),
+                flush=True,
+            )
     if len(walls) == len(SHAPES):
-        print(json.dumps({"tab2_runs_total_wall_s": round(sum(walls), 1),
-                          "note": "sum of the three runs' own wall times; a sweep on 2 workers overlaps them"}))
+        print(
+            json.dumps(
+                {
+                    "tab2_runs_total_wall_s": round(sum(walls), 1),
+                    "note": "sum of the three runs' own wall times; a sweep on 2 workers overlaps them",
+                }
+            )
+        )
     return 0
 
 
@@ -224,9 +295,9 @@ def scaling(args) -> int:
     import importlib.util
 
     from gkin.core import config
+    from gkin.engines.cd import ContactDynamics
     from gkin.engines.shared import backend
     from gkin.engines.shared.biaxial import BiaxialTest
-    from gkin.engines.cd import ContactDynamics
 
     backend.init(args.arch, args.threads, "f64")
     kernels = ("serial", "threads") if args.arch == "cpu" else ("colours",)
@@ -262,23 +333,38 @@ def scaling(args) -> int:
                     sweeps.append(d["mean_iterations"])
                 k = max(range(args.reps), key=lambda q: rates[q])
                 res[kernel] = rates[k]
-                line = {"engine": "cd", "shape": cfg0.sample.shape, "n": n, "threads": args.threads, "arch": args.arch,
-                        "kernel": kernel, "engine_default_kernel": auto,
-                        "engine_switches_at_n": ContactDynamics.PARALLEL_MIN_GRAINS, "steps": steps,
-                        "reps": args.reps, "contact_iterations_per_s": float(f"{rates[k]:.3g}"),
-                        "spread": [float(f"{min(rates):.3g}"), float(f"{max(rates):.3g}")],
-                        "candidate_iterations_per_s": float(f"{cand[k]:.3g}"), "sweeps_per_step": round(sweeps[k], 1),
-                        "candidates": d["candidates"], "rebuilds": d["rebuilds"] - r0}
+                line = {
+                    "engine": "cd",
+                    "shape": cfg0.sample.shape,
+                    "n": n,
+                    "threads": args.threads,
+                    "arch": args.arch,
+                    "kernel": kernel,
+                    "engine_default_kernel": auto,
+                    "engine_switches_at_n": ContactDynamics.PARALLEL_MIN_GRAINS,
+                    "steps": steps,
+                    "reps": args.reps,
+                    "contact_iterations_per_s": float(f"{rates[k]:.3g}"),
+                    "spread": [float(f"{min(rates):.3g}"), float(f"{max(rates):.3g}")],
+                    "candidate_iterations_per_s": float(f"{cand[k]:.3g}"),
+                    "sweeps_per_step": round(sweeps[k], 1),
+                    "candidates": d["candidates"],
+                    "rebuilds": d["rebuilds"] - r0,
+                }
                 if kernel == "colours":
-                    line["limited_by"] = ("per sweep one launch of five parallel loops (four colours, the serial lane's "
-                                          "walls on one thread), the host launching each sweep; the partition's prefix over "
-                                          "the lanes blocked (gkin.engines.shared.scan), the grains' box and the contacts' "
-                                          "count atomics on a few addresses")
+                    line["limited_by"] = (
+                        "per sweep one launch of five parallel loops (four colours, the serial lane's "
+                        "walls on one thread), the host launching each sweep; the partition's prefix over "
+                        "the lanes blocked (gkin.engines.shared.scan), the grains' box and the contacts' "
+                        "count atomics on a few addresses"
+                    )
                 elif kernel == "threads":
                     line["ratio_to_serial"] = round(rates[k] / res["serial"], 2)
-                    line["limited_by"] = ("per sweep: the four colours' lanes then the walls' serial lane, a spin barrier "
-                                          "after each (~0.2 us); the lanes' imbalance and the serial lane (walls) wait at "
-                                          "the barriers; thread 0 alone: the rebuild check and the walls' motion")
+                    line["limited_by"] = (
+                        "per sweep: the four colours' lanes then the walls' serial lane, a spin barrier "
+                        "after each (~0.2 us); the lanes' imbalance and the serial lane (walls) wait at "
+                        "the barriers; thread 0 alone: the rebuild check and the walls' motion"
+                    )
                 else:
                     line["limited_by"] = "sequential Gauss-Seidel sweeps (one thread)"
                 print(json.dumps(line), flush=True)
@@ -288,10 +374,19 @@ def scaling(args) -> int:
         if not ratios:
             continue
         pays = [n for n, r in sorted(ratios.items()) if r > 1.0]
-        print(json.dumps({"engine": "cd", "shape": shape, "threads": args.threads,
-                          "scaling": {str(n): round(r, 2) for n, r in sorted(ratios.items())},
-                          "threads_kernel_pays_from_n": pays[0] if pays else None,
-                          "engine_switches_at_n": ContactDynamics.PARALLEL_MIN_GRAINS}), flush=True)
+        print(
+            json.dumps(
+                {
+                    "engine": "cd",
+                    "shape": shape,
+                    "threads": args.threads,
+                    "scaling": {str(n): round(r, 2) for n, r in sorted(ratios.items())},
+                    "threads_kernel_pays_from_n": pays[0] if pays else None,
+                    "engine_switches_at_n": ContactDynamics.PARALLEL_MIN_GRAINS,
+                }
+            ),
+            flush=True,
+        )
     return 0
 
 
@@ -320,8 +415,13 @@ def equivalence(values, margin=0.5):
     m, se, dof = float(v.mean()), float(v.std(ddof=1)) / math.sqrt(len(v)), len(v) - 1
     ci95 = (m - stats.t.ppf(0.975, dof) * se, m + stats.t.ppf(0.975, dof) * se)
     ci90 = (m - stats.t.ppf(0.95, dof) * se, m + stats.t.ppf(0.95, dof) * se)
-    verdict = ("equivalent" if -margin < ci90[0] and ci90[1] < margin
-               else "different" if ci95[0] > margin or ci95[1] < -margin else "undecided")
+    verdict = (
+        "equivalent"
+        if -margin < ci90[0] and ci90[1] < margin
+        else "different"
+        if ci95[0] > margin or ci95[1] < -margin
+        else "undecided"
+    )
     return [round(float(x), 2) for x in ci95], [round(float(x), 2) for x in ci90], verdict
 
 
@@ -339,14 +439,26 @@ def ensemble(shape: str, rows: list[dict], names: list[str]) -> dict:
         for key in ("peak", "late_mean"):
             d = [r[f"{name}_{key}_deg"] - r[f"serial_{key}_deg"] for r in rows]
             m, sd, se = summary(d)
-            ens.update({f"{name}_{key}_difference_mean_deg": m, f"{name}_{key}_difference_sd_deg": sd,
-                        f"{name}_{key}_difference_se_deg": se})
+            ens.update(
+                {
+                    f"{name}_{key}_difference_mean_deg": m,
+                    f"{name}_{key}_difference_sd_deg": sd,
+                    f"{name}_{key}_difference_se_deg": se,
+                }
+            )
             ci95, ci90, verdict = equivalence(d)
-            ens.update({f"{name}_{key}_difference_ci95_deg": ci95, f"{name}_{key}_difference_ci90_deg": ci90,
-                        f"{name}_{key}_within_0.5deg": verdict})
-    ens["note"] = ("paired differences (same sample, same frames) over the seeds: mean, sd, standard error "
-                   "sd/sqrt(n); *_sd of the serial peak is the scatter between realisations; within_0.5deg: "
-                   "TOST at 5 % (equivalent: the 90 % t interval inside +-0.5 deg; different: the 95 % one outside)")
+            ens.update(
+                {
+                    f"{name}_{key}_difference_ci95_deg": ci95,
+                    f"{name}_{key}_difference_ci90_deg": ci90,
+                    f"{name}_{key}_within_0.5deg": verdict,
+                }
+            )
+    ens["note"] = (
+        "paired differences (same sample, same frames) over the seeds: mean, sd, standard error "
+        "sd/sqrt(n); *_sd of the serial peak is the scatter between realisations; within_0.5deg: "
+        "TOST at 5 % (equivalent: the 90 % t interval inside +-0.5 deg; different: the 95 % one outside)"
+    )
     return ens
 
 
@@ -389,9 +501,9 @@ def compare_kernels(args) -> int:
     import numpy as np
 
     from gkin.core import config
+    from gkin.engines.cd import ContactDynamics
     from gkin.engines.shared import backend
     from gkin.engines.shared.biaxial import BiaxialTest
-    from gkin.engines.cd import ContactDynamics
     from gkin.store import open_store
 
     backend.init("cpu", args.threads, "f64")
@@ -423,7 +535,9 @@ def compare_kernels(args) -> int:
                 found.append((int(seed), cfg, run))
         return sorted(found, key=lambda t: t[0])
 
-    names = ([] if args.reference_only else ["threads"]) + (["serial_backward"] if args.reference_order or args.reference_only else [])
+    names = ([] if args.reference_only else ["threads"]) + (
+        ["serial_backward"] if args.reference_order or args.reference_only else []
+    )
     for shape in args.shapes:
         found = runs_of(shape)
         if not found:
@@ -435,12 +549,25 @@ def compare_kernels(args) -> int:
             raw["backend"] = {"threads": args.threads}
             ea = run.series("axial_strain")
             ser = angles(run.series("stress")[1:], ea[1:])
-            out = {"engine": "cd", "shape": cfg.sample.shape, "material": shape, "seed": seed, "run_id": run.id,
-                   "n": cfg.sample.n_grains, "threads": args.threads, "axial_strain": round(float(ea[-1]), 4),
-                   "frames": run.n_frames, "serial_peak_deg": round(ser[0], 2), "serial_late_mean_deg": round(ser[1], 2)}
+            out = {
+                "engine": "cd",
+                "shape": cfg.sample.shape,
+                "material": shape,
+                "seed": seed,
+                "run_id": run.id,
+                "n": cfg.sample.n_grains,
+                "threads": args.threads,
+                "axial_strain": round(float(ea[-1]), 4),
+                "frames": run.n_frames,
+                "serial_peak_deg": round(ser[0], 2),
+                "serial_late_mean_deg": round(ser[1], 2),
+            }
             # the threads kernel; and, the scale of what a sweep order alone changes, the serial
             # kernel sweeping backward
-            for name, kernel, order in (("threads", "threads", cfg.cd.sweep_order), ("serial_backward", "serial", "backward")):
+            for name, kernel, order in (
+                ("threads", "threads", cfg.cd.sweep_order),
+                ("serial_backward", "serial", "backward"),
+            ):
                 if name not in names:
                     continue
                 ContactDynamics.FORCE_KERNEL = kernel
@@ -453,8 +580,14 @@ def compare_kernels(args) -> int:
                 el = time.perf_counter() - t0
                 t.release()
                 par = angles([f.stress for f in frames[1:]], ea[1:])
-                out.update({f"{name}_peak_deg": round(par[0], 2), f"{name}_peak_difference_deg": round(par[0] - ser[0], 2),
-                            f"{name}_late_mean_deg": round(par[1], 2), f"{name}_wall_s": round(el, 1)})
+                out.update(
+                    {
+                        f"{name}_peak_deg": round(par[0], 2),
+                        f"{name}_peak_difference_deg": round(par[0] - ser[0], 2),
+                        f"{name}_late_mean_deg": round(par[1], 2),
+                        f"{name}_wall_s": round(el, 1),
+                    }
+                )
             rows.append(out)
             print(json.dumps(out), flush=True)
         if len(rows) > 1:

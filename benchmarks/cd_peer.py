@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import subprocess
 import sys
@@ -35,7 +34,13 @@ import numpy as np
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
-PEER_PY = Path(os.environ.get("XDG_CACHE_HOME", os.path.expanduser("~/.cache"))) / "gkin-peers" / "pymunk-venv" / "bin" / "python"
+PEER_PY = (
+    Path(os.environ.get("XDG_CACHE_HOME", os.path.expanduser("~/.cache")))
+    / "gkin-peers"
+    / "pymunk-venv"
+    / "bin"
+    / "python"
+)
 TOLERANCES = (1.666e-3, 1.666e-4)
 ITERATIONS = (10, 25, 50, 100, 200, 400, 800, 1600, 3200)
 REFERENCE_TOLERANCE = 1.666e-5  # with REFERENCE_MAX_ITERATIONS sweeps allowed a step (1e-6: > 4 min for 500 steps)
@@ -52,8 +57,24 @@ def measures(F, W, H) -> dict:
 
 def gkin_child(shape: str, store: str, tolerance: float, steps: int, window: int) -> dict:
     """One gkin measurement in its own process (one ti.init a process)."""
-    out = subprocess.run([sys.executable, __file__, "--child", shape, "--store", store, "--tolerance", str(tolerance),
-                          "--steps", str(steps), "--window", str(window)], capture_output=True, text=True)
+    out = subprocess.run(
+        [
+            sys.executable,
+            __file__,
+            "--child",
+            shape,
+            "--store",
+            store,
+            "--tolerance",
+            str(tolerance),
+            "--steps",
+            str(steps),
+            "--window",
+            str(window),
+        ],
+        capture_output=True,
+        text=True,
+    )
     lines = [ln for ln in out.stdout.splitlines() if ln.startswith("{")]
     if out.returncode != 0 or not lines:
         return {"error": (out.stderr.strip().splitlines() or ["no output"])[-1]}
@@ -67,14 +88,15 @@ def gkin_measure(shape: str, store: str, tolerance: float, steps: int, window: i
     from gkin.engines.shared import backend
 
     backend.init("cpu", 1, "f64")
-    from gkin.engines.shared.biaxial import BiaxialTest
-
     import dataclasses
+
+    from gkin.engines.shared.biaxial import BiaxialTest
 
     cfg, grains, reference, state = sample(shape, store)
     most = REFERENCE_MAX_ITERATIONS if tolerance <= REFERENCE_TOLERANCE else cfg.cd.max_iterations
-    cfg = dataclasses.replace(cfg, cd=dataclasses.replace(cfg.cd, tolerance=tolerance, average_steps=window,
-                                                          max_iterations=most))
+    cfg = dataclasses.replace(
+        cfg, cd=dataclasses.replace(cfg.cd, tolerance=tolerance, average_steps=window, max_iterations=most)
+    )
     test = BiaxialTest(cfg)
     test.restore(grains, reference, state)
     test.sys.set_condition(cfg.compression.condition)
@@ -85,9 +107,17 @@ def gkin_measure(shape: str, store: str, tolerance: float, steps: int, window: i
     w = test.sys.wall_state()
     p = w["pos"]
     W, H = float(p[1] - p[0]), float(p[3] - p[2])
-    res = {"engine": "gkin", "tolerance": tolerance, "steps": steps, "time_s": el, "wall_force": list(map(float, w["force"])),
-           "width": W, "height": H, "sweeps_per_step": float(d["mean_iterations"]),
-           "unconverged_steps": int(d["unconverged_steps"])}
+    res = {
+        "engine": "gkin",
+        "tolerance": tolerance,
+        "steps": steps,
+        "time_s": el,
+        "wall_force": list(map(float, w["force"])),
+        "width": W,
+        "height": H,
+        "sweeps_per_step": float(d["mean_iterations"]),
+        "unconverged_steps": int(d["unconverged_steps"]),
+    }
     test.release()
     return res
 
@@ -100,16 +130,40 @@ def write_sample(shape: str, store: str, path: str) -> None:
     extra = {}
     if "vertices" in grains:
         extra = {"vertices": np.asarray(grains["vertices"]), "n_vertices": np.asarray(grains["n_vertices"])}
-    np.savez(path, position=np.asarray(state["position"]), rotation=np.asarray(state["rotation"]),
-             radius=np.asarray(grains["radius"]), walls=np.asarray(state["walls"]), dt=cfg.cd.dt,
-             wall_mass=cfg.cd.wall_mass, friction=cfg.contact.friction, lateral_stress=cfg.compression.lateral_stress,
-             wall_speed=cfg.compression.velocity, density=cfg.sample.density, thickness=cfg.sample.thickness, **extra)
+    np.savez(
+        path,
+        position=np.asarray(state["position"]),
+        rotation=np.asarray(state["rotation"]),
+        radius=np.asarray(grains["radius"]),
+        walls=np.asarray(state["walls"]),
+        dt=cfg.cd.dt,
+        wall_mass=cfg.cd.wall_mass,
+        friction=cfg.contact.friction,
+        lateral_stress=cfg.compression.lateral_stress,
+        wall_speed=cfg.compression.velocity,
+        density=cfg.sample.density,
+        thickness=cfg.sample.thickness,
+        **extra,
+    )
 
 
 def peer_measure(npz: str, iterations: int, steps: int, window: int) -> dict:
-    out = subprocess.run([str(PEER_PY), str(HERE / "cd_peer_pymunk.py"), npz, "--iterations", str(iterations),
-                          "--steps", str(steps), "--window", str(window)], capture_output=True, text=True,
-                         env=dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1"))
+    out = subprocess.run(
+        [
+            str(PEER_PY),
+            str(HERE / "cd_peer_pymunk.py"),
+            npz,
+            "--iterations",
+            str(iterations),
+            "--steps",
+            str(steps),
+            "--window",
+            str(window),
+        ],
+        capture_output=True,
+        text=True,
+        env=dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1"),
+    )
     lines = [ln for ln in out.stdout.splitlines() if ln.startswith("{")]
     if out.returncode != 0 or not lines:
         return {"error": (out.stderr.strip().splitlines() or ["no output"])[-1]}
@@ -132,10 +186,20 @@ def main(argv=None) -> int:
     ap.add_argument("--reps", type=int, default=3)
     ap.add_argument("--balance", type=float, default=1e-3)
     ap.add_argument("--ratio", type=float, default=0.01)
-    ap.add_argument("--iterations", type=int, nargs="*", default=list(ITERATIONS),
-                    help="Chipmunk's iteration counts to try, fewest first")
-    ap.add_argument("--tolerances", type=float, nargs="*", default=list(TOLERANCES),
-                    help="gkin's NLGS tolerances to try, loosest first")
+    ap.add_argument(
+        "--iterations",
+        type=int,
+        nargs="*",
+        default=list(ITERATIONS),
+        help="Chipmunk's iteration counts to try, fewest first",
+    )
+    ap.add_argument(
+        "--tolerances",
+        type=float,
+        nargs="*",
+        default=list(TOLERANCES),
+        help="gkin's NLGS tolerances to try, loosest first",
+    )
     ap.add_argument("--child", default=None, help=argparse.SUPPRESS)
     ap.add_argument("--tolerance", type=float, default=None, help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
@@ -176,17 +240,29 @@ def main(argv=None) -> int:
             for _ in range(a.reps if len(chosen) == 2 else 0):  # ABAB
                 times["gkin"].append(gkin_child(shape, a.store, chosen["gkin"], a.steps, a.window)["time_s"])
                 times["pymunk"].append(peer_measure(npz, chosen["pymunk"], a.steps, a.window)["time_s"])
-            out = {"shape": shape, "steps": a.steps, "window": a.window, "balance_within": a.balance,
-                   "ratio_within": a.ratio, "reference_stress_ratio": ref_ratio,
-                   "gkin_tolerance": chosen.get("gkin"), "pymunk_iterations": chosen.get("pymunk")}
+            out = {
+                "shape": shape,
+                "steps": a.steps,
+                "window": a.window,
+                "balance_within": a.balance,
+                "ratio_within": a.ratio,
+                "reference_stress_ratio": ref_ratio,
+                "gkin_tolerance": chosen.get("gkin"),
+                "pymunk_iterations": chosen.get("pymunk"),
+            }
             if len(chosen) == 2:
                 g, p = min(times["gkin"]), min(times["pymunk"])
-                out.update(gkin_s=round(g, 3), gkin_spread=[round(min(times["gkin"]), 3), round(max(times["gkin"]), 3)],
-                           pymunk_s=round(p, 3), pymunk_spread=[round(min(times["pymunk"]), 3), round(max(times["pymunk"]), 3)],
-                           speedup=round(p / g, 2))
+                out.update(
+                    gkin_s=round(g, 3),
+                    gkin_spread=[round(min(times["gkin"]), 3), round(max(times["gkin"]), 3)],
+                    pymunk_s=round(p, 3),
+                    pymunk_spread=[round(min(times["pymunk"]), 3), round(max(times["pymunk"]), 3)],
+                    speedup=round(p / g, 2),
+                )
             else:
                 out["note"] = "no time-to-answer ratio: " + ", ".join(
-                    f"{k} never met the answer" for k in ("gkin", "pymunk") if k not in chosen)
+                    f"{k} never met the answer" for k in ("gkin", "pymunk") if k not in chosen
+                )
             print(json.dumps(out), flush=True)
     return 0
 

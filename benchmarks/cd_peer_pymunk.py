@@ -34,7 +34,7 @@ def build(z, iterations: int, slop: float, bias: float):
     d_mean = 2.0 * float(np.mean(z["radius"])) * L_
     sp.collision_slop = slop * d_mean
     sp.collision_bias = (1.0 - bias) ** (1.0 / dt)  # Chipmunk: the bias coefficient is 1 − collision_bias^dt
-    rho_a = float(z["density"]) * float(z["thickness"]) * M_ / L_ ** 2
+    rho_a = float(z["density"]) * float(z["thickness"]) * M_ / L_**2
     f_grain = math.sqrt(float(z["friction"]))
     pos, rot, rad = z["position"] * L_, z["rotation"], z["radius"] * L_
     polygonal = "vertices" in z.files
@@ -101,7 +101,7 @@ def main() -> int:
     z = np.load(a.sample)
     sp, dt, walls, grains = build(z, a.iterations, a.slop, a.bias)
     left, right, bottom, top = walls
-    sig_t = float(z["lateral_stress"]) * float(z["thickness"]) * (M_ / T_ ** 2)  # N per mm of wall
+    sig_t = float(z["lateral_stress"]) * float(z["thickness"]) * (M_ / T_**2)  # N per mm of wall
 
     def step():
         F = sig_t * (top.position.y - bottom.position.y)
@@ -131,9 +131,22 @@ def main() -> int:
     import pymunk
 
     d_mean = 2.0 * float(np.mean(z["radius"])) * L_
-    print(json.dumps({"engine": "pymunk", "pymunk": pymunk.version, "iterations": a.iterations, "steps": a.steps,
-                      "time_s": clock, "wall_force": F.tolist(), "width": W / L_, "height": H / L_,
-                      "worst_overlap_d": float(max(depth) / d_mean) if depth else 0.0}), flush=True)
+    print(
+        json.dumps(
+            {
+                "engine": "pymunk",
+                "pymunk": pymunk.version,
+                "iterations": a.iterations,
+                "steps": a.steps,
+                "time_s": clock,
+                "wall_force": F.tolist(),
+                "width": W / L_,
+                "height": H / L_,
+                "worst_overlap_d": float(max(depth) / d_mean) if depth else 0.0,
+            }
+        ),
+        flush=True,
+    )
     return 0
 
 

@@ -48,16 +48,25 @@ PEER = os.path.join(HERE, "..", "..", "shared", "peers", "lammps_bench", "run.sh
 def _config(n: int, threads: int, arch: str = "cpu"):
     from gkin.core import config
 
-    return config.from_dict({
-        "seed": 12345,
-        "sample": {"n_grains": n, "d_min": 1.8e-3, "d_max": 2.2e-3, "density": 2650.0},
-        "contact": {"stiffness_convention": "contact", "kn": 1e8, "ks": 1e8, "wall_kn": 1e8,
-                    "wall_ks": 1e8, "friction": 0.3, "local_damping": 0.7},
-        "time": {"dt": 1e-6, "skin": 0.1},
-        "consolidation": {"stress": 1e5, "equilibrium_ratio": 1e-2, "check_every": 5000},
-        "compression": {"velocity": 0.01, "lateral_stress": 1e5},
-        "backend": {"threads": threads, "arch": arch},
-    })
+    return config.from_dict(
+        {
+            "seed": 12345,
+            "sample": {"n_grains": n, "d_min": 1.8e-3, "d_max": 2.2e-3, "density": 2650.0},
+            "contact": {
+                "stiffness_convention": "contact",
+                "kn": 1e8,
+                "ks": 1e8,
+                "wall_kn": 1e8,
+                "wall_ks": 1e8,
+                "friction": 0.3,
+                "local_damping": 0.7,
+            },
+            "time": {"dt": 1e-6, "skin": 0.1},
+            "consolidation": {"stress": 1e5, "equilibrium_ratio": 1e-2, "check_every": 5000},
+            "compression": {"velocity": 0.01, "lateral_stress": 1e5},
+            "backend": {"threads": threads, "arch": arch},
+        }
+    )
 
 
 def _cache(n: int) -> str:
@@ -80,8 +89,15 @@ def prepare(n: int) -> dict:
     bt.prepare()  # the random gas, compacted isotropically to 100 kPa (gkin.engines.shared.preparation)
     state = bt.frame().as_dict()
     with open(_cache(n), "wb") as f:
-        pickle.dump({"grains": bt.grain_arrays(), "reference": bt.reference.as_dict(), "state": state,
-                     "prep_s": time.perf_counter() - t}, f)
+        pickle.dump(
+            {
+                "grains": bt.grain_arrays(),
+                "reference": bt.reference.as_dict(),
+                "state": state,
+                "prep_s": time.perf_counter() - t,
+            },
+            f,
+        )
     bt.release()
     return {"prepared": n}
 
@@ -109,11 +125,18 @@ def tiled(pk: dict, m: int) -> dict:
     contacts["point"] = contacts["point"] + np.repeat(shift, len(c["pair"]), axis=0)
     wc = {k: np.asarray(v)[:0] for k, v in st["wall_contacts"].items()}
     walls = np.array([L, L + nx * W, B, B + ny * H])
-    state = dict(st, walls=walls, wall_force=np.zeros(4), wall_velocity=np.zeros(4), contacts=contacts,
-                 wall_contacts=wc,
-                 position=(np.asarray(st["position"])[None] + shift[:, None]).reshape(-1, 2),
-                 velocity=np.tile(np.asarray(st["velocity"]), (m, 1)),
-                 rotation=np.tile(np.asarray(st["rotation"]), m), spin=np.tile(np.asarray(st["spin"]), m))
+    state = dict(
+        st,
+        walls=walls,
+        wall_force=np.zeros(4),
+        wall_velocity=np.zeros(4),
+        contacts=contacts,
+        wall_contacts=wc,
+        position=(np.asarray(st["position"])[None] + shift[:, None]).reshape(-1, 2),
+        velocity=np.tile(np.asarray(st["velocity"]), (m, 1)),
+        rotation=np.tile(np.asarray(st["rotation"]), m),
+        spin=np.tile(np.asarray(st["spin"]), m),
+    )
     Wt, Ht = nx * W, ny * H
     region = [L - 0.05 * Wt, B - 0.05 * Ht, L + 1.05 * Wt, B + 1.05 * Ht]
     ref = dict(pk["reference"], width=Wt, height=Ht, region=region)
@@ -133,8 +156,8 @@ def measure(n: int, threads: int, steps: int, kernel: str, reps: int, arch: str)
     from gkin.engines.shared import backend
 
     backend.init(arch, threads, "f64")
-    from gkin.engines.shared.biaxial import BiaxialTest
     from gkin.engines.dem import DEM
+    from gkin.engines.shared.biaxial import BiaxialTest
 
     auto = DEM.kernel_for(n, threads)
     DEM.FORCE_KERNEL = kernel
@@ -159,29 +182,48 @@ def measure(n: int, threads: int, steps: int, kernel: str, reps: int, arch: str)
     best = max(rates)
     ns = 1e9 / best
     if kernel == "serial":
-        limit = ("one serialized launch for all steps (no launch cost); the pair loop: a square root and "
-                 f"a division per contact, {ns:.0f} ns a grain-step (22 ns at 2500 grains, 34 ns at 20000 in "
-                 "benchmarks/log/2026-12-15_to_18.md's sitting); what grows with N is not the data's size (96 B more a grain at 2500 "
-                 "cost 4 %) nor the rows' length: likeliest the branches on each pair's contact, whose pattern "
-                 "repeats every step and is learnt at small N (the force pass is one flat loop over a block's "
-                 "pairs, without the per-grain loop exit: 1.04-1.12x from 10000 to 40000 grains; no PMU here "
-                 "to count mispredictions)")
+        limit = (
+            "one serialized launch for all steps (no launch cost); the pair loop: a square root and "
+            f"a division per contact, {ns:.0f} ns a grain-step (22 ns at 2500 grains, 34 ns at 20000 in "
+            "benchmarks/log/2026-12-15_to_18.md's sitting); what grows with N is not the data's size (96 B more a grain at 2500 "
+            "cost 4 %) nor the rows' length: likeliest the branches on each pair's contact, whose pattern "
+            "repeats every step and is learnt at small N (the force pass is one flat loop over a block's "
+            "pairs, without the per-grain loop exit: 1.04-1.12x from 10000 to 40000 grains; no PMU here "
+            "to count mispredictions)"
+        )
     else:
         per_step_us = 1e6 * n / best
         if kernel == "slabs":
-            limit = (f"persistent threads, one launch for the steps between two list rebuilds: a slab of cells a "
-                     f"thread (the serial pass within), two spin barriers a step, thread 0 alone moving the slabs' "
-                     f"boundary grains and the walls ({per_step_us:.0f} µs a step); the list rebuild is one "
-                     "thread's")
+            limit = (
+                f"persistent threads, one launch for the steps between two list rebuilds: a slab of cells a "
+                f"thread (the serial pass within), two spin barriers a step, thread 0 alone moving the slabs' "
+                f"boundary grains and the walls ({per_step_us:.0f} µs a step); the list rebuild is one "
+                "thread's"
+            )
         else:
-            limit = (f"one launch a step of two parallel loops, forces then gather-and-move ({per_step_us:.0f} µs a "
-                     "step, ~85 µs a dispatch on this CPU): built for a GPU; on a CPU the reactions' buffer and "
-                     "the gather cost memory traffic the serial pass does not have")
-    return {"engine": "dem", "n": n, "threads": threads, "arch": arch, "kernel": kernel,
-            "engine_default_kernel": auto, "engine_switches_at_n": DEM.PARALLEL_MIN_GRAINS, "steps": steps, "reps": reps,
-            "particle_steps_per_s": best, "spread": [min(rates), max(rates)],
-            "contacts": d["n_contacts"], "verlet_pairs": pairs, "rebuilds": d["rebuilds"] - r0,
-            "packing_fraction": round(phi, 4), "limited_by": limit}
+            limit = (
+                f"one launch a step of two parallel loops, forces then gather-and-move ({per_step_us:.0f} µs a "
+                "step, ~85 µs a dispatch on this CPU): built for a GPU; on a CPU the reactions' buffer and "
+                "the gather cost memory traffic the serial pass does not have"
+            )
+    return {
+        "engine": "dem",
+        "n": n,
+        "threads": threads,
+        "arch": arch,
+        "kernel": kernel,
+        "engine_default_kernel": auto,
+        "engine_switches_at_n": DEM.PARALLEL_MIN_GRAINS,
+        "steps": steps,
+        "reps": reps,
+        "particle_steps_per_s": best,
+        "spread": [min(rates), max(rates)],
+        "contacts": d["n_contacts"],
+        "verlet_pairs": pairs,
+        "rebuilds": d["rebuilds"] - r0,
+        "packing_fraction": round(phi, 4),
+        "limited_by": limit,
+    }
 
 
 def peer(n: int, steps: int, reps: int, servo: int = 0) -> dict:
@@ -198,8 +240,15 @@ def peer(n: int, steps: int, reps: int, servo: int = 0) -> dict:
         rates.append(float(m.group(1)))
     if not rates:
         return {"peer": "lammps", "n": n, "error": err}
-    return {"peer": "lammps gran/hooke/history, 1 thread", "servo": servo, "n": n, "steps": steps,
-            "reps": len(rates), "particle_steps_per_s": max(rates), "spread": [min(rates), max(rates)]}
+    return {
+        "peer": "lammps gran/hooke/history, 1 thread",
+        "servo": servo,
+        "n": n,
+        "steps": steps,
+        "reps": len(rates),
+        "particle_steps_per_s": max(rates),
+        "spread": [min(rates), max(rates)],
+    }
 
 
 def interleaved(ns: list[int], rounds: int, threads: int) -> None:
@@ -216,15 +265,19 @@ def interleaved(ns: list[int], rounds: int, threads: int) -> None:
         for n in ns:
             steps = max(100, int(round(5e7 / n)))
             if n >= 100000:
-                sides = {"one thread": ["--threads", "1", "--kernel", "serial"],
-                         f"{threads} threads": ["--threads", str(threads), "--kernel", "slabs"]}
+                sides = {
+                    "one thread": ["--threads", "1", "--kernel", "serial"],
+                    f"{threads} threads": ["--threads", str(threads), "--kernel", "slabs"],
+                }
                 got = {}
                 for name, extra in sides.items():
                     r = _child(["--n", str(n), "--steps", str(steps), "--reps", "3", *extra])
                     got[name] = r.get("particle_steps_per_s", float("nan"))
                 pairs = [(f"{threads} threads / one thread", got[f"{threads} threads"], got["one thread"])]
             else:
-                r = _child(["--n", str(n), "--threads", "1", "--steps", str(steps), "--kernel", "serial", "--reps", "3"])
+                r = _child(
+                    ["--n", str(n), "--threads", "1", "--steps", str(steps), "--kernel", "serial", "--reps", "3"]
+                )
                 got = {"gkin": r.get("particle_steps_per_s", float("nan"))}
                 for servo in (0, 1):
                     pr = peer(n, steps, 1, servo)
@@ -236,15 +289,26 @@ def interleaved(ns: list[int], rounds: int, threads: int) -> None:
             for name, v in got.items():
                 best[(n, name)] = max(best.get((n, name), 0.0), v)
     for (n, name), rs in ratios.items():
-        print(json.dumps({"n": n, "ratio": name, "rounds": len(rs), "median": round(statistics.median(rs), 3),
-                          "range": [round(min(rs), 3), round(max(rs), 3)],
-                          "best": {k: v for (m, k), v in best.items() if m == n}}), flush=True)
+        print(
+            json.dumps(
+                {
+                    "n": n,
+                    "ratio": name,
+                    "rounds": len(rs),
+                    "median": round(statistics.median(rs), 3),
+                    "range": [round(min(rs), 3), round(max(rs), 3)],
+                    "best": {k: v for (m, k), v in best.items() if m == n},
+                }
+            ),
+            flush=True,
+        )
 
 
 def tab1_wall_time() -> dict:
+    import tempfile
+
     from gkin.core import config
     from gkin.study import execute
-    import tempfile
 
     cfg = config.load(os.path.join(HERE, "..", "configs", "pfc2d_tab1.toml"))
     with tempfile.TemporaryDirectory() as d:
@@ -252,9 +316,16 @@ def tab1_wall_time() -> dict:
         res = execute.run(cfg, os.path.join(d, "tab1.zarr"))
         el = time.perf_counter() - t
     tm = res.timings
-    return {"benchmark": "tab1_to_20pct", "n": 2500, "threads": 1, "wall_s": round(el, 1),
-            "consolidate_s": round(tm["consolidate_s"], 1), "compress_s": round(tm["compress_s"], 1),
-            "steps": tm["steps"], "particle_steps_per_s": 2500 * tm["steps"] / el}
+    return {
+        "benchmark": "tab1_to_20pct",
+        "n": 2500,
+        "threads": 1,
+        "wall_s": round(el, 1),
+        "consolidate_s": round(tm["consolidate_s"], 1),
+        "compress_s": round(tm["compress_s"], 1),
+        "steps": tm["steps"],
+        "particle_steps_per_s": 2500 * tm["steps"] / el,
+    }
 
 
 def _child(args: list[str]) -> dict:
@@ -269,16 +340,25 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--n", type=int, nargs="*", default=[2500, 20000, 100000], help="grain counts (multiples of 2500)")
     ap.add_argument("--threads", type=int, nargs="*", default=None, help="thread counts (default: 1 and all cores)")
-    ap.add_argument("--steps", type=int, default=None,
-                    help="timed steps a repetition (default: 5e7 / N, at least 100; 2000 on a GPU)")
+    ap.add_argument(
+        "--steps",
+        type=int,
+        default=None,
+        help="timed steps a repetition (default: 5e7 / N, at least 100; 2000 on a GPU)",
+    )
     ap.add_argument("--reps", type=int, default=3, help="timed repetitions a figure (the best is reported)")
     ap.add_argument("--arch", default="cpu", choices=("cpu", "gpu"))
     ap.add_argument("--no-peer", action="store_true", help="do not run the LAMMPS peer")
     ap.add_argument("--peer-max-n", type=int, default=20000, help="largest N the peer runs at")
     ap.add_argument("--tab1", action="store_true", help="also time the Tab. I test to 20 %% strain")
-    ap.add_argument("--interleaved", type=int, default=0, metavar="ROUNDS",
-                    help="like for like, ABAB over ROUNDS rounds: gkin and LAMMPS SERVO=0 / SERVO=1 at N < 1e5, "
-                         "one thread and all threads at N >= 1e5; medians of the rounds' ratios")
+    ap.add_argument(
+        "--interleaved",
+        type=int,
+        default=0,
+        metavar="ROUNDS",
+        help="like for like, ABAB over ROUNDS rounds: gkin and LAMMPS SERVO=0 / SERVO=1 at N < 1e5, "
+        "one thread and all threads at N >= 1e5; medians of the rounds' ratios",
+    )
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--prepare", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--kernel", default="serial", help=argparse.SUPPRESS)
@@ -294,8 +374,9 @@ def main() -> None:
         return
     threads = a.threads or ([1] if a.arch == "gpu" else sorted({1, os.cpu_count() or 1}))
     if not os.path.exists(_cache(TILE)):
-        subprocess.run([sys.executable, __file__, "--child", "--prepare", "--n", str(TILE)], check=True,
-                       capture_output=True)
+        subprocess.run(
+            [sys.executable, __file__, "--child", "--prepare", "--n", str(TILE)], check=True, capture_output=True
+        )
     if a.interleaved:
         interleaved(a.n, a.interleaved, max(threads))
         return
@@ -310,8 +391,22 @@ def main() -> None:
         for t in threads:
             kernels = ["parallel"] if a.arch == "gpu" else (["serial"] if t == 1 else ["serial", "slabs", "parallel"])
             for k in kernels:
-                r = _child(["--n", str(n), "--threads", str(t), "--steps", str(steps), "--kernel", k,
-                            "--reps", str(a.reps), "--arch", a.arch])
+                r = _child(
+                    [
+                        "--n",
+                        str(n),
+                        "--threads",
+                        str(t),
+                        "--steps",
+                        str(steps),
+                        "--kernel",
+                        k,
+                        "--reps",
+                        str(a.reps),
+                        "--arch",
+                        a.arch,
+                    ]
+                )
                 if pr is not None and "particle_steps_per_s" in pr and "particle_steps_per_s" in r:
                     r["peer"] = pr["peer"]
                     r["peer_particle_steps_per_s"] = pr["particle_steps_per_s"]
@@ -328,14 +423,41 @@ def main() -> None:
         for n in a.n:
             one = rates.get((n, 1, "serial"))
             if one:
-                print(json.dumps({"scaling": "dem", "n": n, "threads": tmax, **{
-                    f"{k}_over_one_thread": round(rates[(n, tmax, k)] / one, 2)
-                    for k in ("serial", "slabs", "parallel") if (n, tmax, k) in rates}}), flush=True)
-        pays = [n for n in sorted(a.n) if (n, tmax, "slabs") in rates and (n, 1, "serial") in rates
-                and rates[(n, tmax, "slabs")] > rates[(n, 1, "serial")]]
-        print(json.dumps({"crossover": "dem", "threads": tmax, "kernel": "slabs",
-                          "pays_from_n": pays[0] if pays else None, "measured_n": sorted(a.n),
-                          "engine_switches_at_n": switch}), flush=True)
+                print(
+                    json.dumps(
+                        {
+                            "scaling": "dem",
+                            "n": n,
+                            "threads": tmax,
+                            **{
+                                f"{k}_over_one_thread": round(rates[(n, tmax, k)] / one, 2)
+                                for k in ("serial", "slabs", "parallel")
+                                if (n, tmax, k) in rates
+                            },
+                        }
+                    ),
+                    flush=True,
+                )
+        pays = [
+            n
+            for n in sorted(a.n)
+            if (n, tmax, "slabs") in rates
+            and (n, 1, "serial") in rates
+            and rates[(n, tmax, "slabs")] > rates[(n, 1, "serial")]
+        ]
+        print(
+            json.dumps(
+                {
+                    "crossover": "dem",
+                    "threads": tmax,
+                    "kernel": "slabs",
+                    "pays_from_n": pays[0] if pays else None,
+                    "measured_n": sorted(a.n),
+                    "engine_switches_at_n": switch,
+                }
+            ),
+            flush=True,
+        )
     if a.tab1:
         print(json.dumps(_child(["--n", "0"])), flush=True)
 

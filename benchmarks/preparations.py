@@ -44,8 +44,8 @@ VARIANTS = {
 
 
 def measure(label: str, over: dict) -> dict:
-    from gkin.core import config
     from gkin.analysis.state import frame_state
+    from gkin.core import config
     from gkin.engines.shared.biaxial import BiaxialTest
 
     d = config.to_dict(config.load(ROOT / "configs" / "pfc2d_tab1.toml"))
@@ -56,21 +56,43 @@ def measure(label: str, over: dict) -> dict:
     t0 = time.perf_counter()
     test.prepare()
     f = test.frame()
-    frame = {"position": f.position, "rotation": f.rotation, "walls": f.walls, "stress": f.stress,
-             "wall_velocity": f.wall_velocity, "velocity": f.velocity, "spin": f.spin}
+    frame = {
+        "position": f.position,
+        "rotation": f.rotation,
+        "walls": f.walls,
+        "stress": f.stress,
+        "wall_velocity": f.wall_velocity,
+        "velocity": f.velocity,
+        "spin": f.spin,
+    }
     contacts = {k: getattr(f.contacts, k) for k in ("pair", "normal", "point")}
     walls = {k: getattr(f.wall_contacts, k) for k in ("grain", "wall")}
     st = frame_state(frame, contacts, walls, test.grain_arrays(), config.to_dict(cfg))
     th = np.degrees(np.mod(np.arctan2(f.contacts.normal[:, 1], f.contacts.normal[:, 0]), np.pi))
     h, _ = np.histogram(th, bins=36, range=(0, 180))
     test.release()
-    return {"label": label, "over": over, "prep_s": round(time.perf_counter() - t0, 1),
-            **{k: round(st[k], 4) for k in ("solid_fraction", "coordination", "coordination_no_rattlers",
-                                             "hexatic_order", "fabric_order_6", "fabric_anisotropy",
-                                             "aspect_ratio", "mean_velocity", "rms_spin")},
-            "max_bin_over_mean": round(float(h.max() / h.mean()), 2),
-            "rest_resets": test.prepared.get("rest_resets"),
-            "amorphous": bool(st["hexatic_order"] < 0.5 and st["fabric_order_6"] < 0.03)}
+    return {
+        "label": label,
+        "over": over,
+        "prep_s": round(time.perf_counter() - t0, 1),
+        **{
+            k: round(st[k], 4)
+            for k in (
+                "solid_fraction",
+                "coordination",
+                "coordination_no_rattlers",
+                "hexatic_order",
+                "fabric_order_6",
+                "fabric_anisotropy",
+                "aspect_ratio",
+                "mean_velocity",
+                "rms_spin",
+            )
+        },
+        "max_bin_over_mean": round(float(h.max() / h.mean()), 2),
+        "rest_resets": test.prepared.get("rest_resets"),
+        "amorphous": bool(st["hexatic_order"] < 0.5 and st["fabric_order_6"] < 0.03),
+    }
 
 
 def main(argv=None) -> int:

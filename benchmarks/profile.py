@@ -67,13 +67,21 @@ def run_phases(run) -> dict:
     compaction = sum(float(t.get(k, 0.0)) for k in ("grow_s", "isotropic_s")) if "isotropic_s" in t else nan
     analyses, read, missing = _entry_seconds(run)
     return {
-        "run": run.id, "material": material(run), "seed": run.params.get("seed"), "grains": run.n_grains,
-        "steps": int(t.get("steps", 0)), "wall_s": float(t.get("wall_s", nan)),
-        "generate": float(t.get("generate_s", 0.0)) if "branch" not in run.params or not run.params.get("branch") else 0.0,
+        "run": run.id,
+        "material": material(run),
+        "seed": run.params.get("seed"),
+        "grains": run.n_grains,
+        "steps": int(t.get("steps", 0)),
+        "wall_s": float(t.get("wall_s", nan)),
+        "generate": float(t.get("generate_s", 0.0))
+        if "branch" not in run.params or not run.params.get("branch")
+        else 0.0,
         "compaction": compaction if not run.params.get("branch") else 0.0,
         "equilibrium": float(t.get("equilibrium_s", nan)) if not run.params.get("branch") else 0.0,
         "compression": float(t.get("compress_s", nan)) - (frames if math.isfinite(frames) else 0.0),
-        "frames": frames, "analyses": analyses if not missing else nan, "frames read": read,
+        "frames": frames,
+        "analyses": analyses if not missing else nan,
+        "frames read": read,
     }
 
 

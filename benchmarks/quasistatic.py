@@ -46,8 +46,11 @@ def main(argv=None) -> int:
     ap.add_argument("--no-run", action="store_true", help="only read what the store holds")
     args = ap.parse_args(argv)
     if not args.no_run:
-        subprocess.run([sys.executable, "-m", "gkin.cli", "sweep", args.workflow, "--store", args.store],
-                       check=True, stdout=subprocess.DEVNULL)
+        subprocess.run(
+            [sys.executable, "-m", "gkin.cli", "sweep", args.workflow, "--store", args.store],
+            check=True,
+            stdout=subprocess.DEVNULL,
+        )
 
     import gkin
     from gkin.analysis import rate
@@ -58,18 +61,36 @@ def main(argv=None) -> int:
         mat = f"{material_of(fam['params'])}, {fam['params']['sample']['n_grains']} grains"
         for v in fam["velocities"]:
             rs = fam["runs"][v]
-            print(json.dumps({"material": mat, "velocity": v, "slowdown": fam["velocities"][0] / v,
-                              "inertial_number": float(np.mean([r.attrs["loading"]["inertial_number"] for r in rs])),
-                              "peak_friction_angle_deg": [round(peak_friction_angle(r), 2) for r in rs],
-                              "wall_s": [round(r.attrs.get("timings", {}).get("wall_s", float("nan")), 1) for r in rs]}),
-                  flush=True)
+            print(
+                json.dumps(
+                    {
+                        "material": mat,
+                        "velocity": v,
+                        "slowdown": fam["velocities"][0] / v,
+                        "inertial_number": float(np.mean([r.attrs["loading"]["inertial_number"] for r in rs])),
+                        "peak_friction_angle_deg": [round(peak_friction_angle(r), 2) for r in rs],
+                        "wall_s": [round(r.attrs.get("timings", {}).get("wall_s", float("nan")), 1) for r in rs],
+                    }
+                ),
+                flush=True,
+            )
         for row in rate.compare(fam):
-            print(json.dumps({"material": mat, "statistic": row["statistic"], "population": row["population"],
-                              "axial_strain": row["axial_strain"], "slowdown": row["slowdown"],
-                              "mean": [round(x, 3) for x in row["mean"]],
-                              "per_seed": [[round(x, 3) for x in p] for p in row["per_seed"]],
-                              "change": [round(c, 3) for c in row["change"]], "converged": row["converged"]}),
-                  flush=True)
+            print(
+                json.dumps(
+                    {
+                        "material": mat,
+                        "statistic": row["statistic"],
+                        "population": row["population"],
+                        "axial_strain": row["axial_strain"],
+                        "slowdown": row["slowdown"],
+                        "mean": [round(x, 3) for x in row["mean"]],
+                        "per_seed": [[round(x, 3) for x in p] for p in row["per_seed"]],
+                        "change": [round(c, 3) for c in row["change"]],
+                        "converged": row["converged"],
+                    }
+                ),
+                flush=True,
+            )
     return 0
 
 

@@ -67,8 +67,9 @@ def main() -> None:
         warm = os.path.join(d, "warm.toml")
         with open(warm, "w") as f:
             f.write(TEXT.format(seeds=[999], grains=a.grains))
-        out = subprocess.run([sys.executable, "-c", BY_HAND, wfp, os.path.join(d, "hand.zarr"), warm],
-                             capture_output=True, text=True)
+        out = subprocess.run(
+            [sys.executable, "-c", BY_HAND, wfp, os.path.join(d, "hand.zarr"), warm], capture_output=True, text=True
+        )
         line = [l for l in out.stdout.splitlines() if l.startswith("TIMES")]
         if not line:
             print(json.dumps({"error": out.stderr.strip().splitlines()[-3:]}))
@@ -84,16 +85,26 @@ def main() -> None:
         res = run_sweep(wf, os.path.join(d, "sweep.zarr"), workers=a.workers, progress=False)
         wall = time.perf_counter() - t
         ideal = single * a.n / a.workers
-        print(json.dumps({
-            "benchmark": "sweep", "runs": a.n, "grains": a.grains, "workers": a.workers,
-            "single_run_s": round(single, 2), "single_runs_s": [round(x, 2) for x in times],
-            "sweep_wall_s": round(wall, 2), "cluster_startup_s": round(res.startup_s, 2),
-            "ideal_s": round(ideal, 2),
-            "ratio_to_bound": round((wall - res.startup_s) / ideal, 3),
-            "bound": 1.1, "failed": len(res.failed),
-            "note": "each worker compiles the Taichi kernels once on its first run (or loads them from "
+        print(
+            json.dumps(
+                {
+                    "benchmark": "sweep",
+                    "runs": a.n,
+                    "grains": a.grains,
+                    "workers": a.workers,
+                    "single_run_s": round(single, 2),
+                    "single_runs_s": [round(x, 2) for x in times],
+                    "sweep_wall_s": round(wall, 2),
+                    "cluster_startup_s": round(res.startup_s, 2),
+                    "ideal_s": round(ideal, 2),
+                    "ratio_to_bound": round((wall - res.startup_s) / ideal, 3),
+                    "bound": 1.1,
+                    "failed": len(res.failed),
+                    "note": "each worker compiles the Taichi kernels once on its first run (or loads them from "
                     "the offline cache); that cost is inside sweep_wall_s",
-        }))
+                }
+            )
+        )
 
 
 if __name__ == "__main__":

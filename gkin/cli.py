@@ -11,17 +11,18 @@ from __future__ import annotations
 
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Optional
 
 import numpy as np
-
 import typer
 
 from gkin.core.config import ConfigError
 from gkin.store import StoreError
 
-app = typer.Typer(add_completion=False, no_args_is_help=True,
-                  help="gkin: change of scale of kinematic variables in granular materials.")
+app = typer.Typer(
+    add_completion=False,
+    no_args_is_help=True,
+    help="gkin: change of scale of kinematic variables in granular materials.",
+)
 
 
 def _fail(msg: str, code: int = 2):
@@ -59,7 +60,7 @@ def _writer_errors(store, interrupted: str, busy: tuple = ()):
         _fail(str(e), 1)
     except KeyboardInterrupt:
         typer.echo(f"gkin: interrupted; {interrupted}", err=True)
-        raise typer.Exit(130)
+        raise typer.Exit(130) from None
     except OSError as e:
         _fail(_os_error(store, e), 1)
     except (ConfigError, StoreError) as e:
@@ -76,12 +77,18 @@ class _RunProgress:
     """A rich progress display for one run: consolidation, then axial strain."""
 
     def __init__(self):
-        from rich.progress import (BarColumn, Progress, SpinnerColumn, TextColumn,
-                                   TimeElapsedColumn, TimeRemainingColumn)
+        from rich.progress import BarColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
-        self.p = Progress(SpinnerColumn(), TextColumn("{task.description}"), BarColumn(),
-                          TextColumn("{task.fields[info]}"), TimeElapsedColumn(),
-                          TextColumn("ETA"), TimeRemainingColumn(), transient=False)
+        self.p = Progress(
+            SpinnerColumn(),
+            TextColumn("{task.description}"),
+            BarColumn(),
+            TextColumn("{task.fields[info]}"),
+            TimeElapsedColumn(),
+            TextColumn("ETA"),
+            TimeRemainingColumn(),
+            transient=False,
+        )
         self.cons = None
         self.comp = None
 
@@ -96,8 +103,13 @@ class _RunProgress:
         if phase == "consolidate":
             if self.cons is None:
                 self.cons = self.p.add_task("consolidate", total=None, info="")
-            self.p.update(self.cons, info=(f"σ error {info['stress_error']:.2%}  unbalanced "
-                                           f"{info['unbalanced_ratio']:.1e}  {info['steps_per_s']:.3g} steps/s"))
+            self.p.update(
+                self.cons,
+                info=(
+                    f"σ error {info['stress_error']:.2%}  unbalanced "
+                    f"{info['unbalanced_ratio']:.1e}  {info['steps_per_s']:.3g} steps/s"
+                ),
+            )
         else:
             if self.cons is not None:
                 self.p.update(self.cons, total=1, completed=1)
@@ -105,19 +117,20 @@ class _RunProgress:
                 self.comp = self.p.add_task("compress", total=info["total_steps"], info="")
             ea = info["axial_strain"]
             tgt = f" / {info['target']:.1%}" if info.get("target") else ""
-            self.p.update(self.comp, completed=info["steps"],
-                          info=f"ε_a {ea:.2%}{tgt}  {info['steps_per_s']:.3g} steps/s")
+            self.p.update(
+                self.comp, completed=info["steps"], info=f"ε_a {ea:.2%}{tgt}  {info['steps_per_s']:.3g} steps/s"
+            )
 
 
 @app.command()
 def run(
-    config: Optional[Path] = typer.Argument(None, help="run configuration (TOML); not needed with --branch"),
+    config: Path | None = typer.Argument(None, help="run configuration (TOML); not needed with --branch"),
     store: str = typer.Option(..., "--store", help="zarr store: a directory or an fsspec URL"),
-    branch: Optional[str] = typer.Option(None, "--branch", help="RUN_ID:FRAME of a stored run to continue from"),
+    branch: str | None = typer.Option(None, "--branch", help="RUN_ID:FRAME of a stored run to continue from"),
     condition: str = typer.Option("free", "--condition", help="rotation condition of the branch: free|blocked|bonded"),
     increment: float = typer.Option(0.01, "--increment", help="axial strain increment of the branch"),
-    threads: Optional[int] = typer.Option(None, "--threads", help="CPU threads (overrides \\[backend])"),
-    arch: Optional[str] = typer.Option(None, "--arch", help="cpu|gpu (overrides \\[backend])"),
+    threads: int | None = typer.Option(None, "--threads", help="CPU threads (overrides \\[backend])"),
+    arch: str | None = typer.Option(None, "--arch", help="cpu|gpu (overrides \\[backend])"),
     force: bool = typer.Option(False, "--force", help="recompute even if the run is complete"),
     quiet: bool = typer.Option(False, "--quiet", help="no progress bar"),
 ):
@@ -169,8 +182,11 @@ def run(
         if isinstance(e, BackendError):
             _fail(str(e))
         if isinstance(e, ConsolidationError):  # the physics did not get there: recorded failed in the store
-            _fail(f"run failed: {str(e).splitlines()[0]} (the run is marked failed in {store}; its traceback is in "
-                  f"its attrs['error'])", 1)
+            _fail(
+                f"run failed: {str(e).splitlines()[0]} (the run is marked failed in {store}; its traceback is in "
+                f"its attrs['error'])",
+                1,
+            )
         raise
     if res.status == "skipped":
         typer.echo(f"{res.run_id}: already complete in {store} (use --force to recompute)")
@@ -188,13 +204,19 @@ def run(
 @app.command()
 def sweep(
     workflow: Path = typer.Argument(..., help="workflow file (TOML), e.g. workflows/rotation.toml"),
-    store: Optional[str] = typer.Option(None, "--store", help="override the workflow's store (directory or fsspec URL)"),
-    scheduler: Optional[str] = typer.Option(None, "--scheduler", help="address of an existing dask scheduler"),
-    workers: Optional[int] = typer.Option(None, "--workers", help="local workers (default: one per core)"),
+    store: str | None = typer.Option(None, "--store", help="override the workflow's store (directory or fsspec URL)"),
+    scheduler: str | None = typer.Option(None, "--scheduler", help="address of an existing dask scheduler"),
+    workers: int | None = typer.Option(None, "--workers", help="local workers (default: one per core)"),
     retries: int = typer.Option(0, "--retries", help="re-submit a failed run this many times"),
-    cluster: Optional[str] = typer.Option(None, "--cluster", help="local | slurm | pbs | subprocess (overrides "
-                                          "\\[cluster] kind; batch kinds need cores and memory in \\[cluster])"),
-    dry_run: bool = typer.Option(False, "--dry-run", help="print the expanded run table (and a batch job's script) and exit"),
+    cluster: str | None = typer.Option(
+        None,
+        "--cluster",
+        help="local | slurm | pbs | subprocess (overrides "
+        "\\[cluster] kind; batch kinds need cores and memory in \\[cluster])",
+    ),
+    dry_run: bool = typer.Option(
+        False, "--dry-run", help="print the expanded run table (and a batch job's script) and exit"
+    ),
     quiet: bool = typer.Option(False, "--quiet", help="no progress display"),
 ):
     """Run every run of WORKFLOW not yet complete in its store, on a dask cluster: a local one,
@@ -202,8 +224,8 @@ def sweep(
     from rich.console import Console
     from rich.table import Table
 
-    from gkin.study import workflow as workflow_mod
     from gkin.store import check_store_path
+    from gkin.study import workflow as workflow_mod
 
     try:
         wf = workflow_mod.load(workflow)
@@ -216,8 +238,11 @@ def sweep(
 
             if cluster not in workflow_mod.CLUSTER_KINDS:
                 _fail(f"cluster = {cluster!r}: must be one of {', '.join(workflow_mod.CLUSTER_KINDS)}")
-            spec = {k: v for k, v in dataclasses.asdict(wf.cluster).items() if v not in (None, ())
-                    and k not in ("threads_per_worker", "workers") and (k != "kind")}
+            spec = {
+                k: v
+                for k, v in dataclasses.asdict(wf.cluster).items()
+                if v not in (None, ()) and k not in ("threads_per_worker", "workers") and (k != "kind")
+            }
             if cluster == "local":
                 spec = {k: v for k, v in spec.items() if k == "address"}
             workflow_mod.check_cluster({**spec, "kind": cluster})
@@ -234,8 +259,11 @@ def sweep(
         select(regs, list(wf.analysis.plugins) or None)
         from gkin.outputs.report import check_items
 
-        check_items(wf.report_items, {n for r in regs if r.plugin not in plugins_mod.BUILTIN_MODULES
-                                      for n in (r.plugin, r.label)}, " in [report]")
+        check_items(
+            wf.report_items,
+            {n for r in regs if r.plugin not in plugins_mod.BUILTIN_MODULES for n in (r.plugin, r.label)},
+            " in [report]",
+        )
     except (ConfigError, StoreError) as e:
         _fail(str(e))
     except ValueError as e:  # PluginError: a plugin or module named in [analysis]
@@ -253,33 +281,48 @@ def sweep(
             from gkin.study import clusters
 
             c = wf.cluster
-            scaling = (f"adaptive, {c.min_jobs}–{c.max_jobs} jobs" if c.min_jobs is not None else f"{c.jobs or 1} jobs")
-            console.print(f"{c.kind} cluster: {scaling} of {c.cores} cores, {c.processes or c.cores} workers each; "
-                          "one job's script:")
+            scaling = f"adaptive, {c.min_jobs}–{c.max_jobs} jobs" if c.min_jobs is not None else f"{c.jobs or 1} jobs"
+            console.print(
+                f"{c.kind} cluster: {scaling} of {c.cores} cores, {c.processes or c.cores} workers each; "
+                "one job's script:"
+            )
             typer.echo(clusters.job_script(c))
         return
     _check_writable(target)
     from gkin.store.lease import held
     from gkin.study.sweep import SchedulerError, run_sweep
 
-    with _writer_errors(target, "complete runs are kept, the others are redone by the next sweep", (SchedulerError,)), \
-            held(target, "gkin sweep"):
-        res = run_sweep(wf, target, scheduler=scheduler, workers=workers, retries=retries,
-                        progress=not quiet, console=console)
+    with (
+        _writer_errors(target, "complete runs are kept, the others are redone by the next sweep", (SchedulerError,)),
+        held(target, "gkin sweep"),
+    ):
+        res = run_sweep(
+            wf, target, scheduler=scheduler, workers=workers, retries=retries, progress=not quiet, console=console
+        )
         ensembles = _ensembles(target)
     for rid, msg in res.broken.items():
-        typer.echo(f"gkin: warning: {msg}; " + ("redone" if rid in {s.run_id for s in wf.runs} else "left alone"), err=True)
-    t = Table(title=f"{wf.name}: {len(res.rows)} runs in {res.wall_s:.1f} s "
-                    f"({res.submitted} computed, {res.analysed} analysed, cluster start-up {res.startup_s:.1f} s)")
+        typer.echo(
+            f"gkin: warning: {msg}; " + ("redone" if rid in {s.run_id for s in wf.runs} else "left alone"), err=True
+        )
+    t = Table(
+        title=f"{wf.name}: {len(res.rows)} runs in {res.wall_s:.1f} s "
+        f"({res.submitted} computed, {res.analysed} analysed, cluster start-up {res.startup_s:.1f} s)"
+    )
     for col in ("run", "kind", "status", "worker", "wall s", "note"):
         t.add_column(col)
     for r in res.rows:
         t.add_row(r["run_id"], r["kind"], r["status"], r["worker"], f"{r['wall_s']:.1f}", r["error"])
     console.print(t)
-    ens_failed = [f"{k}: {r['name']}: {r.get('error', '')}" for k, rows in ensembles.items() for r in rows
-                  if r["status"] == "failed"]
-    console.print(f"ensembles: {len(ensembles)}, {sum(r['status'] == 'complete' for rows in ensembles.values() for r in rows)} "
-                  f"entries computed" + (f", failed: {'; '.join(ens_failed)}" if ens_failed else ""))
+    ens_failed = [
+        f"{k}: {r['name']}: {r.get('error', '')}"
+        for k, rows in ensembles.items()
+        for r in rows
+        if r["status"] == "failed"
+    ]
+    console.print(
+        f"ensembles: {len(ensembles)}, {sum(r['status'] == 'complete' for rows in ensembles.values() for r in rows)} "
+        f"entries computed" + (f", failed: {'; '.join(ens_failed)}" if ens_failed else "")
+    )
     if wf.report_out:
         from gkin.outputs.report import build
 
@@ -307,8 +350,9 @@ def plugins(
     for col in ("kind", "name", "plugin", "version", "parameters", "what"):
         t.add_column(col)
     for r in regs:
-        t.add_row(r.kind, r.label, r.plugin, r.version, ", ".join(f"{k}={v}" for k, v in r.item.params.items()),
-                  r.item.doc)
+        t.add_row(
+            r.kind, r.label, r.plugin, r.version, ", ".join(f"{k}={v}" for k, v in r.item.params.items()), r.item.doc
+        )
     Console(width=200, markup=False).print(t)
 
 
@@ -323,9 +367,11 @@ def analyze(
     store: str = typer.Argument(..., help="zarr store"),
     plugin: list[str] = typer.Option([], "--plugin", help="load this plugin module (import name)"),
     only: list[str] = typer.Option([], "--only", help="evaluate only this item or plugin (repeatable)"),
-    strain_window: Optional[float] = typer.Option(None, "--strain-window", help="increments of this axial strain (default: consecutive frames)"),
-    scheduler: Optional[str] = typer.Option(None, "--scheduler", help="address of an existing dask scheduler"),
-    workers: Optional[int] = typer.Option(None, "--workers", help="local workers (default: one per core)"),
+    strain_window: float | None = typer.Option(
+        None, "--strain-window", help="increments of this axial strain (default: consecutive frames)"
+    ),
+    scheduler: str | None = typer.Option(None, "--scheduler", help="address of an existing dask scheduler"),
+    workers: int | None = typer.Option(None, "--workers", help="local workers (default: one per core)"),
 ):
     """Evaluate every registered analysis on every complete run of STORE (only what is missing)."""
     import os
@@ -360,7 +406,10 @@ def analyze(
 
     from gkin.study.sweep import SchedulerError
 
-    with _writer_errors(store, "complete analysis entries are kept", (SchedulerError,)), held(store_abs, "gkin analyze"):
+    with (
+        _writer_errors(store, "complete analysis entries are kept", (SchedulerError,)),
+        held(store_abs, "gkin analyze"),
+    ):
         results = _analyze_all(store_abs, ids, plugin, only, strain_window, scheduler, workers)
         ensembles = _ensembles(store_abs)
     _analysis_table(store, ids, skipped_runs, results, ensembles)
@@ -386,8 +435,12 @@ def _analyze_all(store_abs, ids, plugin, only, strain_window, scheduler, workers
 
         client, cluster = client_for(scheduler, workers)
         try:
-            futs = [client.submit(_analyze_one, store_abs, rid, plugin, only, strain_window, pure=False,
-                                  key=f"gkin-analyze-{rid}") for rid in ids]
+            futs = [
+                client.submit(
+                    _analyze_one, store_abs, rid, plugin, only, strain_window, pure=False, key=f"gkin-analyze-{rid}"
+                )
+                for rid in ids
+            ]
             with Progress() as prog:
                 task = prog.add_task("analyze", total=len(futs))
                 for f in as_completed(futs):
@@ -413,8 +466,12 @@ def _analysis_table(store, ids, skipped_runs, results, ensembles=None) -> None:
         rows = results.get(rid, [])
         bad = [r for r in rows if r["status"] == "failed"]
         failed += [(rid, r) for r in bad]
-        t.add_row(rid, str(sum(r["status"] == "complete" for r in rows)),
-                  str(sum(r["status"] == "skipped" for r in rows)), str(len(bad)))
+        t.add_row(
+            rid,
+            str(sum(r["status"] == "complete" for r in rows)),
+            str(sum(r["status"] == "skipped" for r in rows)),
+            str(len(bad)),
+        )
     console = Console(width=200, markup=False)
     console.print(t)
     for rid in skipped_runs:
@@ -424,8 +481,10 @@ def _analysis_table(store, ids, skipped_runs, results, ensembles=None) -> None:
     ens_failed = [(k, r) for k, rows in (ensembles or {}).items() for r in rows if r["status"] == "failed"]
     if ensembles:
         done = sum(r["status"] == "complete" for rows in ensembles.values() for r in rows)
-        console.print(f"ensembles: {len(ensembles)} ({sum(1 for rows in ensembles.values() if rows)} with entries), "
-                      f"{done} entries computed, {len(ens_failed)} failed")
+        console.print(
+            f"ensembles: {len(ensembles)} ({sum(1 for rows in ensembles.values() if rows)} with entries), "
+            f"{done} entries computed, {len(ens_failed)} failed"
+        )
     for k, r in ens_failed:
         console.print(f"ensemble {k}: {r['name']} failed: {r.get('error', '')}")
     if failed or ens_failed:
@@ -437,8 +496,11 @@ def report(
     store: str = typer.Argument(..., help="zarr store"),
     out: Path = typer.Option(..., "--out", help="directory for the figures and index.html"),
     quiet: bool = typer.Option(False, "--quiet", help="no progress bar"),
-    items: Optional[str] = typer.Option(None, "--items", help="comma-separated item labels or plugin names "
-                                        "given a section (default: every plugin's items)"),
+    items: str | None = typer.Option(
+        None,
+        "--items",
+        help="comma-separated item labels or plugin names given a section (default: every plugin's items)",
+    ),
     movie: bool = typer.Option(False, "--movie", help="also an animated GIF of every main run, shown in the page"),
 ):
     """Every figure the runs of STORE allow, and a static DIR/index.html summarising the study."""
@@ -450,8 +512,7 @@ def report(
         st = open_store(store, mode="r")
         if out.exists() and not out.is_dir():
             _fail(f"out = {str(out)!r}: is a file, not a directory")
-        check_items(chosen, stored_plugin_names(r for r in st.runs() if r.complete and "analysis" in r.g),
-                    " (--items)")
+        check_items(chosen, stored_plugin_names(r for r in st.runs() if r.complete and "analysis" in r.g), " (--items)")
     except (ConfigError, StoreError) as e:
         _fail(str(e))
     try:
@@ -470,9 +531,9 @@ def _out_error(out, e: OSError) -> str:
 
 def _console():
     """A console; when the output is not a terminal (a pipe, a file), wide enough for tables."""
-    from rich.console import Console
-
     import os
+
+    from rich.console import Console
 
     c = Console(markup=False)
     if c.is_terminal or os.environ.get("COLUMNS"):  # a terminal, or a width asked for
@@ -484,9 +545,11 @@ def _console():
 def export(
     store: str = typer.Argument(..., help="zarr store"),
     out: Path = typer.Option(..., "--out", help="directory for the files (one sub-directory per run)"),
-    fmt: str = typer.Option(..., "--format", help="extxyz (ase) | lammps-dump (+ dump local of the contacts) | vtk (meshio .vtu)"),
-    run: Optional[str] = typer.Option(None, "--run", help="one run (default: every complete run)"),
-    frames: Optional[str] = typer.Option(None, "--frames", help="frames as an index or start:stop:step (default: all)"),
+    fmt: str = typer.Option(
+        ..., "--format", help="extxyz (ase) | lammps-dump (+ dump local of the contacts) | vtk (meshio .vtu)"
+    ),
+    run: str | None = typer.Option(None, "--run", help="one run (default: every complete run)"),
+    frames: str | None = typer.Option(None, "--frames", help="frames as an index or start:stop:step (default: all)"),
 ):
     """Grains (position, radius, rotation, velocity, spin, non-affine displacement, stored
     per-grain fields such as D²min) and contacts (pair, point, fn, ft, sliding) for OVITO or
@@ -508,8 +571,11 @@ def export(
         _fail(str(e))
     for r in runs:
         if not r.complete:  # (asked for by --run: its frames are exported, and it says what they are)
-            typer.echo(f"gkin: warning: run = {r.id!r} is {r.status}, not complete: the {r.n_frames} frames it has "
-                       "so far are exported", err=True)
+            typer.echo(
+                f"gkin: warning: run = {r.id!r} is {r.status}, not complete: the {r.n_frames} frames it has "
+                "so far are exported",
+                err=True,
+            )
     for r, sel in plans:
         try:
             files = export_run(r, out / r.id, fmt, sel)
@@ -529,8 +595,8 @@ def verify(
     from rich.console import Console
     from rich.table import Table
 
-    from gkin.store.integrity import check_entries, check_run, metadata_problem
     from gkin.store import open_store
+    from gkin.store.integrity import check_entries, check_run, metadata_problem
 
     try:
         st = open_store(store, mode="r")
@@ -555,7 +621,9 @@ def verify(
             t.add_row(rid, status, "", "not complete: not verified")
             continue
         meta = metadata_problem(g)  # a declared shape is never allocated, a foreign array never opened
-        problems = [f"bad metadata {meta}"] if meta else check_run(g, digests=not quick) + check_entries(g, digests=not quick)
+        problems = (
+            [f"bad metadata {meta}"] if meta else check_run(g, digests=not quick) + check_entries(g, digests=not quick)
+        )
         bad += [(rid, p) for p in problems]
         t.add_row(rid, status, str(len(g.attrs.get("manifest") or {})), str(len(problems)))
     console = Console(width=200, markup=False)
@@ -587,11 +655,13 @@ def _show_entries(store: str, run_id: str | None, entries: bool) -> None:
 
 
 @app.command()
-def show(store: str = typer.Argument(..., help="zarr store"),
-         run: Optional[str] = typer.Option(None, "--run", help="one run of the store (with --entries)"),
-         entries: bool = typer.Option(False, "--entries", help="list the run's stored analysis entries"),
-         params: bool = typer.Option(False, "--params", help="also every parameter that varies, run by run"),
-         as_json: bool = typer.Option(False, "--json", help="everything as one JSON document (for scripts)")):
+def show(
+    store: str = typer.Argument(..., help="zarr store"),
+    run: str | None = typer.Option(None, "--run", help="one run of the store (with --entries)"),
+    entries: bool = typer.Option(False, "--entries", help="list the run's stored analysis entries"),
+    params: bool = typer.Option(False, "--params", help="also every parameter that varies, run by run"),
+    as_json: bool = typer.Option(False, "--json", help="everything as one JSON document (for scripts)"),
+):
     """The runs in STORE: id, kind, engine and grains, status, frames, wall time and what tells a
     run apart from the others of its simulation; the sample's state at frame 0 of the main runs
     (solid fraction, coordination, H/W, anisotropies, inertial number, gaps). --params: every
@@ -621,14 +691,38 @@ def show(store: str = typer.Argument(..., help="zarr store"),
     if as_json:
         import json as json_mod
 
-        doc = {"store": store, "runs": [{
-            "run_id": r.id, "kind": "branch" if r.parent else "main", "material": _material(r), "status": r.status,
-            "parent": r.parent, "frames": r.n_frames, "wall_s": r.attrs.get("timings", {}).get("wall_s"),
-            "differs": differs[r.id], "params": r.params,
-            "state_frame0": {q: (float(states[r.id][q]) if np.isfinite(states[r.id][q]) else None)
-                             for q, _, _ in SUMMARY} if r.id in states else None} for r in runs],
-            "ensembles": [{"key": e.key, "replicas": e.n, "seeds": e.seeds, "members": [m.id for m in e.members],
-                           "analysed": e.g is not None} for e in st.ensembles(runs)]}
+        doc = {
+            "store": store,
+            "runs": [
+                {
+                    "run_id": r.id,
+                    "kind": "branch" if r.parent else "main",
+                    "material": _material(r),
+                    "status": r.status,
+                    "parent": r.parent,
+                    "frames": r.n_frames,
+                    "wall_s": r.attrs.get("timings", {}).get("wall_s"),
+                    "differs": differs[r.id],
+                    "params": r.params,
+                    "state_frame0": {
+                        q: (float(states[r.id][q]) if np.isfinite(states[r.id][q]) else None) for q, _, _ in SUMMARY
+                    }
+                    if r.id in states
+                    else None,
+                }
+                for r in runs
+            ],
+            "ensembles": [
+                {
+                    "key": e.key,
+                    "replicas": e.n,
+                    "seeds": e.seeds,
+                    "members": [m.id for m in e.members],
+                    "analysed": e.g is not None,
+                }
+                for e in st.ensembles(runs)
+            ],
+        }
         typer.echo(json_mod.dumps(doc, indent=1, default=str))
         return
     console = _console()
@@ -643,20 +737,40 @@ def show(store: str = typer.Argument(..., help="zarr store"),
     for r in runs:
         par = r.parent
         kind = f"branch of {par['run_id'][:6]}:{par['frame']}" if par else "main"
-        t.add_row(r.id, kind if console.width >= 100 else ("branch" if par else "main"), _material(r), r.status,
-                  str(r.n_frames), f"{r.attrs.get('timings', {}).get('wall_s', float('nan')):.0f}", differs[r.id])
+        t.add_row(
+            r.id,
+            kind if console.width >= 100 else ("branch" if par else "main"),
+            _material(r),
+            r.status,
+            str(r.n_frames),
+            f"{r.attrs.get('timings', {}).get('wall_s', float('nan')):.0f}",
+            differs[r.id],
+        )
     console.print(t)
     groups = [e for e in st.ensembles(runs) if e.n > 1]
     if groups:  # the replicas of one physics: one row per ensemble
         g = Table(title=f"{len(groups)} ensembles (complete runs that differ by their seed only)")
-        for col, kw in (("ensemble", {"no_wrap": True}), ("grains", {"no_wrap": True}), ("kind", {"no_wrap": True}),
-                        ("replicas", {"justify": "right"}), ("seeds", {}), ("runs", {"overflow": "fold", "ratio": 1}),
-                        ("analysed", {})):
+        for col, kw in (
+            ("ensemble", {"no_wrap": True}),
+            ("grains", {"no_wrap": True}),
+            ("kind", {"no_wrap": True}),
+            ("replicas", {"justify": "right"}),
+            ("seeds", {}),
+            ("runs", {"overflow": "fold", "ratio": 1}),
+            ("analysed", {}),
+        ):
             g.add_column(col, **kw)
         for e in groups:
             b = e.params.get("branch")
-            g.add_row(e.key, _material(e.members[0]), f"{b['condition']} branch" if b else "main", str(e.n),
-                      " ".join(map(str, sorted(e.seeds))), " ".join(m.id for m in e.members), "yes" if e.g is not None else "no")
+            g.add_row(
+                e.key,
+                _material(e.members[0]),
+                f"{b['condition']} branch" if b else "main",
+                str(e.n),
+                " ".join(map(str, sorted(e.seeds))),
+                " ".join(m.id for m in e.members),
+                "yes" if e.g is not None else "no",
+            )
         console.print(g)
     if states:  # one row per quantity, one column per main run, as many tables as the width needs
         ids = list(states)
@@ -664,18 +778,22 @@ def show(store: str = typer.Argument(..., help="zarr store"),
         per = max(1, (console.width - 12) // (max(k, 9) + 3))
         cells = {rid: summary_cells(states[rid]) for rid in ids}
         for c0 in range(0, len(ids), per):
-            part = ids[c0:c0 + per]
-            s = Table(title="the sample at frame 0 (main runs)" + (f", {c0 + 1}–{c0 + len(part)} of {len(ids)}"
-                                                                    if len(ids) > per else ""))
+            part = ids[c0 : c0 + per]
+            s = Table(
+                title="the sample at frame 0 (main runs)"
+                + (f", {c0 + 1}–{c0 + len(part)} of {len(ids)}" if len(ids) > per else "")
+            )
             s.add_column("", no_wrap=True)
             for rid in part:  # the shortest unique prefix (≥ 6 characters) names a column
                 s.add_column(rid[:k], justify="right", no_wrap=True)
             for i, (_, head, _) in enumerate(SUMMARY):
                 s.add_row(head, *[cells[rid][i] for rid in part])
             console.print(s)
-        console.print("φ solid fraction; Z, Z* coordination (Z* without rattlers); a = 2|⟨e²ⁱᶿ⟩| over the "
-                      "contact normals; |⟨e²ⁱᵠ⟩| over polygons' long axes; |ψ₆| hexatic order; I inertial "
-                      "number; gaps over the mean diameter (gkin.analysis.state)")
+        console.print(
+            "φ solid fraction; Z, Z* coordination (Z* without rattlers); a = 2|⟨e²ⁱᶿ⟩| over the "
+            "contact normals; |⟨e²ⁱᵠ⟩| over polygons' long axes; |ψ₆| hexatic order; I inertial "
+            "number; gaps over the mean diameter (gkin.analysis.state)"
+        )
     keys = sorted({k for d in flat.values() for k in d})
     varying = [k for k in keys if len({repr(d.get(k)) for d in flat.values()}) > 1]
     if params and varying:  # one row per run, one line per parameter: no column per run
@@ -691,9 +809,20 @@ def show(store: str = typer.Argument(..., help="zarr store"),
 
 # an object store gone during a command (network, server): the exception classes of botocore,
 # aiohttp and the standard library by name, so that none of those packages is imported to know them
-_UNREACHABLE = {"EndpointConnectionError", "ConnectTimeoutError", "ReadTimeoutError", "ConnectionClosedError",
-                "ClientConnectorError", "ServerDisconnectedError", "ClientOSError", "ServerTimeoutError",
-                "ConnectionError", "ConnectionRefusedError", "ConnectionResetError", "ConnectionAbortedError"}
+_UNREACHABLE = {
+    "EndpointConnectionError",
+    "ConnectTimeoutError",
+    "ReadTimeoutError",
+    "ConnectionClosedError",
+    "ClientConnectorError",
+    "ServerDisconnectedError",
+    "ClientOSError",
+    "ServerTimeoutError",
+    "ConnectionError",
+    "ConnectionRefusedError",
+    "ConnectionResetError",
+    "ConnectionAbortedError",
+}
 
 
 def _unreachable(e: BaseException) -> str | None:
@@ -713,9 +842,11 @@ def _unreachable(e: BaseException) -> str | None:
             where = where or os.environ.get("AWS_ENDPOINT_URL") or "the object store"
             urls = [a for a in sys.argv[1:] if "://" in a]
             first = (str(e).strip().splitlines() or [type(e).__name__])[0][:200]
-            return (f"{where} cannot be reached any more{' (store ' + urls[0] + ')' if urls else ''}: "
-                    f"{type(e).__name__}: {first}; what was being written stays incomplete (not shown as "
-                    f"complete; the same command resumes it)")
+            return (
+                f"{where} cannot be reached any more{' (store ' + urls[0] + ')' if urls else ''}: "
+                f"{type(e).__name__}: {first}; what was being written stays incomplete (not shown as "
+                f"complete; the same command resumes it)"
+            )
         e = e.__cause__ or e.__context__
     return None
 

@@ -46,6 +46,7 @@ from gkin.analysis.increment import Increment
 from gkin.analysis.neighbours import canonical_pairs, delaunay_pairs
 from gkin.analysis.variables import centres, cross_e3, rotate_minus_identity
 
+
 def random_packing(n: int = 400, seed: int = 0, d_min: float = 1.8e-3, d_max: float = 2.2e-3):
     """n non-overlapping disks (positions, radii) with a statistically isotropic second-order
     fabric: a triangular lattice of spacing 1.15 d_max, turned by a random angle, each centre
@@ -65,8 +66,7 @@ def random_packing(n: int = 400, seed: int = 0, d_min: float = 1.8e-3, d_max: fl
     return pts @ R.T, rng.uniform(d_min / 2, d_max / 2, size=len(pts))
 
 
-def amorphous_packing(n: int = 300, seed: int = 0, d_min: float = 1.8e-3, d_max: float = 2.2e-3,
-                      fraction: float = 0.5):
+def amorphous_packing(n: int = 300, seed: int = 0, d_min: float = 1.8e-3, d_max: float = 2.2e-3, fraction: float = 0.5):
     """n non-overlapping disks (positions, radii) placed at random (random sequential addition
     in a square at solid ``fraction``, in batches: a candidate is kept when it overlaps no grain
     placed and no earlier candidate of its batch): every centre distance occurs, unlike a
@@ -96,8 +96,9 @@ def amorphous_packing(n: int = 300, seed: int = 0, d_min: float = 1.8e-3, d_max:
     return x, r
 
 
-def affine_increment(positions, radii, A, rotation: float = 0.0, translation=(0.0, 0.0),
-                     contacts: dict | None = None, rotations=None) -> Increment:
+def affine_increment(
+    positions, radii, A, rotation: float = 0.0, translation=(0.0, 0.0), contacts: dict | None = None, rotations=None
+) -> Increment:
     """An increment whose displacement field is δu = A x + t, every grain also turning by
     ``rotation`` (or by its own ``rotations[i]``; a rotation of the grains adds nothing to the
     centres' field), over a unit duration at constant velocity δu and spin δθ."""
@@ -112,9 +113,21 @@ def affine_increment(positions, radii, A, rotation: float = 0.0, translation=(0.
     corners = np.array([[lo[0], lo[1]], [hi[0], hi[1]]])
     moved = corners + corners @ A.T
     walls_b = np.array([moved[0, 0], moved[1, 0], moved[0, 1], moved[1, 1]])
-    return Increment(run_id="synthetic", a=0, b=1, position=x, displacement=u, rotation=theta,
-                     radius=np.asarray(radii, dtype=float), contacts=contacts or {}, walls_a=walls_a,
-                     walls_b=walls_b, velocity=u.copy(), spin=theta.copy(), duration=1.0)
+    return Increment(
+        run_id="synthetic",
+        a=0,
+        b=1,
+        position=x,
+        displacement=u,
+        rotation=theta,
+        radius=np.asarray(radii, dtype=float),
+        contacts=contacts or {},
+        walls_a=walls_a,
+        walls_b=walls_b,
+        velocity=u.copy(),
+        spin=theta.copy(),
+        duration=1.0,
+    )
 
 
 def branch_contacts(positions, radii, pairs) -> dict:
@@ -124,8 +137,7 @@ def branch_contacts(positions, radii, pairs) -> dict:
     p = canonical_pairs(pairs)
     l = x[p[:, 1]] - x[p[:, 0]]
     f = (r[p[:, 0]] / (r[p[:, 0]] + r[p[:, 1]]))[:, None]
-    return {"pair": p.astype(np.int32), "point": x[p[:, 0]] + f * l,
-            "normal": -l / np.linalg.norm(l, axis=1)[:, None]}
+    return {"pair": p.astype(np.int32), "point": x[p[:, 0]] + f * l, "normal": -l / np.linalg.norm(l, axis=1)[:, None]}
 
 
 def expected_local(inc, pairs, rotations: str) -> np.ndarray:
@@ -150,8 +162,9 @@ def _estimate(est, inc, pairs=None):
     return np.asarray(est.from_pairs(inc.branches(p), centres(inc, p)), dtype=float)
 
 
-def check_strain_estimator(est, *, tolerance: float | None = None, diagonal_only: bool | None = None,
-                           seed: int = 0) -> None:
+def check_strain_estimator(
+    est, *, tolerance: float | None = None, diagonal_only: bool | None = None, seed: int = 0
+) -> None:
     """The estimator contract (pair estimators are fed Delaunay pairs and the ``centres``
     variable). An estimator that returns a symmetric gradient is compared on the strain, one
     that reports a rotation on the full gradient. By default the item's own declarations hold:
@@ -167,8 +180,11 @@ def check_strain_estimator(est, *, tolerance: float | None = None, diagonal_only
     S = rng.normal(scale=1e-3, size=(2, 2))
     S = 0.5 * (S + S.T)
     W = np.array([[0.0, -1e-3], [1e-3, 0.0]])
-    cases = [(D, "diagonal strain")] if diagonal_only else [(D, "diagonal strain"), (S, "pure strain"),
-                                                            (S + W, "strain with a rigid rotation")]
+    cases = (
+        [(D, "diagonal strain")]
+        if diagonal_only
+        else [(D, "diagonal strain"), (S, "pure strain"), (S + W, "strain with a rigid rotation")]
+    )
     for A, label in cases:
         inc = affine_increment(x, r, A, rotation=W[1, 0])
         g = _estimate(est, inc)
@@ -178,7 +194,9 @@ def check_strain_estimator(est, *, tolerance: float | None = None, diagonal_only
         target = 0.5 * (A + A.T) if symmetric else A
         got = 0.5 * (g + g.T) if symmetric else g
         err = np.abs(got - target).max() / np.abs(A).max()
-        assert err <= tolerance, f"{est.name}: affine field ({label}) recovered with relative error {err:.2e} > {tolerance:g}"
+        assert err <= tolerance, (
+            f"{est.name}: affine field ({label}) recovered with relative error {err:.2e} > {tolerance:g}"
+        )
         if est.pairs is not None:
             p = delaunay_pairs(x)
             perm = rng.permutation(len(p))
@@ -191,8 +209,9 @@ def check_strain_estimator(est, *, tolerance: float | None = None, diagonal_only
     g = _estimate(est, inc)
     strain = 0.5 * (g + g.T)
     scale = max(np.abs(M).max(), 1e-3)
-    assert np.abs(strain).max() <= max(tolerance, 1e-10) * scale, \
+    assert np.abs(strain).max() <= max(tolerance, 1e-10) * scale, (
         f"{est.name}: rigid motion gives strain {strain.tolist()}"
+    )
 
 
 def _check_fields(est, inc, A, exact: bool) -> None:
@@ -201,19 +220,26 @@ def _check_fields(est, inc, A, exact: bool) -> None:
         f = np.asarray(est.grain_field(inc))
         assert f.shape == (n,), f"{est.name}: per_grain of shape {f.shape}, expected ({n},)"
         assert np.issubdtype(f.dtype, np.floating), f"{est.name}: per_grain must be floats (NaN where undefined)"
-        assert np.mean(np.isfinite(f)) >= 0.9, f"{est.name}: per_grain undefined for {np.mean(~np.isfinite(f)):.0%} of grains"
+        assert np.mean(np.isfinite(f)) >= 0.9, (
+            f"{est.name}: per_grain undefined for {np.mean(~np.isfinite(f)):.0%} of grains"
+        )
     if est.per_triangle is not None:
         out = est.triangle_field(inc)
-        assert isinstance(out, tuple) and len(out) == 3, f"{est.name}: per_triangle must return (simplices, areas, gradients)"
+        assert isinstance(out, tuple) and len(out) == 3, (
+            f"{est.name}: per_triangle must return (simplices, areas, gradients)"
+        )
         simp, area, grad = (np.asarray(a) for a in out)
         t = len(simp)
-        assert simp.shape == (t, 3) and np.issubdtype(simp.dtype, np.integer), \
+        assert simp.shape == (t, 3) and np.issubdtype(simp.dtype, np.integer), (
             f"{est.name}: per_triangle simplices of shape {simp.shape}, expected (T, 3) integers"
+        )
         assert t > 0 and simp.min() >= 0 and simp.max() < n, f"{est.name}: per_triangle simplices out of range"
-        assert area.shape == (t,) and np.all(np.isfinite(area)) and np.all(area > 0), \
+        assert area.shape == (t,) and np.all(np.isfinite(area)) and np.all(area > 0), (
             f"{est.name}: per_triangle areas must be (T,) positive"
-        assert grad.shape == (t, 2, 2) and np.all(np.isfinite(grad)), \
+        )
+        assert grad.shape == (t, 2, 2) and np.all(np.isfinite(grad)), (
             f"{est.name}: per_triangle gradients of shape {grad.shape}, expected (T, 2, 2) finite"
+        )
         if exact:
             err = np.abs(grad - A).max() / np.abs(A).max()
             assert err <= 1e-8, f"{est.name}: a triangle of an affine field has gradient off by {err:.2e}"
@@ -246,27 +272,53 @@ def check_local_variable(var, *, seed: int = 0) -> None:
     dl = np.asarray(var.evaluate(inc, p))
     want = expected_local(inc, p, kind)
     err = np.abs(dl - want).max() / np.abs(want).max()
-    assert err <= 1e-9, (f"{name}: with turning grains δl is not what rotations = {kind!r} means "
-                         f"(relative error {err:.2e}; see gkin.testing.expected_local)")
+    assert err <= 1e-9, (
+        f"{name}: with turning grains δl is not what rotations = {kind!r} means "
+        f"(relative error {err:.2e}; see gkin.testing.expected_local)"
+    )
     # two disks in contact, radius R: n at the origin, m at (2R, 0), the contact point at (R, 0)
     R = 1e-3
     x2, r2 = np.array([[0.0, 0.0], [2 * R, 0.0]]), np.array([R, R])
     c2 = branch_contacts(x2, r2, np.array([[0, 1]]))
     pair = np.array([[0, 1]])
     u = np.array([[0.0, 0.0], [0.0, 1e-4]])  # m moves up, nothing turns: m relative to n is +y
-    inc2 = Increment(run_id="two-disks", a=0, b=1, position=x2, displacement=u, rotation=np.zeros(2),
-                     radius=r2, contacts=c2, velocity=u.copy(), spin=np.zeros(2), duration=1.0)
+    inc2 = Increment(
+        run_id="two-disks",
+        a=0,
+        b=1,
+        position=x2,
+        displacement=u,
+        rotation=np.zeros(2),
+        radius=r2,
+        contacts=c2,
+        velocity=u.copy(),
+        spin=np.zeros(2),
+        duration=1.0,
+    )
     got = np.asarray(var.evaluate(inc2, pair))[0]
-    assert np.allclose(got, [0.0, 1e-4], rtol=1e-12, atol=1e-18), \
+    assert np.allclose(got, [0.0, 1e-4], rtol=1e-12, atol=1e-18), (
         f"{name}: m = 1 moving by (0, 1e-4) relative to n = 0 must give δl = (0, 1e-4), got {got.tolist()}"
+    )
     th = np.array([0.0, np.pi / 2])  # m turns a quarter counter-clockwise about its own centre
-    inc2 = Increment(run_id="two-disks", a=0, b=1, position=x2, displacement=np.zeros((2, 2)), rotation=th,
-                     radius=r2, contacts=c2, velocity=np.zeros((2, 2)), spin=th.copy(), duration=1.0)
+    inc2 = Increment(
+        run_id="two-disks",
+        a=0,
+        b=1,
+        position=x2,
+        displacement=np.zeros((2, 2)),
+        rotation=th,
+        radius=r2,
+        contacts=c2,
+        velocity=np.zeros((2, 2)),
+        spin=th.copy(),
+        duration=1.0,
+    )
     got = np.asarray(var.evaluate(inc2, pair))[0]
     want = {"none": [0.0, 0.0], "contact_point": [R, -R], "contact_point_linear": [0.0, -R * np.pi / 2]}[kind]
-    assert np.allclose(got, want, rtol=1e-9, atol=1e-15), \
-        (f"{name}: m turning by +90° about its centre moves the contact point (R, 0), as a point of m, "
-         f"to (2R, −R): rotations = {kind!r} gives {want}, got {got.tolist()}")
+    assert np.allclose(got, want, rtol=1e-9, atol=1e-15), (
+        f"{name}: m turning by +90° about its centre moves the contact point (R, 0), as a point of m, "
+        f"to (2R, −R): rotations = {kind!r} gives {want}, got {got.tolist()}"
+    )
 
 
 def _same_pairs(name: str, what: str, a, b) -> None:
@@ -305,14 +357,22 @@ def check_neighbour_definition(nd, *, reference=None, scale_invariant: bool = Tr
     p2 = np.asarray(nd.find(affine_increment(x[perm], r[perm], np.zeros((2, 2)))))
     _same_pairs(name, "depends on the order of the grains", p, np.sort(perm[p2], axis=1))
     t = rng.uniform(-1.0, 1.0, 2)
-    _same_pairs(name, "changes when the packing is translated", p,
-                nd.find(affine_increment(x + t, r, np.zeros((2, 2)))))
+    _same_pairs(
+        name, "changes when the packing is translated", p, nd.find(affine_increment(x + t, r, np.zeros((2, 2))))
+    )
     a = rng.uniform(0, 2 * np.pi)
     rot = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
-    _same_pairs(name, "changes when the packing is rotated", p, nd.find(affine_increment(x @ rot.T, r, np.zeros((2, 2)))))
+    _same_pairs(
+        name, "changes when the packing is rotated", p, nd.find(affine_increment(x @ rot.T, r, np.zeros((2, 2))))
+    )
     if scale_invariant:
-        _same_pairs(name, "changes when positions and radii are scaled together (pass scale_invariant=False "
-                    "for a definition in absolute lengths)", p, nd.find(affine_increment(3.7 * x, 3.7 * r, np.zeros((2, 2)))))
+        _same_pairs(
+            name,
+            "changes when positions and radii are scaled together (pass scale_invariant=False "
+            "for a definition in absolute lengths)",
+            p,
+            nd.find(affine_increment(3.7 * x, 3.7 * r, np.zeros((2, 2)))),
+        )
 
 
 def _items_of(plugin) -> list:
@@ -341,8 +401,11 @@ def checks_for(item, references: dict | None = None, scale_invariant: dict | Non
     from gkin.analysis.items import LocalVariable, NeighbourDefinition, StrainEstimator
 
     if isinstance(item, NeighbourDefinition):
-        return partial(check_neighbour_definition, reference=(references or {}).get(item.name),
-                       scale_invariant=(scale_invariant or {}).get(item.name, True))
+        return partial(
+            check_neighbour_definition,
+            reference=(references or {}).get(item.name),
+            scale_invariant=(scale_invariant or {}).get(item.name, True),
+        )
     if isinstance(item, LocalVariable):
         return check_local_variable
     if isinstance(item, StrainEstimator):
@@ -362,8 +425,9 @@ def parametrize_with_checks(plugin, *, references: dict | None = None, scale_inv
     return pytest.mark.parametrize("item, check", cases, ids=ids)
 
 
-def synthetic_store(path, *, n_grains: int = 120, n_frames: int = 3, A=None, rotation: float = 0.02,
-                    seed: int = 0, shape: str = "disk") -> tuple[str, str]:
+def synthetic_store(
+    path, *, n_grains: int = 120, n_frames: int = 3, A=None, rotation: float = 0.02, seed: int = 0, shape: str = "disk"
+) -> tuple[str, str]:
     """Write a small valid store without running an engine; returns (path, run id).
 
     One complete run (``synthetic``-marked parameters of a Tab. I-like configuration with
@@ -389,18 +453,29 @@ def synthetic_store(path, *, n_grains: int = 120, n_frames: int = 3, A=None, rot
     grains = {"radius": r, "mass": mass, "inertia": 0.5 * mass * r**2, "shape": np.zeros(n_grains, np.int8)}
     if shape == "polygon":
         t = rng.uniform(0, np.pi / 3, n_grains)[:, None] + np.arange(6)[None, :] * np.pi / 3
-        grains.update(shape=np.ones(n_grains, np.int8), n_vertices=np.full(n_grains, 6),
-                      vertices=np.stack([r[:, None] * np.cos(t), r[:, None] * np.sin(t)], axis=-1))
+        grains.update(
+            shape=np.ones(n_grains, np.int8),
+            n_vertices=np.full(n_grains, 6),
+            vertices=np.stack([r[:, None] * np.cos(t), r[:, None] * np.sin(t)], axis=-1),
+        )
     elif shape != "disk":
         raise ValueError(f"shape = {shape!r}: must be 'disk' or 'polygon'")
     lo, hi = (x0 - r[:, None]).min(axis=0), (x0 + r[:, None]).max(axis=0)
     W0, H0 = hi - lo
     store = open_store(str(path))
     run_id = "synthetic" + f"{seed:03d}"[-3:]
-    w = store.create_run(run_id, {"params": {**cfg.physics_dict(), "synthetic": True}, "engine": "dem",
-                                  "parent": None, "error": None})
-    w.begin(grains, {"width": float(W0), "height": float(H0), "step": 0,
-                     "region": [float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])]})
+    w = store.create_run(
+        run_id, {"params": {**cfg.physics_dict(), "synthetic": True}, "engine": "dem", "parent": None, "error": None}
+    )
+    w.begin(
+        grains,
+        {
+            "width": float(W0),
+            "height": float(H0),
+            "step": 0,
+            "region": [float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])],
+        },
+    )
     pairs = delaunay_pairs(x0)
     pairs = pairs[np.linalg.norm(x0[pairs[:, 1]] - x0[pairs[:, 0]], axis=1) <= 1.35 * (r[pairs[:, 0]] + r[pairs[:, 1]])]
     for k in range(n_frames):
@@ -410,16 +485,40 @@ def synthetic_store(path, *, n_grains: int = 120, n_frames: int = 3, A=None, rot
         c = branch_contacts(x, r, pairs)
         m = len(c["pair"])
         strain = np.diag([F[0, 0] - 1.0, F[1, 1] - 1.0])
-        frame = Frame(time=float(k), step=k, axial_strain=-float(strain[1, 1]), strain=strain, stress=np.zeros((2, 2)),
-                      stress_love=np.zeros((2, 2)), walls=walls, wall_velocity=np.zeros(4), wall_force=np.zeros(4),
-                      position=x, velocity=(x0 - lo) @ A.T, rotation=k * spin, spin=spin.copy(),
-                      contacts=Contacts(pair=c["pair"], point=c["point"], normal=c["normal"], fn=np.ones(m),
-                                        ft=np.zeros(m), sliding=np.zeros(m, bool), slipping=np.zeros(m, bool),
-                                        bonded=np.zeros(m, bool)),
-                      wall_contacts=WallContacts(grain=np.zeros(0, np.int32), wall=np.zeros(0, np.int8),
-                                                 point=np.zeros((0, 2)), normal=np.zeros((0, 2)), fn=np.zeros(0),
-                                                 ft=np.zeros(0)),
-                      solver={"unbalanced_ratio": 0.0, "n_contacts": m})
+        frame = Frame(
+            time=float(k),
+            step=k,
+            axial_strain=-float(strain[1, 1]),
+            strain=strain,
+            stress=np.zeros((2, 2)),
+            stress_love=np.zeros((2, 2)),
+            walls=walls,
+            wall_velocity=np.zeros(4),
+            wall_force=np.zeros(4),
+            position=x,
+            velocity=(x0 - lo) @ A.T,
+            rotation=k * spin,
+            spin=spin.copy(),
+            contacts=Contacts(
+                pair=c["pair"],
+                point=c["point"],
+                normal=c["normal"],
+                fn=np.ones(m),
+                ft=np.zeros(m),
+                sliding=np.zeros(m, bool),
+                slipping=np.zeros(m, bool),
+                bonded=np.zeros(m, bool),
+            ),
+            wall_contacts=WallContacts(
+                grain=np.zeros(0, np.int32),
+                wall=np.zeros(0, np.int8),
+                point=np.zeros((0, 2)),
+                normal=np.zeros((0, 2)),
+                fn=np.zeros(0),
+                ft=np.zeros(0),
+            ),
+            solver={"unbalanced_ratio": 0.0, "n_contacts": m},
+        )
         w.write_frame(frame)
     w.complete(timings={"synthetic": True})
     return str(path), run_id

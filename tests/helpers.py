@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from gkin.engines.shared import grains as G
 from gkin.engines.cd import ContactDynamics
+from gkin.engines.shared import grains as G
 from gkin.engines.shared.walls import BOTTOM, FIXED, LEFT, RIGHT, TOP
 
 
@@ -13,18 +13,37 @@ from gkin.engines.shared.walls import BOTTOM, FIXED, LEFT, RIGHT, TOP
 def random_frame(n, m, k, rng) -> dict:
     """A frame in its nested dict form with random values: n grains, m contacts, 3 wall contacts."""
     return {
-        "time": 0.1 * k, "step": 10 * k, "axial_strain": 0.01 * k,
-        "strain": rng.normal(size=(2, 2)), "stress": rng.normal(size=(2, 2)), "stress_love": rng.normal(size=(2, 2)),
-        "walls": rng.normal(size=4), "wall_velocity": rng.normal(size=4), "wall_force": rng.normal(size=4),
-        "position": rng.normal(size=(n, 2)), "velocity": rng.normal(size=(n, 2)),
-        "rotation": rng.normal(size=n), "spin": rng.normal(size=n),
-        "contacts": {"pair": rng.integers(0, n, (m, 2)).astype(np.int32), "point": rng.normal(size=(m, 2)),
-                     "normal": rng.normal(size=(m, 2)), "fn": rng.normal(size=m), "ft": rng.normal(size=m),
-                     "sliding": rng.random(m) < 0.5, "slipping": rng.random(m) < 0.5,
-                     "bonded": rng.random(m) < 0.5},
-        "wall_contacts": {"grain": np.arange(3, dtype=np.int32), "wall": np.array([0, 1, 3], np.int8),
-                          "point": rng.normal(size=(3, 2)), "normal": rng.normal(size=(3, 2)),
-                          "fn": rng.normal(size=3), "ft": rng.normal(size=3)},
+        "time": 0.1 * k,
+        "step": 10 * k,
+        "axial_strain": 0.01 * k,
+        "strain": rng.normal(size=(2, 2)),
+        "stress": rng.normal(size=(2, 2)),
+        "stress_love": rng.normal(size=(2, 2)),
+        "walls": rng.normal(size=4),
+        "wall_velocity": rng.normal(size=4),
+        "wall_force": rng.normal(size=4),
+        "position": rng.normal(size=(n, 2)),
+        "velocity": rng.normal(size=(n, 2)),
+        "rotation": rng.normal(size=n),
+        "spin": rng.normal(size=n),
+        "contacts": {
+            "pair": rng.integers(0, n, (m, 2)).astype(np.int32),
+            "point": rng.normal(size=(m, 2)),
+            "normal": rng.normal(size=(m, 2)),
+            "fn": rng.normal(size=m),
+            "ft": rng.normal(size=m),
+            "sliding": rng.random(m) < 0.5,
+            "slipping": rng.random(m) < 0.5,
+            "bonded": rng.random(m) < 0.5,
+        },
+        "wall_contacts": {
+            "grain": np.arange(3, dtype=np.int32),
+            "wall": np.array([0, 1, 3], np.int8),
+            "point": rng.normal(size=(3, 2)),
+            "normal": rng.normal(size=(3, 2)),
+            "fn": rng.normal(size=3),
+            "ft": rng.normal(size=3),
+        },
         "solver": {"unbalanced_ratio": 1e-3, "n_contacts": m},
     }
 
@@ -157,9 +176,14 @@ def ctrl_c_mid_run(args, store, cwd) -> tuple[int, str]:
     import subprocess
     import sys
 
-    proc = subprocess.Popen([sys.executable, "-m", "gkin.cli", *map(str, args)], cwd=cwd, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True,
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "gkin.cli", *map(str, args)],
+        cwd=cwd,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
     wait_for(lambda: mid_run(store), 180, "a run to be executing")
     assert proc.poll() is None, "the command ended before it could be interrupted"
     proc.send_signal(signal.SIGINT)

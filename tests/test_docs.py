@@ -23,7 +23,9 @@ def test_readme_quick_start():
     block = text.split("## Quick start", 1)[1].split("```bash", 1)[1].split("```", 1)[0]
     lines = [l for l in block.strip().splitlines() if l.strip()]
     assert len(lines) == 3
-    assert "pip install" in lines[0] and lines[1].startswith("gkin sweep workflows/rotation.toml") and "pytest" in lines[2]
+    assert (
+        "pip install" in lines[0] and lines[1].startswith("gkin sweep workflows/rotation.toml") and "pytest" in lines[2]
+    )
 
 
 @pytest.mark.slow
@@ -51,12 +53,22 @@ def test_the_plugin_guide_works_from_an_empty_folder(tmp_path):
     (pkg / "my_plugin" / "__init__.py").write_text(blocks[2][1])
     (pkg / "tests" / "test_my_plugin.py").write_text(blocks[3][1])
     site = tmp_path / "site"
-    r = subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "--no-deps", "--target", str(site), str(pkg)],
-                       capture_output=True, text=True, timeout=300)
+    r = subprocess.run(
+        [sys.executable, "-m", "pip", "install", "--quiet", "--no-deps", "--target", str(site), str(pkg)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert r.returncode == 0, r.stdout + r.stderr
     env = {**os.environ, "PYTHONPATH": str(site), "GKIN_ENTRY_POINTS": "1", "COLUMNS": "200"}
-    r = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", str(pkg / "tests")],
-                       capture_output=True, text=True, env=env, cwd=tmp_path, timeout=600)
+    r = subprocess.run(
+        [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", str(pkg / "tests")],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=tmp_path,
+        timeout=600,
+    )
     assert r.returncode == 0 and "2 passed" in r.stdout, r.stdout[-3000:] + r.stderr[-3000:]
     r = subprocess.run([sys.executable, "-m", "gkin.cli", "plugins"], capture_output=True, text=True, env=env)
     assert r.returncode == 0 and "trimmed_fit" in r.stdout and "my-plugin" in r.stdout, r.stdout + r.stderr
@@ -70,12 +82,20 @@ def test_the_plugin_guide_works_from_an_empty_folder(tmp_path):
     assert any(s.get("plugin") == "my-plugin" for s in sig.values() if isinstance(s, dict)), sig
     # the report gives the plugin a section of its own
     out = tmp_path / "report"
-    r = subprocess.run([sys.executable, "-m", "gkin.cli", "report", path, "--out", str(out), "--quiet"],
-                       capture_output=True, text=True, env=env)
+    r = subprocess.run(
+        [sys.executable, "-m", "gkin.cli", "report", path, "--out", str(out), "--quiet"],
+        capture_output=True,
+        text=True,
+        env=env,
+    )
     assert r.returncode == 0, r.stdout + r.stderr
     index = (out / "index.html").read_text()
     assert "Plugin my-plugin" in index and (out / f"plugin_my-plugin_estimates_{rid}.png").is_file()
     # without the entry points the plugin's entries are not recomputed, nothing else changes
-    r = subprocess.run([sys.executable, "-m", "gkin.cli", "analyze", path], capture_output=True, text=True,
-                       env={**env, "GKIN_ENTRY_POINTS": "0"})
+    r = subprocess.run(
+        [sys.executable, "-m", "gkin.cli", "analyze", path],
+        capture_output=True,
+        text=True,
+        env={**env, "GKIN_ENTRY_POINTS": "0"},
+    )
     assert r.returncode == 0, r.stdout + r.stderr

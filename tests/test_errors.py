@@ -17,25 +17,42 @@ ROOT = Path(__file__).resolve().parents[1]
 def _gkin(*args, cwd=ROOT, env=None):
     import os
 
-    r = subprocess.run([sys.executable, "-m", "gkin.cli", *map(str, args)], capture_output=True, text=True,
-                       cwd=cwd, env={**os.environ, **(env or {})}, timeout=600)  # (a hang fails, not waits)
+    r = subprocess.run(
+        [sys.executable, "-m", "gkin.cli", *map(str, args)],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        env={**os.environ, **(env or {})},
+        timeout=600,
+    )  # (a hang fails, not waits)
     return r, [l for l in r.stderr.splitlines() if l.strip()]
 
 
-@pytest.mark.parametrize("content,message", [
-    (b"seed = 1 # \xff\xfe\n", "not UTF-8 text"),
-    (b"seed = 1\n[sample]\nd_min = 1e-300\nd_max = 1e-300\n", "d_min = 1e-300 in [sample]: must be >= 1e-06"),
-    (b"seed = 1\n[sample]\nd_min = 1e300\nd_max = 1e300\n", "d_min = 1e+300 in [sample]: must be <= 1"),
-    (b"seed = 1\n[sample]\nn_grains = 10000000\n", "n_grains = 10000000 in [sample]: needs about"),
-    # a strain the run cannot end at (it stopped at the nearest frame and called itself complete)
-    (b"[compression]\naxial_strain = 0.0124\nframe_every = 0.005\n",
-     "axial_strain = 0.0124 in [compression]: must be a whole number of frames of frame_every = 0.005 "
-     "(the nearest: 0.01 or 0.015)"),
-    (b"[compression]\naxial_strain = 0.01\nframe_every = 0.005\n[branch]\nparent = 'x'\nframe = 1\n"
-     b"increment = 0.002\n", "frame_every = 0.005 in [branch] (the parent"),
-    (b"[compression]\naxial_strain = 0.01\nframe_every = 0.005\n[branch]\nparent = 'x'\nframe = 1\n"
-     b"increment = 0.0075\nframe_every = 0.005\n", "increment = 0.0075 in [branch]: must be a whole number"),
-])
+@pytest.mark.parametrize(
+    "content,message",
+    [
+        (b"seed = 1 # \xff\xfe\n", "not UTF-8 text"),
+        (b"seed = 1\n[sample]\nd_min = 1e-300\nd_max = 1e-300\n", "d_min = 1e-300 in [sample]: must be >= 1e-06"),
+        (b"seed = 1\n[sample]\nd_min = 1e300\nd_max = 1e300\n", "d_min = 1e+300 in [sample]: must be <= 1"),
+        (b"seed = 1\n[sample]\nn_grains = 10000000\n", "n_grains = 10000000 in [sample]: needs about"),
+        # a strain the run cannot end at (it stopped at the nearest frame and called itself complete)
+        (
+            b"[compression]\naxial_strain = 0.0124\nframe_every = 0.005\n",
+            "axial_strain = 0.0124 in [compression]: must be a whole number of frames of frame_every = 0.005 "
+            "(the nearest: 0.01 or 0.015)",
+        ),
+        (
+            b"[compression]\naxial_strain = 0.01\nframe_every = 0.005\n[branch]\nparent = 'x'\nframe = 1\n"
+            b"increment = 0.002\n",
+            "frame_every = 0.005 in [branch] (the parent",
+        ),
+        (
+            b"[compression]\naxial_strain = 0.01\nframe_every = 0.005\n[branch]\nparent = 'x'\nframe = 1\n"
+            b"increment = 0.0075\nframe_every = 0.005\n",
+            "increment = 0.0075 in [branch]: must be a whole number",
+        ),
+    ],
+)
 def test_bad_run_config_is_one_line_and_writes_nothing(content, message, tmp_path):
     cfg = tmp_path / "c.toml"
     cfg.write_bytes(content)
@@ -56,8 +73,11 @@ def test_a_branch_past_the_end_of_strain_is_one_line_and_writes_nothing(small_st
     last = gkin.open(path).run(rid).n_frames - 1
     r, lines = _gkin("run", "--store", path, "--branch", f"{rid}:{last}", "--increment", "0.95", "--quiet")
     assert r.returncode == 2 and len(lines) == 1, r.stderr
-    assert re.search(rf"increment = 0.95 in \[branch\]: the parent's frame {last} is at axial strain 0.08\d*, so "
-                     r"the branch would end at 1.03\d*; it must end below 1", lines[0]), lines
+    assert re.search(
+        rf"increment = 0.95 in \[branch\]: the parent's frame {last} is at axial strain 0.08\d*, so "
+        r"the branch would end at 1.03\d*; it must end below 1",
+        lines[0],
+    ), lines
     assert gkin.open(path).run_ids() == before
 
 
@@ -76,10 +96,14 @@ def test_unreachable_scheduler_is_one_line_and_writes_nothing(address, tmp_path)
 
 
 BAD_PLUGINS = {
-    "misspelt": ("import gkin.analysis\n@gkin.analysis.hookimpl\ndef gkin_run_analysis():\n    return []\n",
-                 "unknown hook 'gkin_run_analysis'"),
-    "not_items": ("import gkin.analysis\n@gkin.analysis.hookimpl\ndef gkin_run_analyses():\n    return [42]\n",
-                  "returned 42, not a RunAnalysis"),
+    "misspelt": (
+        "import gkin.analysis\n@gkin.analysis.hookimpl\ndef gkin_run_analysis():\n    return []\n",
+        "unknown hook 'gkin_run_analysis'",
+    ),
+    "not_items": (
+        "import gkin.analysis\n@gkin.analysis.hookimpl\ndef gkin_run_analyses():\n    return [42]\n",
+        "returned 42, not a RunAnalysis",
+    ),
     "raising": ("raise RuntimeError('boom')\n", "raised on import (RuntimeError: boom)"),
 }
 
@@ -93,20 +117,31 @@ def test_bad_plugin_module_is_one_line(name, small_store, tmp_path):
     assert r.returncode == 2 and len(lines) == 1 and message in lines[0], r.stderr
 
 
-@pytest.mark.parametrize("args, message", [
-    (["--workers", "-1"], "workers = -1: must be >= 1"),  # (it hung)
-    (["--workers", "0"], "workers = 0: must be >= 1"),
-    (["--strain-window", "0.003"], "strain_window = 0.003: run {rid} stores a frame every 0.005 of axial strain; "
-                                   "the window must be a whole number of them"),
-    (["--strain-window", "0.5"], "strain_window = 0.5: longer than every run (the longest covers 0.08 of axial "
-                                 "strain): no increment to evaluate"),
-], ids=["workers-negative", "workers-zero", "window-not-frames", "window-too-long"])
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--workers", "-1"], "workers = -1: must be >= 1"),  # (it hung)
+        (["--workers", "0"], "workers = 0: must be >= 1"),
+        (
+            ["--strain-window", "0.003"],
+            "strain_window = 0.003: run {rid} stores a frame every 0.005 of axial strain; "
+            "the window must be a whole number of them",
+        ),
+        (
+            ["--strain-window", "0.5"],
+            "strain_window = 0.5: longer than every run (the longest covers 0.08 of axial "
+            "strain): no increment to evaluate",
+        ),
+    ],
+    ids=["workers-negative", "workers-zero", "window-not-frames", "window-too-long"],
+)
 def test_bad_analyze_options_are_one_line_and_write_nothing(small_store, args, message):
     import gkin
 
     path, rid = small_store
-    before = sorted(gkin.open(path).run(rid).g["analysis"].group_keys()) if "analysis" in gkin.open(path).run(rid).g \
-        else []
+    before = (
+        sorted(gkin.open(path).run(rid).g["analysis"].group_keys()) if "analysis" in gkin.open(path).run(rid).g else []
+    )
     r, lines = _gkin("analyze", path, *args)
     assert r.returncode == 2 and len(lines) == 1 and message.format(rid=rid) in lines[0], r.stderr
     run = gkin.open(path).run(rid)
@@ -144,8 +179,10 @@ def test_a_run_that_cannot_consolidate_is_one_line_and_recorded(tmp_path):
     import gkin
 
     cfg = tmp_path / "c.toml"
-    cfg.write_text("seed = 7\n[sample]\nn_grains = 150\n[consolidation]\nmax_steps = 1\ncheck_every = 1\n"
-                   "[compression]\naxial_strain = 0.005\nframe_every = 0.005\n")
+    cfg.write_text(
+        "seed = 7\n[sample]\nn_grains = 150\n[consolidation]\nmax_steps = 1\ncheck_every = 1\n"
+        "[compression]\naxial_strain = 0.005\nframe_every = 0.005\n"
+    )
     store = tmp_path / "s.zarr"
     r, lines = _gkin("run", cfg, "--store", store, "--quiet")
     assert r.returncode == 1 and len(lines) == 1 and "run failed:" in lines[0] and "Traceback" not in r.stderr, r.stderr
@@ -162,8 +199,11 @@ def test_a_foreign_zarr_store_is_refused_and_left_untouched(tmp_path):
     runs = g.require_group("runs").require_group("abc")
     runs.attrs["status"] = "complete"
     before = sorted((p.relative_to(store), p.read_bytes()) for p in store.rglob("*") if p.is_file())
-    for cmd in (["analyze", store], ["sweep", ROOT / "workflows" / "quick.toml", "--store", store, "--quiet"],
-                ["show", store]):
+    for cmd in (
+        ["analyze", store],
+        ["sweep", ROOT / "workflows" / "quick.toml", "--store", store, "--quiet"],
+        ["show", store],
+    ):
         r, lines = _gkin(*cmd)
         assert r.returncode == 2 and len(lines) == 1 and "not made by gkin" in lines[0], (cmd, r.stderr)
     after = sorted((p.relative_to(store), p.read_bytes()) for p in store.rglob("*") if p.is_file())
@@ -221,16 +261,21 @@ def test_a_read_only_store_is_one_line_before_any_worker_starts(tmp_path):
     ro = tmp_path / "ro.zarr"
     for seed in (1, 2):
         testing.synthetic_store(ro, n_grains=40, n_frames=2, seed=seed)
-    mounted = subprocess.run(["mount", "--bind", str(ro), str(ro)], capture_output=True).returncode == 0 and \
-        subprocess.run(["mount", "-o", "remount,bind,ro", str(ro)], capture_output=True).returncode == 0
+    mounted = (
+        subprocess.run(["mount", "--bind", str(ro), str(ro)], capture_output=True).returncode == 0
+        and subprocess.run(["mount", "-o", "remount,bind,ro", str(ro)], capture_output=True).returncode == 0
+    )
     try:
         if not mounted or (ro / "zarr.json").stat() is None or _writable(ro):
             pytest.skip("no read-only bind mount here")
-        for args in (["analyze", ro, "--workers", "2"], ["run", ROOT / "configs" / "small.toml", "--store", ro,
-                                                         "--quiet"]):
+        for args in (
+            ["analyze", ro, "--workers", "2"],
+            ["run", ROOT / "configs" / "small.toml", "--store", ro, "--quiet"],
+        ):
             r, lines = _gkin(*args)
-            assert r.returncode == 1 and lines == [f"gkin: error: store = {str(ro)!r}: Read-only file system "
-                                                   f"({ro})"], r.stderr
+            assert r.returncode == 1 and lines == [f"gkin: error: store = {str(ro)!r}: Read-only file system ({ro})"], (
+                r.stderr
+            )
     finally:
         if mounted or _is_mount(ro):
             subprocess.run(["umount", str(ro)], capture_output=True)

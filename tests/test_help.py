@@ -26,13 +26,28 @@ def _check(out: subprocess.CompletedProcess) -> str:
 @pytest.mark.parametrize("cmd", [None, *COMMANDS], ids=["gkin", *COMMANDS])
 def test_command_help(cmd):
     args = [sys.executable, "-m", "gkin.cli", *([cmd] if cmd else []), "--help"]
-    text = _check(subprocess.run(args, capture_output=True, text=True, cwd=ROOT, timeout=120,
-                                 env={"COLUMNS": "100", "PATH": str(Path(sys.executable).parent)}))
+    text = _check(
+        subprocess.run(
+            args,
+            capture_output=True,
+            text=True,
+            cwd=ROOT,
+            timeout=120,
+            env={"COLUMNS": "100", "PATH": str(Path(sys.executable).parent)},
+        )
+    )
     if cmd:
         assert cmd in text
 
 
 @pytest.mark.parametrize("script", BENCHMARKS, ids=BENCHMARKS)
 def test_benchmark_help(script):
-    _check(subprocess.run([sys.executable, str(ROOT / "benchmarks" / script), "--help"], capture_output=True,
-                          text=True, cwd=ROOT, timeout=120))
+    _check(
+        subprocess.run(
+            [sys.executable, str(ROOT / "benchmarks" / script), "--help"],
+            capture_output=True,
+            text=True,
+            cwd=ROOT,
+            timeout=120,
+        )
+    )

@@ -18,8 +18,9 @@ LINT = str(Path(sys.executable).with_name("lint-imports"))
 
 
 def _lint(cwd: Path, config: Path, env=None) -> subprocess.CompletedProcess:
-    return subprocess.run([LINT, "--no-cache", "--config", str(config)], cwd=cwd, capture_output=True, text=True,
-                          timeout=300, env=env)
+    return subprocess.run(
+        [LINT, "--no-cache", "--config", str(config)], cwd=cwd, capture_output=True, text=True, timeout=300, env=env
+    )
 
 
 def test_no_module_imports_upward():
@@ -33,7 +34,9 @@ def test_the_contract_catches_a_function_level_upward_import(tmp_path):
     pkg = tmp_path / "src"
     shutil.copytree(ROOT / "gkin", pkg / "gkin", ignore=shutil.ignore_patterns("__pycache__"))
     store = pkg / "gkin" / "store" / "arrays.py"
-    store.write_text(store.read_text() + "\n\ndef _sneaky():\n    from gkin.analysis import increment\n    return increment\n")
+    store.write_text(
+        store.read_text() + "\n\ndef _sneaky():\n    from gkin.analysis import increment\n    return increment\n"
+    )
     cfg = tmp_path / "pyproject.toml"
     cfg.write_text((ROOT / "pyproject.toml").read_text())
     out = _lint(pkg, cfg, env={"PYTHONPATH": str(pkg), "PATH": str(Path(sys.executable).parent)})
@@ -72,8 +75,9 @@ def test_the_engines_import_without_the_store_or_the_scheduler():
     """A machine that only steps grains (the GPU kit, benchmarks/gpu/: taichi, numpy, scipy and
     nothing else) imports gkin, its configuration and both engines: none of them pulls in zarr,
     dask, pluggy, matplotlib or typer; only ``gkin.open`` (the store) asks for zarr, when used."""
-    out = subprocess.run([sys.executable, "-c", _ENGINES_ALONE, ",".join(BLOCKED)], capture_output=True,
-                         text=True, timeout=300, cwd=ROOT)
+    out = subprocess.run(
+        [sys.executable, "-c", _ENGINES_ALONE, ",".join(BLOCKED)], capture_output=True, text=True, timeout=300, cwd=ROOT
+    )
     assert out.returncode == 0, out.stderr[-3000:]
     assert "LOADED \n" in out.stdout, out.stdout
     assert "OPEN zarr" in out.stdout and "not installed" in out.stdout, out.stdout

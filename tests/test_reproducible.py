@@ -48,18 +48,30 @@ import pytest
 import zarr
 
 from gkin.core import config
-
-from gkin.study import execute
 from gkin.store.integrity import content_digest
+from gkin.study import execute
 
 CASES = {
-    "dem": ({"seed": 5, "sample": {"n_grains": 150}, "consolidation": {"equilibrium_ratio": 5e-3},
-             "compression": {"velocity": 0.05, "axial_strain": 0.01, "frame_every": 0.005}},
-            "b73cce634e7dcafa7cceb065ecd562c6870ed4252d68a52c90928f09637a4285"),
-    "cd-polygons": ({"engine": "cd", "seed": 4, "sample": {"n_grains": 120, "shape": "polygon"}, "cd": {"dt": 5e-5},
-                     "consolidation": {"check_every": 500},
-                     "compression": {"velocity": 0.05, "axial_strain": 0.006, "frame_every": 0.003}},
-                    "ad68eb57bea2c600329f5bed8b976c58dd0386c159075de254f0c34b53776f1b"),
+    "dem": (
+        {
+            "seed": 5,
+            "sample": {"n_grains": 150},
+            "consolidation": {"equilibrium_ratio": 5e-3},
+            "compression": {"velocity": 0.05, "axial_strain": 0.01, "frame_every": 0.005},
+        },
+        "b73cce634e7dcafa7cceb065ecd562c6870ed4252d68a52c90928f09637a4285",
+    ),
+    "cd-polygons": (
+        {
+            "engine": "cd",
+            "seed": 4,
+            "sample": {"n_grains": 120, "shape": "polygon"},
+            "cd": {"dt": 5e-5},
+            "consolidation": {"check_every": 500},
+            "compression": {"velocity": 0.05, "axial_strain": 0.006, "frame_every": 0.003},
+        },
+        "ad68eb57bea2c600329f5bed8b976c58dd0386c159075de254f0c34b53776f1b",
+    ),
 }
 # where the digests were computed (the previous ones were the same on both of these machines)
 RECORDED_ON = ({"machine": "x86_64", "cpu_flags": ("avx2", "fma"), "taichi": "1.7.4"},)

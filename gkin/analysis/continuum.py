@@ -125,14 +125,17 @@ def curve_discrepancy(run, d, components=("normal", "shear"), reference: str = R
     pred = {c: mean_per_strain(run, d, f"uniform_{c}_mean", reference) for c in ("normal", "shear")}
     if pred["normal"] is None:
         return float("nan")
-    local = {"count": np.asarray(d["local_count"]).sum(axis=0),
-             "normal_mean": mean_per_strain(run, d, "local_normal_mean"),
-             "shear_mean": mean_per_strain(run, d, "local_shear_mean")}
+    local = {
+        "count": np.asarray(d["local_count"]).sum(axis=0),
+        "normal_mean": mean_per_strain(run, d, "local_normal_mean"),
+        "shear_mean": mean_per_strain(run, d, "local_shear_mean"),
+    }
     return discrepancy(local, pred, components)
 
 
-def by_neighbours(run, components=("normal", "shear"), reference: str = REFERENCE,
-                  variable: str = "centres") -> dict[str, float]:
+def by_neighbours(
+    run, components=("normal", "shear"), reference: str = REFERENCE, variable: str = "centres"
+) -> dict[str, float]:
     """{neighbour definition: D} of every stored 'neighbours/``variable``' entry."""
     key = ("by_neighbours", tuple(components), reference, variable)
     c = _cache(run)
@@ -150,8 +153,9 @@ def by_neighbours(run, components=("normal", "shear"), reference: str = REFERENC
     return dict(out)
 
 
-def versus_distance(run, components=("normal", "shear"), reference: str = REFERENCE,
-                    kind: str = "radius") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def versus_distance(
+    run, components=("normal", "shear"), reference: str = REFERENCE, kind: str = "radius"
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(lo, hi, D) of the centres' ``radius(c)`` (cumulative: lo = 0, hi = c) or ``shell(lo,hi)``
     entries, in units of D_m, sorted by hi."""
     pts = []

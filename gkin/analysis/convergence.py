@@ -80,7 +80,7 @@ def curves_per_unit_strain(run, window: int, span: int, bins: int = 36) -> dict[
 
 def _rms_distance(a, b, scale) -> float:
     ok = np.isfinite(a) & np.isfinite(b)
-    den = np.sqrt(np.mean(scale ** 2)) if np.all(np.isfinite(scale)) else np.nan
+    den = np.sqrt(np.mean(scale**2)) if np.all(np.isfinite(scale)) else np.nan
     return float(np.sqrt(np.mean((a[ok] - b[ok]) ** 2)) / den) if ok.any() and den > 0 else float("nan")
 
 
@@ -109,7 +109,7 @@ def increment_convergence(run, windows=(1, 5, 25), bins: int = 36) -> dict:
     for j, w in enumerate(windows):
         if w not in fit:
             continue
-        size[j] = float(np.mean(ea[w:span + 1:w] - ea[0:span + 1 - w:w]))
+        size[j] = float(np.mean(ea[w : span + 1 : w] - ea[0 : span + 1 - w : w]))
         c = curves_per_unit_strain(run, w, span, bins)
         for i, form in enumerate(FORMS):
             normal[i, j], shear[i, j] = c[form]
@@ -120,20 +120,32 @@ def increment_convergence(run, windows=(1, 5, 25), bins: int = 36) -> dict:
     diff_s = np.array([[_rms_distance(shear[i, j], shear[i, 0], cont[1]) for j in range(W)] for i in F])
     gap_n = np.array([_rms_distance(normal[i, 0], normal[0, 0], cont[0]) for i in F])
     gap_s = np.array([_rms_distance(shear[i, 0], shear[0, 0], cont[1]) for i in F])
-    return {"orientation_deg": (("bin",), bin_centres(bins)), "windows": (("window",), np.asarray(windows, np.int64)),
-            "forms": ((), ",".join(FORMS)),  # the order of the 'form' axis
-            "increment_strain": (("window",), size),
-            "normal_per_strain": (("form", "window", "bin"), normal),
-            "shear_per_strain": (("form", "window", "bin"), shear),
-            "difference_normal": (("form", "window"), diff_n), "difference_shear": (("form", "window"), diff_s),
-            "form_gap_normal": (("form",), gap_n), "form_gap_shear": (("form",), gap_s),
-            "continuum_normal": (("bin",), cont[0]), "continuum_shear": (("bin",), cont[1]),
-            "span_frames": ((), np.int64(span))}
+    return {
+        "orientation_deg": (("bin",), bin_centres(bins)),
+        "windows": (("window",), np.asarray(windows, np.int64)),
+        "forms": ((), ",".join(FORMS)),  # the order of the 'form' axis
+        "increment_strain": (("window",), size),
+        "normal_per_strain": (("form", "window", "bin"), normal),
+        "shear_per_strain": (("form", "window", "bin"), shear),
+        "difference_normal": (("form", "window"), diff_n),
+        "difference_shear": (("form", "window"), diff_s),
+        "form_gap_normal": (("form",), gap_n),
+        "form_gap_shear": (("form",), gap_s),
+        "continuum_normal": (("bin",), cont[0]),
+        "continuum_shear": (("bin",), cont[1]),
+        "span_frames": ((), np.int64(span)),
+    }
 
 
 @hookimpl
 def gkin_run_analyses():
-    return [RunAnalysis("increment_convergence", increment_convergence, params={"windows": [1, 5, 25], "bins": 36},
-                        version="5",  # 5: per unit ΔH/H_a; 4: windows that do not nest tile one span
-                        doc="contact-point curves per unit axial strain at several increment sizes; "
-                            "exact, first-order and rate forms of eq. 1")]
+    return [
+        RunAnalysis(
+            "increment_convergence",
+            increment_convergence,
+            params={"windows": [1, 5, 25], "bins": 36},
+            version="5",  # 5: per unit ΔH/H_a; 4: windows that do not nest tile one span
+            doc="contact-point curves per unit axial strain at several increment sizes; "
+            "exact, first-order and rate forms of eq. 1",
+        )
+    ]

@@ -77,8 +77,10 @@ class Branches:
         self.count = np.bincount(self.idx, minlength=bins).astype(float)
         c, s = self.n[:, 0], self.n[:, 1]
         with np.errstate(invalid="ignore", divide="ignore"):
-            self.c2, self.s2, self.sc = (np.where(self.count > 0, np.bincount(self.idx, weights=w, minlength=bins)
-                                                  / self.count, np.nan) for w in (c * c, s * s, s * c))
+            self.c2, self.s2, self.sc = (
+                np.where(self.count > 0, np.bincount(self.idx, weights=w, minlength=bins) / self.count, np.nan)
+                for w in (c * c, s * s, s * c)
+            )
 
     def distribution(self, dl) -> dict[str, np.ndarray]:
         """:func:`orientation_distribution` of the local variables ``dl`` of these branches."""
@@ -87,16 +89,24 @@ class Branches:
         shear = np.sum(dl * self.t, axis=1) / self.length
         count, nm, ns = _binned(self.idx, normal, self.bins)
         _, sm, ss = _binned(self.idx, shear, self.bins)
-        return {"orientation_deg": bin_centres(self.bins), "count": count, "normal_mean": nm, "normal_std": ns,
-                "shear_mean": sm, "shear_std": ss}
+        return {
+            "orientation_deg": bin_centres(self.bins),
+            "count": count,
+            "normal_mean": nm,
+            "normal_std": ns,
+            "shear_mean": sm,
+            "shear_std": ss,
+        }
 
     def prediction(self, grad) -> dict[str, np.ndarray]:
         """The bin means of the affine prediction δa l (:func:`prediction_curves`): per pair
         n·δa·n = a_xx c² + (a_xy + a_yx) s c + a_yy s² and t·δa·n = a_yx c² − a_xy s² + (a_yy − a_xx) s c,
         so their bin means are those of c², s², s c, combined."""
         a = np.asarray(grad, dtype=float)
-        return {"normal": a[0, 0] * self.c2 + (a[0, 1] + a[1, 0]) * self.sc + a[1, 1] * self.s2,
-                "shear": a[1, 0] * self.c2 - a[0, 1] * self.s2 + (a[1, 1] - a[0, 0]) * self.sc}
+        return {
+            "normal": a[0, 0] * self.c2 + (a[0, 1] + a[1, 0]) * self.sc + a[1, 1] * self.s2,
+            "shear": a[1, 0] * self.c2 - a[0, 1] * self.s2 + (a[1, 1] - a[0, 0]) * self.sc,
+        }
 
 
 def orientation_distribution(l, dl, bins: int = 36) -> dict[str, np.ndarray]:

@@ -42,8 +42,13 @@ BOOTSTRAP = 2000
 BOOTSTRAP_SEED = 0
 LEVEL = 0.95
 AT_STRAIN = 0.2
-CURVE_COMBOS = ("contact/contact_point_rate", "contact/contact_point_linear", "contact/centres",
-                "radius(c=2.3)/centres", "contact/contact_point")
+CURVE_COMBOS = (
+    "contact/contact_point_rate",
+    "contact/contact_point_linear",
+    "contact/centres",
+    "radius(c=2.3)/centres",
+    "contact/contact_point",
+)
 REFERENCES = ("boundary", "sample", "interior")
 
 
@@ -150,9 +155,17 @@ def summary(run) -> dict:
                         arr[i] = d
             out[f"discrepancy_{kind}"] = (("reference", kind), arr)
         for var in ("centres", "contact_point_rate"):
-            out[f"discrepancy_contact_{var}"] = (("reference",), np.array([
-                continuum.by_neighbours(run, ("normal",), ref, var).get("contact", np.nan) if ref in refs else np.nan
-                for ref in REFERENCES]))
+            out[f"discrepancy_contact_{var}"] = (
+                ("reference",),
+                np.array(
+                    [
+                        continuum.by_neighbours(run, ("normal",), ref, var).get("contact", np.nan)
+                        if ref in refs
+                        else np.nan
+                        for ref in REFERENCES
+                    ]
+                ),
+            )
     present = set(continuum.distribution_entries(run))
     combos = [c for c in CURVE_COMBOS if c in present]
     if combos:
@@ -165,13 +178,25 @@ def summary(run) -> dict:
             out[f"strain_{k}"] = (("combo", "bin"), np.array(curves[k]))
         d = continuum.entry(run, f"distribution/{combos[0]}")
         for k in ("normal", "shear"):
-            out[f"continuum_{k}"] = (("reference", "bin"), np.array([
-                continuum.mean_per_strain(run, d, f"continuum_{k}", ref) if ref in continuum.references(d)
-                else np.full(len(d["orientation_deg"]), np.nan) for ref in REFERENCES]))
+            out[f"continuum_{k}"] = (
+                ("reference", "bin"),
+                np.array(
+                    [
+                        continuum.mean_per_strain(run, d, f"continuum_{k}", ref)
+                        if ref in continuum.references(d)
+                        else np.full(len(d["orientation_deg"]), np.nan)
+                        for ref in REFERENCES
+                    ]
+                ),
+            )
         out["orientation_deg"] = (("bin",), np.asarray(d["orientation_deg"]))
         out["combos"] = ((), ",".join(combos))
-        out["shear_ratio"] = ((), float(np.nanmean(continuum.shear_ratio(run, "sample")))
-                              if continuum.shear_ratio(run, "sample") is not None else float("nan"))
+        out["shear_ratio"] = (
+            (),
+            float(np.nanmean(continuum.shear_ratio(run, "sample")))
+            if continuum.shear_ratio(run, "sample") is not None
+            else float("nan"),
+        )
     sl = continuum.entry(run, "run/sliding")
     if sl is not None and run.n_frames > 1:
         th = np.asarray(sl["orientation_deg"])
@@ -193,8 +218,10 @@ def summary(run) -> dict:
         present_c = np.asarray(cc["contacts"]).mean(axis=0)
         with np.errstate(invalid="ignore", divide="ignore"):
             for k in ("lost", "created"):
-                out[f"{k}_rate"] = (("bin",), np.where(present_c > 0, np.asarray(cc[k]).sum(axis=0) / present_c, np.nan)
-                                    / span)
+                out[f"{k}_rate"] = (
+                    ("bin",),
+                    np.where(present_c > 0, np.asarray(cc[k]).sum(axis=0) / present_c, np.nan) / span,
+                )
     return out
 
 
@@ -236,6 +263,7 @@ def _follows(hi, threshold=continuum.THRESHOLD):
     def stat(d):  # from which radius the mean curve stays within the threshold
         f = continuum.follows_from(hi, nanmean0(d), threshold)
         return np.inf if f is None else f  # never within the radii stored: beyond the largest
+
     return stat
 
 
@@ -295,7 +323,12 @@ def evaluate_ensemble(store_path: str, ensemble) -> list[dict]:
     store = open_store(store_path)
     members = ensemble.members
     paths = _member_paths(members)
-    base = {"version": VERSION, "members": [r.id for r in members], "level": LEVEL, "bootstrap": [BOOTSTRAP, BOOTSTRAP_SEED]}
+    base = {
+        "version": VERSION,
+        "members": [r.id for r in members],
+        "level": LEVEL,
+        "bootstrap": [BOOTSTRAP, BOOTSTRAP_SEED],
+    }
     entries = [("summary", paths), ("bootstrap", paths)] + [(p, [p]) for p in paths if p.startswith("run/")]
     g = store.ensemble_group(ensemble.key)
     g.attrs.update({"key": ensemble.key, "members": [r.id for r in members]})

@@ -81,8 +81,10 @@ def best_fit(l, dl) -> np.ndarray:
         raise ValueError(f"best_fit: needs at least 2 non-parallel branches, got {len(l)}")
     cond = condition_number(l)
     if not cond <= MAX_CONDITION:
-        raise ValueError(f"best_fit: the {len(l)} branches are nearly collinear (condition number of "
-                         f"Σ l⊗l = {cond:.2g} > {MAX_CONDITION:g}): the fit is undetermined")
+        raise ValueError(
+            f"best_fit: the {len(l)} branches are nearly collinear (condition number of "
+            f"Σ l⊗l = {cond:.2g} > {MAX_CONDITION:g}): the fit is undetermined"
+        )
     H = l.T @ l
     B = dl.T @ l
     return np.linalg.solve(H.T, B.T).T  # B H⁻¹
@@ -184,18 +186,39 @@ def bagi(positions, displacements, radii=None) -> np.ndarray:
 def gkin_strain_estimators():
     return [
         StrainEstimator("best_fit", pairs=best_fit, doc="eqs. 2–6: least-squares fit of δa to δl"),
-        StrainEstimator("isotropic", pairs=isotropic, affine_error=0.1,
-                        doc="eq. 7, l₀² = mean squared branch length: exact on isotropic fabrics only"),
-        StrainEstimator("boundary", frame=boundary, diagonal_only=True,
-                        doc="from the walls: diag(ΔW/W, ΔH/H) (the paper's continuum reference)"),
-        StrainEstimator("sample", frame=sample,
-                        doc="least-squares affine fit of every centre's displacement (full tensor: a reference)"),
-        StrainEstimator("interior", frame=interior,
-                        doc="the same fit over the grains farther than 2 D_max from every wall (a reference)"),
-        StrainEstimator("bagi", frame=lambda inc: bagi(inc.position, inc.displacement, inc.radius), version="2",
-                        doc="Bagi 1996: area average over the local arrays (Delaunay, slivers out)"),
-        StrainEstimator("local_array", frame=lambda inc: bagi(inc.position, inc.displacement, inc.radius),
-                        per_triangle=lambda inc: triangle_gradients(inc.position, inc.displacement, inc.radius),
-                        version="3",  # 3: its triangles' grains and gradients stored too
-                        doc="Section 3.4: strain of each local array; value = their area-weighted mean"),
+        StrainEstimator(
+            "isotropic",
+            pairs=isotropic,
+            affine_error=0.1,
+            doc="eq. 7, l₀² = mean squared branch length: exact on isotropic fabrics only",
+        ),
+        StrainEstimator(
+            "boundary",
+            frame=boundary,
+            diagonal_only=True,
+            doc="from the walls: diag(ΔW/W, ΔH/H) (the paper's continuum reference)",
+        ),
+        StrainEstimator(
+            "sample",
+            frame=sample,
+            doc="least-squares affine fit of every centre's displacement (full tensor: a reference)",
+        ),
+        StrainEstimator(
+            "interior",
+            frame=interior,
+            doc="the same fit over the grains farther than 2 D_max from every wall (a reference)",
+        ),
+        StrainEstimator(
+            "bagi",
+            frame=lambda inc: bagi(inc.position, inc.displacement, inc.radius),
+            version="2",
+            doc="Bagi 1996: area average over the local arrays (Delaunay, slivers out)",
+        ),
+        StrainEstimator(
+            "local_array",
+            frame=lambda inc: bagi(inc.position, inc.displacement, inc.radius),
+            per_triangle=lambda inc: triangle_gradients(inc.position, inc.displacement, inc.radius),
+            version="3",  # 3: its triangles' grains and gradients stored too
+            doc="Section 3.4: strain of each local array; value = their area-weighted mean",
+        ),
     ]

@@ -32,8 +32,8 @@ from __future__ import annotations
 import json
 import time
 import traceback
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
@@ -135,12 +135,16 @@ def check_strain_window(strain_window: float | None, runs: dict[str, dict], wher
         fe, _ = frame_spacing(params)
         n = strain_window / fe
         if abs(n - round(n)) > 1e-6 * max(1.0, n) or round(n) < 1:
-            raise ConfigError(f"strain_window = {strain_window!r}{where}: run {rid} stores a frame every {fe:g} of "
-                              f"axial strain; the window must be a whole number of them")
+            raise ConfigError(
+                f"strain_window = {strain_window!r}{where}: run {rid} stores a frame every {fe:g} of "
+                f"axial strain; the window must be a whole number of them"
+            )
     longest = max(frame_spacing(p)[1] for p in runs.values())
     if strain_window > longest * (1 + 1e-9):
-        raise ConfigError(f"strain_window = {strain_window!r}{where}: longer than every run (the longest covers "
-                          f"{longest:g} of axial strain): no increment to evaluate")
+        raise ConfigError(
+            f"strain_window = {strain_window!r}{where}: longer than every run (the longest covers "
+            f"{longest:g} of axial strain): no increment to evaluate"
+        )
 
 
 def increments_of(run, strain_window: float | None = None) -> list[tuple[int, int]]:
@@ -166,8 +170,9 @@ def select(regs, plugins=None) -> list:
     known = {r.label for r in regs} | {getattr(r.item, "name", r.label) for r in regs} | {r.plugin for r in regs}
     for p in plugins:
         if p not in known:
-            raise plugins_mod.PluginError(f"plugin = {p!r}: no such plugin or analysis "
-                                          f"(registered: {', '.join(sorted({r.label for r in regs}))})")
+            raise plugins_mod.PluginError(
+                f"plugin = {p!r}: no such plugin or analysis (registered: {', '.join(sorted({r.label for r in regs}))})"
+            )
     keep = set(plugins)
     chosen = [r for r in regs if {r.label, getattr(r.item, "name", ""), r.plugin} & keep]
     kinds = {r.kind for r in chosen}
@@ -180,7 +185,8 @@ def select(regs, plugins=None) -> list:
             if not any(n.kind == "neighbours" and n.item.contacts for n in chosen):
                 raise plugins_mod.PluginError(
                     f"variable = {v.label!r}: defined on contact pairs only, but no contact neighbour "
-                    f"definition is selected (add 'contact')")
+                    f"definition is selected (add 'contact')"
+                )
     for name in REFERENCES:
         if not any(r.kind == "estimator" and r.label == name for r in chosen):
             chosen += [r for r in regs if r.kind == "estimator" and r.label == name]
@@ -207,13 +213,23 @@ def _against_references(ctx, refs, br, d, bins) -> dict:
             continue
         c = dist_mod.continuum_curves(g, bins)
         u = br.prediction(g)
-        curves["cn"][i], curves["cs"][i], curves["un"][i], curves["us"][i] = c["normal"], c["shear"], u["normal"], u["shear"]
+        curves["cn"][i], curves["cs"][i], curves["un"][i], curves["us"][i] = (
+            c["normal"],
+            c["shear"],
+            u["normal"],
+            u["shear"],
+        )
         disc[i] = dist_mod.discrepancy(d, u)
         disc_n[i] = dist_mod.discrepancy(d, u, ("normal",))
     dims = ("reference", "bin")
-    return {"continuum_normal": (dims, curves["cn"]), "continuum_shear": (dims, curves["cs"]),
-            "uniform_normal_mean": (dims, curves["un"]), "uniform_shear_mean": (dims, curves["us"]),
-            "discrepancy": (("reference",), disc), "discrepancy_normal": (("reference",), disc_n)}
+    return {
+        "continuum_normal": (dims, curves["cn"]),
+        "continuum_shear": (dims, curves["cs"]),
+        "uniform_normal_mean": (dims, curves["un"]),
+        "uniform_shear_mean": (dims, curves["us"]),
+        "discrepancy": (("reference",), disc),
+        "discrepancy_normal": (("reference",), disc_n),
+    }
 
 
 def entries_for(regs, bins: int = 36) -> list[Entry]:
@@ -234,8 +250,10 @@ def entries_for(regs, bins: int = 36) -> list[Entry]:
             def distribution(ctx, nd=nd, var=var):
                 br = ctx.branch_geometry(nd)
                 d = br.distribution(ctx.dl(nd, var))
-                res = {f"local_{k}": (("bin",), d[k]) for k in
-                       ("count", "normal_mean", "normal_std", "shear_mean", "shear_std")}
+                res = {
+                    f"local_{k}": (("bin",), d[k])
+                    for k in ("count", "normal_mean", "normal_std", "shear_mean", "shear_std")
+                }
                 res["pairs"] = ((), np.int64(len(br.length)))
                 if refs:
                     res.update(_against_references(ctx, refs, br, d, bins))
@@ -246,20 +264,23 @@ def entries_for(regs, bins: int = 36) -> list[Entry]:
             # (was: from the curves at the bin centres; then the boundary alone, with δε l)
             sig["discrepancy"] = "from each reference's affine prediction δa l binned over the same pairs"
 
-            def whole(ctx, labels=",".join(r.label for r in refs)):
+            def whole(ctx, labels=",".join(r.label for r in refs)):  # noqa: B008 (bound at definition)
                 return {"orientation_deg": (("bin",), centres_deg), "references": ((), labels)}
 
             out.append(Entry(f"distribution/{nd.label}/{var.label}", sig, per_increment=distribution, whole=whole))
             for est in (e for e in pair_ests if e.item.takes(nd.item, var.item)):
+
                 def estimate(ctx, nd=nd, var=var, est=est):
                     p = ctx.pairs(nd)
                     if len(p) == 0:  # no pair at this increment (an empty shell): undefined, not an error
                         return _gradient_result(np.full((2, 2), np.nan))
                     return _gradient_result(est.item.from_pairs(ctx.inc.branches(p), ctx.dl(nd, var)))
 
-                out.append(Entry(f"estimate/{nd.label}/{var.label}/{est.label}", _sig(nd, var, est),
-                                 per_increment=estimate))
+                out.append(
+                    Entry(f"estimate/{nd.label}/{var.label}/{est.label}", _sig(nd, var, est), per_increment=estimate)
+                )
     for est in frame_ests:
+
         def frame_estimate(ctx, est=est):
             res = _gradient_result(ctx.frame_grad(est))
             if est.item.per_grain is not None:
@@ -280,8 +301,11 @@ def entries_for(regs, bins: int = 36) -> list[Entry]:
 
 
 def run_entries(regs) -> list[Entry]:
-    return [Entry(f"run/{ra.label}", _sig(ra), whole=lambda ctx, ra=ra: ra.item.evaluate(ctx.run))
-            for ra in regs if ra.kind == "run_analysis"]
+    return [
+        Entry(f"run/{ra.label}", _sig(ra), whole=lambda ctx, ra=ra: ra.item.evaluate(ctx.run))
+        for ra in regs
+        if ra.kind == "run_analysis"
+    ]
 
 
 def _stack(parts: list[dict]) -> dict:
@@ -299,8 +323,9 @@ def _stack(parts: list[dict]) -> dict:
     return out
 
 
-def pending(store_path: str, run_id: str, *, plugins=None, modules=(), strain_window=None, bins: int = 36,
-            pm=None) -> list[str]:
+def pending(
+    store_path: str, run_id: str, *, plugins=None, modules=(), strain_window=None, bins: int = 36, pm=None
+) -> list[str]:
     """The entries :func:`evaluate_run` would compute on a complete run (nothing is written)."""
     pm = pm or plugins_mod.manager(modules)
     regs = select(plugins_mod.registered(pm), plugins)
@@ -313,12 +338,16 @@ def pending(store_path: str, run_id: str, *, plugins=None, modules=(), strain_wi
     if "analysis" not in run.g:
         return [e.path for e in entries]
     root = run.g["analysis"]
-    return [e.path for e in entries
-            if not is_current(root, e.path, {"signature": json.loads(json.dumps(e.signature)), "increments": frames})]
+    return [
+        e.path
+        for e in entries
+        if not is_current(root, e.path, {"signature": json.loads(json.dumps(e.signature)), "increments": frames})
+    ]
 
 
-def evaluate_run(store_path: str, run_id: str, *, plugins=None, modules=(), strain_window=None,
-                 bins: int = 36, pm=None) -> list[dict]:
+def evaluate_run(
+    store_path: str, run_id: str, *, plugins=None, modules=(), strain_window=None, bins: int = 36, pm=None
+) -> list[dict]:
     """Evaluate the selected analyses on one complete run; one row per entry: name, status."""
     pm = pm or plugins_mod.manager(modules)
     regs = select(plugins_mod.registered(pm), plugins)
@@ -329,8 +358,13 @@ def evaluate_run(store_path: str, run_id: str, *, plugins=None, modules=(), stra
     damaged = [p for p in check_run(run.g, digests=False) if not p.startswith("no manifest")]
     if damaged:  # never analyse what a missing chunk would read as (zeros)
         more = f" and {len(damaged) - 3} more" if len(damaged) > 3 else ""
-        return [{"name": "*", "status": "failed",
-                 "error": f"run {run_id} is damaged: {'; '.join(damaged[:3])}{more} (gkin verify {store_path})"}]
+        return [
+            {
+                "name": "*",
+                "status": "failed",
+                "error": f"run {run_id} is damaged: {'; '.join(damaged[:3])}{more} (gkin verify {store_path})",
+            }
+        ]
     increments = increments_of(run, strain_window)
     entries = (entries_for(regs, bins) if increments else []) + run_entries(regs)
     root = run.g.require_group("analysis")

@@ -69,13 +69,23 @@ def from_run(run, a: int, b: int) -> Increment:
         raise IncrementError(f"frames = ({a}, {b}) of run {run.id}: need a < b")
     fa, fb = run.frame(a), run.frame(b)
     return Increment(
-        run_id=run.id, a=a, b=b,
-        position=fa["position"], displacement=fb["position"] - fa["position"],
-        rotation=fb["rotation"] - fa["rotation"], radius=run.grains()["radius"],
-        contacts=run.contacts(a), contacts_b=run.contacts(b),
-        strain_a=fa["strain"], strain_b=fb["strain"], walls_a=fa["walls"], walls_b=fb["walls"],
+        run_id=run.id,
+        a=a,
+        b=b,
+        position=fa["position"],
+        displacement=fb["position"] - fa["position"],
+        rotation=fb["rotation"] - fa["rotation"],
+        radius=run.grains()["radius"],
+        contacts=run.contacts(a),
+        contacts_b=run.contacts(b),
+        strain_a=fa["strain"],
+        strain_b=fb["strain"],
+        walls_a=fa["walls"],
+        walls_b=fb["walls"],
         axial_strain=(float(fa["axial_strain"]), float(fb["axial_strain"])),
-        velocity=fa["velocity"], spin=fa["spin"], duration=float(fb["time"] - fa["time"]),
+        velocity=fa["velocity"],
+        spin=fa["spin"],
+        duration=float(fb["time"] - fa["time"]),
     )
 
 

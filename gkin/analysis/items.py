@@ -7,8 +7,9 @@ one changes the item's signature, and ``gkin analyze`` recomputes it.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable, Optional
+from typing import Any
 
 
 class ItemError(ValueError):
@@ -93,8 +94,10 @@ class LocalVariable:
         if self.compute is None:
             raise ItemError(f"local variable {self.name!r}: compute= is required")
         if self.rotations not in ROTATION_KINDS:
-            raise ItemError(f"local variable {self.name!r}: rotations = {self.rotations!r}, must be one of "
-                            f"{', '.join(ROTATION_KINDS)}")
+            raise ItemError(
+                f"local variable {self.name!r}: rotations = {self.rotations!r}, must be one of "
+                f"{', '.join(ROTATION_KINDS)}"
+            )
         _names("local variable", self, "neighbours")
 
     @property
@@ -116,10 +119,10 @@ class StrainEstimator:
     """
 
     name: str
-    pairs: Optional[Callable[..., Any]] = None
-    frame: Optional[Callable[..., Any]] = None
-    per_triangle: Optional[Callable[..., Any]] = None
-    per_grain: Optional[Callable[..., Any]] = None  # (inc) -> (N,) field, e.g. D²min
+    pairs: Callable[..., Any] | None = None
+    frame: Callable[..., Any] | None = None
+    per_triangle: Callable[..., Any] | None = None
+    per_grain: Callable[..., Any] | None = None  # (inc) -> (N,) field, e.g. D²min
     params: dict[str, Any] = field(default_factory=dict)
     version: str = "1"
     doc: str = ""
@@ -136,8 +139,10 @@ class StrainEstimator:
             got = "both" if self.pairs is not None else "neither"
             raise ItemError(f"strain estimator {self.name!r}: give exactly one of pairs= or frame= (got {got})")
         if self.pairs is not None and (self.per_grain is not None or self.per_triangle is not None):
-            raise ItemError(f"strain estimator {self.name!r}: per_grain= / per_triangle= fields need frame= "
-                            "(they are evaluated on the increment)")
+            raise ItemError(
+                f"strain estimator {self.name!r}: per_grain= / per_triangle= fields need frame= "
+                "(they are evaluated on the increment)"
+            )
         if not (isinstance(self.affine_error, (int, float)) and 0.0 <= self.affine_error < 1.0):
             raise ItemError(f"strain estimator {self.name!r}: affine_error = {self.affine_error!r}, must be in [0, 1)")
         _names("strain estimator", self, "neighbours")
@@ -151,7 +156,9 @@ class StrainEstimator:
 
     def takes(self, nd, var) -> bool:
         """Whether this pairs estimator is evaluated on neighbour definition ``nd`` and variable ``var``."""
-        return (not self.neighbours or nd.name in self.neighbours) and (not self.variables or var.name in self.variables)
+        return (not self.neighbours or nd.name in self.neighbours) and (
+            not self.variables or var.name in self.variables
+        )
 
     def from_pairs(self, l, dl):
         return self.pairs(l, dl, **self.params)

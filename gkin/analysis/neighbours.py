@@ -120,14 +120,30 @@ def delaunay_pairs(positions, radii=None) -> np.ndarray:
 @hookimpl
 def gkin_neighbour_definitions():
     return [
-        NeighbourDefinition("contact", lambda inc: canonical_pairs(inc.contact_pairs()), contacts=True,
-                            doc="the stored contacts of frame a"),
-        *[NeighbourDefinition("distance", lambda inc, a: distance_pairs(inc.position, inc.radius, a),
-                              params={"a": a}, doc="eq. 8: d ≤ (R_n + R_m)(1 + a)")
-          for a in (0.1, 0.2)],
+        NeighbourDefinition(
+            "contact",
+            lambda inc: canonical_pairs(inc.contact_pairs()),
+            contacts=True,
+            doc="the stored contacts of frame a",
+        ),
+        *[
+            NeighbourDefinition(
+                "distance",
+                lambda inc, a: distance_pairs(inc.position, inc.radius, a),
+                params={"a": a},
+                doc="eq. 8: d ≤ (R_n + R_m)(1 + a)",
+            )
+            for a in (0.1, 0.2)
+        ],
         *[NeighbourDefinition("radius", _radius, params={"c": c}, doc="d ≤ c · D_mean") for c in RADII],
-        *[NeighbourDefinition("shell", _shell, params={"lo": lo, "hi": hi}, doc="lo · D_mean < d ≤ hi · D_mean")
-          for lo, hi in zip(RADII[:-1], RADII[1:])],
-        NeighbourDefinition("delaunay", lambda inc: delaunay_pairs(inc.position, inc.radius), version="2",
-                            doc="Delaunay edges of the centres no longer than 2 (R_n + R_m)"),
+        *[
+            NeighbourDefinition("shell", _shell, params={"lo": lo, "hi": hi}, doc="lo · D_mean < d ≤ hi · D_mean")
+            for lo, hi in zip(RADII[:-1], RADII[1:])
+        ],
+        NeighbourDefinition(
+            "delaunay",
+            lambda inc: delaunay_pairs(inc.position, inc.radius),
+            version="2",
+            doc="Delaunay edges of the centres no longer than 2 (R_n + R_m)",
+        ),
     ]

@@ -46,8 +46,12 @@ class PluginError(ValueError):
 def _item_types():
     from gkin.analysis import items
 
-    return {"neighbours": items.NeighbourDefinition, "variable": items.LocalVariable,
-            "estimator": items.StrainEstimator, "run_analysis": items.RunAnalysis}
+    return {
+        "neighbours": items.NeighbourDefinition,
+        "variable": items.LocalVariable,
+        "estimator": items.StrainEstimator,
+        "run_analysis": items.RunAnalysis,
+    }
 
 
 @dataclass(frozen=True)
@@ -62,9 +66,12 @@ class Registered:
     def signature(self) -> dict:
         import json
 
-        return {"plugin": self.plugin, "plugin_version": self.version,
-                "version": str(getattr(self.item, "version", "1")),
-                "params": json.loads(json.dumps(getattr(self.item, "params", {}), default=str))}
+        return {
+            "plugin": self.plugin,
+            "plugin_version": self.version,
+            "version": str(getattr(self.item, "version", "1")),
+            "params": json.loads(json.dumps(getattr(self.item, "params", {}), default=str)),
+        }
 
 
 def _entry_points_wanted(entry_points: bool | None) -> bool:
@@ -106,8 +113,10 @@ def manager(modules=(), *, entry_points: bool | None = None) -> pluggy.PluginMan
         try:
             pm.load_setuptools_entrypoints("gkin")
         except Exception as e:  # an installed plugin that fails to import or to register
-            raise PluginError(f"entry points of group 'gkin': a plugin failed to load "
-                              f"({type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''})") from None
+            raise PluginError(
+                f"entry points of group 'gkin': a plugin failed to load "
+                f"({type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''})"
+            ) from None
     for name in modules:
         try:
             mod = importlib.import_module(name)
@@ -165,8 +174,10 @@ def registered(pm) -> list[Registered]:
                 if items is None:
                     items = []
                 if not isinstance(items, (list, tuple)):
-                    raise PluginError(f"{hook} of {pname}: returned {type(items).__name__}, must return a list of "
-                                      f"{ITEM_TYPES[kind].__name__}")
+                    raise PluginError(
+                        f"{hook} of {pname}: returned {type(items).__name__}, must return a list of "
+                        f"{ITEM_TYPES[kind].__name__}"
+                    )
                 for item in items:
                     if not isinstance(item, ITEM_TYPES[kind]):
                         raise PluginError(f"{hook} of {pname}: returned {item!r}, not a {ITEM_TYPES[kind].__name__}")

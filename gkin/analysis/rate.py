@@ -65,7 +65,17 @@ def compare(family: dict, populations=("all", "never_rattler", "interior")) -> l
         per_seed = {v: [_value(r, stat, pop, strain) for r in family["runs"][v]] for v in vel}
         mean = [float(np.mean(per_seed[v])) for v in vel]
         change = [(b - a) / a if a else float("nan") for a, b in zip(mean[:-1], mean[1:])]
-        rows.append({"statistic": stat, "population": pop, "axial_strain": strain, "velocities": vel,
-                     "slowdown": [vel[0] / v for v in vel], "mean": mean, "per_seed": [per_seed[v] for v in vel],
-                     "change": change, "converged": bool(abs(change[-1]) < TOLERANCE) if change else False})
+        rows.append(
+            {
+                "statistic": stat,
+                "population": pop,
+                "axial_strain": strain,
+                "velocities": vel,
+                "slowdown": [vel[0] / v for v in vel],
+                "mean": mean,
+                "per_seed": [per_seed[v] for v in vel],
+                "change": change,
+                "converged": bool(abs(change[-1]) < TOLERANCE) if change else False,
+            }
+        )
     return rows

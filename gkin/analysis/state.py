@@ -46,17 +46,32 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import Delaunay
 
-from gkin.core import geometry
-from gkin.core.mechanics import rest_measures
 from gkin.analysis.items import RunAnalysis
 from gkin.analysis.plugins import hookimpl
+from gkin.core import geometry
+from gkin.core.mechanics import rest_measures
 
 TOUCH_GAP = 1e-3  # × the mean diameter: a stored contact whose grains touch
-QUANTITIES = ("solid_fraction", "aspect_ratio", "coordination", "coordination_no_rattlers", "coordination_touching",
-              "rattler_fraction",
-              "fabric_anisotropy", "fabric_direction_deg", "fabric_order_6", "long_axis_anisotropy", "long_axis_direction_deg",
-              "hexatic_order", "inertial_number", "mean_gap", "worst_gap", "mean_stress", "mean_velocity",
-              "rms_spin")
+QUANTITIES = (
+    "solid_fraction",
+    "aspect_ratio",
+    "coordination",
+    "coordination_no_rattlers",
+    "coordination_touching",
+    "rattler_fraction",
+    "fabric_anisotropy",
+    "fabric_direction_deg",
+    "fabric_order_6",
+    "long_axis_anisotropy",
+    "long_axis_direction_deg",
+    "hexatic_order",
+    "inertial_number",
+    "mean_gap",
+    "worst_gap",
+    "mean_stress",
+    "mean_velocity",
+    "rms_spin",
+)
 
 
 def _direction(z: complex) -> float:
@@ -98,8 +113,11 @@ def hexatic_order(position: np.ndarray, radius: np.ndarray) -> float:
     z = np.exp(6j * np.arctan2(d[:, 1], d[:, 0]))  # the same for both ends (6θ and 6(θ+π))
     n = len(position)
     cnt = np.bincount(e.ravel(), minlength=n)
-    psi = np.bincount(e[:, 0], weights=z.real, minlength=n) + np.bincount(e[:, 1], weights=z.real, minlength=n) \
+    psi = (
+        np.bincount(e[:, 0], weights=z.real, minlength=n)
+        + np.bincount(e[:, 1], weights=z.real, minlength=n)
         + 1j * (np.bincount(e[:, 0], weights=z.imag, minlength=n) + np.bincount(e[:, 1], weights=z.imag, minlength=n))
+    )
     ok = cnt > 0
     return float(np.mean(np.abs(psi[ok] / cnt[ok])))
 
@@ -118,8 +136,11 @@ def frame_state(frame: dict, contacts: dict, wall_contacts: dict, grains: dict, 
     s = params["sample"]
     d_mean = 0.5 * (s["d_min"] + s["d_max"])
     pairs = np.unique(np.sort(np.asarray(contacts["pair"], dtype=np.int64).reshape(-1, 2), axis=1), axis=0)
-    out = {"solid_fraction": geometry.grain_areas(r, nv, verts).sum() / (W * H), "aspect_ratio": H / W,
-           "coordination": 2 * len(pairs) / n}
+    out = {
+        "solid_fraction": geometry.grain_areas(r, nv, verts).sum() / (W * H),
+        "aspect_ratio": H / W,
+        "coordination": 2 * len(pairs) / n,
+    }
     keep = non_rattlers(pairs, wall_contact_grains(wall_contacts), n)
     live = keep[pairs[:, 0]] & keep[pairs[:, 1]]
     out["coordination_no_rattlers"] = 2 * live.sum() / keep.sum() if keep.any() else 0.0
@@ -166,8 +187,9 @@ def frame_state(frame: dict, contacts: dict, wall_contacts: dict, grains: dict, 
 def state_statistics(run) -> dict:
     grains = run.grains()
     params = run.params
-    rows = [frame_state(run.frame(k), run.contacts(k), run.wall_contacts(k), grains, params)
-            for k in range(run.n_frames)]  # per frame; each frame vectorised
+    rows = [
+        frame_state(run.frame(k), run.contacts(k), run.wall_contacts(k), grains, params) for k in range(run.n_frames)
+    ]  # per frame; each frame vectorised
     out = {"axial_strain": (("frame",), run.series("axial_strain"))}
     for q in QUANTITIES:
         out[q] = (("frame",), np.array([row[q] for row in rows]))
@@ -176,10 +198,16 @@ def state_statistics(run) -> dict:
 
 @hookimpl
 def gkin_run_analyses():
-    return [RunAnalysis("state", state_statistics, version="3",  # 3: rest; 2: a (grain, wall) contact counted once
-                        doc="the sample's state per frame: solid fraction, "
-                        "coordination (with and without rattlers), H/W, fabric and long-axis anisotropy, "
-                        "hexatic order, inertial number, gaps")]
+    return [
+        RunAnalysis(
+            "state",
+            state_statistics,
+            version="3",  # 3: rest; 2: a (grain, wall) contact counted once
+            doc="the sample's state per frame: solid fraction, "
+            "coordination (with and without rattlers), H/W, fabric and long-axis anisotropy, "
+            "hexatic order, inertial number, gaps",
+        )
+    ]
 
 
 def state_at(run, k: int = 0) -> dict:
@@ -196,12 +224,22 @@ def state_at(run, k: int = 0) -> dict:
 
 
 # the columns a table of samples shows: (quantity, heading, format)
-SUMMARY = (("solid_fraction", "φ", "{:.3f}"), ("coordination", "Z", "{:.2f}"),
-           ("coordination_no_rattlers", "Z*", "{:.2f}"), ("coordination_touching", "Z (gap < 1e-3 d)", "{:.2f}"), ("aspect_ratio", "H/W", "{:.3f}"),
-           ("fabric_anisotropy", "a", "{:.3f}"), ("long_axis_anisotropy", "|⟨e²ⁱᵠ⟩|", "{:.3f}"),
-           ("hexatic_order", "|ψ₆|", "{:.2f}"), ("fabric_order_6", "|⟨e⁶ⁱᶿ⟩|", "{:.3f}"), ("inertial_number", "I", "{:.1e}"),
-           ("mean_gap", "gap/d", "{:+.1e}"), ("worst_gap", "worst/d", "{:+.1e}"),
-           ("mean_velocity", "drift/v", "{:.1e}"), ("rms_spin", "ωR/v", "{:.1e}"))
+SUMMARY = (
+    ("solid_fraction", "φ", "{:.3f}"),
+    ("coordination", "Z", "{:.2f}"),
+    ("coordination_no_rattlers", "Z*", "{:.2f}"),
+    ("coordination_touching", "Z (gap < 1e-3 d)", "{:.2f}"),
+    ("aspect_ratio", "H/W", "{:.3f}"),
+    ("fabric_anisotropy", "a", "{:.3f}"),
+    ("long_axis_anisotropy", "|⟨e²ⁱᵠ⟩|", "{:.3f}"),
+    ("hexatic_order", "|ψ₆|", "{:.2f}"),
+    ("fabric_order_6", "|⟨e⁶ⁱᶿ⟩|", "{:.3f}"),
+    ("inertial_number", "I", "{:.1e}"),
+    ("mean_gap", "gap/d", "{:+.1e}"),
+    ("worst_gap", "worst/d", "{:+.1e}"),
+    ("mean_velocity", "drift/v", "{:.1e}"),
+    ("rms_spin", "ωR/v", "{:.1e}"),
+)
 
 
 def summary_cells(state: dict) -> list[str]:

@@ -86,12 +86,20 @@ def population_masks(run) -> dict[str, np.ndarray]:
         rattler[k] = ~non_rattlers(pairs, wall_contact_grains(run.wall_contacts(k)), n)
         fr = run.frame(k)
         x, w = fr["position"], fr["walls"]
-        near_wall[k] = ~((x[:, 0] - w[0] > margin) & (w[1] - x[:, 0] > margin)
-                         & (x[:, 1] - w[2] > margin) & (w[3] - x[:, 1] > margin))
+        near_wall[k] = ~(
+            (x[:, 0] - w[0] > margin)
+            & (w[1] - x[:, 0] > margin)
+            & (x[:, 1] - w[2] > margin)
+            & (w[3] - x[:, 1] > margin)
+        )
     ever_rattler = np.logical_or.accumulate(rattler, axis=0)
     ever_near = np.logical_or.accumulate(near_wall, axis=0)
-    return {"all": np.ones((F, n), bool), "never_rattler": ~ever_rattler, "interior": ~ever_near,
-            "ever_rattler": ever_rattler}
+    return {
+        "all": np.ones((F, n), bool),
+        "never_rattler": ~ever_rattler,
+        "interior": ~ever_near,
+        "ever_rattler": ever_rattler,
+    }
 
 
 def rotation_statistics(run, at_strain: float | None = None, bin_deg: float = 5.0) -> dict:
@@ -166,11 +174,17 @@ def sliding_statistics(run, bins: int = 36) -> dict:
             frac[k] = np.where(count[k] > 0, sliding[k] / count[k], np.nan)
         if len(now):
             overall[k] = now.mean()
-    return {"orientation_deg": (("bin",), bin_centres(bins)), "axial_strain": (("frame",), run.series("axial_strain")),
-            "sliding": (("frame", "bin"), sliding), "at_limit": (("frame", "bin"), at_limit),
-            "slipping": (("frame", "bin"), slipping),
-            "sliding_fraction": (("frame", "bin"), frac), "contacts": (("frame", "bin"), count),
-            "sliding_fraction_all": (("frame",), overall), "definition": ((), sliding_definition(run))}
+    return {
+        "orientation_deg": (("bin",), bin_centres(bins)),
+        "axial_strain": (("frame",), run.series("axial_strain")),
+        "sliding": (("frame", "bin"), sliding),
+        "at_limit": (("frame", "bin"), at_limit),
+        "slipping": (("frame", "bin"), slipping),
+        "sliding_fraction": (("frame", "bin"), frac),
+        "contacts": (("frame", "bin"), count),
+        "sliding_fraction_all": (("frame",), overall),
+        "definition": ((), sliding_definition(run)),
+    }
 
 
 def contact_changes(run, bins: int = 36) -> dict:
@@ -196,8 +210,12 @@ def contact_changes(run, bins: int = 36) -> dict:
         created[k - 1] = np.bincount(cur_bin[~np.isin(cur, prev)], minlength=bins)
         present[k - 1] = np.bincount(prev_bin, minlength=bins)
         prev, prev_bin = cur, cur_bin
-    return {"orientation_deg": (("bin",), bin_centres(bins)), "lost": (("increment", "bin"), lost),
-            "created": (("increment", "bin"), created), "contacts": (("increment", "bin"), present)}
+    return {
+        "orientation_deg": (("bin",), bin_centres(bins)),
+        "lost": (("increment", "bin"), lost),
+        "created": (("increment", "bin"), created),
+        "contacts": (("increment", "bin"), present),
+    }
 
 
 def volumetric_statistics(run, window: float = 0.05) -> dict:
@@ -222,26 +240,51 @@ def volumetric_statistics(run, window: float = 0.05) -> dict:
     slope = rate(start, end)
     mid = start + (end - start) // 2  # the window's halves (frames between them: the verdict's dependence)
     halves = [(start, mid), (mid, end)] if end - start >= 2 else [(start, end), (start, end)]
-    return {"axial_strain": (("frame",), ea), "volumetric_strain": (("frame",), ev),
-            "area_change": (("frame",), area / area[0] - 1.0),
-            "dilatancy_rate": ((), np.float64(slope)), "dilatant": ((), np.bool_(slope > 0)),
-            "dilatancy_from_strain": ((), np.float64(ea[start])), "dilatancy_to_strain": ((), np.float64(ea[-1])),
-            "volumetric_change": ((), np.float64(ev[-1] - ev[start])),
-            "half_from_strain": (("half",), np.array([ea[a] for a, _ in halves])),
-            "half_to_strain": (("half",), np.array([ea[b] for _, b in halves])),
-            "half_dilatancy_rate": (("half",), np.array([rate(a, b) for a, b in halves])),
-            "half_volumetric_change": (("half",), np.array([ev[b] - ev[a] for a, b in halves]))}
+    return {
+        "axial_strain": (("frame",), ea),
+        "volumetric_strain": (("frame",), ev),
+        "area_change": (("frame",), area / area[0] - 1.0),
+        "dilatancy_rate": ((), np.float64(slope)),
+        "dilatant": ((), np.bool_(slope > 0)),
+        "dilatancy_from_strain": ((), np.float64(ea[start])),
+        "dilatancy_to_strain": ((), np.float64(ea[-1])),
+        "volumetric_change": ((), np.float64(ev[-1] - ev[start])),
+        "half_from_strain": (("half",), np.array([ea[a] for a, _ in halves])),
+        "half_to_strain": (("half",), np.array([ea[b] for _, b in halves])),
+        "half_dilatancy_rate": (("half",), np.array([rate(a, b) for a, b in halves])),
+        "half_volumetric_change": (("half",), np.array([ev[b] - ev[a] for a, b in halves])),
+    }
 
 
 @hookimpl
 def gkin_run_analyses():
     return [
-        RunAnalysis("rotation", rotation_statistics, params={"bin_deg": 5.0}, version="4",  # 4: populations
-                    doc="mean |rotation| vs axial strain, rotation histogram (Figs. 4–5)"),
-        RunAnalysis("sliding", sliding_statistics, params={"bins": 36}, version="3",  # 3: CD's per step
-                    doc="contacts sliding at the frame's step by orientation: count (Fig. 8), fraction, all contacts"),
-        RunAnalysis("contact_changes", contact_changes, params={"bins": 36}, version="2",
-                    doc="grain pairs whose contact is lost or created between frames, by branch orientation"),
-        RunAnalysis("volumetric", volumetric_statistics, params={"window": 0.05}, version="6",  # 6: halves; 5: log Δε_a
-                    doc="true-area volumetric strain vs axial strain; dilatant or contractant"),
+        RunAnalysis(
+            "rotation",
+            rotation_statistics,
+            params={"bin_deg": 5.0},
+            version="4",  # 4: populations
+            doc="mean |rotation| vs axial strain, rotation histogram (Figs. 4–5)",
+        ),
+        RunAnalysis(
+            "sliding",
+            sliding_statistics,
+            params={"bins": 36},
+            version="3",  # 3: CD's per step
+            doc="contacts sliding at the frame's step by orientation: count (Fig. 8), fraction, all contacts",
+        ),
+        RunAnalysis(
+            "contact_changes",
+            contact_changes,
+            params={"bins": 36},
+            version="2",
+            doc="grain pairs whose contact is lost or created between frames, by branch orientation",
+        ),
+        RunAnalysis(
+            "volumetric",
+            volumetric_statistics,
+            params={"window": 0.05},
+            version="6",  # 6: halves; 5: log Δε_a
+            doc="true-area volumetric strain vs axial strain; dilatant or contractant",
+        ),
     ]

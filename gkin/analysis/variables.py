@@ -66,8 +66,10 @@ def _points_of(inc, pairs, name: str):
     pos = np.clip(np.searchsorted(keys, kp), 0, max(len(keys) - 1, 0))
     found = keys[pos] == kp if len(keys) else np.zeros(len(kp), bool)
     if not np.all(found):
-        raise ValueError(f"variable = {name!r}: defined for contact pairs only "
-                         f"({int(np.sum(~found))} of {len(pairs)} pairs are not contacts of frame {inc.a})")
+        raise ValueError(
+            f"variable = {name!r}: defined for contact pairs only "
+            f"({int(np.sum(~found))} of {len(pairs)} pairs are not contacts of frame {inc.a})"
+        )
     return mid[pos]
 
 
@@ -117,10 +119,26 @@ def contact_point_rate(inc, pairs=None) -> np.ndarray:
 def gkin_local_variables():
     return [
         LocalVariable("centres", centres, doc="δu_m − δu_n"),
-        LocalVariable("contact_point", contact_point, contacts_only=True, version="2", rotations="contact_point",
-                      doc="eq. 1, exact rotations: δu_m − δu_n + (R(δθ_m) − I) r_m − (R(δθ_n) − I) r_n"),
-        LocalVariable("contact_point_linear", contact_point_linear, contacts_only=True, rotations="contact_point_linear",
-                      doc="eq. 1 as printed: δu_m − δu_n + e₃ × (δθ_m r_m − δθ_n r_n) (first order)"),
-        LocalVariable("contact_point_rate", contact_point_rate, contacts_only=True, rotations="contact_point_linear",
-                      doc="eq. 1 from the velocities and spins of frame a, × the increment's duration"),
+        LocalVariable(
+            "contact_point",
+            contact_point,
+            contacts_only=True,
+            version="2",
+            rotations="contact_point",
+            doc="eq. 1, exact rotations: δu_m − δu_n + (R(δθ_m) − I) r_m − (R(δθ_n) − I) r_n",
+        ),
+        LocalVariable(
+            "contact_point_linear",
+            contact_point_linear,
+            contacts_only=True,
+            rotations="contact_point_linear",
+            doc="eq. 1 as printed: δu_m − δu_n + e₃ × (δθ_m r_m − δθ_n r_n) (first order)",
+        ),
+        LocalVariable(
+            "contact_point_rate",
+            contact_point_rate,
+            contacts_only=True,
+            rotations="contact_point_linear",
+            doc="eq. 1 from the velocities and spins of frame a, × the increment's duration",
+        ),
     ]

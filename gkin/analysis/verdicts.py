@@ -68,10 +68,21 @@ def _row(claim, statement, paper, region, what, estimate, lo, hi, n, how, ens, r
     v = verdict(interval, region) if n >= 2 else "not decided"
     if n < 2:
         reason = (reason + "; " if reason else "") + "one realisation: no interval"
-    return {"claim": claim, "statement": statement, "paper": paper, "paper_region": [float(region[0]), float(region[1])],
-            "quantity": what, "estimate": float(estimate), "interval": [float(lo), float(hi)], "replicas": int(n),
-            "interval_kind": how, "verdict": v, "reason": reason, "ensemble": ens.key if ens is not None else None,
-            "material": _material(ens.params) if ens is not None else None}
+    return {
+        "claim": claim,
+        "statement": statement,
+        "paper": paper,
+        "paper_region": [float(region[0]), float(region[1])],
+        "quantity": what,
+        "estimate": float(estimate),
+        "interval": [float(lo), float(hi)],
+        "replicas": int(n),
+        "interval_kind": how,
+        "verdict": v,
+        "reason": reason,
+        "ensemble": ens.key if ens is not None else None,
+        "material": _material(ens.params) if ens is not None else None,
+    }
 
 
 def _t(s, name, index=()):
@@ -103,7 +114,9 @@ def _with_dependence(row, change, what):
     row["depends_on"] = {"choice": what, "relative_change": c, "shift": shift}
     if not np.isfinite(half) or shift > half:
         row["verdict"] = "not decided"
-        row["reason"] = (row["reason"] + "; " if row["reason"] else "") + f"depends on the {note}, more than the interval"
+        row["reason"] = (
+            row["reason"] + "; " if row["reason"] else ""
+        ) + f"depends on the {note}, more than the interval"
     else:
         row["reason"] = (row["reason"] + "; " if row["reason"] else "") + f"{note}, within the interval"
     return row
@@ -124,37 +137,77 @@ def judge(store, runs=None) -> list[dict]:
             continue
         for i, ref in enumerate(REFERENCES[:2]):
             est, lo, hi = (float(x) for x in b["follows_radius"][i])
-            rows.append(_row("centres_follow_from_2.3", "neighbour centres follow the continuum from r ≈ 2.3 D_m",
-                             "Fig. 3: from r ≤ 2.3 D_m the local field is the continuum's", (2.0, 2.6),
-                             f"smallest r/D_m from which D ≤ 0.1 (cumulative), against {REFERENCE_WORDS[ref]}",
-                             est, lo, hi, e.n, "bootstrap 95 %", e))
+            rows.append(
+                _row(
+                    "centres_follow_from_2.3",
+                    "neighbour centres follow the continuum from r ≈ 2.3 D_m",
+                    "Fig. 3: from r ≤ 2.3 D_m the local field is the continuum's",
+                    (2.0, 2.6),
+                    f"smallest r/D_m from which D ≤ 0.1 (cumulative), against {REFERENCE_WORDS[ref]}",
+                    est,
+                    lo,
+                    hi,
+                    e.n,
+                    "bootstrap 95 %",
+                    e,
+                )
+            )
     # 2. contact points and centres of grains in contact do not
     for e in main:
         s = _summary(e)
         if s is None:
             continue
-        for var, word in (("centres", "centres of grains in contact"), ("contact_point_rate", "contact points (eq. 1)")):
+        for var, word in (
+            ("centres", "centres of grains in contact"),
+            ("contact_point_rate", "contact points (eq. 1)"),
+        ):
             name = f"discrepancy_contact_{var}"
             if f"{name}_mean" in s:
                 est, lo, hi = _t(s, name, 0)
-                rows.append(_row(f"contacts_do_not_follow_{var}", f"{word} do not follow the continuum",
-                                 "Figs. 3, 6, 7: contact neighbours stay far from the continuum", (0.1, math.inf),
-                                 f"discrepancy of their normal strain against the walls", est, lo, hi, e.n, "t 95 %", e))
+                rows.append(
+                    _row(
+                        f"contacts_do_not_follow_{var}",
+                        f"{word} do not follow the continuum",
+                        "Figs. 3, 6, 7: contact neighbours stay far from the continuum",
+                        (0.1, math.inf),
+                        "discrepancy of their normal strain against the walls",
+                        est,
+                        lo,
+                        hi,
+                        e.n,
+                        "t 95 %",
+                        e,
+                    )
+                )
     # 3. rotation conditions: free dilatant; blocked and bonded contractant and stiffer
     by_cond = {}
     for e in branches:
         by_cond.setdefault(e.params["branch"]["condition"], []).append(e)
-    words = {"free": ("free rotation is dilatant", (0.0, math.inf)),
-             "blocked": ("blocked rotation is contractant", (-math.inf, 0.0)),
-             "bonded": ("bonds are contractant", (-math.inf, 0.0))}
+    words = {
+        "free": ("free rotation is dilatant", (0.0, math.inf)),
+        "blocked": ("blocked rotation is contractant", (-math.inf, 0.0)),
+        "bonded": ("bonds are contractant", (-math.inf, 0.0)),
+    }
     for cond, (statement, region) in words.items():
         for e in by_cond.get(cond, []):
             s = _summary(e)
             if s is not None and "dilatancy_rate_mean" in s:
                 est, lo, hi = _t(s, "dilatancy_rate")
-                rows.append(_row(f"{cond}_dilatancy", statement, "Section 5: the particular materials' response",
-                                 region, f"Δε_v/Δε_a over the {e.params['branch']['increment']:.0%} increment", est, lo,
-                                 hi, e.n, "t 95 %", e))
+                rows.append(
+                    _row(
+                        f"{cond}_dilatancy",
+                        statement,
+                        "Section 5: the particular materials' response",
+                        region,
+                        f"Δε_v/Δε_a over the {e.params['branch']['increment']:.0%} increment",
+                        est,
+                        lo,
+                        hi,
+                        e.n,
+                        "t 95 %",
+                        e,
+                    )
+                )
     for cond in ("blocked", "bonded"):
         for e in by_cond.get(cond, []):
             free = [f for f in by_cond.get("free", []) if f.params["branch"]["frame"] == e.params["branch"]["frame"]]
@@ -163,10 +216,22 @@ def judge(store, runs=None) -> list[dict]:
             d = _paired_difference(e, free[0], "peak_friction_angle_deg")
             if d is not None:
                 est, lo, hi, n, how = d
-                rows.append(_row(f"{cond}_stiffer", f"{'blocked rotation makes' if cond == 'blocked' else 'bonds make'} "
-                                 "the sample stiffer than free rotation", "Section 5", (0.0, math.inf),
-                                 "peak mobilised friction angle over the increment minus the free branch's (°)",
-                                 est, lo, hi, n, how, e))
+                rows.append(
+                    _row(
+                        f"{cond}_stiffer",
+                        f"{'blocked rotation makes' if cond == 'blocked' else 'bonds make'} "
+                        "the sample stiffer than free rotation",
+                        "Section 5",
+                        (0.0, math.inf),
+                        "peak mobilised friction angle over the increment minus the free branch's (°)",
+                        est,
+                        lo,
+                        hi,
+                        n,
+                        how,
+                        e,
+                    )
+                )
     # 4. disks rotate more than polygons: about 50° and 15° (mean |θ| at 20 %)
     for e in main:
         s = _summary(e)
@@ -177,21 +242,45 @@ def judge(store, runs=None) -> list[dict]:
         if value is None:
             continue
         est, lo, hi = _t(s, "rotation_mean_abs_deg", 0)
-        row = _row(f"rotation_{shape}", f"{'disks' if shape == 'disk' else 'polygons'} rotate by about {value:g}°",
-                   "Figs. 4–5: mean |rotation| at 20 % axial strain", (0.8 * value, 1.2 * value),
-                   "mean |rotation| of every grain at 20 % (°)", est, lo, hi, e.n, "t 95 %", e)
-        rows.append(_with_dependence(row, _rate_dependence(runs, _material(e.params), "mean_abs_deg", "all"),
-                                     "loading rate"))
+        row = _row(
+            f"rotation_{shape}",
+            f"{'disks' if shape == 'disk' else 'polygons'} rotate by about {value:g}°",
+            "Figs. 4–5: mean |rotation| at 20 % axial strain",
+            (0.8 * value, 1.2 * value),
+            "mean |rotation| of every grain at 20 % (°)",
+            est,
+            lo,
+            hi,
+            e.n,
+            "t 95 %",
+            e,
+        )
+        rows.append(
+            _with_dependence(row, _rate_dependence(runs, _material(e.params), "mean_abs_deg", "all"), "loading rate")
+        )
     disks = [e for e in main if e.params.get("engine") == "cd" and e.params["sample"].get("shape", "disk") == "disk"]
     polys = [e for e in main if e.params.get("engine") == "cd" and e.params["sample"].get("shape") == "polygon"]
-    for stat, pop, word in (("mean_abs_deg", 0, "mean |rotation| of every grain"),
-                            ("median_abs_deg", 1, "median |rotation| of the never-rattlers")):
+    for stat, pop, word in (
+        ("mean_abs_deg", 0, "mean |rotation| of every grain"),
+        ("median_abs_deg", 1, "median |rotation| of the never-rattlers"),
+    ):
         if disks and polys:
             d = _difference(disks[0], polys[0], f"rotation_{stat}", pop)
             if d is not None:
                 est, lo, hi, n, how = d
-                row = _row(f"disks_rotate_more_{stat}", "disks rotate more than polygons", "Figs. 4–5", (0.0, math.inf),
-                           f"{word} at 20 %: disks minus polygons (°)", est, lo, hi, n, how, disks[0])
+                row = _row(
+                    f"disks_rotate_more_{stat}",
+                    "disks rotate more than polygons",
+                    "Figs. 4–5",
+                    (0.0, math.inf),
+                    f"{word} at 20 %: disks minus polygons (°)",
+                    est,
+                    lo,
+                    hi,
+                    n,
+                    how,
+                    disks[0],
+                )
                 rows.append(_with_dependence(row, _rate_dependence(runs, "CD disks", stat, POPS[pop]), "loading rate"))
     # 5. sliding maxima near 30° and 150° (the DEM test, Fig. 8)
     for e in main:
@@ -200,10 +289,21 @@ def judge(store, runs=None) -> list[dict]:
             continue
         for h, centre in enumerate((30.0, 150.0)):
             est, lo, hi = (float(x) for x in b["sliding_count_peaks"][h])
-            rows.append(_row(f"sliding_peak_{centre:g}", f"sliding contacts peak near {centre:g}°",
-                             "Fig. 8: maxima near 30° and 150°", (centre - 10, centre + 10),
-                             "orientation of the largest bin of sliding contacts (°)", est, lo, hi, e.n,
-                             "bootstrap 95 %", e))
+            rows.append(
+                _row(
+                    f"sliding_peak_{centre:g}",
+                    f"sliding contacts peak near {centre:g}°",
+                    "Fig. 8: maxima near 30° and 150°",
+                    (centre - 10, centre + 10),
+                    "orientation of the largest bin of sliding contacts (°)",
+                    est,
+                    lo,
+                    hi,
+                    e.n,
+                    "bootstrap 95 %",
+                    e,
+                )
+            )
     return rows
 
 
@@ -215,7 +315,9 @@ def _values(e, name, index=()):
     if s is None or name not in s:
         return None, None
     v = np.asarray(s[name], dtype=float)  # (replica, …)
-    return v[(slice(None), *np.atleast_1d(index))] if index != () else v, [int(r.params.get("seed", 0)) for r in e.members]
+    return v[(slice(None), *np.atleast_1d(index))] if index != () else v, [
+        int(r.params.get("seed", 0)) for r in e.members
+    ]
 
 
 def _interval_of(d):
@@ -255,6 +357,6 @@ def _difference(a, b, name, index=()):
         return m, float("nan"), float("nan"), min(na, nb), "Welch t 95 %"
     sa2, sb2 = va.var(ddof=1) / na, vb.var(ddof=1) / nb
     se = math.sqrt(sa2 + sb2)
-    dof = (sa2 + sb2) ** 2 / (sa2 ** 2 / (na - 1) + sb2 ** 2 / (nb - 1)) if se > 0 else max(na + nb - 2, 1)
+    dof = (sa2 + sb2) ** 2 / (sa2**2 / (na - 1) + sb2**2 / (nb - 1)) if se > 0 else max(na + nb - 2, 1)
     half = float(stats.t.ppf(0.975, dof)) * se
     return m, m - half, m + half, min(na, nb), "Welch t 95 %"

@@ -59,19 +59,20 @@ class Sample:
     n_grains: int = _spec(2500, "number of grains", ge=2)
     d_min: float = _spec(1.8e-3, "smallest diameter, m (uniform distribution of diameters)", ge=1e-6, le=1.0)
     d_max: float = _spec(2.2e-3, "largest diameter, m", ge=1e-6, le=1.0)
-    density: float = _spec(
-        2650.0, "grain density, kg/m³ (assumption: Tab. I gives none; quartz)", gt=0
-    )
+    density: float = _spec(2650.0, "grain density, kg/m³ (assumption: Tab. I gives none; quartz)", gt=0)
     thickness: float = _spec(1.0, "out-of-plane thickness t, m (PFC2D: unit thickness)", gt=0)
     aspect_ratio: float = _spec(
         2.0, "height / width of the sample: of the gas, kept by the isotropic preparation to frame 0", gt=0
     )
     width: float | None = _spec(
-        None, "width of the initial gas's box, m (default: sized from the grains' true areas and "
-        "preparation.initial_fraction)", gt=0
+        None,
+        "width of the initial gas's box, m (default: sized from the grains' true areas and "
+        "preparation.initial_fraction)",
+        gt=0,
     )
     shape: str = _spec(
-        "disk", "grain shape: 'disk', 'polygon' (convex, no preferential direction) or 'elongated' "
+        "disk",
+        "grain shape: 'disk', 'polygon' (convex, no preferential direction) or 'elongated' "
         "(convex, aspect ratio 'elongation'); polygons need engine = 'cd'",
         choices=("disk", "polygon", "elongated"),
     )
@@ -109,8 +110,11 @@ class Time:
     """Time step and neighbour list."""
 
     safety: float = _spec(
-        0.4, "dt = safety · dt_critical, dt_critical = 2·sqrt(m_min / (4 Z_max k_max)) the limit of a "
-        "dense packing (Z_max = 6 contacts, the triangular lattice), half the one-contact limit", gt=0, le=0.5
+        0.4,
+        "dt = safety · dt_critical, dt_critical = 2·sqrt(m_min / (4 Z_max k_max)) the limit of a "
+        "dense packing (Z_max = 6 contacts, the triangular lattice), half the one-contact limit",
+        gt=0,
+        le=0.5,
     )
     dt: float | None = _spec(None, "force a time step, s (at most 0.5 · dt_critical)", gt=0)
     skin: float = _spec(0.1, "Verlet skin as a fraction of the mean diameter", gt=0, le=2)
@@ -122,25 +126,34 @@ class Preparation:
     :mod:`gkin.engines.shared.preparation`). The contact friction is restored before compression."""
 
     method: str = _spec(
-        "walls", "'walls': the four walls close at one strain rate (each at a speed proportional to the "
+        "walls",
+        "'walls': the four walls close at one strain rate (each at a speed proportional to the "
         "box length it shortens); 'radius_growth': the grains grow in a fixed box (PFC's radius "
-        "expansion), then the walls close", choices=("walls", "radius_growth"),
+        "expansion), then the walls close",
+        choices=("walls", "radius_growth"),
     )
     initial_fraction: float = _spec(
-        0.3, "solid fraction of the random gas (true grain areas / box area), the same for every shape",
-        gt=0, le=MAX_GAS_FRACTION,
+        0.3,
+        "solid fraction of the random gas (true grain areas / box area), the same for every shape",
+        gt=0,
+        le=MAX_GAS_FRACTION,
     )
     box_fraction: float = _spec(
-        0.8, "radius_growth: solid fraction of the fixed box once the grains have grown to full size",
-        gt=0, lt=1,
+        0.8,
+        "radius_growth: solid fraction of the fixed box once the grains have grown to full size",
+        gt=0,
+        lt=1,
     )
     friction: float | None = _spec(
-        None, "grain–grain friction while preparing (default: contact.friction); 0 gives the densest "
-        "sample, contact.friction or more a loose one", ge=0,
+        None,
+        "grain–grain friction while preparing (default: contact.friction); 0 gives the densest "
+        "sample, contact.friction or more a loose one",
+        ge=0,
     )
     strain_rate: float = _spec(
-        1.0, "fastest isotropic compaction rate, 1/s: walls move at ½ ε̇ × the length they shorten; "
-        "grains grow at Ṙ/R = ε̇", gt=0,
+        1.0,
+        "fastest isotropic compaction rate, 1/s: walls move at ½ ε̇ × the length they shorten; grains grow at Ṙ/R = ε̇",
+        gt=0,
     )
 
 
@@ -158,16 +171,21 @@ class Consolidation:
     max_steps: int = _spec(3_000_000, "give up consolidating after this many steps", ge=1)
     check_every: int = _spec(2000, "steps between two checks of the criterion", ge=1)
     rest_velocity: float = _spec(
-        0.01, "at rest: the grains' mass-mean speed |Σ m v|/Σ m at most this fraction of compression.velocity "
-        "(a uniform drift, which the unbalanced force cannot see)", gt=0,
+        0.01,
+        "at rest: the grains' mass-mean speed |Σ m v|/Σ m at most this fraction of compression.velocity "
+        "(a uniform drift, which the unbalanced force cannot see)",
+        gt=0,
     )
     rest_spin: float = _spec(
-        0.05, "at rest: the grains' rms spin × radius at most this fraction of compression.velocity "
-        "(rattlers' free spins)", gt=0,
+        0.05,
+        "at rest: the grains' rms spin × radius at most this fraction of compression.velocity (rattlers' free spins)",
+        gt=0,
     )
     rest_speed: float | None = _spec(
-        None, "the speed, m/s, rest_velocity and rest_spin are fractions of (default: compression.velocity); "
-        "a study of loading rates sets its slowest, so that every rate starts from the same sample", gt=0,
+        None,
+        "the speed, m/s, rest_velocity and rest_spin are fractions of (default: compression.velocity); "
+        "a study of loading rates sets its slowest, so that every rate starts from the same sample",
+        gt=0,
     )
 
 
@@ -176,9 +194,7 @@ class Compression:
     """Biaxial compression: top wall at constant velocity, bottom fixed, lateral servo walls."""
 
     velocity: float = _spec(0.01, "top wall velocity, m/s (downwards)", gt=0)
-    lateral_stress: float | None = _spec(
-        None, "σ₃ held by the lateral walls, Pa (default: consolidation.stress)", gt=0
-    )
+    lateral_stress: float | None = _spec(None, "σ₃ held by the lateral walls, Pa (default: consolidation.stress)", gt=0)
     axial_strain: float = _spec(0.2, "stop at this axial strain", gt=0, lt=1)
     frame_every: float = _spec(0.005, "record a frame every Δε_axial", gt=0, lt=1)
     condition: str = _spec("free", "rotation condition during compression", choices=ROTATION_CONDITIONS)
@@ -193,39 +209,58 @@ class ContactDynamics:
     restitution: float = _spec(0.0, "Newton normal restitution e", ge=0, le=1)
     alert: float = _spec(0.02, "alert distance as a fraction of the mean diameter", gt=0, le=0.5)
     tolerance: float = _spec(
-        1.666e-4, "NLGS stops when sqrt(Σ|Δr|²/Σ|r|²) over a sweep is below this (LMGC90's Quad norm)",
-        gt=0, lt=1,
+        1.666e-4,
+        "NLGS stops when sqrt(Σ|Δr|²/Σ|r|²) over a sweep is below this (LMGC90's Quad norm)",
+        gt=0,
+        lt=1,
     )
     compaction_tolerance: float = _spec(
-        1e-2, "NLGS tolerance (and at most 200 sweeps a step) while the walls compact the initial "
-        "loose sample, until the mean wall stress is within consolidation.tolerance of σ₀", gt=0, lt=1,
+        1e-2,
+        "NLGS tolerance (and at most 200 sweeps a step) while the walls compact the initial "
+        "loose sample, until the mean wall stress is within consolidation.tolerance of σ₀",
+        gt=0,
+        lt=1,
     )
     rest_tolerance: float = _spec(
-        1e-6, "NLGS tolerance once a static sample's velocities are zeroed, until it is at rest (the "
+        1e-6,
+        "NLGS tolerance once a static sample's velocities are zeroed, until it is at rest (the "
         "solver's residual impulses at the test's tolerance keep the grains moving: rms spin·R 30–80 % of "
-        "the loading speed at 1.666e-4, 3 % at 1e-5, 0.3 % at 1e-6 on 300 disks)", gt=0, lt=1,
+        "the loading speed at 1.666e-4, 3 % at 1e-5, 0.3 % at 1e-6 on 300 disks)",
+        gt=0,
+        lt=1,
     )
     max_iterations: int = _spec(2000, "most NLGS sweeps in one step", ge=1)
     check_every: int = _spec(10, "NLGS sweeps between two convergence checks", ge=1)
-    sweep_order: str = _spec("forward", "order of the contacts in a sweep",
-                             choices=("forward", "backward", "alternating", "shuffled"))
+    sweep_order: str = _spec(
+        "forward", "order of the contacts in a sweep", choices=("forward", "backward", "alternating", "shuffled")
+    )
     wall_mass: float = _spec(
-        0.1, "mass of a pressure-controlled wall, as a fraction of the total mass of the grains (a "
-        "heavy wall's inertia shows in the stress it applies when the sample yields)", gt=0
+        0.1,
+        "mass of a pressure-controlled wall, as a fraction of the total mass of the grains (a "
+        "heavy wall's inertia shows in the stress it applies when the sample yields)",
+        gt=0,
     )
     gap_correction: float = _spec(
-        0.1, "β: Signorini on the anticipated gap, g + h·u_n⁺ ≥ (1 − β)·min(g, 0): each step removes the "
+        0.1,
+        "β: Signorini on the anticipated gap, g + h·u_n⁺ ≥ (1 − β)·min(g, 0): each step removes the "
         "fraction β of an interpenetration (the drift the solver's tolerance leaves); 0 only stops it "
-        "growing, 1 removes it in one step (many more sweeps). The preparation uses 1", ge=0, le=1,
+        "growing, 1 removes it in one step (many more sweeps). The preparation uses 1",
+        ge=0,
+        le=1,
     )
     max_interpenetration: float = _spec(
-        2.5e-4, "s / d_mean: the anticipated gap at the next detection is never below −s (a contact deeper "
-        "than that is brought back to −s in one step; β alone acts on the shallower ones)", gt=0, le=0.1,
+        2.5e-4,
+        "s / d_mean: the anticipated gap at the next detection is never below −s (a contact deeper "
+        "than that is brought back to −s in one step; β alone acts on the shallower ones)",
+        gt=0,
+        le=0.1,
     )
     average_steps: int = _spec(
-        200, "K: a frame's wall stresses and contact forces (and a consolidation check's wall "
+        200,
+        "K: a frame's wall stresses and contact forces (and a consolidation check's wall "
         "stresses) are their means over the last K steps (rigid contacts' impulses fluctuate from "
-        "step to step)", ge=1,
+        "step to step)",
+        ge=1,
     )
 
 
@@ -234,9 +269,13 @@ class Backend:
     """Where the kernels run. Not part of the run id: it changes speed, not physics."""
 
     arch: str = _spec("cpu", "Taichi backend", choices=("cpu", "gpu"))
-    threads: int = _spec(1, "CPU threads (1: one serialized kernel for many steps; from DEM.PARALLEL_MIN_GRAINS "
-                               "grains the DEM's slab kernel, from ContactDynamics.PARALLEL_MIN_GRAINS the "
-                               "contact dynamics' threaded solver)", ge=1)
+    threads: int = _spec(
+        1,
+        "CPU threads (1: one serialized kernel for many steps; from DEM.PARALLEL_MIN_GRAINS "
+        "grains the DEM's slab kernel, from ContactDynamics.PARALLEL_MIN_GRAINS the "
+        "contact dynamics' threaded solver)",
+        ge=1,
+    )
     precision: str = _spec("f64", "floating-point precision", choices=("f64", "f32"))
 
 
@@ -254,7 +293,8 @@ class Branch:
 @dataclass(frozen=True)
 class RunConfig:
     engine: str = _spec(
-        "dem", "simulation engine: 'dem' (soft contacts, PFC2D-like) or 'cd' (contact dynamics, rigid)",
+        "dem",
+        "simulation engine: 'dem' (soft contacts, PFC2D-like) or 'cd' (contact dynamics, rigid)",
         choices=("dem", "cd"),
     )
     seed: int = _spec(1, "random seed of the sample", ge=0)
@@ -308,9 +348,7 @@ class RunConfig:
 
 # --------------------------------------------------------------------------- validation
 def _type_name(tp) -> str:
-    return {int: "an integer", float: "a number", str: "a string", bool: "true or false"}.get(
-        tp, str(tp)
-    )
+    return {int: "an integer", float: "a number", str: "a string", bool: "true or false"}.get(tp, str(tp))
 
 
 def _check_value(section: str, key: str, value, f: dataclasses.Field, tp):
@@ -390,16 +428,16 @@ def _whole_frames(value: float, every: float, key: str, section: str) -> None:
     if abs(n - round(n)) > 1e-6 * max(1.0, n):
         lo, hi = math.floor(n) * every, math.ceil(n) * every
         near = f"{lo:.6g} or {hi:.6g}" if lo > 0 else f"{hi:.6g}"
-        raise ConfigError(f"{key} = {value!r} in [{section}]: must be a whole number of frames of frame_every = "
-                          f"{every!r} (the nearest: {near})")
+        raise ConfigError(
+            f"{key} = {value!r} in [{section}]: must be a whole number of frames of frame_every = "
+            f"{every!r} (the nearest: {near})"
+        )
 
 
 def _cross_checks(cfg: RunConfig) -> None:
     s = cfg.sample
     if s.d_min > s.d_max:
-        raise ConfigError(
-            f"d_min = {s.d_min!r} in [sample]: must be <= d_max = {s.d_max!r}"
-        )
+        raise ConfigError(f"d_min = {s.d_min!r} in [sample]: must be <= d_max = {s.d_max!r}")
     if s.width is not None:
         if s.width <= 2 * s.d_max or s.width * s.aspect_ratio <= 2 * s.d_max:
             raise ConfigError(f"width = {s.width!r} in [sample]: must exceed 2·d_max = {2 * s.d_max:g} m")
@@ -415,9 +453,7 @@ def _cross_checks(cfg: RunConfig) -> None:
                 f"({p.method}) needs at most {limit:g}"
             )
     if s.min_vertices > s.max_vertices:
-        raise ConfigError(
-            f"min_vertices = {s.min_vertices} in [sample]: must be <= max_vertices = {s.max_vertices}"
-        )
+        raise ConfigError(f"min_vertices = {s.min_vertices} in [sample]: must be <= max_vertices = {s.max_vertices}")
     if cfg.engine == "dem" and s.shape != "disk":
         raise ConfigError(
             f"shape = {s.shape!r} in [sample]: engine 'dem' takes only 'disk' (polygons need engine = 'cd')"
@@ -432,8 +468,10 @@ def _cross_checks(cfg: RunConfig) -> None:
     if b is not None:
         fe = b.frame_every if b.frame_every is not None else c.frame_every
         if fe > b.increment:
-            raise ConfigError(f"frame_every = {fe!r} in [branch]{'' if b.frame_every is not None else ' (the parent’s)'}: "
-                              f"must be <= increment = {b.increment!r}")
+            raise ConfigError(
+                f"frame_every = {fe!r} in [branch]{'' if b.frame_every is not None else ' (the parent’s)'}: "
+                f"must be <= increment = {b.increment!r}"
+            )
         _whole_frames(b.increment, fe, "increment", "branch")
         # (the parent's frames and their strains are checked against the stored parent: runs.execute)
     if cfg.time.dt is not None and cfg.engine == "dem":

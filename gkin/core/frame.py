@@ -44,8 +44,16 @@ class Contacts:
     slipping: np.ndarray  # the engine's own slip flag
     bonded: np.ndarray
 
-    TAILS = {"pair": (2,), "point": (2,), "normal": (2,), "fn": (), "ft": (), "sliding": (), "slipping": (),
-             "bonded": ()}
+    TAILS = {
+        "pair": (2,),
+        "point": (2,),
+        "normal": (2,),
+        "fn": (),
+        "ft": (),
+        "sliding": (),
+        "slipping": (),
+        "bonded": (),
+    }
 
     def __post_init__(self):
         _table("contacts", self, self.TAILS)
@@ -117,7 +125,7 @@ class Frame:
         return len(self.position)
 
     @classmethod
-    def from_dict(cls, d: dict) -> "Frame":
+    def from_dict(cls, d: dict) -> Frame:
         """From the nested dict form (``as_dict``; what ``Run.state`` reads back)."""
         names = {f.name for f in fields(cls)}
         unknown = set(d) - names
@@ -126,8 +134,9 @@ class Frame:
         kw = dict(d)
         try:
             kw["contacts"] = Contacts(**d["contacts"]) if isinstance(d["contacts"], dict) else d["contacts"]
-            kw["wall_contacts"] = (WallContacts(**d["wall_contacts"]) if isinstance(d["wall_contacts"], dict)
-                                   else d["wall_contacts"])
+            kw["wall_contacts"] = (
+                WallContacts(**d["wall_contacts"]) if isinstance(d["wall_contacts"], dict) else d["wall_contacts"]
+            )
             return cls(**kw)
         except KeyError as e:
             raise FrameError(f"frame: missing field {e.args[0]!r}") from None

@@ -61,8 +61,7 @@ def grain_areas(radius, n_vertices=None, vertices=None) -> np.ndarray:
     return a
 
 
-def lab_vertices(vertices: np.ndarray, position: np.ndarray, rotation: np.ndarray,
-                 scale: float = 1.0) -> np.ndarray:
+def lab_vertices(vertices: np.ndarray, position: np.ndarray, rotation: np.ndarray, scale: float = 1.0) -> np.ndarray:
     """Body-frame vertices (N, V, 2) turned by ``rotation`` (N,) and placed at ``position``."""
     c, s = np.cos(rotation)[:, None], np.sin(rotation)[:, None]
     v = scale * np.asarray(vertices, dtype=np.float64)

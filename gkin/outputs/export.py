@@ -109,9 +109,16 @@ def _frame_data(run, k, f0, fields):
         eps = local_strain(fr["position"], run.frame(k + 1)["position"] - fr["position"], run.grains()["radius"])
     else:
         eps = np.full((len(fr["position"]), 3), np.nan)
-    per_grain = {"rotation": fr["rotation"], "spin": fr["spin"], "nonaffine_x": na[:, 0], "nonaffine_y": na[:, 1],
-                 "strain_xx": eps[:, 0], "strain_yy": eps[:, 1], "strain_xy": eps[:, 2],
-                 **{name: f[k] for name, f in fields.items()}}
+    per_grain = {
+        "rotation": fr["rotation"],
+        "spin": fr["spin"],
+        "nonaffine_x": na[:, 0],
+        "nonaffine_y": na[:, 1],
+        "strain_xx": eps[:, 0],
+        "strain_yy": eps[:, 1],
+        "strain_xy": eps[:, 2],
+        **{name: f[k] for name, f in fields.items()},
+    }
     return fr, c, per_grain
 
 
@@ -142,14 +149,24 @@ def _extxyz(run, out, frames, r, f0, fields):
         fr, c, pg = _frame_data(run, k, f0, fields)
         w = fr["walls"]
         mm = 1e3
-        atoms = Atoms(numbers=np.ones(len(r), int), positions=mm * _z(fr["position"]),
-                      cell=[mm * (w[1] - w[0]), mm * (w[3] - w[2]), mm * 2 * float(r.max())], pbc=False)
+        atoms = Atoms(
+            numbers=np.ones(len(r), int),
+            positions=mm * _z(fr["position"]),
+            cell=[mm * (w[1] - w[0]), mm * (w[3] - w[2]), mm * 2 * float(r.max())],
+            pbc=False,
+        )
         atoms.set_velocities(mm * _z(fr["velocity"]))
         atoms.new_array("radius", mm * np.asarray(r, float))
         for name, v in pg.items():
             atoms.new_array(name, (mm if name.startswith("nonaffine") else 1.0) * np.asarray(v, float))
-        atoms.info.update(frame=int(k), time=float(fr["time"]), axial_strain=float(fr["axial_strain"]),
-                          run_id=run.id, length_unit="mm", Origin=f"{mm * w[0]} {mm * w[2]} 0")
+        atoms.info.update(
+            frame=int(k),
+            time=float(fr["time"]),
+            axial_strain=float(fr["axial_strain"]),
+            run_id=run.id,
+            length_unit="mm",
+            Origin=f"{mm * w[0]} {mm * w[2]} 0",
+        )
         images.append(atoms)
         m = len(c["pair"])
         ca = Atoms(numbers=np.ones(m, int), positions=mm * _z(c["point"]) if m else np.zeros((0, 3)), pbc=False)
@@ -173,22 +190,38 @@ def _dump(run, out, frames, r, f0, fields):
             w = fr["walls"]
             x, v = fr["position"], fr["velocity"]
             names = list(pg)
-            g.write(f"ITEM: TIMESTEP\n{int(fr['step'])}\nITEM: NUMBER OF ATOMS\n{len(r)}\n"
-                    f"ITEM: BOX BOUNDS ff ff pp\n{w[0]:.17g} {w[1]:.17g}\n{w[2]:.17g} {w[3]:.17g}\n"
-                    f"{-r.max():.17g} {r.max():.17g}\n"
-                    f"ITEM: ATOMS id type x y z radius vx vy vz omegaz {' '.join(names)}\n")
-            cols = np.column_stack([np.arange(1, len(r) + 1), np.ones(len(r)), x, np.zeros(len(r)), r, v,
-                                    np.zeros(len(r)), fr["spin"], *[pg[n] for n in names]])
+            g.write(
+                f"ITEM: TIMESTEP\n{int(fr['step'])}\nITEM: NUMBER OF ATOMS\n{len(r)}\n"
+                f"ITEM: BOX BOUNDS ff ff pp\n{w[0]:.17g} {w[1]:.17g}\n{w[2]:.17g} {w[3]:.17g}\n"
+                f"{-r.max():.17g} {r.max():.17g}\n"
+                f"ITEM: ATOMS id type x y z radius vx vy vz omegaz {' '.join(names)}\n"
+            )
+            cols = np.column_stack(
+                [
+                    np.arange(1, len(r) + 1),
+                    np.ones(len(r)),
+                    x,
+                    np.zeros(len(r)),
+                    r,
+                    v,
+                    np.zeros(len(r)),
+                    fr["spin"],
+                    *[pg[n] for n in names],
+                ]
+            )
             np.savetxt(g, cols, fmt=["%d", "%d"] + ["%.17g"] * (cols.shape[1] - 2))
             m = len(c["pair"])
-            cf.write(f"ITEM: TIMESTEP\n{int(fr['step'])}\nITEM: NUMBER OF ENTRIES\n{m}\n"
-                     f"ITEM: BOX BOUNDS ff ff pp\n{w[0]:.17g} {w[1]:.17g}\n{w[2]:.17g} {w[3]:.17g}\n"
-                     f"{-r.max():.17g} {r.max():.17g}\n"
-                     "ITEM: ENTRIES index batom1 batom2 fn ft sliding px py\n")
+            cf.write(
+                f"ITEM: TIMESTEP\n{int(fr['step'])}\nITEM: NUMBER OF ENTRIES\n{m}\n"
+                f"ITEM: BOX BOUNDS ff ff pp\n{w[0]:.17g} {w[1]:.17g}\n{w[2]:.17g} {w[3]:.17g}\n"
+                f"{-r.max():.17g} {r.max():.17g}\n"
+                "ITEM: ENTRIES index batom1 batom2 fn ft sliding px py\n"
+            )
             if m:
                 p = np.asarray(c["pair"], int) + 1  # LAMMPS ids start at 1
-                ccols = np.column_stack([np.arange(1, m + 1), p, c["fn"], c["ft"], np.asarray(c["sliding"], int),
-                                         c["point"]])
+                ccols = np.column_stack(
+                    [np.arange(1, m + 1), p, c["fn"], c["ft"], np.asarray(c["sliding"], int), c["point"]]
+                )
                 np.savetxt(cf, ccols, fmt=["%d", "%d", "%d", "%.17g", "%.17g", "%d", "%.17g", "%.17g"])
     return [gpath, cpath]
 
@@ -204,8 +237,11 @@ def _vtk(run, out, frames, grains, f0, fields):
     for k in frames:
         fr, c, pg = _frame_data(run, k, f0, fields)
         x = fr["position"]
-        data = {"radius": np.asarray(r, float), "velocity": _z(fr["velocity"]), **{n: np.asarray(v, float)
-                                                                                   for n, v in pg.items()}}
+        data = {
+            "radius": np.asarray(r, float),
+            "velocity": _z(fr["velocity"]),
+            **{n: np.asarray(v, float) for n, v in pg.items()},
+        }
         if poly:  # every grain as a polygon of its lab-frame vertices (disks: a 32-gon), cells grouped by count
             shapes = polygons(grains, x, fr["rotation"])
             pts, blocks, order = [], {}, []
@@ -224,9 +260,15 @@ def _vtk(run, out, frames, grains, f0, fields):
         gpath = out / f"grains_{k:05d}.vtu"
         meshio.write(gpath, mesh)
         pair = np.asarray(c["pair"], int).reshape(-1, 2)
-        cmesh = meshio.Mesh(_z(x), [("line", pair)],
-                            cell_data={"fn": [np.asarray(c["fn"], float)], "ft": [np.asarray(c["ft"], float)],
-                                       "sliding": [np.asarray(c["sliding"], np.int8)]})
+        cmesh = meshio.Mesh(
+            _z(x),
+            [("line", pair)],
+            cell_data={
+                "fn": [np.asarray(c["fn"], float)],
+                "ft": [np.asarray(c["ft"], float)],
+                "sliding": [np.asarray(c["sliding"], np.int8)],
+            },
+        )
         cpath = out / f"contacts_{k:05d}.vtu"
         meshio.write(cpath, cmesh)
         files += [gpath, cpath]

@@ -30,21 +30,34 @@ from matplotlib.collections import EllipseCollection, LineCollection, PolyCollec
 from matplotlib.figure import Figure
 
 from gkin.analysis import continuum as disc
-from gkin.analysis.continuum import distribution_entries  # noqa: F401  (figures.distribution_entries)
-from gkin.analysis.increment import increment_axial_strain  # noqa: F401  (figures.increment_axial_strain)
+from gkin.analysis.continuum import distribution_entries
 from gkin.analysis.distributions import bin_centres
+from gkin.analysis.increment import increment_axial_strain
 from gkin.analysis.statistics import POPULATIONS, rotation_edges
 
 STYLE = {
-    "font.size": 9, "axes.titlesize": 9, "axes.labelsize": 9, "legend.fontsize": 7,
-    "axes.grid": True, "grid.alpha": 0.3, "axes.spines.top": False, "axes.spines.right": False,
-    "lines.linewidth": 1.3, "figure.dpi": 110, "savefig.bbox": "tight",
+    "font.size": 9,
+    "axes.titlesize": 9,
+    "axes.labelsize": 9,
+    "legend.fontsize": 7,
+    "axes.grid": True,
+    "grid.alpha": 0.3,
+    "axes.spines.top": False,
+    "axes.spines.right": False,
+    "lines.linewidth": 1.3,
+    "figure.dpi": 110,
+    "savefig.bbox": "tight",
 }
 CONTINUUM = {"color": "black", "lw": 2.0, "ls": "--"}
 # the local curves of one figure, each its own (two can coincide: see strain_vs_orientation)
-CURVE_STYLES = [{"ls": "-", "marker": "."}, {"ls": (0, (5, 2)), "marker": "x", "ms": 4},
-                {"ls": "-.", "marker": "^", "ms": 3}, {"ls": ":", "marker": "s", "ms": 3},
-                {"ls": (0, (1, 1)), "marker": "d", "ms": 3}, {"ls": "-", "marker": "v", "ms": 3}]
+CURVE_STYLES = [
+    {"ls": "-", "marker": "."},
+    {"ls": (0, (5, 2)), "marker": "x", "ms": 4},
+    {"ls": "-.", "marker": "^", "ms": 3},
+    {"ls": ":", "marker": "s", "ms": 3},
+    {"ls": (0, (1, 1)), "marker": "d", "ms": 3},
+    {"ls": "-", "marker": "v", "ms": 3},
+]
 
 
 @contextmanager
@@ -71,9 +84,11 @@ def _label(run) -> str:
 
 
 _entry = disc.entry
-REFERENCE_STYLES = {"boundary": {"color": "black", "lw": 2.0, "ls": "--"},
-                    "sample": {"color": "0.45", "lw": 2.0, "ls": "-."},
-                    "interior": {"color": "0.65", "lw": 1.5, "ls": ":"}}
+REFERENCE_STYLES = {
+    "boundary": {"color": "black", "lw": 2.0, "ls": "--"},
+    "sample": {"color": "0.45", "lw": 2.0, "ls": "-."},
+    "interior": {"color": "0.65", "lw": 1.5, "ls": ":"},
+}
 REFERENCE_NAMES = {"boundary": "walls (boundary)", "sample": "sample's affine fit", "interior": "interior's affine fit"}
 
 
@@ -126,14 +141,19 @@ def groups(runs) -> list[Group]:
     out = []
     for members in by_key.values():
         g = ensemble_of(members[0]) if len(members) >= BAND_MIN else None
-        ok = g is not None and sorted(g.attrs.get("members", [])) == sorted(r.id for r in members) and \
-            "analysis/summary" in g and g["analysis/summary"].attrs.get("status") == "complete"
+        ok = (
+            g is not None
+            and sorted(g.attrs.get("members", [])) == sorted(r.id for r in members)
+            and "analysis/summary" in g
+            and g["analysis/summary"].attrs.get("status") == "complete"
+        )
         out.extend([Group(members, g)] if ok else [Group([r]) for r in members])
     return out
 
 
 def _band(ax, x, d, key, index=(), **style):
     """Draw an ensemble entry's ``key`` mean with its ``_lo``/``_hi`` band; the line."""
+
     def get(suffix):
         return np.asarray(d[f"{key}_{suffix}"])[index] if index != () else np.asarray(d[f"{key}_{suffix}"])
 
@@ -145,8 +165,13 @@ def _band(ax, x, d, key, index=(), **style):
 def realisation_note(runs) -> str:
     """'' when every curve is an ensemble's, else what the curves without a band are."""
     single = [g for g in groups(runs) if not g.band]
-    return "" if not single else "one realisation per curve: no interval" if len(single) == len(groups(runs)) else \
-        "curves without a band: one realisation, no interval"
+    return (
+        ""
+        if not single
+        else "one realisation per curve: no interval"
+        if len(single) == len(groups(runs))
+        else "curves without a band: one realisation, no interval"
+    )
 
 
 def _increment_strain(run, d) -> np.ndarray:
@@ -177,12 +202,20 @@ def _shear_note(run, sel=None) -> str:
 # order next; the exact finite-rotation form follows the material points that touched, not the
 # contact, and is opened by R(δθ_m² + δθ_n²)/(2|l|) per increment (a bias that fades only as the
 # increment's rotations do)
-DEFAULT_COMBOS = ("contact/contact_point_rate", "contact/contact_point_linear", "contact/centres",
-                  "radius(c=2.3)/centres", "contact/contact_point")
-COMBO_NAMES = {"contact/contact_point_rate": "contact points, eq. 1 rate form",
-               "contact/contact_point_linear": "contact points, eq. 1 first order",
-               "contact/contact_point": "material points that touched (exact rotations; biased open)",
-               "contact/centres": "centres of grains in contact", "radius(c=2.3)/centres": "centres, r ≤ 2.3 D_m"}
+DEFAULT_COMBOS = (
+    "contact/contact_point_rate",
+    "contact/contact_point_linear",
+    "contact/centres",
+    "radius(c=2.3)/centres",
+    "contact/contact_point",
+)
+COMBO_NAMES = {
+    "contact/contact_point_rate": "contact points, eq. 1 rate form",
+    "contact/contact_point_linear": "contact points, eq. 1 first order",
+    "contact/contact_point": "material points that touched (exact rotations; biased open)",
+    "contact/centres": "centres of grains in contact",
+    "radius(c=2.3)/centres": "centres, r ≤ 2.3 D_m",
+}
 
 
 def strain_vs_orientation_band(grp: Group, references=("boundary", "sample")) -> Figure:
@@ -202,10 +235,18 @@ def strain_vs_orientation_band(grp: Group, references=("boundary", "sample")) ->
         for ref in references:
             j = ENSEMBLE_REFERENCES.index(ref)
             for ax, key in zip(axes, ("normal", "shear")):
-                _band(ax, th, d, f"continuum_{key}", (j,), label=f"continuum: {REFERENCE_NAMES.get(ref, ref)}",
-                      **REFERENCE_STYLES.get(ref, {}))
-        for ax, name in zip(axes, ("compressive / extensive strain δl·n/|l| per unit ΔH/H",
-                                   "shear strain δl·t/|l| per unit ΔH/H")):
+                _band(
+                    ax,
+                    th,
+                    d,
+                    f"continuum_{key}",
+                    (j,),
+                    label=f"continuum: {REFERENCE_NAMES.get(ref, ref)}",
+                    **REFERENCE_STYLES.get(ref, {}),
+                )
+        for ax, name in zip(
+            axes, ("compressive / extensive strain δl·n/|l| per unit ΔH/H", "shear strain δl·t/|l| per unit ΔH/H")
+        ):
             ax.set_title(name)
             ax.set_xlabel("branch orientation (°)")
             ax.set_xlim(0, 180)
@@ -216,8 +257,9 @@ def strain_vs_orientation_band(grp: Group, references=("boundary", "sample")) ->
     return fig
 
 
-def strain_vs_orientation(run, combos=None, increments=None, polar: bool = False,
-                          references=("boundary", "sample")) -> Figure:
+def strain_vs_orientation(
+    run, combos=None, increments=None, polar: bool = False, references=("boundary", "sample")
+) -> Figure:
     """Figs. 3, 6, 7: local strain vs orientation for the given 'neighbours/variable' combos
     (default ``DEFAULT_COMBOS``: eq. 1's rate form first — eq. 1 is a rate —, then its first
     order, the centres of grains in contact and of neighbours within 2.3 D_m, and last the exact
@@ -246,28 +288,41 @@ def strain_vs_orientation(run, combos=None, increments=None, polar: bool = False
             style = CURVE_STYLES[len(axes[0].lines) % len(CURVE_STYLES)]
             for ax, key in zip(axes, ("normal", "shear")):
                 y = disc.mean_per_strain(run, d, f"local_{key}_mean", sel=sel)
-                ax.plot(x, np.concatenate([y, y]) if polar else y, label=COMBO_NAMES.get(combo, combo),
-                        **(style if not polar else {"ls": style["ls"]}))
+                ax.plot(
+                    x,
+                    np.concatenate([y, y]) if polar else y,
+                    label=COMBO_NAMES.get(combo, combo),
+                    **(style if not polar else {"ls": style["ls"]}),
+                )
             cont, csel = d, sel
         if cont is not None:
             th = cont["orientation_deg"]
             x = np.radians(np.concatenate([th, th + 180])) if polar else th
             for ref in references:
-                note = _shear_note(run, csel) if ref == "sample" else " (normal strains only)" if ref == "boundary" else ""
+                note = (
+                    _shear_note(run, csel) if ref == "sample" else " (normal strains only)" if ref == "boundary" else ""
+                )
                 for ax, key in zip(axes, ("normal", "shear")):
                     y = disc.mean_per_strain(run, cont, f"continuum_{key}", ref, csel)
                     if y is None:
                         break
-                    ax.plot(x, np.concatenate([y, y]) if polar else y,
-                            label=f"continuum: {REFERENCE_NAMES.get(ref, ref)}{note}", **REFERENCE_STYLES.get(ref, {}))
+                    ax.plot(
+                        x,
+                        np.concatenate([y, y]) if polar else y,
+                        label=f"continuum: {REFERENCE_NAMES.get(ref, ref)}{note}",
+                        **REFERENCE_STYLES.get(ref, {}),
+                    )
             fr = np.asarray(cont["frames"])[csel]
             ea = run.series("axial_strain")
-            span = (f"increments of {np.mean(ea[fr[:, 1]] - ea[fr[:, 0]]):.2%} over ε_a "
-                    f"{max(ea[fr[0, 0]], 0.0) + 0.0:.1%}–{ea[fr[-1, 1]]:.1%}")
+            span = (
+                f"increments of {np.mean(ea[fr[:, 1]] - ea[fr[:, 0]]):.2%} over ε_a "
+                f"{max(ea[fr[0, 0]], 0.0) + 0.0:.1%}–{ea[fr[-1, 1]]:.1%}"
+            )
         else:
             span = ""
-        for ax, name in zip(axes, ("compressive / extensive strain δl·n/|l| per unit ΔH/H",
-                                   "shear strain δl·t/|l| per unit ΔH/H")):
+        for ax, name in zip(
+            axes, ("compressive / extensive strain δl·n/|l| per unit ΔH/H", "shear strain δl·t/|l| per unit ΔH/H")
+        ):
             ax.set_title(name + ("\n(radius: the value; dashed circle: 0)" if polar else ""))
             if polar:  # the radial axis starts at the smallest value, not at 0: 0 is drawn and named
                 t = np.linspace(0, 2 * np.pi, 181)
@@ -322,11 +377,21 @@ def increment_convergence(run) -> Figure:
             ax.plot(th, d[key][forms.index("rate"), 0], color="k", lw=2, label="eq. 1, rate form (velocities)")
             for j in range(len(size)):
                 if np.isfinite(size[j]):
-                    ax.plot(th, d[key][forms.index("linear"), j], marker=".", label=f"eq. 1, first order, Δε_a = {size[j]:.2%}")
+                    ax.plot(
+                        th,
+                        d[key][forms.index("linear"), j],
+                        marker=".",
+                        label=f"eq. 1, first order, Δε_a = {size[j]:.2%}",
+                    )
             for j in range(len(size)):
                 if np.isfinite(size[j]):
-                    ax.plot(th, d[key][forms.index("exact"), j], ls=":", lw=1,
-                            label=f"material points (exact rotations), Δε_a = {size[j]:.2%}")
+                    ax.plot(
+                        th,
+                        d[key][forms.index("exact"), j],
+                        ls=":",
+                        lw=1,
+                        label=f"material points (exact rotations), Δε_a = {size[j]:.2%}",
+                    )
             ax.set_xlim(0, 180)
             ax.set_xticks(range(0, 181, 30))
         axes[0].set_title("contact points: δc·n/|l| per unit ΔH/H")
@@ -387,8 +452,9 @@ def rotation_histogram(runs, at_strain: float | None = None, coverage: float = 0
         for patch, rel in drawn:
             out = int(np.count_nonzero(np.abs(rel) > view))
             if out:
-                patch.set_label(f"{patch.get_label()}; {out} beyond ±{view:.0f}° "
-                                f"(extreme {rel[np.argmax(np.abs(rel))]:.0f}°)")
+                patch.set_label(
+                    f"{patch.get_label()}; {out} beyond ±{view:.0f}° (extreme {rel[np.argmax(np.abs(rel))]:.0f}°)"
+                )
         ax.set_xlim(-view, view)
         ax.set_xlabel("rotation (°)")
         ax.set_ylabel("fraction of grains")
@@ -438,8 +504,15 @@ def rotation_populations(runs) -> Figure:
                     colour = None
                     for ax, pop in zip(axes, POPULATIONS):
                         i = pops.index(pop)
-                        line = _band(ax, ea, e, "mean_abs_deg", (i,), color=colour,
-                                     label=grp.label if pop == POPULATIONS[0] else None)
+                        line = _band(
+                            ax,
+                            ea,
+                            e,
+                            "mean_abs_deg",
+                            (i,),
+                            color=colour,
+                            label=grp.label if pop == POPULATIONS[0] else None,
+                        )
                         colour = line.get_color()
                         _band(ax, ea, e, "median_abs_deg", (i,), ls="--", color=colour)
                     continue
@@ -453,14 +526,21 @@ def rotation_populations(runs) -> Figure:
                 if pop not in pops:
                     continue
                 i = pops.index(pop)
-                (line,) = ax.plot(ea, d["mean_abs_deg"][i], color=colour,
-                                  label=_label(run) if pop == POPULATIONS[0] else None)
+                (line,) = ax.plot(
+                    ea, d["mean_abs_deg"][i], color=colour, label=_label(run) if pop == POPULATIONS[0] else None
+                )
                 colour = line.get_color()
                 ax.plot(ea, d["median_abs_deg"][i], ls="--", color=colour)
                 ax.plot(ea, d["trimmed_mean_abs_deg"][i], ls=":", color=colour)
         for ax, pop in zip(axes, POPULATIONS):
-            ax.set_title({"all": "every grain", "never_rattler": "never a rattler so far",
-                          "interior": "away from the walls (> 2 D_max)"}[pop], fontsize=8)
+            ax.set_title(
+                {
+                    "all": "every grain",
+                    "never_rattler": "never a rattler so far",
+                    "interior": "away from the walls (> 2 D_max)",
+                }[pop],
+                fontsize=8,
+            )
             ax.set_xlabel("axial strain (%)")
         axes[0].set_ylabel("|rotation| (°)")
         fig.suptitle("|rotation| per population: mean (solid), median (dashed), 5 % trimmed mean (dotted)", fontsize=9)
@@ -488,9 +568,15 @@ def rotation_rate(runs) -> Figure:
             colour = None
             for ax, pop in zip(axes, POPULATIONS):
                 for row in (r for r in rows if r["population"] == pop and r["statistic"] in styles):
-                    (line,) = ax.plot(row["slowdown"], row["mean"], ls=styles[row["statistic"]], marker="o", ms=3,
-                                      color=colour, label=f"{name}: {row['statistic'].replace('_abs_deg', '')}"
-                                      if pop == POPULATIONS[0] else None)
+                    (line,) = ax.plot(
+                        row["slowdown"],
+                        row["mean"],
+                        ls=styles[row["statistic"]],
+                        marker="o",
+                        ms=3,
+                        color=colour,
+                        label=f"{name}: {row['statistic'].replace('_abs_deg', '')}" if pop == POPULATIONS[0] else None,
+                    )
                     colour = line.get_color()
                     for x, seeds in zip(row["slowdown"], row["per_seed"]):
                         ax.plot([x] * len(seeds), seeds, ls="none", marker=".", ms=2, color=colour)
@@ -499,8 +585,10 @@ def rotation_rate(runs) -> Figure:
             ticks = sorted({x for f in rate.families(runs) for x in (f["velocities"][0] / v for v in f["velocities"])})
             ax.set_xticks(ticks, [f"{t:g}×" for t in ticks])
             ax.set_xlabel("loading slower by")
-            ax.set_title({"all": "every grain", "never_rattler": "never a rattler",
-                          "interior": "away from the walls"}[pop], fontsize=8)
+            ax.set_title(
+                {"all": "every grain", "never_rattler": "never a rattler", "interior": "away from the walls"}[pop],
+                fontsize=8,
+            )
         axes[0].set_ylabel("|rotation| (°) at the last common ε_a")
         fig.legend(loc="outside lower center", ncols=3, fontsize=6.5)
     return fig
@@ -521,8 +609,11 @@ def sliding_vs_orientation(runs, frames=None) -> Figure:
             run = grp.runs[0]
             if grp.band:
                 d = grp.entry("summary")
-                defs.add("CD: slipping at the frame's last step" if run.params.get("engine") == "cd"
-                         else "DEM: |f_t| ≥ μ f_n at the frame's step")
+                defs.add(
+                    "CD: slipping at the frame's last step"
+                    if run.params.get("engine") == "cd"
+                    else "DEM: |f_t| ≥ μ f_n at the frame's step"
+                )
                 th = np.asarray(d["orientation_deg"])
                 line = _band(a1, th, d, "sliding_count", marker=".", label=grp.label)
                 _band(a2, th, d, "sliding_fraction", marker=".", color=line.get_color())
@@ -531,17 +622,25 @@ def sliding_vs_orientation(runs, frames=None) -> Figure:
             d = _entry(run, "run/sliding")
             if d is None:
                 continue
-            defs.add("CD: slipping at the frame's last step" if run.params.get("engine") == "cd"
-                     else "DEM: |f_t| ≥ μ f_n at the frame's step")
+            defs.add(
+                "CD: slipping at the frame's last step"
+                if run.params.get("engine") == "cd"
+                else "DEM: |f_t| ≥ μ f_n at the frame's step"
+            )
             sel = slice(1, None) if frames is None else frames
             ea = np.asarray(d["axial_strain"])[sel]
             window = f" — ε_a {max(ea.min(), 0.0) + 0.0:.1%}–{ea.max():.1%}" if len(ea) else ""
             with np.errstate(invalid="ignore", divide="ignore"):
-                (line,) = a1.plot(d["orientation_deg"], np.mean(d["sliding"][sel], axis=0), marker=".",
-                                  label=_label(run) + window)
+                (line,) = a1.plot(
+                    d["orientation_deg"], np.mean(d["sliding"][sel], axis=0), marker=".", label=_label(run) + window
+                )
                 cnt = d["contacts"][sel]
-                a2.plot(d["orientation_deg"], np.nansum(d["sliding"][sel], axis=0) / np.nansum(cnt, axis=0),
-                        marker=".", color=line.get_color())
+                a2.plot(
+                    d["orientation_deg"],
+                    np.nansum(d["sliding"][sel], axis=0) / np.nansum(cnt, axis=0),
+                    marker=".",
+                    color=line.get_color(),
+                )
                 all_c = cnt.sum(axis=0)
                 a3.plot(d["orientation_deg"], all_c / all_c.mean(), color=line.get_color())
         a1.set_ylabel("sliding contacts per bin")
@@ -643,8 +742,9 @@ def discrepancy_by_neighbours(run, components=("normal", "shear"), reference: st
     return disc.by_neighbours(run, components, reference)
 
 
-def radius_discrepancy(run, components=("normal", "shear"), reference: str = "boundary",
-                       kind: str = "radius") -> tuple[np.ndarray, np.ndarray]:
+def radius_discrepancy(
+    run, components=("normal", "shear"), reference: str = "boundary", kind: str = "radius"
+) -> tuple[np.ndarray, np.ndarray]:
     """(c values, discrepancy) of the radius(c) definitions (``kind="shell"``: the shells' outer
     radii), c = r/D_m, sorted by c."""
     _, hi, d = disc.versus_distance(run, components, reference, kind)
@@ -670,13 +770,23 @@ def discrepancy_vs_distance(runs, references=("boundary", "sample", "interior"))
                 d = grp.entry("summary")
                 i = ENSEMBLE_REFERENCES.index(ref)
                 col = colours.get(grp.id)
-                line = _band(axes[0, j], np.asarray(d["radius_c"]), d, "discrepancy_radius", (i,), marker="o", ms=3,
-                             color=col, label=grp.label if j == 0 else None)
+                line = _band(
+                    axes[0, j],
+                    np.asarray(d["radius_c"]),
+                    d,
+                    "discrepancy_radius",
+                    (i,),
+                    marker="o",
+                    ms=3,
+                    color=col,
+                    label=grp.label if j == 0 else None,
+                )
                 colours[grp.id] = line.get_color()
                 mid = 0.5 * (np.asarray(d["shell_lo"]) + np.asarray(d["shell_hi"]))
                 _band(axes[1, j], mid, d, "discrepancy_shell", (i,), marker="s", ms=3, color=line.get_color())
-                axes[0, j].axhline(float(np.asarray(d["discrepancy_contact_centres_mean"])[i]), ls=":", lw=0.8,
-                                   color=line.get_color())
+                axes[0, j].axhline(
+                    float(np.asarray(d["discrepancy_contact_centres_mean"])[i]), ls=":", lw=0.8, color=line.get_color()
+                )
             for run in (g.runs[0] for g in grps if not g.band):
                 _, c, d = disc.versus_distance(run, ("normal",), ref, "radius")
                 if not len(c):
@@ -690,8 +800,17 @@ def discrepancy_vs_distance(runs, references=("boundary", "sample", "interior"))
                 lo, hi, ds = disc.versus_distance(run, ("normal",), ref, "shell")
                 if len(hi):
                     mid = 0.5 * (lo + hi)
-                    axes[1, j].errorbar(mid, ds, xerr=0.5 * (hi - lo), marker="s", ms=3, lw=1, elinewidth=0.6,
-                                        capsize=0, color=line.get_color())
+                    axes[1, j].errorbar(
+                        mid,
+                        ds,
+                        xerr=0.5 * (hi - lo),
+                        marker="s",
+                        ms=3,
+                        lw=1,
+                        elinewidth=0.6,
+                        capsize=0,
+                        color=line.get_color(),
+                    )
             axes[0, j].set_title(f"reference: {REFERENCE_NAMES.get(ref, ref)}", fontsize=8)
             for ax in axes[:, j]:
                 ax.axhline(disc.THRESHOLD, color="0.6", lw=0.8)
@@ -699,15 +818,25 @@ def discrepancy_vs_distance(runs, references=("boundary", "sample", "interior"))
             top = max(axes[1, j].get_ylim()[1], 0.0)
             if top > 1.2:  # a near shell with few pairs (a crystal's gap between neighbour shells)
                 axes[1, j].set_ylim(0, 1.2)
-                axes[1, j].text(0.98, 0.95, f"clipped: up to {top:.1f}", ha="right", va="top", fontsize=6.5,
-                                transform=axes[1, j].transAxes)
+                axes[1, j].text(
+                    0.98,
+                    0.95,
+                    f"clipped: up to {top:.1f}",
+                    ha="right",
+                    va="top",
+                    fontsize=6.5,
+                    transform=axes[1, j].transAxes,
+                )
             axes[1, j].set_xlabel("neighbour distance r / D_m (centres)")
         axes[0, 0].set_ylabel("D, cumulative r ≤ c")
         axes[1, 0].set_ylabel("D, shell c_{k−1} < r ≤ c_k")
         fig.legend(loc="outside lower center", ncols=2, fontsize=6.5)
         note = realisation_note(runs)
-        fig.suptitle("which neighbours carry the continuum strain: discrepancy of the normal strain\n"
-                     f"(dotted: contact neighbours; grey: D = {disc.THRESHOLD:g}{'; ' + note if note else ''})", fontsize=9)
+        fig.suptitle(
+            "which neighbours carry the continuum strain: discrepancy of the normal strain\n"
+            f"(dotted: contact neighbours; grey: D = {disc.THRESHOLD:g}{'; ' + note if note else ''})",
+            fontsize=9,
+        )
     return fig
 
 
@@ -735,13 +864,15 @@ def nonaffine_displacement(f0, fr) -> np.ndarray:
     Fx = (w1[1] - w1[0]) / (w0[1] - w0[0])
     Fy = (w1[3] - w1[2]) / (w0[3] - w0[2])
     x0 = f0["position"]
-    affine = np.column_stack([(Fx - 1) * (x0[:, 0] - w0[0]) + (w1[0] - w0[0]),
-                              (Fy - 1) * (x0[:, 1] - w0[2]) + (w1[2] - w0[2])])
+    affine = np.column_stack(
+        [(Fx - 1) * (x0[:, 0] - w0[0]) + (w1[0] - w0[0]), (Fy - 1) * (x0[:, 1] - w0[2]) + (w1[2] - w0[2])]
+    )
     return u - affine
 
 
-def snapshot(run, frame: int = -1, color: str = "rotation", reference: int = 0, entry: str | None = None,
-             clim=None) -> Figure:
+def snapshot(
+    run, frame: int = -1, color: str = "rotation", reference: int = 0, entry: str | None = None, clim=None
+) -> Figure:
     """The grains of a frame coloured by rotation since ``reference`` (°), by the norm of their
     non-affine displacement (displacement minus the walls' affine field), or (``color="entry"``)
     by the per-grain field of a stored estimator ``entry`` (e.g. ``estimator/d2min``) over its
@@ -783,8 +914,16 @@ def snapshot(run, frame: int = -1, color: str = "rotation", reference: int = 0, 
         if "vertices" in grains and np.any(grains.get("shape", 0) != 0):
             coll = PolyCollection(polygons(grains, x, fr["rotation"]), cmap=cmap, edgecolors="none")
         else:
-            coll = EllipseCollection(2 * r, 2 * r, np.zeros_like(r), offsets=x, units="xy",
-                                     offset_transform=ax.transData, cmap=cmap, edgecolors="none")
+            coll = EllipseCollection(
+                2 * r,
+                2 * r,
+                np.zeros_like(r),
+                offsets=x,
+                units="xy",
+                offset_transform=ax.transData,
+                cmap=cmap,
+                edgecolors="none",
+            )
         coll.set_array(val)
         if clim is not None:  # fixed limits (a movie's frames share one colour scale)
             vmin, vmax = clim

@@ -27,11 +27,11 @@ from pathlib import Path
 
 import numpy as np
 
-from gkin.outputs import figures
 from gkin.analysis import continuum as cont
 from gkin.analysis import rate as rate_mod
 from gkin.analysis.verdicts import judge
 from gkin.core.config import ConfigError, flatten
+from gkin.outputs import figures
 from gkin.store import open_store
 
 TOLERANCE = 0.10
@@ -54,8 +54,9 @@ def _complete_entry(run, path: str) -> bool:
     return key in run.g and run.g[key].attrs.get("status") == "complete"
 
 
-def smallest_matching_distance(run, tolerance: float = TOLERANCE, components=("normal", "shear"),
-                               reference: str = "boundary"):
+def smallest_matching_distance(
+    run, tolerance: float = TOLERANCE, components=("normal", "shear"), reference: str = "boundary"
+):
     c, d = figures.radius_discrepancy(run, components, reference)
     ok = np.isfinite(d)
     if not ok.any():
@@ -63,21 +64,33 @@ def smallest_matching_distance(run, tolerance: float = TOLERANCE, components=("n
     c, d = c[ok], d[ok]
     best = d.min()
     k = int(np.argmax(d <= (1 + tolerance) * best))
-    return {"c": float(c[k]), "discrepancy": float(d[k]), "best_c": float(c[np.argmin(d)]), "best": float(best),
-            "largest_c": float(c.max()),
-            "contact": figures.discrepancy_by_neighbours(run, components, reference).get("contact")}
+    return {
+        "c": float(c[k]),
+        "discrepancy": float(d[k]),
+        "best_c": float(c[np.argmin(d)]),
+        "best": float(best),
+        "largest_c": float(c.max()),
+        "contact": figures.discrepancy_by_neighbours(run, components, reference).get("contact"),
+    }
 
 
 def _distance_phrase(m) -> str:
     """Where the discrepancy stops improving with distance, or that it had not by the largest
     radius stored (the best c the largest: the smallest matching c then says little)."""
     if m["best_c"] < m["largest_c"]:
-        return (f"<b>{m['best']:.2f}</b> at best (r ≤ {m['best_c']:g} D<sub>m</sub>), within {TOLERANCE:.0%} of it "
-                f"from <b>r ≤ {m['c']:g} D<sub>m</sub></b> ({m['discrepancy']:.2f})")
-    within = (f", within {TOLERANCE:.0%} of it from r ≤ {m['c']:g} D<sub>m</sub> ({m['discrepancy']:.2f})"
-              if m["c"] < m["best_c"] else "")
-    return (f"<b>{m['best']:.2f}</b> at r ≤ {m['best_c']:g} D<sub>m</sub>, the largest radius stored, still "
-            f"decreasing there (no plateau within the radii stored){within}")
+        return (
+            f"<b>{m['best']:.2f}</b> at best (r ≤ {m['best_c']:g} D<sub>m</sub>), within {TOLERANCE:.0%} of it "
+            f"from <b>r ≤ {m['c']:g} D<sub>m</sub></b> ({m['discrepancy']:.2f})"
+        )
+    within = (
+        f", within {TOLERANCE:.0%} of it from r ≤ {m['c']:g} D<sub>m</sub> ({m['discrepancy']:.2f})"
+        if m["c"] < m["best_c"]
+        else ""
+    )
+    return (
+        f"<b>{m['best']:.2f}</b> at r ≤ {m['best_c']:g} D<sub>m</sub>, the largest radius stored, still "
+        f"decreasing there (no plateau within the radii stored){within}"
+    )
 
 
 def material(r) -> str:
@@ -99,8 +112,9 @@ def distinguishing(runs, flat: dict) -> dict[str, str]:
         keys = sorted({k for r in group for k in flat[r.id]})
         vary = [k for k in keys if len({repr(flat[r.id].get(k)) for r in group}) > 1 and k != "branch.parent"]
         for r in group:
-            out[r.id] = ", ".join(f"{k.rsplit('.', 1)[-1]}={flat[r.id].get(k)}" for k in vary
-                                  if flat[r.id].get(k) is not None)
+            out[r.id] = ", ".join(
+                f"{k.rsplit('.', 1)[-1]}={flat[r.id].get(k)}" for k in vary if flat[r.id].get(k) is not None
+            )
     return out
 
 
@@ -149,34 +163,63 @@ def plugin_sections(runs, items=None) -> list[tuple[str, str, callable]]:
     out = []
     for r in runs:
         for plugin, kinds in sorted(_plugin_items(r).items()):
+
             def wanted(label):
                 return items is None or plugin in items or label in items
 
-            combos = sorted({path.split("/", 1)[1] for kind, got in kinds.items() for label, path in got
-                             if path.startswith("distribution/") and wanted(label)})
+            combos = sorted(
+                {
+                    path.split("/", 1)[1]
+                    for kind, got in kinds.items()
+                    for label, path in got
+                    if path.startswith("distribution/") and wanted(label)
+                }
+            )
             if combos:
                 disc = []
                 for c in combos:
                     d = r.analysis(f"distribution/{c}")
                     if "discrepancy" in d:
                         disc.append(f"{c}: {float(np.nanmean(np.atleast_1d(d['discrepancy']))):.2f}")
-                out.append((f"plugin_{_slug(plugin)}_strain_{r.id}",
-                            f"Plugin {plugin} — local strain versus orientation, run {figures._label(r)} "
-                            f"(discrepancy from the continuum: {'; '.join(disc) or 'n/a'})",
-                            lambda r=r, combos=combos: figures.strain_vs_orientation(r, combos=combos)))
-            estimates = sorted({path for label, path in kinds.get("estimator", set())
-                                if wanted(label) and path.startswith("estimate/")})
+                out.append(
+                    (
+                        f"plugin_{_slug(plugin)}_strain_{r.id}",
+                        f"Plugin {plugin} — local strain versus orientation, run {figures._label(r)} "
+                        f"(discrepancy from the continuum: {'; '.join(disc) or 'n/a'})",
+                        lambda r=r, combos=combos: figures.strain_vs_orientation(r, combos=combos),
+                    )
+                )
+            estimates = sorted(
+                {
+                    path
+                    for label, path in kinds.get("estimator", set())
+                    if wanted(label) and path.startswith("estimate/")
+                }
+            )
             if estimates:
-                out.append((f"plugin_{_slug(plugin)}_estimates_{r.id}",
-                            f"Plugin {plugin} — its strain estimates per unit ΔH/H against the boundary's, "
-                            f"run {figures._label(r)}",
-                            lambda r=r, paths=estimates: figures.estimates(r, paths)))
-            fields = sorted({path for label, path in kinds.get("estimator", set())
-                             if wanted(label) and "per_grain" in r.g[f"analysis/{path}"].attrs.get("arrays", {})})
+                out.append(
+                    (
+                        f"plugin_{_slug(plugin)}_estimates_{r.id}",
+                        f"Plugin {plugin} — its strain estimates per unit ΔH/H against the boundary's, "
+                        f"run {figures._label(r)}",
+                        lambda r=r, paths=estimates: figures.estimates(r, paths),
+                    )
+                )
+            fields = sorted(
+                {
+                    path
+                    for label, path in kinds.get("estimator", set())
+                    if wanted(label) and "per_grain" in r.g[f"analysis/{path}"].attrs.get("arrays", {})
+                }
+            )
             for path in fields:
-                out.append((f"plugin_{_slug(plugin)}_{_slug(path)}_{r.id}",
-                            f"Plugin {plugin} — {path} per grain, last increment of {figures._label(r)}",
-                            lambda r=r, path=path: figures.snapshot(r, -1, "entry", entry=path)))
+                out.append(
+                    (
+                        f"plugin_{_slug(plugin)}_{_slug(path)}_{r.id}",
+                        f"Plugin {plugin} — {path} per grain, last increment of {figures._label(r)}",
+                        lambda r=r, path=path: figures.snapshot(r, -1, "entry", entry=path),
+                    )
+                )
     return out
 
 
@@ -197,62 +240,126 @@ def plan(store, items=None) -> list[tuple[str, str, callable]]:
     chosen = items
     items = []
     if runs:
-        items.append(("macro", "Stress ratio and volumetric strain versus axial strain (dilatancy at a glance)",
-                      lambda: figures.macro_response(runs)))
+        items.append(
+            (
+                "macro",
+                "Stress ratio and volumetric strain versus axial strain (dilatancy at a glance)",
+                lambda: figures.macro_response(runs),
+            )
+        )
     rot = [r for r in main if "analysis/run/rotation" in r.g]
     if rot:
-        items.append(("rotation_histogram", "Fig. 4 — distribution of grain rotations at 20 % (or the last frame); "
-                      "of an ensemble, the mean fraction per bin over its replicas with the 95 % band",
-                      lambda: figures.rotation_histogram(rot, at_strain=0.2)))
-        items.append(("mean_rotation", "Fig. 5 — mean |rotation| versus axial strain",
-                      lambda: figures.mean_rotation(rot)))
-        items.append(("rotation_populations", "|rotation| per population (every grain, never rattlers, away from "
-                      "the walls): mean, median, 5 % trimmed mean", lambda: figures.rotation_populations(rot)))
+        items.append(
+            (
+                "rotation_histogram",
+                "Fig. 4 — distribution of grain rotations at 20 % (or the last frame); "
+                "of an ensemble, the mean fraction per bin over its replicas with the 95 % band",
+                lambda: figures.rotation_histogram(rot, at_strain=0.2),
+            )
+        )
+        items.append(
+            ("mean_rotation", "Fig. 5 — mean |rotation| versus axial strain", lambda: figures.mean_rotation(rot))
+        )
+        items.append(
+            (
+                "rotation_populations",
+                "|rotation| per population (every grain, never rattlers, away from "
+                "the walls): mean, median, 5 % trimmed mean",
+                lambda: figures.rotation_populations(rot),
+            )
+        )
     sl = [r for r in with_analysis if "analysis/run/sliding" in r.g]
     if sl:
-        items.append(("sliding", "Fig. 8 — contacts sliding at the frame's step versus contact orientation "
-                      "(DEM: |f_t| ≥ μ f_n from its stored forces; contact dynamics: slipping at its last step, "
-                      "its stored forces being window means); the fraction of each bin's contacts that slide; "
-                      "every contact normal per bin over the mean bin (the texture the counts follow)",
-                      lambda: figures.sliding_vs_orientation(sl)))
+        items.append(
+            (
+                "sliding",
+                "Fig. 8 — contacts sliding at the frame's step versus contact orientation "
+                "(DEM: |f_t| ≥ μ f_n from its stored forces; contact dynamics: slipping at its last step, "
+                "its stored forces being window means); the fraction of each bin's contacts that slide; "
+                "every contact normal per bin over the mean bin (the texture the counts follow)",
+                lambda: figures.sliding_vs_orientation(sl),
+            )
+        )
     cc = [r for r in with_analysis if "analysis/run/contact_changes" in r.g]
     if cc:
-        items.append(("contact_changes", "Contacts lost and created versus orientation",
-                      lambda: figures.contact_changes(cc)))
+        items.append(
+            ("contact_changes", "Contacts lost and created versus orientation", lambda: figures.contact_changes(cc))
+        )
     dd = [r for r in with_analysis if len(figures.radius_discrepancy(r)[0])]
     if dd:
-        items.append(("discrepancy", "Discrepancy of the centres' normal strain from each continuum reference "
-                      "versus r/D_m: cumulative (r ≤ c) above, in shells below",
-                      lambda: figures.discrepancy_vs_distance(dd)))
+        items.append(
+            (
+                "discrepancy",
+                "Discrepancy of the centres' normal strain from each continuum reference "
+                "versus r/D_m: cumulative (r ≤ c) above, in shells below",
+                lambda: figures.discrepancy_vs_distance(dd),
+            )
+        )
     grps = figures.groups(with_analysis)
     for grp in (g for g in grps if g.band):
-        items.append((f"strain_ensemble_{grp.id}", f"Figs. 3/6/7 — local strain versus orientation, {grp.label}",
-                      lambda grp=grp: figures.strain_vs_orientation_band(grp)))
+        items.append(
+            (
+                f"strain_ensemble_{grp.id}",
+                f"Figs. 3/6/7 — local strain versus orientation, {grp.label}",
+                lambda grp=grp: figures.strain_vs_orientation_band(grp),
+            )
+        )
     firsts = [g.runs[0] for g in grps]  # an ensemble's per-run figures: its first replica's
     for r in (g.runs[0] for g in grps if not g.band):
         if figures.distribution_entries(r):
-            items.append((f"strain_{r.id}", f"Figs. 3/6/7 — local strain versus orientation, run {figures._label(r)}",
-                          lambda r=r: figures.strain_vs_orientation(r)))
-            items.append((f"strain_polar_{r.id}", f"The same as rose diagrams, run {figures._label(r)}",
-                          lambda r=r: figures.strain_vs_orientation(r, polar=True)))
+            items.append(
+                (
+                    f"strain_{r.id}",
+                    f"Figs. 3/6/7 — local strain versus orientation, run {figures._label(r)}",
+                    lambda r=r: figures.strain_vs_orientation(r),
+                )
+            )
+            items.append(
+                (
+                    f"strain_polar_{r.id}",
+                    f"The same as rose diagrams, run {figures._label(r)}",
+                    lambda r=r: figures.strain_vs_orientation(r, polar=True),
+                )
+            )
     for r in (r for r in firsts if _complete_entry(r, "run/increment_convergence")):
-        items.append((f"convergence_{r.id}", f"Contact-point curves (eq. 1) versus increment size, run "
-                      f"{figures._label(r)}", lambda r=r: figures.increment_convergence(r)))
+        items.append(
+            (
+                f"convergence_{r.id}",
+                f"Contact-point curves (eq. 1) versus increment size, run {figures._label(r)}",
+                lambda r=r: figures.increment_convergence(r),
+            )
+        )
     if rate_mod.families(every):
-        items.append(("rotation_rate", "Rotation statistics against the loading rate (rate families: runs that differ "
-                      "only by the loading speed), at their last common axial strain, mean over the seeds",
-                      lambda: figures.rotation_rate(every)))
+        items.append(
+            (
+                "rotation_rate",
+                "Rotation statistics against the loading rate (rate families: runs that differ "
+                "only by the loading speed), at their last common axial strain, mean over the seeds",
+                lambda: figures.rotation_rate(every),
+            )
+        )
     items.extend(plugin_sections([r for r in firsts if "analysis" in r.g], chosen))
     for r in (r for r in firsts if not r.parent):
-        items.append((f"snapshot_rotation_{r.id}", f"Last frame of {figures._label(r)}: rotations and force chains",
-                      lambda r=r: figures.snapshot(r, -1, "rotation")))
-        items.append((f"snapshot_nonaffine_{r.id}", f"Last frame of {figures._label(r)}: non-affine displacement",
-                      lambda r=r: figures.snapshot(r, -1, "nonaffine")))
+        items.append(
+            (
+                f"snapshot_rotation_{r.id}",
+                f"Last frame of {figures._label(r)}: rotations and force chains",
+                lambda r=r: figures.snapshot(r, -1, "rotation"),
+            )
+        )
+        items.append(
+            (
+                f"snapshot_nonaffine_{r.id}",
+                f"Last frame of {figures._label(r)}: non-affine displacement",
+                lambda r=r: figures.snapshot(r, -1, "nonaffine"),
+            )
+        )
     return items
 
 
-def build(store_path: str, out: str | Path, *, progress: bool = True, console=None, items=None,
-          movie: bool = False) -> Path:
+def build(
+    store_path: str, out: str | Path, *, progress: bool = True, console=None, items=None, movie: bool = False
+) -> Path:
     """Write every figure and ``index.html`` into ``out``; returns the index path. ``items``:
     the item labels or plugin names given a section (default: every plugin's); ``movie``: an
     animated GIF of every main run's frames, coloured by rotation, shown in the page."""
@@ -323,7 +430,7 @@ def discrepancy_lines(runs) -> list[str]:
             slo, shi, sd = cont.versus_distance(r, ("normal",), ref, "shell")
             frm = cont.follows_from(c, d)
             sfrm = cont.follows_from(shi, sd) if len(shi) else None
-            shell_at = (f"{slo[list(shi).index(sfrm)]:g}–{sfrm:g}" if sfrm is not None else None)
+            shell_at = f"{slo[list(shi).index(sfrm)]:g}–{sfrm:g}" if sfrm is not None else None
             note = ""
             if ref != "boundary":
                 ratio = cont.shear_ratio(r, ref)
@@ -333,24 +440,44 @@ def discrepancy_lines(runs) -> list[str]:
             parts.append(
                 f"against {e(figures.REFERENCE_NAMES.get(ref, ref))}{note}: D = {_fmt(cont.at(c, d, 2.3))} at r ≤ 2.3 "
                 f"D<sub>m</sub>, {_fmt(d[-1])} at r ≤ {c[-1]:g} D<sub>m</sub>; "
-                + (f"<b>follows from r ≤ {frm:g} D<sub>m</sub></b>" if frm is not None else
-                   f"<b>not within {cont.THRESHOLD:g} up to {c[-1]:g} D<sub>m</sub></b>")
-                + (f", shells from {shell_at} D<sub>m</sub>" if shell_at else
-                   (f", no shell within {cont.THRESHOLD:g} (best {_fmt(np.nanmin(sd))})" if len(sd) else ""))
-                + (f"; contact neighbours {_fmt(contact)}" if contact is not None else ""))
+                + (
+                    f"<b>follows from r ≤ {frm:g} D<sub>m</sub></b>"
+                    if frm is not None
+                    else f"<b>not within {cont.THRESHOLD:g} up to {c[-1]:g} D<sub>m</sub></b>"
+                )
+                + (
+                    f", shells from {shell_at} D<sub>m</sub>"
+                    if shell_at
+                    else (f", no shell within {cont.THRESHOLD:g} (best {_fmt(np.nanmin(sd))})" if len(sd) else "")
+                )
+                + (f"; contact neighbours {_fmt(contact)}" if contact is not None else "")
+            )
         if parts:
-            out.append(f"<li>{e(figures._label(r))} — centres' compressive/extensive strain " + "; ".join(parts) + "</li>")
+            out.append(
+                f"<li>{e(figures._label(r))} — centres' compressive/extensive strain " + "; ".join(parts) + "</li>"
+            )
     return out
 
 
-STAT_NAMES = {"mean_abs_deg": "mean", "median_abs_deg": "median", "trimmed_mean_abs_deg": "5 % trimmed mean",
-              "rattler_share": "rattlers' share of Σ|θ|"}
+STAT_NAMES = {
+    "mean_abs_deg": "mean",
+    "median_abs_deg": "median",
+    "trimmed_mean_abs_deg": "5 % trimmed mean",
+    "rattler_share": "rattlers' share of Σ|θ|",
+}
 POP_NAMES = {"all": "every grain", "never_rattler": "never rattlers", "interior": "away from the walls"}
 # which converged statistic the headline quotes first (the never-rattlers measure the contact
 # network, a rattler's spin its own free flight)
-PREFERENCE = [("median_abs_deg", "never_rattler"), ("trimmed_mean_abs_deg", "never_rattler"),
-              ("mean_abs_deg", "never_rattler"), ("median_abs_deg", "all"), ("median_abs_deg", "interior"),
-              ("trimmed_mean_abs_deg", "all"), ("mean_abs_deg", "interior"), ("mean_abs_deg", "all")]
+PREFERENCE = [
+    ("median_abs_deg", "never_rattler"),
+    ("trimmed_mean_abs_deg", "never_rattler"),
+    ("mean_abs_deg", "never_rattler"),
+    ("median_abs_deg", "all"),
+    ("median_abs_deg", "interior"),
+    ("trimmed_mean_abs_deg", "all"),
+    ("mean_abs_deg", "interior"),
+    ("mean_abs_deg", "all"),
+]
 
 
 def converged_statistics(runs) -> tuple[list[tuple[str, str]], list[dict]]:
@@ -358,8 +485,11 @@ def converged_statistics(runs) -> tuple[list[tuple[str, str]], list[dict]]:
     store, in ``PREFERENCE`` order; every family's comparison rows)."""
     fams = rate_mod.families(runs)
     rows = [dict(row, family=f) for f in fams for row in rate_mod.compare(f)]
-    ok = [key for key in PREFERENCE
-          if fams and all(row["converged"] for row in rows if (row["statistic"], row["population"]) == key)]
+    ok = [
+        key
+        for key in PREFERENCE
+        if fams and all(row["converged"] for row in rows if (row["statistic"], row["population"]) == key)
+    ]
     return ok, rows
 
 
@@ -372,18 +502,24 @@ def rotation_lines(runs, study=None) -> list[str]:
     out = []
     if rows:
         fams = {id(r["family"]): r["family"] for r in rows}
-        desc = "; ".join(f"{material_of(f['params'])} ({f['params']['sample']['n_grains']} grains, "
-                         f"{len(next(iter(f['runs'].values())))} seeds, speeds {', '.join(f'{v:g}' for v in f['velocities'])} m/s)"
-                         for f in fams.values())
+        desc = "; ".join(
+            f"{material_of(f['params'])} ({f['params']['sample']['n_grains']} grains, "
+            f"{len(next(iter(f['runs'].values())))} seeds, speeds {', '.join(f'{v:g}' for v in f['velocities'])} m/s)"
+            for f in fams.values()
+        )
         conv = ", ".join(f"{STAT_NAMES[s]} of {POP_NAMES[p]}" for s, p in ok) or "none"
-        out.append(f"<li>Rotation statistics converged with the loading rate (within {rate_mod.TOLERANCE:.0%} between "
-                   f"the two slowest speeds of every family: {e(desc)}): <b>{e(conv)}</b>. A grain that loses its "
-                   "contacts keeps its spin (rolling dissipates nothing between rigid grains), so its rotation grows "
-                   "with time, not strain: a statistic it weighs follows the loading rate (table below).</li>")
+        out.append(
+            f"<li>Rotation statistics converged with the loading rate (within {rate_mod.TOLERANCE:.0%} between "
+            f"the two slowest speeds of every family: {e(desc)}): <b>{e(conv)}</b>. A grain that loses its "
+            "contacts keeps its spin (rolling dissipates nothing between rigid grains), so its rotation grows "
+            "with time, not strain: a statistic it weighs follows the loading rate (table below).</li>"
+        )
     else:
-        out.append("<li>Rotation statistics against the loading rate: no rate family in this store "
-                   "(<code>gkin sweep workflows/quasistatic.toml --store STORE</code> adds one), so no statistic is "
-                   "known to be converged.</li>")
+        out.append(
+            "<li>Rotation statistics against the loading rate: no rate family in this store "
+            "(<code>gkin sweep workflows/quasistatic.toml --store STORE</code> adds one), so no statistic is "
+            "known to be converged.</li>"
+        )
     for r in (r for r in (study or runs) if r.complete and not r.parent and "analysis/run/rotation" in r.g):
         d = r.analysis("run/rotation")
         k = int(np.argmin(np.abs(d["axial_strain"] - 0.2)))
@@ -392,9 +528,12 @@ def rotation_lines(runs, study=None) -> list[str]:
             s_, p_ = ok[0]
             pops = str(d["populations"]).split(",")
             measured = {material_of(row["family"]["params"]) for row in rows}
-            where = ("converged with the loading rate for this material" if material_of(r.params) in measured else
-                     f"converged for {', '.join(sorted(measured))}; the loading rate was not varied for "
-                     f"{material_of(r.params)}")
+            where = (
+                "converged with the loading rate for this material"
+                if material_of(r.params) in measured
+                else f"converged for {', '.join(sorted(measured))}; the loading rate was not varied for "
+                f"{material_of(r.params)}"
+            )
             lead = f"<b>{d[s_][pops.index(p_), k]:.1f}°</b> ({STAT_NAMES[s_]} of the {POP_NAMES[p_]}, {e(where)}); "
         detail = ""
         if "mean_abs_deg" in d:
@@ -402,11 +541,16 @@ def rotation_lines(runs, study=None) -> list[str]:
             detail = "; ".join(
                 f"{POP_NAMES[p]} ({int(d['population_size'][i, k])}): mean {d['mean_abs_deg'][i, k]:.1f}°, median "
                 f"{d['median_abs_deg'][i, k]:.1f}°, trimmed {d['trimmed_mean_abs_deg'][i, k]:.1f}°"
-                for i, p in enumerate(pops))
-            detail += (f"; grains that were rattlers at some frame ({d['ever_rattler_fraction'][k]:.0%}) carry "
-                       f"{d['rattler_share'][k]:.0%} of Σ|θ|")
-        out.append(f"<li>|rotation| of {e(figures._label(r))} at ε<sub>a</sub> = {d['axial_strain'][k]:.1%}: {lead}"
-                   f"{detail}; {int(d['grains_beyond_360_deg'][k])} of {r.n_grains} grains past a full turn</li>")
+                for i, p in enumerate(pops)
+            )
+            detail += (
+                f"; grains that were rattlers at some frame ({d['ever_rattler_fraction'][k]:.0%}) carry "
+                f"{d['rattler_share'][k]:.0%} of Σ|θ|"
+            )
+        out.append(
+            f"<li>|rotation| of {e(figures._label(r))} at ε<sub>a</sub> = {d['axial_strain'][k]:.1%}: {lead}"
+            f"{detail}; {int(d['grains_beyond_360_deg'][k])} of {r.n_grains} grains past a full turn</li>"
+        )
     return out
 
 
@@ -421,15 +565,41 @@ def rate_table(runs) -> str:
         f = row["family"]
         vals = " / ".join(f"{m:.3g}" for m in row["mean"])
         ch = " / ".join(f"{c:+.0%}" for c in row["change"])
-        body.append("<tr>" + "".join(f"<td>{e(str(v))}</td>" for v in (
-            f"{material_of(f['params'])}, {f['params']['sample']['n_grains']}", POP_NAMES[row["population"]],
-            STAT_NAMES[row["statistic"]], f"{row['axial_strain']:.1%}",
-            " / ".join(f"{x:g}×" for x in row["slowdown"]), vals, ch, "yes" if row["converged"] else "no")) + "</tr>")
-    head = "".join(f"<th>{e(h)}</th>" for h in ("material, grains", "population", "statistic", "at ε_a",
-                                                 "slower by", "value (mean over seeds)", "change", "converged"))
-    return (f"<h2>Rotations against the loading rate</h2><table><tr>{head}</tr>{''.join(body)}</table>"
-            f"<p style='font-size:12px'>Converged: a change below {rate_mod.TOLERANCE:.0%} between the two slowest "
-            "speeds. Rotations since the start of compression; populations over the window 0…ε<sub>a</sub>.</p>")
+        body.append(
+            "<tr>"
+            + "".join(
+                f"<td>{e(str(v))}</td>"
+                for v in (
+                    f"{material_of(f['params'])}, {f['params']['sample']['n_grains']}",
+                    POP_NAMES[row["population"]],
+                    STAT_NAMES[row["statistic"]],
+                    f"{row['axial_strain']:.1%}",
+                    " / ".join(f"{x:g}×" for x in row["slowdown"]),
+                    vals,
+                    ch,
+                    "yes" if row["converged"] else "no",
+                )
+            )
+            + "</tr>"
+        )
+    head = "".join(
+        f"<th>{e(h)}</th>"
+        for h in (
+            "material, grains",
+            "population",
+            "statistic",
+            "at ε_a",
+            "slower by",
+            "value (mean over seeds)",
+            "change",
+            "converged",
+        )
+    )
+    return (
+        f"<h2>Rotations against the loading rate</h2><table><tr>{head}</tr>{''.join(body)}</table>"
+        f"<p style='font-size:12px'>Converged: a change below {rate_mod.TOLERANCE:.0%} between the two slowest "
+        "speeds. Rotations since the start of compression; populations over the window 0…ε<sub>a</sub>.</p>"
+    )
 
 
 def material_of(params: dict) -> str:
@@ -458,9 +628,11 @@ def sliding_lines(runs) -> list[str]:
 
         if not np.isfinite(cnt).any() or cnt.sum() == 0:
             continue
-        out.append(f"<li>{e(figures._label(r))}: sliding contacts ({e(str(d.get('definition', 'Coulomb limit')))}) peak "
-                   f"at {peaks(cnt)}; the fraction sliding at {peaks(frac)}; every contact at {peaks(allc)} (largest "
-                   f"bin {allc.max() / allc.mean():.2f}× the mean)</li>")
+        out.append(
+            f"<li>{e(figures._label(r))}: sliding contacts ({e(str(d.get('definition', 'Coulomb limit')))}) peak "
+            f"at {peaks(cnt)}; the fraction sliding at {peaks(frac)}; every contact at {peaks(allc)} (largest "
+            f"bin {allc.max() / allc.mean():.2f}× the mean)</li>"
+        )
     return out
 
 
@@ -478,12 +650,16 @@ def volumetric_lines(runs) -> list[str]:
             hv = d["half_volumetric_change"]
             halves = "; halves: " + ", ".join(
                 f"{hf[i]:.2%}–{ht[i]:.2%} {hr[i]:+.2f} ({'dilatant' if hr[i] > 0 else 'contractant'}, "
-                f"Δ ln A {hv[i]:+.2%})" for i in range(len(hr)))
+                f"Δ ln A {hv[i]:+.2%})"
+                for i in range(len(hr))
+            )
             if len(hr) == 2 and (hr[0] > 0) != (hr[1] > 0):
                 halves += " — <b>the verdict depends on the window</b>"
-        out.append(f"<li>{e(figures._label(r))}: <b>{word}</b> over ε<sub>a</sub> = "
-                   f"{d['dilatancy_from_strain']:.1%}–{to:.1%}: Δ ln(A/A₀) = {dv:+.2%}, "
-                   f"Δε<sub>v</sub>/Δε<sub>a</sub> = {d['dilatancy_rate']:+.2f} (true area W·H){halves}</li>")
+        out.append(
+            f"<li>{e(figures._label(r))}: <b>{word}</b> over ε<sub>a</sub> = "
+            f"{d['dilatancy_from_strain']:.1%}–{to:.1%}: Δ ln(A/A₀) = {dv:+.2%}, "
+            f"Δε<sub>v</sub>/Δε<sub>a</sub> = {d['dilatancy_rate']:+.2f} (true area W·H){halves}</li>"
+        )
     return out
 
 
@@ -504,24 +680,33 @@ def ensemble_lines(grps) -> list[str]:
         def t(name, index=(), fmt="{:.2f}", unit=""):
             if f"{name}_mean" not in s:
                 return None
-            get = (lambda k: float(np.asarray(s[f"{name}_{k}"])[index])) if index != () else (lambda k: float(s[f"{name}_{k}"]))
+            get = (
+                (lambda k: float(np.asarray(s[f"{name}_{k}"])[index]))
+                if index != ()
+                else (lambda k: float(s[f"{name}_{k}"]))
+            )
             return interval_text(get("mean"), get("lo"), get("hi"), fmt) + unit
 
         k23 = int(np.argmin(np.abs(np.asarray(s["radius_c"]) - 2.3))) if "radius_c" in s else 0
         at = f"at ε_a = {float(s['rotation_strain_mean']):.0%}" if "rotation_strain_mean" in s else ""
         for label, name, index, fmt, unit in (
-                (f"mean |θ| of every grain {at}", "rotation_mean_abs_deg", 0, "{:.1f}", "°"),
-                ("median |θ| of the never-rattlers", "rotation_median_abs_deg", 1, "{:.1f}", "°"),
-                ("Δε_v/Δε_a", "dilatancy_rate", (), "{:+.2f}", ""), ("peak friction", "peak_friction_angle_deg", (), "{:.1f}", "°"),
-                ("D at r ≤ 2.3 D_m against the walls", "discrepancy_radius", (0, k23), "{:.2f}", ""),
-                ("against the sample's fit", "discrepancy_radius", (1, k23), "{:.2f}", "")):
+            (f"mean |θ| of every grain {at}", "rotation_mean_abs_deg", 0, "{:.1f}", "°"),
+            ("median |θ| of the never-rattlers", "rotation_median_abs_deg", 1, "{:.1f}", "°"),
+            ("Δε_v/Δε_a", "dilatancy_rate", (), "{:+.2f}", ""),
+            ("peak friction", "peak_friction_angle_deg", (), "{:.1f}", "°"),
+            ("D at r ≤ 2.3 D_m against the walls", "discrepancy_radius", (0, k23), "{:.2f}", ""),
+            ("against the sample's fit", "discrepancy_radius", (1, k23), "{:.2f}", ""),
+        ):
             txt = t(name, index, fmt, unit)
             if txt is not None:
                 parts.append(f"{label} {txt}")
         if b is not None and "follows_radius" in b:
             f = np.asarray(b["follows_radius"])
-            parts.append("follows the sample's fit from r ≤ " + interval_text(f[1, 0], f[1, 1], f[1, 2], "{:g}")
-                         .replace("inf", "∞") + " D_m (bootstrap)")
+            parts.append(
+                "follows the sample's fit from r ≤ "
+                + interval_text(f[1, 0], f[1, 1], f[1, 2], "{:g}").replace("inf", "∞")
+                + " D_m (bootstrap)"
+            )
         out.append(f"<li><b>{e(g.label)}</b>: {e('; '.join(parts))}</li>")
     return out
 
@@ -542,11 +727,16 @@ def rest_lines(runs) -> list[str]:
     bad = [f"{e(figures._label(r))} ({v:.1e}, {w:.1e})" for r, v, w in rows if not (v < 0.01 and w < 0.05)]
     worst_v = max(rows, key=lambda t: t[1])
     worst_w = max(rows, key=lambda t: t[2])
-    head = (f"every main run ({len(rows)}) starts at rest" if not bad else
-            f"<b>{len(bad)} of {len(rows)} main runs do not start at rest</b>: {'; '.join(bad)}")
-    return [f"<li>Frame 0: {head} — the grains' mean velocity at most {worst_v[1]:.1e} "
-            f"({e(figures._label(worst_v[0]))}) and their rms spin·R at most {worst_w[2]:.1e} "
-            f"({e(figures._label(worst_w[0]))}) of the loading speed (at rest: below 1e-2 and 5e-2)</li>"]
+    head = (
+        f"every main run ({len(rows)}) starts at rest"
+        if not bad
+        else f"<b>{len(bad)} of {len(rows)} main runs do not start at rest</b>: {'; '.join(bad)}"
+    )
+    return [
+        f"<li>Frame 0: {head} — the grains' mean velocity at most {worst_v[1]:.1e} "
+        f"({e(figures._label(worst_v[0]))}) and their rms spin·R at most {worst_w[2]:.1e} "
+        f"({e(figures._label(worst_w[0]))}) of the loading speed (at rest: below 1e-2 and 5e-2)</li>"
+    ]
 
 
 def study_runs(runs) -> list:
@@ -574,12 +764,14 @@ def increment_lines(runs) -> list[str]:
             return ", ".join(f"{size[j]:.2%}: {dn[i, j]:.2f} / {ds[i, j]:.2f}" for j in ok[1:])
 
         rt = forms.index("rate")
-        out.append(f"<li>{e(figures._label(r))}: contact-point curves per unit ΔH/H (normal / shear) move from "
-                   f"those of {size[ok[0]]:.2%} increments by {moves(li)} in first order, {moves(ex)} with exact "
-                   f"rotations (which follow the material points that touched: opened by R(δθ<sub>m</sub>² + "
-                   f"δθ<sub>n</sub>²)/2|l|); at {size[ok[0]]:.2%} the first-order and rate forms are "
-                   f"{d['form_gap_normal'][li]:.2f} and {d['form_gap_normal'][rt]:.2f} from the exact one's normal "
-                   f"curve (RMS over the bins / the continuum's RMS)</li>")
+        out.append(
+            f"<li>{e(figures._label(r))}: contact-point curves per unit ΔH/H (normal / shear) move from "
+            f"those of {size[ok[0]]:.2%} increments by {moves(li)} in first order, {moves(ex)} with exact "
+            f"rotations (which follow the material points that touched: opened by R(δθ<sub>m</sub>² + "
+            f"δθ<sub>n</sub>²)/2|l|); at {size[ok[0]]:.2%} the first-order and rate forms are "
+            f"{d['form_gap_normal'][li]:.2f} and {d['form_gap_normal'][rt]:.2f} from the exact one's normal "
+            f"curve (RMS over the bins / the continuum's RMS)</li>"
+        )
     return out
 
 
@@ -600,32 +792,63 @@ def verdict_table(verdicts) -> str:
     """The verdicts on the paper's claims (:mod:`gkin.analysis.verdicts`) as an HTML table."""
     e = html.escape
     if not verdicts:
-        return ("<h2>Verdicts on the paper's claims</h2><p>No ensemble analysis is stored "
-                "(<code>gkin analyze STORE</code> computes them).</p>")
+        return (
+            "<h2>Verdicts on the paper's claims</h2><p>No ensemble analysis is stored "
+            "(<code>gkin analyze STORE</code> computes them).</p>"
+        )
     rows = []
     for v in verdicts:
         lo, hi = v["interval"]
         dist = v["claim"].startswith("centres_follow")
-        interval = (f"[{_fmt_value(lo, dist)}, {_fmt_value(hi, dist)}]" if not (math.isnan(lo) or math.isnan(hi))
-                    else "—")
+        interval = (
+            f"[{_fmt_value(lo, dist)}, {_fmt_value(hi, dist)}]" if not (math.isnan(lo) or math.isnan(hi)) else "—"
+        )
         region = f"[{_fmt_value(v['paper_region'][0])}, {_fmt_value(v['paper_region'][1])}]"
-        cells = [v["statement"], v["material"] or "", v["quantity"], region, _fmt_value(v["estimate"], dist), interval,
-                 f"{v['replicas']} ({v['interval_kind']})"]
-        rows.append("<tr>" + "".join(f"<td>{e(str(c))}</td>" for c in cells)
-                    + f"<td style='background:{VERDICT_COLOURS.get(v['verdict'], '#fff')}'><b>{e(v['verdict'])}</b>"
-                    + (f"<br><small>{e(v['reason'])}</small>" if v["reason"] else "") + "</td></tr>")
-    head = "".join(f"<th>{e(h)}</th>" for h in ("the paper says", "material", "gkin measures", "agrees with the paper",
-                                                 "estimate", "95 % interval", "replicas", "verdict"))
+        cells = [
+            v["statement"],
+            v["material"] or "",
+            v["quantity"],
+            region,
+            _fmt_value(v["estimate"], dist),
+            interval,
+            f"{v['replicas']} ({v['interval_kind']})",
+        ]
+        rows.append(
+            "<tr>"
+            + "".join(f"<td>{e(str(c))}</td>" for c in cells)
+            + f"<td style='background:{VERDICT_COLOURS.get(v['verdict'], '#fff')}'><b>{e(v['verdict'])}</b>"
+            + (f"<br><small>{e(v['reason'])}</small>" if v["reason"] else "")
+            + "</td></tr>"
+        )
+    head = "".join(
+        f"<th>{e(h)}</th>"
+        for h in (
+            "the paper says",
+            "material",
+            "gkin measures",
+            "agrees with the paper",
+            "estimate",
+            "95 % interval",
+            "replicas",
+            "verdict",
+        )
+    )
     one = all(v["replicas"] < 2 for v in verdicts)
-    return (f"<h2>Verdicts on the paper's claims</h2>"
-            + ("<p><b>One realisation of each sample: no interval, so no claim is decided</b> "
-               "(<code>gkin sweep workflows/rotation_replicas.toml</code> adds replicas).</p>" if one else "")
-            + f"<table><tr>{head}</tr>{''.join(rows)}</table>"
-            "<p style='font-size:12px'>Reproduced: the interval lies inside the values that agree with the paper "
-            "(fixed from its text: a sign, ±20 % of a value read off a figure, ±10° of an orientation, the radii "
-            "either side of 2.3 D<sub>m</sub>); contradicted: outside them; not decided: across their edge, no "
-            "interval, or a numerical choice (the loading rate) moves the estimate by more than the interval. "
-            "Also in <code>verdicts.json</code>.</p>")
+    return (
+        "<h2>Verdicts on the paper's claims</h2>"
+        + (
+            "<p><b>One realisation of each sample: no interval, so no claim is decided</b> "
+            "(<code>gkin sweep workflows/rotation_replicas.toml</code> adds replicas).</p>"
+            if one
+            else ""
+        )
+        + f"<table><tr>{head}</tr>{''.join(rows)}</table>"
+        "<p style='font-size:12px'>Reproduced: the interval lies inside the values that agree with the paper "
+        "(fixed from its text: a sign, ±20 % of a value read off a figure, ±10° of an orientation, the radii "
+        "either side of 2.3 D<sub>m</sub>); contradicted: outside them; not decided: across their edge, no "
+        "interval, or a numerical choice (the loading rate) moves the estimate by more than the interval. "
+        "Also in <code>verdicts.json</code>.</p>"
+    )
 
 
 def _html(store, made, errors, movies=(), verdicts=()) -> str:
@@ -641,20 +864,50 @@ def _html(store, made, errors, movies=(), verdicts=()) -> str:
             note = (r.attrs.get("error") or "").strip().splitlines()[-1:] or [""]
             note = note[0]
         params = "\n".join(f"{k} = {v}" for k, v in sorted(flat[r.id].items()))
-        cells = [r.id, "branch" if par else "main", material(r), r.status,
-                 f"{par['run_id']}:{par['frame']}" if par else "", r.n_frames,
-                 f"{r.attrs.get('timings', {}).get('wall_s', float('nan')):.0f}", differs.get(r.id, "")]
-        rows.append("<tr>" + "".join(f"<td>{e(str(v))}</td>" for v in cells)
-                    + f"<td><details><summary>all</summary><pre>{e(params)}</pre></details></td>"
-                    + f"<td>{e(note)}</td></tr>")
-    head = "".join(f"<th>{e(h)}</th>" for h in ("run", "kind", "grains", "status", "parent", "frames", "wall s",
-                                                 "differs by (within its simulation)", "parameters", "note"))
+        cells = [
+            r.id,
+            "branch" if par else "main",
+            material(r),
+            r.status,
+            f"{par['run_id']}:{par['frame']}" if par else "",
+            r.n_frames,
+            f"{r.attrs.get('timings', {}).get('wall_s', float('nan')):.0f}",
+            differs.get(r.id, ""),
+        ]
+        rows.append(
+            "<tr>"
+            + "".join(f"<td>{e(str(v))}</td>" for v in cells)
+            + f"<td><details><summary>all</summary><pre>{e(params)}</pre></details></td>"
+            + f"<td>{e(note)}</td></tr>"
+        )
+    head = "".join(
+        f"<th>{e(h)}</th>"
+        for h in (
+            "run",
+            "kind",
+            "grains",
+            "status",
+            "parent",
+            "frames",
+            "wall s",
+            "differs by (within its simulation)",
+            "parameters",
+            "note",
+        )
+    )
     # headline numbers, each from a stored analysis
     study = study_runs(runs)
     grps = figures.groups([r for r in study if r.complete])
     firsts = [g.runs[0] for g in grps]  # an ensemble's per-run lines: its first replica's
-    lines = (rest_lines(runs) + ensemble_lines(grps) + rotation_lines(runs, firsts) + volumetric_lines(firsts)
-             + discrepancy_lines(firsts) + sliding_lines(firsts) + increment_lines(firsts))
+    lines = (
+        rest_lines(runs)
+        + ensemble_lines(grps)
+        + rotation_lines(runs, firsts)
+        + volumetric_lines(firsts)
+        + discrepancy_lines(firsts)
+        + sliding_lines(firsts)
+        + increment_lines(firsts)
+    )
     from gkin.analysis.state import SUMMARY, state_at, summary_cells
 
     srows = []
@@ -662,24 +915,32 @@ def _html(store, made, errors, movies=(), verdicts=()) -> str:
         for k in sorted({0, r.n_frames - 1}):
             st = state_at(r, k)
             ea = float(r.series("axial_strain")[k])
-            srows.append("<tr>" + "".join(f"<td>{e(str(v))}</td>" for v in (
-                figures._label(r), f"{k} ({ea:.1%})", *summary_cells(st))) + "</tr>")
+            srows.append(
+                "<tr>"
+                + "".join(f"<td>{e(str(v))}</td>" for v in (figures._label(r), f"{k} ({ea:.1%})", *summary_cells(st)))
+                + "</tr>"
+            )
     shead = "".join(f"<th>{e(h)}</th>" for h in ("run", "frame (ε_a)", *[h for _, h, _ in SUMMARY]))
-    samples = (f"<h2>Samples</h2><table><tr>{shead}</tr>{''.join(srows)}</table>"
-               "<p style='font-size:12px'>φ: solid fraction (true grain areas / box between the walls); Z, Z*: "
-               "coordination number, with and without rattlers (grains with fewer than 2 contacts); H/W: "
-               "aspect ratio; a = 2|⟨e<sup>2iθ</sup>⟩| over contact normals; |⟨e<sup>2iφ</sup>⟩| over polygons' "
-               "long axes; |ψ₆|: hexatic order (disks); |⟨e<sup>6iθ</sup>⟩|: 6-fold order of the contact normals "
-               "(≈ 0.02 random; a texture every orientation histogram follows); I = ε̇ d √(ρ/p): inertial number, "
-               "p = (σ₁ + σ₃)/2 of the walls; gap/d, worst/d: mean and least signed gap of the contacts over the mean "
-               "diameter (negative: overlap); Z (gap &lt; 1e-3 d): the stored contacts whose grains touch (contact "
-               "dynamics stores those with a positive mean impulse over its averaging window, some up to the alert "
-               "distance apart); drift/v, ωR/v: the grains' mass-mean velocity and rms spin × radius over the loading's "
-               "wall speed (at frame 0: at rest when below 1 % and 5 %).</p>"
-               if srows else "")
+    samples = (
+        f"<h2>Samples</h2><table><tr>{shead}</tr>{''.join(srows)}</table>"
+        "<p style='font-size:12px'>φ: solid fraction (true grain areas / box between the walls); Z, Z*: "
+        "coordination number, with and without rattlers (grains with fewer than 2 contacts); H/W: "
+        "aspect ratio; a = 2|⟨e<sup>2iθ</sup>⟩| over contact normals; |⟨e<sup>2iφ</sup>⟩| over polygons' "
+        "long axes; |ψ₆|: hexatic order (disks); |⟨e<sup>6iθ</sup>⟩|: 6-fold order of the contact normals "
+        "(≈ 0.02 random; a texture every orientation histogram follows); I = ε̇ d √(ρ/p): inertial number, "
+        "p = (σ₁ + σ₃)/2 of the walls; gap/d, worst/d: mean and least signed gap of the contacts over the mean "
+        "diameter (negative: overlap); Z (gap &lt; 1e-3 d): the stored contacts whose grains touch (contact "
+        "dynamics stores those with a positive mean impulse over its averaging window, some up to the alert "
+        "distance apart); drift/v, ωR/v: the grains' mass-mean velocity and rms spin × radius over the loading's "
+        "wall speed (at frame 0: at rest when below 1 % and 5 %).</p>"
+        if srows
+        else ""
+    )
     figs = "".join(
         f"<figure><a href='{e(files[1])}'><img src='{e(files[0])}' alt='{e(stem)}'></a>"
-        f"<figcaption>{e(caption)}</figcaption></figure>" for stem, caption, files in made)
+        f"<figcaption>{e(caption)}</figcaption></figure>"
+        for stem, caption, files in made
+    )
     errs = "".join(f"<li>{e(stem)}: {e(msg)}</li>" for stem, msg in errors)
     not_ok = [r for r in runs if not r.complete]
     bad = "".join(f"<li>{e(r.id)}: {e(r.status)}</li>" for r in not_ok)
@@ -692,7 +953,7 @@ figure{{display:inline-block;width:48%;margin:0.5%;vertical-align:top}}img{{widt
 figcaption{{font-size:13px}}</style></head><body>
 <h1>gkin report</h1><p>Store <code>{e(store.path)}</code>: {len(runs)} runs, {len(runs) - len(not_ok)} complete.</p>
 {verdict_table(list(verdicts))}
-<h2>Headline numbers</h2><ul>{''.join(lines) or '<li>none: no analysed run</li>'}</ul>
+<h2>Headline numbers</h2><ul>{"".join(lines) or "<li>none: no analysed run</li>"}</ul>
 <p style="font-size:12px">Definitions: rotations since the start of compression; dilatant when
 Δε<sub>v</sub>/Δε<sub>a</sub> &gt; 0 over the stated window (the last 5 % of axial strain of a main run,
 the whole increment of a branch; ε<sub>v</sub> = ln(A/A₀) of the true area W·H between the walls,
@@ -709,11 +970,11 @@ from every wall; the centres <i>follow</i> a reference from the smallest r at wh
 at every larger radius stored, cumulative (r ≤ c) or in shells (c<sub>k−1</sub> &lt; r ≤ c<sub>k</sub>).</p>
 {samples}
 {rate_table(runs)}
-<h2>Runs</h2><table><tr>{head}</tr>{''.join(rows)}</table>
-{f'<h2>Not complete</h2><ul>{bad}</ul>' if bad else ''}
-<h2>Figures</h2>{figs or '<p>none</p>'}
-{('<h2>Movies</h2>' + ''.join(f"<figure><img src='{e(n)}' alt='{e(n)}'><figcaption>{e(c)}</figcaption></figure>" for n, c in movies)) if movies else ''}
-{f'<h2>Figures that failed</h2><ul>{errs}</ul>' if errs else ''}
+<h2>Runs</h2><table><tr>{head}</tr>{"".join(rows)}</table>
+{f"<h2>Not complete</h2><ul>{bad}</ul>" if bad else ""}
+<h2>Figures</h2>{figs or "<p>none</p>"}
+{("<h2>Movies</h2>" + "".join(f"<figure><img src='{e(n)}' alt='{e(n)}'><figcaption>{e(c)}</figcaption></figure>" for n, c in movies)) if movies else ""}
+{f"<h2>Figures that failed</h2><ul>{errs}</ul>" if errs else ""}
 <script>
 // a self-check a reader's browser (and the tests' headless Chromium) runs: images that loaded
 window.addEventListener("load", function () {{

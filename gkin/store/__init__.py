@@ -31,5 +31,16 @@ force on ``pair[:,0]`` along ẑ × n; rotations counter-clockwise positive, cum
 """
 
 from gkin.store.arrays import COMPRESSORS, StoreError, new_array  # noqa: F401
-from gkin.store.runs import (COMPLETE, FAILED, RUNNING, SCHEMA, Run, RunWriter, Store,  # noqa: F401
-                             check_store_path, check_writable, open_store, versions)
+from gkin.store.runs import (  # noqa: F401
+    COMPLETE,
+    FAILED,
+    RUNNING,
+    SCHEMA,
+    Run,
+    RunWriter,
+    Store,
+    check_store_path,
+    check_writable,
+    open_store,
+    versions,
+)

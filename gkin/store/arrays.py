@@ -11,8 +11,9 @@ COMPRESSORS = (ZstdCodec(level=0, checksum=True),)
 def new_array(group, name, shape, chunks, dtype, dims):
     """An array of a run: named dimensions, zstd with its checksum (``COMPRESSORS``)."""
     kw = {} if chunks is None else {"chunks": chunks}
-    return group.create_array(name, shape=shape, dtype=dtype, dimension_names=tuple(dims), overwrite=True,
-                              compressors=COMPRESSORS, **kw)
+    return group.create_array(
+        name, shape=shape, dtype=dtype, dimension_names=tuple(dims), overwrite=True, compressors=COMPRESSORS, **kw
+    )
 
 
 class StoreError(ValueError):

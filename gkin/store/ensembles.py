@@ -68,8 +68,10 @@ class Ensemble:
         if self.g is None:
             from gkin.store.arrays import StoreError
 
-            raise StoreError(f"entry = {path!r} of ensemble {self.key}: not stored; no analysis is stored for this "
-                             f"ensemble (gkin analyze STORE)")
+            raise StoreError(
+                f"entry = {path!r} of ensemble {self.key}: not stored; no analysis is stored for this "
+                f"ensemble (gkin analyze STORE)"
+            )
         return read_entry(self, path)
 
     def entries(self) -> list[dict]:

@@ -41,7 +41,7 @@ def write_arrays(group, result: dict) -> None:
             continue
         buckets.setdefault((tuple(dims), arr.dtype.str, arr.shape), []).append((name, arr))
     packed = {}
-    for (dims, _, shape), members in buckets.items():
+    for (dims, _, _shape), members in buckets.items():
         if len(members) == 1:
             name, arr = members[0]
             _array(group, name, arr, dims)
@@ -56,8 +56,9 @@ def write_arrays(group, result: dict) -> None:
 
 
 def _array(group, name, arr, dims) -> None:
-    a = group.create_array(name, shape=arr.shape, dtype=arr.dtype, dimension_names=tuple(dims), overwrite=True,
-                           compressors=COMPRESSORS)
+    a = group.create_array(
+        name, shape=arr.shape, dtype=arr.dtype, dimension_names=tuple(dims), overwrite=True, compressors=COMPRESSORS
+    )
     a[...] = arr
 
 
@@ -81,9 +82,14 @@ def complete_entry(group, result: dict, wall_s: float | None = None) -> None:
 
     write_arrays(group, result)
     extra = {} if wall_s is None else {"wall_s": float(wall_s)}
-    group.attrs.update({"arrays": {name: list(np.shape(arr)) for name, (_, arr) in result.items()
-                                   if np.ndim(arr) > 0}, "manifest": manifest(group, entry=True),
-                        "status": "complete", **extra})
+    group.attrs.update(
+        {
+            "arrays": {name: list(np.shape(arr)) for name, (_, arr) in result.items() if np.ndim(arr) > 0},
+            "manifest": manifest(group, entry=True),
+            "status": "complete",
+            **extra,
+        }
+    )
 
 
 def fail_entry(group, error: str) -> None:
@@ -98,8 +104,12 @@ def is_current(root, path: str, want: dict) -> bool:
         return False
     g = root[path]
     attrs = g.attrs
-    if attrs.get("status") != "complete" or attrs.get("signature") != want["signature"] \
-            or attrs.get("increments") != want["increments"] or not isinstance(attrs.get("arrays"), dict):
+    if (
+        attrs.get("status") != "complete"
+        or attrs.get("signature") != want["signature"]
+        or attrs.get("increments") != want["increments"]
+        or not isinstance(attrs.get("arrays"), dict)
+    ):
         return False
     try:
         held = _stored_shapes(g)
@@ -159,9 +169,15 @@ def read_entry(run, path: str) -> dict:
 
         stored = [e["path"] for e in list_entries(run)]
         near = difflib.get_close_matches(path, stored, n=3, cutoff=0.4)
-        hint = f"nearest stored: {', '.join(near)}" if near else (
-            f"{len(stored)} entries stored (gkin show STORE --run {run.id} --entries)" if stored else
-            "no analysis is stored (gkin analyze STORE)")
+        hint = (
+            f"nearest stored: {', '.join(near)}"
+            if near
+            else (
+                f"{len(stored)} entries stored (gkin show STORE --run {run.id} --entries)"
+                if stored
+                else "no analysis is stored (gkin analyze STORE)"
+            )
+        )
         raise StoreError(f"entry = {path!r} of run {run.id}: not stored; {hint}")
     g = run.g[f"analysis/{path}"]
     if g.attrs.get("status") == "complete":
@@ -171,8 +187,10 @@ def read_entry(run, path: str) -> dict:
         damaged = [p for p in check_entry(g, digests=False) if not p.startswith("no manifest")]
         if damaged:  # never served: zarr would read a missing chunk as zeros
             more = f" and {len(damaged) - 2} more" if len(damaged) > 2 else ""
-            raise StoreError(f"entry = {path!r} of run {run.id}: damaged ({'; '.join(damaged[:2])}{more}); "
-                             "gkin analyze STORE recomputes it")
+            raise StoreError(
+                f"entry = {path!r} of run {run.id}: damaged ({'; '.join(damaged[:2])}{more}); "
+                "gkin analyze STORE recomputes it"
+            )
     packed = dict(g.attrs.get("packed", {}))
     out = {}
     for name, a in g.arrays():

@@ -37,7 +37,7 @@ def _own_keys(group, *, entry: bool = False) -> tuple[str, list[str]]:
     excepted; with ``entry``, of an analysis entry's group (its arrays' metadata and chunks)."""
     prefix = group.path.rstrip("/") + "/"
     keys = sync(_keys(group.store, prefix))
-    own = sorted(k[len(prefix):] for k in keys)
+    own = sorted(k[len(prefix) :] for k in keys)
     return prefix, [k for k in own if k != "zarr.json" and (entry or not k.startswith("analysis/"))]
 
 
@@ -77,8 +77,11 @@ def check_run(group, *, digests: bool = True, entry: bool = False) -> list[str]:
             if data is None:
                 problems.append(f"missing {k}")
             elif len(data) != size:
-                problems.append(f"truncated {k} ({len(data)} of {size} bytes)" if len(data) < size
-                                else f"altered {k} ({len(data)} bytes, was {size})")
+                problems.append(
+                    f"truncated {k} ({len(data)} of {size} bytes)"
+                    if len(data) < size
+                    else f"altered {k} ({len(data)} bytes, was {size})"
+                )
             elif zlib.crc32(data) != crc:
                 problems.append(f"altered {k} (CRC-32 differs)")
             elif k.endswith("zarr.json"):
@@ -89,8 +92,11 @@ def check_run(group, *, digests: bool = True, entry: bool = False) -> list[str]:
         else:
             size_now = _size(group.store, prefix + k)
             if size_now is not None and size_now != size:
-                problems.append(f"truncated {k} ({size_now} of {size} bytes)" if size_now < size
-                                else f"altered {k} ({size_now} bytes, was {size})")
+                problems.append(
+                    f"truncated {k} ({size_now} of {size} bytes)"
+                    if size_now < size
+                    else f"altered {k} ({size_now} bytes, was {size})"
+                )
     for k in sorted(present - set(man)):
         problems.append(f"unexpected {k}")
     return problems
@@ -161,7 +167,9 @@ def metadata_problem(group) -> str | None:
         shape = meta.get("shape")
         if not isinstance(meta.get("data_type"), str):
             return f"{k} has no data_type"
-        if not isinstance(shape, list) or not all(isinstance(n, int) and not isinstance(n, bool) and n >= 0 for n in shape):
+        if not isinstance(shape, list) or not all(
+            isinstance(n, int) and not isinstance(n, bool) and n >= 0 for n in shape
+        ):
             return f"{k} declares shape {str(shape)[:40]}, not a list of sizes"
         size = 8
         for n in shape:

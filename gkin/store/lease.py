@@ -74,14 +74,15 @@ def acquire(store: str, command: str) -> str | None:
     if path is None:
         return None
     os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
-    me = {"pid": os.getpid(), "host": socket.gethostname(), "command": command, "since": time.time(),
-          "argv": sys.argv}
+    me = {"pid": os.getpid(), "host": socket.gethostname(), "command": command, "since": time.time(), "argv": sys.argv}
     for _ in range(20):
         try:
             fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
         except OSError as e:  # a directory, a dangling or unreadable path
-            raise StoreBusy(f"store = {store!r}: its lease {path} cannot be opened as a file ({e.strerror}); "
-                            "remove it if no gkin process uses this store") from None
+            raise StoreBusy(
+                f"store = {store!r}: its lease {path} cannot be opened as a file ({e.strerror}); "
+                "remove it if no gkin process uses this store"
+            ) from None
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
@@ -137,16 +138,19 @@ def check_writer(store: str) -> None:
         return
     if path in _HELD:
         if not holds(path):
-            raise StoreBusy(f"store = {store!r}: this process no longer holds its lease {path}; nothing more is "
-                            "marked complete")
+            raise StoreBusy(
+                f"store = {store!r}: this process no longer holds its lease {path}; nothing more is marked complete"
+            )
         return
     want = _UNDER.get(path)
     if want is None:
         return
     h = _holder(path)
     if {k: h.get(k) for k in want} != want:
-        raise StoreBusy(f"store = {store!r}: the sweep this worker writes for ({_describe(want)}) no longer holds "
-                        "its lease; nothing is marked complete")
+        raise StoreBusy(
+            f"store = {store!r}: the sweep this worker writes for ({_describe(want)}) no longer holds "
+            "its lease; nothing is marked complete"
+        )
 
 
 def release(path: str | None) -> None:

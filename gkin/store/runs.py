@@ -7,31 +7,42 @@ import json
 import math
 import os
 import platform
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 import numpy as np
 import zarr
+
+from gkin.core.frame import Frame
 from gkin.store.arrays import COMPRESSORS, StoreError, new_array  # noqa: F401  (COMPRESSORS: re-exported)
 from gkin.store.entries import list_entries, read_entry
-from gkin.core.frame import Frame
 from gkin.store.integrity import _own_keys, manifest
-
 from gkin.version import __version__
 
 SCHEMA = 2  # 2: contacts/slipping; sliding is the Coulomb limit in both engines
 COMPLETE, RUNNING, FAILED = "complete", "running", "failed"
 
 _FRAME_SCALARS = {
-    "time": ("f8", ()), "step": ("i8", ()), "axial_strain": ("f8", ()),
+    "time": ("f8", ()),
+    "step": ("i8", ()),
+    "axial_strain": ("f8", ()),
 }
 _FRAME_TENSORS = ("strain", "stress", "stress_love")
 _FRAME_WALLS = ("walls", "wall_velocity", "wall_force")
-_SOLVER = {"unbalanced_ratio": "f8", "kinetic_energy": "f8", "n_contacts": "i8", "n_sliding": "i8",
-           "rebuilds": "i8",
-           # contact dynamics: NLGS sweeps and residual of the frame's last step, mean sweeps and
-           # steps that hit max_iterations since the previous frame (NaN / -1 for the DEM)
-           "iterations": "i8", "residual": "f8", "mean_iterations": "f8", "unconverged_steps": "i8"}
+_SOLVER = {
+    "unbalanced_ratio": "f8",
+    "kinetic_energy": "f8",
+    "n_contacts": "i8",
+    "n_sliding": "i8",
+    "rebuilds": "i8",
+    # contact dynamics: NLGS sweeps and residual of the frame's last step, mean sweeps and
+    # steps that hit max_iterations since the previous frame (NaN / -1 for the DEM)
+    "iterations": "i8",
+    "residual": "f8",
+    "mean_iterations": "f8",
+    "unconverged_steps": "i8",
+}
 _CONTACT_FIELDS = {
     "pair": ("i4", (2,), ("contact", "end")),
     "point": ("f8", (2,), ("contact", "component")),
@@ -62,8 +73,13 @@ def versions() -> dict:
     imports an engine)."""
     from importlib.metadata import version
 
-    return {"gkin": __version__, "taichi": version("taichi"), "numpy": np.__version__,
-            "zarr": zarr.__version__, "python": platform.python_version()}
+    return {
+        "gkin": __version__,
+        "taichi": version("taichi"),
+        "numpy": np.__version__,
+        "zarr": zarr.__version__,
+        "python": platform.python_version(),
+    }
 
 
 # --------------------------------------------------------------------------- writing
@@ -137,8 +153,10 @@ class RunWriter:
     def write_frame(self, frame: Frame) -> None:
         """Append one frame (:class:`gkin.core.frame.Frame`, shapes checked when it was made)."""
         if not isinstance(frame, Frame):
-            raise StoreError(f"write_frame: got {type(frame).__name__}, must be a gkin.core.frame.Frame "
-                             "(Frame.from_dict builds one from the nested dict form)")
+            raise StoreError(
+                f"write_frame: got {type(frame).__name__}, must be a gkin.core.frame.Frame "
+                "(Frame.from_dict builds one from the nested dict form)"
+            )
         if frame.n_grains != self.n:
             raise StoreError(f"write_frame: {frame.n_grains} grains, the run has {self.n}")
         k = self.n_frames
@@ -148,10 +166,13 @@ class RunWriter:
             jobs.append((a, (k + 1, *a.shape[1:]), k, np.asarray(getattr(frame, name))))
         solver = frame.solver
         for name in _SOLVER:
-            jobs.append((self._array(f"solver/{name}"), (k + 1,), k,
-                         solver.get(name, np.nan if _SOLVER[name] == "f8" else -1)))
-        for gname, fields, counter in (("contacts", _CONTACT_FIELDS, "_n_contacts"),
-                                       ("wall_contacts", _WALL_CONTACT_FIELDS, "_n_wall_contacts")):
+            jobs.append(
+                (self._array(f"solver/{name}"), (k + 1,), k, solver.get(name, np.nan if _SOLVER[name] == "f8" else -1))
+            )
+        for gname, fields, counter in (
+            ("contacts", _CONTACT_FIELDS, "_n_contacts"),
+            ("wall_contacts", _WALL_CONTACT_FIELDS, "_n_wall_contacts"),
+        ):
             data = getattr(frame, gname)
             m0 = getattr(self, counter)
             m = len(data)
@@ -171,8 +192,9 @@ class RunWriter:
     def complete(self, **attrs) -> None:
         """Mark the run complete: only after the last frame is written, with the manifest of
         what it holds (:mod:`gkin.store.integrity`)."""
-        self.g.attrs.update(_jsonable({**attrs, "n_frames": self.n_frames, "manifest": manifest(self.g),
-                                       "status": COMPLETE}))
+        self.g.attrs.update(
+            _jsonable({**attrs, "n_frames": self.n_frames, "manifest": manifest(self.g), "status": COMPLETE})
+        )
 
     def fail(self, error: str) -> None:
         self.g.attrs.update({"status": FAILED, "error": error, "n_frames": self.n_frames})
@@ -213,8 +235,10 @@ class Run:
         if missing:
             gone = sorted(set(keys) & missing)
             if gone:
-                raise StoreError(f"run {self.id}: chunk {gone[0]} is missing from the store (it would read as "
-                                 f"zeros); gkin verify lists what else is damaged")
+                raise StoreError(
+                    f"run {self.id}: chunk {gone[0]} is missing from the store (it would read as "
+                    f"zeros); gkin verify lists what else is damaged"
+                )
 
     def _decoded(self, path: str, read):
         """``read()``, with a chunk that fails to decode (its zstd checksum, a truncated file)
@@ -222,8 +246,10 @@ class Run:
         try:
             return read()
         except RuntimeError as e:
-            raise StoreError(f"run {self.id}: {path} cannot be decoded ({str(e).splitlines()[0]}): the store is "
-                             f"damaged; gkin verify lists what") from None
+            raise StoreError(
+                f"run {self.id}: {path} cannot be decoded ({str(e).splitlines()[0]}): the store is "
+                f"damaged; gkin verify lists what"
+            ) from None
 
     def _whole(self, path: str) -> np.ndarray | None:
         """The whole array ``path`` of a complete, undamaged run, decoded once; None otherwise."""
@@ -286,8 +312,10 @@ class Run:
         except KeyError:
             return 0
         if n > t:
-            raise StoreError(f"run {self.id}: contacts/offsets declares {n} frames, frames/time holds {t} (not a run "
-                             "gkin wrote, or a damaged one)")
+            raise StoreError(
+                f"run {self.id}: contacts/offsets declares {n} frames, frames/time holds {t} (not a run "
+                "gkin wrote, or a damaged one)"
+            )
         return max(n, 0)
 
     @property
@@ -305,8 +333,7 @@ class Run:
         if isinstance(k, bool) or not isinstance(k, (int, np.integer)):
             raise StoreError(f"{name} = {k!r} of run {self.id}: must be an integer frame index")
         if not -n <= k < n:
-            raise StoreError(f"{name} = {k} of run {self.id}: must be in [0, {n - 1}] or [-{n}, -1] "
-                             f"({n} frames)")
+            raise StoreError(f"{name} = {k} of run {self.id}: must be in [0, {n - 1}] or [-{n}, -1] ({n} frames)")
         return int(k) % n
 
     def series(self, name: str) -> np.ndarray:
@@ -336,7 +363,7 @@ class Run:
             self._require(self._chunk_keys(f"{gname}/offsets", k, k + 2))
         offsets = self._whole(f"{gname}/offsets")
         if offsets is None:
-            offsets = self.g[gname]["offsets"][k:k + 2]
+            offsets = self.g[gname]["offsets"][k : k + 2]
             lo, hi = (int(v) for v in offsets)
         else:
             lo, hi = int(offsets[k]), int(offsets[k + 1])
@@ -346,8 +373,9 @@ class Run:
         out = {}
         for name, a in arrays:
             whole = self._whole(f"{gname}/{name}")
-            out[name] = whole[lo:hi].copy() if whole is not None else self._decoded(f"{gname}/{name}",
-                                                                                    lambda a=a: a[lo:hi])
+            out[name] = (
+                whole[lo:hi].copy() if whole is not None else self._decoded(f"{gname}/{name}", lambda a=a: a[lo:hi])
+            )
         return out
 
     def contacts(self, k: int) -> dict[str, np.ndarray]:
@@ -472,8 +500,10 @@ class Store:
         for e in self.ensembles():
             if e.key == key:
                 return e
-        raise StoreError(f"ensemble = {key!r}: not in store {self.path} "
-                         f"(ensembles: {', '.join(e.key for e in self.ensembles()) or 'none'})")
+        raise StoreError(
+            f"ensemble = {key!r}: not in store {self.path} "
+            f"(ensembles: {', '.join(e.key for e in self.ensembles()) or 'none'})"
+        )
 
     def ensemble_group(self, key: str) -> zarr.Group:
         """The group of ensemble ``key``, made if missing (writers)."""
@@ -481,13 +511,17 @@ class Store:
 
     def run(self, run_id: str) -> Run:
         if not self._has_run(run_id):
-            raise StoreError(f"run = {run_id!r}: not in store {self.path} (runs: {', '.join(self.run_ids()) or 'none'})")
+            raise StoreError(
+                f"run = {run_id!r}: not in store {self.path} (runs: {', '.join(self.run_ids()) or 'none'})"
+            )
         try:
             g = self._runs()[run_id]
             attrs = dict(g.attrs)
         except (ValueError, TypeError, KeyError) as e:
-            raise StoreError(f"run = {run_id!r}: unreadable metadata runs/{run_id}/zarr.json in {self.path} "
-                             f"({type(e).__name__}: {e})") from None
+            raise StoreError(
+                f"run = {run_id!r}: unreadable metadata runs/{run_id}/zarr.json in {self.path} "
+                f"({type(e).__name__}: {e})"
+            ) from None
         bad = attrs_problem(attrs)
         if bad is None and self._sound.get(run_id) != attrs.get("status"):
             from gkin.store.integrity import metadata_problem
@@ -496,8 +530,10 @@ class Store:
             if bad is None:
                 self._sound[run_id] = attrs.get("status")  # checked once per status, per opened store
         if bad:
-            raise StoreError(f"run = {run_id!r}: runs/{run_id}/zarr.json in {self.path}: {bad} (not a run gkin wrote, "
-                             "or a damaged one)")
+            raise StoreError(
+                f"run = {run_id!r}: runs/{run_id}/zarr.json in {self.path}: {bad} (not a run gkin wrote, "
+                "or a damaged one)"
+            )
         return Run(g, run_id)
 
     def create_run(self, run_id: str, attrs: dict) -> RunWriter:
@@ -508,7 +544,9 @@ class Store:
                 del runs[run_id]
             except ValueError:  # its metadata cannot be read: remove the directory itself
                 if not self.is_local():
-                    raise StoreError(f"run = {run_id!r}: unreadable metadata in {self.path}; remove it by hand") from None
+                    raise StoreError(
+                        f"run = {run_id!r}: unreadable metadata in {self.path}; remove it by hand"
+                    ) from None
                 import shutil
 
                 shutil.rmtree(Path(self.path) / "runs" / run_id)
@@ -527,8 +565,10 @@ class Store:
         """A fresh group ``staging/<run_id>`` for a run that will replace ``runs/<run_id>``;
         the stored run stays as it is until :meth:`commit_replacement` (local stores only)."""
         if not self.is_local():
-            raise StoreError(f"store = {self.path!r}: --force needs a local store (a run is replaced by renaming "
-                             f"directories, which object stores cannot do atomically)")
+            raise StoreError(
+                f"store = {self.path!r}: --force needs a local store (a run is replaced by renaming "
+                f"directories, which object stores cannot do atomically)"
+            )
         staging = self.root.require_group("staging")
         if run_id in staging:
             del staging[run_id]  # a replacement that was killed before
@@ -554,8 +594,10 @@ class Store:
 def check_store_path(path: str) -> None:
     """Fail early (exit 2 in the CLI) when the store location cannot be a store."""
     if str(path).startswith("memory://"):
-        raise StoreError(f"store = {str(path)!r}: a memory:// store vanishes with the process that made it "
-                         f"(and workers cannot see it); give a directory or an object-store URL")
+        raise StoreError(
+            f"store = {str(path)!r}: a memory:// store vanishes with the process that made it "
+            f"(and workers cannot see it); give a directory or an object-store URL"
+        )
     if "://" in str(path):
         import fsspec
 
@@ -563,8 +605,10 @@ def check_store_path(path: str) -> None:
         try:
             fsspec.get_filesystem_class(proto)
         except ValueError:
-            raise StoreError(f"store = {str(path)!r}: unknown protocol {proto!r} (fsspec knows "
-                             f"{', '.join(sorted(fsspec.available_protocols())[:12])}, …)") from None
+            raise StoreError(
+                f"store = {str(path)!r}: unknown protocol {proto!r} (fsspec knows "
+                f"{', '.join(sorted(fsspec.available_protocols())[:12])}, …)"
+            ) from None
         except ImportError as e:
             raise StoreError(f"store = {str(path)!r}: protocol {proto!r} needs a package ({e})") from None
         return
@@ -604,6 +648,7 @@ def attrs_problem(attrs: dict) -> str | None:
     """What in a run's attributes is not of the schema gkin writes (None: nothing): every value
     read later is checked here, once, so that a foreign or damaged store is one line, never a
     traceback deep in a command."""
+
     def kind(v):
         return f"{type(v).__name__} {json.dumps(v, default=str)[:60]}"
 
@@ -619,8 +664,12 @@ def attrs_problem(attrs: dict) -> str | None:
     if "branch" in params and params["branch"] is not None and not isinstance(params["branch"], dict):
         return f"params.branch is {kind(params['branch'])}, not a table or null"
     parent = attrs.get("parent")
-    if parent is not None and not (isinstance(parent, dict) and isinstance(parent.get("run_id"), str)
-                                   and isinstance(parent.get("frame"), int) and not isinstance(parent.get("frame"), bool)):
+    if parent is not None and not (
+        isinstance(parent, dict)
+        and isinstance(parent.get("run_id"), str)
+        and isinstance(parent.get("frame"), int)
+        and not isinstance(parent.get("frame"), bool)
+    ):
         return f"parent is {kind(parent)}, not null or {{run_id: text, frame: integer}}"
     for key in ("timings", "reference", "manifest", "loading", "versions", "preparation"):
         if key in attrs and attrs[key] is not None and not isinstance(attrs[key], dict):
@@ -633,8 +682,9 @@ def attrs_problem(attrs: dict) -> str | None:
     for k in ("width", "height"):  # every strain is divided by them
         if k in reference and not (_number(reference[k]) and 0 < reference[k] < math.inf):
             return f"reference.{k} is {kind(reference[k])}, not a positive length"
-    if "step" in reference and not (isinstance(reference["step"], int) and not isinstance(reference["step"], bool)
-                                    and reference["step"] >= 0):
+    if "step" in reference and not (
+        isinstance(reference["step"], int) and not isinstance(reference["step"], bool) and reference["step"] >= 0
+    ):
         return f"reference.step is {kind(reference['step'])}, not a step number >= 0"
     for key in ("error", "worker"):
         if attrs.get(key) is not None and not isinstance(attrs[key], str):
@@ -658,8 +708,10 @@ def open_store(path: str | Path, mode: str = "a") -> Store:
         if links:  # never read, written or deleted through: nothing outside the store is touched
             rel, target = links[0]
             more = f" (and {len(links) - 1} more)" if len(links) > 1 else ""
-            raise StoreError(f"store = {path!r}: {rel} is a symbolic link out of the store (to {target}){more}; "
-                             "gkin reads and writes only inside a store's own tree: replace the link by a copy")
+            raise StoreError(
+                f"store = {path!r}: {rel} is a symbolic link out of the store (to {target}){more}; "
+                "gkin reads and writes only inside a store's own tree: replace the link by a copy"
+            )
     try:
         root = zarr.open_group(path, mode=mode, zarr_format=3)
     except ValueError as e:  # JSONDecodeError, a foreign zarr format…
@@ -668,8 +720,9 @@ def open_store(path: str | Path, mode: str = "a") -> Store:
         if "://" not in path:
             raise
         first = str(e).strip().splitlines()[0] if str(e).strip() else ""
-        raise StoreError(f"store = {path!r}: cannot be reached ({type(e).__name__}{': ' + first if first else ''})") \
-            from None
+        raise StoreError(
+            f"store = {path!r}: cannot be reached ({type(e).__name__}{': ' + first if first else ''})"
+        ) from None
     fs = getattr(root.store, "fs", None)
     if fs is not None and hasattr(fs, "invalidate_cache"):
         # fsspec keeps one file system per URL and caches its listings: a store opened again in
@@ -677,8 +730,10 @@ def open_store(path: str | Path, mode: str = "a") -> Store:
         fs.invalidate_cache()
     store = Store(root, path)
     if "schema" not in root.attrs and (root.attrs or store._list("") != ["zarr.json"]):
-        raise StoreError(f"store = {path!r}: a zarr store not made by gkin (its root has no 'schema' attribute); "
-                         f"give a new or a gkin store")
+        raise StoreError(
+            f"store = {path!r}: a zarr store not made by gkin (its root has no 'schema' attribute); "
+            f"give a new or a gkin store"
+        )
     store.run_ids()  # a 'runs' node that is not a readable group fails here, in one line
     if mode != "r":
         if "schema" not in root.attrs:

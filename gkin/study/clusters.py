@@ -11,9 +11,11 @@ the store (a shared file system, or an object store URL).
 
 from __future__ import annotations
 
-
-_CLASSES = {"slurm": ("dask_jobqueue", "SLURMCluster"), "pbs": ("dask_jobqueue", "PBSCluster"),
-            "subprocess": ("dask_jobqueue.local", "LocalCluster")}
+_CLASSES = {
+    "slurm": ("dask_jobqueue", "SLURMCluster"),
+    "pbs": ("dask_jobqueue", "PBSCluster"),
+    "subprocess": ("dask_jobqueue.local", "LocalCluster"),
+}
 
 
 def _class(kind: str):
@@ -40,9 +42,14 @@ def _class(kind: str):
 def make(spec, *, scale: bool = True):
     """The dask-jobqueue cluster of ``spec`` (a :class:`gkin.study.workflow.Cluster` with a batch
     ``kind``), scaled to its jobs (or adaptive) unless ``scale`` is False."""
-    kw = {"cores": spec.cores, "processes": spec.processes or spec.cores, "memory": spec.memory,
-          "job_script_prologue": list(spec.prologue), "scheduler_options": {"dashboard_address": None},
-          "worker_extra_args": ["--nthreads", "1"]}
+    kw = {
+        "cores": spec.cores,
+        "processes": spec.processes or spec.cores,
+        "memory": spec.memory,
+        "job_script_prologue": list(spec.prologue),
+        "scheduler_options": {"dashboard_address": None},
+        "worker_extra_args": ["--nthreads", "1"],
+    }
     for key in ("walltime", "queue", "account", "interface", "local_directory"):
         if getattr(spec, key) is not None:
             kw[key] = getattr(spec, key)

@@ -11,8 +11,8 @@ from __future__ import annotations
 import dataclasses
 import time
 import traceback
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 from gkin.core import config as config_mod
 from gkin.core.config import ConfigError, RunConfig
@@ -28,9 +28,15 @@ class RunResult:
     timings: dict
 
 
-def branch_config(store_path: str, parent_id: str, frame: int, condition: str,
-                  increment: float = 0.01, frame_every: float | None = None,
-                  backend: config_mod.Backend | None = None) -> RunConfig:
+def branch_config(
+    store_path: str,
+    parent_id: str,
+    frame: int,
+    condition: str,
+    increment: float = 0.01,
+    frame_every: float | None = None,
+    backend: config_mod.Backend | None = None,
+) -> RunConfig:
     """The configuration of a child run of a stored parent: its parameters plus [branch]."""
     from gkin.study.workflow import branch_of
 
@@ -63,13 +69,16 @@ def _branch_parent(cfg: RunConfig, store_path: str):
     if not parent.complete:
         raise StoreError(f"parent = {b.parent!r} in [branch]: the parent run is {parent.status}, not complete")
     if not 0 <= b.frame < parent.n_frames:
-        raise ConfigError(f"frame = {b.frame} in [branch]: the parent {b.parent} stores frames 0 to "
-                          f"{parent.n_frames - 1}")
+        raise ConfigError(
+            f"frame = {b.frame} in [branch]: the parent {b.parent} stores frames 0 to {parent.n_frames - 1}"
+        )
     start = float(parent.series("axial_strain")[b.frame])
     if start + b.increment >= 1.0:
-        raise ConfigError(f"increment = {b.increment!r} in [branch]: the parent's frame {b.frame} is at axial strain "
-                          f"{start:.4g}, so the branch would end at {start + b.increment:.4g}; it must end below 1 "
-                          f"(increment < {1.0 - start:.4g})")
+        raise ConfigError(
+            f"increment = {b.increment!r} in [branch]: the parent's frame {b.frame} is at axial strain "
+            f"{start:.4g}, so the branch would end at {start + b.increment:.4g}; it must end below 1 "
+            f"(increment < {1.0 - start:.4g})"
+        )
 
     def physics(d):
         flat = config_mod.flatten({k: v for k, v in d.items() if k != "branch"})
@@ -78,12 +87,17 @@ def _branch_parent(cfg: RunConfig, store_path: str):
 
     # the parent's as branch_config reads them (defaults of keys newer than its store filled in)
     mine, theirs = physics(cfg.physics_dict()), physics(config_mod.from_dict(dict(parent.params)).physics_dict())
-    diff = [f"{k} = {mine.get(k)!r} (the parent's: {theirs.get(k)!r})" for k in sorted(set(mine) | set(theirs))
-            if mine.get(k) != theirs.get(k)]
+    diff = [
+        f"{k} = {mine.get(k)!r} (the parent's: {theirs.get(k)!r})"
+        for k in sorted(set(mine) | set(theirs))
+        if mine.get(k) != theirs.get(k)
+    ]
     if diff:
-        raise ConfigError(f"parent = {b.parent!r} in [branch]: a branch runs its parent's sample and parameters; "
-                          f"this configuration differs in {'; '.join(diff[:4])}"
-                          + (f" and {len(diff) - 4} more" if len(diff) > 4 else ""))
+        raise ConfigError(
+            f"parent = {b.parent!r} in [branch]: a branch runs its parent's sample and parameters; "
+            f"this configuration differs in {'; '.join(diff[:4])}"
+            + (f" and {len(diff) - 4} more" if len(diff) > 4 else "")
+        )
     return parent
 
 
@@ -106,12 +120,20 @@ def _check_memory(cfg: RunConfig) -> None:
         return
     need = memory_estimate(cfg)
     if need > 0.8 * total:
-        raise ConfigError(f"n_grains = {cfg.sample.n_grains} in [sample]: needs about {need / 2**30:.1f} GiB by "
-                          f"gkin's estimate, more than 80 % of this machine's {total / 2**30:.1f} GiB")
+        raise ConfigError(
+            f"n_grains = {cfg.sample.n_grains} in [sample]: needs about {need / 2**30:.1f} GiB by "
+            f"gkin's estimate, more than 80 % of this machine's {total / 2**30:.1f} GiB"
+        )
 
 
-def run(cfg: RunConfig, store_path: str, *, progress: Progress | None = None,
-            force: bool = False, extra_attrs: dict | None = None) -> RunResult:
+def run(
+    cfg: RunConfig,
+    store_path: str,
+    *,
+    progress: Progress | None = None,
+    force: bool = False,
+    extra_attrs: dict | None = None,
+) -> RunResult:
     """Run ``cfg`` into the store unless a complete run with the same id is there already."""
     from gkin.engines.shared import backend
     from gkin.engines.shared.biaxial import BiaxialTest
@@ -128,8 +150,14 @@ def run(cfg: RunConfig, store_path: str, *, progress: Progress | None = None,
     exists = run_id in store and store.run(run_id).complete
     if exists and not force:
         return RunResult(run_id, "skipped", {})
-    attrs = {"params": cfg.physics_dict(), "backend": config_mod.to_dict(cfg.backend),
-             "engine": cfg.engine, "parent": None, "error": None, **(extra_attrs or {})}
+    attrs = {
+        "params": cfg.physics_dict(),
+        "backend": config_mod.to_dict(cfg.backend),
+        "engine": cfg.engine,
+        "parent": None,
+        "error": None,
+        **(extra_attrs or {}),
+    }
     if cfg.branch is not None:
         attrs["parent"] = {"run_id": cfg.branch.parent, "frame": cfg.branch.frame}
     # --force on a complete run: the replacement is written beside it and swapped in at

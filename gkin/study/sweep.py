@@ -127,25 +127,33 @@ def analysis_task(run_id: str, store: str, analysis: dict) -> dict:
     from distributed import get_worker
 
     from gkin.analysis.evaluate import evaluate_run
-
     from gkin.store import lease
 
     lease.write_under(store, analysis.get("lease"))
     worker = get_worker()
     t = time.perf_counter()
-    rows = evaluate_run(store, run_id, plugins=analysis.get("plugins") or None, modules=analysis.get("modules") or (),
-                        strain_window=analysis.get("strain_window"))
-    return {"run_id": run_id, "status": "analysed", "worker": worker.address, "wall_s": time.perf_counter() - t,
-            "analyses": rows}
+    rows = evaluate_run(
+        store,
+        run_id,
+        plugins=analysis.get("plugins") or None,
+        modules=analysis.get("modules") or (),
+        strain_window=analysis.get("strain_window"),
+    )
+    return {
+        "run_id": run_id,
+        "status": "analysed",
+        "worker": worker.address,
+        "wall_s": time.perf_counter() - t,
+        "analyses": rows,
+    }
 
 
 def run_task(cfg_dict: dict, store: str, analysis: dict, *parents) -> dict:
     """The work of one run, on a worker: execute (unless complete), then evaluate analyses."""
     from distributed import get_worker
 
-    from gkin.study import execute
-
     from gkin.store import lease
+    from gkin.study import execute
 
     lease.write_under(store, analysis.get("lease"))
     cfg = config_mod.from_dict(cfg_dict)
@@ -157,9 +165,13 @@ def run_task(cfg_dict: dict, store: str, analysis: dict, *parents) -> dict:
     out = {"run_id": run_id, "status": res.status, "worker": worker.address, "wall_s": time.perf_counter() - t}
     from gkin.analysis.evaluate import evaluate_run
 
-    out["analyses"] = evaluate_run(store, run_id, plugins=analysis.get("plugins") or None,
-                                   modules=analysis.get("modules") or (),
-                                   strain_window=analysis.get("strain_window"))
+    out["analyses"] = evaluate_run(
+        store,
+        run_id,
+        plugins=analysis.get("plugins") or None,
+        modules=analysis.get("modules") or (),
+        strain_window=analysis.get("strain_window"),
+    )
     worker.log_event(PROGRESS_TOPIC, {"run": run_id, "phase": "done"})
     return out
 
@@ -187,10 +199,17 @@ def client_for(address: str | None = None, workers: int | None = None):
         try:
             return Client(address, timeout="10s"), None
         except (OSError, ValueError, TypeError) as e:  # unreachable, refused, not an address
-            raise SchedulerError(f"scheduler = {address!r}: cannot connect ({type(e).__name__}: "
-                                 f"{str(e).splitlines()[0] if str(e) else 'no reply'})") from None
-    cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
-                           dashboard_address=None, silence_logs=40)
+            raise SchedulerError(
+                f"scheduler = {address!r}: cannot connect ({type(e).__name__}: "
+                f"{str(e).splitlines()[0] if str(e) else 'no reply'})"
+            ) from None
+    cluster = LocalCluster(
+        n_workers=workers or os.cpu_count() or 1,
+        threads_per_worker=1,
+        processes=True,
+        dashboard_address=None,
+        silence_logs=40,
+    )
     return Client(cluster), cluster
 
 
@@ -198,9 +217,16 @@ def _store_path(path: str) -> str:
     return path if "://" in path else os.path.abspath(path)
 
 
-def run_sweep(wf: Workflow, store: str | None = None, *, scheduler: str | None = None,
-              workers: int | None = None, retries: int = 0, progress: bool = True,
-              console=None) -> SweepResult:
+def run_sweep(
+    wf: Workflow,
+    store: str | None = None,
+    *,
+    scheduler: str | None = None,
+    workers: int | None = None,
+    retries: int = 0,
+    progress: bool = True,
+    console=None,
+) -> SweepResult:
     """Run every run of ``wf`` not yet complete in the store (and the missing analyses of the
     complete ones); returns the table of runs."""
     from gkin.store import check_store_path
@@ -218,8 +244,9 @@ def run_sweep(wf: Workflow, store: str | None = None, *, scheduler: str | None =
     try:
         early = client_for(address) if address else None  # an unreachable scheduler writes nothing
         try:
-            return _run_sweep(wf, store, early, t0, workers=workers, retries=retries, progress=progress,
-                              console=console)
+            return _run_sweep(
+                wf, store, early, t0, workers=workers, retries=retries, progress=progress, console=console
+            )
         finally:
             if early is not None:
                 early[0].close()
@@ -243,9 +270,12 @@ def _run_sweep(wf, store, early, t0, *, workers, retries, progress, console) -> 
 
     # the writes of every task are for the lease this coordinator holds (gkin.store.lease)
     held_at = lease.lease_path(store)
-    analysis = {"plugins": list(wf.analysis.plugins), "modules": list(wf.analysis.modules),
-                "strain_window": wf.analysis.strain_window,
-                "lease": lease.holder_of(held_at) if lease.holds(held_at) else None}
+    analysis = {
+        "plugins": list(wf.analysis.plugins),
+        "modules": list(wf.analysis.modules),
+        "strain_window": wf.analysis.strain_window,
+        "lease": lease.holder_of(held_at) if lease.holds(held_at) else None,
+    }
     # complete runs whose analyses are missing, failed, interrupted or incomplete get them evaluated
     from gkin.analysis import plugins as plugins_mod
     from gkin.analysis.evaluate import pending
@@ -255,11 +285,14 @@ def _run_sweep(wf, store, early, t0, *, workers, retries, progress, console) -> 
     for s in wf.runs:
         if s.run_id not in complete:
             continue
-        if pending(store, s.run_id, plugins=analysis["plugins"] or None, strain_window=analysis["strain_window"], pm=pm):
+        if pending(
+            store, s.run_id, plugins=analysis["plugins"] or None, strain_window=analysis["strain_window"], pm=pm
+        ):
             unanalysed.append(s)
         else:
-            result.rows.append({"run_id": s.run_id, "kind": s.kind, "status": "skipped", "worker": "",
-                                "wall_s": 0.0, "error": ""})
+            result.rows.append(
+                {"run_id": s.run_id, "kind": s.kind, "status": "skipped", "worker": "", "wall_s": 0.0, "error": ""}
+            )
     if not todo and not unanalysed:
         result.wall_s = time.perf_counter() - t0
         return result
@@ -276,13 +309,28 @@ def _run_sweep(wf, store, early, t0, *, workers, retries, progress, console) -> 
         for spec in todo:  # parents come before their branches in the table
             deps = [futures[spec.parent]] if spec.parent in futures else []
             with dask.annotate(executor=TaichiWorkerPlugin.executor):
-                fut = client.submit(run_task, config_mod.to_dict(spec.cfg), store, analysis, *deps,
-                                    key=f"gkin-run-{spec.run_id}", pure=False, retries=retries)
+                fut = client.submit(
+                    run_task,
+                    config_mod.to_dict(spec.cfg),
+                    store,
+                    analysis,
+                    *deps,
+                    key=f"gkin-run-{spec.run_id}",
+                    pure=False,
+                    retries=retries,
+                )
             futures[spec.run_id] = fut
             by_future[fut.key] = spec
         for spec in unanalysed:
-            fut = client.submit(analysis_task, spec.run_id, store, analysis, key=f"gkin-analysis-{spec.run_id}",
-                                pure=False, retries=retries)
+            fut = client.submit(
+                analysis_task,
+                spec.run_id,
+                store,
+                analysis,
+                key=f"gkin-analysis-{spec.run_id}",
+                pure=False,
+                retries=retries,
+            )
             futures[spec.run_id] = fut
             by_future[fut.key] = spec
         result.submitted = len(todo)
@@ -297,8 +345,11 @@ def _run_sweep(wf, store, early, t0, *, workers, retries, progress, console) -> 
                 row = {"run_id": spec.run_id, "kind": spec.kind, "worker": "", "wall_s": 0.0, "error": ""}
                 if fut.status == "finished":
                     out = fut.result()
-                    row.update(status="analysed" if out.get("status") == "analysed" else "complete",
-                               worker=out["worker"], wall_s=out["wall_s"])
+                    row.update(
+                        status="analysed" if out.get("status") == "analysed" else "complete",
+                        worker=out["worker"],
+                        wall_s=out["wall_s"],
+                    )
                     bad = [a for a in out.get("analyses", []) if a.get("status") == "failed"]
                     if bad:
                         row["error"] = "analysis failed: " + ", ".join(a["name"] for a in bad)
@@ -333,8 +384,14 @@ class _SweepProgress:
     def __init__(self, total: int, console=None):
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-        self.p = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
-                          TextColumn("{task.fields[info]}"), TimeElapsedColumn(), console=console)
+        self.p = Progress(
+            TextColumn("{task.description}"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TextColumn("{task.fields[info]}"),
+            TimeElapsedColumn(),
+            console=console,
+        )
         self.total = self.p.add_task("runs", total=total, info="")
         self.lines: dict[str, Any] = {}
 

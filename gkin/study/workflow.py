@@ -63,12 +63,26 @@ from gkin.core import config as config_mod
 from gkin.core.config import ConfigError, RunConfig
 
 _SWEEP_KEYS = {"name": str, "store": str, "seeds": list, "replicas": int}
-_BRANCH_KEYS = {"at_strain": list, "conditions": list, "increment": float, "frame_every": float,
-                "of": list}
+_BRANCH_KEYS = {"at_strain": list, "conditions": list, "increment": float, "frame_every": float, "of": list}
 _ANALYSIS_KEYS = {"plugins": list, "modules": list, "strain_window": float}
-_CLUSTER_KEYS = {"address": str, "workers": int, "threads_per_worker": int, "kind": str, "cores": int,
-                 "processes": int, "memory": str, "walltime": str, "queue": str, "account": str, "jobs": int,
-                 "min_jobs": int, "max_jobs": int, "prologue": list, "interface": str, "local_directory": str}
+_CLUSTER_KEYS = {
+    "address": str,
+    "workers": int,
+    "threads_per_worker": int,
+    "kind": str,
+    "cores": int,
+    "processes": int,
+    "memory": str,
+    "walltime": str,
+    "queue": str,
+    "account": str,
+    "jobs": int,
+    "min_jobs": int,
+    "max_jobs": int,
+    "prologue": list,
+    "interface": str,
+    "local_directory": str,
+}
 CLUSTER_KINDS = ("local", "slurm", "pbs", "subprocess")
 _REPORT_KEYS = {"out": str, "items": list}
 _TOP = {"sweep", "simulation", "grid", "zip", "branches", "analysis", "cluster", "report"}
@@ -149,12 +163,30 @@ def check_cluster(cl: dict) -> None:
     kind = cl.get("kind", "local")
     if kind not in CLUSTER_KINDS:
         raise ConfigError(f"kind = {kind!r} in [cluster]: must be one of {', '.join(CLUSTER_KINDS)}")
-    batch_keys = [k for k in ("cores", "processes", "memory", "walltime", "queue", "account", "jobs", "min_jobs",
-                              "max_jobs", "prologue", "interface", "local_directory") if k in cl]
+    batch_keys = [
+        k
+        for k in (
+            "cores",
+            "processes",
+            "memory",
+            "walltime",
+            "queue",
+            "account",
+            "jobs",
+            "min_jobs",
+            "max_jobs",
+            "prologue",
+            "interface",
+            "local_directory",
+        )
+        if k in cl
+    ]
     if kind == "local":
         if batch_keys:
-            raise ConfigError(f"{batch_keys[0]} = {cl[batch_keys[0]]!r} in [cluster]: only for kind = slurm, pbs "
-                              "or subprocess (kind is 'local')")
+            raise ConfigError(
+                f"{batch_keys[0]} = {cl[batch_keys[0]]!r} in [cluster]: only for kind = slurm, pbs "
+                "or subprocess (kind is 'local')"
+            )
         return
     if "address" in cl:
         raise ConfigError(f"address = {cl['address']!r} in [cluster]: kind = {kind!r} starts its own scheduler")
@@ -167,8 +199,9 @@ def check_cluster(cl: dict) -> None:
     if cl.get("processes", 1) > cl["cores"]:
         raise ConfigError(f"processes = {cl['processes']!r} in [cluster]: must be <= cores = {cl['cores']!r}")
     if "jobs" in cl and ("min_jobs" in cl or "max_jobs" in cl):
-        raise ConfigError(f"jobs = {cl['jobs']!r} in [cluster]: a fixed number of jobs, or min_jobs/max_jobs "
-                          "(adaptive), not both")
+        raise ConfigError(
+            f"jobs = {cl['jobs']!r} in [cluster]: a fixed number of jobs, or min_jobs/max_jobs (adaptive), not both"
+        )
     if ("min_jobs" in cl) != ("max_jobs" in cl):
         raise ConfigError("min_jobs / max_jobs in [cluster]: give both (adaptive scaling between them)")
     if "min_jobs" in cl and cl["min_jobs"] > cl["max_jobs"]:
@@ -181,11 +214,15 @@ def check_cluster(cl: dict) -> None:
         except (ValueError, TypeError):
             ok = False
         if not ok:
-            raise ConfigError(f"memory = {cl['memory']!r} in [cluster]: must be an amount of memory a job has, "
-                              "such as '4GB' or '16 GiB'")
+            raise ConfigError(
+                f"memory = {cl['memory']!r} in [cluster]: must be an amount of memory a job has, "
+                "such as '4GB' or '16 GiB'"
+            )
     if "walltime" in cl and not re.fullmatch(r"(\d+-)?\d+(:\d{1,2}){0,2}", cl["walltime"].strip()):
-        raise ConfigError(f"walltime = {cl['walltime']!r} in [cluster]: must be a time the batch system takes, "
-                          "such as '02:00:00' (HH:MM:SS), '90' (minutes) or '1-12:00:00' (D-HH:MM:SS)")
+        raise ConfigError(
+            f"walltime = {cl['walltime']!r} in [cluster]: must be a time the batch system takes, "
+            "such as '02:00:00' (HH:MM:SS), '90' (minutes) or '1-12:00:00' (D-HH:MM:SS)"
+        )
     if not all(isinstance(x, str) for x in cl.get("prologue", [])):
         raise ConfigError(f"prologue = {cl['prologue']!r} in [cluster]: must be a list of shell lines")
     if kind == "subprocess":
@@ -201,7 +238,11 @@ def _check_table(section: str, data, allowed: dict) -> dict:
         if k not in allowed:
             raise ConfigError(f"{k} = {v!r} in [{section}]: unknown key (allowed: {', '.join(sorted(allowed))})")
         tp = allowed[k]
-        ok = isinstance(v, tp) and not isinstance(v, bool) or (tp is float and isinstance(v, int) and not isinstance(v, bool))
+        ok = (
+            isinstance(v, tp)
+            and not isinstance(v, bool)
+            or (tp is float and isinstance(v, int) and not isinstance(v, bool))
+        )
         if not ok:
             word = {str: "a string", int: "an integer", float: "a number", list: "a list"}[tp]
             raise ConfigError(f"{k} = {v!r} in [{section}]: must be {word}")
@@ -212,8 +253,10 @@ def _set_dotted(d: dict, dotted: str, value, section: str) -> None:
     parts = dotted.split(".")
     sections = {f.name for f in dataclasses.fields(RunConfig)}
     if parts[0] not in sections or len(parts) > 2:
-        raise ConfigError(f"{dotted} = {value!r} in [{section}]: unknown key (use 'section.key', "
-                          f"section one of {', '.join(sorted(sections - {'branch'}))}, or 'seed')")
+        raise ConfigError(
+            f"{dotted} = {value!r} in [{section}]: unknown key (use 'section.key', "
+            f"section one of {', '.join(sorted(sections - {'branch'}))}, or 'seed')"
+        )
     if len(parts) == 1:
         d[parts[0]] = value
     else:
@@ -250,13 +293,15 @@ def _copy(d: dict) -> dict:
     return {k: _copy(v) if isinstance(v, dict) else v for k, v in d.items()}
 
 
-def branch_of(parent: RunConfig, parent_id: str, frame: int, condition: str, increment: float,
-              frame_every: float | None = None) -> RunConfig:
+def branch_of(
+    parent: RunConfig, parent_id: str, frame: int, condition: str, increment: float, frame_every: float | None = None
+) -> RunConfig:
     """The configuration of a child run (the same as ``gkin run --branch`` builds)."""
     effective = parent.branch.condition if parent.branch is not None else parent.compression.condition
     comp = dataclasses.replace(parent.compression, condition=effective)
-    br = config_mod.Branch(parent=parent_id, frame=frame, condition=condition, increment=increment,
-                           frame_every=frame_every)
+    br = config_mod.Branch(
+        parent=parent_id, frame=frame, condition=condition, increment=increment, frame_every=frame_every
+    )
     cfg = dataclasses.replace(parent, compression=comp, branch=br)
     return config_mod.from_dict(config_mod.to_dict(cfg))
 
@@ -268,9 +313,11 @@ def _check_finite(d: dict, where: str, prefix: str = "") -> None:
         if isinstance(v, dict):
             _check_finite(v, where, f"{prefix}{k}.")
             continue
-        for x in (v if isinstance(v, list) else [v]):
+        for x in v if isinstance(v, list) else [v]:
             if isinstance(x, float) and not math.isfinite(x):
-                raise ConfigError(f"{prefix}{k} = {v!r} in {where}: must be finite numbers (inf and nan are not allowed)")
+                raise ConfigError(
+                    f"{prefix}{k} = {v!r} in {where}: must be finite numbers (inf and nan are not allowed)"
+                )
 
 
 def from_dict(data: dict, *, where: Path | None = None, text: str = "", threads: int | None = None) -> Workflow:
@@ -313,8 +360,10 @@ def from_dict(data: dict, *, where: Path | None = None, text: str = "", threads:
         if name_k in names:
             raise ConfigError(f"name = {name_k!r} in [[simulation]]: names must be unique")
         if replicas_k is not None and seeds is not None:
-            raise ConfigError(f"replicas = {replicas_k!r} in [[simulation]] {name_k!r}: the seeds are given by [sweep] "
-                              f"{'seeds' if 'seeds' in sweep else 'replicas'} already (one of the two, not both)")
+            raise ConfigError(
+                f"replicas = {replicas_k!r} in [[simulation]] {name_k!r}: the seeds are given by [sweep] "
+                f"{'seeds' if 'seeds' in sweep else 'replicas'} already (one of the two, not both)"
+            )
         names.add(name_k)
         bases.append((name_k, cfg_k))
         # replica k of a simulation: its configured seed + k (recorded as the run's seed)
@@ -325,16 +374,21 @@ def from_dict(data: dict, *, where: Path | None = None, text: str = "", threads:
     for section, axes in (("grid", grid), ("zip", zipped)):
         for k in axes:
             if k.split(".")[0] in ("branch", "backend"):
-                raise ConfigError(f"{k} = {axes[k]!r} in [{section}]: [{k.split('.')[0]}] cannot be swept "
-                                  f"({'use [branches]' if k.startswith('branch') else 'give it in the simulation or on the command line'})")
+                raise ConfigError(
+                    f"{k} = {axes[k]!r} in [{section}]: [{k.split('.')[0]}] cannot be swept "
+                    f"({'use [branches]' if k.startswith('branch') else 'give it in the simulation or on the command line'})"
+                )
             if k == "seed" and (seeds is not None or any(v is not None for v in sim_seeds.values())):
-                raise ConfigError(f"seed = {axes[k]!r} in [{section}]: the seeds are given by [sweep] "
-                                  f"{'seeds' if 'seeds' in sweep else 'replicas'} already (one of the two, not both)")
+                raise ConfigError(
+                    f"seed = {axes[k]!r} in [{section}]: the seeds are given by [sweep] "
+                    f"{'seeds' if 'seeds' in sweep else 'replicas'} already (one of the two, not both)"
+                )
     lengths = {len(v) for v in zipped.values()}
     if len(lengths) > 1:
         k = next(iter(zipped))
-        raise ConfigError(f"{k} = {zipped[k]!r} in [zip]: every list in [zip] must have the same length "
-                          f"(lengths {sorted(lengths)})")
+        raise ConfigError(
+            f"{k} = {zipped[k]!r} in [zip]: every list in [zip] must have the same length (lengths {sorted(lengths)})"
+        )
     combos = []
     gkeys = list(grid)
     for values in itertools.product(*(grid[k] for k in gkeys)) if gkeys else [()]:
@@ -350,7 +404,7 @@ def from_dict(data: dict, *, where: Path | None = None, text: str = "", threads:
     main: list[tuple[RunSpec, dict, str | None]] = []
     for (sim_name, base_cfg), combo in itertools.product(bases, combos):
         own = sim_seeds.get(sim_name)
-        for seed in (seeds or own or [base_cfg.seed]):
+        for seed in seeds or own or [base_cfg.seed]:
             d = config_mod.to_dict(base_cfg)
             d.pop("branch", None)
             varying = dict(combo) if len(bases) == 1 else {"simulation": sim_name, **combo}
@@ -363,13 +417,17 @@ def from_dict(data: dict, *, where: Path | None = None, text: str = "", threads:
             try:
                 cfg = config_mod.from_dict(d)
             except ConfigError as e:
-                raise ConfigError(f"{e} (from {', '.join(f'{k} = {v!r}' for k, v in combo.items()) or '[simulation]'})") from None
+                raise ConfigError(
+                    f"{e} (from {', '.join(f'{k} = {v!r}' for k, v in combo.items()) or '[simulation]'})"
+                ) from None
             rid = cfg.run_id()
             if rid in seen:
                 if len(bases) > 1 and any(m[0].run_id == rid and m[2] != sim_name for m in main):
                     other = next(m[2] for m in main if m[0].run_id == rid)
-                    raise ConfigError(f"name = {sim_name!r} in [[simulation]]: the same run as simulation "
-                                      f"{other!r} (identical physics); give them different parameters or keep one")
+                    raise ConfigError(
+                        f"name = {sim_name!r} in [[simulation]]: the same run as simulation "
+                        f"{other!r} (identical physics); give them different parameters or keep one"
+                    )
                 continue
             seen.add(rid)
             spec = RunSpec(rid, cfg, varying)
@@ -384,7 +442,9 @@ def from_dict(data: dict, *, where: Path | None = None, text: str = "", threads:
             raise ConfigError("conditions = [] in [branches]: must list at least one of 'free', 'blocked', 'bonded'")
         for c in conds:
             if c not in config_mod.ROTATION_CONDITIONS:
-                raise ConfigError(f"conditions = {conds!r} in [branches]: {c!r} is not one of 'free', 'blocked', 'bonded'")
+                raise ConfigError(
+                    f"conditions = {conds!r} in [branches]: {c!r} is not one of 'free', 'blocked', 'bonded'"
+                )
         if not strains:
             raise ConfigError("at_strain = [] in [branches]: must list at least one axial strain")
         inc = float(br.get("increment", 0.01))
@@ -395,8 +455,10 @@ def from_dict(data: dict, *, where: Path | None = None, text: str = "", threads:
         if of is not None:
             for o in of:
                 if o not in names:
-                    raise ConfigError(f"of = {of!r} in [branches]: {o!r} is not a simulation name "
-                                      f"(names: {', '.join(sorted(n for n in names if n))})")
+                    raise ConfigError(
+                        f"of = {of!r} in [branches]: {o!r} is not a simulation name "
+                        f"(names: {', '.join(sorted(n for n in names if n))})"
+                    )
         for spec, varying, sim_name in main:
             if of is not None and sim_name not in of:
                 continue
@@ -407,11 +469,15 @@ def from_dict(data: dict, *, where: Path | None = None, text: str = "", threads:
                     raise ConfigError(f"at_strain = {strains!r} in [branches]: must be numbers")
                 k = int(round(s / c.frame_every))
                 if abs(k * c.frame_every - s) > 1e-9 or not 0 <= k <= n_frames:
-                    raise ConfigError(f"at_strain = {s!r} in [branches]: must be a multiple of frame_every = "
-                                      f"{c.frame_every!r} within [0, {c.axial_strain!r}]")
+                    raise ConfigError(
+                        f"at_strain = {s!r} in [branches]: must be a multiple of frame_every = "
+                        f"{c.frame_every!r} within [0, {c.axial_strain!r}]"
+                    )
                 if s + inc >= 1.0:
-                    raise ConfigError(f"increment = {inc!r} in [branches]: from at_strain = {s!r} a branch would end "
-                                      f"at {s + inc:g}; it must end below an axial strain of 1")
+                    raise ConfigError(
+                        f"increment = {inc!r} in [branches]: from at_strain = {s!r} a branch would end "
+                        f"at {s + inc:g}; it must end below an axial strain of 1"
+                    )
                 for cond in conds:
                     try:
                         cfg = branch_of(spec.cfg, spec.run_id, k, cond, inc, fe)
@@ -439,13 +505,27 @@ def from_dict(data: dict, *, where: Path | None = None, text: str = "", threads:
     if rep.get("out") is not None and Path(rep["out"]).exists() and not Path(rep["out"]).is_dir():
         raise ConfigError(f"out = {rep['out']!r} in [report]: is a file, not a directory")
     return Workflow(
-        name=name, store=store, runs=tuple(runs),
-        cluster=Cluster(address=cl.get("address"), workers=cl.get("workers"), threads_per_worker=tpw,
-                        **{k: (tuple(v) if k == "prologue" else v) for k, v in cl.items()
-                           if k not in ("address", "workers", "threads_per_worker")}),
-        analysis=Analysis(plugins=tuple(an.get("plugins", ())), modules=tuple(an.get("modules", ())),
-                          strain_window=an.get("strain_window")),
-        report_out=rep.get("out"), report_items=tuple(rep["items"]) if "items" in rep else None, text=text,
+        name=name,
+        store=store,
+        runs=tuple(runs),
+        cluster=Cluster(
+            address=cl.get("address"),
+            workers=cl.get("workers"),
+            threads_per_worker=tpw,
+            **{
+                k: (tuple(v) if k == "prologue" else v)
+                for k, v in cl.items()
+                if k not in ("address", "workers", "threads_per_worker")
+            },
+        ),
+        analysis=Analysis(
+            plugins=tuple(an.get("plugins", ())),
+            modules=tuple(an.get("modules", ())),
+            strain_window=an.get("strain_window"),
+        ),
+        report_out=rep.get("out"),
+        report_items=tuple(rep["items"]) if "items" in rep else None,
+        text=text,
     )
 
 
@@ -474,9 +554,11 @@ def _simulation(sim: dict, where: Path | None, cl: dict, threads: int | None, se
             raise ConfigError(f"base = {base!r} in {where_s}: not valid TOML ({e})") from None
         _check_finite(sim, where_s)
     if "branch" in sim:
-        raise ConfigError(f"branch = {sim['branch']!r} in {where_s}{' (or its base)' if base else ''}: a simulation "
-                          "is a main run (a workflow's branches come from [branches], one branch from gkin run "
-                          "--branch)")
+        raise ConfigError(
+            f"branch = {sim['branch']!r} in {where_s}{' (or its base)' if base else ''}: a simulation "
+            "is a main run (a workflow's branches come from [branches], one branch from gkin run "
+            "--branch)"
+        )
     backend = sim.get("backend", {})
     if threads is not None:
         tpw, key = threads, "--threads"
@@ -484,8 +566,11 @@ def _simulation(sim: dict, where: Path | None, cl: dict, threads: int | None, se
         tpw, key = cl["threads_per_worker"], "threads_per_worker = {!r} in [cluster]"
     else:
         tpw = backend.get("threads", 1) if isinstance(backend, dict) else 1
-        key = f"threads = {{!r}} in [{where_s[1:-1]}.backend]" if not several else \
-            f"threads = {{!r}} in the [backend] of {where_s}"
+        key = (
+            f"threads = {{!r}} in [{where_s[1:-1]}.backend]"
+            if not several
+            else f"threads = {{!r}} in the [backend] of {where_s}"
+        )
     if isinstance(tpw, bool) or not isinstance(tpw, int) or tpw < 1:
         what = f"--threads {tpw!r}" if key == "--threads" else key.format(tpw)
         raise ConfigError(f"{what}: must be a whole number of threads >= 1")

@@ -14,8 +14,20 @@ from scipy.spatial import Delaunay
 
 import gkin
 from gkin import testing
-from gkin.analysis import (bagi, best_fit, centres, contact_point, continuum_curves, delaunay_pairs, discrepancy,
-                           distance_pairs, isotropic, orientation_distribution, prediction_curves, radius_pairs)
+from gkin.analysis import (
+    bagi,
+    best_fit,
+    centres,
+    contact_point,
+    continuum_curves,
+    delaunay_pairs,
+    discrepancy,
+    distance_pairs,
+    isotropic,
+    orientation_distribution,
+    prediction_curves,
+    radius_pairs,
+)
 from gkin.analysis import plugins as plugins_mod
 from gkin.analysis.evaluate import evaluate_run, select
 from gkin.analysis.increment import Increment
@@ -83,18 +95,25 @@ def test_contact_point_on_two_disks_by_hand():
     # n at the origin, m at (2R, 0); contact point C at (R, 0).
     R = 1e-3
     x = np.array([[0.0, 0.0], [2 * R, 0.0]])
-    inc = Increment(run_id="hand", a=0, b=1, position=x,
-                    displacement=np.array([[1e-6, 0.0], [0.0, 3e-6]]),
-                    rotation=np.array([2e-3, -1e-3]), radius=np.array([R, R]),
-                    contacts={"pair": np.array([[0, 1]], np.int32), "point": np.array([[R, 0.0]])})
+    inc = Increment(
+        run_id="hand",
+        a=0,
+        b=1,
+        position=x,
+        displacement=np.array([[1e-6, 0.0], [0.0, 3e-6]]),
+        rotation=np.array([2e-3, -1e-3]),
+        radius=np.array([R, R]),
+        contacts={"pair": np.array([[0, 1]], np.int32), "point": np.array([[R, 0.0]])},
+    )
     # eq. 1 as printed: δc = δu_m − δu_n + e₃ × (δω_m r_m − δω_n r_n), r_m = C − G_m = (−R, 0), r_n = (R, 0)
     # e₃ × (ω r) = ω (−r_y, r_x): m: −1e-3·(0, −R) = (0, +1e-3 R); n: 2e-3·(0, R) = (0, 2e-3 R)
     linear = np.array([-1e-6, 3e-6 + 1e-3 * R - 2e-3 * R])
     np.testing.assert_allclose(contact_point_linear(inc, np.array([[0, 1]]))[0], linear, rtol=1e-12)
     # exact: (R(θ) − I) r: m: θ = −1e-3, r = (−R, 0) → (R(1 − cos 1e-3), R sin 1e-3);
     #                     n: θ = 2e-3,  r = (R, 0)  → (R(cos 2e-3 − 1), R sin 2e-3)
-    exact = np.array([-1e-6 + R * (1 - np.cos(1e-3)) - R * (np.cos(2e-3) - 1),
-                      3e-6 + R * np.sin(1e-3) - R * np.sin(2e-3)])
+    exact = np.array(
+        [-1e-6 + R * (1 - np.cos(1e-3)) - R * (np.cos(2e-3) - 1), 3e-6 + R * np.sin(1e-3) - R * np.sin(2e-3)]
+    )
     np.testing.assert_allclose(contact_point(inc, np.array([[0, 1]]))[0], exact, rtol=1e-12)
     assert abs(exact[0] - linear[0]) > 1e-3 * abs(linear[0])  # the second-order term is there
     # swapping n and m flips the sign
@@ -114,7 +133,7 @@ def test_contact_point_is_zero_for_a_rigid_rotation_of_the_whole_packing(packing
     scale = r.mean() * phi
     assert np.abs(contact_point(inc, p)).max() < 1e-12 * scale
     err = np.abs(contact_point_linear(inc, p)).max()
-    assert err > 0.2 * r.min() * phi ** 2
+    assert err > 0.2 * r.min() * phi**2
 
 
 def test_two_point_contacts_are_one_contact_at_their_midpoint():
@@ -122,8 +141,15 @@ def test_two_point_contacts_are_one_contact_at_their_midpoint():
     x = np.array([[0.0, 0.0], [2 * R, 0.0]])
     two = {"pair": np.array([[0, 1], [0, 1]], np.int32), "point": np.array([[R, 0.5 * R], [R, -0.3 * R]])}
     one = {"pair": np.array([[0, 1]], np.int32), "point": np.array([[R, 0.1 * R]])}
-    kw = dict(run_id="hand", a=0, b=1, position=x, displacement=np.array([[1e-6, 0.0], [0.0, 3e-6]]),
-              rotation=np.array([0.3, -0.2]), radius=np.array([R, R]))
+    kw = dict(
+        run_id="hand",
+        a=0,
+        b=1,
+        position=x,
+        displacement=np.array([[1e-6, 0.0], [0.0, 3e-6]]),
+        rotation=np.array([0.3, -0.2]),
+        radius=np.array([R, R]),
+    )
     got = contact_point(Increment(contacts=two, **kw), np.array([[0, 1]]))
     np.testing.assert_allclose(got, contact_point(Increment(contacts=one, **kw), np.array([[0, 1]])), rtol=1e-13)
     assert got.shape == (1, 2)
@@ -134,9 +160,19 @@ def test_contact_point_rate_is_the_velocity_field_times_the_duration():
     x = np.array([[0.0, 0.0], [2 * R, 0.0]])
     v = np.array([[1e-3, 0.0], [0.0, 2e-3]])
     w = np.array([0.5, -0.25])
-    inc = Increment(run_id="hand", a=0, b=1, position=x, displacement=np.zeros((2, 2)), rotation=np.zeros(2),
-                    radius=np.array([R, R]), contacts={"pair": np.array([[0, 1]], np.int32), "point": np.array([[R, 0.0]])},
-                    velocity=v, spin=w, duration=2e-3)
+    inc = Increment(
+        run_id="hand",
+        a=0,
+        b=1,
+        position=x,
+        displacement=np.zeros((2, 2)),
+        rotation=np.zeros(2),
+        radius=np.array([R, R]),
+        contacts={"pair": np.array([[0, 1]], np.int32), "point": np.array([[R, 0.0]])},
+        velocity=v,
+        spin=w,
+        duration=2e-3,
+    )
     # v_m − v_n + e₃ × (ω_m r_m − ω_n r_n): r_m = (−R, 0): −0.25 (0, −R); r_n = (R, 0): 0.5 (0, R)
     expected = 2e-3 * np.array([-1e-3, 2e-3 + 0.25 * R - 0.5 * R])
     np.testing.assert_allclose(contact_point_rate(inc, np.array([[0, 1]]))[0], expected, rtol=1e-12)
@@ -320,18 +356,22 @@ def test_local_arrays_are_stored_whole(tmp_path):
     for k, a in enumerate(e["frames"][:, 0]):
         # (the field is A x of the first frame's positions: A itself over the first increment)
         G = A if k == 0 else e["gradient"][k]
-        g = e["triangle_gradient"][off[k]:off[k + 1]]
+        g = e["triangle_gradient"][off[k] : off[k + 1]]
         np.testing.assert_allclose(g, np.broadcast_to(G, g.shape), rtol=1e-8, atol=1e-14)
-        np.testing.assert_allclose(e["triangle_strain"][off[k]:off[k + 1]], 0.5 * (g + g.transpose(0, 2, 1)))
+        np.testing.assert_allclose(e["triangle_strain"][off[k] : off[k + 1]], 0.5 * (g + g.transpose(0, 2, 1)))
         x = run.frame(int(a))["position"]
-        t = tri[off[k]:off[k + 1]]
+        t = tri[off[k] : off[k + 1]]
         e1, e2 = x[t[:, 1]] - x[t[:, 0]], x[t[:, 2]] - x[t[:, 0]]
-        np.testing.assert_allclose(e["triangle_area"][off[k]:off[k + 1]],
-                                   0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]), rtol=1e-12)
+        np.testing.assert_allclose(
+            e["triangle_area"][off[k] : off[k + 1]], 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]), rtol=1e-12
+        )
 
 
-BUILTIN_ITEMS = [g for g in plugins_mod.registered(plugins_mod.manager(entry_points=False))
-                 if g.kind in ("neighbours", "variable", "estimator")]
+BUILTIN_ITEMS = [
+    g
+    for g in plugins_mod.registered(plugins_mod.manager(entry_points=False))
+    if g.kind in ("neighbours", "variable", "estimator")
+]
 
 
 @pytest.mark.parametrize("g", BUILTIN_ITEMS, ids=[f"{g.kind}:{g.label}" for g in BUILTIN_ITEMS])
@@ -427,7 +467,7 @@ def test_selection_errors():
         select(regs, ["contact_point", "radius(c=2.3)"])
 
 
-PLUGIN = '''
+PLUGIN = """
 import numpy as np
 from gkin.analysis import hookimpl, RunAnalysis, StrainEstimator, best_fit
 
@@ -440,7 +480,7 @@ def gkin_run_analyses():
     def boom(run):
         raise RuntimeError("this plugin fails on purpose")
     return [RunAnalysis("exploding", boom)]
-'''
+"""
 
 
 @pytest.mark.slow
@@ -452,12 +492,22 @@ def test_plugin_module_by_name_is_listed_and_evaluated(small_store, tmp_path):
     shutil.copytree(src, store)
     (tmp_path / "myplug.py").write_text(PLUGIN)
     env = {**os.environ, "PYTHONPATH": f"{tmp_path}{os.pathsep}{os.environ.get('PYTHONPATH', '')}", "COLUMNS": "250"}
-    r = subprocess.run([sys.executable, "-m", "gkin.cli", "plugins", "--plugin", "myplug"], capture_output=True,
-                       text=True, cwd=ROOT, env=env)
+    r = subprocess.run(
+        [sys.executable, "-m", "gkin.cli", "plugins", "--plugin", "myplug"],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        env=env,
+    )
     assert r.returncode == 0 and "doubled_fit" in r.stdout and "exploding" in r.stdout
     evaluate_run(str(store), rid)  # the built-ins first
-    r = subprocess.run([sys.executable, "-m", "gkin.cli", "analyze", str(store), "--plugin", "myplug"],
-                       capture_output=True, text=True, cwd=ROOT, env=env)
+    r = subprocess.run(
+        [sys.executable, "-m", "gkin.cli", "analyze", str(store), "--plugin", "myplug"],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        env=env,
+    )
     assert r.returncode == 1, r.stdout + r.stderr  # one entry failed: reported, not fatal to the store
     assert "exploding" in r.stdout and "fails on purpose" in r.stdout
     run = gkin.open(store).run(rid)
@@ -467,11 +517,21 @@ def test_plugin_module_by_name_is_listed_and_evaluated(small_store, tmp_path):
     ref = run.analysis("estimate/radius(c=2.3)/centres/best_fit")
     np.testing.assert_allclose(new["gradient"], 2 * ref["gradient"])
     assert new["attrs"]["signature"]["estimator:doubled_fit"]["plugin"] == "myplug"
-    r = subprocess.run([sys.executable, "-m", "gkin.cli", "analyze", str(store), "--plugin", "nosuchmodule"],
-                       capture_output=True, text=True, cwd=ROOT, env=env)
+    r = subprocess.run(
+        [sys.executable, "-m", "gkin.cli", "analyze", str(store), "--plugin", "nosuchmodule"],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        env=env,
+    )
     assert r.returncode == 2 and "nosuchmodule" in r.stderr
-    r = subprocess.run([sys.executable, "-m", "gkin.cli", "analyze", str(store), "--only", "nosuch"],
-                       capture_output=True, text=True, cwd=ROOT, env=env)
+    r = subprocess.run(
+        [sys.executable, "-m", "gkin.cli", "analyze", str(store), "--only", "nosuch"],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        env=env,
+    )
     assert r.returncode == 2 and "plugin = 'nosuch'" in r.stderr
 
 
@@ -491,14 +551,18 @@ def test_hooks_are_called_through_pluggy_and_traced(monkeypatch, capsys):
     assert {r.plugin for r in regs} <= set(plugins_mod.BUILTIN_MODULES)
 
 
-@pytest.mark.parametrize("make, message", [
-    (lambda: StrainEstimator("e"), "give exactly one of pairs= or frame= (got neither)"),
-    (lambda: StrainEstimator("e", pairs=lambda l, dl: l, frame=lambda inc: inc), "(got both)"),
-    (lambda: StrainEstimator("e", pairs=lambda l, dl: l, per_grain=lambda inc: inc), "per_grain= / per_triangle="),
-    (lambda: LocalVariable("", lambda inc, p: p), "name = '': must be a non-empty string"),
-    (lambda: LocalVariable("v", 3.0), "compute = 3.0 is not callable"),
-    (lambda: NeighbourDefinition("n", lambda inc: None, params=[1]), "params = [1] must be a dict"),
-], ids=["estimator-neither", "estimator-both", "per-grain-on-pairs", "empty-name", "not-callable", "params-list"])
+@pytest.mark.parametrize(
+    "make, message",
+    [
+        (lambda: StrainEstimator("e"), "give exactly one of pairs= or frame= (got neither)"),
+        (lambda: StrainEstimator("e", pairs=lambda l, dl: l, frame=lambda inc: inc), "(got both)"),
+        (lambda: StrainEstimator("e", pairs=lambda l, dl: l, per_grain=lambda inc: inc), "per_grain= / per_triangle="),
+        (lambda: LocalVariable("", lambda inc, p: p), "name = '': must be a non-empty string"),
+        (lambda: LocalVariable("v", 3.0), "compute = 3.0 is not callable"),
+        (lambda: NeighbourDefinition("n", lambda inc: None, params=[1]), "params = [1] must be a dict"),
+    ],
+    ids=["estimator-neither", "estimator-both", "per-grain-on-pairs", "empty-name", "not-callable", "params-list"],
+)
 def test_item_contracts_are_enforced_when_made(make, message):
     from gkin.analysis.items import ItemError
 
@@ -508,9 +572,14 @@ def test_item_contracts_are_enforced_when_made(make, message):
 
 def test_a_plugin_whose_item_breaks_its_contract_is_named(tmp_path, monkeypatch):
     mod = tmp_path / "bad_items_plugin.py"
-    mod.write_text("import gkin.analysis as ga\n\n@ga.hookimpl\ndef gkin_strain_estimators():\n"
-                   "    return [ga.StrainEstimator('nothing')]\n")
+    mod.write_text(
+        "import gkin.analysis as ga\n\n@ga.hookimpl\ndef gkin_strain_estimators():\n"
+        "    return [ga.StrainEstimator('nothing')]\n"
+    )
     monkeypatch.syspath_prepend(str(tmp_path))
-    with pytest.raises(plugins_mod.PluginError, match=r"gkin_strain_estimators of bad_items_plugin: raised "
-                                                      r"ItemError: strain estimator 'nothing': give exactly one"):
+    with pytest.raises(
+        plugins_mod.PluginError,
+        match=r"gkin_strain_estimators of bad_items_plugin: raised "
+        r"ItemError: strain estimator 'nothing': give exactly one",
+    ):
         plugins_mod.registered(plugins_mod.manager(["bad_items_plugin"]))

@@ -9,10 +9,10 @@ from scipy import stats
 
 import gkin
 from gkin import testing
-from gkin.outputs import figures
 from gkin.analysis import ensemble as ens
 from gkin.analysis.evaluate import evaluate_run
 from gkin.analysis.verdicts import verdict
+from gkin.outputs import figures
 
 
 def test_t_interval_is_scipys():
@@ -46,13 +46,20 @@ def test_bootstrap_is_a_seeded_percentile_interval():
     assert np.isnan(nan[1]) and np.isnan(nan[2])
 
 
-@pytest.mark.parametrize("interval,region,want", [
-    ((2.0, 2.5), (1.9, 2.7), "reproduced"), ((3.0, 4.0), (1.9, 2.7), "contradicted"),
-    ((1.0, 1.5), (1.9, 2.7), "contradicted"), ((2.5, 3.5), (1.9, 2.7), "not decided"),
-    ((0.1, 0.3), (0.0, np.inf), "reproduced"), ((-0.3, 0.1), (0.0, np.inf), "not decided"),
-    ((-0.3, -0.1), (0.0, np.inf), "contradicted"), ((np.nan, np.nan), (0.0, np.inf), "not decided"),
-    ((4.0, np.inf), (2.0, 2.6), "contradicted"),
-])
+@pytest.mark.parametrize(
+    "interval,region,want",
+    [
+        ((2.0, 2.5), (1.9, 2.7), "reproduced"),
+        ((3.0, 4.0), (1.9, 2.7), "contradicted"),
+        ((1.0, 1.5), (1.9, 2.7), "contradicted"),
+        ((2.5, 3.5), (1.9, 2.7), "not decided"),
+        ((0.1, 0.3), (0.0, np.inf), "reproduced"),
+        ((-0.3, 0.1), (0.0, np.inf), "not decided"),
+        ((-0.3, -0.1), (0.0, np.inf), "contradicted"),
+        ((np.nan, np.nan), (0.0, np.inf), "not decided"),
+        ((4.0, np.inf), (2.0, 2.6), "contradicted"),
+    ],
+)
 def test_verdicts_from_intervals_on_each_side_of_the_paper(interval, region, want):
     assert verdict(interval, region) == want
 
@@ -63,8 +70,11 @@ def replicas(tmp_path_factory):
     path = tmp_path_factory.mktemp("ens") / "s.zarr"
     ids = [testing.synthetic_store(path, n_grains=80, n_frames=3, seed=s)[1] for s in range(3)]
     for rid in ids:
-        evaluate_run(str(path), rid, plugins=["rotation", "volumetric", "sliding", "contact_changes",
-                                              "radius", "centres", "contact"])
+        evaluate_run(
+            str(path),
+            rid,
+            plugins=["rotation", "volumetric", "sliding", "contact_changes", "radius", "centres", "contact"],
+        )
     rows = ens.evaluate_ensembles(str(path))
     return str(path), ids, rows
 
@@ -85,8 +95,10 @@ def test_the_store_lists_replicas_as_one_ensemble_with_statistics(replicas):
     r = e.analysis("run/rotation")
     each = np.stack([gkin.open(path).run(i).analysis("run/rotation")["mean_abs_rotation_deg"] for i in sorted(ids)])
     np.testing.assert_allclose(r["mean_abs_rotation_deg_mean"], each.mean(axis=0))
-    np.testing.assert_allclose(r["mean_abs_rotation_deg_hi"] - r["mean_abs_rotation_deg_mean"],
-                               stats.t.ppf(0.975, 2) * each.std(axis=0, ddof=1) / np.sqrt(3))
+    np.testing.assert_allclose(
+        r["mean_abs_rotation_deg_hi"] - r["mean_abs_rotation_deg_mean"],
+        stats.t.ppf(0.975, 2) * each.std(axis=0, ddof=1) / np.sqrt(3),
+    )
     b = e.analysis("bootstrap")
     assert b["follows_radius"].shape == (3, 3)
 
@@ -99,8 +111,9 @@ def test_figures_draw_a_band_from_three_replicas_and_say_one_realisation_below(r
     ax = figures.mean_rotation(runs).get_axes()[0]
     assert len([ln for ln in ax.get_lines() if not ln.get_label().startswith("_")]) == 1
     assert len(ax.collections) == 1 and "3 replicas" in ax.get_lines()[0].get_label()
-    np.testing.assert_allclose(ax.get_lines()[0].get_ydata(),
-                               gkin.open(path).ensembles()[0].analysis("summary")["mean_abs_rotation_deg_mean"])
+    np.testing.assert_allclose(
+        ax.get_lines()[0].get_ydata(), gkin.open(path).ensembles()[0].analysis("summary")["mean_abs_rotation_deg_mean"]
+    )
     ax = figures.mean_rotation(runs[:2]).get_axes()[0]
     assert len(ax.collections) == 0 and len(ax.get_lines()) == 2
     assert "one realisation per curve: no interval" in ax.get_title()
@@ -124,12 +137,20 @@ def test_adding_a_replica_recomputes_the_ensemble_and_nothing_else(replicas, tmp
     store = tmp_path / "s.zarr"
     shutil.copytree(path, store)
     (e,) = gkin.open(store).ensembles()
-    before = {rid: {p["path"]: dict(gkin.open(store).run(rid).g[f"analysis/{p['path']}"].attrs)
-                    for p in gkin.open(store).run(rid).entries()} for rid in ids}
+    before = {
+        rid: {
+            p["path"]: dict(gkin.open(store).run(rid).g[f"analysis/{p['path']}"].attrs)
+            for p in gkin.open(store).run(rid).entries()
+        }
+        for rid in ids
+    }
     assert {r["status"] for r in ens.evaluate_ensembles(str(store))[e.key]} == {"skipped"}
     new = testing.synthetic_store(store, n_grains=80, n_frames=3, seed=3)[1]
-    evaluate_run(str(store), new, plugins=["rotation", "volumetric", "sliding", "contact_changes",
-                                           "radius", "centres", "contact"])
+    evaluate_run(
+        str(store),
+        new,
+        plugins=["rotation", "volumetric", "sliding", "contact_changes", "radius", "centres", "contact"],
+    )
     rows = ens.evaluate_ensembles(str(store))[e.key]
     assert {r["status"] for r in rows} == {"complete"}
     (e4,) = gkin.open(store).ensembles()
@@ -156,8 +177,9 @@ def test_the_report_opens_with_computed_verdicts_stored_as_data(replicas, tmp_pa
     s = e.analysis("summary")
     row = next(r for r in rows if r["claim"] == "contacts_do_not_follow_centres")
     assert row["replicas"] == 3 and row["estimate"] == pytest.approx(float(s["discrepancy_contact_centres_mean"][0]))
-    assert row["interval"] == pytest.approx([float(s["discrepancy_contact_centres_lo"][0]),
-                                             float(s["discrepancy_contact_centres_hi"][0])])
+    assert row["interval"] == pytest.approx(
+        [float(s["discrepancy_contact_centres_lo"][0]), float(s["discrepancy_contact_centres_hi"][0])]
+    )
     assert row["verdict"] == verdict(tuple(row["interval"]), tuple(row["paper_region"]))
     text = index.read_text()
     assert text.index("Verdicts on the paper's claims") < text.index("Headline numbers")

@@ -35,16 +35,40 @@ def test_equivalence_verdicts(cd):
 
 
 def _line(material, seed, **kw):
-    return json.dumps({"engine": "cd", "material": material, "seed": seed, "serial_peak_deg": 30.0 + seed,
-                       "serial_late_mean_deg": 24.0, **kw})
+    return json.dumps(
+        {
+            "engine": "cd",
+            "material": material,
+            "seed": seed,
+            "serial_peak_deg": 30.0 + seed,
+            "serial_late_mean_deg": 24.0,
+            **kw,
+        }
+    )
 
 
 def test_ensemble_of_merges_sittings_and_refuses_conflicts(cd, tmp_path, capsys):
     a, b = tmp_path / "a.jsonl", tmp_path / "b.jsonl"
-    a.write_text("\n".join(_line("polygons", s, threads_peak_deg=30.0 + s + 0.1 * s, threads_late_mean_deg=24.2,
-                                 threads_wall_s=1.0) for s in (1, 2, 3)) + "\n")
-    b.write_text("\n".join(_line("polygons", s, serial_backward_peak_deg=30.0 + s - 0.2,
-                                 serial_backward_late_mean_deg=23.9, threads_wall_s=2.0) for s in (1, 2, 3)) + "\n")
+    a.write_text(
+        "\n".join(
+            _line("polygons", s, threads_peak_deg=30.0 + s + 0.1 * s, threads_late_mean_deg=24.2, threads_wall_s=1.0)
+            for s in (1, 2, 3)
+        )
+        + "\n"
+    )
+    b.write_text(
+        "\n".join(
+            _line(
+                "polygons",
+                s,
+                serial_backward_peak_deg=30.0 + s - 0.2,
+                serial_backward_late_mean_deg=23.9,
+                threads_wall_s=2.0,
+            )
+            for s in (1, 2, 3)
+        )
+        + "\n"
+    )
     assert cd.ensemble_of([str(a), str(b)]) == 0
     ens = json.loads(capsys.readouterr().out)
     assert ens["ensemble"] == "polygons" and ens["seeds"] == [1, 2, 3] and ens["n_tests"] == 3

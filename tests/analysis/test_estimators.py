@@ -11,8 +11,15 @@ import pytest
 from scipy.spatial import Delaunay
 
 from gkin import testing
-from gkin.analysis import (bagi, best_fit, continuum_curves, delaunay_pairs, isotropic, orientation_distribution,
-                           triangle_gradients)
+from gkin.analysis import (
+    bagi,
+    best_fit,
+    continuum_curves,
+    delaunay_pairs,
+    isotropic,
+    orientation_distribution,
+    triangle_gradients,
+)
 from gkin.analysis.distributions import bin_centres, uniform_strain_prediction
 from gkin.analysis.estimators import MAX_EDGE_FACTOR, MIN_TRIANGLE_QUALITY, condition_number, local_arrays
 
@@ -80,8 +87,8 @@ def test_uniform_strain_prediction_against_its_closed_form():
     grad = np.array([[exx, exy - w], [exy + w, eyy]])
     d = orientation_distribution(l, uniform_strain_prediction(l, grad), bins)
     c, s = np.cos(th), np.sin(th)
-    np.testing.assert_allclose(d["normal_mean"], exx * c ** 2 + eyy * s ** 2 + 2 * exy * s * c, rtol=1e-10, atol=1e-16)
-    np.testing.assert_allclose(d["shear_mean"], (eyy - exx) * s * c + exy * (c ** 2 - s ** 2), rtol=1e-10, atol=1e-16)
+    np.testing.assert_allclose(d["normal_mean"], exx * c**2 + eyy * s**2 + 2 * exy * s * c, rtol=1e-10, atol=1e-16)
+    np.testing.assert_allclose(d["shear_mean"], (eyy - exx) * s * c + exy * (c**2 - s**2), rtol=1e-10, atol=1e-16)
     # the continuum's shear curve of the full gradient carries the rotation ω
     np.testing.assert_allclose(continuum_curves(grad, bins)["shear"], d["shear_mean"] + w, rtol=1e-10, atol=1e-16)
 

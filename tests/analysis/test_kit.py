@@ -12,7 +12,6 @@ from gkin.analysis import best_fit, canonical_pairs, contact_point, cross_e3, ro
 from gkin.analysis.items import LocalVariable, NeighbourDefinition, StrainEstimator
 from gkin.analysis.variables import _contact_arms
 
-
 # --------------------------------------------------------------------------- estimators
 ESTIMATOR_BUGS = {
     "negated": lambda l, dl: -best_fit(l, dl),
@@ -32,13 +31,13 @@ def test_planted_estimator_bugs_are_caught(bug):
 def test_field_outputs_of_the_wrong_shape_are_caught():
     from gkin.analysis.estimators import boundary
 
-    ok = StrainEstimator("walls+field", frame=boundary, diagonal_only=True,
-                         per_grain=lambda inc: np.zeros(inc.n))
+    ok = StrainEstimator("walls+field", frame=boundary, diagonal_only=True, per_grain=lambda inc: np.zeros(inc.n))
     testing.check_strain_estimator(ok)
     for bad in (lambda inc: np.zeros(inc.n - 1), lambda inc: None, lambda inc: np.full(inc.n, np.nan)):
         with pytest.raises(AssertionError, match="per_grain"):
-            testing.check_strain_estimator(StrainEstimator("bad-field", frame=boundary, diagonal_only=True,
-                                                           per_grain=bad))
+            testing.check_strain_estimator(
+                StrainEstimator("bad-field", frame=boundary, diagonal_only=True, per_grain=bad)
+            )
 
 
 def test_an_undeclared_inexact_estimator_fails_and_passes_when_declared():
@@ -52,11 +51,13 @@ def test_an_undeclared_inexact_estimator_fails_and_passes_when_declared():
 # --------------------------------------------------------------------------- local variables
 def _eq1(moved_m, moved_n, sign=1.0):
     """A contact-point variable built from the parts of eq. 1, each term replaceable."""
+
     def compute(inc, pairs):
         pairs, r_m, r_n = _contact_arms(inc, pairs, "planted")
         n, m = pairs[:, 0], pairs[:, 1]
         u, w = inc.displacement, inc.rotation
         return sign * (u[m] - u[n] + moved_m(w, m, n, r_m, r_n) - moved_n(w, m, n, r_m, r_n))
+
     return compute
 
 
@@ -64,19 +65,23 @@ EXACT_M = lambda w, m, n, r_m, r_n: rotate_minus_identity(w[m], r_m)  # noqa: E7
 EXACT_N = lambda w, m, n, r_m, r_n: rotate_minus_identity(w[n], r_n)  # noqa: E731
 VARIABLE_BUGS = {
     "negated": _eq1(EXACT_M, EXACT_N, sign=-1.0),
-    "rotation sign": _eq1(lambda w, m, n, r_m, r_n: rotate_minus_identity(-w[m], r_m),
-                          lambda w, m, n, r_m, r_n: rotate_minus_identity(-w[n], r_n)),
+    "rotation sign": _eq1(
+        lambda w, m, n, r_m, r_n: rotate_minus_identity(-w[m], r_m),
+        lambda w, m, n, r_m, r_n: rotate_minus_identity(-w[n], r_n),
+    ),
     "rotation missing": _eq1(lambda *a: 0.0, lambda *a: 0.0),
     "R_m for n's arm": _eq1(EXACT_M, lambda w, m, n, r_m, r_n: rotate_minus_identity(w[n], r_m)),
     "θ_m for n's turn": _eq1(EXACT_M, lambda w, m, n, r_m, r_n: rotate_minus_identity(w[m], r_n)),
-    "first order declared exact": _eq1(lambda w, m, n, r_m, r_n: cross_e3(w[m], r_m),
-                                       lambda w, m, n, r_m, r_n: cross_e3(w[n], r_n)),
+    "first order declared exact": _eq1(
+        lambda w, m, n, r_m, r_n: cross_e3(w[m], r_m), lambda w, m, n, r_m, r_n: cross_e3(w[n], r_n)
+    ),
 }
 
 
 def test_the_correct_contact_point_variable_passes():
-    testing.check_local_variable(LocalVariable("planted-correct", _eq1(EXACT_M, EXACT_N), contacts_only=True,
-                                               rotations="contact_point"))
+    testing.check_local_variable(
+        LocalVariable("planted-correct", _eq1(EXACT_M, EXACT_N), contacts_only=True, rotations="contact_point")
+    )
 
 
 @pytest.mark.parametrize("bug", list(VARIABLE_BUGS), ids=list(VARIABLE_BUGS))
@@ -134,8 +139,9 @@ def _gabriel(positions, mode: str = "correct"):
 
 
 def test_the_correct_gabriel_graph_passes():
-    testing.check_neighbour_definition(NeighbourDefinition("gabriel", lambda inc: _gabriel(inc.position)),
-                                       reference=gabriel_brute_force)
+    testing.check_neighbour_definition(
+        NeighbourDefinition("gabriel", lambda inc: _gabriel(inc.position)), reference=gabriel_brute_force
+    )
 
 
 @pytest.mark.parametrize("mode", ["inverted", "not applied", "one triangle of two"])
@@ -148,8 +154,9 @@ def test_planted_neighbour_bugs_are_caught(mode):
 def test_a_definition_in_absolute_lengths_fails_the_scale_check_unless_declared():
     from scipy.spatial import cKDTree
 
-    absolute = NeighbourDefinition("within-3mm", lambda inc: canonical_pairs(
-        cKDTree(inc.position).query_pairs(3e-3, output_type="ndarray")))
+    absolute = NeighbourDefinition(
+        "within-3mm", lambda inc: canonical_pairs(cKDTree(inc.position).query_pairs(3e-3, output_type="ndarray"))
+    )
     with pytest.raises(AssertionError, match="scaled together"):
         testing.check_neighbour_definition(absolute)
     testing.check_neighbour_definition(absolute, scale_invariant=False)
@@ -159,15 +166,22 @@ def test_an_unsorted_or_order_dependent_definition_is_caught():
     from gkin.analysis.neighbours import delaunay_pairs
 
     with pytest.raises(AssertionError, match="n < m"):
-        testing.check_neighbour_definition(NeighbourDefinition("flipped", lambda inc: delaunay_pairs(inc.position)[:, ::-1]))
+        testing.check_neighbour_definition(
+            NeighbourDefinition("flipped", lambda inc: delaunay_pairs(inc.position)[:, ::-1])
+        )
     with pytest.raises(AssertionError, match="order of the grains"):
-        testing.check_neighbour_definition(NeighbourDefinition("first-half", lambda inc: (lambda p: p[p[:, 1] < inc.n // 2])(
-            delaunay_pairs(inc.position))))
+        testing.check_neighbour_definition(
+            NeighbourDefinition(
+                "first-half", lambda inc: (lambda p: p[p[:, 1] < inc.n // 2])(delaunay_pairs(inc.position))
+            )
+        )
 
 
 # --------------------------------------------------------------------------- the one-liner
-PLUGIN_ITEMS = [NeighbourDefinition("gabriel", lambda inc: _gabriel(inc.position)),
-                LocalVariable("planted-correct", _eq1(EXACT_M, EXACT_N), contacts_only=True, rotations="contact_point")]
+PLUGIN_ITEMS = [
+    NeighbourDefinition("gabriel", lambda inc: _gabriel(inc.position)),
+    LocalVariable("planted-correct", _eq1(EXACT_M, EXACT_N), contacts_only=True, rotations="contact_point"),
+]
 
 
 @testing.parametrize_with_checks(PLUGIN_ITEMS, references={"gabriel": gabriel_brute_force})
@@ -198,11 +212,18 @@ def test_synthetic_store_is_analysed_end_to_end_in_seconds(tmp_path):
     assert rows and all(e["status"] == "complete" for e in rows)
     g = run.analysis("estimate/radius(c=2.3)/centres/best_fit")["gradient"][0]
     np.testing.assert_allclose(g, A, rtol=1e-9, atol=1e-15)
-    with pytest.raises(StoreError, match=r"entry = 'estimate/radius\(c=2.3\)/centre/best_fit' of run .*: not stored; "
-                                         r"nearest stored: estimate/radius\(c=2.3\)/centres/best_fit"):
+    with pytest.raises(
+        StoreError,
+        match=r"entry = 'estimate/radius\(c=2.3\)/centre/best_fit' of run .*: not stored; "
+        r"nearest stored: estimate/radius\(c=2.3\)/centres/best_fit",
+    ):
         run.analysis("estimate/radius(c=2.3)/centre/best_fit")
-    r = subprocess.run([sys.executable, "-m", "gkin.cli", "show", path, "--run", rid, "--entries"],
-                       capture_output=True, text=True, env={**__import__("os").environ, "COLUMNS": "200"})
+    r = subprocess.run(
+        [sys.executable, "-m", "gkin.cli", "show", path, "--run", rid, "--entries"],
+        capture_output=True,
+        text=True,
+        env={**__import__("os").environ, "COLUMNS": "200"},
+    )
     assert r.returncode == 0 and "estimate/radius(c=2.3)/centres/best_fit" in r.stdout, r.stdout + r.stderr
     assert f"{len(rows)} analysis entries" in r.stdout
 
@@ -231,10 +252,13 @@ def test_show_fits_a_terminal(tmp_path, columns):
     assert "φ" in r.stdout and "--params" in r.stdout
     state_header = [ln for ln in lines if ln.startswith("┃ ") and "synthetic00" in ln]
     assert all(any(rid in h for h in state_header) for rid in ids)  # every state column named whole
-    r = subprocess.run([sys.executable, "-m", "gkin.cli", "show", str(path), "--params"], capture_output=True,
-                       text=True, env=env)
+    r = subprocess.run(
+        [sys.executable, "-m", "gkin.cli", "show", str(path), "--params"], capture_output=True, text=True, env=env
+    )
     assert r.returncode == 0 and "parameters that vary" in r.stdout and "…" not in r.stdout
-    r = subprocess.run([sys.executable, "-m", "gkin.cli", "show", str(path), "--json"], capture_output=True, text=True, env=env)
+    r = subprocess.run(
+        [sys.executable, "-m", "gkin.cli", "show", str(path), "--json"], capture_output=True, text=True, env=env
+    )
     doc = json.loads(r.stdout)
     assert [x["run_id"] for x in doc["runs"]] == sorted(ids) or {x["run_id"] for x in doc["runs"]} == set(ids)
     assert all(x["kind"] == "main" and x["state_frame0"]["solid_fraction"] > 0 for x in doc["runs"])
@@ -252,8 +276,11 @@ def test_an_entry_is_a_few_files_and_reads_back_the_same(tmp_path):
     evaluate_run(path, rid)
     run = gkin.open(path).run(rid)
     e = run.g["analysis/distribution/radius(c=2.3)/centres"]
-    files = [f for f in pathlib.Path(path, "runs", rid, "analysis", "distribution", "radius(c=2.3)", "centres").rglob("*")
-             if f.is_file()]
+    files = [
+        f
+        for f in pathlib.Path(path, "runs", rid, "analysis", "distribution", "radius(c=2.3)", "centres").rglob("*")
+        if f.is_file()
+    ]
     promised = dict(e.attrs["arrays"])
     assert len(promised) >= 8 and len(files) <= len(promised), (len(promised), len(files))  # was 2 per array + 1
     d = run.analysis("distribution/radius(c=2.3)/centres")
@@ -273,8 +300,11 @@ def test_report_leads_with_what_a_reader_wants_and_shows_a_movie(tmp_path):
     path = tmp_path / "s.zarr"
     ids = [testing.synthetic_store(path, n_grains=60, n_frames=3, seed=s)[1] for s in range(2)]
     out = tmp_path / "report"
-    r = subprocess.run([sys.executable, "-m", "gkin.cli", "report", str(path), "--out", str(out), "--quiet", "--movie"],
-                       capture_output=True, text=True)
+    r = subprocess.run(
+        [sys.executable, "-m", "gkin.cli", "report", str(path), "--out", str(out), "--quiet", "--movie"],
+        capture_output=True,
+        text=True,
+    )
     assert r.returncode == 0, r.stderr
     index = (out / "index.html").read_text()
     head = re.search(r"<h2>Runs</h2><table><tr>(.*?)</tr>", index).group(1)

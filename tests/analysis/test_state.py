@@ -28,10 +28,19 @@ def triangular_lattice(nx, ny, r):
 
 def frame_of(x, r, pairs, normals, walls, stress=-1e4, wall_velocity=(0, 0, 0, 0)):
     m = len(pairs)
-    frame = {"position": x, "rotation": np.zeros(len(x)), "walls": np.asarray(walls, float),
-             "stress": stress * np.eye(2), "wall_velocity": np.asarray(wall_velocity, float)}
-    contacts = {"pair": np.asarray(pairs).reshape(-1, 2), "normal": np.asarray(normals).reshape(-1, 2),
-                "fn": np.ones(m), "ft": np.zeros(m)}
+    frame = {
+        "position": x,
+        "rotation": np.zeros(len(x)),
+        "walls": np.asarray(walls, float),
+        "stress": stress * np.eye(2),
+        "wall_velocity": np.asarray(wall_velocity, float),
+    }
+    contacts = {
+        "pair": np.asarray(pairs).reshape(-1, 2),
+        "normal": np.asarray(normals).reshape(-1, 2),
+        "fn": np.ones(m),
+        "ft": np.zeros(m),
+    }
     grains = {"radius": np.full(len(x), r), "shape": np.zeros(len(x), np.int8)}
     return frame, contacts, {"grain": np.zeros(0, np.int64), "wall": np.zeros(0, np.int64)}, grains
 
@@ -159,8 +168,13 @@ def test_state_of_stored_runs(fixture, request):
 
 def test_show_prints_the_state_at_frame_0(small_store):
     path, rid = small_store
-    r = subprocess.run([sys.executable, "-m", "gkin.cli", "show", path], capture_output=True, text=True,
-                       cwd=ROOT, env={"COLUMNS": "250", "PATH": ""})
+    r = subprocess.run(
+        [sys.executable, "-m", "gkin.cli", "show", path],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        env={"COLUMNS": "250", "PATH": ""},
+    )
     assert r.returncode == 0, r.stderr
     lines = r.stdout.splitlines()
     assert [ln for ln in lines if ln.split("│")[1:2] == [f" {rid} "]]  # the run's row, its id whole

@@ -12,14 +12,25 @@ from gkin.analysis import statistics as st
 class HandRun:
     """The reader interface a run analysis sees (gkin.store.Run), over arrays given by hand."""
 
-    def __init__(self, *, position, rotation=None, walls=None, axial_strain=None, contacts=None, params=None,
-                 radius=None, wall_contacts=None):
+    def __init__(
+        self,
+        *,
+        position,
+        rotation=None,
+        walls=None,
+        axial_strain=None,
+        contacts=None,
+        params=None,
+        radius=None,
+        wall_contacts=None,
+    ):
         self.position = np.asarray(position, dtype=float)  # (F, N, 2)
         F, N = self.position.shape[:2]
         self.n_frames, self.n_grains = F, N
         self.radius = np.full(N, 1e-3) if radius is None else np.asarray(radius, dtype=float)
-        self._wall_contacts = wall_contacts or [{"grain": np.zeros(0, np.int32), "wall": np.zeros(0, np.int8)}
-                                                for _ in range(F)]
+        self._wall_contacts = wall_contacts or [
+            {"grain": np.zeros(0, np.int32), "wall": np.zeros(0, np.int8)} for _ in range(F)
+        ]
         self._series = {
             "rotation": np.zeros((F, N)) if rotation is None else np.asarray(rotation, dtype=float),
             "walls": np.tile([0.0, 1.0, 0.0, 2.0], (F, 1)) if walls is None else np.asarray(walls, dtype=float),
@@ -74,7 +85,9 @@ def test_rotation_statistics_per_population():
         assert d["median_abs_deg"][1][i[pop], 1] == pytest.approx(np.median(members))
         assert d["trimmed_mean_abs_deg"][1][i[pop], 1] == pytest.approx(trim_mean(members, 0.05))
     assert d["rattler_share"][1][1] == pytest.approx(460.0 / 560.0)
-    assert d["ever_rattler_fraction"][1][0] == pytest.approx(1 / 6) and d["ever_rattler_fraction"][1][1] == pytest.approx(2 / 6)
+    assert d["ever_rattler_fraction"][1][0] == pytest.approx(1 / 6) and d["ever_rattler_fraction"][1][
+        1
+    ] == pytest.approx(2 / 6)
     # a 5 % trimmed mean of 40 values cuts two at each end
     v = np.arange(40.0)
     v[-1] = 1e6
@@ -120,8 +133,9 @@ def test_volumetric_strain_is_the_true_area_not_the_trace():
     # isochoric: W grows 25 %, H shortens 20 % — the engineering trace says +5 %, the area 0
     W = 1.0 + 0.25 * ea / 0.2
     H = 2.0 * (1.0 - ea)
-    iso = st.volumetric_statistics(HandRun(position=np.zeros((5, 1, 2)), walls=_box(W, 1.0 / W), axial_strain=ea),
-                                   window=0.2)
+    iso = st.volumetric_statistics(
+        HandRun(position=np.zeros((5, 1, 2)), walls=_box(W, 1.0 / W), axial_strain=ea), window=0.2
+    )
     assert np.abs(iso["volumetric_strain"][1]).max() < 1e-14 and not iso["dilatant"][1]
     # contractant: W +20 %, H −20 %: trace 0, area −4 %
     W = 1.0 + ea
@@ -136,14 +150,20 @@ def test_volumetric_strain_is_the_true_area_not_the_trace():
     d = st.volumetric_statistics(run, window=0.05)
     np.testing.assert_allclose([d["dilatancy_from_strain"][1], d["dilatancy_to_strain"][1]], [0.15, 0.2], rtol=1e-12)
     np.testing.assert_allclose(d["volumetric_change"][1], np.log(1.2 * 0.8) - np.log(1.15 * 0.85), rtol=1e-12)
-    np.testing.assert_allclose(d["dilatancy_rate"][1], (np.log(1.2 * 0.8) - np.log(1.15 * 0.85)) / np.log(0.85 / 0.8),
-                               rtol=1e-12)
+    np.testing.assert_allclose(
+        d["dilatancy_rate"][1], (np.log(1.2 * 0.8) - np.log(1.15 * 0.85)) / np.log(0.85 / 0.8), rtol=1e-12
+    )
 
 
 def test_sliding_counts_recomputed_from_the_forces():
     pos = np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 2.0]])
-    c = {"pair": np.array([[0, 1], [1, 2]], np.int32), "normal": np.array([[1.0, 0.0], [0.0, 1.0]]),
-         "fn": np.array([1.0, 1.0]), "ft": np.array([0.5, 0.2]), "bonded": np.zeros(2, bool)}
+    c = {
+        "pair": np.array([[0, 1], [1, 2]], np.int32),
+        "normal": np.array([[1.0, 0.0], [0.0, 1.0]]),
+        "fn": np.array([1.0, 1.0]),
+        "ft": np.array([0.5, 0.2]),
+        "bonded": np.zeros(2, bool),
+    }
     d = st.sliding_statistics(HandRun(position=pos[None], contacts=[c]), bins=2)
     np.testing.assert_array_equal(d["sliding"][1][0], [1, 0])  # μ = 0.5: the first at the limit
     np.testing.assert_array_equal(d["contacts"][1][0], [1, 1])
@@ -189,8 +209,8 @@ def test_contact_point_curves_converge_with_increment_size(small_store, tmp_path
     import shutil
 
     import gkin
-    from gkin.study import execute
     from gkin.analysis.convergence import FORMS, increment_convergence
+    from gkin.study import execute
 
     src, rid = small_store
     path = str(tmp_path / "s.zarr")

@@ -28,14 +28,22 @@ BAD = [
     ("[backend]\narch = 'tpu'\n", r"arch = 'tpu' in \[backend\]: must be one of"),
     ("engine = 'cd'\n[backend]\nthreads = 0\n", r"threads = 0 in \[backend\]: must be >= 1"),
     ("[sample]\nshape = 'elongated'\n", r"shape = 'elongated' in \[sample\]: engine 'dem' takes only 'disk'"),
-    ("engine = 'cd'\n[sample]\nshape = 'polygon'\nmin_vertices = 9\n", r"min_vertices = 9 in \[sample\]: must be <= max_vertices = 8"),
+    (
+        "engine = 'cd'\n[sample]\nshape = 'polygon'\nmin_vertices = 9\n",
+        r"min_vertices = 9 in \[sample\]: must be <= max_vertices = 8",
+    ),
     ("engine = 'cd'\n[cd]\ntheta = 0.3\n", r"theta = 0.3 in \[cd\]: must be >= 0.5"),
     ("engine = 'cd'\n[cd]\nsweep_order = 'random'\n", r"sweep_order = 'random' in \[cd\]: must be one of"),
     ("[time]\nsafety = 0.8\n", r"safety = 0.8 in \[time\]: must be <= 0.5"),
-    ("[preparation]\nmethod = 'pluviation'\n", r"method = 'pluviation' in \[preparation\]: must be one of 'walls', 'radius_growth'"),
+    (
+        "[preparation]\nmethod = 'pluviation'\n",
+        r"method = 'pluviation' in \[preparation\]: must be one of 'walls', 'radius_growth'",
+    ),
     ("[preparation]\ninitial_fraction = 0.6\n", r"initial_fraction = 0.6 in \[preparation\]: must be <= 0.4"),
-    ("[preparation]\nmethod = 'radius_growth'\ninitial_fraction = 0.3\nbox_fraction = 0.2\n",
-     r"initial_fraction = 0.3 in \[preparation\]: must be < box_fraction = 0.2"),
+    (
+        "[preparation]\nmethod = 'radius_growth'\ninitial_fraction = 0.3\nbox_fraction = 0.2\n",
+        r"initial_fraction = 0.3 in \[preparation\]: must be < box_fraction = 0.2",
+    ),
     ("[preparation]\nfriction = -1\n", r"friction = -1.0 in \[preparation\]: must be >= 0"),
     ("engine = 'cd'\n[cd]\ngap_correction = 2\n", r"gap_correction = 2.0 in \[cd\]: must be <= 1"),
     ("engine = 'cd'\n[cd]\naverage_steps = 0\n", r"average_steps = 0 in \[cd\]: must be >= 1"),
@@ -57,8 +65,12 @@ def test_bad_config_on_the_command_line(text, message, tmp_path):
     p = tmp_path / "c.toml"
     p.write_text(text)
     store = tmp_path / "s.zarr"
-    r = subprocess.run([sys.executable, "-m", "gkin.cli", "run", str(p), "--store", str(store)],
-                       capture_output=True, text=True, cwd=ROOT)
+    r = subprocess.run(
+        [sys.executable, "-m", "gkin.cli", "run", str(p), "--store", str(store)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
     assert r.returncode == 2
     lines = [l for l in r.stderr.splitlines() if l.strip()]
     assert len(lines) == 1 and re.search(message, lines[0]), r.stderr
@@ -68,19 +80,31 @@ def test_bad_config_on_the_command_line(text, message, tmp_path):
 def test_store_that_is_a_file_exits_2(tmp_path):
     f = tmp_path / "notastore"
     f.write_text("x")
-    r = subprocess.run([sys.executable, "-m", "gkin.cli", "run", str(ROOT / "configs/small.toml"), "--store", str(f)],
-                       capture_output=True, text=True, cwd=ROOT)
+    r = subprocess.run(
+        [sys.executable, "-m", "gkin.cli", "run", str(ROOT / "configs/small.toml"), "--store", str(f)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
     assert r.returncode == 2 and "is a file" in r.stderr
     assert f.read_text() == "x"
 
 
 def test_branch_of_unknown_run_exits_2(small_store):
     path, rid = small_store
-    r = subprocess.run([sys.executable, "-m", "gkin.cli", "run", "--store", path, "--branch", "nope:1"],
-                       capture_output=True, text=True, cwd=ROOT)
+    r = subprocess.run(
+        [sys.executable, "-m", "gkin.cli", "run", "--store", path, "--branch", "nope:1"],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
     assert r.returncode == 2 and "run = 'nope'" in r.stderr
-    r = subprocess.run([sys.executable, "-m", "gkin.cli", "run", "--store", path, "--branch", f"{rid}:999"],
-                       capture_output=True, text=True, cwd=ROOT)
+    r = subprocess.run(
+        [sys.executable, "-m", "gkin.cli", "run", "--store", path, "--branch", f"{rid}:999"],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
     assert r.returncode == 2 and "frame = 999" in r.stderr
 
 
@@ -96,9 +120,12 @@ def test_a_branch_with_other_parameters_than_its_parent_is_refused(small_store):
     path, rid = small_store
     cfg = execute.branch_config(path, rid, 1, "free", increment=0.01)
     other = dataclasses.replace(cfg, seed=cfg.seed + 2, contact=dataclasses.replace(cfg.contact, friction=0.9))
-    with pytest.raises(config.ConfigError, match=rf"parent = '{rid}' in \[branch\]: a branch runs its parent's "
-                                                 r"sample and parameters; this configuration differs in "
-                                                 r"contact.friction = 0.9 \(the parent's: 0.3\); seed = 5"):
+    with pytest.raises(
+        config.ConfigError,
+        match=rf"parent = '{rid}' in \[branch\]: a branch runs its parent's "
+        r"sample and parameters; this configuration differs in "
+        r"contact.friction = 0.9 \(the parent's: 0.3\); seed = 5",
+    ):
         execute.run(other, path)
     assert other.run_id() not in gkin.open(path).run_ids()
 

@@ -22,8 +22,23 @@ def test_init_is_idempotent_and_refuses_a_switch():
 @pytest.mark.skipif(backend.gpu_arch() is not None, reason="this machine has a GPU")
 def test_gpu_requested_without_gpu_exits_2(tmp_path):
     store = tmp_path / "s.zarr"
-    r = subprocess.run([sys.executable, "-m", "gkin.cli", "run", str(ROOT / "configs/small.toml"),
-                        "--store", str(store), "--arch", "gpu", "--quiet"], capture_output=True, text=True, cwd=ROOT)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "gkin.cli",
+            "run",
+            str(ROOT / "configs/small.toml"),
+            "--store",
+            str(store),
+            "--arch",
+            "gpu",
+            "--quiet",
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
     assert r.returncode == 2 and "arch = 'gpu'" in r.stderr and "no GPU" in r.stderr
     assert not store.exists()
 
@@ -125,12 +140,16 @@ def test_parallel_kernels_give_the_serial_kernels_test():
 
     import numpy as np
 
-    res = json.loads(line[0][len("KERNELS "):])
+    res = json.loads(line[0][len("KERNELS ") :])
     q0 = np.array(res["serial"]["q"])
     assert len(q0) == 4 and np.ptp(q0) > 0.1 * np.max(np.abs(q0))  # the sample was loaded
     for k in ("slabs", "parallel"):
         q = np.array(res[k]["q"])
         assert q.shape == q0.shape
         assert np.max(np.abs(q - q0)) <= 0.005 * np.max(np.abs(q0)), (k, q, q0)
-        print(k, "largest position difference from the serial kernel's:",
-              np.max(np.abs(np.array(res[k]["x"]) - np.array(res["serial"]["x"]))), "m")
+        print(
+            k,
+            "largest position difference from the serial kernel's:",
+            np.max(np.abs(np.array(res[k]["x"]) - np.array(res["serial"]["x"]))),
+            "m",
+        )

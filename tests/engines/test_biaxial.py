@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import small_config
+from helpers import check_love_weber_equals_walls, love_weber_from_store
 
 import gkin
 from gkin.study import execute
-from conftest import small_config
-from helpers import check_love_weber_equals_walls, love_weber_from_store
 
 
 def test_consolidated_stresses_within_one_percent(small_store):

@@ -128,7 +128,7 @@ def harness(tmp_path_factory):
     r = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, cwd=ROOT, timeout=600)
     line = [ln for ln in r.stdout.splitlines() if ln.startswith("LISTS ")]
     assert line, r.stderr[-3000:]
-    return json.loads(line[0][len("LISTS "):])
+    return json.loads(line[0][len("LISTS ") :])
 
 
 def test_the_parallel_build_is_the_serial_build_entry_for_entry(harness):

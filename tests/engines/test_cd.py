@@ -10,8 +10,8 @@ import math
 
 import numpy as np
 import pytest
-
 from helpers import GRAV, N, R, mixed, parked, rectangle, square, system
+
 
 @pytest.fixture()
 def release():

@@ -8,13 +8,12 @@ import math
 
 import numpy as np
 import pytest
-
-import gkin
-from gkin.study import execute
-from gkin.engines.shared.biaxial import BiaxialTest
-
 from conftest import CD_SMALL, small_config
 from helpers import check_love_weber_equals_walls
+
+import gkin
+from gkin.engines.shared.biaxial import BiaxialTest
+from gkin.study import execute
 
 
 def test_cd_run_is_complete_with_solver_diagnostics(cd_store):
@@ -45,8 +44,9 @@ def test_cd_run_is_complete_with_solver_diagnostics(cd_store):
 def test_lateral_stress_held_at_every_frame_whatever_the_wall_mass(wall_mass, tmp_path):
     """Pressure-controlled lateral walls from 1 % to 100 % of the grains' mass: σ₃ within 3 % of
     the target at every frame, and the stored contacts' stress the walls' within 1 %."""
-    cfg = small_config(**{**CD_SMALL, "cd": {**CD_SMALL["cd"], "wall_mass": wall_mass}},
-                       compression={"axial_strain": 0.02})
+    cfg = small_config(
+        **{**CD_SMALL, "cd": {**CD_SMALL["cd"], "wall_mass": wall_mass}}, compression={"axial_strain": 0.02}
+    )
     path = str(tmp_path / "s.zarr")
     run = gkin.open(path).run(execute.run(cfg, path).run_id)
     s = -run.series("stress")
@@ -100,9 +100,19 @@ def test_mobilised_friction_dem_and_cd_agree(small_store):
 
 
 def _one_step(run, frame, order, tol, friction, check_every=1):
-    cfg = small_config(**{**CD_SMALL, "cd": {**CD_SMALL["cd"], "sweep_order": order, "tolerance": tol,
-                                             "max_iterations": 20000, "check_every": check_every},
-                          "contact": {"friction": friction}})
+    cfg = small_config(
+        **{
+            **CD_SMALL,
+            "cd": {
+                **CD_SMALL["cd"],
+                "sweep_order": order,
+                "tolerance": tol,
+                "max_iterations": 20000,
+                "check_every": check_every,
+            },
+            "contact": {"friction": friction},
+        }
+    )
     t = BiaxialTest(cfg)
     try:
         t.restore(run.grains(), run.attrs["reference"], run.state(frame))

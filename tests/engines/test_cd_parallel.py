@@ -11,7 +11,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from conftest import CD_SMALL, SMALL
 
 pytestmark = [pytest.mark.slow]
@@ -96,11 +95,16 @@ print("PARALLEL " + json.dumps(out))
 @pytest.fixture(scope="module")
 def compared(cd_store):
     base = {**SMALL, **CD_SMALL}
-    r = subprocess.run([sys.executable, "-c", SCRIPT, cd_store[0], cd_store[1], json.dumps(base)],
-                       capture_output=True, text=True, cwd=ROOT, timeout=900)
+    r = subprocess.run(
+        [sys.executable, "-c", SCRIPT, cd_store[0], cd_store[1], json.dumps(base)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=900,
+    )
     line = [ln for ln in r.stdout.splitlines() if ln.startswith("PARALLEL ")]
     assert line, r.stderr[-3000:]
-    return json.loads(line[0][len("PARALLEL "):])
+    return json.loads(line[0][len("PARALLEL ") :])
 
 
 def test_frictionless_step_is_the_serial_solvers(compared):

@@ -6,7 +6,6 @@ import math
 
 import numpy as np
 import pytest
-
 from conftest import two_disks
 
 
@@ -14,8 +13,7 @@ def _collide(beta_n: float = 0.0, v0: float = 0.1):
     r = 1e-3
     sys, g = two_disks(r, normal_damping=beta_n, local_damping=0.0, ks=1e8, mu=0.0)
     gap = 1e-6
-    sys.set_state(np.array([[-r - gap / 2, 0.0], [r + gap / 2, 0.0]]),
-                  velocity=np.array([[v0, 0.0], [-v0, 0.0]]))
+    sys.set_state(np.array([[-r - gap / 2, 0.0], [r + gap / 2, 0.0]]), velocity=np.array([[v0, 0.0], [-v0, 0.0]]))
     in_contact = 0
     started = False
     for _ in range(20000):

@@ -6,11 +6,10 @@ import pytest
 import taichi as ti
 
 from gkin.engines import engine_class
-
-from gkin.engines.shared import walls
 from gkin.engines.cd import ContactDynamics
 from gkin.engines.cd.parameters import PAIR_SLOTS, WALL_SLOTS, decode_slot, decode_slots, encode_slot, encode_wall_slot
 from gkin.engines.dem import DEM
+from gkin.engines.shared import walls
 from gkin.engines.shared.engine import Engine, EngineError
 from gkin.engines.shared.slots import Slots
 
@@ -65,15 +64,17 @@ def _round_trip(src: ti.types.ndarray(), out: ti.types.ndarray()):
 def test_contact_slots_encode_and_decode_one_to_one():
     pairs = [(k, s) for k in range(5) for s in range(PAIR_SLOTS)]
     wall_pts = [(i, kw, s) for i in range(3) for kw in range(4) for s in range(WALL_SLOTS)]
-    src = np.array([PAIR_SLOTS * k + s for k, s in pairs] + [-1 - (4 * i + kw) * WALL_SLOTS - s for i, kw, s in wall_pts],
-                   dtype=np.int32)
+    src = np.array(
+        [PAIR_SLOTS * k + s for k, s in pairs] + [-1 - (4 * i + kw) * WALL_SLOTS - s for i, kw, s in wall_pts],
+        dtype=np.int32,
+    )
     assert len(set(src.tolist())) == len(src)  # no two contacts share a slot
     out = np.zeros((len(src), 4), np.int32)
     _round_trip(src, out)
     np.testing.assert_array_equal(out[:, 3], src)  # encode ∘ decode = identity
     w, o, s = decode_slots(src)
     np.testing.assert_array_equal(np.column_stack([w, o, s]), out[:, :3])  # host and kernel agree
-    assert np.all(w[: len(pairs)] == -1) and sorted(set(w[len(pairs):].tolist())) == [0, 1, 2, 3]
+    assert np.all(w[: len(pairs)] == -1) and sorted(set(w[len(pairs) :].tolist())) == [0, 1, 2, 3]
 
 
 def test_a_released_system_raises_an_engine_error():

@@ -7,10 +7,9 @@ import math
 
 import numpy as np
 import pytest
+from helpers import mixed, parked, system
 
 from gkin.engines.shared import grains as G
-
-from helpers import mixed, parked, system
 
 
 def regular(n, r, phase=0.0):
@@ -97,7 +96,10 @@ def _seg_dist(p, a, b):
 def brute_force(A, B, n_dir=20000):
     """Overlap, penetration depth and its direction by scanning directions; distance and
     whether the closest features are a vertex and an edge interior otherwise."""
-    segs = lambda P: list(zip(P, np.roll(P, -1, axis=0)))
+
+    def segs(P):
+        return list(zip(P, np.roll(P, -1, axis=0)))
+
     cross = any(_segments_intersect(a, b, c, d) for a, b in segs(A) for c, d in segs(B))
     overlap = cross or _inside(A[0], B) or _inside(B[0], A)
     if overlap:
@@ -126,6 +128,7 @@ def brute_force(A, B, n_dir=20000):
 def _segments_intersect(a, b, c, d):
     def orient(p, q, r):
         return (q[0] - p[0]) * (r[1] - p[1]) - (q[1] - p[1]) * (r[0] - p[0])
+
     return (orient(a, b, c) * orient(a, b, d) < 0) and (orient(c, d, a) * orient(c, d, b) < 0)
 
 
@@ -138,7 +141,7 @@ def test_separating_axes_against_brute_force():
     sys = system(g)
     n_over = n_sep = n_exact = 0
     try:
-        for trial in range(150):
+        for _ in range(150):
             x = parked(2)
             x[0] = (0.0, 0.01)
             x[1] = x[0] + rng.uniform(-1.6, 1.6, 2) * 2 * R * 0.8
@@ -164,8 +167,11 @@ def test_separating_axes_against_brute_force():
                 assert geo["normal"] @ extra > 0.999  # B (grain 1) pushed out along the normal
                 for p, gp in zip(geo["point"], geo["gap"]):  # points in the overlap, to ±|g|/2
                     for P in (A, B):
-                        dist = 0.0 if _inside(p, P) else min(_seg_dist(p, a, b)[0] for a, b in
-                                                             zip(P, np.roll(P, -1, axis=0)))
+                        dist = (
+                            0.0
+                            if _inside(p, P)
+                            else min(_seg_dist(p, a, b)[0] for a, b in zip(P, np.roll(P, -1, axis=0)))
+                        )
                         assert dist <= 0.5 * abs(gp) + 1e-12
             else:
                 n_sep += 1

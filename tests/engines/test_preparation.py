@@ -7,18 +7,22 @@ import numpy as np
 import pytest
 
 import gkin
-from gkin.core import config, geometry
-from gkin.study import execute
 from gkin.analysis.state import frame_state
+from gkin.core import config, geometry
 from gkin.engines.shared import grains as G
 from gkin.engines.shared.biaxial import BiaxialTest
 from gkin.engines.shared.walls import ISOTROPIC
+from gkin.study import execute
 
 # the Tab. I and Tab. II samples and loadings, with fewer grains
 DEM = {"engine": "dem", "sample": {"n_grains": 600}, "preparation": {"friction": 0.0}}
-CD = {"engine": "cd", "sample": {"n_grains": 600, "d_min": 1e-3, "d_max": 3e-3},
-      "preparation": {"friction": 0.0, "strain_rate": 5.0},
-      "cd": {"dt": 1e-4}, "consolidation": {"stress": 1e4, "check_every": 500}}
+CD = {
+    "engine": "cd",
+    "sample": {"n_grains": 600, "d_min": 1e-3, "d_max": 3e-3},
+    "preparation": {"friction": 0.0, "strain_rate": 5.0},
+    "cd": {"dt": 1e-4},
+    "consolidation": {"stress": 1e4, "check_every": 500},
+}
 
 
 def cfg_of(base, **over):
@@ -158,9 +162,11 @@ class Drifting:
         self.rests += 1
 
 
-@pytest.mark.parametrize("drift,spin,resets", [((0.0, 0.0), 0.0, 0), ((3e-3, 0.0), 0.0, 1), ((0.0, 0.0), 10.0, 1),
-                                               ((5e-5, 0.0), 0.0, 0), ((2e-4, 0.0), 0.0, 1)],
-                         ids=["at-rest", "drifting", "spinning", "drift-below-1%", "drift-above-1%"])
+@pytest.mark.parametrize(
+    "drift,spin,resets",
+    [((0.0, 0.0), 0.0, 0), ((3e-3, 0.0), 0.0, 1), ((0.0, 0.0), 10.0, 1), ((5e-5, 0.0), 0.0, 0), ((2e-4, 0.0), 0.0, 1)],
+    ids=["at-rest", "drifting", "spinning", "drift-below-1%", "drift-above-1%"],
+)
 def test_preparation_ends_at_rest(drift, spin, resets):
     """A static sample that drifts as a whole (30 % of the loading speed 0.01 m/s) or spins
     (ω R = 1e-2 m/s) is not taken as prepared: its velocities are zeroed and it re-equilibrates
@@ -204,8 +210,11 @@ def test_dense_sample_dilates_and_loose_one_contracts(tmp_path):
     and −0.29 %."""
     out = {}
     for label, mu in (("dense", 0.0), ("loose", 0.5)):
-        cfg = cfg_of(DEM, preparation={"friction": mu},
-                     compression={"velocity": 0.0125, "axial_strain": 0.04, "frame_every": 0.005})
+        cfg = cfg_of(
+            DEM,
+            preparation={"friction": mu},
+            compression={"velocity": 0.0125, "axial_strain": 0.04, "frame_every": 0.005},
+        )
         path = str(tmp_path / f"{label}.zarr")
         run = gkin.open(path).run(execute.run(cfg, path).run_id)
         f0 = run.frame(0)

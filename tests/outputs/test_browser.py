@@ -17,8 +17,21 @@ BROWSER = shutil.which("chromium") or shutil.which("chromium-browser") or shutil
 
 
 def _open(page, *extra):
-    return subprocess.run([BROWSER, "--headless", "--no-sandbox", "--disable-gpu", "--enable-logging=stderr", "--v=0",
-                           *extra, page.as_uri()], capture_output=True, text=True, timeout=180)
+    return subprocess.run(
+        [
+            BROWSER,
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--enable-logging=stderr",
+            "--v=0",
+            *extra,
+            page.as_uri(),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=180,
+    )
 
 
 @pytest.mark.skipif(BROWSER is None, reason="no Chromium on this machine (.ci/run installs Debian's chromium)")
@@ -29,8 +42,11 @@ def test_the_report_loads_in_a_browser(tmp_path):
     for s in range(2):
         testing.synthetic_store(path, n_grains=60, n_frames=3, seed=s)
     out = tmp_path / "report"
-    r = subprocess.run([sys.executable, "-m", "gkin.cli", "report", str(path), "--out", str(out), "--quiet", "--movie"],
-                       capture_output=True, text=True)
+    r = subprocess.run(
+        [sys.executable, "-m", "gkin.cli", "report", str(path), "--out", str(out), "--quiet", "--movie"],
+        capture_output=True,
+        text=True,
+    )
     assert r.returncode == 0, r.stderr
     page = out / "index.html"
     n_img = page.read_text().count("<img ")
@@ -44,8 +60,9 @@ def test_the_report_loads_in_a_browser(tmp_path):
     assert shot.is_file() and shot.stat().st_size > 10_000
     # the check sees a broken page
     bad = out / "broken.html"
-    bad.write_text(page.read_text().replace("</body>", "<script>console.error('planted')</script>"
-                                                       "<img src='missing.png'></body>"))
+    bad.write_text(
+        page.read_text().replace("</body>", "<script>console.error('planted')</script><img src='missing.png'></body>")
+    )
     got = _open(bad, "--dump-dom")
     loaded = re.search(r'data-images-loaded="(\d+)/(\d+)"', got.stdout)
     assert loaded.groups() == (str(n_img), str(n_img + 1))

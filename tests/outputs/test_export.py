@@ -28,14 +28,25 @@ def exported(tmp_path_factory):
     base = tmp_path_factory.mktemp("export")
     (base / "tagged_plugin.py").write_text(PLUGIN)
     path, rid = testing.synthetic_store(base / "s.zarr", n_grains=80, n_frames=3)
-    env = {"PYTHONPATH": str(base), "PATH": str(__import__("pathlib").Path(sys.executable).parent),
-           "GKIN_ENTRY_POINTS": "0"}
-    r = subprocess.run([sys.executable, "-m", "gkin.cli", "analyze", path, "--plugin", "tagged_plugin"],
-                       capture_output=True, text=True, env=env)
+    env = {
+        "PYTHONPATH": str(base),
+        "PATH": str(__import__("pathlib").Path(sys.executable).parent),
+        "GKIN_ENTRY_POINTS": "0",
+    }
+    r = subprocess.run(
+        [sys.executable, "-m", "gkin.cli", "analyze", path, "--plugin", "tagged_plugin"],
+        capture_output=True,
+        text=True,
+        env=env,
+    )
     assert r.returncode == 0, r.stdout + r.stderr
     for fmt in ("extxyz", "lammps-dump", "vtk"):
-        r = subprocess.run([sys.executable, "-m", "gkin.cli", "export", path, "--out", str(base / fmt), "--format", fmt],
-                           capture_output=True, text=True, env=env)
+        r = subprocess.run(
+            [sys.executable, "-m", "gkin.cli", "export", path, "--out", str(base / fmt), "--format", fmt],
+            capture_output=True,
+            text=True,
+            env=env,
+        )
         assert r.returncode == 0, r.stdout + r.stderr
     return base, gkin.open(path).run(rid)
 
@@ -74,7 +85,9 @@ def test_lammps_dump_reads_back_with_ase_and_its_contacts_with_numpy(exported):
     for k, (a, block) in enumerate(zip(images, text)):
         fr, c = run.frame(k), run.contacts(k)
         np.testing.assert_allclose(a.positions[:, :2], fr["position"], rtol=1e-12)
-        rows = np.loadtxt(block.split("ITEM: ENTRIES index batom1 batom2 fn ft sliding px py\n")[1].splitlines(), ndmin=2)
+        rows = np.loadtxt(
+            block.split("ITEM: ENTRIES index batom1 batom2 fn ft sliding px py\n")[1].splitlines(), ndmin=2
+        )
         np.testing.assert_array_equal(rows[:, 1:3].astype(int) - 1, c["pair"])  # LAMMPS ids from 1
         np.testing.assert_allclose(rows[:, 3], c["fn"])
 
@@ -110,16 +123,23 @@ def test_polygons_are_polygon_cells_of_their_lab_frame_vertices(tmp_path):
     assert sum(len(b.data) for b in g.cells if b.type == "polygon") == run.n_grains
 
 
-@pytest.mark.parametrize("args, message", [
-    (["--format", "obj"], "format = 'obj': must be one of extxyz, lammps-dump, vtk"),
-    (["--format", "vtk", "--frames", "7:"], "frames = '7:': selects no frame of 3"),
-    (["--format", "vtk", "--frames", "a:b"], "frames = 'a:b': must be an index or a slice"),
-    (["--format", "vtk", "--run", "nope"], "run = 'nope'"),
-], ids=["format", "empty-slice", "not-a-slice", "run"])
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--format", "obj"], "format = 'obj': must be one of extxyz, lammps-dump, vtk"),
+        (["--format", "vtk", "--frames", "7:"], "frames = '7:': selects no frame of 3"),
+        (["--format", "vtk", "--frames", "a:b"], "frames = 'a:b': must be an index or a slice"),
+        (["--format", "vtk", "--run", "nope"], "run = 'nope'"),
+    ],
+    ids=["format", "empty-slice", "not-a-slice", "run"],
+)
 def test_bad_export_requests_are_one_line_errors(tmp_path, args, message):
     path, _ = testing.synthetic_store(tmp_path / "s.zarr", n_grains=40, n_frames=3)
-    r = subprocess.run([sys.executable, "-m", "gkin.cli", "export", path, "--out", str(tmp_path / "out"), *args],
-                       capture_output=True, text=True)
+    r = subprocess.run(
+        [sys.executable, "-m", "gkin.cli", "export", path, "--out", str(tmp_path / "out"), *args],
+        capture_output=True,
+        text=True,
+    )
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert r.returncode == 2 and len(lines) == 1 and message in lines[0], r.stderr
     assert not (tmp_path / "out").exists()
@@ -133,8 +153,9 @@ def test_an_output_directory_that_cannot_be_made_is_one_line(tmp_path, command):
     (tmp_path / "afile").write_text("x")
     out = tmp_path / "afile" / "out"
     extra = ["--format", "vtk"] if command == "export" else ["--quiet"]
-    r = subprocess.run([sys.executable, "-m", "gkin.cli", command, path, "--out", str(out), *extra],
-                       capture_output=True, text=True)
+    r = subprocess.run(
+        [sys.executable, "-m", "gkin.cli", command, path, "--out", str(out), *extra], capture_output=True, text=True
+    )
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert r.returncode == 1 and len(lines) == 1 and lines[0].startswith(f"gkin: error: out = {str(out)!r}: "), r.stderr
     assert (tmp_path / "afile").read_text() == "x"
@@ -142,8 +163,9 @@ def test_an_output_directory_that_cannot_be_made_is_one_line(tmp_path, command):
 
 def test_local_strain_per_grain_is_the_affine_field(tmp_path):
     """On the synthetic store's affine field every grain in a local array gets the imposed strain."""
-    from gkin.outputs.export import export_run
     from ase.io import read
+
+    from gkin.outputs.export import export_run
 
     A = np.array([[4e-4, 1e-4], [3e-4, -9e-4]])
     path, rid = testing.synthetic_store(tmp_path / "a.zarr", n_grains=80, n_frames=2, A=A)
@@ -181,14 +203,27 @@ def _ovito_python():
     return os.environ.get("GKIN_OVITO_PYTHON")
 
 
-@pytest.mark.skipif(_ovito_python() is None, reason="OVITO's Python module is not installed (pip install ovito; "
-                                                     "or point GKIN_OVITO_PYTHON at a Python that has it)")
+@pytest.mark.skipif(
+    _ovito_python() is None,
+    reason="OVITO's Python module is not installed (pip install ovito; "
+    "or point GKIN_OVITO_PYTHON at a Python that has it)",
+)
 def test_ovito_reads_the_dump_and_the_extxyz(exported):
     import json
 
     base, run = exported
-    r = subprocess.run([_ovito_python(), "-c", OVITO_READ, str(base / "lammps-dump" / run.id / "grains.dump"),
-                        str(base / "extxyz" / run.id / "grains.extxyz")], capture_output=True, text=True, timeout=300)
+    r = subprocess.run(
+        [
+            _ovito_python(),
+            "-c",
+            OVITO_READ,
+            str(base / "lammps-dump" / run.id / "grains.dump"),
+            str(base / "extxyz" / run.id / "grains.extxyz"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert r.returncode == 0, r.stderr[-2000:]
     got = json.loads(r.stdout.strip().splitlines()[-1])
     fr = run.frame(-1)
@@ -206,9 +241,25 @@ def test_exporting_a_run_that_is_not_complete_says_so(tmp_path):
 
     path, rid = testing.synthetic_store(tmp_path / "s.zarr", n_grains=40, n_frames=3)
     zarr.open_group(path, mode="a")[f"runs/{rid}"].attrs["status"] = "running"
-    r = subprocess.run([sys.executable, "-m", "gkin.cli", "export", path, "--out", str(tmp_path / "out"),
-                        "--format", "extxyz", "--run", rid], capture_output=True, text=True)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "gkin.cli",
+            "export",
+            path,
+            "--out",
+            str(tmp_path / "out"),
+            "--format",
+            "extxyz",
+            "--run",
+            rid,
+        ],
+        capture_output=True,
+        text=True,
+    )
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
-    assert r.returncode == 0 and lines == [f"gkin: warning: run = {rid!r} is running, not complete: the 3 frames it "
-                                           "has so far are exported"], r.stderr
+    assert r.returncode == 0 and lines == [
+        f"gkin: warning: run = {rid!r} is running, not complete: the 3 frames it has so far are exported"
+    ], r.stderr
     assert any((tmp_path / "out" / rid).iterdir())

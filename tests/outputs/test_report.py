@@ -12,11 +12,11 @@ import numpy as np
 import pytest
 
 import gkin
-from gkin.outputs import figures
-from gkin.study import execute
 from gkin.analysis import continuum
 from gkin.analysis.evaluate import evaluate_run
 from gkin.core.frame import Frame
+from gkin.outputs import figures
+from gkin.study import execute
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -97,7 +97,10 @@ def test_rotation_sliding_changes_macro_discrepancy(analysed):
     d = main.analysis("run/sliding")
     np.testing.assert_allclose(_lines(a1)[0].get_ydata(), d["sliding"][1:].mean(axis=0))
     f = figures.contact_changes([main, br])
-    assert len(f.get_axes()) == 2 and [a.get_title() for a in f.get_axes()] == ["contacts lost (grain pairs)", "contacts created (grain pairs)"]
+    assert len(f.get_axes()) == 2 and [a.get_title() for a in f.get_axes()] == [
+        "contacts lost (grain pairs)",
+        "contacts created (grain pairs)",
+    ]
     # a rate: per contact present and per unit of the run's axial strain (runs of other spans compare)
     for run, line in zip((main, br), _lines(f.get_axes()[0])):
         c = run.analysis("run/contact_changes")
@@ -111,7 +114,10 @@ def test_rotation_sliding_changes_macro_discrepancy(analysed):
     f = figures.discrepancy_vs_distance([main])
     axes = f.get_axes()  # (cumulative, shells) × (walls, sample, interior)
     assert len(axes) == 6 and [a.get_title() for a in axes[:3]] == [
-        "reference: walls (boundary)", "reference: sample's affine fit", "reference: interior's affine fit"]
+        "reference: walls (boundary)",
+        "reference: sample's affine fit",
+        "reference: interior's affine fit",
+    ]
     for j, ref in enumerate(("boundary", "sample", "interior")):
         line = _lines(axes[j])[0] if _lines(axes[j]) else axes[j].get_lines()[0]
         c, want = figures.radius_discrepancy(main, ("normal",), ref)
@@ -147,16 +153,28 @@ def test_report_writes_index_and_only_existing_files_and_lists_failures(analysed
     w = st.create_run("broken00", {"params": {"seed": 99}})
     w.fail("Traceback ...\nRuntimeError: this run failed on purpose")
     out = tmp_path / "report"
-    r = subprocess.run([sys.executable, "-m", "gkin.cli", "report", str(store), "--out", str(out), "--quiet"],
-                       capture_output=True, text=True, cwd=ROOT)
+    r = subprocess.run(
+        [sys.executable, "-m", "gkin.cli", "report", str(store), "--out", str(out), "--quiet"],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
     assert r.returncode == 0, r.stderr
     index = (out / "index.html").read_text()
     refs = re.findall(r"(?:src|href)='([^']+)'", index)
     assert len(refs) >= 20
     for ref in refs:
         assert (out / ref).is_file(), ref
-    for stem in ("macro", "mean_rotation", "rotation_histogram", "sliding", "contact_changes", "discrepancy",
-                 f"strain_{rid}", f"strain_{child}"):
+    for stem in (
+        "macro",
+        "mean_rotation",
+        "rotation_histogram",
+        "sliding",
+        "contact_changes",
+        "discrepancy",
+        f"strain_{rid}",
+        f"strain_{child}",
+    ):
         assert f"{stem}.png" in refs and f"{stem}.svg" in refs, stem
     # a snapshot's grains and chains as vectors would be megabytes: its PNG, linked to itself
     assert f"snapshot_rotation_{rid}.png" in refs and not (out / f"snapshot_rotation_{rid}.svg").exists()
@@ -186,8 +204,9 @@ def test_to_xarray(small_store):
 
 
 def test_snapshot_draws_polygons_as_they_are(tmp_path):
-    from gkin.store import open_store
     from helpers import random_frame
+
+    from gkin.store import open_store
 
     rng = np.random.default_rng(0)
     st = open_store(tmp_path / "poly.zarr")
@@ -196,9 +215,17 @@ def test_snapshot_draws_polygons_as_they_are(tmp_path):
     sq = 1e-3 * np.array([[1, 1], [-1, 1], [-1, -1], [1, -1]], float)
     verts = np.zeros((n, 4, 2))
     verts[0], verts[1] = sq, 0.5 * sq
-    w.begin({"radius": np.array([1.4e-3, 0.7e-3, 1e-3]), "mass": np.ones(n), "inertia": np.ones(n),
-             "shape": np.array([1, 1, 0], np.int8), "vertices": verts, "n_vertices": np.array([4, 4, 0])},
-            {"region": [0, 0, 1, 1]})
+    w.begin(
+        {
+            "radius": np.array([1.4e-3, 0.7e-3, 1e-3]),
+            "mass": np.ones(n),
+            "inertia": np.ones(n),
+            "shape": np.array([1, 1, 0], np.int8),
+            "vertices": verts,
+            "n_vertices": np.array([4, 4, 0]),
+        },
+        {"region": [0, 0, 1, 1]},
+    )
     for k in range(2):
         f = random_frame(n, 0, k, rng)
         f["position"] = np.array([[0.0, 0.0], [3e-3, 0.0], [0.0, 3e-3]])
@@ -211,7 +238,9 @@ def test_snapshot_draws_polygons_as_they_are(tmp_path):
     assert len(paths) == 3
     first = paths[0].vertices[:4]
     # the square turned by 45°: a vertex on the x axis at √2 mm
-    assert np.isclose(np.abs(first[:, 0]).max(), np.sqrt(2) * 1e-3) and np.isclose(np.abs(first[:, 1]).min(), 0, atol=1e-12)
+    assert np.isclose(np.abs(first[:, 0]).max(), np.sqrt(2) * 1e-3) and np.isclose(
+        np.abs(first[:, 1]).min(), 0, atol=1e-12
+    )
     assert len(paths[2].vertices) >= 32  # the disk
 
 
@@ -236,8 +265,11 @@ def test_report_items_that_name_nothing_are_one_line(analysed, tmp_path):
     section out): one line naming it and what the store has, exit 2, nothing written."""
     path, _, _ = analysed
     out = tmp_path / "rep"
-    r = subprocess.run([sys.executable, "-m", "gkin.cli", "report", path, "--out", str(out), "--items", "nosuchthing"],
-                       capture_output=True, text=True)
+    r = subprocess.run(
+        [sys.executable, "-m", "gkin.cli", "report", path, "--out", str(out), "--items", "nosuchthing"],
+        capture_output=True,
+        text=True,
+    )
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert r.returncode == 2 and len(lines) == 1, r.stderr
     assert "items = 'nosuchthing' (--items): not a plugin item or plugin name (known: " in lines[0]

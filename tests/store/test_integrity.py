@@ -19,8 +19,14 @@ def tiny_store(tmp_path_factory):
     from gkin.study import execute
 
     path = tmp_path_factory.mktemp("integrity") / "t.zarr"
-    cfg = config.from_dict({"seed": 5, "sample": {"n_grains": 150}, "consolidation": {"equilibrium_ratio": 5e-3},
-                            "compression": {"velocity": 0.05, "axial_strain": 0.015, "frame_every": 0.005}})
+    cfg = config.from_dict(
+        {
+            "seed": 5,
+            "sample": {"n_grains": 150},
+            "consolidation": {"equilibrium_ratio": 5e-3},
+            "compression": {"velocity": 0.05, "axial_strain": 0.015, "frame_every": 0.005},
+        }
+    )
     rid = execute.run(cfg, str(path)).run_id
     return path, rid
 
@@ -32,8 +38,13 @@ def _copy(src, tmp_path):
 
 
 def _verify(store, *extra):
-    return subprocess.run([sys.executable, "-m", "gkin.cli", "verify", str(store), *extra],
-                          capture_output=True, text=True, cwd=ROOT, env={"COLUMNS": "200", "PATH": ""})
+    return subprocess.run(
+        [sys.executable, "-m", "gkin.cli", "verify", str(store), *extra],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        env={"COLUMNS": "200", "PATH": ""},
+    )
 
 
 def test_an_intact_run_verifies(tiny_store):
@@ -57,7 +68,9 @@ def test_a_deleted_chunk_is_named_and_not_analysed_as_zeros(tiny_store, tmp_path
         assert r.returncode == 1 and f"{rid}: missing frames/position/c/2/0/0" in r.stdout, r.stdout
     rows = evaluate_run(str(store), rid)
     assert len(rows) == 1 and rows[0]["status"] == "failed" and "missing frames/position/c/2/0/0" in rows[0]["error"]
-    r = subprocess.run([sys.executable, "-m", "gkin.cli", "analyze", str(store)], capture_output=True, text=True, cwd=ROOT)
+    r = subprocess.run(
+        [sys.executable, "-m", "gkin.cli", "analyze", str(store)], capture_output=True, text=True, cwd=ROOT
+    )
     assert r.returncode == 1 and "damaged" in r.stdout and "Traceback" not in r.stderr
 
 
@@ -121,8 +134,12 @@ def test_force_killed_midway_leaves_the_old_run_and_its_analyses(tiny_store, tmp
     before = {p: p.read_bytes() for p in (store / "runs" / rid).rglob("*") if p.is_file()}
     cfgp = tmp_path / "tiny.toml"
     cfgp.write_text(TINY_TOML)
-    proc = subprocess.Popen([sys.executable, "-m", "gkin.cli", "run", str(cfgp), "--store", str(store), "--force",
-                             "--quiet"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "gkin.cli", "run", str(cfgp), "--store", str(store), "--force", "--quiet"],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
     frames = store / "staging" / rid / "frames" / "position" / "c"
     t0 = time.time()
     while not (frames.exists() and any(frames.iterdir())) and time.time() - t0 < 120 and proc.poll() is None:
@@ -135,8 +152,12 @@ def test_force_killed_midway_leaves_the_old_run_and_its_analyses(tiny_store, tmp
     run = gkin.open(store).run(rid)
     assert run.complete and all(x["status"] == "skipped" for x in evaluate_run(str(store), rid))
     # run to the end, --force swaps the new run in (same physics: the same frames)
-    r = subprocess.run([sys.executable, "-m", "gkin.cli", "run", str(cfgp), "--store", str(store), "--force", "--quiet"],
-                       cwd=ROOT, capture_output=True, text=True)
+    r = subprocess.run(
+        [sys.executable, "-m", "gkin.cli", "run", str(cfgp), "--store", str(store), "--force", "--quiet"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+    )
     assert r.returncode == 0, r.stderr
     assert not (store / "staging" / rid).exists()
     new = gkin.open(store).run(rid)
@@ -150,7 +171,11 @@ def test_a_run_with_bad_metadata_is_named_and_the_others_go_on(tiny_store, tmp_p
     shutil.copytree(store / "runs" / rid, store / "runs" / "0123456789ab")
     (store / "runs" / "0123456789ab" / "zarr.json").write_text("{ not json")
     env = {"COLUMNS": "200", "PATH": ""}
-    for cmd in (["show", str(store)], ["analyze", str(store)], ["report", str(store), "--out", str(tmp_path / "rep"), "--quiet"]):
+    for cmd in (
+        ["show", str(store)],
+        ["analyze", str(store)],
+        ["report", str(store), "--out", str(tmp_path / "rep"), "--quiet"],
+    ):
         r = subprocess.run([sys.executable, "-m", "gkin.cli", *cmd], capture_output=True, text=True, cwd=ROOT, env=env)
         assert r.returncode == 0, (cmd, r.stdout, r.stderr)
         assert "runs/0123456789ab/zarr.json" in r.stdout + r.stderr and "Traceback" not in r.stderr, cmd

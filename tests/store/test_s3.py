@@ -9,7 +9,6 @@ import sys
 from pathlib import Path
 
 import pytest
-
 from helpers import free_port
 
 pytestmark = [pytest.mark.slow]
@@ -48,10 +47,18 @@ def _moto(key: str, secret: str, **env_extra):
     endpoint = f"http://127.0.0.1:{port}"
     server = moto_server.ThreadedMotoServer(ip_address="127.0.0.1", port=port, verbose=False)
     server.start()
-    env = {**os.environ, "AWS_ACCESS_KEY_ID": key, "AWS_SECRET_ACCESS_KEY": secret, "AWS_DEFAULT_REGION": "us-east-1",
-           "AWS_ENDPOINT_URL": endpoint, "COLUMNS": "200", **env_extra}
-    client = boto3.client("s3", endpoint_url=endpoint, aws_access_key_id=key, aws_secret_access_key=secret,
-                          region_name="us-east-1")
+    env = {
+        **os.environ,
+        "AWS_ACCESS_KEY_ID": key,
+        "AWS_SECRET_ACCESS_KEY": secret,
+        "AWS_DEFAULT_REGION": "us-east-1",
+        "AWS_ENDPOINT_URL": endpoint,
+        "COLUMNS": "200",
+        **env_extra,
+    }
+    client = boto3.client(
+        "s3", endpoint_url=endpoint, aws_access_key_id=key, aws_secret_access_key=secret, region_name="us-east-1"
+    )
     client.create_bucket(Bucket="gkin")
     return server, env, client
 
@@ -65,8 +72,9 @@ def s3():
 
 
 def _gkin(env, *args, timeout=600):
-    return subprocess.run([sys.executable, "-m", "gkin.cli", *args], capture_output=True, text=True, env=env,
-                          cwd=ROOT, timeout=timeout)
+    return subprocess.run(
+        [sys.executable, "-m", "gkin.cli", *args], capture_output=True, text=True, env=env, cwd=ROOT, timeout=timeout
+    )
 
 
 def test_sweep_resume_analyze_verify_report_on_s3(s3, tmp_path):
@@ -80,13 +88,19 @@ def test_sweep_resume_analyze_verify_report_on_s3(s3, tmp_path):
     # coordinator hid the workers' runs from it: "ensembles: 0", then recomputed by every resume)
     assert re.search(r"ensembles: 1, [1-9]\d* entries computed", r.stdout), r.stdout[-2000:]
     env_py = {k: v for k, v in env.items()}
-    code = ("import gkin, json; st = gkin.open('s3://gkin/study.zarr', mode='r'); "
-            "print(json.dumps([[r.id, r.status, r.attrs.get('worker'), r.n_frames] for r in st.runs()]))")
+    code = (
+        "import gkin, json; st = gkin.open('s3://gkin/study.zarr', mode='r'); "
+        "print(json.dumps([[r.id, r.status, r.attrs.get('worker'), r.n_frames] for r in st.runs()]))"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env_py)
     rows = __import__("json").loads(out.stdout.strip().splitlines()[-1])
     assert len(rows) == 2 and all(s == "complete" and n == 3 for _, s, _, n in rows), rows
     assert len({w for _, _, w, _ in rows}) == 2  # the two runs were written by two workers
-    keys = [o["Key"] for page in client.get_paginator("list_objects_v2").paginate(Bucket="gkin") for o in page.get("Contents", [])]
+    keys = [
+        o["Key"]
+        for page in client.get_paginator("list_objects_v2").paginate(Bucket="gkin")
+        for o in page.get("Contents", [])
+    ]
     before = {k: client.get_object(Bucket="gkin", Key=k)["ETag"] for k in keys if "/analysis/" not in k}
     # resume: nothing is recomputed, no stored run object changes
     r = _gkin(env, "sweep", str(wf), "--store", url, "--workers", "2", "--quiet")
@@ -115,12 +129,21 @@ def test_an_object_store_that_cannot_be_reached_is_one_line(tmp_path):
     traceback (it was botocore's), for a reading and a writing command."""
     pytest.importorskip("s3fs")
     env = {k: v for k, v in os.environ.items() if not k.startswith("AWS_")}
-    no_credentials = {**env, "AWS_SHARED_CREDENTIALS_FILE": str(tmp_path / "none"),
-                      "AWS_CONFIG_FILE": str(tmp_path / "none"), "AWS_EC2_METADATA_DISABLED": "true"}
+    no_credentials = {
+        **env,
+        "AWS_SHARED_CREDENTIALS_FILE": str(tmp_path / "none"),
+        "AWS_CONFIG_FILE": str(tmp_path / "none"),
+        "AWS_EC2_METADATA_DISABLED": "true",
+    }
     port = free_port()  # nobody listens on it
-    no_server = {**no_credentials, "AWS_ACCESS_KEY_ID": "k", "AWS_SECRET_ACCESS_KEY": "s",
-                 "AWS_DEFAULT_REGION": "us-east-1", "AWS_ENDPOINT_URL": f"http://127.0.0.1:{port}",
-                 "AWS_MAX_ATTEMPTS": "1"}
+    no_server = {
+        **no_credentials,
+        "AWS_ACCESS_KEY_ID": "k",
+        "AWS_SECRET_ACCESS_KEY": "s",
+        "AWS_DEFAULT_REGION": "us-east-1",
+        "AWS_ENDPOINT_URL": f"http://127.0.0.1:{port}",
+        "AWS_MAX_ATTEMPTS": "1",
+    }
     for e in (no_credentials, no_server):
         for args in (["show", "s3://gkin-nobucket/x"], ["verify", "s3://gkin-nobucket/x"]):
             r = _gkin(e, *args, timeout=300)
@@ -142,8 +165,14 @@ def test_an_object_store_killed_during_analyze_is_one_line(small_store, tmp_path
     for f in Path(path).rglob("*"):  # a complete run, no analyses: the local store's files as objects
         if f.is_file() and "analysis" not in f.relative_to(path).parts:
             client.put_object(Bucket="gkin", Key=f"killed.zarr/{f.relative_to(path).as_posix()}", Body=f.read_bytes())
-    proc = subprocess.Popen([sys.executable, "-m", "gkin.cli", "analyze", "s3://gkin/killed.zarr"], cwd=ROOT,
-                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "gkin.cli", "analyze", "s3://gkin/killed.zarr"],
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         t0 = time.monotonic()
         while time.monotonic() - t0 < 240 and proc.poll() is None:  # until entries are being written

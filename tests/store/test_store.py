@@ -11,11 +11,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 import zarr
+from helpers import random_frame
 
 import gkin
-from gkin.store import StoreError, open_store
 from gkin.core.frame import Frame
-from helpers import random_frame
+from gkin.store import StoreError, open_store
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -89,8 +89,7 @@ def test_store_path_that_is_a_file(tmp_path):
 
 
 def _gkin(*args, **kw):
-    return subprocess.run([sys.executable, "-m", "gkin.cli", *args], capture_output=True, text=True,
-                          cwd=ROOT, **kw)
+    return subprocess.run([sys.executable, "-m", "gkin.cli", *args], capture_output=True, text=True, cwd=ROOT, **kw)
 
 
 LONG = """
@@ -112,9 +111,13 @@ def test_interrupted_run_is_never_complete_and_is_redone(tmp_path, sig):
     store = tmp_path / "s.zarr"
     # the child gets SIGINT's default disposition, as from a terminal (an ignored SIGINT is
     # inherited, and Python then installs no KeyboardInterrupt handler)
-    proc = subprocess.Popen([sys.executable, "-m", "gkin.cli", "run", str(cfgp), "--store", str(store), "--quiet"],
-                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "gkin.cli", "run", str(cfgp), "--store", str(store), "--quiet"],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
     deadline = time.time() + 240
     rid = None
     while time.time() < deadline:
@@ -159,8 +162,10 @@ def test_frame_is_typed_and_checked(tmp_path):
         Frame.from_dict({**d3, "position": np.zeros((4, 3))})
     st = open_store(tmp_path / "t.zarr")
     w = st.create_run("t", {"params": {}})
-    w.begin({"radius": np.ones(4), "mass": np.ones(4), "inertia": np.ones(4), "shape": np.zeros(4, np.int8)},
-            {"region": [0, 0, 1, 1]})
+    w.begin(
+        {"radius": np.ones(4), "mass": np.ones(4), "inertia": np.ones(4), "shape": np.zeros(4, np.int8)},
+        {"region": [0, 0, 1, 1]},
+    )
     with pytest.raises(StoreError, match="must be a gkin.core.frame.Frame"):
         w.write_frame(d3)
     w.write_frame(Frame.from_dict(d3))

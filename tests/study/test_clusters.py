@@ -35,8 +35,10 @@ plugins = ["gkin.analysis.state", "gkin.analysis.statistics"]
 [cluster]
 {cluster}
 """
-SLURM = 'kind = "slurm"\ncores = 8\nmemory = "32GB"\nwalltime = "04:00:00"\nqueue = "compute"\naccount = "proj42"\n' \
-        'jobs = 3\nprologue = ["module load python/3.11", "source ~/venv/bin/activate"]'
+SLURM = (
+    'kind = "slurm"\ncores = 8\nmemory = "32GB"\nwalltime = "04:00:00"\nqueue = "compute"\naccount = "proj42"\n'
+    'jobs = 3\nprologue = ["module load python/3.11", "source ~/venv/bin/activate"]'
+)
 
 
 def _write(tmp_path, cluster, seeds="1, 2", name="wf.toml"):
@@ -46,17 +48,27 @@ def _write(tmp_path, cluster, seeds="1, 2", name="wf.toml"):
 
 
 def _dry(path, *extra):
-    return subprocess.run([sys.executable, "-m", "gkin.cli", "sweep", str(path), "--dry-run", *extra],
-                          capture_output=True, text=True, cwd=ROOT, env={"COLUMNS": "200",
-                                                                         "PATH": str(Path(sys.executable).parent)})
+    return subprocess.run(
+        [sys.executable, "-m", "gkin.cli", "sweep", str(path), "--dry-run", *extra],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        env={"COLUMNS": "200", "PATH": str(Path(sys.executable).parent)},
+    )
 
 
 def test_slurm_job_script(tmp_path):
     r = _dry(_write(tmp_path, SLURM))
     assert r.returncode == 0, r.stderr
     out = r.stdout
-    for line in ("#SBATCH -p compute", "#SBATCH -A proj42", "#SBATCH -t 04:00:00", "#SBATCH --cpus-per-task=8",
-                 "module load python/3.11", "source ~/venv/bin/activate"):
+    for line in (
+        "#SBATCH -p compute",
+        "#SBATCH -A proj42",
+        "#SBATCH -t 04:00:00",
+        "#SBATCH --cpus-per-task=8",
+        "module load python/3.11",
+        "source ~/venv/bin/activate",
+    ):
         assert line in out, line
     assert "--nworkers 8" in out and "--nthreads 1" in out  # one single-threaded worker per core
     assert "slurm cluster: 3 jobs of 8 cores" in out
@@ -77,17 +89,32 @@ def test_cli_cluster_option_overrides_the_kind(tmp_path):
     assert r.returncode == 0 and "#PBS" in r.stdout and "#SBATCH" not in r.stdout, r.stderr
 
 
-@pytest.mark.parametrize("cluster, message", [
-    ('kind = "lsf"', "kind = 'lsf' in [cluster]: must be one of local, slurm, pbs, subprocess"),
-    ('kind = "slurm"\ncores = 4', "memory in [cluster]: required for kind = 'slurm'"),
-    ('cores = 4', "cores = 4 in [cluster]: only for kind = slurm, pbs or subprocess"),
-    ('kind = "slurm"\ncores = 4\nmemory = "8GB"\njobs = 2\nmax_jobs = 4', "not both"),
-    ('kind = "slurm"\ncores = 4\nmemory = "8GB"\nprocesses = 8', "processes = 8 in [cluster]: must be <= cores = 4"),
-    ('kind = "slurm"\ncores = 4\nmemory = "8GB"\nmin_jobs = 3\nmax_jobs = 2', "min_jobs = 3 in [cluster]: must be <= max_jobs"),
-    ('kind = "subprocess"\ncores = 1\nmemory = "lots"', "memory = 'lots' in [cluster]: must be an amount of memory"),
-    ('kind = "slurm"\ncores = 1\nmemory = "4GB"\nwalltime = "forever"',
-     "walltime = 'forever' in [cluster]: must be a time the batch system takes"),
-], ids=["kind", "memory", "local-with-cores", "jobs-and-adaptive", "processes", "min-max", "memory-unit", "walltime"])
+@pytest.mark.parametrize(
+    "cluster, message",
+    [
+        ('kind = "lsf"', "kind = 'lsf' in [cluster]: must be one of local, slurm, pbs, subprocess"),
+        ('kind = "slurm"\ncores = 4', "memory in [cluster]: required for kind = 'slurm'"),
+        ("cores = 4", "cores = 4 in [cluster]: only for kind = slurm, pbs or subprocess"),
+        ('kind = "slurm"\ncores = 4\nmemory = "8GB"\njobs = 2\nmax_jobs = 4', "not both"),
+        (
+            'kind = "slurm"\ncores = 4\nmemory = "8GB"\nprocesses = 8',
+            "processes = 8 in [cluster]: must be <= cores = 4",
+        ),
+        (
+            'kind = "slurm"\ncores = 4\nmemory = "8GB"\nmin_jobs = 3\nmax_jobs = 2',
+            "min_jobs = 3 in [cluster]: must be <= max_jobs",
+        ),
+        (
+            'kind = "subprocess"\ncores = 1\nmemory = "lots"',
+            "memory = 'lots' in [cluster]: must be an amount of memory",
+        ),
+        (
+            'kind = "slurm"\ncores = 1\nmemory = "4GB"\nwalltime = "forever"',
+            "walltime = 'forever' in [cluster]: must be a time the batch system takes",
+        ),
+    ],
+    ids=["kind", "memory", "local-with-cores", "jobs-and-adaptive", "processes", "min-max", "memory-unit", "walltime"],
+)
 def test_cluster_table_errors(tmp_path, cluster, message):
     r = _dry(_write(tmp_path, cluster))
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
@@ -103,10 +130,12 @@ def test_a_sweep_on_jobqueue_jobs_takes_the_scheduler_path(tmp_path, monkeypatch
 
     seen = []
     real = sweep_mod.client_for
-    monkeypatch.setattr(sweep_mod, "client_for", lambda address=None, workers=None: (seen.append(address),
-                                                                                      real(address, workers))[1])
-    wf = workflow.load(_write(tmp_path, 'kind = "subprocess"\ncores = 2\nprocesses = 2\nmemory = "4GB"\njobs = 1',
-                              seeds="41, 42"))
+    monkeypatch.setattr(
+        sweep_mod, "client_for", lambda address=None, workers=None: (seen.append(address), real(address, workers))[1]
+    )
+    wf = workflow.load(
+        _write(tmp_path, 'kind = "subprocess"\ncores = 2\nprocesses = 2\nmemory = "4GB"\njobs = 1', seeds="41, 42")
+    )
     store = tmp_path / "s.zarr"
     res = sweep_mod.run_sweep(wf, str(store), progress=False)
     assert not res.failed, res.rows

@@ -118,9 +118,13 @@ def test_no_worker_computes_on_after_its_coordinator_is_killed(tmp_path):
     wf = tmp_path / "slow.toml"
     wf.write_text(SLOW)
     store = tmp_path / "s.zarr"
-    p = subprocess.Popen([sys.executable, "-m", "gkin.cli", "sweep", str(wf), "--store", str(store), "--quiet",
-                          "--workers", "2"], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                         start_new_session=True)
+    p = subprocess.Popen(
+        [sys.executable, "-m", "gkin.cli", "sweep", str(wf), "--store", str(store), "--quiet", "--workers", "2"],
+        cwd=ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
     try:
         deadline = time.time() + 240
         while time.time() < deadline:  # until both runs are being computed
@@ -141,8 +145,11 @@ def test_no_worker_computes_on_after_its_coordinator_is_killed(tmp_path):
             os.killpg(p.pid, signal.SIGKILL)
         except ProcessLookupError:
             pass
-    for status in (json.loads((d / "zarr.json").read_text())["attributes"].get("status")
-                   for d in (store / "runs").iterdir() if (d / "zarr.json").exists()):
+    for status in (
+        json.loads((d / "zarr.json").read_text())["attributes"].get("status")
+        for d in (store / "runs").iterdir()
+        if (d / "zarr.json").exists()
+    ):
         assert status != "complete"
 
 
@@ -163,17 +170,27 @@ def test_nothing_outside_the_store_is_read_written_or_deleted(small_store, tmp_p
     shutil.copytree(src, store)
     outside = tmp_path / "elsewhere"
     outside.mkdir()
-    inside = {"run": store / "runs" / rid, "analysis": store / "runs" / rid / "analysis",
-              "chunk": next(p for p in sorted((store / "runs" / rid / "frames" / "position").rglob("*"))
-                            if p.is_file() and p.name != "zarr.json")}[what]
+    inside = {
+        "run": store / "runs" / rid,
+        "analysis": store / "runs" / rid / "analysis",
+        "chunk": next(
+            p
+            for p in sorted((store / "runs" / rid / "frames" / "position").rglob("*"))
+            if p.is_file() and p.name != "zarr.json"
+        ),
+    }[what]
     if what == "analysis":
         inside.mkdir(exist_ok=True)
     target = outside / inside.name
     shutil.move(str(inside), str(target))
     inside.symlink_to(target)
     before = sorted((p.relative_to(outside), p.stat().st_size) for p in outside.rglob("*"))
-    for cmd in (["analyze", store], ["verify", store], ["show", store], ["run", ROOT / "configs" / "small.toml",
-                                                                           "--store", store, "--force"]):
+    for cmd in (
+        ["analyze", store],
+        ["verify", store],
+        ["show", store],
+        ["run", ROOT / "configs" / "small.toml", "--store", store, "--force"],
+    ):
         r, lines = _gkin(*cmd)
         assert r.returncode == 2 and len(lines) == 1 and "symbolic link out of the store" in lines[0], (cmd, r.stderr)
         assert str(inside.relative_to(store)) in lines[0]
@@ -192,7 +209,9 @@ FOREIGN_ATTRS = [
 ]
 
 
-@pytest.mark.parametrize("key,value,said", FOREIGN_ATTRS, ids=[f"{k}-{type(v).__name__}-{i}" for i, (k, v, _) in enumerate(FOREIGN_ATTRS)])
+@pytest.mark.parametrize(
+    "key,value,said", FOREIGN_ATTRS, ids=[f"{k}-{type(v).__name__}-{i}" for i, (k, v, _) in enumerate(FOREIGN_ATTRS)]
+)
 def test_a_foreign_run_attribute_is_one_line_and_the_other_runs_go_on(small_store, tmp_path, key, value, said):
     import shutil
 
@@ -203,8 +222,12 @@ def test_a_foreign_run_attribute_is_one_line_and_the_other_runs_go_on(small_stor
     doc = json.loads(meta.read_text())
     doc["attributes"][key] = value
     meta.write_text(json.dumps(doc))
-    for cmd in (["show", store], ["show", store, "--run", rid, "--entries"], ["analyze", store], ["export", store, "--format", "extxyz", "--run", rid,
-                                                                                     "--out", tmp_path / "x"]):
+    for cmd in (
+        ["show", store],
+        ["show", store, "--run", rid, "--entries"],
+        ["analyze", store],
+        ["export", store, "--format", "extxyz", "--run", rid, "--out", tmp_path / "x"],
+    ):
         r, lines = _gkin(*cmd)
         assert "Traceback" not in r.stderr, (cmd, r.stderr[-2000:])
         # a listing names the broken run and goes on; a command for that run fails in one line
@@ -226,8 +249,10 @@ def test_a_run_named_with_markup_is_shown_as_it_is_named(small_store, tmp_path):
 @pytest.mark.parametrize("value,said", [("inf", "at_strain"), ("nan", "at_strain")])
 def test_a_non_finite_number_in_a_workflow_is_named(tmp_path, value, said):
     wf = tmp_path / "w.toml"
-    wf.write_text(f'[sweep]\nname = "x"\n[simulation]\nbase = "{ROOT / "configs" / "small.toml"}"\n'
-                  f'[branches]\nat_strain = [{value}]\nconditions = ["blocked"]\nincrement = 0.01\n')
+    wf.write_text(
+        f'[sweep]\nname = "x"\n[simulation]\nbase = "{ROOT / "configs" / "small.toml"}"\n'
+        f'[branches]\nat_strain = [{value}]\nconditions = ["blocked"]\nincrement = 0.01\n'
+    )
     r, lines = _gkin("sweep", wf, "--store", tmp_path / "s.zarr", "--dry-run")
     assert r.returncode == 2 and len(lines) == 1 and said in lines[0] and "[branches]" in lines[0], r.stderr
     assert not (tmp_path / "s.zarr").exists()
@@ -235,7 +260,7 @@ def test_a_non_finite_number_in_a_workflow_is_named(tmp_path, value, said):
 
 def test_a_base_file_that_is_not_utf8_is_named(tmp_path):
     bad = tmp_path / "latin.toml"
-    bad.write_bytes('# réglages\nseed = 1\n'.encode("latin-1"))
+    bad.write_bytes("# réglages\nseed = 1\n".encode("latin-1"))
     wf = tmp_path / "w.toml"
     wf.write_text(f'[sweep]\nname = "x"\n[simulation]\nbase = "{bad}"\n')
     r, lines = _gkin("sweep", wf, "--store", tmp_path / "s.zarr", "--dry-run")
@@ -267,8 +292,12 @@ def test_foreign_array_metadata_is_one_line_before_any_allocation(small_store, t
     rd["attributes"]["manifest"][key] = [len(data), zlib.crc32(data)]  # a matching manifest
     run_meta.write_text(json.dumps(rd))
     said = "no data_type" if damage == "no_data_type" else "more than this machine's memory"
-    for cmd in (["show", store], ["analyze", store], ["export", store, "--format", "lammps-dump", "--run", rid,
-                                                       "--out", tmp_path / "x"], ["verify", store]):
+    for cmd in (
+        ["show", store],
+        ["analyze", store],
+        ["export", store, "--format", "lammps-dump", "--run", rid, "--out", tmp_path / "x"],
+        ["verify", store],
+    ):
         r, _ = _gkin(*cmd)
         assert "Traceback" not in r.stderr and "MemoryError" not in r.stderr, (cmd, r.stderr[-1500:])
         assert said in r.stdout + r.stderr, (cmd, r.stdout[-600:], r.stderr[-600:])

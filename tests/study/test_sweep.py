@@ -13,11 +13,11 @@ import threading
 from pathlib import Path
 
 import pytest
+from helpers import free_port, wait_for
 
 import gkin
-from gkin.study import workflow
 from gkin.core.config import ConfigError
-from helpers import free_port, wait_for
+from gkin.study import workflow
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -60,8 +60,7 @@ def _wf(tmp_path, text=TINY, name="tiny.toml"):
 def cluster():
     from distributed import Client, LocalCluster
 
-    cl = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
-                      silence_logs=40)
+    cl = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None, silence_logs=40)
     client = Client(cl)
     yield cl, client
     client.close()
@@ -122,12 +121,15 @@ def test_incomplete_run_is_redone_and_failed_run_recorded(cluster, tmp_path):
 
     cl, client = cluster
     text = TINY.replace("seeds = [1, 2, 3]", "seeds = [1, 2]").replace(
-        '[branches]\nat_strain = [0.005]\nconditions = ["blocked"]\nincrement = 0.005\n', "")
+        '[branches]\nat_strain = [0.005]\nconditions = ["blocked"]\nincrement = 0.005\n', ""
+    )
     wf = workflow.load(_wf(tmp_path, text))
     # a run that cannot consolidate in one step: it raises on purpose
-    bad = TINY.replace("seeds = [1, 2, 3]", "seeds = [7]").replace(
-        "[simulation.consolidation]\n", "[simulation.consolidation]\nmax_steps = 1\ncheck_every = 1\n").replace(
-        '[branches]\nat_strain = [0.005]\nconditions = ["blocked"]\nincrement = 0.005\n', "")
+    bad = (
+        TINY.replace("seeds = [1, 2, 3]", "seeds = [7]")
+        .replace("[simulation.consolidation]\n", "[simulation.consolidation]\nmax_steps = 1\ncheck_every = 1\n")
+        .replace('[branches]\nat_strain = [0.005]\nconditions = ["blocked"]\nincrement = 0.005\n', "")
+    )
     wf_bad = workflow.load(_wf(tmp_path, bad, "bad.toml"))
     store = tmp_path / "s.zarr"
     # an incomplete leftover of the first run: resume must redo it, not skip it
@@ -150,16 +152,20 @@ def test_worker_killed_mid_run_is_redone_elsewhere(cluster, tmp_path):
     from gkin.study.sweep import run_sweep
 
     cl, client = cluster
-    text = TINY.replace("seeds = [1, 2, 3]", "seeds = [11, 12]").replace(
-        "axial_strain = 0.01", "axial_strain = 0.03").replace(
-        '[branches]\nat_strain = [0.005]\nconditions = ["blocked"]\nincrement = 0.005\n', "")
+    text = (
+        TINY.replace("seeds = [1, 2, 3]", "seeds = [11, 12]")
+        .replace("axial_strain = 0.01", "axial_strain = 0.03")
+        .replace('[branches]\nat_strain = [0.005]\nconditions = ["blocked"]\nincrement = 0.005\n', "")
+    )
     wf = workflow.load(_wf(tmp_path, text))
     store = tmp_path / "s.zarr"
     before = len(_task_events(client))
     out = {}
-    th = threading.Thread(target=lambda: out.setdefault("res", run_sweep(
-        wf, str(store), scheduler=cl.scheduler_address, progress=False)))
+    th = threading.Thread(
+        target=lambda: out.setdefault("res", run_sweep(wf, str(store), scheduler=cl.scheduler_address, progress=False))
+    )
     th.start()
+
     def executing():  # (run id, worker pid) of a run with a frame written and not complete
         events = _task_events(client)[before:]
         for r in gkin.open(store, mode="r").runs():
@@ -190,29 +196,61 @@ def test_existing_cluster_by_address(tmp_path):
     port = free_port()
     bindir = Path(sys.executable).parent
     dask = str(bindir / "dask")
-    procs = [subprocess.Popen([dask, "scheduler", "--host", "127.0.0.1", "--port", str(port),
-                               "--dashboard-address", ":0", "--no-show"],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=tmp_path)]
+    procs = [
+        subprocess.Popen(
+            [dask, "scheduler", "--host", "127.0.0.1", "--port", str(port), "--dashboard-address", ":0", "--no-show"],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            cwd=tmp_path,
+        )
+    ]
     try:
-        wait_for(lambda: socket.create_connection(("127.0.0.1", port), timeout=1).close() or True, 60,
-                 "the scheduler to listen")
+        wait_for(
+            lambda: socket.create_connection(("127.0.0.1", port), timeout=1).close() or True,
+            60,
+            "the scheduler to listen",
+        )
         for _ in range(2):
-            procs.append(subprocess.Popen([dask, "worker", f"tcp://127.0.0.1:{port}", "--nthreads", "1",
-                                           "--nworkers", "1", "--no-dashboard"],
-                                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=tmp_path))
+            procs.append(
+                subprocess.Popen(
+                    [dask, "worker", f"tcp://127.0.0.1:{port}", "--nthreads", "1", "--nworkers", "1", "--no-dashboard"],
+                    stdout=subprocess.DEVNULL,
+                    stderr=subprocess.DEVNULL,
+                    cwd=tmp_path,
+                )
+            )
         from distributed import Client
 
         with Client(f"tcp://127.0.0.1:{port}", timeout=30) as c:  # both workers are up before the sweep
-            workers = wait_for(lambda: len(c.scheduler_info()["workers"]) == 2 and set(c.scheduler_info()["workers"]),
-                               120, "two workers to join the scheduler")
+            workers = wait_for(
+                lambda: len(c.scheduler_info()["workers"]) == 2 and set(c.scheduler_info()["workers"]),
+                120,
+                "two workers to join the scheduler",
+            )
         text = TINY.replace("seeds = [1, 2, 3]", "seeds = [21, 22]").replace(
-            '[branches]\nat_strain = [0.005]\nconditions = ["blocked"]\nincrement = 0.005\n', "")
+            '[branches]\nat_strain = [0.005]\nconditions = ["blocked"]\nincrement = 0.005\n', ""
+        )
         text += f'\n[report]\nout = "{tmp_path / "ext-report"}"\n'
         wfp = _wf(tmp_path, text)
         store = tmp_path / "ext.zarr"
-        r = subprocess.run([sys.executable, "-m", "gkin.cli", "sweep", str(wfp), "--store", str(store),
-                            "--scheduler", f"tcp://127.0.0.1:{port}", "--quiet"],
-                           capture_output=True, text=True, cwd=ROOT, timeout=600)
+        r = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "gkin.cli",
+                "sweep",
+                str(wfp),
+                "--store",
+                str(store),
+                "--scheduler",
+                f"tcp://127.0.0.1:{port}",
+                "--quiet",
+            ],
+            capture_output=True,
+            text=True,
+            cwd=ROOT,
+            timeout=600,
+        )
         assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
         st = gkin.open(store)
         assert len(st.run_ids()) == 2 and all(x.complete for x in st.runs())
@@ -230,45 +268,76 @@ def test_existing_cluster_by_address(tmp_path):
 
 BAD_WORKFLOWS = [
     ("[sweep]\nnmae = 'x'\n", r"nmae = 'x' in \[sweep\]: unknown key"),
-    ("[grid]\n\"contact.friction\" = []\n", r"contact.friction = \[\] in \[grid\]: must list at least one value"),
+    ('[grid]\n"contact.friction" = []\n', r"contact.friction = \[\] in \[grid\]: must list at least one value"),
     ("[grid]\n\"contact.friction\" = ['high']\n", r"friction = 'high' in \[contact\]: must be a number"),
-    ("[grid]\n\"contact.frction\" = [0.3]\n", r"frction = 0.3 in \[contact\]: unknown key"),
+    ('[grid]\n"contact.frction" = [0.3]\n', r"frction = 0.3 in \[contact\]: unknown key"),
     ("[sweep]\nseeds = 3\n", r"seeds = 3 in \[sweep\]: must be a list"),
     ("[cluster]\nworkers = 'two'\n", r"workers = 'two' in \[cluster\]: must be an integer"),
     ("[branches]\nat_strain = [0.013]\nconditions = ['blocked']\n", r"at_strain = 0.013 in \[branches\]"),
-    ("[[simulation]]\nname = 'a'\n[[simulation]]\nseed = 2\n", r"name = None in \[\[simulation\]\]: each simulation needs a name"),
-    ("[[simulation]]\nname = 'a'\n[[simulation]]\nname = 'b'\nseed = 2\n[branches]\nof = ['c']\nat_strain = [0.0]\nconditions = ['free']\n",
-     r"of = \['c'\] in \[branches\]: 'c' is not a simulation name"),
-    ("[simulation]\nengine = 'cd'\n[simulation.sample]\nshape = 'square'\n", r"shape = 'square' in \[sample\]: must be one of"),
+    (
+        "[[simulation]]\nname = 'a'\n[[simulation]]\nseed = 2\n",
+        r"name = None in \[\[simulation\]\]: each simulation needs a name",
+    ),
+    (
+        "[[simulation]]\nname = 'a'\n[[simulation]]\nname = 'b'\nseed = 2\n[branches]\nof = ['c']\nat_strain = [0.0]\nconditions = ['free']\n",
+        r"of = \['c'\] in \[branches\]: 'c' is not a simulation name",
+    ),
+    (
+        "[simulation]\nengine = 'cd'\n[simulation.sample]\nshape = 'square'\n",
+        r"shape = 'square' in \[sample\]: must be one of",
+    ),
     ("[simulation.sample]\nshape = 'polygon'\n", r"shape = 'polygon' in \[sample\]: engine 'dem' takes only 'disk'"),
     # the analyses are checked before anything is computed
-    ("[analysis]\nplugins = ['nonexistent']\n", r"plugin = 'nonexistent': no such plugin or analysis .* in \[analysis\]"),
+    (
+        "[analysis]\nplugins = ['nonexistent']\n",
+        r"plugin = 'nonexistent': no such plugin or analysis .* in \[analysis\]",
+    ),
     ("[analysis]\nmodules = ['no_such_module']\n", r"plugin = 'no_such_module': cannot be imported .* in \[analysis\]"),
     ("[analysis]\nstrain_window = nan\n", r"strain_window = nan in \[analysis\]: must be finite numbers"),
     ("[analysis]\nstrain_window = -0.01\n", r"strain_window = -0.01 in \[analysis\]"),
     ("[grid]\n\"branch.parent\" = ['abc']\n", r"branch.parent = \['abc'\] in \[grid\]: \[branch\] cannot be swept"),
     ("[report]\nout = 'README.md'\n", r"out = 'README.md' in \[report\]: is a file"),
-    ("[[simulation]]\nname = 'a'\n[[simulation]]\nname = 'b'\n", r"name = 'b' in \[\[simulation\]\]: the same run as simulation 'a'"),
+    (
+        "[[simulation]]\nname = 'a'\n[[simulation]]\nname = 'b'\n",
+        r"name = 'b' in \[\[simulation\]\]: the same run as simulation 'a'",
+    ),
     # the threads named where they were given (a traceback for a string; [cluster] named for 0)
     ("[simulation.backend]\nthreads = 'two'\n", r"threads = 'two' in \[simulation.backend\]: must be a whole number"),
     ("[simulation.backend]\nthreads = 0\n", r"threads = 0 in \[simulation.backend\]: must be a whole number"),
     ("[cluster]\nthreads_per_worker = 0\n", r"threads_per_worker = 0 in \[cluster\]: must be a whole number"),
     # input that was dropped without a word
-    ("[sweep]\nseeds = [1, 2]\n[grid]\nseed = [3, 4]\n", r"seed = \[3, 4\] in \[grid\]: the seeds are given by "
-     r"\[sweep\] seeds already"),
-    ("[simulation.branch]\nparent = 'abc'\n", r"branch = \{'parent': 'abc'\} in \[simulation\]: a simulation is a "
-     r"main run"),
-    ("[simulation.compression]\naxial_strain = 0.9\nframe_every = 0.1\n[branches]\nat_strain = [0.9]\n"
-     "conditions = ['free']\nincrement = 0.2\n", r"increment = 0.2 in \[branches\]: from at_strain = 0.9 a branch "
-     r"would end at 1.1; it must end below an axial strain of 1"),
-    ("[branches]\nat_strain = [0.01]\nconditions = ['blocked']\nframe_every = -1.0\n",
-     r"frame_every = -1.0 in \[branch\]: must be > 0 \(from \[branches\]\)"),
+    (
+        "[sweep]\nseeds = [1, 2]\n[grid]\nseed = [3, 4]\n",
+        r"seed = \[3, 4\] in \[grid\]: the seeds are given by "
+        r"\[sweep\] seeds already",
+    ),
+    (
+        "[simulation.branch]\nparent = 'abc'\n",
+        r"branch = \{'parent': 'abc'\} in \[simulation\]: a simulation is a "
+        r"main run",
+    ),
+    (
+        "[simulation.compression]\naxial_strain = 0.9\nframe_every = 0.1\n[branches]\nat_strain = [0.9]\n"
+        "conditions = ['free']\nincrement = 0.2\n",
+        r"increment = 0.2 in \[branches\]: from at_strain = 0.9 a branch "
+        r"would end at 1.1; it must end below an axial strain of 1",
+    ),
+    (
+        "[branches]\nat_strain = [0.01]\nconditions = ['blocked']\nframe_every = -1.0\n",
+        r"frame_every = -1.0 in \[branch\]: must be > 0 \(from \[branches\]\)",
+    ),
     ("[report]\nitems = ['nosuchitem']\n", r"items = 'nosuchitem' in \[report\]: not a plugin item or plugin name"),
     # a window the stored frames cannot make (it was rounded to 1 frame) or longer than every run
-    ("[analysis]\nstrain_window = 0.003\n", r"strain_window = 0.003 in \[analysis\]: run [0-9a-f]+ stores a frame "
-     r"every 0.005 of axial strain; the window must be a whole number of them"),
-    ("[analysis]\nstrain_window = 0.5\n", r"strain_window = 0.5 in \[analysis\]: longer than every run \(the longest "
-     r"covers 0.2 of axial strain\)"),
+    (
+        "[analysis]\nstrain_window = 0.003\n",
+        r"strain_window = 0.003 in \[analysis\]: run [0-9a-f]+ stores a frame "
+        r"every 0.005 of axial strain; the window must be a whole number of them",
+    ),
+    (
+        "[analysis]\nstrain_window = 0.5\n",
+        r"strain_window = 0.5 in \[analysis\]: longer than every run \(the longest "
+        r"covers 0.2 of axial strain\)",
+    ),
 ]
 
 
@@ -278,8 +347,12 @@ def test_bad_workflow_exits_2_and_writes_nothing(text, message, tmp_path):
 
     wfp = _wf(tmp_path, text, "bad.toml")
     store = tmp_path / "never.zarr"
-    r = subprocess.run([sys.executable, "-m", "gkin.cli", "sweep", str(wfp), "--store", str(store)],
-                       capture_output=True, text=True, cwd=ROOT)
+    r = subprocess.run(
+        [sys.executable, "-m", "gkin.cli", "sweep", str(wfp), "--store", str(store)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
     lines = [l for l in r.stderr.splitlines() if l.strip()]
     assert r.returncode == 2 and len(lines) == 1 and re.search(message, lines[0]), r.stderr
     assert not store.exists()
@@ -289,16 +362,25 @@ def test_store_path_that_is_a_file_exits_2(tmp_path):
     wfp = _wf(tmp_path)
     f = tmp_path / "afile"
     f.write_text("x")
-    r = subprocess.run([sys.executable, "-m", "gkin.cli", "sweep", str(wfp), "--store", str(f)],
-                       capture_output=True, text=True, cwd=ROOT)
+    r = subprocess.run(
+        [sys.executable, "-m", "gkin.cli", "sweep", str(wfp), "--store", str(f)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
     assert r.returncode == 2 and "is a file" in r.stderr and f.read_text() == "x"
 
 
 def test_dry_run_prints_the_table_and_writes_nothing(tmp_path):
     wfp = _wf(tmp_path)
     store = tmp_path / "dry.zarr"
-    r = subprocess.run([sys.executable, "-m", "gkin.cli", "sweep", str(wfp), "--store", str(store), "--dry-run"],
-                       capture_output=True, text=True, cwd=ROOT, env={**os.environ, "COLUMNS": "200"})
+    r = subprocess.run(
+        [sys.executable, "-m", "gkin.cli", "sweep", str(wfp), "--store", str(store), "--dry-run"],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        env={**os.environ, "COLUMNS": "200"},
+    )
     assert r.returncode == 0
     wf = workflow.load(wfp)
     for spec in wf.runs:
@@ -307,11 +389,13 @@ def test_dry_run_prints_the_table_and_writes_nothing(tmp_path):
 
 
 def test_grid_zip_and_seeds_expand():
-    wf = workflow.from_dict({
-        "sweep": {"replicas": 2},
-        "grid": {"contact.friction": [0.3, 0.5]},
-        "zip": {"sample.n_grains": [200, 400], "compression.velocity": [0.05, 0.02]},
-    })
+    wf = workflow.from_dict(
+        {
+            "sweep": {"replicas": 2},
+            "grid": {"contact.friction": [0.3, 0.5]},
+            "zip": {"sample.n_grains": [200, 400], "compression.velocity": [0.05, 0.02]},
+        }
+    )
     assert len(wf.runs) == 2 * 2 * 2
     combos = {(r.cfg.contact.friction, r.cfg.sample.n_grains, r.cfg.compression.velocity, r.cfg.seed) for r in wf.runs}
     assert (0.5, 400, 0.02, 2) in combos and (0.3, 200, 0.02, 1) not in combos
@@ -324,8 +408,9 @@ def test_replicas_per_simulation_and_their_branches():
     """[[simulation]] replicas = R: seeds seed … seed + R − 1 (replica 0 is the run without
     replicas), branches of every replica; refused beside [sweep] seeds, or not a whole number."""
     sims = [{"name": "a", "seed": 4, "replicas": 3}, {"name": "b", "contact": {"friction": 0.5}}]
-    wf = workflow.from_dict({"simulation": sims,
-                             "branches": {"at_strain": [0.01], "conditions": ["blocked"], "increment": 0.01}})
+    wf = workflow.from_dict(
+        {"simulation": sims, "branches": {"at_strain": [0.01], "conditions": ["blocked"], "increment": 0.01}}
+    )
     a = [r for r in wf.main_runs() if r.varying["simulation"] == "a"]
     assert [r.cfg.seed for r in a] == [4, 5, 6]
     plain = workflow.from_dict({"simulation": [{"name": "a", "seed": 4}, sims[1]]})
@@ -335,7 +420,9 @@ def test_replicas_per_simulation_and_their_branches():
 
     assert len({ensemble_key(r.cfg.physics_dict()) for r in a}) == 1
     assert len({ensemble_key(r.cfg.physics_dict()) for r in wf.branch_runs() if r.varying["simulation"] == "a"}) == 1
-    with pytest.raises(ConfigError, match=r"replicas = 3 in \[\[simulation\]\] 'a': the seeds are given by \[sweep\] seeds"):
+    with pytest.raises(
+        ConfigError, match=r"replicas = 3 in \[\[simulation\]\] 'a': the seeds are given by \[sweep\] seeds"
+    ):
         workflow.from_dict({"sweep": {"seeds": [1, 2]}, "simulation": sims})
     for bad in (0, 2.5, True, "3"):
         with pytest.raises(ConfigError, match=r"replicas = .* must be a whole number of replicas >= 1"):
@@ -343,8 +430,17 @@ def test_replicas_per_simulation_and_their_branches():
 
 
 def test_shipped_workflows_expand():
-    for name in ("quick", "neighbours", "rotation", "tab2_ensemble", "tab2_ensemble_polygons", "tab2_ensemble_disks",
-                 "quasistatic", "rotation_replicas", "rotation_ensemble"):
+    for name in (
+        "quick",
+        "neighbours",
+        "rotation",
+        "tab2_ensemble",
+        "tab2_ensemble_polygons",
+        "tab2_ensemble_disks",
+        "quasistatic",
+        "rotation_replicas",
+        "rotation_ensemble",
+    ):
         wf = workflow.load(ROOT / "workflows" / f"{name}.toml")
         assert wf.runs
     rot = workflow.load(ROOT / "workflows" / "rotation.toml")
@@ -362,8 +458,9 @@ def test_shipped_workflows_expand():
     assert {r.parent for r in rot.branch_runs()} == {r.run_id for r in rot.main_runs() if r.cfg.engine == "dem"}
     # the ensemble: seeds 1-5 of the disk and polygon tests, its seed 1 the main job's very runs
     ens = workflow.load(ROOT / "workflows" / "tab2_ensemble.toml")
-    assert sorted((r.cfg.sample.shape, r.cfg.seed) for r in ens.main_runs()) == \
-        [(shape, seed) for shape in ("disk", "polygon") for seed in range(1, 6)]
+    assert sorted((r.cfg.sample.shape, r.cfg.seed) for r in ens.main_runs()) == [
+        (shape, seed) for shape in ("disk", "polygon") for seed in range(1, 6)
+    ]
     ens_ids = {r.run_id for r in ens.main_runs()}
     assert {main[n].run_id() for n in ("tab2-cd-disks", "tab2-cd-polygons")} <= ens_ids
     # more polygon tests, seeds 6-25, into the same store
@@ -373,18 +470,27 @@ def test_shipped_workflows_expand():
     # and five more disk tests, seeds 6-10
     disks = workflow.load(ROOT / "workflows" / "tab2_ensemble_disks.toml")
     assert sorted((r.cfg.sample.shape, r.cfg.seed) for r in disks.main_runs()) == [("disk", s) for s in range(6, 11)]
-    assert disks.store == ens.store and not ({r.run_id for r in disks.main_runs()} & (ens_ids | {r.run_id for r in more.main_runs()}))
+    assert disks.store == ens.store and not (
+        {r.run_id for r in disks.main_runs()} & (ens_ids | {r.run_id for r in more.main_runs()})
+    )
 
 
 ONE_RUN = TINY.replace("seeds = [1, 2, 3]", "seeds = [1]").replace(
-    '[branches]\nat_strain = [0.005]\nconditions = ["blocked"]\nincrement = 0.005\n', "")
+    '[branches]\nat_strain = [0.005]\nconditions = ["blocked"]\nincrement = 0.005\n', ""
+)
 
 
 def test_analysis_checked_before_computing_in_dry_run_too(tmp_path):
-    wfp = _wf(tmp_path, TINY.replace('plugins = ["gkin.analysis.state", "gkin.analysis.statistics"]',
-                                     "plugins = ['nonexistent']"))
-    r = subprocess.run([sys.executable, "-m", "gkin.cli", "sweep", str(wfp), "--store", str(tmp_path / "s.zarr"),
-                        "--dry-run"], capture_output=True, text=True, cwd=ROOT)
+    wfp = _wf(
+        tmp_path,
+        TINY.replace('plugins = ["gkin.analysis.state", "gkin.analysis.statistics"]', "plugins = ['nonexistent']"),
+    )
+    r = subprocess.run(
+        [sys.executable, "-m", "gkin.cli", "sweep", str(wfp), "--store", str(tmp_path / "s.zarr"), "--dry-run"],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
     assert r.returncode == 2 and "nonexistent" in r.stderr and len(r.stderr.strip().splitlines()) == 1
 
 
@@ -400,7 +506,8 @@ def test_killed_between_completion_and_analyses_the_next_sweep_finishes_them(clu
 
     cl, _ = cluster
     text = TINY.replace("seeds = [1, 2, 3]", "seeds = [1, 2]").replace(
-        '[branches]\nat_strain = [0.005]\nconditions = ["blocked"]\nincrement = 0.005\n', "")
+        '[branches]\nat_strain = [0.005]\nconditions = ["blocked"]\nincrement = 0.005\n', ""
+    )
     wf = workflow.load(_wf(tmp_path, text))
     store = tmp_path / "s.zarr"
     assert not run_sweep(wf, str(store), scheduler=cl.scheduler_address, progress=False).failed
@@ -424,8 +531,12 @@ def test_a_second_writer_is_refused_in_one_line_and_writes_nothing(tmp_path):
     wfp = _wf(tmp_path, ONE_RUN)
     store = tmp_path / "s.zarr"
     with held(str(store), "a test"):
-        r = subprocess.run([sys.executable, "-m", "gkin.cli", "sweep", str(wfp), "--store", str(store)],
-                           capture_output=True, text=True, cwd=ROOT)
+        r = subprocess.run(
+            [sys.executable, "-m", "gkin.cli", "sweep", str(wfp), "--store", str(store)],
+            capture_output=True,
+            text=True,
+            cwd=ROOT,
+        )
         lines = [l for l in r.stderr.splitlines() if l.strip()]
         assert r.returncode == 1 and len(lines) == 1 and "in use by a test" in lines[0], r.stderr
         assert not store.exists()
@@ -457,7 +568,9 @@ def test_two_sweeps_at_once_one_refused_and_every_entry_whole(tmp_path):
     wfp = _wf(tmp_path, ONE_RUN)
     store = tmp_path / "s.zarr"
     cmd = [sys.executable, "-m", "gkin.cli", "sweep", str(wfp), "--store", str(store), "--workers", "1", "--quiet"]
-    procs = [subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT) for _ in range(2)]
+    procs = [
+        subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT) for _ in range(2)
+    ]
     outs = [p.communicate(timeout=600) for p in procs]
     codes = sorted(p.returncode for p in procs)
     assert codes == [0, 1], outs
@@ -467,8 +580,12 @@ def test_two_sweeps_at_once_one_refused_and_every_entry_whole(tmp_path):
     assert all(r.complete for r in st.runs()) and len(list(st.runs())) == 1
     two = workflow.load(wfp).analysis.plugins
     assert all(pending(str(store), r.id, plugins=two) == [] for r in st.runs())
-    r = subprocess.run([sys.executable, "-m", "gkin.cli", "report", str(store), "--out", str(tmp_path / "rep"), "--quiet"],
-                       capture_output=True, text=True, cwd=ROOT)
+    r = subprocess.run(
+        [sys.executable, "-m", "gkin.cli", "report", str(store), "--out", str(tmp_path / "rep"), "--quiet"],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
     assert r.returncode == 0, r.stderr
 
 

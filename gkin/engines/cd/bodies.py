@@ -9,10 +9,10 @@ walls closing at one strain rate). Body b = N + k is wall k (:mod:`gkin.engines.
 import numpy as np
 import taichi as ti
 
-from gkin.engines.shared import walls
-from gkin.engines.cd.parameters import IST, PRM
-from gkin.engines.shared.engine import BLOCKED, FREE, inverse
 from gkin.engines.cd.narrowphase import edge_normal
+from gkin.engines.cd.parameters import IST, PRM
+from gkin.engines.shared import walls
+from gkin.engines.shared.engine import BLOCKED, FREE, inverse
 from gkin.engines.shared.walls import BOTTOM, FIXED, LEFT, RIGHT, SERVO, TOP, VELOCITY
 
 
@@ -54,7 +54,6 @@ class Bodies:
         self._dt = 0.0
         self._released = False
         self._blocked = False
-
 
     def set_walls(self, *, mass: float, mu: float = 0.0, thickness: float = 1.0, max_speed: float = 1e30) -> None:
         """Mass of a pressure-controlled wall, grain–wall friction, thickness, and the largest
@@ -99,7 +98,7 @@ class Bodies:
         """Inward speeds of the four walls (a restart: pressure-controlled walls move on)."""
         v = self.v.to_numpy()
         nrm = walls.normals()
-        v[self.n:] = np.asarray(speeds, dtype=np.float64)[:, None] * nrm
+        v[self.n :] = np.asarray(speeds, dtype=np.float64)[:, None] * nrm
         self.v.from_numpy(v)
 
     def set_condition(self, condition: str) -> int:
@@ -129,8 +128,7 @@ class Bodies:
     def shortened(self, k: ti.template()):
         """The box length wall k shortens when it moves in (W for the lateral walls, H otherwise)."""
         n = self.n
-        return walls.shortened(k, self.x[n + LEFT][0], self.x[n + RIGHT][0], self.x[n + BOTTOM][1],
-                               self.x[n + TOP][1])
+        return walls.shortened(k, self.x[n + LEFT][0], self.x[n + RIGHT][0], self.x[n + BOTTOM][1], self.x[n + TOP][1])
 
     @ti.func
     def isotropic_rate(self):
@@ -205,15 +203,19 @@ class Bodies:
         }
 
     def wall_positions(self) -> np.ndarray:
-        xw = self.x.to_numpy()[self.n:]
+        xw = self.x.to_numpy()[self.n :]
         return np.array([xw[LEFT, 0], xw[RIGHT, 0], xw[BOTTOM, 1], xw[TOP, 1]])
 
     def wall_state(self) -> dict:
         """Wall positions, inward speeds, and the normal force of the grains on each wall: the
         mean over the last advance's averaging window (``average_steps``)."""
-        vw = self.v.to_numpy()[self.n:]
+        vw = self.v.to_numpy()[self.n :]
         nrm = walls.normals()
         count = int(self.ist[IST.AVG_COUNT])
         force = self.force_sum.to_numpy() / count if count else self.force.to_numpy()
-        return {"pos": self.wall_positions(), "speed": (vw * nrm).sum(axis=1),
-                "force": force, "n_contacts": self.n_wall_contacts.to_numpy()}
+        return {
+            "pos": self.wall_positions(),
+            "speed": (vw * nrm).sum(axis=1),
+            "force": force,
+            "n_contacts": self.n_wall_contacts.to_numpy(),
+        }

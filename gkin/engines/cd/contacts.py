@@ -8,8 +8,8 @@ frame touch (and are bonded), their impulses as the next step's warm start.
 import numpy as np
 import taichi as ti
 
-from gkin.engines.shared.broadphase import ACTIVE, BONDED, N_PAIRS, SLIDING
 from gkin.engines.cd.parameters import IST, WALL_SLOTS, decode_slot
+from gkin.engines.shared.broadphase import ACTIVE, BONDED, N_PAIRS, SLIDING
 from gkin.engines.shared.engine import EngineError
 
 
@@ -32,13 +32,23 @@ class ContactRecord:
             self.v_win[b] = self.v[b]
         self.ist[IST.AVG_COUNT] = 0
 
-
     @ti.kernel
-    def _extract(self, a: ti.types.ndarray(), b: ti.types.ndarray(), src: ti.types.ndarray(),
-                 point: ti.types.ndarray(), normal: ti.types.ndarray(), rn: ti.types.ndarray(),
-                 rt: ti.types.ndarray(), flags: ti.types.ndarray(), gap: ti.types.ndarray(),
-                 mean_rn: ti.types.ndarray(), mean_rt: ti.types.ndarray(),
-                 pair_rn: ti.types.ndarray(), pair_rt: ti.types.ndarray()):
+    def _extract(
+        self,
+        a: ti.types.ndarray(),
+        b: ti.types.ndarray(),
+        src: ti.types.ndarray(),
+        point: ti.types.ndarray(),
+        normal: ti.types.ndarray(),
+        rn: ti.types.ndarray(),
+        rt: ti.types.ndarray(),
+        flags: ti.types.ndarray(),
+        gap: ti.types.ndarray(),
+        mean_rn: ti.types.ndarray(),
+        mean_rt: ti.types.ndarray(),
+        pair_rn: ti.types.ndarray(),
+        pair_rt: ti.types.ndarray(),
+    ):
         count = self.ist[IST.AVG_COUNT]
         for c in range(ti.cast(self.ist[IST.NC], ti.i32)):
             a[c], b[c], src[c] = self.c_a[c], self.c_b[c], self.c_src[c]
@@ -70,10 +80,21 @@ class ContactRecord:
         so that no pair's force is lost when its point count changed in the window), flags, gap
         (at the middle configuration of the last step)."""
         m = int(self.ist[IST.NC])
-        out = {"a": np.zeros(m, np.int32), "b": np.zeros(m, np.int32), "src": np.zeros(m, np.int32),
-               "point": np.zeros((m, 2)), "normal": np.zeros((m, 2)), "rn": np.zeros(m),
-               "rt": np.zeros(m), "flags": np.zeros(m, np.int32), "gap": np.zeros(m),
-               "mean_rn": np.zeros(m), "mean_rt": np.zeros(m), "pair_rn": np.zeros(m), "pair_rt": np.zeros(m)}
+        out = {
+            "a": np.zeros(m, np.int32),
+            "b": np.zeros(m, np.int32),
+            "src": np.zeros(m, np.int32),
+            "point": np.zeros((m, 2)),
+            "normal": np.zeros((m, 2)),
+            "rn": np.zeros(m),
+            "rt": np.zeros(m),
+            "flags": np.zeros(m, np.int32),
+            "gap": np.zeros(m),
+            "mean_rn": np.zeros(m),
+            "mean_rt": np.zeros(m),
+            "pair_rn": np.zeros(m),
+            "pair_rt": np.zeros(m),
+        }
         if m:
             self._extract(*out.values())
             # a pair (or grain and wall) with one point at the last step carries the window's
@@ -97,9 +118,15 @@ class ContactRecord:
         order = np.lexsort((c["src"], c["b"], c["a"]))
         c = {k: v[order] for k, v in c.items()}
         h = self.dt
-        return {"pair": np.column_stack([c["a"], c["b"]]).astype(np.int32), "point": c["point"],
-                "normal": c["normal"], "fn": c["mean_rn"] / h, "ft": c["mean_rt"] / h,
-                "slipping": (c["flags"] & SLIDING) != 0, "bonded": (c["flags"] & BONDED) != 0}
+        return {
+            "pair": np.column_stack([c["a"], c["b"]]).astype(np.int32),
+            "point": c["point"],
+            "normal": c["normal"],
+            "fn": c["mean_rn"] / h,
+            "ft": c["mean_rt"] / h,
+            "slipping": (c["flags"] & SLIDING) != 0,
+            "bonded": (c["flags"] & BONDED) != 0,
+        }
 
     def wall_contacts(self) -> dict:
         """Grain–wall contacts carrying force: grain, wall, point, normal (into the sample), f_n,
@@ -109,9 +136,14 @@ class ContactRecord:
         c = {k: v[w] for k, v in c.items()}
         order = np.lexsort((-c["src"], c["a"]))
         c = {k: v[order] for k, v in c.items()}
-        return {"grain": c["a"].astype(np.int32), "wall": (c["b"] - self.n).astype(np.int8),
-                "point": c["point"], "normal": c["normal"], "fn": c["mean_rn"] / self.dt,
-                "ft": c["mean_rt"] / self.dt}
+        return {
+            "grain": c["a"].astype(np.int32),
+            "wall": (c["b"] - self.n).astype(np.int8),
+            "point": c["point"],
+            "normal": c["normal"],
+            "fn": c["mean_rn"] / self.dt,
+            "ft": c["mean_rt"] / self.dt,
+        }
 
     @ti.kernel
     def _bond_contacts(self) -> ti.i32:
@@ -124,8 +156,14 @@ class ContactRecord:
         return cnt
 
     @ti.kernel
-    def _set_history(self, pair: ti.types.ndarray(), rn: ti.types.ndarray(), rt: ti.types.ndarray(),
-                     bonded: ti.types.ndarray(), m: ti.i32) -> ti.i32:
+    def _set_history(
+        self,
+        pair: ti.types.ndarray(),
+        rn: ti.types.ndarray(),
+        rt: ti.types.ndarray(),
+        bonded: ti.types.ndarray(),
+        m: ti.i32,
+    ) -> ti.i32:
         missing = 0
         ti.loop_config(serialize=True)
         for q in range(m):
@@ -155,9 +193,13 @@ class ContactRecord:
         m = len(pair)
         if m:
             h = self.dt
-            missing = self._set_history(pair, np.ascontiguousarray(fn, dtype=np.float64) * h,
-                                        np.ascontiguousarray(ft, dtype=np.float64) * h,
-                                        np.ascontiguousarray(bonded, dtype=np.int32), m)
+            missing = self._set_history(
+                pair,
+                np.ascontiguousarray(fn, dtype=np.float64) * h,
+                np.ascontiguousarray(ft, dtype=np.float64) * h,
+                np.ascontiguousarray(bonded, dtype=np.int32),
+                m,
+            )
             if missing:
                 raise EngineError(f"{missing} stored contacts are not neighbours in this configuration")
 

@@ -11,10 +11,20 @@ W_αα and its Signorini bound u_min computed once (:mod:`gkin.engines.cd`, step
 import numpy as np
 import taichi as ti
 
-from gkin.engines.cd.parameters import (ATOMIC, ERR_CONTACTS, ERR_OVERFLOW, IST, PER_THREAD, PRM, SERIAL, WALL_SLOTS,
-                                        encode_slot, encode_wall_slot)
-from gkin.engines.shared.broadphase import BONDED
 from gkin.engines.cd.narrowphase import cross2, disk_disk, polygon_disk, polygon_polygon
+from gkin.engines.cd.parameters import (
+    ATOMIC,
+    ERR_CONTACTS,
+    ERR_OVERFLOW,
+    IST,
+    PER_THREAD,
+    PRM,
+    SERIAL,
+    WALL_SLOTS,
+    encode_slot,
+    encode_wall_slot,
+)
+from gkin.engines.shared.broadphase import BONDED
 from gkin.engines.shared.walls import wall_normal
 
 
@@ -71,8 +81,11 @@ class Detection:
                 umin = -g / h
             else:
                 # restitution; a fraction β of the interpenetration removed; never deeper than MAX_PEN
-                umin = ti.max(self.prm[PRM.RESTITUTION] * ti.max(-un0, 0.0), -self.prm[PRM.CORRECTION] * g / h,
-                              -(g + self.prm[PRM.MAX_PEN]) / h)
+                umin = ti.max(
+                    self.prm[PRM.RESTITUTION] * ti.max(-un0, 0.0),
+                    -self.prm[PRM.CORRECTION] * g / h,
+                    -(g + self.prm[PRM.MAX_PEN]) / h,
+                )
         self.c_a[c], self.c_b[c], self.c_src[c] = a, b, src
         self.c_flag[c] = bonded
         self.c_n[c], self.c_ca[c], self.c_cb[c], self.c_p[c] = nrm, ti.Vector([an, at]), ti.Vector([bn, bt]), p
@@ -200,8 +213,7 @@ class Detection:
                     if s == 1:
                         p, g, rn, rt = p1, g1, old[2], old[3]
                     if g <= alert:
-                        self.add_contact(i, n + kw, nrm, p, g, encode_wall_slot(i, kw, s), rn, rt, mu_w, 0,
-                                         mode, part)
+                        self.add_contact(i, n + kw, nrm, p, g, encode_wall_slot(i, kw, s), rn, rt, mu_w, 0, mode, part)
 
     @ti.func
     def needs_rebuild(self):
@@ -258,5 +270,9 @@ class Detection:
         out = np.zeros(9)
         self._probe(i, j, out)
         cnt = int(out[0])
-        return {"points": cnt, "normal": out[1:3], "gap": out[3:3 + max(cnt, 1)][:cnt],
-                "point": np.array([out[5:7], out[7:9]])[:cnt]}
+        return {
+            "points": cnt,
+            "normal": out[1:3],
+            "gap": out[3 : 3 + max(cnt, 1)][:cnt],
+            "point": np.array([out[5:7], out[7:9]])[:cnt],
+        }

@@ -25,9 +25,19 @@ from gkin.engines.cd.parameters import ALTERNATING, BACKWARD, DIAG, IST, PRM, SH
 class NLGS:
     """Mixin of :class:`gkin.engines.cd.ContactDynamics`: the local solver and the sweeps."""
 
-    def set_solver(self, *, dt: float, theta: float = 0.5, restitution: float = 0.0, alert: float,
-                   tolerance: float = 1e-4, max_iterations: int = 1000, check_every: int = 10,
-                   order: str = "forward", average_steps: int = 1) -> None:
+    def set_solver(
+        self,
+        *,
+        dt: float,
+        theta: float = 0.5,
+        restitution: float = 0.0,
+        alert: float,
+        tolerance: float = 1e-4,
+        max_iterations: int = 1000,
+        check_every: int = 10,
+        order: str = "forward",
+        average_steps: int = 1,
+    ) -> None:
         """``average_steps`` K: the wall forces and contact forces reported after an advance are the
         means over its last K steps (1: the last step's impulses over h)."""
         self.dt = dt
@@ -40,12 +50,10 @@ class NLGS:
             raise ValueError(f"sweep order {order!r}: must be one of {', '.join(SWEEP_ORDERS)}")
         self.ist[IST.ORDER] = SWEEP_ORDERS.index(order)
 
-
     def set_tolerance(self, tolerance: float, max_iterations: int | None = None) -> None:
         self.prm[PRM.TOL] = tolerance
         if max_iterations is not None:
             self.ist[IST.MAXIT] = int(max_iterations)
-
 
     @ti.func
     def local_solve(self, c):

@@ -50,8 +50,7 @@ Kernels (:meth:`gkin.engines.cd.ContactDynamics.kernel_for`):
 
 import taichi as ti
 
-from gkin.engines.cd.parameters import (ALTERNATING, ATOMIC, BACKWARD, DIAG, ERR_THREADS, IST, PER_THREAD, PRM,
-                                        SHUFFLED)
+from gkin.engines.cd.parameters import ALTERNATING, ATOMIC, BACKWARD, DIAG, ERR_THREADS, IST, PER_THREAD, PRM, SHUFFLED
 from gkin.engines.shared.scan import blocks, prefix_sum
 from gkin.engines.shared.spin import PERSISTENT_CHUNKS, spin_barrier
 
@@ -141,8 +140,9 @@ class ParallelNLGS:
         sd, sr = 0.0, 0.0
         if full:  # only full sweeps are checked: the sweeps between do not sum (as in nlgs.py)
             for s in range(na):
-                d2, r2 = self.local_solve(self.c_order[base + self.sweep_position(s, na, stride, backward,
-                                                                                   order == SHUFFLED)])
+                d2, r2 = self.local_solve(
+                    self.c_order[base + self.sweep_position(s, na, stride, backward, order == SHUFFLED)]
+                )
                 sd += d2
                 sr += r2
         else:
@@ -288,7 +288,7 @@ class ParallelNLGS:
                 off += self.region_count[q]
             m += self.region_count[q]
         for q in ti.static(range(1, self.parts)):  # one thread at a time: a region moves down, never onto
-            if p == q:                    # one not yet moved
+            if p == q:  # one not yet moved
                 for k in range(self.region_count[p]):
                     self.move_contact(off + k, p * self.region_cap + k)
             gen = self.barrier(gen)
@@ -490,13 +490,18 @@ class ParallelNLGS:
         for q in range(self.max_lanes + 1):
             self.lane_fill[q] = 0
         for c in range(ti.cast(self.ist[IST.NC], ti.i32)):
-            lane = self.contact_lane(c, ti.cast(self.ist[IST.NX], ti.i32),
-                                     ti.cast(self.ist[IST.NX] * self.ist[IST.NY], ti.i32))
+            lane = self.contact_lane(
+                c, ti.cast(self.ist[IST.NX], ti.i32), ti.cast(self.ist[IST.NX] * self.ist[IST.NY], ti.i32)
+            )
             self.c_lane[c] = lane
             ti.atomic_add(self.lane_fill[lane], 1)
         # the lanes' starts (the serial lane's last): a blocked prefix sum, then the fill cursors
-        prefix_sum(self.lane_fill, self.lane_start, ti.cast(self.ist[IST.NX] * self.ist[IST.NY], ti.i32) + 1,
-                   self.lane_block_sum)
+        prefix_sum(
+            self.lane_fill,
+            self.lane_start,
+            ti.cast(self.ist[IST.NX] * self.ist[IST.NY], ti.i32) + 1,
+            self.lane_block_sum,
+        )
         for q in range(ti.cast(self.ist[IST.NX] * self.ist[IST.NY], ti.i32) + 1):
             self.lane_fill[q] = self.lane_start[q]
         for c in range(ti.cast(self.ist[IST.NC], ti.i32)):

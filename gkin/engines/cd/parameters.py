@@ -14,11 +14,45 @@ SWEEP_ORDERS = ("forward", "backward", "alternating", "shuffled")
 FORWARD, BACKWARD, ALTERNATING, SHUFFLED = (SWEEP_ORDERS.index(o) for o in SWEEP_ORDERS)
 
 # float parameters
-PRM = Slots("DT", "THETA", "GX", "GY", "MU", "MU_W", "RESTITUTION", "ALERT", "TOL", "THICK", "UMAX",
-            "SCALE", "GROW", "CORRECTION", "ERATE", "OUTWARD", "P_ISO", "MAX_PEN", "REACH")
+PRM = Slots(
+    "DT",
+    "THETA",
+    "GX",
+    "GY",
+    "MU",
+    "MU_W",
+    "RESTITUTION",
+    "ALERT",
+    "TOL",
+    "THICK",
+    "UMAX",
+    "SCALE",
+    "GROW",
+    "CORRECTION",
+    "ERATE",
+    "OUTWARD",
+    "P_ISO",
+    "MAX_PEN",
+    "REACH",
+)
 # integer state
-IST = Slots("CONDITION", "REBUILD", "ERROR", "STEP", "NC", "ITER", "ORDER", "MAXIT", "CHECK", "AVG_COUNT",
-            "N_ACTIVE", "GO", "NX", "NY", "DONE")
+IST = Slots(
+    "CONDITION",
+    "REBUILD",
+    "ERROR",
+    "STEP",
+    "NC",
+    "ITER",
+    "ORDER",
+    "MAXIT",
+    "CHECK",
+    "AVG_COUNT",
+    "N_ACTIVE",
+    "GO",
+    "NX",
+    "NY",
+    "DONE",
+)
 # diagnostics: last step (residual, iterations) and sums over the steps of a chunk
 DIAG = Slots("UNBAL", "SUMFN", "NCONTACT", "KE", "SLIDING", "RES", "ITSUM", "STEPS", "UNCONV")
 

@@ -8,14 +8,25 @@ The method and its assumptions are stated in :mod:`gkin.engines.cd`; the rooms i
 import numpy as np
 import taichi as ti
 
-from gkin.engines.shared.broadphase import ACTIVE, BONDED, REBUILDS, SLIDING, NeighbourList
 from gkin.engines.cd.bodies import Bodies
 from gkin.engines.cd.contacts import ContactRecord
 from gkin.engines.cd.detection import Detection
 from gkin.engines.cd.nlgs import NLGS
 from gkin.engines.cd.parallel import ParallelNLGS
-from gkin.engines.cd.parameters import (ATOMIC, DIAG, ERR_CONTACTS, ERR_OVERFLOW, ERR_THREADS, IST, PER_THREAD, PRM,
-                                        SERIAL, WALL_SLOTS, decode_slot)
+from gkin.engines.cd.parameters import (
+    ATOMIC,
+    DIAG,
+    ERR_CONTACTS,
+    ERR_OVERFLOW,
+    ERR_THREADS,
+    IST,
+    PER_THREAD,
+    PRM,
+    SERIAL,
+    WALL_SLOTS,
+    decode_slot,
+)
+from gkin.engines.shared.broadphase import ACTIVE, BONDED, REBUILDS, SLIDING, NeighbourList
 from gkin.engines.shared.engine import EngineBase, EngineError, unbalanced_ratio
 from gkin.engines.shared.walls import FIXED, ISOTROPIC, SERVO, VELOCITY, wall_normal
 
@@ -75,12 +86,12 @@ class ContactDynamics(Bodies, Detection, NLGS, ParallelNLGS, ContactRecord, Engi
         self.force = ti.field(float)
         self.force_sum = ti.field(float)  # Σ over the averaging window of the wall's force
         self.n_wall_contacts = ti.field(ti.i32)
-        fb.dense(ti.i, 4).place(self.mode, self.target, self.set_speed, self.force, self.force_sum,
-                                self.n_wall_contacts)
+        fb.dense(ti.i, 4).place(
+            self.mode, self.target, self.set_speed, self.force, self.force_sum, self.n_wall_contacts
+        )
         # neighbour list: pairs whose circumscribed circles are within alert + skin
         # per pair: (r_n, r_t) of point slots 0 and 1 (warm start), then their sums over the window
-        self.nl = NeighbourList(n, r_lo, r_hi, alert + skin, region, fb, history=8,
-                                parallel=self.kernel == "colours")
+        self.nl = NeighbourList(n, r_lo, r_hi, alert + skin, region, fb, history=8, parallel=self.kernel == "colours")
         self.skin = float(skin)
         # contacts of the current step
         self.cap = 6 * n + 8 * 4 + 64
@@ -103,8 +114,22 @@ class ContactDynamics(Bodies, Detection, NLGS, ParallelNLGS, ContactRecord, Engi
         self.c_rn = ti.field(float)
         self.c_rt = ti.field(float)
         self.c_flag = ti.field(ti.i32)
-        fb.dense(ti.i, cap).place(self.c_a, self.c_b, self.c_n, self.c_ca, self.c_cb, self.c_umin, self.c_mu,
-                                  self.c_wnn, self.c_wnt, self.c_wtt, self.c_idet, self.c_rn, self.c_rt, self.c_flag)
+        fb.dense(ti.i, cap).place(
+            self.c_a,
+            self.c_b,
+            self.c_n,
+            self.c_ca,
+            self.c_cb,
+            self.c_umin,
+            self.c_mu,
+            self.c_wnn,
+            self.c_wnt,
+            self.c_wtt,
+            self.c_idet,
+            self.c_rn,
+            self.c_rt,
+            self.c_flag,
+        )
         self.c_src = ti.field(ti.i32)
         self.c_p = ti.Vector.field(2, float)
         self.c_g = ti.field(float)
@@ -139,12 +164,21 @@ class ContactDynamics(Bodies, Detection, NLGS, ParallelNLGS, ContactRecord, Engi
 
     @classmethod
     def shape_key(cls, grains, region, skin, alert, r_bounds=None, vmax=None, threads: int = 1) -> tuple:
-        return (grains.n, cls._vmax(grains, vmax), *cls._bounds(grains.radius, r_bounds), float(skin),
-                float(alert), tuple(map(float, region)), int(threads), cls.kernel_for(grains.n, int(threads)))
+        return (
+            grains.n,
+            cls._vmax(grains, vmax),
+            *cls._bounds(grains.radius, r_bounds),
+            float(skin),
+            float(alert),
+            tuple(map(float, region)),
+            int(threads),
+            cls.kernel_for(grains.n, int(threads)),
+        )
 
     @classmethod
-    def create(cls, grains, *, region, skin: float, alert: float, r_bounds=None, vmax=None,
-               threads: int = 1) -> "ContactDynamics":
+    def create(
+        cls, grains, *, region, skin: float, alert: float, r_bounds=None, vmax=None, threads: int = 1
+    ) -> "ContactDynamics":
         """A system for these grains; ``r_bounds`` (radius range) and ``vmax`` (most vertices)
         fix the compile-time shape, so systems of other grains with the same bounds share it;
         ``threads``: the CPU threads Taichi was given (the kernel, :meth:`kernel_for`)."""
@@ -164,14 +198,33 @@ class ContactDynamics(Bodies, Detection, NLGS, ParallelNLGS, ContactRecord, Engi
         d_mean = 0.5 * (s.d_min + s.d_max)
         alert = c.alert * d_mean
         vmax = 1 if s.shape == "disk" else s.max_vertices
-        sys = cls.create(grains, region=region, skin=cfg.time.skin * d_mean, alert=alert,
-                         r_bounds=(0.25 * s.d_min, 0.75 * s.d_max), vmax=vmax, threads=cfg.backend.threads)
-        sys.set_solver(dt=c.dt, theta=c.theta, restitution=c.restitution, alert=alert,
-                       tolerance=c.tolerance, max_iterations=c.max_iterations, check_every=c.check_every,
-                       order=c.sweep_order, average_steps=c.average_steps)
+        sys = cls.create(
+            grains,
+            region=region,
+            skin=cfg.time.skin * d_mean,
+            alert=alert,
+            r_bounds=(0.25 * s.d_min, 0.75 * s.d_max),
+            vmax=vmax,
+            threads=cfg.backend.threads,
+        )
+        sys.set_solver(
+            dt=c.dt,
+            theta=c.theta,
+            restitution=c.restitution,
+            alert=alert,
+            tolerance=c.tolerance,
+            max_iterations=c.max_iterations,
+            check_every=c.check_every,
+            order=c.sweep_order,
+            average_steps=c.average_steps,
+        )
         sys.set_friction(cfg.contact.friction)
-        sys.set_walls(mass=c.wall_mass * float(np.sum(grains.mass)), mu=cfg.contact.wall_friction,
-                      thickness=s.thickness, max_speed=cfg.consolidation.max_wall_speed)
+        sys.set_walls(
+            mass=c.wall_mass * float(np.sum(grains.mass)),
+            mu=cfg.contact.wall_friction,
+            thickness=s.thickness,
+            max_speed=cfg.consolidation.max_wall_speed,
+        )
         sys.set_gravity((0.0, 0.0))
         return sys
 
@@ -381,8 +434,7 @@ class ContactDynamics(Bodies, Detection, NLGS, ParallelNLGS, ContactRecord, Engi
                 self.n_wall_contacts[kw] = self.n_wall_contacts[kw] + cnt
         if self.c_flag[c] != BONDED:
             self.c_flag[c] = 0
-            if rn > 0.0 and ti.abs(rt) >= self.c_mu[c] * rn * (1.0 - 1e-9) and \
-                    ti.abs(self.slip(c)) > slip_min:
+            if rn > 0.0 and ti.abs(rt) >= self.c_mu[c] * rn * (1.0 - 1e-9) and ti.abs(self.slip(c)) > slip_min:
                 self.c_flag[c] = SLIDING
         if diag and rn > 0.0:
             self.add_diag(DIAG.SUMFN, rn / h, mode, p)
@@ -465,8 +517,10 @@ class ContactDynamics(Bodies, Detection, NLGS, ParallelNLGS, ContactRecord, Engi
         if e == ERR_CONTACTS:
             raise EngineError(f"more than {self.cap} contacts in one step")
         if e == ERR_THREADS:
-            raise EngineError(f"the {self.parts} solver threads did not meet at a barrier (Taichi ran fewer "
-                              "workers than backend.threads?)")
+            raise EngineError(
+                f"the {self.parts} solver threads did not meet at a barrier (Taichi ran fewer "
+                "workers than backend.threads?)"
+            )
 
     def advance(self, nsteps: int, diagnostics: bool = True) -> dict:
         """Run ``nsteps`` steps; contact statistics from the last one, solver sums over all."""
@@ -475,8 +529,9 @@ class ContactDynamics(Bodies, Detection, NLGS, ParallelNLGS, ContactRecord, Engi
         left = nsteps
         window = min(self.average_steps, nsteps)
         self.ist[IST.AVG_COUNT] = 0
-        advance = {"serial": self._advance_serial, "threads": self._advance_threads,
-                   "colours": self._advance_colours}[self.kernel]
+        advance = {"serial": self._advance_serial, "threads": self._advance_threads, "colours": self._advance_colours}[
+            self.kernel
+        ]
         while left > 0:
             left -= int(advance(left, int(diagnostics), window))
             self._check()

@@ -49,18 +49,17 @@ arithmetic is IEEE (:mod:`gkin.engines.shared.backend` turns Taichi's fast math 
 product is rounded as written, in the order written.
 """
 
-
 import numpy as np
 import taichi as ti
 
+from gkin.core.timestep import contact_stiffness, time_step
+from gkin.engines.dem.walls import PRM as WALL_PRM
+from gkin.engines.dem.walls import Walls
 from gkin.engines.shared import walls as walls_mod
 from gkin.engines.shared.broadphase import ACTIVE, BONDED, OVERFLOW, REBUILDS, SLIDING, NeighbourList
 from gkin.engines.shared.engine import BLOCKED, FREE, EngineBase, EngineError, inverse, unbalanced_ratio
 from gkin.engines.shared.slots import Slots
 from gkin.engines.shared.spin import PERSISTENT_CHUNKS, spin_barrier
-from gkin.core.timestep import contact_stiffness, time_step
-from gkin.engines.dem.walls import PRM as WALL_PRM
-from gkin.engines.dem.walls import Walls
 
 # float parameters
 PRM = Slots("DT", "KN", "KS", "MU", "ALPHA", "BETA_N", "BETA_S", "GX", "GY", "SCALE", "GROW")
@@ -114,14 +113,23 @@ class DEM(EngineBase):
         self.inv_mass = ti.field(float)
         self.inv_inertia = ti.field(float)
         self.radius0 = ti.field(float)  # full-size radii (radius = scale · radius0 while growing)
-        fb.dense(ti.i, n).place(self.w, self.theta, self.tq, self.radius, self.inv_mass, self.inv_inertia,
-                                self.radius0)
+        fb.dense(ti.i, n).place(self.w, self.theta, self.tq, self.radius, self.inv_mass, self.inv_inertia, self.radius0)
         self.prm = PRM.field(float, fb)
         self.ist = IST.field(ti.i64, fb)
         self.diag = DIAG.field(float, fb)
         buffered = self.kernel != "serial"
-        self.nl = NeighbourList(n, r_lo, r_hi, skin, region, fb, sort=True, reverse=buffered,
-                                owners=self.kernel != "parallel", parallel=self.kernel == "parallel")
+        self.nl = NeighbourList(
+            n,
+            r_lo,
+            r_hi,
+            skin,
+            region,
+            fb,
+            sort=True,
+            reverse=buffered,
+            owners=self.kernel != "parallel",
+            parallel=self.kernel == "parallel",
+        )
         if buffered:  # a pair's force on its first grain, gathered by the second
             self.pair_f = ti.Vector.field(2, float)
             self.pair_fs = ti.field(float)
@@ -130,8 +138,9 @@ class DEM(EngineBase):
             self.blk_f = ti.Vector.field(2, float)  # a block's grains' force, moment, Σ|f_n|, counts
             self.blk_m, self.blk_sfn = ti.field(float), ti.field(float)
             self.blk_nc, self.blk_nsl = ti.field(ti.i32), ti.field(ti.i32)
-            fb.dense(ti.ij, (self.parts, PASS_BLOCK)).place(self.blk_f, self.blk_m, self.blk_sfn, self.blk_nc,
-                                                            self.blk_nsl)
+            fb.dense(ti.ij, (self.parts, PASS_BLOCK)).place(
+                self.blk_f, self.blk_m, self.blk_sfn, self.blk_nc, self.blk_nsl
+            )
         if self.kernel == "slabs":
             self.boundary = ti.field(ti.i32)  # 1: some pair (i, j) has i in another slab than j
             self.boundary_list = ti.field(ti.i32)
@@ -164,8 +173,14 @@ class DEM(EngineBase):
     @classmethod
     def shape_key(cls, radius, region, skin, threads, r_bounds=None) -> tuple:
         r = np.asarray(radius, dtype=np.float64)
-        return (len(r), *cls._bounds(r, r_bounds), float(skin), tuple(map(float, region)), int(threads),
-                cls.kernel_for(len(r), int(threads)))
+        return (
+            len(r),
+            *cls._bounds(r, r_bounds),
+            float(skin),
+            tuple(map(float, region)),
+            int(threads),
+            cls.kernel_for(len(r), int(threads)),
+        )
 
     @classmethod
     def create(cls, radius, mass, inertia, *, region, skin: float, threads: int = 1, r_bounds=None) -> "DEM":
@@ -184,14 +199,33 @@ class DEM(EngineBase):
         list sized by the configured size range, so runs of one configuration share kernels."""
         s, c = cfg.sample, cfg.contact
         d_mean = 0.5 * (s.d_min + s.d_max)
-        sys = cls.create(grains.radius, grains.mass, grains.inertia, region=region, skin=cfg.time.skin * d_mean,
-                         threads=cfg.backend.threads, r_bounds=(0.5 * s.d_min, 0.5 * s.d_max))
+        sys = cls.create(
+            grains.radius,
+            grains.mass,
+            grains.inertia,
+            region=region,
+            skin=cfg.time.skin * d_mean,
+            threads=cfg.backend.threads,
+            r_bounds=(0.5 * s.d_min, 0.5 * s.d_max),
+        )
         sys.dt = cls.time_step(cfg)
         k = contact_stiffness(c)
-        sys.set_contact(kn=k.kn, ks=k.ks, mu=c.friction, local_damping=c.local_damping,
-                        normal_damping=c.normal_damping, shear_damping=c.shear_damping)
-        sys.set_walls(kn=k.wall_kn, ks=k.wall_ks, mu=c.wall_friction, thickness=s.thickness,
-                      servo_alpha=cfg.consolidation.servo_gain, max_speed=cfg.consolidation.max_wall_speed)
+        sys.set_contact(
+            kn=k.kn,
+            ks=k.ks,
+            mu=c.friction,
+            local_damping=c.local_damping,
+            normal_damping=c.normal_damping,
+            shear_damping=c.shear_damping,
+        )
+        sys.set_walls(
+            kn=k.wall_kn,
+            ks=k.wall_ks,
+            mu=c.wall_friction,
+            thickness=s.thickness,
+            servo_alpha=cfg.consolidation.servo_gain,
+            max_speed=cfg.consolidation.max_wall_speed,
+        )
         sys.set_gravity((0.0, 0.0))
         return sys
 
@@ -464,8 +498,9 @@ class DEM(EngineBase):
         dt = self.prm[PRM.DT]
         nl = self.nl
         for i in range(lo, hi):
-            fw, mw, ncw, sfw = self.walls.contact(i, self.x[i], self.v[i], self.w[i], self.radius[i],
-                                                  self.inv_mass[i], bn, bs, dt, part)
+            fw, mw, ncw, sfw = self.walls.contact(
+                i, self.x[i], self.v[i], self.w[i], self.radius[i], self.inv_mass[i], bn, bs, dt, part
+            )
             b = i - lo
             self.blk_f[part, b] = fw
             self.blk_m[part, b] = mw
@@ -482,8 +517,9 @@ class DEM(EngineBase):
             dist2 = d.dot(d)
             bonded = nl.flags[k] & BONDED
             if dist2 < rsum * rsum or bonded:
-                fc, mc, afn, sl = self.pair_force(k, i, j, d, dist2, rsum, bonded, self.v[i], self.w[i], ri,
-                                                  self.inv_mass[i])
+                fc, mc, afn, sl = self.pair_force(
+                    k, i, j, d, dist2, rsum, bonded, self.v[i], self.w[i], ri, self.inv_mass[i]
+                )
                 b = i - lo
                 self.blk_f[part, b] = self.blk_f[part, b] + fc
                 self.blk_m[part, b] = self.blk_m[part, b] + mc
@@ -753,7 +789,8 @@ class DEM(EngineBase):
         if self.ist[IST.ERROR] == ERR_THREADS:
             raise EngineError(
                 f"the slab kernel's {self.parts} threads did not meet at a barrier within about a minute: "
-                "[backend] threads must not exceed the cores free for this run")
+                "[backend] threads must not exceed the cores free for this run"
+            )
         if self.ist[IST.ERROR] == ERR_OVERFLOW:
             raise EngineError(
                 f"neighbour list overflow: more than {self.nl.cap} pairs; grains overlap far more "
@@ -816,8 +853,12 @@ class DEM(EngineBase):
         gid = self._gid()
         z2 = np.zeros((self.n, 2))
         z1 = np.zeros(self.n)
-        for field, a in ((self.x, position), (self.v, z2 if velocity is None else velocity),
-                         (self.w, z1 if spin is None else spin), (self.theta, z1 if rotation is None else rotation)):
+        for field, a in (
+            (self.x, position),
+            (self.v, z2 if velocity is None else velocity),
+            (self.w, z1 if spin is None else spin),
+            (self.theta, z1 if rotation is None else rotation),
+        ):
             field.from_numpy(np.ascontiguousarray(np.asarray(a, dtype=np.float64)[gid]))
         self.ist[IST.REBUILD] = 1
 
@@ -848,8 +889,12 @@ class DEM(EngineBase):
         w = self.walls
         wc = self.wall_contacts()
         force = np.bincount(wc["wall"].astype(np.int64), weights=wc["fn"], minlength=4)
-        return {"pos": w.pos.to_numpy(), "speed": w.speed.to_numpy(), "force": force,
-                "n_contacts": w.n_contacts.to_numpy()}
+        return {
+            "pos": w.pos.to_numpy(),
+            "speed": w.speed.to_numpy(),
+            "force": force,
+            "n_contacts": w.n_contacts.to_numpy(),
+        }
 
     # contacts of the current configuration
     @ti.kernel
@@ -865,9 +910,15 @@ class DEM(EngineBase):
         return cnt
 
     @ti.kernel
-    def _extract_contacts(self, pair: ti.types.ndarray(), point: ti.types.ndarray(),
-                          normal: ti.types.ndarray(), fn: ti.types.ndarray(),
-                          ft: ti.types.ndarray(), flags: ti.types.ndarray()):
+    def _extract_contacts(
+        self,
+        pair: ti.types.ndarray(),
+        point: ti.types.ndarray(),
+        normal: ti.types.ndarray(),
+        fn: ti.types.ndarray(),
+        ft: ti.types.ndarray(),
+        flags: ti.types.ndarray(),
+    ):
         kn = self.prm[PRM.KN]
         for _ in range(1):
             m = 0
@@ -917,8 +968,15 @@ class DEM(EngineBase):
             # canonical order (by i, then j): independent of the neighbour list's history
             order = np.lexsort((pair[:, 1], pair[:, 0]))
             pair, point, normal, fn, ft, flags = (a[order] for a in (pair, point, normal, fn, ft, flags))
-        return {"pair": pair, "point": point, "normal": normal, "fn": fn, "ft": ft,
-                "slipping": (flags & SLIDING) != 0, "bonded": (flags & BONDED) != 0}
+        return {
+            "pair": pair,
+            "point": point,
+            "normal": normal,
+            "fn": fn,
+            "ft": ft,
+            "slipping": (flags & SLIDING) != 0,
+            "bonded": (flags & BONDED) != 0,
+        }
 
     def wall_contacts(self) -> dict:
         """Grain–wall contacts now: grain, wall, contact point, normal (into the sample), f_n, f_t."""
@@ -931,13 +989,25 @@ class DEM(EngineBase):
         gi, wk = np.nonzero(pen > 0)
         nrm = walls_mod.normals()[wk]
         point = x[gi] - (r[gi] - pen[gi, wk])[:, None] * nrm
-        return {"grain": gi.astype(np.int32), "wall": wk.astype(np.int8), "point": point,
-                "normal": nrm, "fn": kn * pen[gi, wk], "ft": fsw[gi, wk]}
+        return {
+            "grain": gi.astype(np.int32),
+            "wall": wk.astype(np.int8),
+            "point": point,
+            "normal": nrm,
+            "fn": kn * pen[gi, wk],
+            "ft": fsw[gi, wk],
+        }
 
     # restoring history (restart from a stored frame)
     @ti.kernel
-    def _set_history(self, pair: ti.types.ndarray(), ft: ti.types.ndarray(), bonded: ti.types.ndarray(),
-                     sliding: ti.types.ndarray(), m: ti.i32) -> ti.i32:
+    def _set_history(
+        self,
+        pair: ti.types.ndarray(),
+        ft: ti.types.ndarray(),
+        bonded: ti.types.ndarray(),
+        sliding: ti.types.ndarray(),
+        m: ti.i32,
+    ) -> ti.i32:
         missing = 0
         for q in range(m):
             i, j = pair[q, 0], pair[q, 1]
@@ -964,8 +1034,9 @@ class DEM(EngineBase):
         m = len(pair)
         if m:
             sl = np.zeros(m, np.int32) if sliding is None else np.ascontiguousarray(sliding, dtype=np.int32)
-            missing = self._set_history(pair, np.ascontiguousarray(ft, dtype=np.float64),
-                                        np.ascontiguousarray(bonded, dtype=np.int32), sl, m)
+            missing = self._set_history(
+                pair, np.ascontiguousarray(ft, dtype=np.float64), np.ascontiguousarray(bonded, dtype=np.int32), sl, m
+            )
             if missing:
                 raise EngineError(f"{missing} stored contacts are not neighbours in this configuration")
         fsw = np.zeros((self.n, 4))
@@ -999,5 +1070,3 @@ class DEM(EngineBase):
                     self.nl.flags[k] |= BONDED | ACTIVE
                     cnt += 1
         return cnt
-
-

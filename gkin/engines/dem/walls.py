@@ -22,8 +22,20 @@ grains grow in a fixed box).
 import taichi as ti
 
 from gkin.engines.shared.slots import Slots
-from gkin.engines.shared.walls import AXIS, BOTTOM, ISOTROPIC, LEFT, RIGHT, SERVO, SIGN, TOP, VELOCITY, box, \
-    shortened, span, wall_normal
+from gkin.engines.shared.walls import (
+    AXIS,
+    BOTTOM,
+    ISOTROPIC,
+    LEFT,
+    RIGHT,
+    SERVO,
+    SIGN,
+    TOP,
+    VELOCITY,
+    shortened,
+    span,
+    wall_normal,
+)
 
 # kn_w, ks_w, mu_w, servo gain α, u_max, thickness, isotropic ε̇_max, outward only (0/1)
 PRM = Slots("KN", "KS", "MU", "ALPHA", "UMAX", "THICK", "ERATE", "OUTWARD")
@@ -49,8 +61,9 @@ class Walls:
         self.set_speed = ti.field(float)  # prescribed inward speed (VELOCITY mode)
         self.mode = ti.field(ti.i32)
         self.n_contacts = ti.field(ti.i32)
-        fb.dense(ti.i, 4).place(self.pos, self.speed, self.force, self.target, self.set_speed,
-                                self.mode, self.n_contacts)
+        fb.dense(ti.i, 4).place(
+            self.pos, self.speed, self.force, self.target, self.set_speed, self.mode, self.n_contacts
+        )
         self.fs = ti.field(float)  # shear spring per grain and wall
         fb.dense(ti.ij, (n, 4)).place(self.fs)
         self.force_part = ti.field(float)
@@ -160,8 +173,13 @@ class Walls:
         nc = 0
         for k in ti.static(range(4)):
             p += 0.25 * self.stress(k)
-            stiff += 0.25 * self.prm[PRM.KN] * self.n_contacts[k] * self.shortened(k) / (
-                2.0 * self.length(k) * self.prm[PRM.THICK])
+            stiff += (
+                0.25
+                * self.prm[PRM.KN]
+                * self.n_contacts[k]
+                * self.shortened(k)
+                / (2.0 * self.length(k) * self.prm[PRM.THICK])
+            )
             nc += self.n_contacts[k]
         emax = self.prm[PRM.ERATE]
         e = emax

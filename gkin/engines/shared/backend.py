@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import os
 
-
 _STATE: dict | None = None
 
 
@@ -32,9 +31,7 @@ def init(arch: str = "cpu", threads: int = 1, precision: str = "f64") -> dict:
     want = {"arch": arch, "threads": int(threads), "precision": precision}
     if _STATE is not None:
         if _STATE != want:
-            raise BackendError(
-                f"taichi already initialised in this process with {_STATE}; cannot switch to {want}"
-            )
+            raise BackendError(f"taichi already initialised in this process with {_STATE}; cannot switch to {want}")
         return _STATE
     compile_mode = os.environ.get("GKIN_COMPILE", "optimized")
     if compile_mode not in ("optimized", "fast"):
@@ -54,8 +51,9 @@ def init(arch: str = "cpu", threads: int = 1, precision: str = "f64") -> dict:
             raise BackendError("arch = 'gpu' in [backend]: no GPU backend is available on this machine (use 'cpu')")
         ti.init(arch=getattr(ti, found), default_fp=fp, log_level=ti.WARN, fast_math=False, **extra)
     elif arch == "cpu":
-        ti.init(arch=ti.cpu, cpu_max_num_threads=int(threads), default_fp=fp, log_level=ti.WARN, fast_math=False,
-                **extra)
+        ti.init(
+            arch=ti.cpu, cpu_max_num_threads=int(threads), default_fp=fp, log_level=ti.WARN, fast_math=False, **extra
+        )
     else:
         raise BackendError(f"arch = {arch!r} in [backend]: must be one of 'cpu', 'gpu'")
     _STATE = want

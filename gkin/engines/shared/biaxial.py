@@ -25,20 +25,20 @@ from __future__ import annotations
 
 import math
 import time as _time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable, Protocol
+from typing import Protocol
 
 import numpy as np
 
+from gkin.core.frame import Contacts, Frame, WallContacts
+from gkin.core.mechanics import at_coulomb_limit, love_weber_stress
 from gkin.engines import engine_class
 from gkin.engines.shared import grains as grains_mod
-from gkin.engines.shared import preparation
-from gkin.engines.shared import walls
+from gkin.engines.shared import preparation, walls
 from gkin.engines.shared.engine import Engine
 from gkin.engines.shared.preparation import ConsolidationError  # noqa: F401  (raised by prepare)
 from gkin.engines.shared.walls import BOTTOM, FIXED, LEFT, RIGHT, SERVO, TOP, VELOCITY
-from gkin.core.frame import Contacts, Frame, WallContacts
-from gkin.core.mechanics import at_coulomb_limit, love_weber_stress
 
 
 class FrameSink(Protocol):
@@ -63,8 +63,7 @@ class Reference:
     region: tuple  # (x0, y0, x1, y1) covered by the cell grid: a branch uses the same grid
 
     def as_dict(self) -> dict:
-        return {"width": self.width, "height": self.height, "step": self.step,
-                "region": list(self.region)}
+        return {"width": self.width, "height": self.height, "step": self.step, "region": list(self.region)}
 
 
 class BiaxialTest:
@@ -133,8 +132,9 @@ class BiaxialTest:
         F = w["force"]
         stress = np.diag([-(F[LEFT] + F[RIGHT]) / (2 * Hd * t), -(F[BOTTOM] + F[TOP]) / (2 * Wd * t)])
         contacts = sys.contacts()
-        contacts["sliding"] = at_coulomb_limit(contacts["fn"], contacts["ft"], self.cfg.contact.friction,
-                                               contacts["bonded"])
+        contacts["sliding"] = at_coulomb_limit(
+            contacts["fn"], contacts["ft"], self.cfg.contact.friction, contacts["bonded"]
+        )
         wall_contacts = sys.wall_contacts()
         return Frame(
             time=sys.step_count * self.dt,
@@ -146,7 +146,10 @@ class BiaxialTest:
             walls=p,
             wall_velocity=np.array(walls.SIGN) * w["speed"],
             wall_force=F,
-            position=st["position"], velocity=st["velocity"], rotation=st["rotation"], spin=st["spin"],
+            position=st["position"],
+            velocity=st["velocity"],
+            rotation=st["rotation"],
+            spin=st["spin"],
             contacts=Contacts(**contacts),
             wall_contacts=WallContacts(**wall_contacts),
             solver=solver or {},
@@ -173,11 +176,19 @@ class BiaxialTest:
                 left -= m
                 done += m
                 el = max(_time.perf_counter() - t0, 1e-9)
-                self.progress("compress", {
-                    "frame": k, "frames": n_frames, "steps": done, "total_steps": total,
-                    "axial_strain": self._axial_strain(), "target": target,
-                    "steps_per_s": done / el, "eta_s": (total - done) / (done / el),
-                })
+                self.progress(
+                    "compress",
+                    {
+                        "frame": k,
+                        "frames": n_frames,
+                        "steps": done,
+                        "total_steps": total,
+                        "axial_strain": self._axial_strain(),
+                        "target": target,
+                        "steps_per_s": done / el,
+                        "eta_s": (total - done) / (done / el),
+                    },
+                )
             self._write_frame(sink, diag)
             sys.force_rebuild()
 
@@ -207,8 +218,12 @@ class BiaxialTest:
         for phase, sec in self.prepared.get("phase_s", {}).items():  # compaction, then equilibrium at rest
             timings[f"{phase}_s"] = sec
         w = self.sys.wall_state()["pos"]
-        self.reference = Reference(width=float(w[RIGHT] - w[LEFT]), height=float(w[TOP] - w[BOTTOM]),
-                                   step=self.sys.step_count, region=self.region)
+        self.reference = Reference(
+            width=float(w[RIGHT] - w[LEFT]),
+            height=float(w[TOP] - w[BOTTOM]),
+            step=self.sys.step_count,
+            region=self.region,
+        )
         self._compression_walls()
         self.sys.set_condition(self.cfg.compression.condition)
         return timings
@@ -247,8 +262,12 @@ class BiaxialTest:
         t−Δt/2, spins, rotations, shear springs and bonds keyed by grain pair, wall springs; the
         walls are then set for compression."""
         self.grains = grains_mod.Grains.from_arrays(grains)
-        self.reference = Reference(width=reference["width"], height=reference["height"],
-                                   step=reference["step"], region=tuple(reference["region"]))
+        self.reference = Reference(
+            width=reference["width"],
+            height=reference["height"],
+            step=reference["step"],
+            region=tuple(reference["region"]),
+        )
         self.sys = self._build(self.grains, self.reference.region)
         sys = self.sys
         sys.set_state(state["position"], state["velocity"], state["spin"], state["rotation"])

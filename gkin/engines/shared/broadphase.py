@@ -35,7 +35,6 @@ Assumptions
   thread of a GPU is of the order of 100× slower than a CPU core).
 """
 
-
 import math
 
 import taichi as ti
@@ -59,9 +58,20 @@ def pair_capacity_per_grain(r_min: float, r_max: float, skin: float) -> int:
 
 @ti.data_oriented
 class NeighbourList:
-    def __init__(self, n: int, r_min: float, r_max: float, skin: float, region, fb: ti.FieldsBuilder,
-                 history: int = 0, sort: bool = False, reverse: bool = False, owners: bool = False,
-                 parallel: bool = False):
+    def __init__(
+        self,
+        n: int,
+        r_min: float,
+        r_max: float,
+        skin: float,
+        region,
+        fb: ti.FieldsBuilder,
+        history: int = 0,
+        sort: bool = False,
+        reverse: bool = False,
+        owners: bool = False,
+        parallel: bool = False,
+    ):
         """``region`` = (x0, y0, x1, y1): the part of the plane the cells cover. ``sort``: the
         owner's grains are re-ordered along the cells at every rebuild; ``parallel``: the rebuild
         for kernels whose top-level loops run on a GPU (module docstring)."""

@@ -23,7 +23,6 @@ from scipy.spatial import cKDTree
 
 from gkin.core import geometry
 
-
 DISK, POLYGON = 0, 1  # stored ``shape`` codes
 SHAPES = ("disk", "polygon", "elongated")
 
@@ -47,25 +46,47 @@ class Grains:
 
     def arrays(self) -> dict:
         """What the store keeps under ``grains/``."""
-        out = {"radius": self.radius, "mass": self.mass, "inertia": self.inertia,
-               "shape": np.zeros(self.n, np.int8) if self.shape is None else self.shape.astype(np.int8)}
+        out = {
+            "radius": self.radius,
+            "mass": self.mass,
+            "inertia": self.inertia,
+            "shape": np.zeros(self.n, np.int8) if self.shape is None else self.shape.astype(np.int8),
+        }
         if self.polygonal:
             out["vertices"] = self.vertices
             out["n_vertices"] = self.n_vertices.astype(np.int32)
         return out
 
-    def take(self, order) -> "Grains":
+    def take(self, order) -> Grains:
         """The grains in the order ``order`` (an index array): grain k is grain ``order[k]``."""
-        t = (lambda a: None if a is None else np.asarray(a)[order])
-        return Grains(radius=t(self.radius), mass=t(self.mass), inertia=t(self.inertia), shape=t(self.shape),
-                      vertices=t(self.vertices), n_vertices=t(self.n_vertices))
+
+        def t(a):
+            return None if a is None else np.asarray(a)[order]
+
+        return Grains(
+            radius=t(self.radius),
+            mass=t(self.mass),
+            inertia=t(self.inertia),
+            shape=t(self.shape),
+            vertices=t(self.vertices),
+            n_vertices=t(self.n_vertices),
+        )
 
     @classmethod
-    def from_arrays(cls, a: dict) -> "Grains":
+    def from_arrays(cls, a: dict) -> Grains:
         """The inverse of :meth:`arrays` (a stored run's grains)."""
-        get = (lambda k: None if k not in a else np.asarray(a[k]))
-        return cls(radius=get("radius"), mass=get("mass"), inertia=get("inertia"), shape=get("shape"),
-                   vertices=get("vertices"), n_vertices=get("n_vertices"))
+
+        def get(k):
+            return None if k not in a else np.asarray(a[k])
+
+        return cls(
+            radius=get("radius"),
+            mass=get("mass"),
+            inertia=get("inertia"),
+            shape=get("shape"),
+            vertices=get("vertices"),
+            n_vertices=get("n_vertices"),
+        )
 
 
 def disks(radius, density: float, thickness: float = 1.0) -> Grains:
@@ -84,8 +105,9 @@ def polygon_properties(vertices) -> tuple[float, np.ndarray, float]:
     c = p[:, 0] * q[:, 1] - q[:, 0] * p[:, 1]
     area = 0.5 * c.sum()
     centroid = ((p + q) * c[:, None]).sum(axis=0) / (6.0 * area)
-    j0 = (c * (p[:, 0] ** 2 + p[:, 0] * q[:, 0] + q[:, 0] ** 2
-               + p[:, 1] ** 2 + p[:, 1] * q[:, 1] + q[:, 1] ** 2)).sum() / 12.0
+    j0 = (
+        c * (p[:, 0] ** 2 + p[:, 0] * q[:, 0] + q[:, 0] ** 2 + p[:, 1] ** 2 + p[:, 1] * q[:, 1] + q[:, 1] ** 2)
+    ).sum() / 12.0
     return float(area), centroid + o, float(j0 - area * centroid.dot(centroid))
 
 
@@ -104,17 +126,19 @@ def polygons(vertex_lists, density: float, thickness: float = 1.0) -> Grains:
             raise ValueError(f"polygon {i}: vertices must be counter-clockwise with a positive area")
         b = v - c
         verts[i, : len(v)] = b
-        verts[i, len(v):] = b[-1]  # padding repeats the last vertex (never read by the engine)
+        verts[i, len(v) :] = b[-1]  # padding repeats the last vertex (never read by the engine)
         nv[i] = len(v)
         mass[i] = density * thickness * area
         inertia[i] = density * thickness * j
         radius[i] = np.sqrt((b**2).sum(axis=1)).max()
-    return Grains(radius=radius, mass=mass, inertia=inertia, shape=np.full(n, POLYGON, np.int8),
-                  vertices=verts, n_vertices=nv)
+    return Grains(
+        radius=radius, mass=mass, inertia=inertia, shape=np.full(n, POLYGON, np.int8), vertices=verts, n_vertices=nv
+    )
 
 
-def random_polygon_vertices(diameters, rng: np.random.Generator, *, elongation: float = 1.0,
-                            n_min: int = 5, n_max: int = 8, jitter: float = 0.3) -> list[np.ndarray]:
+def random_polygon_vertices(
+    diameters, rng: np.random.Generator, *, elongation: float = 1.0, n_min: int = 5, n_max: int = 8, jitter: float = 0.3
+) -> list[np.ndarray]:
     """Vertices of random convex polygons inscribed in each diameter (the law in the module
     docstring); ``elongation`` 1 gives polygons without preferential direction."""
     d = np.asarray(diameters, dtype=np.float64)
@@ -136,14 +160,27 @@ def random_polygon_vertices(diameters, rng: np.random.Generator, *, elongation: 
     return [v[i, : counts[i]] for i in range(n)]
 
 
-def make_grains(shape: str, diameters, density: float, thickness: float, rng: np.random.Generator,
-                *, elongation: float = 3.0, n_min: int = 5, n_max: int = 8, jitter: float = 0.3) -> Grains:
+def make_grains(
+    shape: str,
+    diameters,
+    density: float,
+    thickness: float,
+    rng: np.random.Generator,
+    *,
+    elongation: float = 3.0,
+    n_min: int = 5,
+    n_max: int = 8,
+    jitter: float = 0.3,
+) -> Grains:
     """Grains of one of :data:`SHAPES` with the given diameters."""
     if shape == "disk":
         return disks(0.5 * np.asarray(diameters), density, thickness)
     lam = elongation if shape == "elongated" else 1.0
-    return polygons(random_polygon_vertices(diameters, rng, elongation=lam, n_min=n_min, n_max=n_max,
-                                            jitter=jitter), density, thickness)
+    return polygons(
+        random_polygon_vertices(diameters, rng, elongation=lam, n_min=n_min, n_max=n_max, jitter=jitter),
+        density,
+        thickness,
+    )
 
 
 def uniform_diameters(n: int, d_min: float, d_max: float, rng: np.random.Generator) -> np.ndarray:
@@ -152,8 +189,7 @@ def uniform_diameters(n: int, d_min: float, d_max: float, rng: np.random.Generat
 
 def areas(g: Grains) -> np.ndarray:
     """True areas (N,) of the grains, m² (per unit thickness)."""
-    return geometry.grain_areas(g.radius, g.n_vertices if g.polygonal else None,
-                                g.vertices if g.polygonal else None)
+    return geometry.grain_areas(g.radius, g.n_vertices if g.polygonal else None, g.vertices if g.polygonal else None)
 
 
 def gas_box(total_area: float, fraction: float, aspect_ratio: float, width: float | None = None) -> tuple[float, float]:
@@ -169,8 +205,15 @@ class GasError(ValueError):
     """The grains do not fit the box as a random gas (the solid fraction is too high)."""
 
 
-def random_gas(g: Grains, box: tuple[float, float], rng: np.random.Generator, *, scale: float = 1.0,
-               clearance: float = 0.0, max_rounds: int = 400) -> np.ndarray:
+def random_gas(
+    g: Grains,
+    box: tuple[float, float],
+    rng: np.random.Generator,
+    *,
+    scale: float = 1.0,
+    clearance: float = 0.0,
+    max_rounds: int = 400,
+) -> np.ndarray:
     """Centroids (N, 2) of a random gas of the grains ``g`` (sizes × ``scale``) in the box
     [0, W] × [0, H] (the module docstring); no two grains closer than ``clearance`` and none
     nearer a wall than that. Raises :class:`GasError` when it cannot place every grain."""
@@ -201,9 +244,15 @@ def random_gas(g: Grains, box: tuple[float, float], rng: np.random.Generator, *,
             if len(m):
                 tmp = np.vstack([pos, p])  # proposal q is grain n + q here
                 pairs = np.column_stack([n + m["j"], done[m["i"]]])
-                gaps = geometry.pair_gaps(pairs, tmp, np.zeros(len(tmp)), np.r_[R, R[who]] / scale,
-                                          None if nv is None else np.r_[nv, nv[who]],
-                                          None if verts is None else np.vstack([verts, verts[who]]), scale)
+                gaps = geometry.pair_gaps(
+                    pairs,
+                    tmp,
+                    np.zeros(len(tmp)),
+                    np.r_[R, R[who]] / scale,
+                    None if nv is None else np.r_[nv, nv[who]],
+                    None if verts is None else np.vstack([verts, verts[who]]),
+                    scale,
+                )
                 bad[np.unique(m["j"][gaps < clearance])] = True
         # the first good proposal of each grain
         first = np.flatnonzero(~bad)
@@ -219,5 +268,7 @@ def random_gas(g: Grains, box: tuple[float, float], rng: np.random.Generator, *,
         placed[cand[keep]] = True
         pos[cand[~keep]] = np.nan
         todo = todo[~placed[todo]]
-    raise GasError(f"{todo.size} of {n} grains could not be placed in a {W:g} m × {H:g} m box as a "
-                   "random gas: lower the initial solid fraction")
+    raise GasError(
+        f"{todo.size} of {n} grains could not be placed in a {W:g} m × {H:g} m box as a "
+        "random gas: lower the initial solid fraction"
+    )

@@ -48,9 +48,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from gkin.core.mechanics import rest_measures
 from gkin.engines.shared import grains as grains_mod
 from gkin.engines.shared.walls import ISOTROPIC, SERVO
-from gkin.core.mechanics import rest_measures
 
 
 class ConsolidationError(RuntimeError):
@@ -68,8 +68,17 @@ class Gas:
 def make_grains(cfg, rng: np.random.Generator) -> grains_mod.Grains:
     s = cfg.sample
     d = grains_mod.uniform_diameters(s.n_grains, s.d_min, s.d_max, rng)
-    return grains_mod.make_grains(s.shape, d, s.density, s.thickness, rng, elongation=s.elongation,
-                                  n_min=s.min_vertices, n_max=s.max_vertices, jitter=s.vertex_jitter)
+    return grains_mod.make_grains(
+        s.shape,
+        d,
+        s.density,
+        s.thickness,
+        rng,
+        elongation=s.elongation,
+        n_min=s.min_vertices,
+        n_max=s.max_vertices,
+        jitter=s.vertex_jitter,
+    )
 
 
 def gas(cfg, rng: np.random.Generator) -> Gas:
@@ -142,8 +151,13 @@ def compact(sys, cfg, wall_stresses, grains, progress=lambda phase, info: None) 
         sig = wall_stresses()
         err = float(np.max(np.abs(sig / c.stress - 1.0)))
         mean_err = abs(float(np.mean(sig)) / c.stress - 1.0)
-        info = {"steps": steps, "phase": phase, "stress_error": err, "unbalanced_ratio": diag["unbalanced_ratio"],
-                "steps_per_s": steps / max(time.perf_counter() - t0, 1e-9)}
+        info = {
+            "steps": steps,
+            "phase": phase,
+            "stress_error": err,
+            "unbalanced_ratio": diag["unbalanced_ratio"],
+            "steps_per_s": steps / max(time.perf_counter() - t0, 1e-9),
+        }
         progress("consolidate", info)
         if phase == "grow" and sys.scale >= 1.0:
             lap(phase)
@@ -166,7 +180,8 @@ def compact(sys, cfg, wall_stresses, grains, progress=lambda phase, info: None) 
                     raise ConsolidationError(
                         f"rest_velocity = {c.rest_velocity:g}, rest_spin = {c.rest_spin:g} in [consolidation]: "
                         f"the sample is static but not at rest after {resets} resets of its velocities "
-                        f"(mean velocity {drift:.3g}, rms spin·R {spin:.3g} of the loading speed)")
+                        f"(mean velocity {drift:.3g}, rms spin·R {spin:.3g} of the loading speed)"
+                    )
                 sys.begin_rest(cfg)
                 sys.zero_velocities()
                 resets += 1

@@ -18,8 +18,9 @@ SPIN_LIMIT = 4_000_000_000  # spins of one barrier before it is declared failed 
 
 
 @ti.func
-def spin_barrier(bar: ti.template(), parts: ti.template(), gen, error: ti.template(), slot: ti.template(),
-                 code: ti.template()):
+def spin_barrier(
+    bar: ti.template(), parts: ti.template(), gen, error: ti.template(), slot: ti.template(), code: ti.template()
+):
     """Wait until all ``parts`` threads have arrived at their gen-th barrier of this launch
     (``bar[0]`` zeroed at the launch's start); returns gen + 1. On a timeout ``error[slot]`` is
     set to ``code`` (the owner's error state) and the thread goes on."""

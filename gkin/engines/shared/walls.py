@@ -8,11 +8,8 @@ its own: the DEM's springs and servo in :mod:`gkin.engines.dem.walls`, contact d
 bodies in :mod:`gkin.engines.cd.bodies`.
 """
 
-
-
 import numpy as np
 import taichi as ti
-
 
 LEFT, RIGHT, BOTTOM, TOP = 0, 1, 2, 3
 WALLS = (LEFT, RIGHT, BOTTOM, TOP)

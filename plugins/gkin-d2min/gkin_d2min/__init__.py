@@ -72,7 +72,11 @@ def global_fit(inc, cutoff: float = 2.5):
 
 
 D2MIN = StrainEstimator(
-    "d2min", frame=global_fit, per_grain=d2min_field, params={"cutoff": 2.5}, version="3",  # 3: the residual direct
+    "d2min",
+    frame=global_fit,
+    per_grain=d2min_field,
+    params={"cutoff": 2.5},
+    version="3",  # 3: the residual direct
     doc="Falk & Langer D²min: best affine fit within cutoff × D_mean; per-grain D²min (m², NaN without a local fit)",
 )
 

@@ -5,10 +5,10 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import gkin_d2min
 import numpy as np
 import pytest
 
-import gkin_d2min
 from gkin import testing
 
 
@@ -53,23 +53,32 @@ def test_d2min_of_a_small_increment_is_the_least_squares_residual():
 
 
 def test_listed_by_gkin_plugins():
-    r = subprocess.run([sys.executable, "-m", "gkin.cli", "plugins"], capture_output=True, text=True,
-                       env={**__import__("os").environ, "COLUMNS": "250"})
+    r = subprocess.run(
+        [sys.executable, "-m", "gkin.cli", "plugins"],
+        capture_output=True,
+        text=True,
+        env={**__import__("os").environ, "COLUMNS": "250"},
+    )
     assert r.returncode == 0 and "d2min(cutoff=2.5)" in r.stdout and "gkin-d2min" in r.stdout
 
 
 @pytest.mark.slow
 def test_gkin_analyze_evaluates_it_and_only_it(tmp_path):
-    from gkin.core import config
-    from gkin.study import execute
     from gkin.analysis import plugins as plugins_mod
     from gkin.analysis.evaluate import evaluate_run
+    from gkin.core import config
     from gkin.engines.shared import backend
+    from gkin.study import execute
 
     backend.init("cpu", 1, "f64")
-    cfg = config.from_dict({"seed": 4, "sample": {"n_grains": 150},
-                            "consolidation": {"equilibrium_ratio": 5e-3},
-                            "compression": {"velocity": 0.05, "axial_strain": 0.01, "frame_every": 0.005}})
+    cfg = config.from_dict(
+        {
+            "seed": 4,
+            "sample": {"n_grains": 150},
+            "consolidation": {"equilibrium_ratio": 5e-3},
+            "compression": {"velocity": 0.05, "axial_strain": 0.01, "frame_every": 0.005},
+        }
+    )
     store = str(tmp_path / "s.zarr")
     rid = execute.run(cfg, store).run_id
     # the store is analysed without the plugin (entry points off) ...
@@ -95,12 +104,17 @@ def test_gkin_analyze_evaluates_it_and_only_it(tmp_path):
     assert np.all(np.abs(d["strain"][:, 1, 1] - bf[:, 1, 1]) < 0.3 * np.abs(bf[:, 1, 1]))
     # the report draws the plugin's per-grain field in a section of its own
     out = tmp_path / "report"
-    r = subprocess.run([sys.executable, "-m", "gkin.cli", "report", store, "--out", str(out), "--quiet"],
-                       capture_output=True, text=True)
+    r = subprocess.run(
+        [sys.executable, "-m", "gkin.cli", "report", store, "--out", str(out), "--quiet"],
+        capture_output=True,
+        text=True,
+    )
     assert r.returncode == 0, r.stdout + r.stderr
     index = (out / "index.html").read_text()
     assert "Plugin gkin-d2min" in index
-    assert (out / f"plugin_gkin-d2min_estimator_d2min_cutoff_2.5_{rid}.png").is_file(), sorted(p.name for p in out.iterdir())
+    assert (out / f"plugin_gkin-d2min_estimator_d2min_cutoff_2.5_{rid}.png").is_file(), sorted(
+        p.name for p in out.iterdir()
+    )
 
 
 def test_a_grain_with_collinear_neighbours_gets_nan_and_the_frame_survives():
