@@ -554,11 +554,12 @@ def export(
     """Grains (position, radius, rotation, velocity, spin, non-affine displacement, stored
     per-grain fields such as D²min) and contacts (pair, point, fn, ft, sliding) for OVITO or
     ParaView."""
-    from gkin.outputs.export import FORMATS, ExportError, export_run, frame_selection
+    from gkin.outputs.export import FORMATS, ExportError, export_run, frame_selection, require
     from gkin.store import open_store
 
     if fmt not in FORMATS:
         _fail(f"format = {fmt!r}: must be one of {', '.join(FORMATS)}")
+    require(fmt)  # its writer's package installed (an extra), before anything is written
     if out.exists() and not out.is_dir():
         _fail(f"out = {str(out)!r}: is a file, not a directory")
     try:
@@ -855,8 +856,13 @@ def main() -> None:
     import os
     import sys
 
+    from gkin.core.extras import MissingExtra
+
     try:
         app()
+    except MissingExtra as e:  # an optional package: the one line names its extra
+        print(f"gkin: error: {e}", file=sys.stderr, flush=True)
+        sys.exit(1)
     except Exception as e:  # typer's own exits are SystemExit, never here
         msg = _unreachable(e)
         if msg is None:

@@ -198,3 +198,27 @@ def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+_WITHOUT = r"""
+import importlib.abc, sys
+BLOCKED = set(sys.argv[1].split(","))
+
+class Block(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path=None, target=None):
+        if name.split(".")[0] in BLOCKED:
+            raise ModuleNotFoundError(f"No module named {name!r}", name=name)
+
+sys.meta_path.insert(0, Block())
+sys.argv = ["gkin", *sys.argv[2:]]
+from gkin.cli import main
+main()
+"""
+
+
+def gkin_without(*packages: str) -> list[str]:
+    """The command line of ``gkin`` in a Python where ``packages`` cannot be imported (as if not
+    installed): append the command's arguments."""
+    import sys
+
+    return [sys.executable, "-c", _WITHOUT, ",".join(packages)]

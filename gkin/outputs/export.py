@@ -34,6 +34,8 @@ from pathlib import Path
 
 import numpy as np
 
+from gkin.core.extras import need
+
 FORMATS = ("extxyz", "lammps-dump", "vtk")
 
 
@@ -126,8 +128,20 @@ def _z(a2) -> np.ndarray:
     return np.column_stack([a2, np.zeros(len(a2))])
 
 
+# the package each format is written with, and the extra that installs it (gkin.core.extras)
+WRITERS = {"extxyz": ("ase", "export to extended XYZ"), "vtk": ("meshio", "export to VTK")}
+
+
+def require(fmt: str) -> None:
+    """The package ``fmt`` is written with is installed, or one line naming the extra
+    (:class:`gkin.core.extras.MissingExtra`): checked before anything is written."""
+    if fmt in WRITERS:
+        need(WRITERS[fmt][0], "export", WRITERS[fmt][1])
+
+
 def export_run(run, out: Path, fmt: str, frames: list[int]) -> list[Path]:
     """Write the selected frames of ``run`` in ``fmt`` under ``out``; returns the files."""
+    require(fmt)
     out.mkdir(parents=True, exist_ok=True)
     grains = run.grains()
     r = grains["radius"]

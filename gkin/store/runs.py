@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 import zarr
 
+from gkin.core.extras import need
 from gkin.core.frame import Frame
 from gkin.store.arrays import COMPRESSORS, StoreError, new_array  # noqa: F401  (COMPRESSORS: re-exported)
 from gkin.store.entries import list_entries, read_entry
@@ -396,10 +397,7 @@ class Run:
     def to_xarray(self):
         """The run's frames as an xarray Dataset (dims frame, grain, component, wall, row, col),
         grain properties as coordinates; needs the optional ``xarray`` extra."""
-        try:
-            import xarray as xr
-        except ImportError:
-            raise ImportError("Run.to_xarray needs xarray: pip install 'gkin[xarray]'") from None
+        xr = need("xarray", "xarray", "Run.to_xarray")
         n = self.n_frames
         ds = xr.open_zarr(self.g.store, group=f"{self.g.path}/frames", consolidated=False, zarr_format=3)
         ds = ds.isel(frame=slice(0, n))
@@ -610,7 +608,8 @@ def check_store_path(path: str) -> None:
                 f"{', '.join(sorted(fsspec.available_protocols())[:12])}, …)"
             ) from None
         except ImportError as e:
-            raise StoreError(f"store = {str(path)!r}: protocol {proto!r} needs a package ({e})") from None
+            extra = " (pip install 'gkin[s3]')" if proto in ("s3", "s3a") else ""
+            raise StoreError(f"store = {str(path)!r}: protocol {proto!r} needs a package ({e}){extra}") from None
         return
     p = Path(path)
     if p.exists() and not p.is_dir():

@@ -23,9 +23,10 @@ def _class(kind: str):
     SIGINT handler to ``sys.exit()`` (its runner module, meant for the processes it starts): Ctrl-C
     of ``gkin sweep`` would then exit 0 and say nothing of what is kept. The handler this process
     had is put back."""
-    import importlib
     import signal
     import threading
+
+    from gkin.core.extras import need
 
     if kind not in _CLASSES:
         raise ValueError(f"kind = {kind!r} in [cluster]: not a batch cluster")
@@ -33,7 +34,7 @@ def _class(kind: str):
     main = threading.current_thread() is threading.main_thread()
     before = signal.getsignal(signal.SIGINT) if main else None
     try:
-        return getattr(importlib.import_module(module), name)
+        return getattr(need(module, "hpc", f"kind = {kind!r} in [cluster]"), name)
     finally:
         if before is not None:  # None: a handler not set from Python, which cannot be put back
             signal.signal(signal.SIGINT, before)

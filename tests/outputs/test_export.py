@@ -7,6 +7,7 @@ import sys
 
 import numpy as np
 import pytest
+from helpers import gkin_without
 
 import gkin
 from gkin import testing
@@ -263,3 +264,32 @@ def test_exporting_a_run_that_is_not_complete_says_so(tmp_path):
         f"gkin: warning: run = {rid!r} is running, not complete: the 3 frames it has so far are exported"
     ], r.stderr
     assert any((tmp_path / "out" / rid).iterdir())
+
+
+@pytest.mark.parametrize("fmt, package", [("extxyz", "ase"), ("vtk", "meshio")])
+def test_a_missing_writer_names_its_extra_and_writes_nothing(tmp_path, fmt, package):
+    """ase and meshio are the ``export`` extra: without them ``gkin export`` says so in one line,
+    exits 1 and leaves no file (lammps-dump needs neither)."""
+    path, _ = testing.synthetic_store(tmp_path / "s.zarr", n_grains=30, n_frames=2)
+    out = tmp_path / "files"
+    r = subprocess.run(
+        [*gkin_without(package), "export", path, "--out", str(out), "--format", fmt],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    lines = [x for x in r.stderr.splitlines() if x.strip() and not x.startswith("[Taichi]")]
+    assert r.returncode == 1, r.stderr
+    assert lines == [
+        f"gkin: error: export to {'extended XYZ' if fmt == 'extxyz' else 'VTK'} needs {package}, "
+        f"which is not installed: pip install 'gkin[export]'"
+    ], r.stderr
+    assert not out.exists()
+    r = subprocess.run(
+        [*gkin_without("ase", "meshio"), "export", path, "--out", str(out), "--format", "lammps-dump"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert r.returncode == 0, r.stderr
+    assert any(out.rglob("*.dump"))

@@ -57,6 +57,27 @@ def _dry(path, *extra):
     )
 
 
+def test_a_batch_cluster_without_dask_jobqueue_names_the_hpc_extra(tmp_path):
+    """dask-jobqueue is the ``hpc`` extra: a SLURM sweep without it is one line naming the extra,
+    exit 1, and no store."""
+    from helpers import gkin_without
+
+    wf = _write(tmp_path, SLURM)
+    r = subprocess.run(
+        [*gkin_without("dask_jobqueue"), "sweep", str(wf), "--dry-run", "--store", str(tmp_path / "s.zarr")],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=300,
+    )
+    lines = [x for x in r.stderr.splitlines() if x.strip() and not x.startswith("[Taichi]")]
+    assert r.returncode == 1, r.stderr
+    assert lines == [
+        "gkin: error: kind = 'slurm' in [cluster] needs dask_jobqueue, which is not installed: pip install 'gkin[hpc]'"
+    ], r.stderr
+    assert not (tmp_path / "s.zarr").exists()
+
+
 def test_slurm_job_script(tmp_path):
     r = _dry(_write(tmp_path, SLURM))
     assert r.returncode == 0, r.stderr
