@@ -48,7 +48,7 @@ from gkin.analysis.variables import (
 FORMS = {"exact": contact_point, "linear": contact_point_linear, "rate": contact_point_rate}
 
 
-def curves_per_unit_strain(run, window: int, span: int, bins: int = 36) -> dict[str, np.ndarray]:
+def curves_per_unit_strain(run, window: int, span: int, bins: int = 36) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """For each form, and for the continuum (key ``"continuum"``): (normal (bins,), shear
     (bins,)) per unit axial strain, averaged over the increments (a, a + window) tiling frames
     [0, span]."""
@@ -71,7 +71,7 @@ def curves_per_unit_strain(run, window: int, span: int, bins: int = 36) -> dict[
             acc[form][0][ok] += d["normal_mean"][ok] / dea
             acc[form][1][ok] += d["shear_mean"][ok] / dea
             acc[form][2][ok] += 1
-    out = {}
+    out: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     for form, (sn, ss, n) in acc.items():
         with np.errstate(invalid="ignore", divide="ignore"):
             out[form] = (np.where(n > 0, sn / n, np.nan), np.where(n > 0, ss / n, np.nan))

@@ -126,13 +126,13 @@ def summary(run) -> dict:
     out["axial_strain"] = (("frame",), ea)
     rot = continuum.entry(run, "run/rotation")
     if rot is not None and "mean_abs_deg" in rot:
-        k = _frame_at(rot["axial_strain"])
+        at = _frame_at(rot["axial_strain"])
         pops = str(rot["populations"]).split(",")
         order = [pops.index(p) for p in POPULATIONS]
         for stat in ("mean_abs_deg", "median_abs_deg", "trimmed_mean_abs_deg"):
-            out[f"rotation_{stat}"] = (("population",), np.asarray(rot[stat])[order, k])
-        out["rotation_rattler_share"] = ((), float(rot["rattler_share"][k]))
-        out["rotation_strain"] = ((), float(rot["axial_strain"][k]))
+            out[f"rotation_{stat}"] = (("population",), np.asarray(rot[stat])[order, at])
+        out["rotation_rattler_share"] = ((), float(rot["rattler_share"][at]))
+        out["rotation_strain"] = ((), float(rot["axial_strain"][at]))
         out["mean_abs_rotation_deg"] = (("frame",), np.asarray(rot["mean_abs_rotation_deg"]))
     vol = continuum.entry(run, "run/volumetric")
     if vol is not None:
@@ -169,7 +169,7 @@ def summary(run) -> dict:
     present = set(continuum.distribution_entries(run))
     combos = [c for c in CURVE_COMBOS if c in present]
     if combos:
-        curves = {k: [] for k in ("normal", "shear")}
+        curves: dict[str, list] = {k: [] for k in ("normal", "shear")}
         for combo in combos:
             d = continuum.entry(run, f"distribution/{combo}")
             for k in curves:
@@ -191,11 +191,10 @@ def summary(run) -> dict:
             )
         out["orientation_deg"] = (("bin",), np.asarray(d["orientation_deg"]))
         out["combos"] = ((), ",".join(combos))
+        ratio = continuum.shear_ratio(run, "sample")
         out["shear_ratio"] = (
             (),
-            float(np.nanmean(continuum.shear_ratio(run, "sample")))
-            if continuum.shear_ratio(run, "sample") is not None
-            else float("nan"),
+            float(np.nanmean(ratio)) if ratio is not None else float("nan"),
         )
     sl = continuum.entry(run, "run/sliding")
     if sl is not None and run.n_frames > 1:
@@ -228,7 +227,7 @@ def summary(run) -> dict:
 # ---------------------------------------------------------------- over an ensemble
 def _stack(parts: list[dict]) -> dict:
     """{name: (dims, (replica, …) array)} of the names every replica has with one shape."""
-    out = {}
+    out: dict = {}
     for name, (dims, _) in parts[0].items():
         arrs = [p[name][1] for p in parts if name in p]
         if len(arrs) != len(parts):
@@ -244,7 +243,7 @@ def _stack(parts: list[dict]) -> dict:
 
 
 def _with_stats(stacked: dict, coords=("axial_strain", "orientation_deg", "radius_c", "shell_lo", "shell_hi")) -> dict:
-    res = {}
+    res: dict = {}
     for name, (dims, v) in stacked.items():
         if isinstance(v, str):
             res[name] = ((), v)
@@ -269,7 +268,7 @@ def _follows(hi, threshold=continuum.THRESHOLD):
 
 def bootstrap_quantities(stacked: dict) -> dict:
     """The ``bootstrap`` entry (module docstring) from the stacked summaries."""
-    res = {}
+    res: dict = {}
     if "discrepancy_radius" in stacked:
         for kind, coord in (("radius", "radius_c"), ("shell", "shell_hi")):
             _, v = stacked[f"discrepancy_{kind}"]
@@ -363,7 +362,7 @@ def evaluate_ensemble(store_path: str, ensemble) -> list[dict]:
 def _named(entry: dict, dims: dict) -> dict:
     """{name: (dims, values)} of the numeric arrays and scalars of a read entry (its strings
     too, kept when every replica has the same)."""
-    out = {}
+    out: dict = {}
     for name, v in entry.items():
         if name in ("attrs", "frames"):
             continue

@@ -39,7 +39,7 @@ import numpy as np
 
 from gkin.analysis import distributions as dist_mod
 from gkin.analysis import plugins as plugins_mod
-from gkin.analysis.increment import from_run
+from gkin.analysis.increment import Increment, from_run
 from gkin.core.config import ConfigError
 from gkin.store import open_store
 from gkin.store.entries import begin_entry, complete_entry, fail_entry, is_current
@@ -76,8 +76,8 @@ class _Context:
         self.run = run
         self.increments = increments
         self.bins = bins
-        self.k = None
-        self.inc = None
+        self.k: int | None = None
+        self.inc: Increment | None = None
 
     def load(self, k):
         a, b = self.increments[k]
@@ -94,6 +94,7 @@ class _Context:
     def branch_geometry(self, nd):
         """The branches of ``nd``'s pairs binned by orientation, once per increment."""
         if nd.label not in self._branches:
+            assert self.inc is not None, "load an increment first"
             self._branches[nd.label] = dist_mod.Branches(self.inc.branches(self.pairs(nd)), self.bins)
         return self._branches[nd.label]
 
@@ -250,7 +251,7 @@ def entries_for(regs, bins: int = 36) -> list[Entry]:
             def distribution(ctx, nd=nd, var=var):
                 br = ctx.branch_geometry(nd)
                 d = br.distribution(ctx.dl(nd, var))
-                res = {
+                res: dict[str, tuple] = {
                     f"local_{k}": (("bin",), d[k])
                     for k in ("count", "normal_mean", "normal_std", "shear_mean", "shear_std")
                 }
@@ -369,7 +370,8 @@ def evaluate_run(
     entries = (entries_for(regs, bins) if increments else []) + run_entries(regs)
     root = run.g.require_group("analysis")
     frames = np.asarray(increments, dtype=np.int64).reshape(-1, 2)
-    rows, todo = {}, []
+    rows: dict[str, dict] = {}
+    todo = []
     for e in entries:
         want = {"signature": json.loads(json.dumps(e.signature)), "increments": frames.tolist()}
         if is_current(root, e.path, want):

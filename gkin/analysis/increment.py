@@ -48,6 +48,11 @@ class Increment:
     def n(self) -> int:
         return len(self.radius)
 
+    @staticmethod
+    def from_run(run, a: int, b: int) -> Increment:
+        """Frames a and b of a stored run (:func:`from_run`)."""
+        return from_run(run, a, b)
+
     def contact_pairs(self) -> np.ndarray:
         """Pairs (n, m) of the contacts of frame a; branch l = x_m − x_n."""
         return np.asarray(self.contacts.get("pair", np.zeros((0, 2), np.int32)), dtype=np.int64)
@@ -87,6 +92,3 @@ def from_run(run, a: int, b: int) -> Increment:
         spin=fa["spin"],
         duration=float(fb["time"] - fa["time"]),
     )
-
-
-Increment.from_run = staticmethod(from_run)  # Increment.from_run(run, a, b)

@@ -161,15 +161,19 @@ class StrainEstimator:
         )
 
     def from_pairs(self, l, dl):
+        assert self.pairs is not None, f"{self.label}: no pairs= form"
         return self.pairs(l, dl, **self.params)
 
     def from_frame(self, inc):
+        assert self.frame is not None, f"{self.label}: no frame= form"
         return self.frame(inc, **self.params)
 
     def grain_field(self, inc):
+        assert self.per_grain is not None, f"{self.label}: no per_grain= form"
         return self.per_grain(inc, **self.params)
 
     def triangle_field(self, inc):
+        assert self.per_triangle is not None, f"{self.label}: no per_triangle= form"
         return self.per_triangle(inc, **self.params)
 
 

@@ -165,7 +165,7 @@ def _call_one(pm: pluggy.PluginManager, hook: str, plugin, pname: str) -> list:
 def registered(pm) -> list[Registered]:
     """Every registered item, with the plugin (and its version) that registered it."""
     out = []
-    seen = {}
+    seen: dict[tuple, str] = {}
     ITEM_TYPES = _item_types()
     for hook, kind in HOOKS:
         for impl in reversed(getattr(pm.hook, hook).get_hookimpls()):  # registration order

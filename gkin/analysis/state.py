@@ -74,7 +74,7 @@ QUANTITIES = (
 )
 
 
-def _direction(z: complex) -> float:
+def _direction(z: complex | np.number) -> float:
     return float(np.degrees(0.5 * np.angle(z)) % 180.0)
 
 
@@ -160,8 +160,7 @@ def frame_state(frame: dict, contacts: dict, wall_contacts: dict, grains: dict, 
         out["fabric_anisotropy"] = out["fabric_direction_deg"] = out["mean_gap"] = out["worst_gap"] = np.nan
         out["fabric_order_6"] = np.nan
         out["coordination_touching"] = 0.0
-    poly = nv is not None and np.any(nv > 0)
-    if poly:
+    if nv is not None and verts is not None and np.any(nv > 0):
         sel = nv > 0
         za = np.mean(np.exp(2j * geometry.long_axis_angles(verts[sel], nv[sel], rot[sel])))
         out["long_axis_anisotropy"], out["long_axis_direction_deg"] = abs(za), _direction(za)

@@ -203,7 +203,8 @@ def contact_changes(run, bins: int = 36) -> dict:
         l = x[keys % n] - x[keys // n]
         return keys, _bins(orientation(l), bins)
 
-    prev, prev_bin = pairs_of(0) if F else (None, None)
+    none = np.zeros(0, np.int64)  # (no frame: the loop below does not run)
+    prev, prev_bin = pairs_of(0) if F else (none, none)
     for k in range(1, F):
         cur, cur_bin = pairs_of(k)
         lost[k - 1] = np.bincount(prev_bin[~np.isin(prev, cur)], minlength=bins)

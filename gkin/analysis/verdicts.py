@@ -180,7 +180,7 @@ def judge(store, runs=None) -> list[dict]:
                     )
                 )
     # 3. rotation conditions: free dilatant; blocked and bonded contractant and stiffer
-    by_cond = {}
+    by_cond: dict[str, list] = {}
     for e in branches:
         by_cond.setdefault(e.params["branch"]["condition"], []).append(e)
     words = {

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import zarr
 from zarr.codecs import ZstdCodec
 
 # zstd with its frame checksum: a chunk altered on disk fails to decode instead of reading wrong
@@ -18,3 +19,19 @@ def new_array(group, name, shape, chunks, dtype, dims):
 
 class StoreError(ValueError):
     pass
+
+
+def array_at(group: zarr.Group, path: str) -> zarr.Array:
+    """The array at ``path`` in ``group`` (KeyError if nothing is there; StoreError if a group is)."""
+    node = group[path]
+    if not isinstance(node, zarr.Array):
+        raise StoreError(f"{group.path}/{path}: a group where gkin keeps an array (not gkin's layout, or damaged)")
+    return node
+
+
+def group_at(group: zarr.Group, path: str) -> zarr.Group:
+    """The group at ``path`` in ``group`` (KeyError if nothing is there; StoreError if an array is)."""
+    node = group[path]
+    if not isinstance(node, zarr.Group):
+        raise StoreError(f"{group.path}/{path}: an array where gkin keeps a group (not gkin's layout, or damaged)")
+    return node

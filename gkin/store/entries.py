@@ -33,14 +33,15 @@ def write_arrays(group, result: dict) -> None:
     ``quantity`` dimension (the group's ``packed`` attribute lists their names in order): an entry
     is a few files, not one or two per array (object stores and parallel file systems hold
     many small files badly). :func:`read_entry` unpacks them."""
-    scalars, buckets = {}, {}
+    scalars: dict = {}
+    buckets: dict[tuple, list] = {}
     for name, (dims, arr) in result.items():
         arr = np.asarray(arr)
         if arr.ndim == 0:
             scalars[name] = arr.item()
             continue
         buckets.setdefault((tuple(dims), arr.dtype.str, arr.shape), []).append((name, arr))
-    packed = {}
+    packed: dict[str, list[str]] = {}
     for (dims, _, _shape), members in buckets.items():
         if len(members) == 1:
             name, arr = members[0]

@@ -111,7 +111,7 @@ def check_entries(run_group, *, digests: bool = True) -> list[str]:
     """Problems of every complete analysis entry of a run, each named ``analysis/<path>: …``."""
     if "analysis" not in run_group:
         return []
-    out = []
+    out: list = []
 
     def walk(g, path):
         if g.attrs.get("status") == "complete":
@@ -187,7 +187,7 @@ def outside_links(path: str, limit: int = 3) -> list[tuple[str, str]]:
     import os
 
     root = os.path.realpath(path)
-    found = []
+    found: list[tuple[str, str]] = []
     stack = [root]
     while stack and len(found) < limit:
         d = stack.pop()

@@ -105,7 +105,7 @@ def acquire(store: str, command: str) -> str | None:
 def holds(path: str | None) -> bool:
     """Whether this process still holds the lease ``path`` (its locked file is still the lease)."""
     fd = _HELD.get(path) if path is not None else None
-    if fd is None:
+    if path is None or fd is None:
         return False
     try:
         return os.stat(path).st_ino == os.fstat(fd).st_ino

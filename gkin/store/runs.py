@@ -9,14 +9,14 @@ import os
 import platform
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal, cast
 
 import numpy as np
 import zarr
 
 from gkin.core.extras import need
 from gkin.core.frame import Frame
-from gkin.store.arrays import COMPRESSORS, StoreError, new_array  # noqa: F401  (COMPRESSORS: re-exported)
+from gkin.store.arrays import COMPRESSORS, StoreError, array_at, group_at, new_array  # noqa: F401  (COMPRESSORS: re-exported)
 from gkin.store.entries import list_entries, read_entry
 from gkin.store.integrity import _own_keys, manifest
 from gkin.version import __version__
@@ -118,7 +118,7 @@ class RunWriter:
         """The run's array ``path``, opened once (a lookup costs a metadata read)."""
         a = self._arrays.get(path)
         if a is None:
-            a = self._arrays[path] = self.g[path]
+            a = self._arrays[path] = array_at(self.g, path)
         return a
 
     def begin(self, grains: dict, reference: dict) -> None:
@@ -161,7 +161,7 @@ class RunWriter:
         if frame.n_grains != self.n:
             raise StoreError(f"write_frame: {frame.n_grains} grains, the run has {self.n}")
         k = self.n_frames
-        jobs = []  # (array, new shape, rows written, values): every array of the frame at once
+        jobs: list[tuple] = []  # (array, new shape, rows written, values): every array of the frame at once
         for name in (*_FRAME_SCALARS, *_FRAME_TENSORS, *_FRAME_WALLS, "position", "velocity", "rotation", "spin"):
             a = self._array(f"frames/{name}")
             jobs.append((a, (k + 1, *a.shape[1:]), k, np.asarray(getattr(frame, name))))
@@ -258,7 +258,7 @@ class Run:
             return self._whole_arrays[path]
         out = None
         if self.complete and not self._missing_keys():
-            a = self.g[path]
+            a = array_at(self.g, path)
             if int(np.prod(a.shape)) * a.dtype.itemsize <= self.WHOLE_BYTES:
                 try:
                     out = self._decoded(path, lambda: a[...])
@@ -270,12 +270,12 @@ class Run:
     def _arrays_of(self, gname: str) -> list:
         """(name, array) of group ``gname`` (listed once per Run)."""
         if gname not in self._names:
-            self._names[gname] = list(self.g[gname].arrays())
+            self._names[gname] = list(group_at(self.g, gname).arrays())
         return self._names[gname]
 
     def _chunk_keys(self, path: str, lo: int, hi: int) -> list[str]:
         """The chunk keys of array ``path`` holding rows lo..hi-1 (chunked along its first axis only)."""
-        a = self.g[path]
+        a = array_at(self.g, path)
         if hi <= lo:
             return []
         c0, tail = a.chunks[0], ["0"] * (a.ndim - 1)
@@ -287,7 +287,7 @@ class Run:
 
     @property
     def status(self) -> str:
-        return self.g.attrs.get("status", RUNNING)
+        return str(self.g.attrs.get("status", RUNNING))
 
     @property
     def complete(self) -> bool:
@@ -295,21 +295,21 @@ class Run:
 
     @property
     def params(self) -> dict:
-        return self.g.attrs.get("params", {})
+        return cast(dict, self.g.attrs.get("params", {}))
 
     @property
     def parent(self) -> dict | None:
-        return self.g.attrs.get("parent")
+        return cast("dict | None", self.g.attrs.get("parent"))
 
     @property
     def n_frames(self) -> int:
         """Frames committed (their contacts' offsets entry exists; never more than frames/time holds)."""
         try:
-            n = int(self.g["contacts/offsets"].shape[0]) - 1
+            n = int(array_at(self.g, "contacts/offsets").shape[0]) - 1
         except KeyError:
             return 0
         try:
-            t = int(self.g["frames/time"].shape[0])
+            t = int(array_at(self.g, "frames/time").shape[0])
         except KeyError:
             return 0
         if n > t:
@@ -321,11 +321,11 @@ class Run:
 
     @property
     def n_grains(self) -> int:
-        return int(self.g["grains/radius"].shape[0])
+        return int(array_at(self.g, "grains/radius").shape[0])
 
     def grains(self) -> dict[str, np.ndarray]:
-        gg = self.g["grains"]
-        return {name: gg[name][...] for name, _ in gg.arrays()}
+        gg = group_at(self.g, "grains")
+        return {name: np.asarray(a[...]) for name, a in gg.arrays()}
 
     def frame_index(self, k: int, name: str = "frame") -> int:
         """Frame k of this run as an index in [0, n_frames): negative counts from the end (−1 the
@@ -342,7 +342,7 @@ class Run:
         path = name if "/" in name else f"frames/{name}"
         if self._missing_keys():
             self._require(self._chunk_keys(path, 0, self.n_frames))
-        return self._decoded(path, lambda: self.g[path][: self.n_frames])
+        return self._decoded(path, lambda: array_at(self.g, path)[: self.n_frames])
 
     def frame(self, k: int) -> dict[str, Any]:
         """Every per-frame array of frame k (positions, velocities, walls, tensors, …)."""
@@ -364,7 +364,7 @@ class Run:
             self._require(self._chunk_keys(f"{gname}/offsets", k, k + 2))
         offsets = self._whole(f"{gname}/offsets")
         if offsets is None:
-            offsets = self.g[gname]["offsets"][k : k + 2]
+            offsets = np.asarray(array_at(self.g, f"{gname}/offsets")[k : k + 2])
             lo, hi = (int(v) for v in offsets)
         else:
             lo, hi = int(offsets[k]), int(offsets[k + 1])
@@ -421,7 +421,7 @@ class Store:
         self.root = root
         self.path = path
         self.broken: dict[str, str] = {}  # run id → why it cannot be read (filled by runs())
-        self._sound: dict[str, str] = {}  # run id → the status at which its metadata was found sound
+        self._sound: dict[str, Any] = {}  # run id → the status at which its metadata was found sound
 
     def __repr__(self) -> str:
         return f"Store({self.path!r}, runs={len(self.run_ids())})"
@@ -437,7 +437,7 @@ class Store:
             try:
                 return self.root.require_group("runs")
             except zarr.errors.ContainsGroupError:  # another writer created it in between
-                return self.root["runs"]
+                return group_at(self.root, "runs")
         except ValueError as e:  # an array there, or metadata that does not parse
             raise self._runs_error(e) from None
 
@@ -513,7 +513,7 @@ class Store:
                 f"run = {run_id!r}: not in store {self.path} (runs: {', '.join(self.run_ids()) or 'none'})"
             )
         try:
-            g = self._runs()[run_id]
+            g = group_at(self._runs(), run_id)
             attrs = dict(g.attrs)
         except (ValueError, TypeError, KeyError) as e:
             raise StoreError(
@@ -691,7 +691,7 @@ def attrs_problem(attrs: dict) -> str | None:
     return None
 
 
-def open_store(path: str | Path, mode: str = "a") -> Store:
+def open_store(path: str | Path, mode: Literal["r", "r+", "a", "w", "w-"] = "a") -> Store:
     """Open (or, with mode 'a' or 'w', create) a store. ``gkin.open(path)`` is this function."""
     path = str(path)
     check_store_path(path)

@@ -65,6 +65,7 @@ def _branch_parent(cfg: RunConfig, store_path: str):
     branch continues its parent's sample: a [branch] table in a run file with other parameters
     would run the parent's grains and store the file's parameters as its own)."""
     b = cfg.branch
+    assert b is not None, "a branch's configuration has a [branch] table"
     parent = open_store(store_path, mode="r").run(b.parent)
     if not parent.complete:
         raise StoreError(f"parent = {b.parent!r} in [branch]: the parent run is {parent.status}, not complete")

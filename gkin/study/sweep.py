@@ -113,7 +113,7 @@ def _publisher(run_id: str, every_s: float = 0.5):
         if now - last[0] < every_s:
             return
         last[0] = now
-        msg = {"run": run_id, "phase": phase}
+        msg: dict[str, str | float] = {"run": run_id, "phase": phase}
         for k in ("axial_strain", "eta_s", "target", "steps", "total_steps", "stress_error"):
             if k in info and info[k] is not None:
                 msg[k] = float(info[k])
@@ -304,7 +304,7 @@ def _run_sweep(wf, store, early, t0, *, workers, retries, progress, console) -> 
         mine = (os.getpid(), socket.gethostname()) if cluster is not None else None  # not a user's cluster
         client.register_plugin(TaichiWorkerPlugin(be.arch, be.threads, be.precision, coordinator=mine))
         result.startup_s = time.perf_counter() - t0
-        futures = {}
+        futures: dict[str, Any] = {}  # run id → its future
         by_future = {}
         for spec in todo:  # parents come before their branches in the table
             deps = [futures[spec.parent]] if spec.parent in futures else []

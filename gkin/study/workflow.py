@@ -504,20 +504,17 @@ def from_dict(data: dict, *, where: Path | None = None, text: str = "", threads:
         raise ConfigError(f"items = {rep['items']!r} in [report]: must be a list of item labels or plugin names")
     if rep.get("out") is not None and Path(rep["out"]).exists() and not Path(rep["out"]).is_dir():
         raise ConfigError(f"out = {rep['out']!r} in [report]: is a file, not a directory")
+    assert tpw is not None  # every workflow has a simulation
+    batch: dict[str, Any] = {
+        k: (tuple(v) if k == "prologue" else v)
+        for k, v in cl.items()
+        if k not in ("address", "workers", "threads_per_worker")
+    }
     return Workflow(
         name=name,
         store=store,
         runs=tuple(runs),
-        cluster=Cluster(
-            address=cl.get("address"),
-            workers=cl.get("workers"),
-            threads_per_worker=tpw,
-            **{
-                k: (tuple(v) if k == "prologue" else v)
-                for k, v in cl.items()
-                if k not in ("address", "workers", "threads_per_worker")
-            },
-        ),
+        cluster=Cluster(address=cl.get("address"), workers=cl.get("workers"), threads_per_worker=tpw, **batch),
         analysis=Analysis(
             plugins=tuple(an.get("plugins", ())),
             modules=tuple(an.get("modules", ())),
