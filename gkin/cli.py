@@ -25,6 +25,20 @@ app = typer.Typer(
 )
 
 
+def command(summary: str):
+    """``app.command`` with a one-line ``summary`` (what ``gkin --help`` lists) and the
+    docstring's paragraphs unwrapped, so that the terminal wraps them to its own width."""
+
+    def register(f):
+        import inspect
+
+        doc = inspect.cleandoc(f.__doc__ or summary)
+        paragraphs = [" ".join(p.split()) for p in doc.split("\n\n")]
+        return app.command(short_help=summary, help="\n\n".join(paragraphs))(f)
+
+    return register
+
+
 def _fail(msg: str, code: int = 2):
     typer.echo(f"gkin: error: {msg}", err=True)
     raise typer.Exit(code)
@@ -122,7 +136,7 @@ class _RunProgress:
             )
 
 
-@app.command()
+@command("One biaxial test, or a branch of a stored run, into STORE.")
 def run(
     config: Path | None = typer.Argument(None, help="run configuration (TOML); not needed with --branch"),
     store: str = typer.Option(..., "--store", help="zarr store: a directory or an fsspec URL"),
@@ -201,7 +215,7 @@ def run(
     typer.echo("frame 0: " + ", ".join(f"{h} {c}" for (_, h, _), c in zip(SUMMARY, cells) if c))
 
 
-@app.command()
+@command("Every missing run of a workflow, on a dask cluster.")
 def sweep(
     workflow: Path = typer.Argument(..., help="workflow file (TOML), e.g. workflows/rotation.toml"),
     store: str | None = typer.Option(None, "--store", help="override the workflow's store (directory or fsspec URL)"),
@@ -332,7 +346,7 @@ def sweep(
         raise typer.Exit(1)
 
 
-@app.command()
+@command("Every registered analysis item and the plugin it comes from.")
 def plugins(
     plugin: list[str] = typer.Option([], "--plugin", help="also load this plugin module (import name)"),
 ):
@@ -362,7 +376,7 @@ def _analyze_one(store: str, run_id: str, modules: list, only: list, strain_wind
     return run_id, evaluate_run(store, run_id, plugins=only or None, modules=modules, strain_window=strain_window)
 
 
-@app.command()
+@command("The missing analyses of every complete run of STORE.")
 def analyze(
     store: str = typer.Argument(..., help="zarr store"),
     plugin: list[str] = typer.Option([], "--plugin", help="load this plugin module (import name)"),
@@ -491,7 +505,7 @@ def _analysis_table(store, ids, skipped_runs, results, ensembles=None) -> None:
         raise typer.Exit(1)
 
 
-@app.command()
+@command("The paper's figures and DIR/index.html from STORE.")
 def report(
     store: str = typer.Argument(..., help="zarr store"),
     out: Path = typer.Option(..., "--out", help="directory for the figures and index.html"),
@@ -541,7 +555,7 @@ def _console():
     return Console(width=200, markup=False)
 
 
-@app.command()
+@command("Grains and contacts of STORE's runs for OVITO or ParaView.")
 def export(
     store: str = typer.Argument(..., help="zarr store"),
     out: Path = typer.Option(..., "--out", help="directory for the files (one sub-directory per run)"),
@@ -585,7 +599,7 @@ def export(
         typer.echo(f"{r.id}: {len(sel)} frames, {len(files)} files in {out / r.id}")
 
 
-@app.command()
+@command("Every complete run and entry against its manifest.")
 def verify(
     store: str = typer.Argument(..., help="zarr store"),
     quick: bool = typer.Option(False, "--quick", help="presence and sizes only (no CRC-32 of every chunk)"),
@@ -655,7 +669,7 @@ def _show_entries(store: str, run_id: str | None, entries: bool) -> None:
     _console().print(t)
 
 
-@app.command()
+@command("The runs of STORE, their state, and what tells them apart.")
 def show(
     store: str = typer.Argument(..., help="zarr store"),
     run: str | None = typer.Option(None, "--run", help="one run of the store (with --entries)"),

@@ -51,3 +51,20 @@ def test_benchmark_help(script):
             timeout=120,
         )
     )
+
+
+def test_every_command_is_one_line_of_the_list_at_80_columns():
+    """`gkin --help` lists each command with a one-line summary that fits an 80-column terminal
+    (docstrings' line breaks used to be kept, wrapping summaries mid-sentence)."""
+    out = subprocess.run(
+        [sys.executable, "-m", "gkin.cli", "--help"],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=120,
+        env={"COLUMNS": "80", "PATH": str(Path(sys.executable).parent)},
+    )
+    panel = out.stdout.split("Commands", 1)[1].split("╰", 1)[0]
+    rows = [r.strip("│ ").strip() for r in panel.splitlines()[1:] if r.strip("│ ").strip()]
+    assert sorted(r.split()[0] for r in rows) == sorted(COMMANDS), rows
+    assert all(r.endswith(".") for r in rows), rows  # each summary is whole on its line
