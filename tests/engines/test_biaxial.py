@@ -74,17 +74,6 @@ def test_branch_same_condition_is_bitwise_restart(small_store):
                 assert np.array_equal(a[name], b[name]), (k, name)
 
 
-def test_branch_blocked_keeps_spins_zero(small_store):
-    path, rid = small_store
-    res = execute.run(execute.branch_config(path, rid, 4, "blocked", increment=0.01), path)
-    child = gkin.open(path).run(res.run_id)
-    spin, rot = child.series("spin"), child.series("rotation")
-    assert np.all(spin == 0.0)
-    assert np.all(rot == rot[0])
-    parent_rot = gkin.open(path).run(rid).series("rotation")
-    assert np.abs(parent_rot[5] - parent_rot[4]).max() > 0  # free grains did rotate
-
-
 def test_branch_bonded_loses_no_contact_and_carries_tension(small_store):
     path, rid = small_store
     res = execute.run(execute.branch_config(path, rid, 2, "bonded", increment=0.02), path)

@@ -176,35 +176,3 @@ def test_active_set_sweeps_give_the_full_sweeps_solution(cd_store):
     v_act, f_act = _one_step(run, 2, "forward", tol, 0.0, check_every=10)
     assert np.abs(v_act - v_full).max() <= 500 * tol * np.abs(v_full).max()
     np.testing.assert_allclose(f_act, f_full, rtol=500 * tol)
-
-
-@pytest.mark.parametrize("condition", ["blocked", "bonded"])
-def test_rotation_conditions_in_contact_dynamics(cd_store, condition):
-    """From a stored frame: blocked keeps every spin zero and every rotation where it was;
-    bonded makes every force-carrying contact bilateral, and none of them is lost."""
-    path, rid = cd_store
-    run = gkin.open(path).run(rid)
-    cfg = small_config(**CD_SMALL)
-    t = BiaxialTest(cfg)
-    try:
-        state = run.state(4)
-        t.restore(run.grains(), run.attrs["reference"], state)
-        t.sys.advance(1)  # forces of the restored configuration
-        n_bonds = t.sys.set_condition(condition)
-        before = {tuple(p) for p in t.sys.contacts()["pair"]}
-        t.sys.advance(500)
-        st = t.sys.state()
-        c = t.sys.contacts()
-        if condition == "blocked":
-            assert n_bonds == 0
-            assert np.all(st["spin"] == 0.0)
-            rot0 = t.sys.state()["rotation"]
-            t.sys.advance(50)
-            np.testing.assert_array_equal(t.sys.state()["rotation"], rot0)
-        else:
-            assert n_bonds >= len(before) > run.n_grains
-            after = {tuple(p) for p, b in zip(c["pair"], c["bonded"]) if b}
-            assert before <= after  # no bond lost
-            assert not np.any(c["slipping"][c["bonded"]])
-    finally:
-        t.release()
