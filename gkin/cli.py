@@ -152,31 +152,28 @@ def run(
     from gkin.core import config as config_mod
     from gkin.study import execute
 
-    try:
-        if branch is not None:
-            if ":" not in branch:
-                _fail(f"branch = {branch!r}: must be RUN_ID:FRAME")
-            rid, _, fr = branch.partition(":")
-            try:
-                frame = int(fr)
-            except ValueError:
-                _fail(f"branch = {branch!r}: FRAME must be an integer")
-            if not 0 < increment < 1:
-                _fail(f"increment = {increment!r}: must be in (0, 1)")
-            cfg = execute.branch_config(store, rid, frame, condition, increment)
-        else:
-            if config is None:
-                _fail("config = None: give a CONFIG.toml, or --branch RUN_ID:FRAME")
-            cfg = config_mod.load(config)
-        if threads is not None or arch is not None:
-            d = config_mod.to_dict(cfg)
-            d["backend"].update({k: v for k, v in (("threads", threads), ("arch", arch)) if v is not None})
-            cfg = config_mod.from_dict(d)
-        from gkin.store import check_store_path
+    if branch is not None:
+        if ":" not in branch:
+            _fail(f"branch = {branch!r}: must be RUN_ID:FRAME")
+        rid, _, fr = branch.partition(":")
+        try:
+            frame = int(fr)
+        except ValueError:
+            _fail(f"branch = {branch!r}: FRAME must be an integer")
+        if not 0 < increment < 1:
+            _fail(f"increment = {increment!r}: must be in (0, 1)")
+        cfg = execute.branch_config(store, rid, frame, condition, increment)
+    else:
+        if config is None:
+            _fail("config = None: give a CONFIG.toml, or --branch RUN_ID:FRAME")
+        cfg = config_mod.load(config)
+    if threads is not None or arch is not None:
+        d = config_mod.to_dict(cfg)
+        d["backend"].update({k: v for k, v in (("threads", threads), ("arch", arch)) if v is not None})
+        cfg = config_mod.from_dict(d)
+    from gkin.store import check_store_path
 
-        check_store_path(store)
-    except (ConfigError, StoreError) as e:
-        _fail(str(e))
+    check_store_path(store)
     _check_writable(store)
     from gkin.store.lease import held
 
@@ -238,6 +235,7 @@ def sweep(
     from rich.console import Console
     from rich.table import Table
 
+    from gkin.analysis import plugins as plugins_mod
     from gkin.store import check_store_path
     from gkin.study import workflow as workflow_mod
 
@@ -265,7 +263,6 @@ def sweep(
             _fail(f"scheduler = {scheduler!r}: not with a batch cluster (kind = {wf.cluster.kind!r} starts its own)")
         target = store or wf.store
         check_store_path(target)
-        from gkin.analysis import plugins as plugins_mod
         from gkin.analysis.evaluate import select
 
         # the analyses are checked before anything is computed (--dry-run too), and the report's items
@@ -278,9 +275,7 @@ def sweep(
             {n for r in regs if r.plugin not in plugins_mod.BUILTIN_MODULES for n in (r.plugin, r.label)},
             " in [report]",
         )
-    except (ConfigError, StoreError) as e:
-        _fail(str(e))
-    except ValueError as e:  # PluginError: a plugin or module named in [analysis]
+    except plugins_mod.PluginError as e:  # a plugin or module named in [analysis]
         _fail(f"{e} in [analysis] of {workflow}")
     console = Console(markup=False)
     if dry_run:
@@ -356,10 +351,7 @@ def plugins(
 
     from gkin.analysis import plugins as plugins_mod
 
-    try:
-        regs = plugins_mod.registered(plugins_mod.manager(plugin))
-    except plugins_mod.PluginError as e:
-        _fail(str(e))
+    regs = plugins_mod.registered(plugins_mod.manager(plugin))
     t = Table(title=f"{len(regs)} registered items")
     for col in ("kind", "name", "plugin", "version", "parameters", "what"):
         t.add_column(col)
@@ -394,11 +386,8 @@ def analyze(
     from gkin.analysis.evaluate import select
     from gkin.store import open_store
 
-    try:
-        st = open_store(store, mode="r")
-        select(plugins_mod.registered(plugins_mod.manager(plugin)), only or None)  # fail early
-    except (StoreError, plugins_mod.PluginError) as e:
-        _fail(str(e))
+    st = open_store(store, mode="r")
+    select(plugins_mod.registered(plugins_mod.manager(plugin)), only or None)  # fail early
     if strain_window is not None and not 0 < strain_window < 1:
         _fail(f"strain_window = {strain_window}: must be in (0, 1)")
     if workers is not None and workers < 1:
@@ -408,10 +397,7 @@ def analyze(
     ids = [r.id for r in readable if r.complete]
     from gkin.analysis.evaluate import check_strain_window
 
-    try:
-        check_strain_window(strain_window, {r.id: dict(r.params) for r in readable if r.complete})
-    except ConfigError as e:
-        _fail(str(e))
+    check_strain_window(strain_window, {r.id: dict(r.params) for r in readable if r.complete})
     skipped_runs = [r.id for r in readable if not r.complete]
     store_abs = store if "://" in store else os.path.abspath(store)
     from gkin.store.lease import held
@@ -522,13 +508,10 @@ def report(
     from gkin.store import open_store
 
     chosen = None if items is None else tuple(x.strip() for x in items.split(",") if x.strip())
-    try:
-        st = open_store(store, mode="r")
-        if out.exists() and not out.is_dir():
-            _fail(f"out = {str(out)!r}: is a file, not a directory")
-        check_items(chosen, stored_plugin_names(r for r in st.runs() if r.complete and "analysis" in r.g), " (--items)")
-    except (ConfigError, StoreError) as e:
-        _fail(str(e))
+    st = open_store(store, mode="r")
+    if out.exists() and not out.is_dir():
+        _fail(f"out = {str(out)!r}: is a file, not a directory")
+    check_items(chosen, stored_plugin_names(r for r in st.runs() if r.complete and "analysis" in r.g), " (--items)")
     try:
         out.mkdir(parents=True, exist_ok=True)  # (an unwritable --out fails here, before any figure)
         index = build(store, out, progress=not quiet, console=_console(), items=chosen, movie=movie)
@@ -568,7 +551,7 @@ def export(
     """Grains (position, radius, rotation, velocity, spin, non-affine displacement, stored
     per-grain fields such as D²min) and contacts (pair, point, fn, ft, sliding) for OVITO or
     ParaView."""
-    from gkin.outputs.export import FORMATS, ExportError, export_run, frame_selection, require
+    from gkin.outputs.export import FORMATS, export_run, frame_selection, require
     from gkin.store import open_store
 
     if fmt not in FORMATS:
@@ -576,14 +559,11 @@ def export(
     require(fmt)  # its writer's package installed (an extra), before anything is written
     if out.exists() and not out.is_dir():
         _fail(f"out = {str(out)!r}: is a file, not a directory")
-    try:
-        st = open_store(store, mode="r")
-        runs = [st.run(run)] if run is not None else [r for r in st.runs() if r.complete]
-        if not runs:
-            _fail(f"store = {store!r}: no complete run to export")
-        plans = [(r, frame_selection(frames, r.n_frames)) for r in runs]
-    except (StoreError, ExportError) as e:
-        _fail(str(e))
+    st = open_store(store, mode="r")
+    runs = [st.run(run)] if run is not None else [r for r in st.runs() if r.complete]
+    if not runs:
+        _fail(f"store = {store!r}: no complete run to export")
+    plans = [(r, frame_selection(frames, r.n_frames)) for r in runs]
     for r in runs:
         if not r.complete:  # (asked for by --run: its frames are exported, and it says what they are)
             typer.echo(
@@ -656,10 +636,7 @@ def _show_entries(store: str, run_id: str | None, entries: bool) -> None:
 
     if run_id is None or not entries:
         _fail("--run ID and --entries go together: gkin show STORE --run ID --entries")
-    try:
-        run = open_store(store, mode="r").run(run_id)
-    except StoreError as e:
-        _fail(str(e))
+    run = open_store(store, mode="r").run(run_id)
     rows = run.entries()
     t = Table(title=f"{store} · run {run_id}: {len(rows)} analysis entries")
     for col in ("entry", "status", "arrays"):
@@ -694,10 +671,7 @@ def show(
     from gkin.outputs.report import material as _material
     from gkin.store import open_store
 
-    try:
-        st = open_store(store, mode="r")
-    except StoreError as e:
-        _fail(str(e))
+    st = open_store(store, mode="r")
     runs = list(st.runs())
     _warn_broken(st)
     flat = {r.id: flatten(r.params) for r in runs}
@@ -870,13 +844,14 @@ def main() -> None:
     import os
     import sys
 
-    from gkin.core.extras import MissingExtra
+    from gkin.errors import GkinError
 
     try:
         app()
-    except MissingExtra as e:  # an optional package: the one line names its extra
+    except GkinError as e:  # the one place errors become exit statuses (gkin.errors): 2 input, 1 surroundings
+        sys.stdout.flush()
         print(f"gkin: error: {e}", file=sys.stderr, flush=True)
-        sys.exit(1)
+        sys.exit(e.exit_code)
     except Exception as e:  # typer's own exits are SystemExit, never here
         msg = _unreachable(e)
         if msg is None:

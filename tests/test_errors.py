@@ -294,3 +294,31 @@ def _is_mount(p) -> bool:
     import os
 
     return os.path.ismount(p)
+
+
+def test_every_error_of_gkin_is_in_the_one_hierarchy():
+    """gkin.errors: every exception class gkin defines is an InputError (exit 2) or a
+    SurroundingsError (exit 1), and keeps the built-in base code may catch it by."""
+    import importlib
+    import pkgutil
+
+    import gkin
+    from gkin.errors import GkinError, InputError, SurroundingsError
+
+    found = {}
+    for m in pkgutil.walk_packages(gkin.__path__, "gkin."):
+        mod = importlib.import_module(m.name)
+        for name, obj in vars(mod).items():
+            if isinstance(obj, type) and issubclass(obj, BaseException) and obj.__module__ == m.name:
+                found[f"{m.name}.{name}"] = obj
+    outside = sorted(k for k, c in found.items() if not issubclass(c, GkinError))
+    assert not outside, f"not a GkinError: {outside}"
+    assert len(found) >= 15
+    for k, c in found.items():
+        if c in (GkinError, InputError, SurroundingsError):
+            continue
+        assert issubclass(c, InputError) != issubclass(c, SurroundingsError), k
+        assert c.exit_code == (2 if issubclass(c, InputError) else 1), k
+    assert issubclass(found["gkin.core.config.ConfigError"], ValueError)
+    assert issubclass(found["gkin.store.lease.StoreBusy"], RuntimeError)
+    assert issubclass(found["gkin.core.extras.MissingExtra"], ImportError)

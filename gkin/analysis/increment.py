@@ -12,6 +12,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from gkin.errors import InputError
+
 
 def increment_axial_strain(ea, a, b) -> np.ndarray:
     """The axial strain of increments (a, b) in the configuration they start from, ΔH/H_a =
@@ -63,7 +65,7 @@ class Increment:
         return self.position[pairs[:, 1]] - self.position[pairs[:, 0]]
 
 
-class IncrementError(ValueError):
+class IncrementError(InputError):
     """An increment that cannot be formed (frames out of order)."""
 
 

@@ -11,8 +11,10 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+from gkin.errors import InputError
 
-class ItemError(ValueError):
+
+class ItemError(InputError):
     """An item made against its contract (one line naming the item and what is allowed)."""
 
 

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import pluggy
 
 from gkin.analysis import hookspecs
+from gkin.errors import InputError
 from gkin.version import __version__
 
 hookimpl = pluggy.HookimplMarker("gkin")
@@ -39,7 +40,7 @@ HOOKS = (
 )
 
 
-class PluginError(ValueError):
+class PluginError(InputError):
     pass
 
 

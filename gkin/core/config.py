@@ -35,8 +35,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from gkin.errors import InputError
 
-class ConfigError(ValueError):
+
+class ConfigError(InputError):
     """Bad input: the message is one line naming the key, its value and what is allowed."""
 
 

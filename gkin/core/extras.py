@@ -10,10 +10,12 @@ from __future__ import annotations
 import importlib
 from types import ModuleType
 
+from gkin.errors import SurroundingsError
+
 EXTRAS = {"export": ("ase", "meshio"), "hpc": ("dask_jobqueue",), "s3": ("s3fs",), "xarray": ("xarray",)}
 
 
-class MissingExtra(ImportError):
+class MissingExtra(SurroundingsError, ImportError):
     """An optional package is not installed; the message names the extra that installs it."""
 
 

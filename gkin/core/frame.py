@@ -13,8 +13,10 @@ from dataclasses import asdict, dataclass, field, fields
 
 import numpy as np
 
+from gkin.errors import InputError
 
-class FrameError(ValueError):
+
+class FrameError(InputError):
     """A frame whose arrays do not fit together (one line naming the field)."""
 
 

@@ -35,11 +35,12 @@ from pathlib import Path
 import numpy as np
 
 from gkin.core.extras import need
+from gkin.errors import InputError
 
 FORMATS = ("extxyz", "lammps-dump", "vtk")
 
 
-class ExportError(ValueError):
+class ExportError(InputError):
     """A bad export request (one line naming the option, the value and what is allowed)."""
 
 

@@ -5,6 +5,8 @@ from __future__ import annotations
 import zarr
 from zarr.codecs import ZstdCodec
 
+from gkin.errors import InputError
+
 # zstd with its frame checksum: a chunk altered on disk fails to decode instead of reading wrong
 COMPRESSORS = (ZstdCodec(level=0, checksum=True),)
 
@@ -17,7 +19,7 @@ def new_array(group, name, shape, chunks, dtype, dims):
     )
 
 
-class StoreError(ValueError):
+class StoreError(InputError):
     pass
 
 

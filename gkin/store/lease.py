@@ -27,10 +27,12 @@ import time
 from contextlib import contextmanager
 from urllib.parse import unquote, urlparse
 
+from gkin.errors import SurroundingsError
+
 _HELD: dict[str, int] = {}  # lease path → the open descriptor whose lock is the lease
 
 
-class StoreBusy(RuntimeError):
+class StoreBusy(SurroundingsError):
     """Another gkin process writes into this store."""
 
 

@@ -35,13 +35,14 @@ import dask
 from distributed.diagnostics.plugin import WorkerPlugin
 
 from gkin.core import config as config_mod
+from gkin.errors import SurroundingsError
 from gkin.study.workflow import Workflow
 
 PROGRESS_TOPIC = "gkin-progress"
 TASK_TOPIC = "gkin-task"
 
 
-class SchedulerError(RuntimeError):
+class SchedulerError(SurroundingsError):
     """The dask scheduler named by --scheduler or [cluster] address cannot be reached."""
 
 

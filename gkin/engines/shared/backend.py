@@ -18,10 +18,12 @@ from __future__ import annotations
 
 import os
 
+from gkin.errors import InputError
+
 _STATE: dict | None = None
 
 
-class BackendError(RuntimeError):
+class BackendError(InputError):
     pass
 
 

@@ -20,12 +20,13 @@ import taichi as ti
 from gkin.engines.shared.broadphase import N_PAIRS, OVERFLOW
 from gkin.engines.shared.pool import PooledSystem
 from gkin.engines.shared.slots import Slots
+from gkin.errors import SurroundingsError
 
 FREE, BLOCKED = 0, 1  # rotation conditions in the kernels ("bonded" is FREE with bonded pairs)
 CONDITIONS = ("free", "blocked", "bonded")
 
 
-class EngineError(RuntimeError):
+class EngineError(SurroundingsError):
     """An engine cannot go on (its neighbour list or contact list overflowed, a system was used
     after release, stored contacts do not fit the configuration)."""
 

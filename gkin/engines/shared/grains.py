@@ -22,6 +22,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from gkin.core import geometry
+from gkin.errors import InputError
 
 DISK, POLYGON = 0, 1  # stored ``shape`` codes
 SHAPES = ("disk", "polygon", "elongated")
@@ -201,7 +202,7 @@ def gas_box(total_area: float, fraction: float, aspect_ratio: float, width: floa
     return float(w), float(w * aspect_ratio)
 
 
-class GasError(ValueError):
+class GasError(InputError):
     """The grains do not fit the box as a random gas (the solid fraction is too high)."""
 
 

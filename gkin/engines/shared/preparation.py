@@ -51,9 +51,10 @@ import numpy as np
 from gkin.core.mechanics import rest_measures
 from gkin.engines.shared import grains as grains_mod
 from gkin.engines.shared.walls import ISOTROPIC, SERVO
+from gkin.errors import SurroundingsError
 
 
-class ConsolidationError(RuntimeError):
+class ConsolidationError(SurroundingsError):
     pass
 
 
