@@ -5,7 +5,7 @@ protocol's own calls (restore, set_condition, advance, state, contacts).
 - blocked rotation gives zero spin, and rotations stay where they were (free grains do turn);
 - bonded contacts are never lost, never slip;
 - restoring frame k and advancing one frame interval gives frame k + 1, bit for bit (the DEM;
-  contact dynamics not yet: its frames keep mean impulses, a strict xfail below);
+  contact dynamics not yet: a strict xfail below says why);
 - what the protocol reads from an engine is the typed record the store keeps (Frame).
 
 A check is a function that raises AssertionError: the last tests plant a bug in either engine
@@ -142,11 +142,13 @@ def test_restoring_frame_k_and_advancing_gives_frame_k_plus_1(stored, request):
     name, over, run = stored
     if name == "cd":
         # a known gap of the contract, kept visible (strict: this fails the day it is closed): a
-        # frame stores contact dynamics' forces as means over its last average_steps steps, so a
-        # restart is warm-started from mean impulses, not the last step's, and converges to
-        # another solution within the tolerance, which the packing then amplifies (positions off
-        # by up to 5 % of a diameter after one frame of this sample)
-        request.applymarker(pytest.mark.xfail(strict=True, reason="CD frames store mean impulses"))
+        # contact-dynamics restart converges to another solution within the tolerance, which the
+        # packing amplifies (positions off by up to 5 % of a diameter after one frame of this
+        # sample). Frames store forces as means over the last average_steps steps, so the warm
+        # start is not the last step's; but with average_steps = 1 the restart still differs
+        # (up to 9 % of a diameter), so some other state (wall contacts' impulses, the candidates
+        # that carried none) is not restored either.
+        request.applymarker(pytest.mark.xfail(strict=True, reason="a CD restart is not a continuation"))
     t = restored(over, run, 3)
     try:
         check_restart(t, run, 3)
