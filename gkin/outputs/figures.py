@@ -70,7 +70,7 @@ def _figure(w=6.0, h=4.0) -> Figure:
     return Figure(figsize=(w, h), layout="constrained")
 
 
-def _label(run) -> str:
+def run_label(run) -> str:
     """'DEM disks, free (id)' for a main run, 'DEM disks, blocked branch (id)' for a branch."""
     p = run.params
     b = p.get("branch")
@@ -116,7 +116,7 @@ class Group:
 
     @property
     def label(self) -> str:
-        lab = _label(self.runs[0])
+        lab = run_label(self.runs[0])
         return lab if not self.band else re.sub(r" \([^()]*\)$", f" ({self.n} replicas, 95 % band)", lab)
 
     def entry(self, path):
@@ -333,7 +333,7 @@ def strain_vs_orientation(
                 ax.set_xticks(range(0, 181, 30))
         handles, labels = axes[0].get_legend_handles_labels()
         fig.legend(handles, labels, loc="outside lower center", ncols=2, fontsize=6.5)
-        fig.suptitle(f"local strain vs orientation — run {_label(run)}\n{span}", fontsize=10)
+        fig.suptitle(f"local strain vs orientation — run {run_label(run)}\n{span}", fontsize=10)
     return fig
 
 
@@ -357,7 +357,7 @@ def estimates(run, paths, reference: str = "estimator/boundary") -> Figure:
                 ax.set_ylabel(f"{name} / (ΔH/H)")
         axes[1].set_xlabel("axial strain ε_a")
         axes[0].legend(loc="best", fontsize=7)
-        fig.suptitle(f"strain estimates — run {_label(run)}", fontsize=10)
+        fig.suptitle(f"strain estimates — run {run_label(run)}", fontsize=10)
     return fig
 
 
@@ -398,7 +398,7 @@ def increment_convergence(run) -> Figure:
         axes[1].set_title("δc·t/|l| per unit ΔH/H")
         axes[1].set_xlabel("branch orientation (°)")
         fig.legend(*axes[0].get_legend_handles_labels(), loc="outside lower center", ncols=2, fontsize=6.5)
-        fig.suptitle(f"convergence with increment size — run {_label(run)}", fontsize=10)
+        fig.suptitle(f"convergence with increment size — run {run_label(run)}", fontsize=10)
     return fig
 
 
@@ -448,12 +448,12 @@ def rotation_histogram(runs, at_strain: float | None = None, coverage: float = 0
                 h, _ = np.histogram(np.degrees(rot[k] - rot[0]), bins=edges)
             rel = np.degrees(rot[k] - rot[0])
             view = max(view, 30.0 * np.ceil(np.quantile(np.abs(rel), coverage) / 30.0))
-            drawn.append((ax.stairs(h / max(h.sum(), 1), edges, label=f"{_label(run)} at ε_a = {ea[k]:.1%}"), rel))
+            drawn.append((ax.stairs(h / max(h.sum(), 1), edges, label=f"{run_label(run)} at ε_a = {ea[k]:.1%}"), rel))
         for patch, rel in drawn:
             out = int(np.count_nonzero(np.abs(rel) > view))
             if out:
-                patch.set_label(
-                    f"{patch.get_label()}; {out} beyond ±{view:.0f}° (extreme {rel[np.argmax(np.abs(rel))]:.0f}°)"
+                patch.setrun_label(
+                    f"{patch.getrun_label()}; {out} beyond ±{view:.0f}° (extreme {rel[np.argmax(np.abs(rel))]:.0f}°)"
                 )
         ax.set_xlim(-view, view)
         ax.set_xlabel("rotation (°)")
@@ -527,7 +527,7 @@ def rotation_populations(runs) -> Figure:
                     continue
                 i = pops.index(pop)
                 (line,) = ax.plot(
-                    ea, d["mean_abs_deg"][i], color=colour, label=_label(run) if pop == POPULATIONS[0] else None
+                    ea, d["mean_abs_deg"][i], color=colour, label=run_label(run) if pop == POPULATIONS[0] else None
                 )
                 colour = line.get_color()
                 ax.plot(ea, d["median_abs_deg"][i], ls="--", color=colour)
@@ -632,7 +632,7 @@ def sliding_vs_orientation(runs, frames=None) -> Figure:
             window = f" — ε_a {max(ea.min(), 0.0) + 0.0:.1%}–{ea.max():.1%}" if len(ea) else ""
             with np.errstate(invalid="ignore", divide="ignore"):
                 (line,) = a1.plot(
-                    d["orientation_deg"], np.mean(d["sliding"][sel], axis=0), marker=".", label=_label(run) + window
+                    d["orientation_deg"], np.mean(d["sliding"][sel], axis=0), marker=".", label=run_label(run) + window
                 )
                 cnt = d["contacts"][sel]
                 a2.plot(
@@ -686,7 +686,7 @@ def contact_changes(runs) -> Figure:
             with np.errstate(invalid="ignore", divide="ignore"):
                 lost = np.where(present > 0, d["lost"].sum(axis=0) / present, np.nan) / span
                 created = np.where(present > 0, d["created"].sum(axis=0) / present, np.nan) / span
-            label = f"{_label(run)} — ε_a {max(ea[0], 0.0) + 0.0:.1%}–{ea[-1]:.1%}"
+            label = f"{run_label(run)} — ε_a {max(ea[0], 0.0) + 0.0:.1%}–{ea[-1]:.1%}"
             a1.plot(d["orientation_deg"], lost, label=label)
             a2.plot(d["orientation_deg"], created, label=label)
         for ax, t in ((a1, "contacts lost (grain pairs)"), (a2, "contacts created (grain pairs)")):
@@ -718,10 +718,10 @@ def macro_response(runs) -> Figure:
             s = run.series("stress")
             ea = 100 * run.series("axial_strain")
             with np.errstate(divide="ignore", invalid="ignore"):
-                a1.plot(ea, s[:, 1, 1] / s[:, 0, 0], label=_label(run))
+                a1.plot(ea, s[:, 1, 1] / s[:, 0, 0], label=run_label(run))
             w = run.series("walls")
             area = (w[:, 1] - w[:, 0]) * (w[:, 3] - w[:, 2])
-            a2.plot(ea, 100 * np.log(area / area[0]), label=_label(run))
+            a2.plot(ea, 100 * np.log(area / area[0]), label=run_label(run))
         a1.set_ylabel("σ₁ / σ₃")
         a2.set_ylabel("volumetric strain (%)")
         a2.set_xlabel("axial strain (%)")
@@ -792,7 +792,7 @@ def discrepancy_vs_distance(runs, references=("boundary", "sample", "interior"))
                 if not len(c):
                     continue
                 col = colours.get(run.id)
-                (line,) = axes[0, j].plot(c, d, marker="o", ms=3, color=col, label=_label(run) if j == 0 else None)
+                (line,) = axes[0, j].plot(c, d, marker="o", ms=3, color=col, label=run_label(run) if j == 0 else None)
                 colours[run.id] = line.get_color()
                 contact = disc.by_neighbours(run, ("normal",), ref).get("contact")
                 if contact is not None and np.isfinite(contact):
@@ -945,7 +945,7 @@ def snapshot(
         below = np.nanmin(val) < vmin if np.isfinite(val).any() else False
         extend = "both" if above and below else "max" if above else "min" if below else "neither"
         fig.colorbar(coll, ax=ax, label=clabel, shrink=0.8, extend=extend)  # (the limits clip at 98 %)
-        ax.set_title(f"{_label(run)}\nframe {frame % run.n_frames}, ε_a = {fr['axial_strain']:.1%}")
+        ax.set_title(f"{run_label(run)}\nframe {frame % run.n_frames}, ε_a = {fr['axial_strain']:.1%}")
     return fig
 
 

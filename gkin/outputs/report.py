@@ -184,7 +184,7 @@ def plugin_sections(runs, items=None) -> list[tuple[str, str, callable]]:
                 out.append(
                     (
                         f"plugin_{_slug(plugin)}_strain_{r.id}",
-                        f"Plugin {plugin} — local strain versus orientation, run {figures._label(r)} "
+                        f"Plugin {plugin} — local strain versus orientation, run {figures.run_label(r)} "
                         f"(discrepancy from the continuum: {'; '.join(disc) or 'n/a'})",
                         lambda r=r, combos=combos: figures.strain_vs_orientation(r, combos=combos),
                     )
@@ -201,7 +201,7 @@ def plugin_sections(runs, items=None) -> list[tuple[str, str, callable]]:
                     (
                         f"plugin_{_slug(plugin)}_estimates_{r.id}",
                         f"Plugin {plugin} — its strain estimates per unit ΔH/H against the boundary's, "
-                        f"run {figures._label(r)}",
+                        f"run {figures.run_label(r)}",
                         lambda r=r, paths=estimates: figures.estimates(r, paths),
                     )
                 )
@@ -216,7 +216,7 @@ def plugin_sections(runs, items=None) -> list[tuple[str, str, callable]]:
                 out.append(
                     (
                         f"plugin_{_slug(plugin)}_{_slug(path)}_{r.id}",
-                        f"Plugin {plugin} — {path} per grain, last increment of {figures._label(r)}",
+                        f"Plugin {plugin} — {path} per grain, last increment of {figures.run_label(r)}",
                         lambda r=r, path=path: figures.snapshot(r, -1, "entry", entry=path),
                     )
                 )
@@ -310,14 +310,14 @@ def plan(store, items=None) -> list[tuple[str, str, callable]]:
             items.append(
                 (
                     f"strain_{r.id}",
-                    f"Figs. 3/6/7 — local strain versus orientation, run {figures._label(r)}",
+                    f"Figs. 3/6/7 — local strain versus orientation, run {figures.run_label(r)}",
                     lambda r=r: figures.strain_vs_orientation(r),
                 )
             )
             items.append(
                 (
                     f"strain_polar_{r.id}",
-                    f"The same as rose diagrams, run {figures._label(r)}",
+                    f"The same as rose diagrams, run {figures.run_label(r)}",
                     lambda r=r: figures.strain_vs_orientation(r, polar=True),
                 )
             )
@@ -325,7 +325,7 @@ def plan(store, items=None) -> list[tuple[str, str, callable]]:
         items.append(
             (
                 f"convergence_{r.id}",
-                f"Contact-point curves (eq. 1) versus increment size, run {figures._label(r)}",
+                f"Contact-point curves (eq. 1) versus increment size, run {figures.run_label(r)}",
                 lambda r=r: figures.increment_convergence(r),
             )
         )
@@ -343,14 +343,14 @@ def plan(store, items=None) -> list[tuple[str, str, callable]]:
         items.append(
             (
                 f"snapshot_rotation_{r.id}",
-                f"Last frame of {figures._label(r)}: rotations and force chains",
+                f"Last frame of {figures.run_label(r)}: rotations and force chains",
                 lambda r=r: figures.snapshot(r, -1, "rotation"),
             )
         )
         items.append(
             (
                 f"snapshot_nonaffine_{r.id}",
-                f"Last frame of {figures._label(r)}: non-affine displacement",
+                f"Last frame of {figures.run_label(r)}: non-affine displacement",
                 lambda r=r: figures.snapshot(r, -1, "nonaffine"),
             )
         )
@@ -393,7 +393,7 @@ def build(
             name = f"movie_rotation_{r.id}.gif"
             try:
                 figures.movie(r, out / name)
-                movies.append((name, f"{figures._label(r)}: the {r.n_frames} frames, coloured by rotation"))
+                movies.append((name, f"{figures.run_label(r)}: the {r.n_frames} frames, coloured by rotation"))
             except Exception:
                 errors.append((name, traceback.format_exc().splitlines()[-1]))
     index = out / "index.html"
@@ -454,7 +454,7 @@ def discrepancy_lines(runs) -> list[str]:
             )
         if parts:
             out.append(
-                f"<li>{e(figures._label(r))} — centres' compressive/extensive strain " + "; ".join(parts) + "</li>"
+                f"<li>{e(figures.run_label(r))} — centres' compressive/extensive strain " + "; ".join(parts) + "</li>"
             )
     return out
 
@@ -548,7 +548,7 @@ def rotation_lines(runs, study=None) -> list[str]:
                 f"{d['rattler_share'][k]:.0%} of Σ|θ|"
             )
         out.append(
-            f"<li>|rotation| of {e(figures._label(r))} at ε<sub>a</sub> = {d['axial_strain'][k]:.1%}: {lead}"
+            f"<li>|rotation| of {e(figures.run_label(r))} at ε<sub>a</sub> = {d['axial_strain'][k]:.1%}: {lead}"
             f"{detail}; {int(d['grains_beyond_360_deg'][k])} of {r.n_grains} grains past a full turn</li>"
         )
     return out
@@ -629,7 +629,7 @@ def sliding_lines(runs) -> list[str]:
         if not np.isfinite(cnt).any() or cnt.sum() == 0:
             continue
         out.append(
-            f"<li>{e(figures._label(r))}: sliding contacts ({e(str(d.get('definition', 'Coulomb limit')))}) peak "
+            f"<li>{e(figures.run_label(r))}: sliding contacts ({e(str(d.get('definition', 'Coulomb limit')))}) peak "
             f"at {peaks(cnt)}; the fraction sliding at {peaks(frac)}; every contact at {peaks(allc)} (largest "
             f"bin {allc.max() / allc.mean():.2f}× the mean)</li>"
         )
@@ -656,7 +656,7 @@ def volumetric_lines(runs) -> list[str]:
             if len(hr) == 2 and (hr[0] > 0) != (hr[1] > 0):
                 halves += " — <b>the verdict depends on the window</b>"
         out.append(
-            f"<li>{e(figures._label(r))}: <b>{word}</b> over ε<sub>a</sub> = "
+            f"<li>{e(figures.run_label(r))}: <b>{word}</b> over ε<sub>a</sub> = "
             f"{d['dilatancy_from_strain']:.1%}–{to:.1%}: Δ ln(A/A₀) = {dv:+.2%}, "
             f"Δε<sub>v</sub>/Δε<sub>a</sub> = {d['dilatancy_rate']:+.2f} (true area W·H){halves}</li>"
         )
@@ -724,7 +724,7 @@ def rest_lines(runs) -> list[str]:
             rows.append((r, st["mean_velocity"], st["rms_spin"]))
     if not rows:
         return []
-    bad = [f"{e(figures._label(r))} ({v:.1e}, {w:.1e})" for r, v, w in rows if not (v < 0.01 and w < 0.05)]
+    bad = [f"{e(figures.run_label(r))} ({v:.1e}, {w:.1e})" for r, v, w in rows if not (v < 0.01 and w < 0.05)]
     worst_v = max(rows, key=lambda t: t[1])
     worst_w = max(rows, key=lambda t: t[2])
     head = (
@@ -734,8 +734,8 @@ def rest_lines(runs) -> list[str]:
     )
     return [
         f"<li>Frame 0: {head} — the grains' mean velocity at most {worst_v[1]:.1e} "
-        f"({e(figures._label(worst_v[0]))}) and their rms spin·R at most {worst_w[2]:.1e} "
-        f"({e(figures._label(worst_w[0]))}) of the loading speed (at rest: below 1e-2 and 5e-2)</li>"
+        f"({e(figures.run_label(worst_v[0]))}) and their rms spin·R at most {worst_w[2]:.1e} "
+        f"({e(figures.run_label(worst_w[0]))}) of the loading speed (at rest: below 1e-2 and 5e-2)</li>"
     ]
 
 
@@ -765,7 +765,7 @@ def increment_lines(runs) -> list[str]:
 
         rt = forms.index("rate")
         out.append(
-            f"<li>{e(figures._label(r))}: contact-point curves per unit ΔH/H (normal / shear) move from "
+            f"<li>{e(figures.run_label(r))}: contact-point curves per unit ΔH/H (normal / shear) move from "
             f"those of {size[ok[0]]:.2%} increments by {moves(li)} in first order, {moves(ex)} with exact "
             f"rotations (which follow the material points that touched: opened by R(δθ<sub>m</sub>² + "
             f"δθ<sub>n</sub>²)/2|l|); at {size[ok[0]]:.2%} the first-order and rate forms are "
@@ -917,7 +917,7 @@ def _html(store, made, errors, movies=(), verdicts=()) -> str:
             ea = float(r.series("axial_strain")[k])
             srows.append(
                 "<tr>"
-                + "".join(f"<td>{e(str(v))}</td>" for v in (figures._label(r), f"{k} ({ea:.1%})", *summary_cells(st)))
+                + "".join(f"<td>{e(str(v))}</td>" for v in (figures.run_label(r), f"{k} ({ea:.1%})", *summary_cells(st)))
                 + "</tr>"
             )
     shead = "".join(f"<th>{e(h)}</th>" for h in ("run", "frame (ε_a)", *[h for _, h, _ in SUMMARY]))
