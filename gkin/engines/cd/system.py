@@ -183,12 +183,9 @@ class ContactDynamics(Bodies, Detection, NLGS, ParallelNLGS, ContactRecord, Engi
         fix the compile-time shape, so systems of other grains with the same bounds share it;
         ``threads``: the CPU threads Taichi was given (the kernel, :meth:`kernel_for`)."""
         key = cls.shape_key(grains, region, skin, alert, r_bounds, vmax, threads)
-        sys = cls._idle(key)
-        if sys is not None:
-            sys._reset()
-            sys._load(grains)
-            return sys
-        return cls(grains, region=region, skin=skin, alert=alert, r_bounds=r_bounds, vmax=vmax, threads=threads)
+        return cls._pooled(
+            key, grains, region=region, skin=skin, alert=alert, r_bounds=r_bounds, vmax=vmax, threads=threads
+        )
 
     @classmethod
     def from_config(cls, cfg, grains, region) -> "ContactDynamics":

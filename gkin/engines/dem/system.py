@@ -185,12 +185,7 @@ class DEM(EngineBase):
     @classmethod
     def create(cls, radius, mass, inertia, *, region, skin: float, threads: int = 1, r_bounds=None) -> "DEM":
         key = cls.shape_key(radius, region, skin, threads, r_bounds)
-        sys = cls._idle(key)
-        if sys is not None:
-            sys._reset()
-            sys._load(radius, mass, inertia)
-            return sys
-        return cls(radius, mass, inertia, region=region, skin=skin, threads=threads, r_bounds=r_bounds)
+        return cls._pooled(key, radius, mass, inertia, region=region, skin=skin, threads=threads, r_bounds=r_bounds)
 
     @classmethod
     def from_config(cls, cfg, grains, region) -> "DEM":

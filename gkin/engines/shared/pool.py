@@ -27,6 +27,18 @@ class PooledSystem:
         return lo, hi
 
     @classmethod
+    def _pooled(cls, key, *grains, **shape):
+        """A system of compile-time shape ``key`` for these grains: a released one reset and
+        loaded with ``grains`` (``_reset``, ``_load``), or else a new one, ``cls(*grains, **shape)``
+        (compiled on first use). Both engines' ``create``."""
+        sys = cls._idle(key)
+        if sys is None:
+            return cls(*grains, **shape)
+        sys._reset()
+        sys._load(*grains)
+        return sys
+
+    @classmethod
     def _idle(cls, key):
         """A released system of this compile-time shape, or None."""
         idle = cls._POOL.get(key)
