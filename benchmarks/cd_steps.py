@@ -88,7 +88,14 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("store", nargs="?", default="out/rotation.zarr")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument(
+        "--half-widths",
+        metavar="FILE.json",
+        help="the replicas' half-widths, {material: {quantity: half-width}}, where the store holds no "
+        "replicas (benchmarks/results/cd_steps_half_widths.json: those of the 2026-12-22 sitting)",
+    )
     a = ap.parse_args(argv)
+    recorded = json.loads(open(a.half_widths).read()) if a.half_widths else {}
     from gkin.analysis.ensemble import t_interval
     from gkin.store import open_store
     from gkin.store.ensembles import ensemble_key
@@ -118,9 +125,18 @@ def main(argv=None) -> int:
         reps = by_key[ensemble_key(base.params)]
         rep_values = {q: [answer(r).get(q, math.nan) for r in reps] for q in QUANTITIES}
         half = {
-            q: float((t_interval(v)["hi"] - t_interval(v)["lo"]) / 2) if len(v) >= 2 else math.nan
+            q: float((t_interval(v)["hi"] - t_interval(v)["lo"]) / 2)
+            if len(v) >= 2
+            else float(recorded.get(mat, {}).get(q, math.nan))
             for q, v in rep_values.items()
         }
+        source = (
+            f"{len(reps)} replica(s)"
+            if len(reps) >= 2
+            else f"half-widths from {a.half_widths}"
+            if recorded
+            else "no replicas"
+        )
         b = answer(base)
         variants = [
             r
@@ -157,7 +173,7 @@ def main(argv=None) -> int:
             rows.append(row)
         if not a.json:
             print(
-                f"\n{mat}s: reference run {base.id[:8]}, {len(reps)} replica(s); half-widths of their 95 % "
+                f"\n{mat}s: reference run {base.id[:8]}, {source}; half-widths of the replicas' 95 % "
                 "intervals: " + ", ".join(f"{q} {half[q]:.3g}" for q in QUANTITIES)
             )
             print(
