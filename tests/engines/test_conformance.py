@@ -145,9 +145,9 @@ def test_restoring_frame_k_and_advancing_gives_frame_k_plus_1(stored, request):
         # contact-dynamics restart converges to another solution within the tolerance, which the
         # packing amplifies (positions off by up to 5 % of a diameter after one frame of this
         # sample). Frames store forces as means over the last average_steps steps, so the warm
-        # start is not the last step's; but with average_steps = 1 the restart still differs
-        # (up to 9 % of a diameter), so some other state (wall contacts' impulses, the candidates
-        # that carried none) is not restored either.
+        # start is not the last step's; and the grain-wall impulses are not restored at all
+        # (ContactDynamics.restore_contacts sets the pairs' only: its wall history starts at
+        # zero), so even with average_steps = 1 the restart differs (up to 9 % of a diameter).
         request.applymarker(pytest.mark.xfail(strict=True, reason="a CD restart is not a continuation"))
     t = restored(over, run, 3)
     try:
