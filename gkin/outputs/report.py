@@ -917,7 +917,9 @@ def _html(store, made, errors, movies=(), verdicts=()) -> str:
             ea = float(r.series("axial_strain")[k])
             srows.append(
                 "<tr>"
-                + "".join(f"<td>{e(str(v))}</td>" for v in (figures.run_label(r), f"{k} ({ea:.1%})", *summary_cells(st)))
+                + "".join(
+                    f"<td>{e(str(v))}</td>" for v in (figures.run_label(r), f"{k} ({ea:.1%})", *summary_cells(st))
+                )
                 + "</tr>"
             )
     shead = "".join(f"<th>{e(h)}</th>" for h in ("run", "frame (ε_a)", *[h for _, h, _ in SUMMARY]))
