@@ -14,6 +14,8 @@ A check is a function that raises AssertionError: the last tests plant a bug in 
 
 from __future__ import annotations
 
+from contextlib import contextmanager
+
 import numpy as np
 import pytest
 from conftest import CD_SMALL, small_config
@@ -47,11 +49,16 @@ def stored(request):
     return request.param, over, gkin.open(path).run(rid)
 
 
-def restored(over, run, k: int) -> BiaxialTest:
-    """The biaxial test of ``run`` restored at its frame k, walls set for compression."""
+@contextmanager
+def restored(over, run, k: int):
+    """The biaxial test of ``run`` restored at its frame k, walls set for compression (its system
+    released afterwards)."""
     t = BiaxialTest(small_config(**over))
-    t.restore(run.grains(), run.attrs["reference"], run.state(k))
-    return t
+    try:
+        t.restore(run.grains(), run.attrs["reference"], run.state(k))
+        yield t
+    finally:
+        t.release()
 
 
 # ------------------------------------------------------------------ the checks
@@ -113,29 +120,20 @@ def check_typed_records(t: BiaxialTest) -> None:
 # ------------------------------------------------------------------ both engines pass
 def test_blocked_rotation_gives_zero_spin(stored):
     _, over, run = stored
-    t = restored(over, run, 4)
-    try:
+    with restored(over, run, 4) as t:
         check_blocked(t)
-    finally:
-        t.release()
 
 
 def test_free_rotation_turns_grains(stored):
     _, over, run = stored
-    t = restored(over, run, 4)
-    try:
+    with restored(over, run, 4) as t:
         check_free_turns(t)
-    finally:
-        t.release()
 
 
 def test_bonded_contacts_are_never_lost(stored):
     _, over, run = stored
-    t = restored(over, run, 4)
-    try:
+    with restored(over, run, 4) as t:
         check_bonded(t)
-    finally:
-        t.release()
 
 
 def test_restoring_frame_k_and_advancing_gives_frame_k_plus_1(stored, request):
@@ -149,20 +147,14 @@ def test_restoring_frame_k_and_advancing_gives_frame_k_plus_1(stored, request):
         # (ContactDynamics.restore_contacts sets the pairs' only: its wall history starts at
         # zero), so even with average_steps = 1 the restart differs (up to 9 % of a diameter).
         request.applymarker(pytest.mark.xfail(strict=True, reason="a CD restart is not a continuation"))
-    t = restored(over, run, 3)
-    try:
+    with restored(over, run, 3) as t:
         check_restart(t, run, 3)
-    finally:
-        t.release()
 
 
 def test_the_protocol_reads_typed_records(stored):
     _, over, run = stored
-    t = restored(over, run, 2)
-    try:
+    with restored(over, run, 2) as t:
         check_typed_records(t)
-    finally:
-        t.release()
 
 
 # ------------------------------------------------------------------ planted bugs are caught
@@ -190,12 +182,11 @@ class _Planted:
 )
 def test_a_planted_bug_fails_the_check(stored, bug, check):
     _, over, run = stored
-    t = restored(over, run, 4)
-    real = t.sys
-    try:
-        t.sys = _Planted(real, bug)
-        with pytest.raises(AssertionError):
-            check(t)
-    finally:
-        t.sys = real
-        t.release()
+    with restored(over, run, 4) as t:
+        real = t.sys
+        try:
+            t.sys = _Planted(real, bug)
+            with pytest.raises(AssertionError):
+                check(t)
+        finally:
+            t.sys = real  # the real system is the one released
