@@ -105,14 +105,14 @@ def gkin_measure(shape: str, store: str, tolerance: float, steps: int, window: i
     d = test.sys.advance(steps)
     el = time.perf_counter() - t
     w = test.sys.wall_state()
-    p = w["pos"]
+    p = w.position
     W, H = float(p[1] - p[0]), float(p[3] - p[2])
     res = {
         "engine": "gkin",
         "tolerance": tolerance,
         "steps": steps,
         "time_s": el,
-        "wall_force": list(map(float, w["force"])),
+        "wall_force": list(map(float, w.force)),
         "width": W,
         "height": H,
         "sweeps_per_step": float(d["mean_iterations"]),

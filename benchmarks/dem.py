@@ -164,7 +164,7 @@ def measure(n: int, threads: int, steps: int, kernel: str, reps: int, arch: str)
     pk = packing(n)
     bt = BiaxialTest(_config(n, threads, arch))
     bt.restore(pk["grains"], pk["reference"], pk["state"])
-    w = bt.sys.wall_state()["pos"]
+    w = bt.sys.wall_state().position
     area = (w[1] - w[0]) * (w[3] - w[2])
     phi = float((3.141592653589793 * bt.grains.radius**2).sum() / area)
     sys_ = bt.sys

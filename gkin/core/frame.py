@@ -85,6 +85,43 @@ class WallContacts:
 
 
 @dataclass(frozen=True)
+class GrainState:
+    """The grains now, by grain id: position (N,2), velocity (N,2), spin (N,), rotation (N,)
+    (what an engine's ``state()`` returns and ``set_state`` takes)."""
+
+    position: np.ndarray
+    velocity: np.ndarray
+    spin: np.ndarray
+    rotation: np.ndarray
+
+    def __post_init__(self):
+        n = len(np.asarray(self.position))
+        for name, tail in (("position", (2,)), ("velocity", (2,)), ("spin", ()), ("rotation", ())):
+            a = np.asarray(getattr(self, name), dtype=np.float64)
+            if a.shape != (n, *tail):
+                raise FrameError(f"state.{name}: shape {a.shape}, must be {(n, *tail)}")
+            object.__setattr__(self, name, a)
+
+
+@dataclass(frozen=True)
+class WallState:
+    """The four walls now (left, right, bottom, top): position (x of the side walls, y of the
+    others), inward speed, the grains' normal force on each, and its number of contacts."""
+
+    position: np.ndarray
+    inward_speed: np.ndarray
+    force: np.ndarray
+    n_contacts: np.ndarray
+
+    def __post_init__(self):
+        for name in ("position", "inward_speed", "force", "n_contacts"):
+            a = np.asarray(getattr(self, name))
+            if a.shape != (4,):
+                raise FrameError(f"wall_state.{name}: shape {a.shape}, must be (4,)")
+            object.__setattr__(self, name, a)
+
+
+@dataclass(frozen=True)
 class Frame:
     time: float
     step: int

@@ -30,22 +30,23 @@ def at_coulomb_limit(fn, ft, mu: float, bonded=None, eps: float = SLIDING_TOLERA
     return out
 
 
-def love_weber_stress(contacts: dict, wall_contacts: dict, position: np.ndarray, volume: float) -> np.ndarray:
+def love_weber_stress(contacts, wall_contacts, position: np.ndarray, volume: float) -> np.ndarray:
     """σ_ab = (1/V) Σ_p Σ_c (x_c − x_p)_a f_b (tension positive). Grain contacts: a pair (i, j)
     shares its contact point, so their two terms add to −l ⊗ f with l = x_i − x_j and f the
-    force on i (f_n along the normal from j to i, f_t along ẑ × n)."""
-    pair = contacts["pair"]
-    n, fn, ft = contacts["normal"], contacts["fn"], contacts["ft"]
+    force on i (f_n along the normal from j to i, f_t along ẑ × n). ``contacts``,
+    ``wall_contacts``: the tables of :mod:`gkin.core.frame` (``Contacts``, ``WallContacts``)."""
+    pair = contacts.pair
+    n, fn, ft = contacts.normal, contacts.fn, contacts.ft
     t = np.column_stack([-n[:, 1], n[:, 0]])
     f = fn[:, None] * n + ft[:, None] * t  # force on pair[:,0] by pair[:,1]
     l = position[pair[:, 0]] - position[pair[:, 1]]  # branch from j to i
     s = -np.einsum("ka,kb->ab", l, f)
-    g = wall_contacts["grain"]
+    g = wall_contacts.grain
     if len(g):
-        nw = wall_contacts["normal"]
+        nw = wall_contacts.normal
         tw = np.column_stack([-nw[:, 1], nw[:, 0]])
-        fw = wall_contacts["fn"][:, None] * nw + wall_contacts["ft"][:, None] * tw
-        r = wall_contacts["point"] - position[g]
+        fw = wall_contacts.fn[:, None] * nw + wall_contacts.ft[:, None] * tw
+        r = wall_contacts.point - position[g]
         s += np.einsum("ka,kb->ab", r, fw)
     return s / volume
 

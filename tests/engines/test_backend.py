@@ -68,7 +68,7 @@ for kernel in ("slabs", "parallel"):
             started = True; n_in += 1
         elif started:
             break
-    v = s.state()["velocity"]
+    v = s.state().velocity
     print("DURATION", kernel, n_in * 1e-8 / (math.pi * math.sqrt(g.mass[0] / 2 / 1e8)), "E", (v[1, 0] - v[0, 0]) / 0.2)
     s.release()
 """

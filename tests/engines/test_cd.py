@@ -32,12 +32,12 @@ def test_disk_and_square_at_rest_on_floor(release):
     sys.advance(10_000)
     wc = sys.wall_contacts()
     for i in (0, 1):
-        on = wc["grain"] == i
-        assert wc["fn"][on].sum() == pytest.approx(g.mass[i] * GRAV, rel=1e-6)
-    assert np.count_nonzero(wc["grain"] == 1) == 2  # the square: two corners
+        on = wc.grain == i
+        assert wc.fn[on].sum() == pytest.approx(g.mass[i] * GRAV, rel=1e-6)
+    assert np.count_nonzero(wc.grain == 1) == 2  # the square: two corners
     st = sys.state()
-    assert np.abs(st["position"][:2] - x[:2]).max() < 1e-12  # no drift, no growing penetration
-    assert np.abs(st["rotation"][:2]).max() < 1e-12
+    assert np.abs(st.position[:2] - x[:2]).max() < 1e-12  # no drift, no growing penetration
+    assert np.abs(st.rotation[:2]).max() < 1e-12
 
 
 def test_column_of_ten_disks_carries_the_weight_above():
@@ -49,11 +49,11 @@ def test_column_of_ten_disks_carries_the_weight_above():
         sys.advance(200)
         c = sys.contacts()
         m = g.mass[0]
-        lower = c["pair"].min(axis=1)
-        assert len(c["pair"]) == N - 1
-        np.testing.assert_allclose(c["fn"][np.argsort(lower)], m * GRAV * np.arange(N - 1, 0, -1), rtol=1e-6)
+        lower = c.pair.min(axis=1)
+        assert len(c.pair) == N - 1
+        np.testing.assert_allclose(c.fn[np.argsort(lower)], m * GRAV * np.arange(N - 1, 0, -1), rtol=1e-6)
         wc = sys.wall_contacts()
-        assert wc["fn"].sum() == pytest.approx(N * m * GRAV, rel=1e-6)
+        assert wc.fn.sum() == pytest.approx(N * m * GRAV, rel=1e-6)
         assert sys.diagnostics()["residual"] < 1e-10
     finally:
         sys.release()
@@ -86,19 +86,19 @@ def test_block_on_incline(on, angle, release):
     sys.set_state(x)
     i = 0 if on == "wall" else 1
     sys.advance(10)
-    v0 = sys.state()["velocity"][i].copy()
+    v0 = sys.state().velocity[i].copy()
     steps = 200
     sys.advance(steps)
     st = sys.state()
-    a = (st["velocity"][i] - v0) / (steps * sys.dt)
+    a = (st.velocity[i] - v0) / (steps * sys.dt)
     if math.tan(th) < mu:
-        assert np.abs(st["velocity"][i]).max() < 1e-12
-        assert abs(st["position"][i, 0] - x[i, 0]) < 1e-12
+        assert np.abs(st.velocity[i]).max() < 1e-12
+        assert abs(st.position[i, 0] - x[i, 0]) < 1e-12
     else:
         expected = GRAV * (math.sin(th) - mu * math.cos(th))
         assert a[0] == pytest.approx(expected, rel=0.01)
         assert abs(a[1]) < 1e-6 * expected
-        assert abs(st["spin"][i]) < 1e-9
+        assert abs(st.spin[i]) < 1e-9
 
 
 def test_polygon_lands_flat_without_rebound_or_spin(release):
@@ -111,15 +111,15 @@ def test_polygon_lands_flat_without_rebound_or_spin(release):
     vz, y = [], []
     for _ in range(150):
         sys.advance(10)
-        vz.append(sys.state()["velocity"][0, 1])
-        y.append(sys.state()["position"][0, 1])
+        vz.append(sys.state().velocity[0, 1])
+        y.append(sys.state().position[0, 1])
     wc = sys.wall_contacts()
-    mine = wc["grain"] == 0
+    mine = wc.grain == 0
     assert np.count_nonzero(mine) == 2
-    assert wc["fn"][mine].sum() == pytest.approx(g.mass[0] * GRAV, rel=1e-6)
-    np.testing.assert_allclose(wc["fn"][mine][0], wc["fn"][mine][1], rtol=1e-6)
+    assert wc.fn[mine].sum() == pytest.approx(g.mass[0] * GRAV, rel=1e-6)
+    np.testing.assert_allclose(wc.fn[mine][0], wc.fn[mine][1], rtol=1e-6)
     st = sys.state()
-    assert abs(st["spin"][0]) < 1e-10 and abs(st["rotation"][0]) < 1e-10
+    assert abs(st.spin[0]) < 1e-10 and abs(st.rotation[0]) < 1e-10
     assert min(vz) < -0.05  # it did fall
     assert abs(vz[-1]) < 1e-12  # restitution 0: no normal relative velocity after impact
     # the θ-scheme's interpenetration at impact, (1 − θ) h |v|, and never more after it

@@ -119,7 +119,7 @@ def _one_step(run, frame, order, tol, friction, check_every=1):
         t.sys.set_condition("free")
         d = t.sys.advance(1)
         assert d["residual"] < tol and d["unconverged_steps"] == 0 and d["iterations"] < 20000
-        return t.sys.state()["velocity"], t.sys.wall_state()["force"]
+        return t.sys.state().velocity, t.sys.wall_state().force
     finally:
         t.release()
 
@@ -157,7 +157,7 @@ def test_solver_converges_and_ordering_does_not_matter(cd_store, friction):
             t.restore(run.grains(), run.attrs["reference"], run.state(2))
             t.sys.set_condition("free")
             t.sys.advance(cfg.cd.average_steps)
-            forces[order] = t.sys.wall_state()["force"]
+            forces[order] = t.sys.wall_state().force
         finally:
             t.release()
     for order in ("backward", "shuffled"):

@@ -55,10 +55,10 @@ for tol in (1e-6, 1e-8):  # frictionless: one step from a loaded frame
         assert t.sys.kernel == kernel
         t.sys.set_condition("free")
         d = t.sys.advance(1)
-        rec = {"v": t.sys.state()["velocity"].tolist(), "f": t.sys.wall_state()["force"].tolist(),
+        rec = {"v": t.sys.state().velocity.tolist(), "f": t.sys.wall_state().force.tolist(),
                "residual": d["residual"], "iterations": d["iterations"]}
         t.sys.advance(1)  # a second step: its averaging window must start from zero sums again
-        rec["f_second"] = t.sys.wall_state()["force"].tolist()
+        rec["f_second"] = t.sys.wall_state().force.tolist()
         if kernel != "serial":
             ls = t.sys.lane_start.to_numpy()
             nl = int(t.sys.ist[t.sys.IST.NX] * t.sys.ist[t.sys.IST.NY])
@@ -82,9 +82,9 @@ for rep in range(2):
     t, cfg = system("threads")
     t.restore(run.grains(), run.attrs["reference"], run.state(0))
     t.sys.set_condition("free")
-    x0 = t.sys.state()["position"]
+    x0 = t.sys.state().position
     t.sys.advance(300)
-    xs.append(t.sys.state()["position"])
+    xs.append(t.sys.state().position)
     t.release()
 out["repeat_difference"] = float(np.abs(xs[1] - xs[0]).max())
 out["repeat_moved"] = float(np.abs(xs[0] - x0).max())

@@ -21,7 +21,8 @@ import pytest
 from conftest import CD_SMALL, small_config
 
 import gkin
-from gkin.core.frame import Contacts, Frame, WallContacts
+from gkin.core.frame import Contacts, Frame, GrainState, WallContacts, WallState
+from gkin.core.mechanics import at_coulomb_limit
 from gkin.engines.shared.biaxial import BiaxialTest
 
 ENGINES = {"dem": ({}, "small_store"), "cd": (CD_SMALL, "cd_store")}
@@ -65,36 +66,36 @@ def restored(over, run, k: int):
 def check_blocked(t: BiaxialTest, steps: int = STEPS) -> None:
     """Under "blocked": every spin zero and every rotation unchanged over ``steps``."""
     t.sys.set_condition("blocked")
-    rot0 = np.array(t.sys.state()["rotation"])
+    rot0 = np.array(t.sys.state().rotation)
     t.sys.advance(steps)
     st = t.sys.state()
-    assert np.all(np.asarray(st["spin"]) == 0.0), f"blocked: |spin| up to {np.abs(st['spin']).max():.3g} rad/s"
-    np.testing.assert_array_equal(st["rotation"], rot0, err_msg="blocked: rotations moved")
+    assert np.all(np.asarray(st.spin) == 0.0), f"blocked: |spin| up to {np.abs(st.spin).max():.3g} rad/s"
+    np.testing.assert_array_equal(st.rotation, rot0, err_msg="blocked: rotations moved")
 
 
 def check_free_turns(t: BiaxialTest, steps: int = STEPS) -> None:
     """Under "free" some grains turn (a blocked check that passes because nothing ever turns
     would tell nothing)."""
     t.sys.set_condition("free")
-    rot0 = np.array(t.sys.state()["rotation"])
+    rot0 = np.array(t.sys.state().rotation)
     t.sys.advance(steps)
-    assert np.abs(np.asarray(t.sys.state()["rotation"]) - rot0).max() > 0, "free: no grain turned"
+    assert np.abs(np.asarray(t.sys.state().rotation) - rot0).max() > 0, "free: no grain turned"
 
 
 def check_bonded(t: BiaxialTest, steps: int = STEPS) -> None:
     """Under "bonded": a bond at every contact present, and after ``steps`` every one of them
     still bonded and none slipping."""
     t.sys.advance(1)  # the restored configuration's contacts
-    before = {tuple(p) for p in np.asarray(t.sys.contacts()["pair"])}
+    before = {tuple(p) for p in np.asarray(t.sys.contacts().pair)}
     n_bonds = t.sys.set_condition("bonded")
     assert n_bonds >= len(before) > 0, f"bonded: {n_bonds} bonds for {len(before)} contacts"
     t.sys.advance(steps)
     c = t.sys.contacts()
-    bonded = np.asarray(c["bonded"], bool)
-    after = {tuple(p) for p in np.asarray(c["pair"])[bonded]}
+    bonded = np.asarray(c.bonded, bool)
+    after = {tuple(p) for p in np.asarray(c.pair)[bonded]}
     lost = before - after
     assert not lost, f"bonded: {len(lost)} of {len(before)} bonds lost"
-    assert not np.any(np.asarray(c["slipping"])[bonded]), "bonded: a bond slips"
+    assert not np.any(np.asarray(c.slipping)[bonded]), "bonded: a bond slips"
 
 
 def check_restart(t: BiaxialTest, run, k: int) -> None:
@@ -109,12 +110,21 @@ def check_restart(t: BiaxialTest, run, k: int) -> None:
 
 
 def check_typed_records(t: BiaxialTest) -> None:
-    """What the protocol takes from the engine is a Frame with its Contacts and WallContacts, the
-    shapes checked when made."""
-    t.sys.advance(1)
+    """The engine answers in the typed records of gkin.core.frame (no bare dicts at the
+    boundary): state() a GrainState, wall_state() a WallState, contacts() a Contacts whose
+    sliding is the Coulomb limit at the μ set now, wall_contacts() a WallContacts; the protocol's
+    frame is a Frame built of them."""
+    sys = t.sys
+    sys.advance(1)
+    st, ws, c, wc = sys.state(), sys.wall_state(), sys.contacts(), sys.wall_contacts()
+    assert isinstance(st, GrainState) and isinstance(ws, WallState), (type(st), type(ws))
+    assert isinstance(c, Contacts) and isinstance(wc, WallContacts), (type(c), type(wc))
+    assert len(st.position) == sys.n and len(c) > 0 and len(wc) > 0
+    np.testing.assert_array_equal(c.sliding, at_coulomb_limit(c.fn, c.ft, sys.friction, c.bonded))
+    assert sys.friction == t.cfg.contact.friction  # the compression's μ, set by the protocol
     fr = t.frame()
     assert isinstance(fr, Frame) and isinstance(fr.contacts, Contacts) and isinstance(fr.wall_contacts, WallContacts)
-    assert fr.n_grains == t.sys.n and len(fr.contacts) > 0 and len(fr.wall_contacts) > 0
+    assert fr.n_grains == sys.n
 
 
 # ------------------------------------------------------------------ both engines pass
@@ -173,7 +183,7 @@ class _Planted:
             return self._sys.set_condition("free")
         if self._bug == "bonds not made" and condition == "bonded":
             self._sys.set_condition("free")
-            return len(self._sys.contacts()["pair"])  # it says it bonded them all
+            return len(self._sys.contacts().pair)  # it says it bonded them all
         return self._sys.set_condition(condition)
 
 

@@ -26,7 +26,7 @@ def _collide(beta_n: float = 0.0, v0: float = 0.1):
     st = sys.state()
     sys.release()
     m_eff = g.mass[0] / 2
-    return in_contact * sys.dt, st["velocity"], m_eff
+    return in_contact * sys.dt, st.velocity, m_eff
 
 
 def test_contact_duration_and_elastic_restitution():
@@ -61,15 +61,15 @@ def test_tangential_spring_then_coulomb_sliding():
     sys.advance(steps_elastic)
     c = sys.contacts()
     u = vx * sys.dt * steps_elastic
-    assert c["fn"][0] == pytest.approx(fn, rel=1e-4)
+    assert c.fn[0] == pytest.approx(fn, rel=1e-4)
     # shear force on grain 0 along t = ẑ × n, n from grain 1 to grain 0: t = +x (dragged along)
-    assert c["ft"][0] == pytest.approx(ks * u, rel=1e-3)
-    assert not c["slipping"][0]
+    assert c.ft[0] == pytest.approx(ks * u, rel=1e-3)
+    assert not c.slipping[0]
     sys.advance(3 * steps_elastic)
     c = sys.contacts()
-    assert c["slipping"][0]
+    assert c.slipping[0]
     # ft was clipped with f_n of the last force evaluation, one step before this geometry
-    assert abs(c["ft"][0]) == pytest.approx(mu * c["fn"][0], rel=1e-6)
+    assert abs(c.ft[0]) == pytest.approx(mu * c.fn[0], rel=1e-6)
     sys.release()
 
 
@@ -81,14 +81,14 @@ def test_bond_carries_tension_and_is_never_lost():
     assert sys.set_condition("bonded") == 1
     sys.advance(2000)  # grain 1 has moved 2e-6 m away: a gap of ~1.9e-6 m
     c = sys.contacts()
-    assert len(c["fn"]) == 1 and c["bonded"][0]
-    gap = np.linalg.norm(sys.state()["position"][1]) - 2 * r
+    assert len(c.fn) == 1 and c.bonded[0]
+    gap = np.linalg.norm(sys.state().position[1]) - 2 * r
     assert gap > 1e-6
-    assert c["fn"][0] == pytest.approx(-kn * gap, rel=1e-9)
+    assert c.fn[0] == pytest.approx(-kn * gap, rel=1e-9)
     # pulled far beyond the neighbour-list skin, the bond is still there
     sys.advance(40000)
     c = sys.contacts()
-    assert len(c["fn"]) == 1 and c["bonded"][0] and c["fn"][0] < 0
+    assert len(c.fn) == 1 and c.bonded[0] and c.fn[0] < 0
     sys.release()
 
 
@@ -98,7 +98,7 @@ def test_unbonded_pair_separates():
     sys.set_state(np.array([[0.0, 0.0], [2 * r - 1e-7, 0.0]]), velocity=np.array([[0.0, 0.0], [0.01, 0.0]]))
     sys.set_fixed([True, True])
     sys.advance(2000)
-    assert len(sys.contacts()["fn"]) == 0
+    assert len(sys.contacts().fn) == 0
     sys.release()
 
 
@@ -110,13 +110,13 @@ def test_blocked_rotation_keeps_spins_zero():
     vel = np.array([[0.0, 0.0], [-0.5, 0.0]])
     sys.set_state(pos, velocity=vel)
     sys.advance(3000)
-    free_spin = np.abs(sys.state()["spin"]).max()
+    free_spin = np.abs(sys.state().spin).max()
     assert free_spin > 1.0
     sys.set_state(pos, velocity=vel)
     sys.set_condition("blocked")
     sys.advance(3000)
     st = sys.state()
-    assert np.all(st["spin"] == 0.0) and np.all(st["rotation"] == 0.0)
+    assert np.all(st.spin == 0.0) and np.all(st.rotation == 0.0)
     sys.release()
 
 
@@ -135,12 +135,12 @@ def test_wall_friction_spring_then_coulomb():
     steps = int(0.5 * mu_w * fn / kw / (vx * sys.dt))
     sys.advance(steps)
     wc = sys.wall_contacts()
-    assert list(wc["wall"]) == [BOTTOM]
-    assert wc["fn"][0] == pytest.approx(fn, rel=1e-9)
+    assert list(wc.wall) == [BOTTOM]
+    assert wc.fn[0] == pytest.approx(fn, rel=1e-9)
     # wall normal n = +y, t = ẑ × n = (−1, 0); slip rate along t is −vx, so ft = +k_s vx t > 0:
     # a force along (−1, 0), against the motion
-    assert wc["ft"][0] == pytest.approx(kw * vx * sys.dt * steps, rel=1e-6)
+    assert wc.ft[0] == pytest.approx(kw * vx * sys.dt * steps, rel=1e-6)
     sys.advance(4 * steps)
     wc = sys.wall_contacts()
-    assert abs(wc["ft"][0]) == pytest.approx(mu_w * fn, rel=1e-9)
+    assert abs(wc.ft[0]) == pytest.approx(mu_w * fn, rel=1e-9)
     sys.release()

@@ -9,6 +9,7 @@ import pytest
 import gkin
 from gkin.analysis.state import frame_state
 from gkin.core import config, geometry
+from gkin.core.frame import GrainState
 from gkin.engines.shared import grains as G
 from gkin.engines.shared.biaxial import BiaxialTest
 from gkin.engines.shared.walls import ISOTROPIC
@@ -152,7 +153,7 @@ class Drifting:
         return True
 
     def state(self):
-        return {"position": np.zeros((self.n, 2)), "velocity": self.v, "spin": self.w, "rotation": np.zeros(self.n)}
+        return GrainState(position=np.zeros((self.n, 2)), velocity=self.v, spin=self.w, rotation=np.zeros(self.n))
 
     def zero_velocities(self):
         self.zeroed += 1

@@ -9,6 +9,7 @@ walls closing at one strain rate). Body b = N + k is wall k (:mod:`gkin.engines.
 import numpy as np
 import taichi as ti
 
+from gkin.core.frame import GrainState, WallState
 from gkin.engines.cd.narrowphase import edge_normal
 from gkin.engines.cd.parameters import IST, PRM
 from gkin.engines.shared import walls
@@ -193,29 +194,29 @@ class Bodies:
         self.im.from_numpy(self._im)
         self.ii.from_numpy(self._ii)
 
-    def state(self) -> dict:
+    def state(self) -> GrainState:
         n = self.n
-        return {
-            "position": self.x.to_numpy()[:n],
-            "velocity": self.v.to_numpy()[:n],
-            "spin": self.w.to_numpy()[:n],
-            "rotation": self.ang.to_numpy(),
-        }
+        return GrainState(
+            position=self.x.to_numpy()[:n],
+            velocity=self.v.to_numpy()[:n],
+            spin=self.w.to_numpy()[:n],
+            rotation=self.ang.to_numpy(),
+        )
 
     def wall_positions(self) -> np.ndarray:
         xw = self.x.to_numpy()[self.n :]
         return np.array([xw[LEFT, 0], xw[RIGHT, 0], xw[BOTTOM, 1], xw[TOP, 1]])
 
-    def wall_state(self) -> dict:
+    def wall_state(self) -> WallState:
         """Wall positions, inward speeds, and the normal force of the grains on each wall: the
         mean over the last advance's averaging window (``average_steps``)."""
         vw = self.v.to_numpy()[self.n :]
         nrm = walls.normals()
         count = int(self.ist[IST.AVG_COUNT])
         force = self.force_sum.to_numpy() / count if count else self.force.to_numpy()
-        return {
-            "pos": self.wall_positions(),
-            "speed": (vw * nrm).sum(axis=1),
-            "force": force,
-            "n_contacts": self.n_wall_contacts.to_numpy(),
-        }
+        return WallState(
+            position=self.wall_positions(),
+            inward_speed=(vw * nrm).sum(axis=1),
+            force=force,
+            n_contacts=self.n_wall_contacts.to_numpy(),
+        )

@@ -8,6 +8,7 @@ frame touch (and are bonded), their impulses as the next step's warm start.
 import numpy as np
 import taichi as ti
 
+from gkin.core.frame import Contacts, WallContacts
 from gkin.engines.cd.parameters import IST, WALL_SLOTS, decode_slot
 from gkin.engines.shared.broadphase import ACTIVE, BONDED, N_PAIRS, SLIDING
 from gkin.engines.shared.engine import EngineError
@@ -108,7 +109,7 @@ class ContactRecord:
             out = {k: v[keep] for k, v in out.items()}
         return out
 
-    def contacts(self) -> dict:
+    def contacts(self) -> Contacts:
         """Grain–grain contacts carrying force: pair (i<j), point, normal (j→i), f_n, f_t (along
         ẑ×n) the mean impulse over the averaging window over h, slipping (at the Coulomb limit and
         slipping at the last step), bonded; canonical order (i, j, point slot)."""
@@ -118,17 +119,17 @@ class ContactRecord:
         order = np.lexsort((c["src"], c["b"], c["a"]))
         c = {k: v[order] for k, v in c.items()}
         h = self.dt
-        return {
-            "pair": np.column_stack([c["a"], c["b"]]).astype(np.int32),
-            "point": c["point"],
-            "normal": c["normal"],
-            "fn": c["mean_rn"] / h,
-            "ft": c["mean_rt"] / h,
-            "slipping": (c["flags"] & SLIDING) != 0,
-            "bonded": (c["flags"] & BONDED) != 0,
-        }
+        return self._contacts(
+            np.column_stack([c["a"], c["b"]]).astype(np.int32),
+            c["point"],
+            c["normal"],
+            c["mean_rn"] / h,
+            c["mean_rt"] / h,
+            (c["flags"] & SLIDING) != 0,
+            (c["flags"] & BONDED) != 0,
+        )
 
-    def wall_contacts(self) -> dict:
+    def wall_contacts(self) -> WallContacts:
         """Grain–wall contacts carrying force: grain, wall, point, normal (into the sample), f_n,
         f_t (means over the averaging window)."""
         c = self.step_contacts()
@@ -136,14 +137,14 @@ class ContactRecord:
         c = {k: v[w] for k, v in c.items()}
         order = np.lexsort((-c["src"], c["a"]))
         c = {k: v[order] for k, v in c.items()}
-        return {
-            "grain": c["a"].astype(np.int32),
-            "wall": (c["b"] - self.n).astype(np.int8),
-            "point": c["point"],
-            "normal": c["normal"],
-            "fn": c["mean_rn"] / self.dt,
-            "ft": c["mean_rt"] / self.dt,
-        }
+        return WallContacts(
+            grain=c["a"].astype(np.int32),
+            wall=(c["b"] - self.n).astype(np.int8),
+            point=c["point"],
+            normal=c["normal"],
+            fn=c["mean_rn"] / self.dt,
+            ft=c["mean_rt"] / self.dt,
+        )
 
     @ti.kernel
     def _bond_contacts(self) -> ti.i32:
@@ -203,10 +204,10 @@ class ContactRecord:
             if missing:
                 raise EngineError(f"{missing} stored contacts are not neighbours in this configuration")
 
-    def restore_contacts(self, contacts: dict, wall_contacts: dict, bonded) -> None:
+    def restore_contacts(self, contacts: Contacts, wall_contacts: WallContacts, bonded) -> None:
         """A stored frame's contacts: the pairs that touch, bonds, impulses f·h (warm start)."""
         c = contacts
-        self.set_history(c["pair"], c["fn"], c["ft"], bonded)
+        self.set_history(c.pair, c.fn, c.ft, bonded)
 
     def restore_walls(self, inward_speed, force) -> None:
         """The walls' stored inward speeds (pressure-controlled walls carry their velocity); the

@@ -26,8 +26,8 @@ from gkin.engines.cd.parameters import (
     WALL_SLOTS,
     decode_slot,
 )
-from gkin.engines.shared.broadphase import ACTIVE, BONDED, REBUILDS, SLIDING, NeighbourList
-from gkin.engines.shared.engine import EngineBase, EngineError, unbalanced_ratio
+from gkin.engines.shared.broadphase import ACTIVE, BONDED, SLIDING, NeighbourList
+from gkin.engines.shared.engine import EngineBase
 from gkin.engines.shared.walls import FIXED, ISOTROPIC, SERVO, VELOCITY, wall_normal
 
 
@@ -35,11 +35,12 @@ from gkin.engines.shared.walls import FIXED, ISOTROPIC, SERVO, VELOCITY, wall_no
 class ContactDynamics(Bodies, Detection, NLGS, ParallelNLGS, ContactRecord, EngineBase):
     """One contact-dynamics system: grains, walls as bodies, neighbour list, contacts."""
 
-    PRM, IST = PRM, IST
+    PRM, IST, DIAG = PRM, IST, DIAG
     CHUNK_STEPS = 500  # steps between two progress reports
 
     def __init__(self, grains, *, region, skin: float, alert: float, r_bounds=None, vmax=None, threads: int = 1):
-        """Prefer :meth:`create`, which reuses a released system of the same shape."""
+        """Prefer ``ContactDynamics.create`` (same arguments), which reuses a released system of
+        the same shape (``shape_key``)."""
         n = grains.n
         self.n = n
         self.threads = int(threads)
@@ -142,7 +143,9 @@ class ContactDynamics(Bodies, Detection, NLGS, ParallelNLGS, ContactRecord, Engi
         self.ist = IST.field(ti.i64, fb)
         self.diag = DIAG.field(float, fb)
         self._tree = fb.finalize()
-        self._key = self.shape_key(grains, region, skin, alert, r_bounds, vmax, self.threads)
+        self._key = self.shape_key(
+            grains, region=region, skin=skin, alert=alert, r_bounds=r_bounds, vmax=vmax, threads=self.threads
+        )
         self._load(grains)
 
     _POOL: dict = {}  # see gkin.engines.shared.pool
@@ -163,7 +166,12 @@ class ContactDynamics(Bodies, Detection, NLGS, ParallelNLGS, ContactRecord, Engi
         return max(3, nv if vmax is None else int(vmax))
 
     @classmethod
-    def shape_key(cls, grains, region, skin, alert, r_bounds=None, vmax=None, threads: int = 1) -> tuple:
+    def shape_key(
+        cls, grains, *, region, skin: float, alert: float, r_bounds=None, vmax=None, threads: int = 1
+    ) -> tuple:
+        """What fixes the compiled kernels: grains, most vertices (``vmax``), radius bounds
+        (``r_bounds``), skin, alert distance, region, threads and kernel; systems of other
+        grains with the same bounds share them."""
         return (
             grains.n,
             cls._vmax(grains, vmax),
@@ -173,18 +181,6 @@ class ContactDynamics(Bodies, Detection, NLGS, ParallelNLGS, ContactRecord, Engi
             tuple(map(float, region)),
             int(threads),
             cls.kernel_for(grains.n, int(threads)),
-        )
-
-    @classmethod
-    def create(
-        cls, grains, *, region, skin: float, alert: float, r_bounds=None, vmax=None, threads: int = 1
-    ) -> "ContactDynamics":
-        """A system for these grains; ``r_bounds`` (radius range) and ``vmax`` (most vertices)
-        fix the compile-time shape, so systems of other grains with the same bounds share it;
-        ``threads``: the CPU threads Taichi was given (the kernel, :meth:`kernel_for`)."""
-        key = cls.shape_key(grains, region, skin, alert, r_bounds, vmax, threads)
-        return cls._pooled(
-            key, grains, region=region, skin=skin, alert=alert, r_bounds=r_bounds, vmax=vmax, threads=threads
         )
 
     @classmethod
@@ -502,27 +498,16 @@ class ContactDynamics(Bodies, Detection, NLGS, ParallelNLGS, ContactRecord, Engi
                     done += 1
         return done
 
-    @ti.kernel
-    def _zero_diag(self):
-        for k in range(DIAG.size):
-            self.diag[k] = 0.0
+    ERRORS = {
+        ERR_OVERFLOW: "neighbour list overflow: more than {self.nl.cap} pairs",
+        ERR_CONTACTS: "more than {self.cap} contacts in one step",
+        ERR_THREADS: "the {self.parts} solver threads did not meet at a barrier (Taichi ran fewer "
+        "workers than backend.threads?)",
+    }
 
-    def _check(self) -> None:
-        e = int(self.ist[IST.ERROR])
-        if e == ERR_OVERFLOW:
-            raise EngineError(f"neighbour list overflow: more than {self.nl.cap} pairs")
-        if e == ERR_CONTACTS:
-            raise EngineError(f"more than {self.cap} contacts in one step")
-        if e == ERR_THREADS:
-            raise EngineError(
-                f"the {self.parts} solver threads did not meet at a barrier (Taichi ran fewer "
-                "workers than backend.threads?)"
-            )
-
-    def advance(self, nsteps: int, diagnostics: bool = True) -> dict:
-        """Run ``nsteps`` steps; contact statistics from the last one, solver sums over all."""
-        self._require_live()
-        self._zero_diag()
+    def _run(self, nsteps: int, diagnostics: bool) -> None:
+        """``nsteps`` steps of the system's kernel, the list rebuilt between launches; the
+        frame's mean forces over the last ``average_steps``."""
         left = nsteps
         window = min(self.average_steps, nsteps)
         self.ist[IST.AVG_COUNT] = 0
@@ -534,19 +519,11 @@ class ContactDynamics(Bodies, Detection, NLGS, ParallelNLGS, ContactRecord, Engi
             self._check()
             if left > 0:
                 self._rebuild()
-        return self.diagnostics(diagnostics and nsteps > 0)
 
-    def diagnostics(self, valid: bool = True) -> dict:
-        d = self.diag.to_numpy()
-        nc = d[DIAG.NCONTACT]
-        ratio = unbalanced_ratio(d[DIAG.UNBAL], self.n, d[DIAG.SUMFN], nc)
+    def _solver_diagnostics(self, d: np.ndarray) -> dict:
+        """The solver's: sweeps (all steps, the last), residual, unconverged steps, candidates."""
         steps = max(d[DIAG.STEPS], 1.0)
         return {
-            "unbalanced_ratio": ratio if valid else float("nan"),
-            "kinetic_energy": float(d[DIAG.KE]) if valid else float("nan"),
-            "n_contacts": int(nc),
-            "n_sliding": int(d[DIAG.SLIDING]),
-            "rebuilds": int(self.nl.state[REBUILDS]),
             "iterations": int(self.ist[IST.ITER]),
             "residual": float(d[DIAG.RES]),
             "mean_iterations": float(d[DIAG.ITSUM] / steps),

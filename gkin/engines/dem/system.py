@@ -52,12 +52,13 @@ product is rounded as written, in the order written.
 import numpy as np
 import taichi as ti
 
+from gkin.core.frame import Contacts, GrainState, WallContacts, WallState
 from gkin.core.timestep import contact_stiffness, time_step
 from gkin.engines.dem.walls import PRM as WALL_PRM
 from gkin.engines.dem.walls import Walls
 from gkin.engines.shared import walls as walls_mod
-from gkin.engines.shared.broadphase import ACTIVE, BONDED, OVERFLOW, REBUILDS, SLIDING, NeighbourList
-from gkin.engines.shared.engine import BLOCKED, FREE, EngineBase, EngineError, inverse, unbalanced_ratio
+from gkin.engines.shared.broadphase import ACTIVE, BONDED, OVERFLOW, SLIDING, NeighbourList
+from gkin.engines.shared.engine import BLOCKED, FREE, EngineBase, EngineError, inverse
 from gkin.engines.shared.slots import Slots
 from gkin.engines.shared.spin import PERSISTENT_CHUNKS, spin_barrier
 
@@ -85,11 +86,11 @@ def local_damping(force, velocity, alpha):
 class DEM(EngineBase):
     """One DEM system: grains, neighbour list, walls. Fields are released by :meth:`release`."""
 
-    PRM, IST = PRM, IST
+    PRM, IST, DIAG = PRM, IST, DIAG
     CHUNK_STEPS = 20000  # steps between two progress reports (one serialized launch each)
 
     def __init__(self, radius, mass, inertia, *, region, skin: float, threads: int = 1, r_bounds=None):
-        """Prefer :meth:`create`, which reuses a released system of the same shape.
+        """Prefer ``DEM.create`` (same arguments), which reuses a released system of the same shape.
         ``r_bounds`` = (r_min, r_max) of the size distribution (default: of ``radius``) sizes the
         cells and the pair list."""
         n = len(radius)
@@ -154,7 +155,7 @@ class DEM(EngineBase):
         fb.dense(ti.i, n).place(self._tmp2, self._tmp1)
         self.walls = Walls(n, fb, parts=self.parts, exclusive_parts=self.kernel == "slabs")
         self._tree = fb.finalize()
-        self._key = self.shape_key(r, region, skin, threads, r_bounds)
+        self._key = self.shape_key(r, region=region, skin=skin, threads=threads, r_bounds=r_bounds)
         self._load(radius, mass, inertia)
 
     # Kernels (module docstring): "serial" (one serialized launch for many steps), "slabs" (a
@@ -171,7 +172,8 @@ class DEM(EngineBase):
     _POOL: dict = {}  # see gkin.engines.shared.pool
 
     @classmethod
-    def shape_key(cls, radius, region, skin, threads, r_bounds=None) -> tuple:
+    def shape_key(cls, radius, mass=None, inertia=None, *, region, skin, threads=1, r_bounds=None) -> tuple:
+        """What fixes the compiled kernels: grains, radius bounds, skin, region, threads, kernel."""
         r = np.asarray(radius, dtype=np.float64)
         return (
             len(r),
@@ -181,11 +183,6 @@ class DEM(EngineBase):
             int(threads),
             cls.kernel_for(len(r), int(threads)),
         )
-
-    @classmethod
-    def create(cls, radius, mass, inertia, *, region, skin: float, threads: int = 1, r_bounds=None) -> "DEM":
-        key = cls.shape_key(radius, region, skin, threads, r_bounds)
-        return cls._pooled(key, radius, mass, inertia, region=region, skin=skin, threads=threads, r_bounds=r_bounds)
 
     @classmethod
     def from_config(cls, cfg, grains, region) -> "DEM":
@@ -764,11 +761,6 @@ class DEM(EngineBase):
         for _ in range(1):
             self.rebuild()
 
-    @ti.kernel
-    def _zero_diag(self):
-        for k in range(DIAG.size):
-            self.diag[k] = 0.0
-
     def _refresh_list(self) -> None:
         """Rebuild the neighbour list now (from the current positions)."""
         if self.kernel == "serial":
@@ -780,24 +772,15 @@ class DEM(EngineBase):
             self.ist[IST.ERROR] = ERR_OVERFLOW
         self._check()
 
-    def _check(self) -> None:
-        if self.ist[IST.ERROR] == ERR_THREADS:
-            raise EngineError(
-                f"the slab kernel's {self.parts} threads did not meet at a barrier within about a minute: "
-                "[backend] threads must not exceed the cores free for this run"
-            )
-        if self.ist[IST.ERROR] == ERR_OVERFLOW:
-            raise EngineError(
-                f"neighbour list overflow: more than {self.nl.cap} pairs; grains overlap far more "
-                "than a DEM contact should (time step or stiffness too small for the loading?)"
-            )
+    ERRORS = {
+        ERR_THREADS: "the slab kernel's {self.parts} threads did not meet at a barrier within about a minute: "
+        "[backend] threads must not exceed the cores free for this run",
+        ERR_OVERFLOW: "neighbour list overflow: more than {self.nl.cap} pairs; grains overlap far more "
+        "than a DEM contact should (time step or stiffness too small for the loading?)",
+    }
 
-    def advance(self, nsteps: int, diagnostics: bool = True) -> dict:
-        """Run ``nsteps`` steps; diagnostics are gathered on the last one."""
-        self._require_live()
-        self._zero_diag()
-        if nsteps <= 0:
-            return self.diagnostics(False)
+    def _run(self, nsteps: int, diagnostics: bool) -> None:
+        """``nsteps`` steps of the system's kernel; diagnostics gathered on the last one."""
         growing = bool(self.prm[PRM.GROW] > 0.0)  # (once it stops, a grown step changes nothing)
         if self.kernel == "serial":
             self._advance_serial(nsteps, int(diagnostics))
@@ -817,20 +800,6 @@ class DEM(EngineBase):
                 if rebuild:
                     self._refresh_list()
                 rebuild = self._step_parallel(int(diagnostics and s == nsteps - 1), growing)
-        self._check()
-        return self.diagnostics(diagnostics)
-
-    def diagnostics(self, valid: bool = True) -> dict:
-        d = self.diag.to_numpy()
-        nc = d[DIAG.NCONTACT]
-        ratio = unbalanced_ratio(d[DIAG.UNBAL], self.n, d[DIAG.SUMFN], nc)
-        return {
-            "unbalanced_ratio": ratio if valid else float("nan"),
-            "kinetic_energy": float(d[DIAG.KE]) if valid else float("nan"),
-            "n_contacts": int(nc),
-            "n_sliding": int(d[DIAG.SLIDING]),
-            "rebuilds": int(self.nl.state[REBUILDS]),
-        }
 
     # ------------------------------------------------------------------ state in and out
     def _gid(self) -> np.ndarray:
@@ -867,29 +836,26 @@ class DEM(EngineBase):
         self.inv_mass.from_numpy(im)
         self.inv_inertia.from_numpy(ii)
 
-    def state(self) -> dict:
+    def state(self) -> GrainState:
         """Positions, velocities, spins and rotations by grain id."""
-        return {
-            "position": self._to_ids(self.x.to_numpy()),
-            "velocity": self._to_ids(self.v.to_numpy()),
-            "spin": self._to_ids(self.w.to_numpy()),
-            "rotation": self._to_ids(self.theta.to_numpy()),
-        }
+        return GrainState(
+            position=self._to_ids(self.x.to_numpy()),
+            velocity=self._to_ids(self.v.to_numpy()),
+            spin=self._to_ids(self.w.to_numpy()),
+            rotation=self._to_ids(self.theta.to_numpy()),
+        )
 
-    def wall_state(self) -> dict:
+    def wall_state(self) -> WallState:
         """Wall positions, inward speeds and the normal force of the grains on each wall, the
         latter at the current configuration (the sum of :meth:`wall_contacts`' f_n, as the stored
         contacts are): the kernel's own ``walls.force`` is that of the last force evaluation,
         one step earlier (2 % off for the moving top wall of Tab. I)."""
         w = self.walls
         wc = self.wall_contacts()
-        force = np.bincount(wc["wall"].astype(np.int64), weights=wc["fn"], minlength=4)
-        return {
-            "pos": w.pos.to_numpy(),
-            "speed": w.speed.to_numpy(),
-            "force": force,
-            "n_contacts": w.n_contacts.to_numpy(),
-        }
+        force = np.bincount(wc.wall.astype(np.int64), weights=wc.fn, minlength=4)
+        return WallState(
+            position=w.pos.to_numpy(), inward_speed=w.speed.to_numpy(), force=force, n_contacts=w.n_contacts.to_numpy()
+        )
 
     # contacts of the current configuration
     @ti.kernel
@@ -941,7 +907,7 @@ class DEM(EngineBase):
                         flags[m] = self.nl.flags[k]
                         m += 1
 
-    def contacts(self) -> dict:
+    def contacts(self) -> Contacts:
         """Grain–grain contacts now: pair (i<j), contact point, normal (j→i), elastic f_n
         (tension negative for bonds), f_t (shear spring, along ẑ×n), slipping (the shear spring
         was capped at μ f_n at the last step), bonded."""
@@ -963,20 +929,12 @@ class DEM(EngineBase):
             # canonical order (by i, then j): independent of the neighbour list's history
             order = np.lexsort((pair[:, 1], pair[:, 0]))
             pair, point, normal, fn, ft, flags = (a[order] for a in (pair, point, normal, fn, ft, flags))
-        return {
-            "pair": pair,
-            "point": point,
-            "normal": normal,
-            "fn": fn,
-            "ft": ft,
-            "slipping": (flags & SLIDING) != 0,
-            "bonded": (flags & BONDED) != 0,
-        }
+        return self._contacts(pair, point, normal, fn, ft, (flags & SLIDING) != 0, (flags & BONDED) != 0)
 
-    def wall_contacts(self) -> dict:
+    def wall_contacts(self) -> WallContacts:
         """Grain–wall contacts now: grain, wall, contact point, normal (into the sample), f_n, f_t."""
         st = self.state()
-        x, r = st["position"], self._to_ids(self.radius.to_numpy())
+        x, r = st.position, self._to_ids(self.radius.to_numpy())
         wp = self.walls.pos.to_numpy()
         fsw = self._to_ids(self.walls.fs.to_numpy())
         kn = float(self.walls.prm[WALL_PRM.KN])
@@ -984,14 +942,14 @@ class DEM(EngineBase):
         gi, wk = np.nonzero(pen > 0)
         nrm = walls_mod.normals()[wk]
         point = x[gi] - (r[gi] - pen[gi, wk])[:, None] * nrm
-        return {
-            "grain": gi.astype(np.int32),
-            "wall": wk.astype(np.int8),
-            "point": point,
-            "normal": nrm,
-            "fn": kn * pen[gi, wk],
-            "ft": fsw[gi, wk],
-        }
+        return WallContacts(
+            grain=gi.astype(np.int32),
+            wall=wk.astype(np.int8),
+            point=point,
+            normal=nrm,
+            fn=kn * pen[gi, wk],
+            ft=fsw[gi, wk],
+        )
 
     # restoring history (restart from a stored frame)
     @ti.kernel
@@ -1039,10 +997,10 @@ class DEM(EngineBase):
             fsw[slot[np.asarray(wall_grain)], np.asarray(wall)] = wall_ft
         self.walls.fs.from_numpy(fsw)
 
-    def restore_contacts(self, contacts: dict, wall_contacts: dict, bonded) -> None:
+    def restore_contacts(self, contacts: Contacts, wall_contacts: WallContacts, bonded) -> None:
         """A stored frame's contact history: shear springs and bonds by grain pair, wall springs."""
         c, wc = contacts, wall_contacts
-        self.set_history(c["pair"], c["ft"], bonded, wc["grain"], wc["wall"], wc["ft"], sliding=c["slipping"])
+        self.set_history(c.pair, c.ft, bonded, wc.grain, wc.wall, wc.ft, sliding=c.slipping)
 
     def set_wall_speeds(self, speeds) -> None:
         """Inward speeds of the four walls (the servo recomputes a servo wall's at its next step)."""

@@ -32,7 +32,7 @@ from typing import Protocol
 import numpy as np
 
 from gkin.core.frame import Contacts, Frame, WallContacts
-from gkin.core.mechanics import at_coulomb_limit, love_weber_stress
+from gkin.core.mechanics import love_weber_stress
 from gkin.engines import engine_class
 from gkin.engines.shared import grains as grains_mod
 from gkin.engines.shared import preparation, walls
@@ -107,7 +107,7 @@ class BiaxialTest:
     def wall_stresses(self) -> np.ndarray:
         """Normal stress on each wall (left, right, bottom, top), Pa, compressive positive."""
         w = self.sys.wall_state()
-        return w["force"] / (walls.lengths(w["pos"]) * self.cfg.sample.thickness)
+        return w.force / (walls.lengths(w.position) * self.cfg.sample.thickness)
 
     # ------------------------------------------------------------------ compression
     def _compression_walls(self) -> None:
@@ -124,17 +124,14 @@ class BiaxialTest:
         sys = self.sys
         st = sys.state()
         w = sys.wall_state()
-        p = w["pos"]
+        p = w.position
         Wd, Hd = p[RIGHT] - p[LEFT], p[TOP] - p[BOTTOM]
         ref = self.reference
         t = self.cfg.sample.thickness
         strain = np.diag([(Wd - ref.width) / ref.width, (Hd - ref.height) / ref.height])
-        F = w["force"]
+        F = w.force
         stress = np.diag([-(F[LEFT] + F[RIGHT]) / (2 * Hd * t), -(F[BOTTOM] + F[TOP]) / (2 * Wd * t)])
         contacts = sys.contacts()
-        contacts["sliding"] = at_coulomb_limit(
-            contacts["fn"], contacts["ft"], self.cfg.contact.friction, contacts["bonded"]
-        )
         wall_contacts = sys.wall_contacts()
         return Frame(
             time=sys.step_count * self.dt,
@@ -142,16 +139,16 @@ class BiaxialTest:
             axial_strain=-strain[1, 1],
             strain=strain,
             stress=stress,
-            stress_love=love_weber_stress(contacts, wall_contacts, st["position"], Wd * Hd * t),
+            stress_love=love_weber_stress(contacts, wall_contacts, st.position, Wd * Hd * t),
             walls=p,
-            wall_velocity=np.array(walls.SIGN) * w["speed"],
+            wall_velocity=np.array(walls.SIGN) * w.inward_speed,
             wall_force=F,
-            position=st["position"],
-            velocity=st["velocity"],
-            rotation=st["rotation"],
-            spin=st["spin"],
-            contacts=Contacts(**contacts),
-            wall_contacts=WallContacts(**wall_contacts),
+            position=st.position,
+            velocity=st.velocity,
+            rotation=st.rotation,
+            spin=st.spin,
+            contacts=contacts,
+            wall_contacts=wall_contacts,
             solver=solver or {},
         )
 
@@ -217,7 +214,7 @@ class BiaxialTest:
         timings["consolidate_s"] = _time.perf_counter() - t
         for phase, sec in self.prepared.get("phase_s", {}).items():  # compaction, then equilibrium at rest
             timings[f"{phase}_s"] = sec
-        w = self.sys.wall_state()["pos"]
+        w = self.sys.wall_state().position
         self.reference = Reference(
             width=float(w[RIGHT] - w[LEFT]),
             height=float(w[TOP] - w[BOTTOM]),
@@ -274,9 +271,10 @@ class BiaxialTest:
         for k in range(4):
             sys.set_wall(k, mode=FIXED, pos=float(state["walls"][k]))
         sys.step_count = int(state["step"])
-        c = state["contacts"]
-        bonded = np.asarray(c["bonded"]) if keep_bonds else np.zeros(len(c["pair"]), bool)
-        sys.restore_contacts(c, state["wall_contacts"], bonded)
+        c, wc = state["contacts"], state["wall_contacts"]
+        c = c if isinstance(c, Contacts) else Contacts(**c)
+        wc = wc if isinstance(wc, WallContacts) else WallContacts(**wc)
+        sys.restore_contacts(c, wc, c.bonded if keep_bonds else np.zeros(len(c), bool))
         self._compression_walls()
         inward = np.array(walls.SIGN) * np.asarray(state["wall_velocity"], dtype=np.float64)
         sys.restore_walls(inward, state["wall_force"])

@@ -17,7 +17,9 @@ from typing import Protocol
 import numpy as np
 import taichi as ti
 
-from gkin.engines.shared.broadphase import N_PAIRS, OVERFLOW
+from gkin.core.frame import Contacts, GrainState, WallContacts, WallState
+from gkin.core.mechanics import at_coulomb_limit
+from gkin.engines.shared.broadphase import N_PAIRS, OVERFLOW, REBUILDS
 from gkin.engines.shared.pool import PooledSystem
 from gkin.engines.shared.slots import Slots
 from gkin.errors import SurroundingsError
@@ -61,10 +63,10 @@ class Engine(Protocol):
     scale: float
 
     def set_state(self, position, velocity=None, spin=None, rotation=None) -> None: ...
-    def state(self) -> dict: ...
-    def contacts(self) -> dict: ...
-    def wall_contacts(self) -> dict: ...
-    def wall_state(self) -> dict: ...
+    def state(self) -> GrainState: ...
+    def contacts(self) -> Contacts: ...
+    def wall_contacts(self) -> WallContacts: ...
+    def wall_state(self) -> WallState: ...
     def wall_positions(self) -> np.ndarray: ...
 
     # control
@@ -84,20 +86,81 @@ class Engine(Protocol):
     def end_compaction(self, cfg) -> None: ...
     def begin_rest(self, cfg) -> None: ...
     def begin_compression(self, cfg) -> None: ...
-    def restore_contacts(self, contacts: dict, wall_contacts: dict, bonded) -> None: ...
+    def restore_contacts(self, contacts: Contacts, wall_contacts: WallContacts, bonded) -> None: ...
     def restore_walls(self, inward_speed, force) -> None: ...
     def release(self) -> None: ...
 
 
 class EngineBase(PooledSystem):
-    """The parts both engine systems share (module docstring). Subclasses set ``PRM`` and ``IST``
-    (:class:`Slots` with at least DT, SCALE, GROW and CONDITION, REBUILD, STEP) and define
-    ``nl`` (the neighbour list), ``radius``, ``radius0`` and ``w``."""
+    """The parts both engine systems share (module docstring). Subclasses set ``PRM``, ``IST``
+    and ``DIAG`` (:class:`Slots` with at least DT, SCALE, GROW, MU; CONDITION, REBUILD, ERROR,
+    STEP; UNBAL, SUMFN, NCONTACT, KE, SLIDING), ``shape_key`` (the compile-time shape, from
+    :meth:`create`'s arguments), ``_run`` (the engine's kernels for some steps), ``ERRORS``
+    (what each code its kernels leave in ``IST.ERROR`` means) and define ``nl`` (the neighbour
+    list), ``radius``, ``radius0``, ``w`` and ``diag``."""
 
     PRM: Slots
     IST: Slots
+    DIAG: Slots
+    ERRORS: dict[int, str]  # IST.ERROR code → message (str.format'ed with the system's attributes)
     CHUNK_STEPS = 1000
     average_steps = 1
+
+    # ------------------------------------------------------------------ create
+    @classmethod
+    def shape_key(cls, *grains, **shape) -> tuple:
+        raise NotImplementedError
+
+    @classmethod
+    def create(cls, *grains, **shape):
+        """A system for these grains, a released one of the same compile-time shape
+        (``shape_key``) when the pool has one (:mod:`gkin.engines.shared.pool`)."""
+        return cls._pooled(cls.shape_key(*grains, **shape), *grains, **shape)
+
+    # ------------------------------------------------------------------ advance
+    def advance(self, nsteps: int, diagnostics: bool = True) -> dict:
+        """Run ``nsteps`` steps (the engine's ``_run``); the contact statistics of
+        :meth:`diagnostics` from the last step, the solver's sums over all of them."""
+        self._require_live()
+        self._zero_diag()
+        if nsteps > 0:
+            self._run(nsteps, diagnostics)
+        self._check()
+        return self.diagnostics(diagnostics and nsteps > 0)
+
+    def _run(self, nsteps: int, diagnostics: bool) -> None:
+        raise NotImplementedError
+
+    def _check(self) -> None:
+        """Raise the error a kernel left in ``IST.ERROR`` (``ERRORS``)."""
+        code = int(self.ist[self.IST.ERROR])
+        if code:
+            raise EngineError(self.ERRORS.get(code, "kernel error code {code}").format(self=self, code=code))
+
+    @ti.kernel
+    def _zero_diag(self):
+        for k in range(self.DIAG.size):
+            self.diag[k] = 0.0
+
+    def diagnostics(self, valid: bool = True) -> dict:
+        """The unbalanced-force ratio and kinetic energy (NaN unless ``valid``: gathered on the
+        last step), contacts and sliding contacts, list rebuilds, and the engine's own
+        (``_solver_diagnostics``)."""
+        d = self.diag.to_numpy()
+        D = self.DIAG
+        nc = d[D.NCONTACT]
+        ratio = unbalanced_ratio(d[D.UNBAL], self.n, d[D.SUMFN], nc)
+        out = {
+            "unbalanced_ratio": ratio if valid else float("nan"),
+            "kinetic_energy": float(d[D.KE]) if valid else float("nan"),
+            "n_contacts": int(nc),
+            "n_sliding": int(d[D.SLIDING]),
+            "rebuilds": int(self.nl.state[REBUILDS]),
+        }
+        return out | self._solver_diagnostics(d)
+
+    def _solver_diagnostics(self, d: np.ndarray) -> dict:
+        return {}
 
     # ------------------------------------------------------------------ which kernel
     # Each engine has a serialized kernel ("serial"), a kernel for a CPU's threads and one for a
@@ -137,6 +200,25 @@ class EngineBase(PooledSystem):
     def step_count(self, value: int) -> None:
         self.ist[self.IST.STEP] = value
 
+    @property
+    def friction(self) -> float:
+        """μ of the grain–grain contacts now (``set_friction``)."""
+        return float(self.prm[self.PRM.MU])
+
+    def _contacts(self, pair, point, normal, fn, ft, slipping, bonded) -> Contacts:
+        """The typed contact table; *sliding* (at the Coulomb limit, the one meaning of both
+        engines: :func:`gkin.core.mechanics.at_coulomb_limit`) from the forces and μ now."""
+        return Contacts(
+            pair=pair,
+            point=point,
+            normal=normal,
+            fn=fn,
+            ft=ft,
+            sliding=at_coulomb_limit(fn, ft, self.friction, bonded),
+            slipping=slipping,
+            bonded=bonded,
+        )
+
     def set_gravity(self, g) -> None:
         self.prm[self.PRM.GX], self.prm[self.PRM.GY] = g
 
@@ -173,7 +255,7 @@ class EngineBase(PooledSystem):
         rotations and the contacts' history kept): the preparation's last step when a static
         sample still drifts or spins (:mod:`gkin.engines.shared.preparation`, step 4)."""
         st = self.state()
-        self.set_state(st["position"], None, None, st["rotation"])
+        self.set_state(st.position, None, None, st.rotation)
         self.set_wall_speeds(np.zeros(4))
 
     # ------------------------------------------------------------------ neighbour list

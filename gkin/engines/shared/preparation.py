@@ -115,7 +115,7 @@ def rest(sys, grains, cfg) -> tuple[float, float]:
     speed ``compression.velocity``, or of ``consolidation.rest_speed`` when it is set
     (:func:`gkin.core.mechanics.rest_measures`)."""
     st = sys.state()
-    drift, spin = rest_measures(st["velocity"], st["spin"], grains.mass, grains.radius)
+    drift, spin = rest_measures(st.velocity, st.spin, grains.mass, grains.radius)
     v = cfg.consolidation.rest_speed or cfg.compression.velocity
     return drift / v, spin / v
 
