@@ -250,15 +250,14 @@ def sweep(
 
             if cluster not in workflow_mod.CLUSTER_KINDS:
                 _fail(f"cluster = {cluster!r}: must be one of {', '.join(workflow_mod.CLUSTER_KINDS)}")
-            spec = {
-                k: v
-                for k, v in dataclasses.asdict(wf.cluster).items()
-                if v not in (None, ()) and k not in ("threads_per_worker", "workers") and (k != "kind")
-            }
-            if cluster == "local":
-                spec = {k: v for k, v in spec.items() if k == "address"}
-            workflow_mod.check_cluster({**spec, "kind": cluster})
-            wf = dataclasses.replace(wf, cluster=dataclasses.replace(wf.cluster, kind=cluster))
+            cl = wf.cluster
+            if cluster == "local":  # the workflow's batch keys are for its batch kind: not checked
+                cl = workflow_mod.Cluster(
+                    address=cl.address, workers=cl.workers, threads_per_worker=cl.threads_per_worker
+                )
+            else:  # checked as the [cluster] table with this kind would be (Cluster.__post_init__)
+                cl = dataclasses.replace(cl, kind=cluster)
+            wf = dataclasses.replace(wf, cluster=cl)
         if scheduler is not None and wf.cluster.batch:
             _fail(f"scheduler = {scheduler!r}: not with a batch cluster (kind = {wf.cluster.kind!r} starts its own)")
         target = store or wf.store

@@ -42,10 +42,12 @@ class ConfigError(InputError):
     """Bad input: the message is one line naming the key, its value and what is allowed."""
 
 
-def _spec(default, doc: str, *, ge=None, gt=None, le=None, lt=None, choices=None):
+def _spec(default, doc: str, *, ge=None, gt=None, le=None, lt=None, choices=None, nonempty=False):
+    """A declared key: its default, what it is, and what values it takes (bounds and choices;
+    for a list, ``tuple[X, ...]``, of each value, and ``nonempty``); :func:`build` checks them."""
     return field(
         default=default,
-        metadata={"doc": doc, "ge": ge, "gt": gt, "le": le, "lt": lt, "choices": choices},
+        metadata={"doc": doc, "ge": ge, "gt": gt, "le": le, "lt": lt, "choices": choices, "nonempty": nonempty},
     )
 
 
@@ -353,6 +355,35 @@ def _type_name(tp) -> str:
     return {int: "an integer", float: "a number", str: "a string", bool: "true or false"}.get(tp, str(tp))
 
 
+def _problem(value, tp, m) -> tuple[Any, str | None]:
+    """(the value as stored, what is wrong with it or None) for one value of type ``tp`` under
+    the bounds and choices of metadata ``m``."""
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            return value, f"must be {_type_name(float)}"
+        value = float(value)
+        if not math.isfinite(value):
+            return value, "must be finite"
+    elif tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            return value, f"must be {_type_name(int)}"
+    elif tp is str:
+        if not isinstance(value, str):
+            return value, f"must be {_type_name(str)}"
+    if m.get("choices") and value not in m["choices"]:
+        return value, f"must be one of {', '.join(repr(c) for c in m['choices'])}"
+    for op, test, word in (
+        ("ge", lambda v, b: v >= b, ">="),
+        ("gt", lambda v, b: v > b, ">"),
+        ("le", lambda v, b: v <= b, "<="),
+        ("lt", lambda v, b: v < b, "<"),
+    ):
+        bound = m.get(op)
+        if bound is not None and not test(value, bound):
+            return value, f"must be {word} {bound:g}"
+    return value, None
+
+
 def _check_value(section: str, key: str, value, f: dataclasses.Field, tp):
     where = f"in [{section}]" if section else "at top level"
     optional = False
@@ -363,35 +394,30 @@ def _check_value(section: str, key: str, value, f: dataclasses.Field, tp):
         tp = args[0]
     if value is None and optional:
         return None
-    if tp is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(f"{key} = {value!r} {where}: must be {_type_name(float)}")
-        value = float(value)
-        if not math.isfinite(value):
-            raise ConfigError(f"{key} = {value!r} {where}: must be finite")
-    elif tp is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{key} = {value!r} {where}: must be {_type_name(int)}")
-    elif tp is str:
-        if not isinstance(value, str):
-            raise ConfigError(f"{key} = {value!r} {where}: must be {_type_name(str)}")
     m = f.metadata
-    if m.get("choices") and value not in m["choices"]:
-        allowed = ", ".join(repr(c) for c in m["choices"])
-        raise ConfigError(f"{key} = {value!r} {where}: must be one of {allowed}")
-    for op, test, word in (
-        ("ge", lambda v, b: v >= b, ">="),
-        ("gt", lambda v, b: v > b, ">"),
-        ("le", lambda v, b: v <= b, "<="),
-        ("lt", lambda v, b: v < b, "<"),
-    ):
-        bound = m.get(op)
-        if bound is not None and not test(value, bound):
-            raise ConfigError(f"{key} = {value!r} {where}: must be {word} {bound:g}")
+    if typing.get_origin(tp) is tuple:  # a TOML list of values of one type
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{key} = {value!r} {where}: must be a list")
+        if m.get("nonempty") and not value:
+            raise ConfigError(f"{key} = [] {where}: must list at least one value")
+        out = []
+        for item in value:
+            item, problem = _problem(item, typing.get_args(tp)[0], m)
+            if problem:
+                raise ConfigError(f"{key} = {list(value)!r} {where}: every value {problem} ({item!r} is not)")
+            out.append(item)
+        return tuple(out)
+    value, problem = _problem(value, tp, m)
+    if problem:
+        raise ConfigError(f"{key} = {value!r} {where}: {problem}")
     return value
 
 
-def _build(cls, data: dict, section: str):
+def build(cls, data: dict, section: str):
+    """The frozen dataclass ``cls`` from the TOML table ``data`` (``[section]``; "" the top
+    level): unknown keys refused, every key's type, bounds and choices checked as its
+    :func:`_spec` declares, nested sections built alike; the class's ``__post_init__`` then
+    checks what its keys must satisfy together. One-line :class:`ConfigError` naming the key."""
     if not isinstance(data, dict):
         raise ConfigError(f"[{section}] = {data!r}: must be a table")
     hints = typing.get_type_hints(cls)
@@ -407,7 +433,7 @@ def _build(cls, data: dict, section: str):
         sub = _dataclass_type(tp)
         if sub is not None:
             if data.get(name) is not None:  # None: an absent optional section (from to_dict)
-                kwargs[name] = _build(sub, data[name], name)
+                kwargs[name] = build(sub, data[name], name)
             continue
         if name in data:
             kwargs[name] = _check_value(section, name, data[name], f, tp)
@@ -495,7 +521,7 @@ def _cross_checks(cfg: RunConfig) -> None:
 
 def from_dict(data: dict) -> RunConfig:
     """Validate a plain dict (the TOML document) into a :class:`RunConfig`."""
-    cfg = _build(RunConfig, data, "")
+    cfg = build(RunConfig, data, "")
     _cross_checks(cfg)
     return cfg
 

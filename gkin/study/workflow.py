@@ -60,31 +60,13 @@ from pathlib import Path
 from typing import Any
 
 from gkin.core import config as config_mod
-from gkin.core.config import ConfigError, RunConfig
+from gkin.core.config import ROTATION_CONDITIONS, ConfigError, RunConfig, _spec
 
-_SWEEP_KEYS = {"name": str, "store": str, "seeds": list, "replicas": int}
-_BRANCH_KEYS = {"at_strain": list, "conditions": list, "increment": float, "frame_every": float, "of": list}
-_ANALYSIS_KEYS = {"plugins": list, "modules": list, "strain_window": float}
-_CLUSTER_KEYS = {
-    "address": str,
-    "workers": int,
-    "threads_per_worker": int,
-    "kind": str,
-    "cores": int,
-    "processes": int,
-    "memory": str,
-    "walltime": str,
-    "queue": str,
-    "account": str,
-    "jobs": int,
-    "min_jobs": int,
-    "max_jobs": int,
-    "prologue": list,
-    "interface": str,
-    "local_directory": str,
-}
 CLUSTER_KINDS = ("local", "slurm", "pbs", "subprocess")
-_REPORT_KEYS = {"out": str, "items": list}
+_BATCH_KEYS = (  # the keys of a batch kind only
+    *("cores", "processes", "memory", "walltime", "queue", "account"),
+    *("jobs", "min_jobs", "max_jobs", "prologue", "interface", "local_directory"),
+)
 _TOP = {"sweep", "simulation", "grid", "zip", "branches", "analysis", "cluster", "report"}
 
 
@@ -103,41 +85,153 @@ class RunSpec:
 
 
 @dataclass(frozen=True)
-class Cluster:
-    """Where a sweep runs. ``kind``: "local" (a LocalCluster on this machine, or ``address``: an
-    existing scheduler), "slurm" / "pbs" (dask-jobqueue: ``jobs`` batch jobs, or adaptive
-    between ``min_jobs`` and ``max_jobs``, each of ``cores`` cores running ``processes``
-    single-threaded workers, with ``memory``, ``walltime``, ``queue``, ``account``, ``prologue``
-    lines before the worker starts), "subprocess" (the same jobqueue machinery with jobs started
-    as local processes: what tests and laptops use)."""
+class Sweep:
+    """``[sweep]``: the study's name and store, and the seeds of every simulation's runs."""
 
-    address: str | None = None
-    workers: int | None = None
-    threads_per_worker: int = 1
-    kind: str = "local"
-    cores: int | None = None
-    processes: int | None = None
-    memory: str | None = None
-    walltime: str | None = None
-    queue: str | None = None
-    account: str | None = None
-    jobs: int | None = None
-    min_jobs: int | None = None
-    max_jobs: int | None = None
-    prologue: tuple[str, ...] = ()
-    interface: str | None = None
-    local_directory: str | None = None
+    name: str | None = _spec(None, "the study's name (default: the workflow file's name)")
+    store: str | None = _spec(
+        None, "where the runs go: relative to the current directory, or any fsspec URL (default: out/<name>.zarr)"
+    )
+    seeds: tuple[int, ...] | None = _spec(None, "the seeds of every simulation's runs", ge=0, nonempty=True)
+    replicas: int | None = _spec(None, "or this many replicas: seeds 1 … replicas", ge=1)
+
+    def __post_init__(self):
+        if self.seeds is not None and self.replicas is not None:
+            raise ConfigError(f"replicas = {self.replicas!r} in [sweep]: give seeds or replicas, not both")
+
+    @property
+    def seed_list(self) -> list[int] | None:
+        """The seeds every simulation runs (None: each its own)."""
+        if self.seeds is not None:
+            return list(self.seeds)
+        return None if self.replicas is None else list(range(1, self.replicas + 1))
+
+    @property
+    def seeds_key(self) -> str:
+        return "seeds" if self.seeds is not None else "replicas"
+
+
+@dataclass(frozen=True)
+class Branches:
+    """``[branches]``: child runs from frames of every main run (or of the named simulations')."""
+
+    at_strain: tuple[float, ...] = _spec((), "axial strains of the parent frames (multiples of their frame_every)")
+    conditions: tuple[str, ...] = _spec((), "rotation conditions of the children", choices=ROTATION_CONDITIONS)
+    increment: float = _spec(0.01, "axial strain each child runs", gt=0, lt=1)
+    frame_every: float | None = _spec(None, "a child's frames every Δε (default: its parent's)", gt=0, lt=1)
+    of: tuple[str, ...] | None = _spec(None, "only from the main runs of these named simulations (default: all)")
+
+    def __post_init__(self):
+        if not self.conditions:
+            raise ConfigError("conditions = [] in [branches]: must list at least one of 'free', 'blocked', 'bonded'")
+        if not self.at_strain:
+            raise ConfigError("at_strain = [] in [branches]: must list at least one axial strain")
+
+
+@dataclass(frozen=True)
+class Analysis:
+    """``[analysis]``: which analyses every run gets (default: every registered one)."""
+
+    plugins: tuple[str, ...] = _spec((), "plugin names ([] or absent: every registered one)")
+    modules: tuple[str, ...] = _spec((), "extra plugin modules to load, by import name")
+    strain_window: float | None = _spec(
+        None, "the window of axial strain of the incremental analyses (default: one frame)", gt=0, lt=1
+    )
+
+
+@dataclass(frozen=True)
+class Report:
+    """``[report]``: where the report goes and what it shows."""
+
+    out: str | None = _spec(None, "the report's directory (default: beside the store)")
+    items: tuple[str, ...] | None = _spec(None, "item labels or plugin names with a section (default: every plugin)")
+
+    def __post_init__(self):
+        if self.out is not None and Path(self.out).exists() and not Path(self.out).is_dir():
+            raise ConfigError(f"out = {self.out!r} in [report]: is a file, not a directory")
+
+
+@dataclass(frozen=True)
+class Cluster:
+    """``[cluster]``: where a sweep runs. ``kind``: "local" (a LocalCluster on this machine, or
+    ``address``: an existing scheduler), "slurm" / "pbs" (dask-jobqueue: ``jobs`` batch jobs, or
+    adaptive between ``min_jobs`` and ``max_jobs``, each of ``cores`` cores running
+    ``processes`` single-threaded workers, with ``memory``, ``walltime``, ``queue``,
+    ``account``, ``prologue`` lines before the worker starts), "subprocess" (the same jobqueue
+    machinery with jobs started as local processes: what tests and laptops use).
+    ``threads_per_worker`` not given: the simulations' ``[backend] threads``."""
+
+    address: str | None = _spec(None, "an existing dask scheduler (kind = 'local')")
+    workers: int | None = _spec(None, "local workers (default: one per core)", ge=1)
+    threads_per_worker: int | None = _spec(None, "Taichi threads per run (default: the [backend]'s)", ge=1)
+    kind: str = _spec("local", "where the workers run", choices=CLUSTER_KINDS)
+    cores: int | None = _spec(None, "cores of one batch job", ge=1)
+    processes: int | None = _spec(None, "worker processes of one batch job (default: its cores)", ge=1)
+    memory: str | None = _spec(None, "memory of one batch job, e.g. '16 GiB'")
+    walltime: str | None = _spec(None, "a batch job's time limit, e.g. '02:00:00'")
+    queue: str | None = _spec(None, "the batch system's queue (partition)")
+    account: str | None = _spec(None, "the account charged")
+    jobs: int | None = _spec(None, "a fixed number of batch jobs", ge=1)
+    min_jobs: int | None = _spec(None, "adaptive: fewest batch jobs", ge=0)
+    max_jobs: int | None = _spec(None, "adaptive: most batch jobs", ge=1)
+    prologue: tuple[str, ...] = _spec((), "shell lines run before a batch job's worker starts")
+    interface: str | None = _spec(None, "the network interface the workers listen on")
+    local_directory: str | None = _spec(None, "the workers' scratch directory")
+
+    def __post_init__(self):
+        _check_batch(self)
 
     @property
     def batch(self) -> bool:
         return self.kind != "local"
 
 
-@dataclass(frozen=True)
-class Analysis:
-    plugins: tuple[str, ...] = ()
-    modules: tuple[str, ...] = ()
-    strain_window: float | None = None
+def _check_batch(cl: Cluster) -> None:
+    """What the [cluster] keys must satisfy together (one-line errors naming the key)."""
+    given = {f.name: v for f in dataclasses.fields(cl) if (v := getattr(cl, f.name)) is not None and v != ()}
+    kind = cl.kind
+    batch_keys = [k for k in _BATCH_KEYS if k in given]
+    if kind == "local":
+        if batch_keys:
+            k = batch_keys[0]
+            v = list(given[k]) if k == "prologue" else given[k]
+            raise ConfigError(f"{k} = {v!r} in [cluster]: only for kind = slurm, pbs or subprocess (kind is 'local')")
+        return
+    if cl.address is not None:
+        raise ConfigError(f"address = {cl.address!r} in [cluster]: kind = {kind!r} starts its own scheduler")
+    for key in ("cores", "memory"):
+        if key not in given:
+            raise ConfigError(f"{key} in [cluster]: required for kind = {kind!r} (cores and memory of one job)")
+    assert cl.cores is not None and cl.memory is not None
+    if cl.processes is not None and cl.processes > cl.cores:
+        raise ConfigError(f"processes = {cl.processes!r} in [cluster]: must be <= cores = {cl.cores!r}")
+    if cl.jobs is not None and (cl.min_jobs is not None or cl.max_jobs is not None):
+        raise ConfigError(
+            f"jobs = {cl.jobs!r} in [cluster]: a fixed number of jobs, or min_jobs/max_jobs (adaptive), not both"
+        )
+    if (cl.min_jobs is None) != (cl.max_jobs is None):
+        raise ConfigError("min_jobs / max_jobs in [cluster]: give both (adaptive scaling between them)")
+    if cl.min_jobs is not None and cl.max_jobs is not None and cl.min_jobs > cl.max_jobs:
+        raise ConfigError(f"min_jobs = {cl.min_jobs!r} in [cluster]: must be <= max_jobs = {cl.max_jobs!r}")
+    from dask.utils import parse_bytes  # the parser dask-jobqueue itself applies
+
+    try:
+        ok = parse_bytes(cl.memory) > 0
+    except (ValueError, TypeError):
+        ok = False
+    if not ok:
+        raise ConfigError(
+            f"memory = {cl.memory!r} in [cluster]: must be an amount of memory a job has, such as '4GB' or '16 GiB'"
+        )
+    if cl.walltime is not None and not re.fullmatch(r"(\d+-)?\d+(:\d{1,2}){0,2}", cl.walltime.strip()):
+        raise ConfigError(
+            f"walltime = {cl.walltime!r} in [cluster]: must be a time the batch system takes, "
+            "such as '02:00:00' (HH:MM:SS), '90' (minutes) or '1-12:00:00' (D-HH:MM:SS)"
+        )
+    if kind == "subprocess":
+        for key in ("walltime", "queue", "account"):
+            if key in given:
+                raise ConfigError(f"{key} = {given[key]!r} in [cluster]: only for kind = slurm or pbs")
 
 
 @dataclass(frozen=True)
@@ -156,97 +250,6 @@ class Workflow:
 
     def branch_runs(self) -> list[RunSpec]:
         return [r for r in self.runs if r.parent is not None]
-
-
-def check_cluster(cl: dict) -> None:
-    """The [cluster] table's batch keys (one-line errors naming key, value and what is allowed)."""
-    kind = cl.get("kind", "local")
-    if kind not in CLUSTER_KINDS:
-        raise ConfigError(f"kind = {kind!r} in [cluster]: must be one of {', '.join(CLUSTER_KINDS)}")
-    batch_keys = [
-        k
-        for k in (
-            "cores",
-            "processes",
-            "memory",
-            "walltime",
-            "queue",
-            "account",
-            "jobs",
-            "min_jobs",
-            "max_jobs",
-            "prologue",
-            "interface",
-            "local_directory",
-        )
-        if k in cl
-    ]
-    if kind == "local":
-        if batch_keys:
-            raise ConfigError(
-                f"{batch_keys[0]} = {cl[batch_keys[0]]!r} in [cluster]: only for kind = slurm, pbs "
-                "or subprocess (kind is 'local')"
-            )
-        return
-    if "address" in cl:
-        raise ConfigError(f"address = {cl['address']!r} in [cluster]: kind = {kind!r} starts its own scheduler")
-    for key in ("cores", "memory"):
-        if key not in cl:
-            raise ConfigError(f"{key} in [cluster]: required for kind = {kind!r} (cores and memory of one job)")
-    for key in ("cores", "processes", "jobs", "min_jobs", "max_jobs"):
-        if key in cl and cl[key] < (0 if key == "min_jobs" else 1):
-            raise ConfigError(f"{key} = {cl[key]!r} in [cluster]: must be >= {0 if key == 'min_jobs' else 1}")
-    if cl.get("processes", 1) > cl["cores"]:
-        raise ConfigError(f"processes = {cl['processes']!r} in [cluster]: must be <= cores = {cl['cores']!r}")
-    if "jobs" in cl and ("min_jobs" in cl or "max_jobs" in cl):
-        raise ConfigError(
-            f"jobs = {cl['jobs']!r} in [cluster]: a fixed number of jobs, or min_jobs/max_jobs (adaptive), not both"
-        )
-    if ("min_jobs" in cl) != ("max_jobs" in cl):
-        raise ConfigError("min_jobs / max_jobs in [cluster]: give both (adaptive scaling between them)")
-    if "min_jobs" in cl and cl["min_jobs"] > cl["max_jobs"]:
-        raise ConfigError(f"min_jobs = {cl['min_jobs']!r} in [cluster]: must be <= max_jobs = {cl['max_jobs']!r}")
-    if "memory" in cl:
-        from dask.utils import parse_bytes  # the parser dask-jobqueue itself applies
-
-        try:
-            ok = parse_bytes(cl["memory"]) > 0
-        except (ValueError, TypeError):
-            ok = False
-        if not ok:
-            raise ConfigError(
-                f"memory = {cl['memory']!r} in [cluster]: must be an amount of memory a job has, "
-                "such as '4GB' or '16 GiB'"
-            )
-    if "walltime" in cl and not re.fullmatch(r"(\d+-)?\d+(:\d{1,2}){0,2}", cl["walltime"].strip()):
-        raise ConfigError(
-            f"walltime = {cl['walltime']!r} in [cluster]: must be a time the batch system takes, "
-            "such as '02:00:00' (HH:MM:SS), '90' (minutes) or '1-12:00:00' (D-HH:MM:SS)"
-        )
-    if not all(isinstance(x, str) for x in cl.get("prologue", [])):
-        raise ConfigError(f"prologue = {cl['prologue']!r} in [cluster]: must be a list of shell lines")
-    if kind == "subprocess":
-        for key in ("walltime", "queue", "account"):
-            if key in cl:
-                raise ConfigError(f"{key} = {cl[key]!r} in [cluster]: only for kind = slurm or pbs")
-
-
-def _check_table(section: str, data, allowed: dict) -> dict:
-    if not isinstance(data, dict):
-        raise ConfigError(f"[{section}] = {data!r}: must be a table")
-    for k, v in data.items():
-        if k not in allowed:
-            raise ConfigError(f"{k} = {v!r} in [{section}]: unknown key (allowed: {', '.join(sorted(allowed))})")
-        tp = allowed[k]
-        ok = (
-            isinstance(v, tp)
-            and not isinstance(v, bool)
-            or (tp is float and isinstance(v, int) and not isinstance(v, bool))
-        )
-        if not ok:
-            word = {str: "a string", int: "an integer", float: "a number", list: "a list"}[tp]
-            raise ConfigError(f"{k} = {v!r} in [{section}]: must be {word}")
-    return data
 
 
 def _set_dotted(d: dict, dotted: str, value, section: str) -> None:
@@ -321,54 +324,77 @@ def _check_finite(d: dict, where: str, prefix: str = "") -> None:
 
 
 def from_dict(data: dict, *, where: Path | None = None, text: str = "", threads: int | None = None) -> Workflow:
+    """The workflow of a TOML document: its sections built and checked as their dataclasses
+    declare (:class:`Sweep`, :class:`Cluster`, :class:`Branches`, :class:`Analysis`,
+    :class:`Report`, each key's type and bounds by :func:`gkin.core.config.build`), then
+    expanded: the simulations' configurations, the grid × zip × seeds of main runs, their
+    branches. What is checked here is only what needs the expansion (a parent frame at each
+    ``at_strain``, names in ``of``, a strain window the runs' frames make)."""
     for k, v in data.items():
         if isinstance(v, dict):
             _check_finite(v, f"[{k}]")
     for k in data:
         if k not in _TOP:
             raise ConfigError(f"{k} = {data[k]!r} at top level: unknown section (allowed: {', '.join(sorted(_TOP))})")
-    sweep = _check_table("sweep", data.get("sweep", {}), _SWEEP_KEYS)
-    name = sweep.get("name", where.stem if where else "sweep")
-    store = sweep.get("store", f"out/{name}.zarr")
-    if "seeds" in sweep and "replicas" in sweep:
-        raise ConfigError(f"replicas = {sweep['replicas']!r} in [sweep]: give seeds or replicas, not both")
-    seeds = None
-    if "seeds" in sweep:
-        seeds = sweep["seeds"]
-        if not seeds or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds):
-            raise ConfigError(f"seeds = {seeds!r} in [sweep]: must be a non-empty list of integers >= 0")
-    elif "replicas" in sweep:
-        if sweep["replicas"] < 1:
-            raise ConfigError(f"replicas = {sweep['replicas']!r} in [sweep]: must be >= 1")
-        seeds = list(range(1, sweep["replicas"] + 1))
-
+    sweep = config_mod.build(Sweep, data.get("sweep", {}), "sweep")
+    name = sweep.name or (where.stem if where else "sweep")
     sims = data.get("simulation", {})
     if isinstance(sims, dict):
         sims = [sims]
     if not isinstance(sims, list) or not sims or not all(isinstance(x, dict) for x in sims):
         raise ConfigError(f"[simulation] = {sims!r}: must be a table or an array of tables [[simulation]]")
-    cl = _check_table("cluster", data.get("cluster", {}), _CLUSTER_KEYS)
-    if cl.get("workers") is not None and cl["workers"] < 1:
-        raise ConfigError(f"workers = {cl['workers']!r} in [cluster]: must be >= 1")
-    check_cluster(cl)
+    cluster = config_mod.build(Cluster, data.get("cluster", {}), "cluster")
+    bases, sim_seeds, tpw = _simulations(sims, where, cluster, threads, sweep)
+    combos, grid = _combinations(data, sweep, sim_seeds)
+    seen: set[str] = set()
+    main = _main_runs(bases, combos, grid, sweep.seed_list, sim_seeds, seen)
+    runs = [spec for spec, _ in main]
+    if data.get("branches"):
+        branches = config_mod.build(Branches, data["branches"], "branches")
+        runs += _branch_runs(branches, main, {n for n, _ in bases}, seen)
+    analysis = config_mod.build(Analysis, data.get("analysis", {}), "analysis")
+    from gkin.analysis.evaluate import check_strain_window
+
+    check_strain_window(analysis.strain_window, {r.run_id: r.cfg.physics_dict() for r in runs}, " in [analysis]")
+    report = config_mod.build(Report, data.get("report", {}), "report")
+    return Workflow(
+        name=name,
+        store=sweep.store or f"out/{name}.zarr",
+        runs=tuple(runs),
+        cluster=dataclasses.replace(cluster, threads_per_worker=tpw),
+        analysis=analysis,
+        report_out=report.out,
+        report_items=report.items,
+        text=text,
+    )
+
+
+def _simulations(sims: list[dict], where: Path | None, cluster: Cluster, threads: int | None, sweep: Sweep):
+    """The base configuration of each simulation by name, each one's own seeds (its
+    ``replicas``; None: [sweep]'s or its configured seed) and the threads of a run."""
     bases: list[tuple[str | None, RunConfig]] = []
     sim_seeds: dict[str | None, list[int] | None] = {}
     tpw = None
-    names: set[str] = set()
     for sim in sims:
-        name_k, cfg_k, tpw_k, replicas_k = _simulation(sim, where, cl, threads, several=len(sims) > 1)
-        if name_k in names:
+        name_k, cfg_k, tpw_k, replicas_k = _simulation(sim, where, cluster, threads, several=len(sims) > 1)
+        if name_k in sim_seeds:
             raise ConfigError(f"name = {name_k!r} in [[simulation]]: names must be unique")
-        if replicas_k is not None and seeds is not None:
+        if replicas_k is not None and sweep.seed_list is not None:
             raise ConfigError(
                 f"replicas = {replicas_k!r} in [[simulation]] {name_k!r}: the seeds are given by [sweep] "
-                f"{'seeds' if 'seeds' in sweep else 'replicas'} already (one of the two, not both)"
+                f"{sweep.seeds_key} already (one of the two, not both)"
             )
-        names.add(name_k)
         bases.append((name_k, cfg_k))
         # replica k of a simulation: its configured seed + k (recorded as the run's seed)
         sim_seeds[name_k] = None if replicas_k is None else [cfg_k.seed + k for k in range(replicas_k)]
         tpw = tpw_k if tpw is None else tpw
+    assert tpw is not None  # every workflow has a simulation
+    return bases, sim_seeds, tpw
+
+
+def _combinations(data: dict, sweep: Sweep, sim_seeds: dict) -> tuple[list[dict], dict]:
+    """Every point of [grid] (all combinations) × [zip] (values taken together), as
+    {"section.key": value}; and the grid's axes."""
     grid = _axes("grid", data.get("grid", {}))
     zipped = _axes("zip", data.get("zip", {}))
     for section, axes in (("grid", grid), ("zip", zipped)):
@@ -378,10 +404,10 @@ def from_dict(data: dict, *, where: Path | None = None, text: str = "", threads:
                     f"{k} = {axes[k]!r} in [{section}]: [{k.split('.')[0]}] cannot be swept "
                     f"({'use [branches]' if k.startswith('branch') else 'give it in the simulation or on the command line'})"
                 )
-            if k == "seed" and (seeds is not None or any(v is not None for v in sim_seeds.values())):
+            if k == "seed" and (sweep.seed_list is not None or any(v is not None for v in sim_seeds.values())):
                 raise ConfigError(
                     f"seed = {axes[k]!r} in [{section}]: the seeds are given by [sweep] "
-                    f"{'seeds' if 'seeds' in sweep else 'replicas'} already (one of the two, not both)"
+                    f"{sweep.seeds_key} already (one of the two, not both)"
                 )
     lengths = {len(v) for v in zipped.values()}
     if len(lengths) > 1:
@@ -398,10 +424,12 @@ def from_dict(data: dict, *, where: Path | None = None, text: str = "", threads:
                 combos.append({**point, **{k: v[i] for k, v in zipped.items()}})
         else:
             combos.append(point)
+    return combos, grid
 
-    runs: list[RunSpec] = []
-    seen: set[str] = set()
-    main: list[tuple[RunSpec, dict, str | None]] = []
+
+def _main_runs(bases, combos, grid, seeds, sim_seeds, seen: set[str]) -> list[tuple[RunSpec, str | None]]:
+    """(run, its simulation's name) for every simulation × combination × seed, each run once."""
+    main: list[tuple[RunSpec, str | None]] = []
     for (sim_name, base_cfg), combo in itertools.product(bases, combos):
         own = sim_seeds.get(sim_name)
         for seed in seeds or own or [base_cfg.seed]:
@@ -409,8 +437,7 @@ def from_dict(data: dict, *, where: Path | None = None, text: str = "", threads:
             d.pop("branch", None)
             varying = dict(combo) if len(bases) == 1 else {"simulation": sim_name, **combo}
             for k, v in combo.items():
-                section = "grid" if k in grid else "zip"
-                _set_dotted(d, k, v, section)
+                _set_dotted(d, k, v, "grid" if k in grid else "zip")
             if seeds is not None or own is not None:
                 d["seed"] = seed
                 varying["seed"] = seed
@@ -422,111 +449,61 @@ def from_dict(data: dict, *, where: Path | None = None, text: str = "", threads:
                 ) from None
             rid = cfg.run_id()
             if rid in seen:
-                if len(bases) > 1 and any(m[0].run_id == rid and m[2] != sim_name for m in main):
-                    other = next(m[2] for m in main if m[0].run_id == rid)
+                other = next((n for m, n in main if m.run_id == rid and n != sim_name), None)
+                if len(bases) > 1 and other is not None:
                     raise ConfigError(
                         f"name = {sim_name!r} in [[simulation]]: the same run as simulation "
                         f"{other!r} (identical physics); give them different parameters or keep one"
                     )
                 continue
             seen.add(rid)
-            spec = RunSpec(rid, cfg, varying)
-            runs.append(spec)
-            main.append((spec, varying, sim_name))
+            main.append((RunSpec(rid, cfg, varying), sim_name))
+    return main
 
-    br = _check_table("branches", data.get("branches", {}), _BRANCH_KEYS)
-    if br:
-        conds = br.get("conditions", [])
-        strains = br.get("at_strain", [])
-        if not conds:
-            raise ConfigError("conditions = [] in [branches]: must list at least one of 'free', 'blocked', 'bonded'")
-        for c in conds:
-            if c not in config_mod.ROTATION_CONDITIONS:
+
+def _branch_runs(br: Branches, main, names: set, seen: set[str]) -> list[RunSpec]:
+    """The children of [branches]: from each main run's frame at each ``at_strain``, under each
+    condition, each run once."""
+    if br.of is not None:
+        for o in br.of:
+            if o not in names:
                 raise ConfigError(
-                    f"conditions = {conds!r} in [branches]: {c!r} is not one of 'free', 'blocked', 'bonded'"
+                    f"of = {list(br.of)!r} in [branches]: {o!r} is not a simulation name "
+                    f"(names: {', '.join(sorted(n for n in names if n))})"
                 )
-        if not strains:
-            raise ConfigError("at_strain = [] in [branches]: must list at least one axial strain")
-        inc = float(br.get("increment", 0.01))
-        if not 0 < inc < 1:
-            raise ConfigError(f"increment = {inc!r} in [branches]: must be in (0, 1)")
-        fe = br.get("frame_every")
-        of = br.get("of")
-        if of is not None:
-            for o in of:
-                if o not in names:
-                    raise ConfigError(
-                        f"of = {of!r} in [branches]: {o!r} is not a simulation name "
-                        f"(names: {', '.join(sorted(n for n in names if n))})"
-                    )
-        for spec, varying, sim_name in main:
-            if of is not None and sim_name not in of:
-                continue
-            c = spec.cfg.compression
-            n_frames = int(round(c.axial_strain / c.frame_every))
-            for s in strains:
-                if not isinstance(s, (int, float)) or isinstance(s, bool):
-                    raise ConfigError(f"at_strain = {strains!r} in [branches]: must be numbers")
-                k = int(round(s / c.frame_every))
-                if abs(k * c.frame_every - s) > 1e-9 or not 0 <= k <= n_frames:
-                    raise ConfigError(
-                        f"at_strain = {s!r} in [branches]: must be a multiple of frame_every = "
-                        f"{c.frame_every!r} within [0, {c.axial_strain!r}]"
-                    )
-                if s + inc >= 1.0:
-                    raise ConfigError(
-                        f"increment = {inc!r} in [branches]: from at_strain = {s!r} a branch would end "
-                        f"at {s + inc:g}; it must end below an axial strain of 1"
-                    )
-                for cond in conds:
-                    try:
-                        cfg = branch_of(spec.cfg, spec.run_id, k, cond, inc, fe)
-                    except ConfigError as e:
-                        raise ConfigError(f"{e} (from [branches])") from None
-                    rid = cfg.run_id()
-                    if rid in seen:
-                        continue
-                    seen.add(rid)
-                    runs.append(RunSpec(rid, cfg, {**varying, "branch": f"{cond}@{s:g}"}, parent=spec.run_id))
-
-    an = _check_table("analysis", data.get("analysis", {}), _ANALYSIS_KEYS)
-    for key in ("plugins", "modules"):
-        if not all(isinstance(p, str) for p in an.get(key, [])):
-            raise ConfigError(f"{key} = {an[key]!r} in [analysis]: must be a list of names")
-    sw = an.get("strain_window")
-    if sw is not None and not (math.isfinite(sw) and 0 < sw < 1):
-        raise ConfigError(f"strain_window = {sw!r} in [analysis]: must be a number in (0, 1)")
-    from gkin.analysis.evaluate import check_strain_window
-
-    check_strain_window(sw, {r.run_id: r.cfg.physics_dict() for r in runs}, " in [analysis]")
-    rep = _check_table("report", data.get("report", {}), _REPORT_KEYS)
-    if "items" in rep and not all(isinstance(x, str) for x in rep["items"]):
-        raise ConfigError(f"items = {rep['items']!r} in [report]: must be a list of item labels or plugin names")
-    if rep.get("out") is not None and Path(rep["out"]).exists() and not Path(rep["out"]).is_dir():
-        raise ConfigError(f"out = {rep['out']!r} in [report]: is a file, not a directory")
-    assert tpw is not None  # every workflow has a simulation
-    batch: dict[str, Any] = {
-        k: (tuple(v) if k == "prologue" else v)
-        for k, v in cl.items()
-        if k not in ("address", "workers", "threads_per_worker")
-    }
-    return Workflow(
-        name=name,
-        store=store,
-        runs=tuple(runs),
-        cluster=Cluster(address=cl.get("address"), workers=cl.get("workers"), threads_per_worker=tpw, **batch),
-        analysis=Analysis(
-            plugins=tuple(an.get("plugins", ())),
-            modules=tuple(an.get("modules", ())),
-            strain_window=an.get("strain_window"),
-        ),
-        report_out=rep.get("out"),
-        report_items=tuple(rep["items"]) if "items" in rep else None,
-        text=text,
-    )
+    runs: list[RunSpec] = []
+    inc = br.increment
+    for spec, sim_name in main:
+        if br.of is not None and sim_name not in br.of:
+            continue
+        c = spec.cfg.compression
+        n_frames = int(round(c.axial_strain / c.frame_every))
+        for s in br.at_strain:
+            k = int(round(s / c.frame_every))
+            if abs(k * c.frame_every - s) > 1e-9 or not 0 <= k <= n_frames:
+                raise ConfigError(
+                    f"at_strain = {s!r} in [branches]: must be a multiple of frame_every = "
+                    f"{c.frame_every!r} within [0, {c.axial_strain!r}]"
+                )
+            if s + inc >= 1.0:
+                raise ConfigError(
+                    f"increment = {inc!r} in [branches]: from at_strain = {s!r} a branch would end "
+                    f"at {s + inc:g}; it must end below an axial strain of 1"
+                )
+            for cond in br.conditions:
+                try:
+                    cfg = branch_of(spec.cfg, spec.run_id, k, cond, inc, br.frame_every)
+                except ConfigError as e:
+                    raise ConfigError(f"{e} (from [branches])") from None
+                rid = cfg.run_id()
+                if rid in seen:
+                    continue
+                seen.add(rid)
+                runs.append(RunSpec(rid, cfg, {**spec.varying, "branch": f"{cond}@{s:g}"}, parent=spec.run_id))
+    return runs
 
 
-def _simulation(sim: dict, where: Path | None, cl: dict, threads: int | None, several: bool):
+def _simulation(sim: dict, where: Path | None, cl: Cluster, threads: int | None, several: bool):
     """One [simulation] table (or one of [[simulation]]): (name, base configuration, threads)."""
     sim = _copy(sim)
     name = sim.pop("name", None)
@@ -559,8 +536,8 @@ def _simulation(sim: dict, where: Path | None, cl: dict, threads: int | None, se
     backend = sim.get("backend", {})
     if threads is not None:
         tpw, key = threads, "--threads"
-    elif "threads_per_worker" in cl:
-        tpw, key = cl["threads_per_worker"], "threads_per_worker = {!r} in [cluster]"
+    elif cl.threads_per_worker is not None:
+        tpw, key = cl.threads_per_worker, "threads_per_worker = {!r} in [cluster]"
     else:
         tpw = backend.get("threads", 1) if isinstance(backend, dict) else 1
         key = (

@@ -113,7 +113,7 @@ def test_cli_cluster_option_overrides_the_kind(tmp_path):
 @pytest.mark.parametrize(
     "cluster, message",
     [
-        ('kind = "lsf"', "kind = 'lsf' in [cluster]: must be one of local, slurm, pbs, subprocess"),
+        ('kind = "lsf"', "kind = 'lsf' in [cluster]: must be one of 'local', 'slurm', 'pbs', 'subprocess'"),
         ('kind = "slurm"\ncores = 4', "memory in [cluster]: required for kind = 'slurm'"),
         ("cores = 4", "cores = 4 in [cluster]: only for kind = slurm, pbs or subprocess"),
         ('kind = "slurm"\ncores = 4\nmemory = "8GB"\njobs = 2\nmax_jobs = 4', "not both"),

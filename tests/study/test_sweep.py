@@ -304,7 +304,7 @@ BAD_WORKFLOWS = [
     # the threads named where they were given (a traceback for a string; [cluster] named for 0)
     ("[simulation.backend]\nthreads = 'two'\n", r"threads = 'two' in \[simulation.backend\]: must be a whole number"),
     ("[simulation.backend]\nthreads = 0\n", r"threads = 0 in \[simulation.backend\]: must be a whole number"),
-    ("[cluster]\nthreads_per_worker = 0\n", r"threads_per_worker = 0 in \[cluster\]: must be a whole number"),
+    ("[cluster]\nthreads_per_worker = 0\n", r"threads_per_worker = 0 in \[cluster\]: must be >= 1"),
     # input that was dropped without a word
     (
         "[sweep]\nseeds = [1, 2]\n[grid]\nseed = [3, 4]\n",
@@ -324,8 +324,16 @@ BAD_WORKFLOWS = [
     ),
     (
         "[branches]\nat_strain = [0.01]\nconditions = ['blocked']\nframe_every = -1.0\n",
-        r"frame_every = -1.0 in \[branch\]: must be > 0 \(from \[branches\]\)",
+        r"frame_every = -1.0 in \[branches\]: must be > 0",
     ),
+    # a list's values checked one by one, as the section's dataclass declares them
+    (
+        "[branches]\nat_strain = [0.0]\nconditions = ['spinning']\n",
+        r"conditions = \['spinning'\] in \[branches\]: every value must be one of 'free', 'blocked', "
+        r"'bonded' \('spinning' is not\)",
+    ),
+    ("[sweep]\nseeds = [1, -2]\n", r"seeds = \[1, -2\] in \[sweep\]: every value must be >= 0 \(-2 is not\)"),
+    ("[analysis]\nplugins = 'rotation'\n", r"plugins = 'rotation' in \[analysis\]: must be a list"),
     ("[report]\nitems = ['nosuchitem']\n", r"items = 'nosuchitem' in \[report\]: not a plugin item or plugin name"),
     # a window the stored frames cannot make (it was rounded to 1 frame) or longer than every run
     (
