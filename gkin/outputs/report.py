@@ -25,7 +25,9 @@ import math
 import traceback
 from pathlib import Path
 
+import jinja2
 import numpy as np
+from markupsafe import Markup
 
 from gkin.analysis import continuum as cont
 from gkin.analysis import rate as rate_mod
@@ -401,7 +403,7 @@ def build(
     import json
 
     (out / "verdicts.json").write_text(json.dumps({"store": store.path, "verdicts": verdicts}, indent=1, default=float))
-    index.write_text(_html(store, made, errors, movies, verdicts))
+    index.write_text(render(store, made, errors, movies, verdicts))
     if console is not None:
         for msg in store.broken.values():
             console.print(f"warning: {msg}; not in the report")
@@ -554,52 +556,38 @@ def rotation_lines(runs, study=None) -> list[str]:
     return out
 
 
-def rate_table(runs) -> str:
-    """The comparison of every rotation statistic between the loading rates (HTML table)."""
-    e = html.escape
+RATES_HEADER = (
+    "material, grains",
+    "population",
+    "statistic",
+    "at ε_a",
+    "slower by",
+    "value (mean over seeds)",
+    "change",
+    "converged",
+)
+
+
+def rate_rows(runs) -> list[list[str]]:
+    """The comparison of every rotation statistic between the loading rates: a row per family,
+    population and statistic (columns ``RATES_HEADER``)."""
     _, rows = converged_statistics(runs)
-    if not rows:
-        return ""
-    body = []
+    out = []
     for row in rows:
         f = row["family"]
-        vals = " / ".join(f"{m:.3g}" for m in row["mean"])
-        ch = " / ".join(f"{c:+.0%}" for c in row["change"])
-        body.append(
-            "<tr>"
-            + "".join(
-                f"<td>{e(str(v))}</td>"
-                for v in (
-                    f"{material_of(f['params'])}, {f['params']['sample']['n_grains']}",
-                    POP_NAMES[row["population"]],
-                    STAT_NAMES[row["statistic"]],
-                    f"{row['axial_strain']:.1%}",
-                    " / ".join(f"{x:g}×" for x in row["slowdown"]),
-                    vals,
-                    ch,
-                    "yes" if row["converged"] else "no",
-                )
-            )
-            + "</tr>"
+        out.append(
+            [
+                f"{material_of(f['params'])}, {f['params']['sample']['n_grains']}",
+                POP_NAMES[row["population"]],
+                STAT_NAMES[row["statistic"]],
+                f"{row['axial_strain']:.1%}",
+                " / ".join(f"{x:g}×" for x in row["slowdown"]),
+                " / ".join(f"{m:.3g}" for m in row["mean"]),
+                " / ".join(f"{c:+.0%}" for c in row["change"]),
+                "yes" if row["converged"] else "no",
+            ]
         )
-    head = "".join(
-        f"<th>{e(h)}</th>"
-        for h in (
-            "material, grains",
-            "population",
-            "statistic",
-            "at ε_a",
-            "slower by",
-            "value (mean over seeds)",
-            "change",
-            "converged",
-        )
-    )
-    return (
-        f"<h2>Rotations against the loading rate</h2><table><tr>{head}</tr>{''.join(body)}</table>"
-        f"<p style='font-size:12px'>Converged: a change below {rate_mod.TOLERANCE:.0%} between the two slowest "
-        "speeds. Rotations since the start of compression; populations over the window 0…ε<sub>a</sub>.</p>"
-    )
+    return out
 
 
 def material_of(params: dict) -> str:
@@ -788,14 +776,33 @@ def _fmt_value(x, distance: bool = False) -> str:
     return f"{x:.3g}"
 
 
-def verdict_table(verdicts) -> str:
-    """The verdicts on the paper's claims (:mod:`gkin.analysis.verdicts`) as an HTML table."""
-    e = html.escape
-    if not verdicts:
-        return (
-            "<h2>Verdicts on the paper's claims</h2><p>No ensemble analysis is stored "
-            "(<code>gkin analyze STORE</code> computes them).</p>"
-        )
+VERDICT_HEADER = (
+    "the paper says",
+    "material",
+    "gkin measures",
+    "agrees with the paper",
+    "estimate",
+    "95 % interval",
+    "replicas",
+    "verdict",
+)
+RUNS_HEADER = (
+    "run",
+    "kind",
+    "grains",
+    "status",
+    "parent",
+    "frames",
+    "wall s",
+    "differs by (within its simulation)",
+    "parameters",
+    "note",
+)
+
+
+def verdict_rows(verdicts) -> list[dict]:
+    """The verdicts on the paper's claims (:mod:`gkin.analysis.verdicts`): a row each, its
+    cells (``VERDICT_HEADER`` but the last), the verdict, its reason and colour."""
     rows = []
     for v in verdicts:
         lo, hi = v["interval"]
@@ -813,57 +820,20 @@ def verdict_table(verdicts) -> str:
             interval,
             f"{v['replicas']} ({v['interval_kind']})",
         ]
-        rows.append(
-            "<tr>"
-            + "".join(f"<td>{e(str(c))}</td>" for c in cells)
-            + f"<td style='background:{VERDICT_COLOURS.get(v['verdict'], '#fff')}'><b>{e(v['verdict'])}</b>"
-            + (f"<br><small>{e(v['reason'])}</small>" if v["reason"] else "")
-            + "</td></tr>"
-        )
-    head = "".join(
-        f"<th>{e(h)}</th>"
-        for h in (
-            "the paper says",
-            "material",
-            "gkin measures",
-            "agrees with the paper",
-            "estimate",
-            "95 % interval",
-            "replicas",
-            "verdict",
-        )
-    )
-    one = all(v["replicas"] < 2 for v in verdicts)
-    return (
-        "<h2>Verdicts on the paper's claims</h2>"
-        + (
-            "<p><b>One realisation of each sample: no interval, so no claim is decided</b> "
-            "(<code>gkin sweep workflows/rotation_replicas.toml</code> adds replicas).</p>"
-            if one
-            else ""
-        )
-        + f"<table><tr>{head}</tr>{''.join(rows)}</table>"
-        "<p style='font-size:12px'>Reproduced: the interval lies inside the values that agree with the paper "
-        "(fixed from its text: a sign, ±20 % of a value read off a figure, ±10° of an orientation, the radii "
-        "either side of 2.3 D<sub>m</sub>); contradicted: outside them; not decided: across their edge, no "
-        "interval, or a numerical choice (the loading rate) moves the estimate by more than the interval. "
-        "Also in <code>verdicts.json</code>.</p>"
-    )
+        colour = VERDICT_COLOURS.get(v["verdict"], "#fff")
+        rows.append({"cells": cells, "verdict": v["verdict"], "reason": v["reason"], "colour": colour})
+    return rows
 
 
-def _html(store, made, errors, movies=(), verdicts=()) -> str:
-    runs = list(store.runs())
-    flat = {r.id: flatten(r.params) for r in runs}
-    e = html.escape
-    rows = []
+def run_rows(runs, flat: dict) -> list[dict]:
+    """A row per run (``RUNS_HEADER``): its cells, every parameter, the last line of a failure."""
     differs = distinguishing(runs, flat)
+    rows = []
     for r in runs:
         par = r.parent
         note = ""
         if r.status == "failed":
-            note = (r.attrs.get("error") or "").strip().splitlines()[-1:] or [""]
-            note = note[0]
-        params = "\n".join(f"{k} = {v}" for k, v in sorted(flat[r.id].items()))
+            note = ((r.attrs.get("error") or "").strip().splitlines()[-1:] or [""])[0]
         cells = [
             r.id,
             "branch" if par else "main",
@@ -874,32 +844,29 @@ def _html(store, made, errors, movies=(), verdicts=()) -> str:
             f"{r.attrs.get('timings', {}).get('wall_s', float('nan')):.0f}",
             differs.get(r.id, ""),
         ]
-        rows.append(
-            "<tr>"
-            + "".join(f"<td>{e(str(v))}</td>" for v in cells)
-            + f"<td><details><summary>all</summary><pre>{e(params)}</pre></details></td>"
-            + f"<td>{e(note)}</td></tr>"
-        )
-    head = "".join(
-        f"<th>{e(h)}</th>"
-        for h in (
-            "run",
-            "kind",
-            "grains",
-            "status",
-            "parent",
-            "frames",
-            "wall s",
-            "differs by (within its simulation)",
-            "parameters",
-            "note",
-        )
-    )
-    # headline numbers, each from a stored analysis
+        params = "\n".join(f"{k} = {v}" for k, v in sorted(flat[r.id].items()))
+        rows.append({"cells": cells, "params": params, "note": note})
+    return rows
+
+
+def sample_rows(runs) -> list[list]:
+    """The samples' state (``gkin.analysis.state``) at frame 0 and the last frame of each run."""
+    from gkin.analysis.state import state_at, summary_cells
+
+    rows = []
+    for r in (r for r in runs if r.complete and r.n_frames):
+        for k in sorted({0, r.n_frames - 1}):
+            ea = float(r.series("axial_strain")[k])
+            rows.append([figures.run_label(r), f"{k} ({ea:.1%})", *summary_cells(state_at(r, k))])
+    return rows
+
+
+def headline_lines(runs) -> list[str]:
+    """The headline numbers, each an HTML list item from a stored analysis (module docstring)."""
     study = study_runs(runs)
     grps = figures.groups([r for r in study if r.complete])
     firsts = [g.runs[0] for g in grps]  # an ensemble's per-run lines: its first replica's
-    lines = (
+    return (
         rest_lines(runs)
         + ensemble_lines(grps)
         + rotation_lines(runs, firsts)
@@ -908,82 +875,44 @@ def _html(store, made, errors, movies=(), verdicts=()) -> str:
         + sliding_lines(firsts)
         + increment_lines(firsts)
     )
-    from gkin.analysis.state import SUMMARY, state_at, summary_cells
 
-    srows = []
-    for r in (r for r in runs if r.complete and r.n_frames):
-        for k in sorted({0, r.n_frames - 1}):
-            st = state_at(r, k)
-            ea = float(r.series("axial_strain")[k])
-            srows.append(
-                "<tr>"
-                + "".join(
-                    f"<td>{e(str(v))}</td>" for v in (figures.run_label(r), f"{k} ({ea:.1%})", *summary_cells(st))
-                )
-                + "</tr>"
-            )
-    shead = "".join(f"<th>{e(h)}</th>" for h in ("run", "frame (ε_a)", *[h for _, h, _ in SUMMARY]))
-    samples = (
-        f"<h2>Samples</h2><table><tr>{shead}</tr>{''.join(srows)}</table>"
-        "<p style='font-size:12px'>φ: solid fraction (true grain areas / box between the walls); Z, Z*: "
-        "coordination number, with and without rattlers (grains with fewer than 2 contacts); H/W: "
-        "aspect ratio; a = 2|⟨e<sup>2iθ</sup>⟩| over contact normals; |⟨e<sup>2iφ</sup>⟩| over polygons' "
-        "long axes; |ψ₆|: hexatic order (disks); |⟨e<sup>6iθ</sup>⟩|: 6-fold order of the contact normals "
-        "(≈ 0.02 random; a texture every orientation histogram follows); I = ε̇ d √(ρ/p): inertial number, "
-        "p = (σ₁ + σ₃)/2 of the walls; gap/d, worst/d: mean and least signed gap of the contacts over the mean "
-        "diameter (negative: overlap); Z (gap &lt; 1e-3 d): the stored contacts whose grains touch (contact "
-        "dynamics stores those with a positive mean impulse over its averaging window, some up to the alert "
-        "distance apart); drift/v, ωR/v: the grains' mass-mean velocity and rms spin × radius over the loading's "
-        "wall speed (at frame 0: at rest when below 1 % and 5 %).</p>"
-        if srows
-        else ""
-    )
-    figs = "".join(
-        f"<figure><a href='{e(files[1])}'><img src='{e(files[0])}' alt='{e(stem)}'></a>"
-        f"<figcaption>{e(caption)}</figcaption></figure>"
-        for stem, caption, files in made
-    )
-    errs = "".join(f"<li>{e(stem)}: {e(msg)}</li>" for stem, msg in errors)
+
+_TEMPLATES = jinja2.Environment(
+    loader=jinja2.PackageLoader("gkin.outputs", "templates"),
+    autoescape=True,
+    undefined=jinja2.StrictUndefined,
+    keep_trailing_newline=True,
+)
+
+
+def render(store, made, errors, movies=(), verdicts=()) -> str:
+    """index.html: ``templates/report.html`` filled with the store's data (figures ``made`` as
+    (stem, caption, files), figures that failed, movies, verdicts)."""
+    from gkin.analysis.state import SUMMARY
+
+    runs = list(store.runs())
+    flat = {r.id: flatten(r.params) for r in runs}
     not_ok = [r for r in runs if not r.complete]
-    bad = "".join(f"<li>{e(r.id)}: {e(r.status)}</li>" for r in not_ok)
-    bad += "".join(f"<li>{e(rid)}: unreadable, left out — {e(msg)}</li>" for rid, msg in store.broken.items())
-    return f"""<!doctype html>
-<html><head><meta charset="utf-8"><title>gkin report — {e(store.path)}</title>
-<style>body{{font-family:sans-serif;max-width:1100px;margin:2em auto;color:#222}}
-table{{border-collapse:collapse;font-size:13px}}td,th{{border:1px solid #ccc;padding:3px 6px}}
-figure{{display:inline-block;width:48%;margin:0.5%;vertical-align:top}}img{{width:100%}}
-figcaption{{font-size:13px}}</style></head><body>
-<h1>gkin report</h1><p>Store <code>{e(store.path)}</code>: {len(runs)} runs, {len(runs) - len(not_ok)} complete.</p>
-{verdict_table(list(verdicts))}
-<h2>Headline numbers</h2><ul>{"".join(lines) or "<li>none: no analysed run</li>"}</ul>
-<p style="font-size:12px">Definitions: rotations since the start of compression; dilatant when
-Δε<sub>v</sub>/Δε<sub>a</sub> &gt; 0 over the stated window (the last 5 % of axial strain of a main run,
-the whole increment of a branch; ε<sub>v</sub> = ln(A/A₀) of the true area W·H between the walls,
-extension positive, and Δε<sub>a</sub> = ln(H<sub>start</sub>/H<sub>end</sub>) in the rate); local strain curves are per unit axial strain (each increment divided by its
-ΔH/H, the increment's axial strain in the configuration it starts from), contact points by eq. 1
-with exact finite rotations, a pair touching at two points
-counted once at their midpoint;
-discrepancy D: RMS difference, over the orientation bins, of the local field's bin means and those of a
-continuum reference's affine prediction δa l (eq. 9, with the reference's rotation) over the same pairs,
-per unit axial strain and averaged over the increments, divided by the prediction's RMS; references: the
-walls (diag(ΔW/W, ΔH/H), the paper's, blind to shear), the sample's least-squares affine fit of every
-centre (full tensor, ε<sub>xy</sub> included) and the same fit over the grains farther than 2 D<sub>max</sub>
-from every wall; the centres <i>follow</i> a reference from the smallest r at which D ≤ {cont.THRESHOLD:g}
-at every larger radius stored, cumulative (r ≤ c) or in shells (c<sub>k−1</sub> &lt; r ≤ c<sub>k</sub>).</p>
-{samples}
-{rate_table(runs)}
-<h2>Runs</h2><table><tr>{head}</tr>{"".join(rows)}</table>
-{f"<h2>Not complete</h2><ul>{bad}</ul>" if bad else ""}
-<h2>Figures</h2>{figs or "<p>none</p>"}
-{("<h2>Movies</h2>" + "".join(f"<figure><img src='{e(n)}' alt='{e(n)}'><figcaption>{e(c)}</figcaption></figure>" for n, c in movies)) if movies else ""}
-{f"<h2>Figures that failed</h2><ul>{errs}</ul>" if errs else ""}
-<script>
-// a self-check a reader's browser (and the tests' headless Chromium) runs: images that loaded
-window.addEventListener("load", function () {{
-  var imgs = Array.prototype.slice.call(document.images);
-  document.body.setAttribute("data-images-loaded", imgs.filter(function (i) {{ return i.naturalWidth > 0; }}).length
-                             + "/" + imgs.length);
-}});
-</script>
-</body></html>
-"""
+    verdicts = list(verdicts)
+    return _TEMPLATES.get_template("report.html").render(
+        store_path=store.path,
+        n_runs=len(runs),
+        n_complete=len(runs) - len(not_ok),
+        verdicts=verdict_rows(verdicts),
+        verdict_header=VERDICT_HEADER,
+        one_realisation=all(v["replicas"] < 2 for v in verdicts),
+        headline=[Markup(line) for line in headline_lines(runs)],  # fragments this module escaped
+        threshold=f"{cont.THRESHOLD:g}",
+        samples=sample_rows(runs),
+        samples_header=("run", "frame (ε_a)", *[h for _, h, _ in SUMMARY]),
+        rates=rate_rows(runs),
+        rates_header=RATES_HEADER,
+        rate_tolerance=f"{rate_mod.TOLERANCE:.0%}",
+        runs=run_rows(runs, flat),
+        runs_header=RUNS_HEADER,
+        not_complete=[f"{r.id}: {r.status}" for r in not_ok]
+        + [f"{rid}: unreadable, left out — {msg}" for rid, msg in store.broken.items()],
+        figures=[{"stem": stem, "caption": caption, "image": f[0], "link": f[1]} for stem, caption, f in made],
+        movies=list(movies),
+        errors=list(errors),
+    )
