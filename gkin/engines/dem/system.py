@@ -2,15 +2,8 @@
 
 Assumptions
 - 2D rigid disks of thickness t; m = ρπR²t, I = mR²/2 (:mod:`gkin.engines.shared.grains`).
-- Contact (i, j), normal n from j to i, t = ẑ × n = (−n_y, n_x), overlap δ = R_i + R_j − |x_i − x_j|:
-  F_n = k_n δ (+ viscous −c_n u̇_n), repulsive along n on i.
-  Slip rate of i on j at the contact: u̇_s = (v_i − v_j)·t − (R_i ω_i + R_j ω_j);
-  incremental shear spring F_s ← F_s − k_s u̇_s Δt, then |F_s| ≤ μ F_n (at the limit the contact
-  is *sliding*). F_s is stored as the scalar component along t, so it turns with the normal.
-  Force on i: F_n n + F_s t (on j the opposite); moments: M_i = M_j = −R F_s (each its own R).
-- Viscous damping (optional): c = 2β sqrt(m* k), m* = m_i m_j/(m_i + m_j). The restitution of a
-  head-on collision is then e = exp(−πβ/√(1−β²)).
-- Local non-viscous damping (PFC): F_c ← F_c − α |F_c| sign(v_c) per component and for the moment.
+- Contacts: PFC2D's linear law with Coulomb friction, optional viscous damping, and PFC's local
+  damping (:mod:`gkin.engines.dem.law`); moments M_i = M_j = −R F_s (each its own R).
 - Central differences: v(t+Δt/2) = v(t−Δt/2) + F(t)/m Δt, x(t+Δt) = x(t) + v(t+Δt/2) Δt.
 - Rotation conditions: FREE; BLOCKED (ω ≡ 0, rotations frozen); bonded contacts (flag BONDED on a
   pair): the normal spring carries tension, the shear spring never slides, the pair is never lost.
@@ -20,28 +13,8 @@ Assumptions
   their full-size values meanwhile (the preparation's dynamics is not measured, and the time
   step stays valid), and the neighbour list is built with the full radii.
 
-Kernels (:meth:`DEM.kernel_for`; all give the same trajectory but for the order the walls'
-forces are summed in, and on one machine usually bit for bit):
-- ``serial`` (one thread, and any run below ``PARALLEL_MIN_GRAINS`` grains on a CPU):
-  :meth:`DEM.advance` runs many steps inside one serialized kernel (one launch per chunk; the
-  Verlet list is rebuilt in-kernel when a grain has moved skin/2). Two passes a step, block by
-  block of grains: the forces (pairs are a half list: each pair once, its reaction straight to
-  the second grain), then the moves; the same arithmetic as moving each grain once its own
-  segment is done (no later pair reads a moved grain), but each pass's grains are independent
-  of one another, so the CPU overlaps them (measured 1.2× the one fused pass at 2500 grains).
-  The force pass is one flat loop over a block's pairs (each pair's first grain stored in the
-  list, the block's grains' sums in buffers), not a loop over each grain's segment: the same
-  bits, without a loop exit per grain, whose pattern the CPU learns at a few thousand grains and
-  not at tens of thousands (1.07–1.11× at 20000 grains, 0.99–1.04× at 2500 and 1e5: benchmarks/log/2026-12-15_to_18.md).
-- ``slabs`` (a CPU's threads, from ``PARALLEL_MIN_GRAINS``): each thread runs that serial pass
-  over a slab of grains (a band of cells: grains are sorted along the cells at every rebuild);
-  a grain with a pair from another slab (a *boundary* grain) takes its reactions from the
-  pairs' buffer after the pass, in the serial order. Persistent threads (:mod:`gkin.engines.shared.spin`):
-  one launch runs steps until the neighbour list must be rebuilt, the threads meeting at two
-  spin barriers a step (after the pass; after thread 0 has moved the boundary grains and the
-  walls).
-- ``parallel`` (a GPU): per-grain parallel loops, forces then gather-and-move, no float atomics
-  on the grains (only the four walls' force sums are atomic).
+Kernels: the schedules that run this step on one thread, a CPU's threads or a GPU are
+:mod:`gkin.engines.dem.schedules`; the contact law is :mod:`gkin.engines.dem.law`.
 Precision: everything is f64. Positions must be (a step moves a grain by ~1e-8 m at 0.1 m from
 the origin, below f32's resolution there), and so must the overlap δ = R_i + R_j − |x_i − x_j|
 (1e-6 m out of 2e-3 m) and the shear spring, an accumulated sum of small increments. The
@@ -54,36 +27,18 @@ import taichi as ti
 
 from gkin.core.frame import Contacts, GrainState, WallContacts, WallState
 from gkin.core.timestep import contact_stiffness, time_step
+from gkin.engines.dem.law import linear_contact, local_damping
+from gkin.engines.dem.parameters import DIAG, ERR_OVERFLOW, IST, PASS_BLOCK, PRM
+from gkin.engines.dem.schedules import Schedules
 from gkin.engines.dem.walls import PRM as WALL_PRM
 from gkin.engines.dem.walls import Walls
 from gkin.engines.shared import walls as walls_mod
 from gkin.engines.shared.broadphase import ACTIVE, BONDED, OVERFLOW, SLIDING, NeighbourList
 from gkin.engines.shared.engine import BLOCKED, FREE, EngineBase, EngineError, inverse
-from gkin.engines.shared.slots import Slots
-from gkin.engines.shared.spin import PERSISTENT_CHUNKS, spin_barrier
-
-# float parameters
-PRM = Slots("DT", "KN", "KS", "MU", "ALPHA", "BETA_N", "BETA_S", "GX", "GY", "SCALE", "GROW")
-# int state
-IST = Slots("CONDITION", "REBUILD", "ERROR", "STEP", "N_BOUNDARY", "GO", "DONE")
-# diagnostics (accumulated on the last step of a chunk)
-DIAG = Slots("UNBAL", "SUMFN", "NCONTACT", "KE", "SLIDING")
-
-ERR_OVERFLOW = 1
-ERR_THREADS = 2  # the slab kernel's threads did not meet at a barrier
-PASS_BLOCK = 256  # grains a block of the two passes (forces, then moves): ~40 kB, cache-resident
-
-
-@ti.func
-def local_damping(force, velocity, alpha):
-    """PFC's local damping F − α |F| sign(v), per component, by selects (the bits of the product
-    with sign(v) ∈ {−1, 0, 1}, in fewer instructions than the sign's comparisons and conversions)."""
-    a = alpha * ti.abs(force)
-    return force - ti.select(velocity > 0.0, a, ti.select(velocity < 0.0, -a, 0.0 * a))
 
 
 @ti.data_oriented
-class DEM(EngineBase):
+class DEM(Schedules, EngineBase):
     """One DEM system: grains, neighbour list, walls. Fields are released by :meth:`release`."""
 
     PRM, IST, DIAG = PRM, IST, DIAG
@@ -163,14 +118,6 @@ class DEM(EngineBase):
     # launch), "parallel" (per-grain parallel loops: the GPU's). On 2 threads here the slab kernel
     # pays from the smallest size benchmarks/dem.py measures (1.8x one thread at 2500 grains);
     # below this many grains a multi-threaded run uses the serialized kernel (not measured).
-    PARALLEL_MIN_GRAINS = 2500
-    THREADS_KERNEL, GPU_KERNEL = "slabs", "parallel"
-
-    # Taichi compiles kernels per instance (a few seconds each): a released system is kept and
-    # handed out again for the same compile-time shape, so a worker running many runs of one
-    # size, or a test suite, compiles once.
-    _POOL: dict = {}  # see gkin.engines.shared.pool
-
     @classmethod
     def shape_key(cls, radius, mass=None, inertia=None, *, region, skin, threads=1, r_bounds=None) -> tuple:
         """What fixes the compiled kernels: grains, radius bounds, skin, region, threads, kernel."""
@@ -328,14 +275,12 @@ class DEM(EngineBase):
     # ------------------------------------------------------------------ the step
     @ti.func
     def pair_force(self, k, i, j, d, dist2, rsum, bonded, vi, wi, ri, mi_inv):
-        """The contact force of listed pair k = (i, j), j > i, in contact (or bonded): updates its
-        shear spring and flags, sends the reaction to j (straight into f[j], or into the pair's
-        buffer for j to gather: always in the parallel kernel, for a slab's boundary grains in
-        the slab kernel). ``d`` = x_i − x_j, ``dist2`` = |d|², ``rsum`` = R_i + R_j; ``vi``, ``wi``,
-        ``ri``, ``mi_inv``: grain i's velocity, spin, radius, inverse mass.
-        Returns (force on i, moment on i, |F_n|, 1 if sliding)."""
-        dt = self.prm[PRM.DT]
-        kn, ks, mu = self.prm[PRM.KN], self.prm[PRM.KS], self.prm[PRM.MU]
+        """The contact force of listed pair k = (i, j), j > i, in contact (or bonded), by the
+        contact law (:func:`gkin.engines.dem.law.linear_contact`): updates its shear spring and
+        flags, sends the reaction to j (:meth:`send_reaction`, the kernel's). ``d`` = x_i − x_j,
+        ``dist2`` = |d|², ``rsum`` = R_i + R_j; ``vi``, ``wi``, ``ri``, ``mi_inv``: grain i's
+        velocity, spin, radius, inverse mass. Returns (force on i, moment on i, |F_n|, 1 if
+        sliding)."""
         bn, bs = self.prm[PRM.BETA_N], self.prm[PRM.BETA_S]
         nl = self.nl
         dist = ti.sqrt(dist2)
@@ -344,73 +289,33 @@ class DEM(EngineBase):
         rj = self.radius[j]
         dv = vi - self.v[j]
         us = dv.dot(tng) - (ri * wi + rj * self.w[j])
-        fn = kn * (rsum - dist)
         meff = 0.0
         if bn > 0.0 or bs > 0.0:
             isum = mi_inv + self.inv_mass[j]
             if isum > 0.0:
                 meff = 1.0 / isum
-        if bn > 0.0:
-            fn -= 2.0 * bn * ti.sqrt(meff * kn) * dv.dot(nrm)
-        fs = nl.fs[k] - ks * us * dt
+        fn, spring, fs, sliding = linear_contact(
+            rsum - dist,
+            dv.dot(nrm),
+            us,
+            nl.fs[k],
+            bonded,
+            meff,
+            self.prm[PRM.KN],
+            self.prm[PRM.KS],
+            self.prm[PRM.MU],
+            bn,
+            bs,
+            self.prm[PRM.DT],
+        )
+        nl.fs[k] = spring
         flag = ACTIVE | bonded
-        sliding = 0
-        if not bonded:
-            limit = mu * ti.max(fn, 0.0)
-            if ti.abs(fs) >= limit:
-                fs = ti.math.sign(fs) * limit
-                flag |= SLIDING
-                sliding = 1
-        nl.fs[k] = fs
+        if sliding:
+            flag |= SLIDING
         nl.flags[k] = flag
-        if bs > 0.0 and sliding == 0:
-            fs -= 2.0 * bs * ti.sqrt(meff * ks) * us
         fc = fn * nrm + fs * tng
-        if ti.static(self.kernel == "serial"):
-            # the reaction goes straight to j (no race, no atomic)
-            self.f[j] = self.f[j] - fc
-            self.tq[j] = self.tq[j] - rj * fs
-        elif ti.static(self.kernel == "parallel"):
-            # j gathers it after the pass (no float atomics)
-            self.pair_f[k] = fc
-            self.pair_fs[k] = fs
-        else:
-            if self.boundary[j]:
-                self.pair_f[k] = fc
-                self.pair_fs[k] = fs
-            else:  # j is in i's slab, and only i's thread touches it
-                self.f[j] = self.f[j] - fc
-                self.tq[j] = self.tq[j] - rj * fs
+        self.send_reaction(k, j, fc, fs)
         return fc, -ri * fs, ti.abs(fn), sliding
-
-    @ti.func
-    def grain_forces(self, i, part):
-        """The parallel kernel's: forces of the walls and of grain i's half-list pairs (j > i) on
-        i (:meth:`pair_force`). Returns (force, moment, contacts, Σ|f_n|, sliding contacts)."""
-        bn, bs = self.prm[PRM.BETA_N], self.prm[PRM.BETA_S]
-        dt = self.prm[PRM.DT]
-        nl = self.nl
-        xi, vi, wi, ri = self.x[i], self.v[i], self.w[i], self.radius[i]
-        mi_inv = self.inv_mass[i]
-        fi, mom_i, nc, sfn = self.walls.contact(i, xi, vi, wi, ri, mi_inv, bn, bs, dt, part)
-        nsl = 0
-        for k in range(nl.start[i], nl.start[i + 1]):
-            j = nl.j[k]
-            d = xi - self.x[j]
-            rsum = ri + self.radius[j]
-            dist2 = d.dot(d)
-            bonded = nl.flags[k] & BONDED
-            if dist2 < rsum * rsum or bonded:
-                fc, mc, afn, sl = self.pair_force(k, i, j, d, dist2, rsum, bonded, vi, wi, ri, mi_inv)
-                fi += fc
-                mom_i += mc
-                nsl += sl
-                nc += 1
-                sfn += afn
-            elif nl.flags[k] != 0:
-                nl.fs[k] = 0.0
-                nl.flags[k] = 0
-        return fi, mom_i, nc, sfn, nsl
 
     @ti.func
     def move(self, i, force, moment, diag: ti.i32, part):
@@ -453,14 +358,6 @@ class DEM(EngineBase):
         dx = x - self.nl.x_ref[i]
         if dx.dot(dx) > 0.25 * self.nl.skin * self.nl.skin:
             self.ist[IST.REBUILD] = 1
-
-    @ti.func
-    def add_diag(self, part, slot: ti.template(), value):
-        """Diagnostics: the slab kernel sums each slab apart (added in order at the step's end)."""
-        if ti.static(self.kernel == "slabs"):
-            self.diag_part[part, slot] = self.diag_part[part, slot] + value  # the slab's thread's own
-        else:
-            self.diag[slot] += value  # atomic in the parallel kernel
 
     @ti.func
     def passes(self, lo, hi, diag: ti.i32, part):
@@ -536,36 +433,10 @@ class DEM(EngineBase):
         """Grains lo … hi − 1 move under their complete forces, which are then zeroed; in the slab
         kernel a boundary grain waits for its reactions from the other slabs (:meth:`finish_slabs`)."""
         for i in range(lo, hi):
-            defer = False
-            if ti.static(self.kernel == "slabs"):
-                defer = self.boundary[i] != 0
-            if not defer:
+            if not self.deferred(i):
                 self.move(i, self.f[i], self.tq[i], diag, part)
                 self.f[i] = ti.Vector([0.0, 0.0])
                 self.tq[i] = 0.0
-
-    @ti.func
-    def gather(self, j):
-        """Force and moment on grain j from its buffered pairs (i, j), in increasing i (the
-        serialized kernel's order), plus its own (in f[j], tq[j])."""
-        nl = self.nl
-        acc = ti.Vector([0.0, 0.0])
-        acc_t = 0.0
-        rj = self.radius[j]
-        for r in range(nl.rev_start[j], nl.rev_start[j + 1]):
-            k = nl.rev_k[r]
-            if nl.flags[k] != 0:  # in contact at this step
-                acc = acc - self.pair_f[k]
-                acc_t = acc_t - rj * self.pair_fs[k]
-        return acc + self.f[j], acc_t + self.tq[j]
-
-    @ti.func
-    def slab_of(self, i):
-        out = 0
-        for q in ti.static(range(1, self.parts)):
-            if i >= q * self.n // self.parts:
-                out = q
-        return out
 
     @ti.func
     def grow(self):
@@ -608,26 +479,6 @@ class DEM(EngineBase):
                 self.walls.fs[s, k] = self._tmp1[s]
 
     @ti.func
-    def mark_boundaries(self):
-        """Slab kernel: flag (and list) the grains with a pair from another slab."""
-        nl = self.nl
-        for i in range(self.n):
-            self.boundary[i] = 0
-        for i in range(self.n):
-            si = self.slab_of(i)
-            for k in range(nl.start[i], nl.start[i + 1]):
-                j = nl.j[k]
-                if self.slab_of(j) != si:
-                    self.boundary[j] = 1
-        for _ in range(1):
-            m = 0
-            for i in range(self.n):
-                if self.boundary[i]:
-                    self.boundary_list[m] = i
-                    m += 1
-            self.ist[IST.N_BOUNDARY] = m
-
-    @ti.func
     def rebuild(self):
         """Re-order the grains along the cells, then rebuild the list (its history carried)."""
         self.nl.keep_old()
@@ -635,8 +486,7 @@ class DEM(EngineBase):
         self.nl.take_order()
         self.permute()
         self.nl.build(self.x, self.radius0)
-        if ti.static(self.kernel == "slabs"):
-            self.mark_boundaries()
+        self.after_rebuild()
 
     @ti.func
     def rebuild_if_needed(self):
@@ -645,161 +495,6 @@ class DEM(EngineBase):
             self.ist[IST.REBUILD] = 0
             if self.nl.state[OVERFLOW] != 0:
                 self.ist[IST.ERROR] = ERR_OVERFLOW
-
-    @ti.kernel
-    def _advance_serial(self, nsteps: ti.i32, diag_last: ti.i32):
-        ti.loop_config(serialize=True)
-        for s in range(nsteps):
-            if self.ist[IST.ERROR] == 0:
-                self.rebuild_if_needed()
-                if self.ist[IST.ERROR] == 0:
-                    d = 0
-                    if diag_last != 0 and s == nsteps - 1:
-                        d = 1
-                    self.step(d)
-
-    @ti.func
-    def grow_parallel(self, growing: ti.template()):
-        if ti.static(growing):
-            g = self.prm[PRM.GROW]
-            sc = ti.min(self.prm[PRM.SCALE] * (1.0 + g), 1.0)
-            self.prm[PRM.SCALE] = sc
-            if sc >= 1.0:
-                self.prm[PRM.GROW] = 0.0
-            for i in range(self.n):
-                self.radius[i] = self.prm[PRM.SCALE] * self.radius0[i]
-
-    @ti.func
-    def barrier(self, gen):
-        """Wait until every thread has arrived here (the gen-th barrier of this launch)."""
-        return spin_barrier(self.bar, self.parts, gen, self.ist, IST.ERROR, ERR_THREADS)
-
-    @ti.func
-    def finish_slabs(self, diag):
-        """Thread 0, after every slab's pass: the boundary grains gather their reactions (in the
-        serial order) and move; the slabs' diagnostics are added in slab order; the walls move."""
-        for q in range(ti.cast(self.ist[IST.N_BOUNDARY], ti.i32)):
-            j = self.boundary_list[q]
-            fj, mj = self.gather(j)
-            self.move(j, fj, mj, diag, self.slab_of(j))
-            self.f[j] = ti.Vector([0.0, 0.0])
-            self.tq[j] = 0.0
-        if diag:
-            for k in ti.static(range(DIAG.size)):
-                tot = 0.0
-                for p in ti.static(range(self.parts)):
-                    tot += self.diag_part[p, k]
-                    self.diag_part[p, k] = 0.0
-                self.diag[k] = self.diag[k] + tot
-        self.walls.update(self.prm[PRM.DT])
-        self.ist[IST.STEP] = self.ist[IST.STEP] + 1
-
-    @ti.kernel
-    def _advance_slabs(self, nsteps: ti.i32, diag_last: ti.i32, growing: ti.template()) -> ti.i64:
-        """Up to ``nsteps`` steps on persistent threads, one a slab (the serial pass over its band
-        of cells, :meth:`step`'s), thread 0 alone growing the radii, resetting the walls' sums and
-        then :meth:`finish_slabs`. Stops, like the serial kernel, when the neighbour list must be
-        rebuilt first (or on an error); returns the steps done."""
-        self.bar[0] = 0
-        self.ist[IST.DONE] = 0
-        for chunk in range(self.parts * PERSISTENT_CHUNKS):
-            if chunk % PERSISTENT_CHUNKS == 0:
-                p = chunk // PERSISTENT_CHUNKS
-                lo, hi = p * self.n // self.parts, (p + 1) * self.n // self.parts
-                gen = 0
-                for s in range(nsteps):
-                    if p == 0:
-                        go = 0
-                        if self.ist[IST.ERROR] == 0 and self.ist[IST.REBUILD] == 0:
-                            self.grow_parallel(growing)  # (its loop a serial one here, on thread 0)
-                            self.walls.begin_step()
-                            go = 1
-                        self.ist[IST.GO] = go
-                    gen = self.barrier(gen)
-                    if self.ist[IST.GO] == 0 or self.ist[IST.ERROR] != 0:
-                        break
-                    d = 0
-                    if diag_last != 0 and s == nsteps - 1:
-                        d = 1
-                    self.passes(lo, hi, d, p)
-                    gen = self.barrier(gen)
-                    if self.ist[IST.ERROR] != 0:
-                        break
-                    if p == 0:
-                        self.finish_slabs(d)
-                        self.ist[IST.DONE] = self.ist[IST.DONE] + 1
-        return self.ist[IST.DONE]
-
-    @ti.kernel
-    def _step_parallel(self, diag: ti.i32, growing: ti.template()) -> ti.i64:
-        """One step of per-grain parallel loops (the GPU's): walls reset (serial), forces
-        (parallel), gather and move (parallel), walls' servo and move (serial)."""
-        self.grow_parallel(growing)
-        self.walls.begin_step()
-        for i in range(self.n):
-            fi, mom_i, nc, sfn, nsl = self.grain_forces(i, 0)
-            self.f[i] = fi
-            self.tq[i] = mom_i
-            if diag:
-                self.diag[DIAG.SUMFN] += sfn
-                self.diag[DIAG.NCONTACT] += nc
-                self.diag[DIAG.SLIDING] += nsl
-        for j in range(self.n):
-            fj, mj = self.gather(j)
-            self.move(j, fj, mj, diag, 0)
-        self.walls.update(self.prm[PRM.DT])
-        self.ist[IST.STEP] += 1
-        return self.ist[IST.REBUILD]
-
-    @ti.kernel
-    def _rebuild_kernel(self):
-        self.rebuild()
-
-    @ti.kernel
-    def _rebuild_serial(self):
-        ti.loop_config(serialize=True)
-        for _ in range(1):
-            self.rebuild()
-
-    def _refresh_list(self) -> None:
-        """Rebuild the neighbour list now (from the current positions)."""
-        if self.kernel == "serial":
-            self._rebuild_serial()
-        else:
-            self._rebuild_kernel()
-        self.ist[IST.REBUILD] = 0
-        if self._list_overflowed():
-            self.ist[IST.ERROR] = ERR_OVERFLOW
-        self._check()
-
-    ERRORS = {
-        ERR_THREADS: "the slab kernel's {self.parts} threads did not meet at a barrier within about a minute: "
-        "[backend] threads must not exceed the cores free for this run",
-        ERR_OVERFLOW: "neighbour list overflow: more than {self.nl.cap} pairs; grains overlap far more "
-        "than a DEM contact should (time step or stiffness too small for the loading?)",
-    }
-
-    def _run(self, nsteps: int, diagnostics: bool) -> None:
-        """``nsteps`` steps of the system's kernel; diagnostics gathered on the last one."""
-        growing = bool(self.prm[PRM.GROW] > 0.0)  # (once it stops, a grown step changes nothing)
-        if self.kernel == "serial":
-            self._advance_serial(nsteps, int(diagnostics))
-        elif self.kernel == "slabs":
-            left = nsteps
-            while left > 0:
-                if self.ist[IST.REBUILD]:
-                    self._refresh_list()
-                done = int(self._advance_slabs(left, int(diagnostics), growing))
-                self._check()
-                if done == 0 and not self.ist[IST.REBUILD]:
-                    raise EngineError("the slab kernel made no step and asked for no rebuild")
-                left -= done
-        else:
-            rebuild = self.ist[IST.REBUILD]
-            for s in range(nsteps):
-                if rebuild:
-                    self._refresh_list()
-                rebuild = self._step_parallel(int(diagnostics and s == nsteps - 1), growing)
 
     # ------------------------------------------------------------------ state in and out
     def _gid(self) -> np.ndarray:
