@@ -20,6 +20,46 @@ from gkin.engines.shared.walls import BOTTOM, FIXED, LEFT, RIGHT, SERVO, TOP, VE
 class Bodies:
     """Mixin of :class:`gkin.engines.cd.ContactDynamics`: walls as bodies, state in and out."""
 
+    def _place_bodies(self, fb) -> None:
+        """The bodies' fields (grains, then the four walls as bodies n … n + 3): state, inverse
+        masses, the grains' shapes (body-frame and lab-frame vertices, edge normals)."""
+        n, nb = self.n, self.nb
+        # what a Gauss–Seidel sweep touches, interleaved per body (one cache line)
+        self.v = ti.Vector.field(2, float)
+        self.w = ti.field(float)
+        self.im = ti.Vector.field(2, float)  # inverse mass per direction (walls: along their axis)
+        self.ii = ti.field(float)
+        fb.dense(ti.i, nb).place(self.v, self.w, self.im, self.ii)
+        self.x = ti.Vector.field(2, float)
+        self.v0 = ti.Vector.field(2, float)
+        self.w0 = ti.field(float)
+        fb.dense(ti.i, nb).place(self.x, self.v0, self.w0)
+        self.x_next = ti.Vector.field(2, float)  # the next middle configuration (list builds)
+        self.v_win = ti.Vector.field(2, float)  # velocities at the start of the averaging window
+        fb.dense(ti.i, nb).place(self.x_next, self.v_win)
+        self.ang = ti.field(float)
+        self.radius = ti.field(float)
+        self.radius0 = ti.field(float)  # full size (radius = scale · radius0 while growing)
+        self.nv = ti.field(ti.i32)
+        fb.dense(ti.i, n).place(self.ang, self.radius, self.radius0, self.nv)
+        self.vb = ti.Vector.field(2, float)  # body-frame vertices
+        self.wv = ti.Vector.field(2, float)  # lab-frame vertices at the middle configuration
+        self.wn = ti.Vector.field(2, float)  # and the outward unit normal of each edge (k → k+1)
+        fb.dense(ti.ij, (n, self.vmax)).place(self.vb, self.wv, self.wn)
+
+    def _place_walls(self, fb) -> None:
+        """The walls' loading: mode, target, set speed, force and its sum over the averaging window,
+        contacts."""
+        self.mode = ti.field(ti.i32)
+        self.target = ti.field(float)
+        self.set_speed = ti.field(float)
+        self.force = ti.field(float)
+        self.force_sum = ti.field(float)  # Σ over the averaging window of the wall's force
+        self.n_wall_contacts = ti.field(ti.i32)
+        fb.dense(ti.i, 4).place(
+            self.mode, self.target, self.set_speed, self.force, self.force_sum, self.n_wall_contacts
+        )
+
     def _load(self, grains) -> None:
         n = self.n
         self.radius.from_numpy(np.asarray(grains.radius, dtype=np.float64))

@@ -17,6 +17,14 @@ from gkin.engines.shared.engine import EngineError
 class ContactRecord:
     """Mixin of :class:`gkin.engines.cd.ContactDynamics`: contacts to and from the store."""
 
+    def _place_impulse_history(self, fb) -> None:
+        """The grain–wall impulses kept between steps (the pairs' are in the neighbour list)."""
+        n = self.n
+        # wall impulses per point slot: (r_n, r_t) × 2 for the warm start, then their sums over the
+        # averaging window
+        self.whist = ti.Vector.field(4 * WALL_SLOTS, float)
+        fb.dense(ti.ij, (n, 4)).place(self.whist)
+
     @ti.func
     def zero_window(self):
         """Start the averaging window: the sums of impulses and wall forces back to zero."""

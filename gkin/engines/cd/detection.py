@@ -31,6 +31,52 @@ from gkin.engines.shared.walls import wall_normal
 class Detection:
     """Mixin of :class:`gkin.engines.cd.ContactDynamics`: broad-phase upkeep and narrow phase."""
 
+    def _place_contacts(self, fb) -> None:
+        """The step's contact list, which detection fills and the solver reads: ``cap`` entries
+        (in the threads kernel a region of it for each thread's detection)."""
+        n = self.n
+        # contacts of the current step
+        self.cap = 6 * n + 8 * 4 + 64
+        if self.kernel == "threads":  # a region of the list for each thread's detection (parallel.py)
+            self.region_cap = 8 * (-(-n // self.parts)) + 64
+            self.cap = self.parts * self.region_cap
+        cap = self.cap
+        # what the local solver reads and writes, interleaved per contact
+        self.c_a = ti.field(ti.i32)
+        self.c_b = ti.field(ti.i32)
+        self.c_n = ti.Vector.field(2, float)
+        self.c_ca = ti.Vector.field(2, float)  # (r_a × n, r_a × t): body a's lever arms on n and t
+        self.c_cb = ti.Vector.field(2, float)
+        self.c_umin = ti.field(float)
+        self.c_mu = ti.field(float)
+        self.c_wnn = ti.field(float)
+        self.c_wnt = ti.field(float)
+        self.c_wtt = ti.field(float)
+        self.c_idet = ti.field(float)  # 1 / (W_nn W_tt − W_nt²)
+        self.c_rn = ti.field(float)
+        self.c_rt = ti.field(float)
+        self.c_flag = ti.field(ti.i32)
+        fb.dense(ti.i, cap).place(
+            self.c_a,
+            self.c_b,
+            self.c_n,
+            self.c_ca,
+            self.c_cb,
+            self.c_umin,
+            self.c_mu,
+            self.c_wnn,
+            self.c_wnt,
+            self.c_wtt,
+            self.c_idet,
+            self.c_rn,
+            self.c_rt,
+            self.c_flag,
+        )
+        self.c_src = ti.field(ti.i32)
+        self.c_p = ti.Vector.field(2, float)
+        self.c_g = ti.field(float)
+        fb.dense(ti.i, cap).place(self.c_src, self.c_p, self.c_g)
+
     @ti.func
     def add_contact(self, a, b, nrm, p, g, src, rn, rt, mu, bonded, mode: ti.template(), part):
         """Append contact (a, b) to this step's list, warm-started with (rn, rt): at once on the

@@ -25,6 +25,12 @@ from gkin.engines.cd.parameters import ALTERNATING, BACKWARD, DIAG, IST, PRM, SH
 class NLGS:
     """Mixin of :class:`gkin.engines.cd.ContactDynamics`: the local solver and the sweeps."""
 
+    def _place_solver(self, fb) -> None:
+        """The sweeps' own: the contacts visited between two full sweeps."""
+        cap = self.cap
+        self.c_active = ti.field(ti.i32)  # the sweeps between two full ones visit these (nlgs.py)
+        fb.dense(ti.i, cap).place(self.c_active)
+
     def set_solver(
         self,
         *,

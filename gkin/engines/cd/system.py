@@ -53,90 +53,15 @@ class ContactDynamics(Bodies, Detection, NLGS, ParallelNLGS, ContactRecord, Engi
         r_lo, r_hi = self._bounds(grains.radius, r_bounds)
         self.r_hi = r_hi
         fb = ti.FieldsBuilder()
-        nb = self.nb
-        # what a Gauss–Seidel sweep touches, interleaved per body (one cache line)
-        self.v = ti.Vector.field(2, float)
-        self.w = ti.field(float)
-        self.im = ti.Vector.field(2, float)  # inverse mass per direction (walls: along their axis)
-        self.ii = ti.field(float)
-        fb.dense(ti.i, nb).place(self.v, self.w, self.im, self.ii)
-        self.x = ti.Vector.field(2, float)
-        self.v0 = ti.Vector.field(2, float)
-        self.w0 = ti.field(float)
-        fb.dense(ti.i, nb).place(self.x, self.v0, self.w0)
-        self.x_next = ti.Vector.field(2, float)  # the next middle configuration (list builds)
-        self.v_win = ti.Vector.field(2, float)  # velocities at the start of the averaging window
-        fb.dense(ti.i, nb).place(self.x_next, self.v_win)
-        self.ang = ti.field(float)
-        self.radius = ti.field(float)
-        self.radius0 = ti.field(float)  # full size (radius = scale · radius0 while growing)
-        self.nv = ti.field(ti.i32)
-        fb.dense(ti.i, n).place(self.ang, self.radius, self.radius0, self.nv)
-        self.vb = ti.Vector.field(2, float)  # body-frame vertices
-        self.wv = ti.Vector.field(2, float)  # lab-frame vertices at the middle configuration
-        self.wn = ti.Vector.field(2, float)  # and the outward unit normal of each edge (k → k+1)
-        fb.dense(ti.ij, (n, self.vmax)).place(self.vb, self.wv, self.wn)
-        # wall impulses per point slot: (r_n, r_t) × 2 for the warm start, then their sums over the
-        # averaging window
-        self.whist = ti.Vector.field(4 * WALL_SLOTS, float)
-        fb.dense(ti.ij, (n, 4)).place(self.whist)
-        # walls
-        self.mode = ti.field(ti.i32)
-        self.target = ti.field(float)
-        self.set_speed = ti.field(float)
-        self.force = ti.field(float)
-        self.force_sum = ti.field(float)  # Σ over the averaging window of the wall's force
-        self.n_wall_contacts = ti.field(ti.i32)
-        fb.dense(ti.i, 4).place(
-            self.mode, self.target, self.set_speed, self.force, self.force_sum, self.n_wall_contacts
-        )
+        self._place_bodies(fb)  # each room places its own fields (bodies, contacts, nlgs, parallel)
+        self._place_impulse_history(fb)
+        self._place_walls(fb)
         # neighbour list: pairs whose circumscribed circles are within alert + skin
         # per pair: (r_n, r_t) of point slots 0 and 1 (warm start), then their sums over the window
         self.nl = NeighbourList(n, r_lo, r_hi, alert + skin, region, fb, history=8, parallel=self.kernel == "colours")
         self.skin = float(skin)
-        # contacts of the current step
-        self.cap = 6 * n + 8 * 4 + 64
-        if self.kernel == "threads":  # a region of the list for each thread's detection (parallel.py)
-            self.region_cap = 8 * (-(-n // self.parts)) + 64
-            self.cap = self.parts * self.region_cap
-        cap = self.cap
-        # what the local solver reads and writes, interleaved per contact
-        self.c_a = ti.field(ti.i32)
-        self.c_b = ti.field(ti.i32)
-        self.c_n = ti.Vector.field(2, float)
-        self.c_ca = ti.Vector.field(2, float)  # (r_a × n, r_a × t): body a's lever arms on n and t
-        self.c_cb = ti.Vector.field(2, float)
-        self.c_umin = ti.field(float)
-        self.c_mu = ti.field(float)
-        self.c_wnn = ti.field(float)
-        self.c_wnt = ti.field(float)
-        self.c_wtt = ti.field(float)
-        self.c_idet = ti.field(float)  # 1 / (W_nn W_tt − W_nt²)
-        self.c_rn = ti.field(float)
-        self.c_rt = ti.field(float)
-        self.c_flag = ti.field(ti.i32)
-        fb.dense(ti.i, cap).place(
-            self.c_a,
-            self.c_b,
-            self.c_n,
-            self.c_ca,
-            self.c_cb,
-            self.c_umin,
-            self.c_mu,
-            self.c_wnn,
-            self.c_wnt,
-            self.c_wtt,
-            self.c_idet,
-            self.c_rn,
-            self.c_rt,
-            self.c_flag,
-        )
-        self.c_src = ti.field(ti.i32)
-        self.c_p = ti.Vector.field(2, float)
-        self.c_g = ti.field(float)
-        fb.dense(ti.i, cap).place(self.c_src, self.c_p, self.c_g)
-        self.c_active = ti.field(ti.i32)  # the sweeps between two full ones visit these (nlgs.py)
-        fb.dense(ti.i, cap).place(self.c_active)
+        self._place_contacts(fb)
+        self._place_solver(fb)
         if self.kernel != "serial":
             self._lane_fields(fb)
         self.prm = PRM.field(float, fb)
