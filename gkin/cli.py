@@ -246,34 +246,15 @@ def sweep(
         if retries < 0:
             _fail(f"retries = {retries}: must be >= 0")
         if cluster is not None:
-            import dataclasses
-
-            if cluster not in workflow_mod.CLUSTER_KINDS:
-                _fail(f"cluster = {cluster!r}: must be one of {', '.join(workflow_mod.CLUSTER_KINDS)}")
-            cl = wf.cluster
-            if cluster == "local":  # the workflow's batch keys are for its batch kind: not checked
-                cl = workflow_mod.Cluster(
-                    address=cl.address, workers=cl.workers, threads_per_worker=cl.threads_per_worker
-                )
-            else:  # checked as the [cluster] table with this kind would be (Cluster.__post_init__)
-                cl = dataclasses.replace(cl, kind=cluster)
-            wf = dataclasses.replace(wf, cluster=cl)
+            wf = wf.with_cluster_kind(cluster)
         if scheduler is not None and wf.cluster.batch:
             _fail(f"scheduler = {scheduler!r}: not with a batch cluster (kind = {wf.cluster.kind!r} starts its own)")
         target = store or wf.store
         check_store_path(target)
-        from gkin.analysis.evaluate import select
-
         # the analyses are checked before anything is computed (--dry-run too), and the report's items
-        regs = plugins_mod.registered(plugins_mod.manager(wf.analysis.modules))
-        select(regs, list(wf.analysis.plugins) or None)
-        from gkin.outputs.report import check_items
+        from gkin.study.sweep import check_analyses
 
-        check_items(
-            wf.report_items,
-            {n for r in regs if r.plugin not in plugins_mod.BUILTIN_MODULES for n in (r.plugin, r.label)},
-            " in [report]",
-        )
+        check_analyses(wf)
     except plugins_mod.PluginError as e:  # a plugin or module named in [analysis]
         _fail(f"{e} in [analysis] of {workflow}")
     console = Console(markup=False)

@@ -37,6 +37,29 @@ def pytest_xdist_auto_num_workers(config) -> int:
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
 
 
+# fixtures that simulate a biaxial test, start a cluster or run a harness in a subprocess (tens
+# of seconds each, per module or per worker): a test that uses one is "slow", left out of the
+# fast tier (pytest -m "not slow"), which keeps the unit and closed-form tests
+HEAVY_FIXTURES = {
+    "small_store",
+    "cd_store",
+    "stored",
+    "harness",
+    "compared",
+    "analysed",
+    "exported",
+    "tiny_store",
+    "replicas",
+    "cluster",
+}
+
+
+def pytest_collection_modifyitems(config, items) -> None:
+    for item in items:
+        if HEAVY_FIXTURES & set(getattr(item, "fixturenames", ())):
+            item.add_marker(pytest.mark.slow)
+
+
 def small_config(**over) -> config.RunConfig:
     d = {k: (dict(v) if isinstance(v, dict) else v) for k, v in SMALL.items()}
     for sec, vals in over.items():

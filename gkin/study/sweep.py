@@ -191,6 +191,19 @@ class SweepResult:
         return [r for r in self.rows if r["status"] == "failed"]
 
 
+def check_analyses(wf: Workflow) -> None:
+    """Before anything is computed: every plugin and module [analysis] names exists
+    (:class:`gkin.analysis.plugins.PluginError` otherwise), and every item [report] names is one."""
+    from gkin.analysis import plugins as plugins_mod
+    from gkin.analysis.evaluate import select
+    from gkin.outputs.report import check_items
+
+    regs = plugins_mod.registered(plugins_mod.manager(wf.analysis.modules))
+    select(regs, list(wf.analysis.plugins) or None)
+    external = {n for r in regs if r.plugin not in plugins_mod.BUILTIN_MODULES for n in (r.plugin, r.label)}
+    check_items(wf.report_items, external, " in [report]")
+
+
 def client_for(address: str | None = None, workers: int | None = None):
     """(client, local cluster or None): an existing scheduler at ``address``, else a LocalCluster
     of single-threaded worker processes (default one per core)."""

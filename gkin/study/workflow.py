@@ -245,6 +245,18 @@ class Workflow:
     report_items: tuple | None = None  # [report] items: labels or plugin names with a section (None: every plugin)
     text: str = ""
 
+    def with_cluster_kind(self, kind: str) -> Workflow:
+        """This workflow on another kind of cluster (``gkin sweep --cluster``): checked as its
+        [cluster] table with that kind would be; to "local", its batch keys are dropped."""
+        if kind not in CLUSTER_KINDS:
+            raise ConfigError(f"cluster = {kind!r}: must be one of {', '.join(CLUSTER_KINDS)}")
+        cl = self.cluster
+        if kind == "local":
+            cl = Cluster(address=cl.address, workers=cl.workers, threads_per_worker=cl.threads_per_worker)
+        else:
+            cl = dataclasses.replace(cl, kind=kind)
+        return dataclasses.replace(self, cluster=cl)
+
     def main_runs(self) -> list[RunSpec]:
         return [r for r in self.runs if r.parent is None]
 

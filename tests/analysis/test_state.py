@@ -111,6 +111,7 @@ def test_hexatic_order_of_a_square_lattice_is_small():
     assert hexatic_order(x, np.full(400, 1e-3)) < 0.5
 
 
+@pytest.mark.slow  # (its stores come by request.getfixturevalue: the conftest hook cannot see them)
 @pytest.mark.parametrize("fixture", ["small_store", "cd_store"])
 def test_state_of_stored_runs(fixture, request):
     """Both engines' stored runs: the ``run/state`` entry has every quantity for every frame, its
