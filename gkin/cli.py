@@ -25,6 +25,23 @@ app = typer.Typer(
 )
 
 
+def _print_version(value: bool) -> None:
+    if value:
+        from gkin.version import __version__, commit
+
+        typer.echo(f"gkin {__version__} ({commit()})")
+        raise typer.Exit()
+
+
+@app.callback()
+def _options(
+    version: bool = typer.Option(
+        False, "--version", callback=_print_version, is_eager=True, help="print gkin's version and commit, and exit"
+    ),
+) -> None:
+    """gkin: change of scale of kinematic variables in granular materials."""
+
+
 def command(summary: str):
     """``app.command`` with a one-line ``summary`` (what ``gkin --help`` lists) and the
     docstring's paragraphs unwrapped, so that the terminal wraps them to its own width."""

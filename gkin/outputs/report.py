@@ -23,6 +23,7 @@ from __future__ import annotations
 import html
 import math
 import traceback
+from datetime import UTC, datetime
 from pathlib import Path
 
 import jinja2
@@ -35,6 +36,7 @@ from gkin.analysis.verdicts import judge
 from gkin.core.config import ConfigError, flatten
 from gkin.outputs import figures
 from gkin.store import open_store
+from gkin.version import __version__, commit
 
 TOLERANCE = 0.10
 
@@ -915,4 +917,14 @@ def render(store, made, errors, movies=(), verdicts=()) -> str:
         figures=[{"stem": stem, "caption": caption, "image": f[0], "link": f[1]} for stem, caption, f in made],
         movies=list(movies),
         errors=list(errors),
+        made_at=datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC"),
+        version=__version__,
+        commit=commit(),
+        run_versions=sorted(
+            {
+                f"gkin {v.get('gkin', '?')} ({v.get('gkin_commit', 'commit not recorded')})"
+                for r in runs
+                if isinstance(v := r.attrs.get("versions"), dict)
+            }
+        ),
     )

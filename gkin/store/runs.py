@@ -19,7 +19,7 @@ from gkin.core.frame import Frame
 from gkin.store.arrays import COMPRESSORS, StoreError, array_at, group_at, new_array  # noqa: F401  (COMPRESSORS: re-exported)
 from gkin.store.entries import list_entries, read_entry
 from gkin.store.integrity import _own_keys, manifest
-from gkin.version import __version__
+from gkin.version import __version__, commit
 
 SCHEMA = 2  # 2: contacts/slipping; sliding is the Coulomb limit in both engines
 COMPLETE, RUNNING, FAILED = "complete", "running", "failed"
@@ -76,6 +76,7 @@ def versions() -> dict:
 
     return {
         "gkin": __version__,
+        "gkin_commit": commit(),
         "taichi": version("taichi"),
         "numpy": np.__version__,
         "zarr": zarr.__version__,
