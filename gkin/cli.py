@@ -343,20 +343,20 @@ def plugins(
     plugin: list[str] = typer.Option([], "--plugin", help="also load this plugin module (import name)"),
 ):
     """Every registered neighbour definition, local variable, estimator and run analysis."""
-    from rich.console import Console
     from rich.table import Table
 
     from gkin.analysis import plugins as plugins_mod
 
     regs = plugins_mod.registered(plugins_mod.manager(plugin))
     t = Table(title=f"{len(regs)} registered items")
-    for col in ("kind", "name", "plugin", "version", "parameters", "what"):
-        t.add_column(col)
+    # a name whole (what --only and [analysis] plugins take); the rest wraps to the terminal
+    t.add_column("kind", no_wrap=True)
+    t.add_column("name", no_wrap=True, min_width=max([len(r.label) for r in regs] + [4]))
+    t.add_column("what", ratio=3)
+    t.add_column("plugin, version", ratio=1, overflow="fold")
     for r in regs:
-        t.add_row(
-            r.kind, r.label, r.plugin, r.version, ", ".join(f"{k}={v}" for k, v in r.item.params.items()), r.item.doc
-        )
-    Console(width=200, markup=False).print(t)
+        t.add_row(r.kind, r.label, r.item.doc, f"{r.plugin} {r.version}")
+    _console().print(t)
 
 
 def _analyze_one(store: str, run_id: str, modules: list, only: list, strain_window) -> tuple:
@@ -636,8 +636,10 @@ def _show_entries(store: str, run_id: str | None, entries: bool) -> None:
     run = open_store(store, mode="r").run(run_id)
     rows = run.entries()
     t = Table(title=f"{store} · run {run_id}: {len(rows)} analysis entries")
-    for col in ("entry", "status", "arrays"):
-        t.add_column(col)
+    # the entry's name whole (what run.analysis() takes); the arrays wrap to the terminal
+    t.add_column("entry", no_wrap=True, min_width=max([len(e["path"]) for e in rows] + [5]))
+    t.add_column("status", no_wrap=True)
+    t.add_column("arrays", overflow="fold")
     for e in rows:
         t.add_row(e["path"], str(e["status"]), ", ".join(f"{n}{tuple(sh)}" for n, sh in e["arrays"].items()))
     _console().print(t)

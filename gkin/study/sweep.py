@@ -162,7 +162,9 @@ def run_task(cfg_dict: dict, store: str, analysis: dict, *parents) -> dict:
     worker = get_worker()
     worker.log_event(TASK_TOPIC, {"run": run_id, "worker": worker.address, "pid": os.getpid()})
     t = time.perf_counter()
-    res = execute.run(cfg, store, progress=_publisher(run_id), extra_attrs={"worker": worker.address})
+    publish = _publisher(run_id)
+    publish("start", {})  # the sample and the kernels come before the first consolidation report
+    res = execute.run(cfg, store, progress=publish, extra_attrs={"worker": worker.address})
     out = {"run_id": run_id, "status": res.status, "worker": worker.address, "wall_s": time.perf_counter() - t}
     from gkin.analysis.evaluate import evaluate_run
 
@@ -310,6 +312,15 @@ def _run_sweep(wf, store, early, t0, *, workers, retries, progress, console) -> 
     if not todo and not unanalysed:
         result.wall_s = time.perf_counter() - t0
         return result
+    if progress and console is not None:  # what the minutes before the first run's progress are
+        if early is None:
+            console.print(
+                f"gkin: starting a local dask cluster of {workers or wf.cluster.workers or os.cpu_count()} workers …"
+            )
+        console.print(
+            f"gkin: {len(todo)} runs and {len(unanalysed)} analyses to do; each worker compiles Taichi's "
+            "kernels on its first run (tens of seconds)"
+        )
     client, cluster = early or client_for(None, workers or wf.cluster.workers)
     try:
         be = (todo or unanalysed)[0].cfg.backend
@@ -422,7 +433,9 @@ class _SweepProgress:
             return
         if rid not in self.lines:
             self.lines[rid] = self.p.add_task(f"  {rid}", total=1.0, info="")
-        if msg.get("phase") == "consolidate":
+        if msg.get("phase") == "start":
+            info, done = "preparing: the sample, Taichi's kernels", 0.0
+        elif msg.get("phase") == "consolidate":
             info = f"consolidating (σ error {msg.get('stress_error', float('nan')):.1%})"
             done = 0.0
         else:
