@@ -11,25 +11,30 @@ one-liner runs every check on every item a plugin module registers::
     def test_gkin_contract(item, check):
         check(item)
 
-Checks (each raises ``AssertionError`` naming the item and what failed):
+Checks (every check of an item runs; one ``AssertionError`` lists each that failed, naming the
+item; what an item is held to is what it declares, docs/plugins.md):
 
 - local variables: shape (M, 2); a rigid translation gives δl = 0; swapping the ends of a pair
   flips the sign; an affine field δu = A x with grains that do not turn gives δl = A l (any
   relative displacement of points of rigid grains does); the same field with random finite
-  rotations of every grain (up to ±0.5 rad) gives what the item declares in ``rotations``
-  (none: A l; ``contact_point``: eq. 1 with R(δθ); ``contact_point_linear``: eq. 1 to first
-  order), with contact points placed unevenly along the branch so that r_m ≠ r_n; and two
-  hand-built two-disk cases state the conventions (m relative to n; a turn of m about its own
-  centre moves the contact point as a point of m).
+  rotations of every grain (up to ±0.5 rad) gives what the item declares in ``rotations``: a
+  preset (none: A l; ``contact_point``: eq. 1 with R(δθ); ``contact_point_linear``: eq. 1 to
+  first order) or a callable ``rotations(inc, pairs)`` giving the expected δl, with contact
+  points placed unevenly along the branch so that r_m ≠ r_n; and two hand-built two-disk cases
+  state the conventions (m relative to n; a turn of m about its own centre).
 - neighbour definitions: (M, 2) integer pairs, n < m, unique, in range; the same pairs after
   relabelling the grains, translating, rotating and (``scale_invariant``) scaling the packing;
-  equal to a brute-force ``reference(positions, radii) -> pairs`` when one is given.
+  equal to a brute-force reference: the item's declared ``reference(positions, radii,
+  **params)``, or one given; a one-line warning when there is none.
 - strain estimators: an affine field (diagonal, pure strain, with a rigid rotation) on a random
   isotropic packing → the gradient A within the item's declared ``affine_error`` (1e-10 for an
-  exact one; pair estimators get the ``centres`` variable on Delaunay pairs); rigid motion →
-  zero strain; the pairs' order does not matter; (2, 2) and finite; ``per_grain`` (N,) with at
-  least 90 % finite values, ``per_triangle`` (simplices, positive areas, finite gradients; each
-  triangle's gradient A when the estimator is exact).
+  exact one; pair estimators get the ``centres`` variable on Delaunay pairs), compared in full
+  unless it declares ``symmetric`` (a strain) or ``diagonal_only``; rigid motion → zero strain
+  and the rotation itself; a pairs estimator declaring ``weights`` → on a field that is not
+  affine, the weighted least-squares fit (:func:`weighted_fit`); the pairs' order does not
+  matter; (2, 2) and finite; ``per_grain`` (N,) with at least 90 % finite values,
+  ``per_triangle`` (simplices, positive areas, finite gradients; each triangle's gradient A
+  when the estimator is exact).
 
 Helpers for authors: :func:`random_packing`, :func:`amorphous_packing` (neighbour definitions are
 checked on it: every distance occurs), :func:`affine_increment` (per-grain rotations),
@@ -39,6 +44,9 @@ are in :mod:`gkin.analysis`.
 """
 
 from __future__ import annotations
+
+import warnings
+from contextlib import contextmanager
 
 import numpy as np
 
@@ -140,8 +148,34 @@ def branch_contacts(positions, radii, pairs) -> dict:
     return {"pair": p.astype(np.int32), "point": x[p[:, 0]] + f * l, "normal": -l / np.linalg.norm(l, axis=1)[:, None]}
 
 
-def expected_local(inc, pairs, rotations: str) -> np.ndarray:
-    """What a variable declaring ``rotations`` must give on ``pairs`` of ``inc`` (module docstring)."""
+class _Checks:
+    """Runs each named check of one item to its end: a failure is recorded, not raised, so that
+    one failure does not hide the others; :meth:`done` raises one AssertionError listing them."""
+
+    def __init__(self, name: str):
+        self.name = name
+        self.failed: list[str] = []
+
+    @contextmanager
+    def check(self, what: str):
+        try:
+            yield
+        except AssertionError as e:
+            self.failed.append(f"[{what}] {e}")
+        except Exception as e:  # the item raised: that is its failure, the other checks go on
+            self.failed.append(f"[{what}] {self.name} raised {type(e).__name__}: {e}")
+
+    def done(self) -> None:
+        if self.failed:
+            n = len(self.failed)
+            raise AssertionError(f"{self.name}: {n} check{'s' if n > 1 else ''} failed\n- " + "\n- ".join(self.failed))
+
+
+def expected_local(inc, pairs, rotations) -> np.ndarray:
+    """What a variable declaring ``rotations`` must give on ``pairs`` of ``inc`` (module
+    docstring): a preset's formula, or the declared callable's ``rotations(inc, pairs)``."""
+    if callable(rotations):
+        return np.asarray(rotations(inc, np.asarray(pairs)), dtype=float)
     p = np.asarray(pairs, dtype=np.int64)
     n, m = p[:, 0], p[:, 1]
     out = centres(inc, p)
@@ -162,18 +196,32 @@ def _estimate(est, inc, pairs=None):
     return np.asarray(est.from_pairs(inc.branches(p), centres(inc, p)), dtype=float)
 
 
+def weighted_fit(l, dl, w) -> np.ndarray:
+    """The weighted least-squares gradient: δa minimising Σ_k w_k |δa l_k − δl_k|², i.e.
+    (Σ w δl ⊗ l)(Σ w l ⊗ l)⁻¹ (eqs. 2–6 with weights): the kit's own answer for an estimator
+    that declares ``weights``."""
+    l, dl, w = np.asarray(l, float), np.asarray(dl, float), np.asarray(w, float)
+    return np.einsum("k,ki,kj->ij", w, dl, l) @ np.linalg.inv(np.einsum("k,ki,kj->ij", w, l, l))
+
+
 def check_strain_estimator(
     est, *, tolerance: float | None = None, diagonal_only: bool | None = None, seed: int = 0
 ) -> None:
     """The estimator contract (pair estimators are fed Delaunay pairs and the ``centres``
-    variable). An estimator that returns a symmetric gradient is compared on the strain, one
-    that reports a rotation on the full gradient. By default the item's own declarations hold:
-    ``affine_error`` (relative; 0 = exact, checked to 1e-10) and ``diagonal_only`` (it sees
-    normal strains only, e.g. from axis-aligned walls); the arguments override them."""
+    variable), every check run and the failures listed together. The full gradient is compared
+    unless the item declares ``symmetric`` (it returns the strain only) or ``diagonal_only``;
+    ``affine_error`` (relative; 0 = exact, checked to 1e-10) is its declared error on affine
+    fields. Off the affine path: a rotation-only field gives zero strain and, in full, the
+    rotation; a pairs estimator declaring ``weights`` is compared with the weighted least-squares
+    fit (:func:`weighted_fit`) on a field that is not affine (one that does not, and is not
+    declared approximate by ``affine_error``, is warned about). The arguments override the
+    declarations."""
     if tolerance is None:
         tolerance = max(float(getattr(est, "affine_error", 0.0)), 1e-10)
     if diagonal_only is None:
         diagonal_only = bool(getattr(est, "diagonal_only", False))
+    strain_only = diagonal_only or bool(getattr(est, "symmetric", False))
+    c = _Checks(est.name)
     x, r = random_packing(300, seed)
     rng = np.random.default_rng(seed + 1)
     D = np.diag(rng.normal(scale=1e-3, size=2))
@@ -185,33 +233,65 @@ def check_strain_estimator(
         if diagonal_only
         else [(D, "diagonal strain"), (S, "pure strain"), (S + W, "strain with a rigid rotation")]
     )
+
+    def compared(g, target) -> float:
+        """The relative error of g against target: in full, or of the symmetric parts."""
+        if strain_only:
+            g, target = 0.5 * (g + g.T), 0.5 * (target + target.T)
+        return float(np.abs(g - target).max() / np.abs(target).max())
+
     for A, label in cases:
-        inc = affine_increment(x, r, A, rotation=W[1, 0])
+        with c.check(f"affine field: {label}"):
+            inc = affine_increment(x, r, A, rotation=W[1, 0])
+            g = _estimate(est, inc)
+            assert g.shape == (2, 2), f"{est.name}: gradient of shape {g.shape}, expected (2, 2)"
+            assert np.all(np.isfinite(g)), f"{est.name}: gradient not finite"
+            err = compared(g, A)
+            whole = "its symmetric part" if strain_only else "the full gradient (declare symmetric=True for a strain)"
+            assert err <= tolerance, (
+                f"{est.name}: affine field ({label}) recovered with relative error {err:.2e} > {tolerance:g} on {whole}"
+            )
+            if est.pairs is not None:
+                p = delaunay_pairs(x)
+                perm = rng.permutation(len(p))
+                g2 = _estimate(est, inc, p[perm])
+                assert np.allclose(g, g2, rtol=1e-10, atol=1e-18), f"{est.name}: depends on the order of the pairs"
+            _check_fields(est, inc, A, exact=tolerance <= 1e-10)
+    with c.check("rigid motion"):
+        M = np.zeros((2, 2)) if diagonal_only else W
+        inc = affine_increment(x, r, M, rotation=M[1, 0], translation=(3e-4, -2e-4))
         g = _estimate(est, inc)
-        assert g.shape == (2, 2), f"{est.name}: gradient of shape {g.shape}, expected (2, 2)"
-        assert np.all(np.isfinite(g)), f"{est.name}: gradient not finite"
-        symmetric = np.allclose(g, g.T, rtol=0, atol=1e-12 * np.abs(g).max())
-        target = 0.5 * (A + A.T) if symmetric else A
-        got = 0.5 * (g + g.T) if symmetric else g
-        err = np.abs(got - target).max() / np.abs(A).max()
-        assert err <= tolerance, (
-            f"{est.name}: affine field ({label}) recovered with relative error {err:.2e} > {tolerance:g}"
+        strain = 0.5 * (g + g.T)
+        scale = max(np.abs(M).max(), 1e-3)
+        assert np.abs(strain).max() <= max(tolerance, 1e-10) * scale, (
+            f"{est.name}: rigid motion gives strain {strain.tolist()}"
         )
-        if est.pairs is not None:
+        if not strain_only:
+            spin = 0.5 * (g[1, 0] - g[0, 1])
+            assert abs(spin - W[1, 0]) <= max(tolerance, 1e-10) * abs(W[1, 0]), (
+                f"{est.name}: a rigid rotation by {W[1, 0]:g} rad gives a rotation of {spin:g}"
+            )
+    weights = getattr(est, "weights", None)
+    if est.pairs is not None and weights is not None:
+        with c.check("not affine: the declared weights' least squares"):
             p = delaunay_pairs(x)
-            perm = rng.permutation(len(p))
-            g2 = _estimate(est, inc, p[perm])
-            assert np.allclose(g, g2, rtol=1e-10, atol=1e-18), f"{est.name}: depends on the order of the pairs"
-        _check_fields(est, inc, A, exact=tolerance <= 1e-10)
-    # rigid motion → zero strain
-    M = np.zeros((2, 2)) if diagonal_only else W
-    inc = affine_increment(x, r, M, rotation=M[1, 0], translation=(3e-4, -2e-4))
-    g = _estimate(est, inc)
-    strain = 0.5 * (g + g.T)
-    scale = max(np.abs(M).max(), 1e-3)
-    assert np.abs(strain).max() <= max(tolerance, 1e-10) * scale, (
-        f"{est.name}: rigid motion gives strain {strain.tolist()}"
-    )
+            l = x[p[:, 1]] - x[p[:, 0]]
+            A = S + W
+            dl = l @ A.T + rng.normal(scale=1e-3, size=l.shape) * np.linalg.norm(l, axis=1)[:, None]
+            g = np.asarray(est.from_pairs(l, dl), dtype=float)
+            want = weighted_fit(l, dl, weights(l))
+            err = compared(g, want)
+            assert err <= 1e-9, (
+                f"{est.name}: on a field that is not affine, {err:.2e} from the least-squares fit its "
+                "declared weights give (gkin.testing.weighted_fit)"
+            )
+    elif est.pairs is not None and not getattr(est, "affine_error", 0.0):
+        warnings.warn(
+            f"{est.name}: declares no weights=, so it is checked on affine fields only (where every "
+            "weighted least-squares fit is exact)",
+            stacklevel=2,
+        )
+    c.done()
 
 
 def _check_fields(est, inc, A, exact: bool) -> None:
@@ -246,79 +326,84 @@ def _check_fields(est, inc, A, exact: bool) -> None:
 
 
 def check_local_variable(var, *, seed: int = 0) -> None:
-    """The local-variable contract (module docstring), against the item's ``rotations``."""
+    """The local-variable contract (module docstring), against the item's declared
+    ``rotations`` (a preset or a callable); every check runs, the failures are listed together."""
     kind = getattr(var, "rotations", "none")
     x, r = random_packing(200, seed)
     p = delaunay_pairs(x)
     contacts = branch_contacts(x, r, p)  # every Delaunay pair a contact (only contact variables use them)
     name = var.name
-    inc = affine_increment(x, r, np.zeros((2, 2)), translation=(1e-4, 2e-4), contacts=contacts)
-    dl = np.asarray(var.evaluate(inc, p))
-    assert dl.shape == (len(p), 2), f"{name}: output of shape {dl.shape}, expected {(len(p), 2)}"
-    assert np.all(np.isfinite(dl)), f"{name}: output not finite"
-    assert np.abs(dl).max() <= 1e-15, f"{name}: a rigid translation gives δl ≠ 0"
+    c = _Checks(name)
     rng = np.random.default_rng(seed)
     A = rng.normal(scale=1e-3, size=(2, 2))
+    with c.check("rigid translation"):
+        inc = affine_increment(x, r, np.zeros((2, 2)), translation=(1e-4, 2e-4), contacts=contacts)
+        dl = np.asarray(var.evaluate(inc, p))
+        assert dl.shape == (len(p), 2), f"{name}: output of shape {dl.shape}, expected {(len(p), 2)}"
+        assert np.all(np.isfinite(dl)), f"{name}: output not finite"
+        assert np.abs(dl).max() <= 1e-15, f"{name}: a rigid translation gives δl ≠ 0"
     inc = affine_increment(x, r, A, contacts=contacts)
-    dl = np.asarray(var.evaluate(inc, p))
-    l = inc.branches(p)
-    err = np.abs(dl - l @ A.T).max() / np.abs(l @ A.T).max()
-    assert err <= 1e-9, f"{name}: grains moving affinely without turning must give δl = A·l (relative error {err:.2e})"
-    flipped = np.asarray(var.evaluate(inc, p[:, ::-1]))
-    assert np.allclose(flipped, -dl, rtol=1e-12, atol=1e-18), f"{name}: swapping n and m must flip δl"
-    # finite rotations, different for every grain
-    theta = rng.uniform(-0.5, 0.5, size=len(x))
-    inc = affine_increment(x, r, A, rotations=theta, contacts=contacts)
-    dl = np.asarray(var.evaluate(inc, p))
-    want = expected_local(inc, p, kind)
-    err = np.abs(dl - want).max() / np.abs(want).max()
-    assert err <= 1e-9, (
-        f"{name}: with turning grains δl is not what rotations = {kind!r} means "
-        f"(relative error {err:.2e}; see gkin.testing.expected_local)"
-    )
+    with c.check("affine field, no rotation"):
+        dl = np.asarray(var.evaluate(inc, p))
+        l = inc.branches(p)
+        err = np.abs(dl - l @ A.T).max() / np.abs(l @ A.T).max()
+        assert err <= 1e-9, (
+            f"{name}: grains moving affinely without turning must give δl = A·l (relative error {err:.2e})"
+        )
+    with c.check("swapped ends"):
+        dl = np.asarray(var.evaluate(inc, p))
+        flipped = np.asarray(var.evaluate(inc, p[:, ::-1]))
+        assert np.allclose(flipped, -dl, rtol=1e-12, atol=1e-18), f"{name}: swapping n and m must flip δl"
+    what = "the declared callable" if callable(kind) else repr(kind)
+    with c.check("finite rotations of every grain"):
+        theta = rng.uniform(-0.5, 0.5, size=len(x))
+        inc = affine_increment(x, r, A, rotations=theta, contacts=contacts)
+        dl = np.asarray(var.evaluate(inc, p))
+        want = expected_local(inc, p, kind)
+        err = np.abs(dl - want).max() / np.abs(want).max()
+        assert err <= 1e-9, (
+            f"{name}: with turning grains δl is not what rotations = {what} means "
+            f"(relative error {err:.2e}; see gkin.testing.expected_local)"
+        )
     # two disks in contact, radius R: n at the origin, m at (2R, 0), the contact point at (R, 0)
     R = 1e-3
     x2, r2 = np.array([[0.0, 0.0], [2 * R, 0.0]]), np.array([R, R])
     c2 = branch_contacts(x2, r2, np.array([[0, 1]]))
     pair = np.array([[0, 1]])
-    u = np.array([[0.0, 0.0], [0.0, 1e-4]])  # m moves up, nothing turns: m relative to n is +y
-    inc2 = Increment(
-        run_id="two-disks",
-        a=0,
-        b=1,
-        position=x2,
-        displacement=u,
-        rotation=np.zeros(2),
-        radius=r2,
-        contacts=c2,
-        velocity=u.copy(),
-        spin=np.zeros(2),
-        duration=1.0,
-    )
-    got = np.asarray(var.evaluate(inc2, pair))[0]
-    assert np.allclose(got, [0.0, 1e-4], rtol=1e-12, atol=1e-18), (
-        f"{name}: m = 1 moving by (0, 1e-4) relative to n = 0 must give δl = (0, 1e-4), got {got.tolist()}"
-    )
-    th = np.array([0.0, np.pi / 2])  # m turns a quarter counter-clockwise about its own centre
-    inc2 = Increment(
-        run_id="two-disks",
-        a=0,
-        b=1,
-        position=x2,
-        displacement=np.zeros((2, 2)),
-        rotation=th,
-        radius=r2,
-        contacts=c2,
-        velocity=np.zeros((2, 2)),
-        spin=th.copy(),
-        duration=1.0,
-    )
-    got = np.asarray(var.evaluate(inc2, pair))[0]
-    want = {"none": [0.0, 0.0], "contact_point": [R, -R], "contact_point_linear": [0.0, -R * np.pi / 2]}[kind]
-    assert np.allclose(got, want, rtol=1e-9, atol=1e-15), (
-        f"{name}: m turning by +90° about its centre moves the contact point (R, 0), as a point of m, "
-        f"to (2R, −R): rotations = {kind!r} gives {want}, got {got.tolist()}"
-    )
+
+    def two_disks(u, th):
+        return Increment(
+            run_id="two-disks",
+            a=0,
+            b=1,
+            position=x2,
+            displacement=u,
+            rotation=th,
+            radius=r2,
+            contacts=c2,
+            velocity=u.copy(),
+            spin=th.copy(),
+            duration=1.0,
+        )
+
+    with c.check("m relative to n"):
+        u = np.array([[0.0, 0.0], [0.0, 1e-4]])  # m moves up, nothing turns: m relative to n is +y
+        got = np.asarray(var.evaluate(two_disks(u, np.zeros(2)), pair))[0]
+        assert np.allclose(got, [0.0, 1e-4], rtol=1e-12, atol=1e-18), (
+            f"{name}: m = 1 moving by (0, 1e-4) relative to n = 0 must give δl = (0, 1e-4), got {got.tolist()}"
+        )
+    with c.check("m turning about its own centre"):
+        inc2 = two_disks(np.zeros((2, 2)), np.array([0.0, np.pi / 2]))  # m turns a quarter counter-clockwise
+        got = np.asarray(var.evaluate(inc2, pair))[0]
+        if callable(kind):
+            want = expected_local(inc2, pair, kind)[0]
+        else:
+            want = {"none": [0.0, 0.0], "contact_point": [R, -R], "contact_point_linear": [0.0, -R * np.pi / 2]}[kind]
+        assert np.allclose(got, want, rtol=1e-9, atol=1e-15), (
+            f"{name}: m turning by +90° about its centre (the contact point (R, 0) moving, as a point "
+            f"of m, to (2R, −R)): rotations = {what} gives {np.asarray(want).tolist()}, got {got.tolist()}"
+        )
+    c.done()
 
 
 def _same_pairs(name: str, what: str, a, b) -> None:
@@ -328,8 +413,10 @@ def _same_pairs(name: str, what: str, a, b) -> None:
 
 
 def check_neighbour_definition(nd, *, reference=None, scale_invariant: bool = True, seed: int = 0) -> None:
-    """The neighbour-definition contract (module docstring). ``reference(positions, radii)``:
-    a brute-force statement of the definition (it is compared pair for pair);
+    """The neighbour-definition contract (module docstring), every check run and the failures
+    listed together. ``reference(positions, radii)``: a brute-force statement of the definition,
+    compared pair for pair; by default the item's declared ``reference`` (with its params), and
+    a one-line warning when there is none (only the invariances are then checked).
     ``scale_invariant``: the definition is stated relative to the grains' sizes (scaling
     positions and radii together keeps the pairs)."""
     x, r = amorphous_packing(300, seed)  # every distance occurs (a lattice's shells can be empty)
@@ -341,38 +428,59 @@ def check_neighbour_definition(nd, *, reference=None, scale_invariant: bool = Tr
     inc = affine_increment(x, r, np.zeros((2, 2)), contacts=contacts)
     p = np.asarray(nd.find(inc))
     name = nd.name
-    assert p.ndim == 2 and p.shape[1] == 2, f"{name}: pairs of shape {p.shape}, expected (M, 2)"
-    assert np.issubdtype(p.dtype, np.integer), f"{name}: pairs must be integers"
-    assert len(p) > 0, f"{name}: no pairs in a dense packing of {len(x)} grains"
-    assert np.all(p[:, 0] < p[:, 1]), f"{name}: pairs must have n < m"
-    assert len(np.unique(p, axis=0)) == len(p), f"{name}: a pair is listed twice"
-    assert p.min() >= 0 and p.max() < len(x), f"{name}: index out of range"
+    c = _Checks(name)
+    with c.check("pairs"):
+        assert p.ndim == 2 and p.shape[1] == 2, f"{name}: pairs of shape {p.shape}, expected (M, 2)"
+        assert np.issubdtype(p.dtype, np.integer), f"{name}: pairs must be integers"
+        assert len(p) > 0, f"{name}: no pairs in a dense packing of {len(x)} grains"
+        assert np.all(p[:, 0] < p[:, 1]), f"{name}: pairs must have n < m"
+        assert len(np.unique(p, axis=0)) == len(p), f"{name}: a pair is listed twice"
+        assert p.min() >= 0 and p.max() < len(x), f"{name}: index out of range"
     if nd.contacts:
-        _same_pairs(name, "not the stored contacts of frame a", p, canonical_pairs(contacts["pair"]))
+        with c.check("the stored contacts"):
+            _same_pairs(name, "not the stored contacts of frame a", p, canonical_pairs(contacts["pair"]))
+        c.done()
         return
+    declared = getattr(nd, "reference", None)
+    if reference is None and declared is not None:
+
+        def reference(positions, radii):
+            return declared(positions, radii, **nd.params)
+
     if reference is not None:
-        _same_pairs(name, "differs from the reference", p, canonical_pairs(reference(x, r)))
-    rng = np.random.default_rng(seed)
-    perm = rng.permutation(len(x))  # grain k of the relabelled set is perm[k]
-    p2 = np.asarray(nd.find(affine_increment(x[perm], r[perm], np.zeros((2, 2)))))
-    _same_pairs(name, "depends on the order of the grains", p, np.sort(perm[p2], axis=1))
-    t = rng.uniform(-1.0, 1.0, 2)
-    _same_pairs(
-        name, "changes when the packing is translated", p, nd.find(affine_increment(x + t, r, np.zeros((2, 2))))
-    )
-    a = rng.uniform(0, 2 * np.pi)
-    rot = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
-    _same_pairs(
-        name, "changes when the packing is rotated", p, nd.find(affine_increment(x @ rot.T, r, np.zeros((2, 2))))
-    )
-    if scale_invariant:
-        _same_pairs(
-            name,
-            "changes when positions and radii are scaled together (pass scale_invariant=False "
-            "for a definition in absolute lengths)",
-            p,
-            nd.find(affine_increment(3.7 * x, 3.7 * r, np.zeros((2, 2)))),
+        with c.check("the brute-force reference"):
+            _same_pairs(name, "differs from the reference", p, canonical_pairs(reference(x, r)))
+    else:
+        warnings.warn(
+            f"{name}: no reference= declared or given, so its pairs are checked for invariances only",
+            stacklevel=2,
         )
+    rng = np.random.default_rng(seed)
+    with c.check("relabelled grains"):
+        perm = rng.permutation(len(x))  # grain k of the relabelled set is perm[k]
+        p2 = np.asarray(nd.find(affine_increment(x[perm], r[perm], np.zeros((2, 2)))))
+        _same_pairs(name, "depends on the order of the grains", p, np.sort(perm[p2], axis=1))
+    with c.check("translated"):
+        t = rng.uniform(-1.0, 1.0, 2)
+        _same_pairs(
+            name, "changes when the packing is translated", p, nd.find(affine_increment(x + t, r, np.zeros((2, 2))))
+        )
+    with c.check("rotated"):
+        a = rng.uniform(0, 2 * np.pi)
+        rot = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+        _same_pairs(
+            name, "changes when the packing is rotated", p, nd.find(affine_increment(x @ rot.T, r, np.zeros((2, 2))))
+        )
+    if scale_invariant:
+        with c.check("scaled"):
+            _same_pairs(
+                name,
+                "changes when positions and radii are scaled together (pass scale_invariant=False "
+                "for a definition in absolute lengths)",
+                p,
+                nd.find(affine_increment(3.7 * x, 3.7 * r, np.zeros((2, 2)))),
+            )
+    c.done()
 
 
 def _items_of(plugin) -> list:

@@ -185,11 +185,17 @@ def bagi(positions, displacements, radii=None) -> np.ndarray:
 @hookimpl
 def gkin_strain_estimators():
     return [
-        StrainEstimator("best_fit", pairs=best_fit, doc="eqs. 2–6: least-squares fit of δa to δl"),
+        StrainEstimator(
+            "best_fit",
+            pairs=best_fit,
+            weights=lambda l: np.ones(len(l)),
+            doc="eqs. 2–6: least-squares fit of δa to δl",
+        ),
         StrainEstimator(
             "isotropic",
             pairs=isotropic,
             affine_error=0.1,
+            symmetric=True,
             doc="eq. 7, l₀² = mean squared branch length: exact on isotropic fabrics only",
         ),
         StrainEstimator(

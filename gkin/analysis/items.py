@@ -55,9 +55,12 @@ class NeighbourDefinition:
     contacts: bool = False  # True: these are the contacts (contact-only variables may use them)
     version: str = "1"
     doc: str = ""
+    # a brute-force statement of the rule, reference(positions, radii, **params) -> pairs, that
+    # gkin.testing compares the definition with pair for pair
+    reference: Callable[..., Any] | None = None
 
     def __post_init__(self):
-        _check("neighbour definition", self, ("pairs",))
+        _check("neighbour definition", self, ("pairs", "reference"))
         if self.pairs is None:
             raise ItemError(f"neighbour definition {self.name!r}: pairs= is required")
 
@@ -85,20 +88,22 @@ class LocalVariable:
     params: dict[str, Any] = field(default_factory=dict)
     version: str = "1"
     doc: str = ""
-    # how δl depends on the grains' rotations (what gkin.testing checks it against): "none"
-    # (the centres' δu_m − δu_n), "contact_point" (eq. 1, exact finite rotations) or
-    # "contact_point_linear" (eq. 1 to first order)
-    rotations: str = "none"
+    # how δl depends on the grains' rotations (what gkin.testing checks it against): a preset,
+    # "none" (the centres' δu_m − δu_n), "contact_point" (eq. 1, exact finite rotations) or
+    # "contact_point_linear" (eq. 1 to first order); or a callable (inc, pairs) -> (M, 2) giving
+    # the δl the variable means under per-grain rigid motions (an affine field of the centres
+    # and finite rotations of every grain), e.g. a variable anchored at the branch's midpoint
+    rotations: str | Callable[..., Any] = "none"
     neighbours: tuple[str, ...] = ()  # names of the neighbour definitions it pairs with (empty: all)
 
     def __post_init__(self):
         _check("local variable", self, ("compute",))
         if self.compute is None:
             raise ItemError(f"local variable {self.name!r}: compute= is required")
-        if self.rotations not in ROTATION_KINDS:
+        if not callable(self.rotations) and self.rotations not in ROTATION_KINDS:
             raise ItemError(
                 f"local variable {self.name!r}: rotations = {self.rotations!r}, must be one of "
-                f"{', '.join(ROTATION_KINDS)}"
+                f"{', '.join(ROTATION_KINDS)}, or a callable (inc, pairs) -> the expected δl"
             )
         _names("local variable", self, "neighbours")
 
@@ -132,11 +137,17 @@ class StrainEstimator:
     # gkin.testing holds it to): 0 for an estimator exact on affine fields
     affine_error: float = 0.0
     diagonal_only: bool = False  # sees normal strains only (e.g. from axis-aligned walls)
+    symmetric: bool = False  # returns the strain only (a symmetric gradient, no rotation)
+    # pairs estimators fitting δl ≈ δa l by least squares: weights(l) -> (M,) the weight of each
+    # pair, so that gkin.testing computes the fit's answer itself on fields that are not affine
+    weights: Callable[..., Any] | None = None
     neighbours: tuple[str, ...] = ()  # pairs estimators: the neighbour definitions it takes (empty: all)
     variables: tuple[str, ...] = ()  # pairs estimators: the local variables it takes (empty: all)
 
     def __post_init__(self):
-        _check("strain estimator", self, ("pairs", "frame", "per_triangle", "per_grain"))
+        _check("strain estimator", self, ("pairs", "frame", "per_triangle", "per_grain", "weights"))
+        if self.weights is not None and self.pairs is None:
+            raise ItemError(f"strain estimator {self.name!r}: weights= is a pairs estimator's (its least squares)")
         if (self.pairs is None) == (self.frame is None):
             got = "both" if self.pairs is not None else "neither"
             raise ItemError(f"strain estimator {self.name!r}: give exactly one of pairs= or frame= (got {got})")

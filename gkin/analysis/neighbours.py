@@ -117,6 +117,49 @@ def delaunay_pairs(positions, radii=None) -> np.ndarray:
     return edges[d <= MAX_EDGE_FACTOR * (r[edges[:, 0]] + r[edges[:, 1]])]
 
 
+# ------------------------------------------------------------------ brute force (the references)
+# Each rule stated over every pair, O(N²), with no tree and no triangulation: what the kit
+# (gkin.testing.check_neighbour_definition) compares the definitions with, pair for pair.
+def _every_pair(positions) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    x = np.asarray(positions, dtype=float)
+    i, j = np.triu_indices(len(x), 1)
+    return i, j, np.linalg.norm(x[j] - x[i], axis=1)
+
+
+def brute_distance(positions, radii, a: float) -> np.ndarray:
+    i, j, d = _every_pair(positions)
+    r = np.asarray(radii, dtype=float)
+    keep = d <= (r[i] + r[j]) * (1 + a)
+    return np.column_stack([i[keep], j[keep]])
+
+
+def brute_shell(positions, radii, lo: float, hi: float) -> np.ndarray:
+    i, j, d = _every_pair(positions)
+    d_mean = 2.0 * float(np.mean(radii))
+    keep = (d > lo * d_mean) & (d <= hi * d_mean)
+    return np.column_stack([i[keep], j[keep]])
+
+
+def brute_radius(positions, radii, c: float) -> np.ndarray:
+    return brute_shell(positions, radii, -1.0, c)
+
+
+def brute_delaunay(positions, radii) -> np.ndarray:
+    """The Delaunay triangulation as the lower convex hull of the centres lifted onto the
+    paraboloid z = x² + y² (another construction than scipy's Delaunay), its edges no longer
+    than MAX_EDGE_FACTOR (R_n + R_m)."""
+    from scipy.spatial import ConvexHull
+
+    x = np.asarray(positions, dtype=float)
+    c = x - x.mean(axis=0)
+    hull = ConvexHull(np.column_stack([c, (c * c).sum(axis=1)]))
+    lower = hull.simplices[hull.equations[:, 2] < 0]
+    e = canonical_pairs(np.concatenate([lower[:, [0, 1]], lower[:, [1, 2]], lower[:, [2, 0]]]))
+    r = np.asarray(radii, dtype=float)
+    d = np.linalg.norm(x[e[:, 1]] - x[e[:, 0]], axis=1)
+    return e[d <= MAX_EDGE_FACTOR * (r[e[:, 0]] + r[e[:, 1]])]
+
+
 @hookimpl
 def gkin_neighbour_definitions():
     return [
@@ -132,12 +175,22 @@ def gkin_neighbour_definitions():
                 lambda inc, a: distance_pairs(inc.position, inc.radius, a),
                 params={"a": a},
                 doc="eq. 8: d ≤ (R_n + R_m)(1 + a)",
+                reference=brute_distance,
             )
             for a in (0.1, 0.2)
         ],
-        *[NeighbourDefinition("radius", _radius, params={"c": c}, doc="d ≤ c · D_mean") for c in RADII],
         *[
-            NeighbourDefinition("shell", _shell, params={"lo": lo, "hi": hi}, doc="lo · D_mean < d ≤ hi · D_mean")
+            NeighbourDefinition("radius", _radius, params={"c": c}, doc="d ≤ c · D_mean", reference=brute_radius)
+            for c in RADII
+        ],
+        *[
+            NeighbourDefinition(
+                "shell",
+                _shell,
+                params={"lo": lo, "hi": hi},
+                doc="lo · D_mean < d ≤ hi · D_mean",
+                reference=brute_shell,
+            )
             for lo, hi in zip(RADII[:-1], RADII[1:])
         ],
         NeighbourDefinition(
@@ -145,5 +198,6 @@ def gkin_neighbour_definitions():
             lambda inc: delaunay_pairs(inc.position, inc.radius),
             version="2",
             doc="Delaunay edges of the centres no longer than 2 (R_n + R_m)",
+            reference=brute_delaunay,
         ),
     ]

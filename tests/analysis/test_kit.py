@@ -45,7 +45,52 @@ def test_an_undeclared_inexact_estimator_fails_and_passes_when_declared():
 
     with pytest.raises(AssertionError, match="affine field"):
         testing.check_strain_estimator(StrainEstimator("iso", pairs=isotropic))
-    testing.check_strain_estimator(StrainEstimator("iso", pairs=isotropic, affine_error=0.1))
+    # inexact, and a strain (symmetric) by construction: both declared
+    testing.check_strain_estimator(StrainEstimator("iso", pairs=isotropic, affine_error=0.1, symmetric=True))
+
+
+def _weighted(w):
+    """A weighted best fit: δa minimising Σ w(l) |δa l − δl|²."""
+
+    def fit(l, dl):
+        wk = w(l)
+        return np.einsum("k,ki,kj->ij", wk, dl, l) @ np.linalg.inv(np.einsum("k,ki,kj->ij", wk, l, l))
+
+    return fit
+
+
+INVERSE_SQUARE = lambda l: 1.0 / np.einsum("ki,ki->k", l, l)  # noqa: E731
+# bugs that every check on affine fields misses (any weighted least-squares fit is exact there)
+OFF_AFFINE_BUGS = {
+    "weights |l|² for 1/|l|²": _weighted(lambda l: np.einsum("ki,ki->k", l, l)),
+    "weights ignored": best_fit,
+    "symmetric part only": lambda l, dl: (lambda g: 0.5 * (g + g.T))(_weighted(INVERSE_SQUARE)(l, dl)),
+}
+
+
+def test_a_weighted_fit_declared_with_its_weights_passes():
+    testing.check_strain_estimator(
+        StrainEstimator("inverse-square", pairs=_weighted(INVERSE_SQUARE), weights=INVERSE_SQUARE)
+    )
+
+
+@pytest.mark.parametrize("bug", list(OFF_AFFINE_BUGS), ids=list(OFF_AFFINE_BUGS))
+def test_bugs_off_the_affine_path_are_caught(bug):
+    est = StrainEstimator("inverse-square", pairs=OFF_AFFINE_BUGS[bug], weights=INVERSE_SQUARE)
+    with pytest.raises(AssertionError):
+        testing.check_strain_estimator(est)
+
+
+def test_every_failing_check_is_reported_not_only_the_first():
+    with pytest.raises(AssertionError) as e:
+        testing.check_strain_estimator(StrainEstimator("bad", pairs=lambda l, dl: -best_fit(l, dl)))
+    text = str(e.value)
+    assert "checks failed" in text and text.count("\n- [") >= 3, text  # every affine case and the rigid motion
+
+
+def test_an_estimator_with_nothing_to_check_it_against_off_the_affine_path_is_warned_about():
+    with pytest.warns(UserWarning, match="declares no weights="):
+        testing.check_strain_estimator(StrainEstimator("plain", pairs=best_fit))
 
 
 # --------------------------------------------------------------------------- local variables
@@ -94,6 +139,38 @@ def test_planted_local_variable_bugs_are_caught(bug):
 def test_a_variable_that_declares_the_wrong_rotation_kind_is_caught():
     with pytest.raises(AssertionError, match="rotations = 'none'"):
         testing.check_local_variable(LocalVariable("undeclared", contact_point, contacts_only=True))
+
+
+def _midpoint(sign=1.0, mean=0.5, angle=lambda t: t):
+    """δu_m − δu_n − e₃ × (θ̄ l), θ̄ = (θ_m + θ_n)/2: eq. 1 at the branch's midpoint (first order);
+    ``sign``, ``mean`` and ``angle`` replaceable to plant bugs."""
+
+    def compute(inc, pairs):
+        p = np.asarray(pairs)
+        n, m = p[:, 0], p[:, 1]
+        l = inc.position[m] - inc.position[n]
+        theta = angle(mean * (inc.rotation[m] + inc.rotation[n]))
+        return inc.displacement[m] - inc.displacement[n] - sign * cross_e3(theta, l)
+
+    return compute
+
+
+MIDPOINT = _midpoint()  # what the variable means, declared as its rotations= (a callable)
+MIDPOINT_BUGS = {
+    "sign": _midpoint(sign=-1.0),
+    "a forgotten ½": _midpoint(mean=1.0),
+    "degrees": _midpoint(angle=np.degrees),
+}
+
+
+def test_a_variable_declaring_its_own_rigid_motion_term_passes():
+    testing.check_local_variable(LocalVariable("midpoint", MIDPOINT, rotations=MIDPOINT))
+
+
+@pytest.mark.parametrize("bug", list(MIDPOINT_BUGS), ids=list(MIDPOINT_BUGS))
+def test_planted_midpoint_bugs_are_caught(bug):
+    with pytest.raises(AssertionError, match="rotations = the declared callable"):
+        testing.check_local_variable(LocalVariable("midpoint", MIDPOINT_BUGS[bug], rotations=MIDPOINT))
 
 
 # --------------------------------------------------------------------------- neighbour definitions
@@ -175,6 +252,43 @@ def test_an_unsorted_or_order_dependent_definition_is_caught():
                 "first-half", lambda inc: (lambda p: p[p[:, 1] < inc.n // 2])(delaunay_pairs(inc.position))
             )
         )
+
+
+def _k_nearest(positions, k: int) -> np.ndarray:
+    """Pairs (n, m) with m among n's k nearest centres or n among m's (a KD-tree)."""
+    from scipy.spatial import cKDTree
+
+    x = np.asarray(positions)
+    _, idx = cKDTree(x).query(x, k=k + 1)  # the first is the grain itself
+    return canonical_pairs(np.column_stack([np.repeat(np.arange(len(x)), k), idx[:, 1:].ravel()]))
+
+
+def k_nearest_brute_force(positions, radii, k: int) -> np.ndarray:
+    """The same rule over the full distance matrix."""
+    x = np.asarray(positions)
+    d = np.linalg.norm(x[:, None] - x[None], axis=2)
+    np.fill_diagonal(d, np.inf)
+    near = np.argsort(d, axis=1)[:, :k]
+    return canonical_pairs(np.column_stack([np.repeat(np.arange(len(x)), k), near.ravel()]))
+
+
+def test_a_declared_reference_is_used_without_references_given():
+    nd = NeighbourDefinition(
+        "knn", lambda inc, k: _k_nearest(inc.position, k), params={"k": 6}, reference=k_nearest_brute_force
+    )
+    testing.check_neighbour_definition(nd)
+    off_by_one = NeighbourDefinition(
+        "knn", lambda inc, k: _k_nearest(inc.position, k - 1), params={"k": 6}, reference=k_nearest_brute_force
+    )
+    with pytest.raises(AssertionError, match="differs from the reference"):
+        testing.check_neighbour_definition(off_by_one)  # no references= given: the declared one
+
+
+def test_a_definition_with_no_reference_is_warned_about_in_one_line():
+    nd = NeighbourDefinition("knn", lambda inc, k: _k_nearest(inc.position, k - 1), params={"k": 6})
+    with pytest.warns(UserWarning, match=r"^knn: no reference= declared or given") as w:
+        testing.check_neighbour_definition(nd)
+    assert "\n" not in str(w[0].message)
 
 
 # --------------------------------------------------------------------------- the one-liner
