@@ -666,8 +666,8 @@ def show(
 
     from gkin.analysis.state import SUMMARY, state_at, summary_cells
     from gkin.core.config import flatten
-    from gkin.outputs.report import distinguishing as _differs
-    from gkin.outputs.report import material as _material
+    from gkin.outputs.describe import distinguishing as _differs
+    from gkin.outputs.describe import material as _material
     from gkin.store import open_store
 
     st = open_store(store, mode="r")

@@ -38,7 +38,6 @@
 from __future__ import annotations
 
 import numpy as np
-from scipy.stats import trim_mean
 
 from gkin.analysis.distributions import bin_centres, orientation
 from gkin.analysis.items import RunAnalysis
@@ -69,6 +68,8 @@ def trimmed_mean(values, cut: float = TRIM) -> float:
     """The mean of ``values`` after removing the ``cut`` fraction at each end of their sorted
     order (scipy.stats.trim_mean); NaN when empty."""
     v = np.asarray(values, dtype=float)
+    from scipy.stats import trim_mean  # (scipy.stats takes 0.5 s to import: every command paid it)
+
     return float(trim_mean(v, cut)) if v.size else float("nan")
 
 

@@ -35,6 +35,7 @@ from gkin.analysis import rate as rate_mod
 from gkin.analysis.verdicts import judge
 from gkin.core.config import ConfigError, flatten
 from gkin.outputs import figures
+from gkin.outputs.describe import distinguishing, material
 from gkin.store import open_store
 from gkin.version import __version__, commit
 
@@ -95,31 +96,6 @@ def _distance_phrase(m) -> str:
         f"<b>{m['best']:.2f}</b> at r ≤ {m['best_c']:g} D<sub>m</sub>, the largest radius stored, still "
         f"decreasing there (no plateau within the radii stored){within}"
     )
-
-
-def material(r) -> str:
-    """'DEM disks', 'CD polygons', …: the engine and the grains of a run."""
-    p = r.params
-    shape = p.get("sample", {}).get("shape", "disk")
-    mat = {"disk": "disks", "polygon": "polygons", "elongated": "elongated"}.get(shape, shape)
-    return f"{str(r.attrs.get('engine', p.get('engine', 'dem'))).upper()} {mat}"
-
-
-def distinguishing(runs, flat: dict) -> dict[str, str]:
-    """Per run, the parameters that tell it apart from the other runs of its simulation (same
-    engine and grains), as 'key=value' with keys shortened to their last part."""
-    groups: dict[str, list] = {}
-    for r in runs:
-        groups.setdefault(material(r), []).append(r)
-    out = {}
-    for group in groups.values():
-        keys = sorted({k for r in group for k in flat[r.id]})
-        vary = [k for k in keys if len({repr(flat[r.id].get(k)) for r in group}) > 1 and k != "branch.parent"]
-        for r in group:
-            out[r.id] = ", ".join(
-                f"{k.rsplit('.', 1)[-1]}={flat[r.id].get(k)}" for k in vary if flat[r.id].get(k) is not None
-            )
-    return out
 
 
 def _plugin_items(run) -> dict[str, dict[str, set]]:
