@@ -96,18 +96,19 @@ def test_sweep_resume_analyze_verify_report_on_s3(s3, tmp_path):
     rows = __import__("json").loads(out.stdout.strip().splitlines()[-1])
     assert len(rows) == 2 and all(s == "complete" and n == 3 for _, s, _, n in rows), rows
     assert len({w for _, _, w, _ in rows}) == 2  # the two runs were written by two workers
-    keys = [
-        o["Key"]
-        for page in client.get_paginator("list_objects_v2").paginate(Bucket="gkin")
-        for o in page.get("Contents", [])
-    ]
-    before = {k: client.get_object(Bucket="gkin", Key=k)["ETag"] for k in keys if "/analysis/" not in k}
+
+    def etags() -> dict:  # every object's ETag, from the listing (not one request per object)
+        pages = client.get_paginator("list_objects_v2").paginate(Bucket="gkin")
+        return {o["Key"]: o["ETag"] for page in pages for o in page.get("Contents", [])}
+
+    keys = list(etags())
+    before = {k: e for k, e in etags().items() if "/analysis/" not in k}
     # resume: nothing is recomputed, no stored run object changes
     r = _gkin(env, "sweep", str(wf), "--store", url, "--workers", "2", "--quiet")
     assert r.returncode == 0 and "skipped" in r.stdout, r.stdout + r.stderr
     assert "ensembles: 1, 0 entries computed" in r.stdout, r.stdout[-2000:]
-    after = {k: client.get_object(Bucket="gkin", Key=k)["ETag"] for k in before}
-    assert after == before
+    now = etags()
+    assert {k: now.get(k) for k in before} == before
     r = _gkin(env, "analyze", url, "--only", "gkin.analysis.state", "--only", "gkin.analysis.statistics")
     computed = re.findall(r"│ (\w{12}) +│ (\d+) +│ (\d+) +│ (\d+) +│", r.stdout)
     assert r.returncode == 0 and len(computed) == 2, r.stdout + r.stderr
