@@ -99,3 +99,28 @@ def test_the_plugin_guide_works_from_an_empty_folder(tmp_path):
         env={**env, "GKIN_ENTRY_POINTS": "0"},
     )
     assert r.returncode == 0, r.stdout + r.stderr
+
+
+@pytest.mark.slow
+def test_the_guide_reads_an_entry_with_zarr_alone(tmp_path):
+    """docs/plugins.md, "Labels, entries and reading them without gkin": its zarr recipe, run on
+    an analysed store, gives every array run.analysis() gives, equal."""
+    import re
+
+    import numpy as np
+
+    import gkin
+    from gkin import testing
+    from gkin.analysis.evaluate import evaluate_run
+
+    text = (ROOT / "docs" / "plugins.md").read_text()
+    sec = text.split("## Labels, entries and reading them without gkin", 1)[1].split("\n## ", 1)[0]
+    code = re.findall(r"```python\n(.*?)```", sec, re.S)[0]
+    path, rid = testing.synthetic_store(tmp_path / "s.zarr", n_grains=80, n_frames=3)
+    evaluate_run(path, rid, plugins=["gkin.analysis.neighbours", "gkin.analysis.variables", "gkin.analysis.estimators"])
+    scope: dict = {}
+    exec(code.replace("out/quick.zarr", path).replace("<id>", rid), scope)
+    want = gkin.open(path).run(rid).analysis("estimate/radius(c=2.3)/centres/best_fit")
+    assert scope["arrays"] and set(scope["arrays"]) <= set(want)
+    for k, v in scope["arrays"].items():
+        np.testing.assert_array_equal(v, want[k], err_msg=k)
