@@ -12,6 +12,7 @@ Its kernels use the fields ``radius``, ``radius0``, ``w``, the parameter field `
 the subclass's ``PRM`` slots and the integer state ``ist`` named by ``IST``.
 """
 
+from collections.abc import Callable
 from typing import Protocol
 
 import numpy as np
@@ -106,11 +107,13 @@ class EngineBase(PooledSystem):
     CHUNK_STEPS = 1000
     average_steps = 1
 
-    # ------------------------------------------------------------------ create
-    @classmethod
-    def shape_key(cls, *grains, **shape) -> tuple:
-        raise NotImplementedError
+    # what each engine gives (declared here, defined there): its compile-time shape from
+    # create's arguments, a classmethod; its kernels for ``nsteps`` steps, diagnostics gathered
+    # on the last one when asked
+    shape_key: Callable[..., tuple]
+    _run: Callable[[int, bool], None]
 
+    # ------------------------------------------------------------------ create
     @classmethod
     def create(cls, *grains, **shape):
         """A system for these grains, a released one of the same compile-time shape
@@ -127,9 +130,6 @@ class EngineBase(PooledSystem):
             self._run(nsteps, diagnostics)
         self._check()
         return self.diagnostics(diagnostics and nsteps > 0)
-
-    def _run(self, nsteps: int, diagnostics: bool) -> None:
-        raise NotImplementedError
 
     def _check(self) -> None:
         """Raise the error a kernel left in ``IST.ERROR`` (``ERRORS``)."""
