@@ -312,16 +312,15 @@ def _run_sweep(wf, store, early, t0, *, workers, retries, progress, console) -> 
     if not todo and not unanalysed:
         result.wall_s = time.perf_counter() - t0
         return result
+    n_workers = workers or wf.cluster.workers or os.cpu_count() or 1  # a local cluster's (client_for's)
     if progress and console is not None:  # what the minutes before the first run's progress are
         if early is None:
-            console.print(
-                f"gkin: starting a local dask cluster of {workers or wf.cluster.workers or os.cpu_count()} workers …"
-            )
+            console.print(f"gkin: starting a local dask cluster of {n_workers} workers …")
         console.print(
             f"gkin: {len(todo)} runs and {len(unanalysed)} analyses to do; each worker compiles Taichi's "
             "kernels on its first run (tens of seconds)"
         )
-    client, cluster = early or client_for(None, workers or wf.cluster.workers)
+    client, cluster = early or client_for(None, n_workers)
     try:
         be = (todo or unanalysed)[0].cfg.backend
         import socket
